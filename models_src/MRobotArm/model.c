@@ -1,0 +1,64 @@
+/* MRobotArm: the arm's equations behind the shared FMI layer. */
+#include <math.h>
+
+#include "fmu_instance.h"
+
+fmi2Status model_apply_parameters(ModelInstance *m) {
+    MRobotParams p;
+    int bad;
+    const char *why;
+    mrobot_params_from_array(&p, &m->d.r[VR_L1]);
+    why = mrobot_check_params(&p, &bad);
+    if (why) return fmu_require(m, 0, (fmi2ValueReference)(VR_L1 + bad), why);
+    m->d.model.p = p;
+    return fmi2OK;
+}
+
+/* Outputs from the state, with the acceleration under the torque input now applied. */
+static fmi2Status update_outputs(ModelInstance *m) {
+    ModelData *d = &m->d.model;
+    double *r = m->d.r, E[2];
+    for (int k = 0; k < 3; k++) {
+        r[VR_q + k] = d->q[k];
+        r[VR_dq + k] = d->dq[k];
+    }
+    if (!mrobot_forward_dynamics(&d->p, d->q, d->dq, &r[VR_tau], &r[VR_ddq])) {
+        fmu_error(m, "M(q) is not positive definite at q = (%g, %g, %g) rad", d->q[0], d->q[1], d->q[2]);
+        return fmi2Error;
+    }
+    mrobot_fk(&d->p, d->q, &r[VR_p]);
+    mrobot_energy(&d->p, d->q, d->dq, E);
+    r[VR_E_kin] = E[0];
+    r[VR_E_pot] = E[1];
+    r[VR_E_total] = E[0] + E[1];
+    return fmi2OK;
+}
+
+fmi2Status model_initialize(ModelInstance *m) {
+    for (int k = 0; k < 3; k++) {
+        m->d.model.q[k] = m->d.r[VR_q0 + k];
+        m->d.model.dq[k] = m->d.r[VR_dq0 + k];
+    }
+    return update_outputs(m);
+}
+
+fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+    ModelData *d = &m->d.model;
+    /* equal sub-steps that end exactly on the communication point; the tolerance keeps h = n*h_int
+     * from becoming n + 1 sub-steps through rounding */
+    const double n_sub = ceil(h / m->d.r[VR_h_int] - 1e-9);
+    const long n = n_sub < 1.0 ? 1 : (long)n_sub;
+    const double hs = h / (double)n;
+    if (n_sub > 1e7) {
+        fmu_error(m, "fmi2DoStep: a step of %g s needs %.3g RK4 sub-steps of h_int = %g s; take shorter steps",
+                  h, n_sub, m->d.r[VR_h_int]);
+        return fmi2Discard;
+    }
+    for (long k = 0; k < n; k++) {
+        if (!mrobot_rk4_step(&d->p, d->q, d->dq, &m->d.r[VR_tau], hs)) {
+            fmu_error(m, "integration failed near t = %.9g s (non-finite state or singular M)", t + (double)k * hs);
+            return fmi2Error;
+        }
+    }
+    return update_outputs(m);
+}

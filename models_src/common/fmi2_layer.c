@@ -1,0 +1,716 @@
+/* Every FMI 2.0 Co-Simulation entry point, once, for all MRobot FMUs.
+ *
+ * The model's equations live in its own folder (model.c); this file holds the state machine of the
+ * FMI 2.0 standard (section 4.2.4), value access checked against the generated variable table,
+ * logging through the importer's callback, and FMU states with serialization.
+ *
+ * Two kinds of error:
+ *  - a refused argument (unknown value reference, non-finite or out-of-range value, a call in the
+ *    wrong state, a bad step size): fmi2Error with a log line, and nothing changes, so the importer
+ *    can correct the call and go on;
+ *  - a failure of the model during a step (e.g. a non-finite result): fmi2Error and the instance
+ *    enters the error state, from which only fmi2Reset, fmi2SetFMUstate or fmi2FreeInstance lead out.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fmu_instance.h"
+
+typedef enum {
+    CAUSALITY_PARAMETER, CAUSALITY_CALCULATEDPARAMETER, CAUSALITY_INPUT, CAUSALITY_OUTPUT, CAUSALITY_LOCAL
+} Causality;
+typedef enum {
+    VARIABILITY_CONSTANT, VARIABILITY_FIXED, VARIABILITY_TUNABLE, VARIABILITY_DISCRETE, VARIABILITY_CONTINUOUS
+} Variability;
+enum { CHECK_MIN = 1, CHECK_MAX = 2, CHECK_POSITIVE = 4 };
+
+typedef struct {
+    const char *name;
+    fmi2ValueReference vr;
+    unsigned char causality;
+    unsigned char variability;
+    double start;
+    const char *start_string;
+    double min, max;
+    unsigned char checks;
+    const char *unit;
+} VariableInfo;
+
+#include "variable_table.inc"
+
+/* Counts as objects, not literals: a model without Strings must not make `k < 0` loops warn. */
+static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = NUM_BOOLEAN, n_strings = NUM_STRING;
+
+#define ANY_STATE (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR)
+#define AFTER_INSTANTIATION (STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR)
+
+/* ------------------------------------------------------------------------------- logging, memory */
+
+void fmu_log(const ModelInstance *m, fmi2Status status, unsigned category, const char *fmt, ...) {
+    static const char *const names[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
+    char message[1024];
+    va_list args;
+    unsigned k = 0;
+    if (!m || !m->cb.logger || !(m->log_mask & category)) return;
+    while (k < 3 && !(category & (1u << k))) k++;
+    va_start(args, fmt);
+    vsnprintf(message, sizeof message, fmt, args);
+    va_end(args);
+    /* the importer's logger takes a format string: keep a '%' from being read as one */
+    for (char *c = message; *c; c++)
+        if (*c == '%') *c = '#';
+    m->cb.logger(m->cb.componentEnvironment, m->name, status, names[k], message);
+}
+
+void *fmu_calloc(const ModelInstance *m, size_t count, size_t size) {
+    return m->cb.allocateMemory ? m->cb.allocateMemory(count, size) : calloc(count, size);
+}
+
+void fmu_free(const ModelInstance *m, void *p) {
+    if (!p) return;
+    if (m->cb.freeMemory) m->cb.freeMemory(p);
+    else free(p);
+}
+
+static char *copy_string(const ModelInstance *m, const char *s) {
+    size_t n = strlen(s) + 1;
+    char *c = fmu_calloc(m, n, 1);
+    if (c) memcpy(c, s, n);
+    return c;
+}
+
+const char *fmu_real_name(fmi2ValueReference vr) {
+    return vr < n_reals ? REAL_VARIABLES[vr].name : "?";
+}
+
+fmi2Status fmu_require(const ModelInstance *m, int condition, fmi2ValueReference vr, const char *why) {
+    if (condition) return fmi2OK;
+    if (vr < n_reals)
+        fmu_error(m, "%s = %.17g [%s] is not allowed: %s", REAL_VARIABLES[vr].name, m->d.r[vr],
+                  REAL_VARIABLES[vr].unit, why);
+    else
+        fmu_error(m, "value reference %u: %s", vr, why);
+    return fmi2Error;
+}
+
+static int allowed(ModelInstance *m, int states, const char *function) {
+    if (!m) return 0;
+    if (m->d.state & states) {
+        if (m->log_mask & LOG_CALLS) fmu_log(m, fmi2OK, LOG_CALLS, "%s", function);
+        return 1;
+    }
+    fmu_error(m, "%s may not be called in the current state (%d)", function, (int)m->d.state);
+    return 0;
+}
+
+/* ------------------------------------------------------------------------------ start, parameters */
+
+static void set_start_values(ModelInstance *m) {
+    for (size_t k = 0; k < n_reals; k++) m->d.r[k] = REAL_VARIABLES[k].start;
+    for (size_t k = 0; k < n_integers; k++) m->d.i[k] = (fmi2Integer)INTEGER_VARIABLES[k].start;
+    for (size_t k = 0; k < n_booleans; k++) m->d.b[k] = BOOLEAN_VARIABLES[k].start != 0.0;
+    for (size_t k = 0; k < n_strings; k++) {
+        fmu_free(m, m->s[k]);
+        m->s[k] = copy_string(m, STRING_VARIABLES[k].start_string ? STRING_VARIABLES[k].start_string : "");
+    }
+    memset(&m->d.model, 0, sizeof m->d.model);
+    m->d.parameters_dirty = 1;
+    m->d.outputs_dirty = 1;
+    m->d.time = 0.0;
+}
+
+/* May a variable of this kind be set in the instance's current state? (FMI 2.0, table 4.2.4) */
+static int settable(const ModelInstance *m, const VariableInfo *v) {
+    int exact = v->causality == CAUSALITY_PARAMETER; /* the only initial="exact" variables */
+    switch (m->d.state) {
+    case STATE_INSTANTIATED: return exact || v->causality == CAUSALITY_INPUT;
+    case STATE_INITIALIZATION: return exact || v->causality == CAUSALITY_INPUT;
+    case STATE_STEP_COMPLETE:
+        return v->causality == CAUSALITY_INPUT ||
+               (v->causality == CAUSALITY_PARAMETER && v->variability == VARIABILITY_TUNABLE);
+    default: return 0;
+    }
+}
+
+static fmi2Status check_set(ModelInstance *m, const VariableInfo *table, size_t n, fmi2ValueReference vr,
+                            double value, const char *type) {
+    const VariableInfo *v;
+    if (vr >= n) {
+        fmu_error(m, "fmi2Set%s: unknown value reference %u", type, vr);
+        return fmi2Error;
+    }
+    v = &table[vr];
+    if (!settable(m, v)) {
+        fmu_error(m, "fmi2Set%s: %s (causality %d, variability %d) cannot be set in state %d", type, v->name,
+                  v->causality, v->variability, (int)m->d.state);
+        return fmi2Error;
+    }
+    if (!isfinite(value)) {
+        fmu_error(m, "fmi2Set%s: %s = %g is not finite; the value is refused", type, v->name, value);
+        return fmi2Error;
+    }
+    if (((v->checks & CHECK_MIN) && value < v->min) || ((v->checks & CHECK_MAX) && value > v->max) ||
+        ((v->checks & CHECK_POSITIVE) && !(value > 0.0))) {
+        fmu_error(m, "fmi2Set%s: %s = %.17g [%s] is out of range (%s%g .. %g); the value is refused", type,
+                  v->name, value, v->unit, (v->checks & CHECK_POSITIVE) ? ">" : "",
+                  (v->checks & (CHECK_MIN | CHECK_POSITIVE)) ? v->min : -INFINITY,
+                  (v->checks & CHECK_MAX) ? v->max : INFINITY);
+        return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+static void mark_changed(ModelInstance *m, const VariableInfo *v) {
+    if (v->causality == CAUSALITY_PARAMETER) m->d.parameters_dirty = 1;
+    m->d.outputs_dirty = 1;
+}
+
+static fmi2Status apply_parameters_if_dirty(ModelInstance *m) {
+    fmi2Status status;
+    if (!m->d.parameters_dirty) return fmi2OK;
+    status = model_apply_parameters(m);
+    if (status == fmi2OK) m->d.parameters_dirty = 0;
+    return status;
+}
+
+/* In initialization mode outputs follow the values set so far (the importer propagates them). */
+static fmi2Status update_initial_outputs(ModelInstance *m) {
+    fmi2Status status;
+    if (m->d.state != STATE_INITIALIZATION || !m->d.outputs_dirty) return fmi2OK;
+    status = apply_parameters_if_dirty(m);
+    if (status != fmi2OK) return status;
+    status = model_initialize(m);
+    if (status == fmi2OK) m->d.outputs_dirty = 0;
+    return status;
+}
+
+/* A step may not hand a non-finite number to the importer. */
+static fmi2Status check_outputs_finite(ModelInstance *m) {
+    for (size_t k = 0; k < n_reals; k++) {
+        if (!isfinite(m->d.r[k])) {
+            fmu_error(m, "%s became %g at t = %.17g s", REAL_VARIABLES[k].name, m->d.r[k], m->d.time);
+            return fmi2Error;
+        }
+    }
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------- inquiry, instantiation */
+
+const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char *fmi2GetVersion(void) { return fmi2Version; }
+
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
+                               const fmi2String categories[]) {
+    static const char *const names[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
+    ModelInstance *m = (ModelInstance *)c;
+    if (!m) return fmi2Error;
+    if (nCategories > 0 && !categories) {
+        fmu_error(m, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
+        return fmi2Error;
+    }
+    if (nCategories == 0) {
+        m->log_mask = loggingOn ? (LOG_ERROR | LOG_WARNING | LOG_EVENTS) : (LOG_ERROR | LOG_WARNING);
+        return fmi2OK;
+    }
+    for (size_t k = 0; k < nCategories; k++) {
+        unsigned bit = 0;
+        for (unsigned j = 0; j < 4; j++)
+            if (categories[k] && strcmp(categories[k], names[j]) == 0) bit = 1u << j;
+        if (!bit) {
+            fmu_error(m, "fmi2SetDebugLogging: unknown log category '%s'", categories[k] ? categories[k] : "(null)");
+            return fmi2Error;
+        }
+        if (loggingOn) m->log_mask |= bit;
+        else m->log_mask &= ~bit;
+    }
+    m->log_mask |= LOG_ERROR | LOG_WARNING;
+    return fmi2OK;
+}
+
+fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
+                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
+                              fmi2Boolean visible, fmi2Boolean loggingOn) {
+    ModelInstance boot, *m;
+    (void)visible;
+    memset(&boot, 0, sizeof boot);
+    if (functions) boot.cb = *functions;
+    boot.name = (char *)(instanceName ? instanceName : "?");
+    boot.log_mask = LOG_ERROR | LOG_WARNING;
+    if (!instanceName || !*instanceName) {
+        fmu_error(&boot, "fmi2Instantiate: missing instance name");
+        return NULL;
+    }
+    if (fmuType != fmi2CoSimulation) {
+        fmu_error(&boot, "fmi2Instantiate: %s supports Co-Simulation only", MODEL_NAME);
+        return NULL;
+    }
+    if (!fmuGUID || strcmp(fmuGUID, INSTANTIATION_TOKEN) != 0) {
+        fmu_error(&boot, "fmi2Instantiate: GUID '%s' does not match this binary's %s", fmuGUID ? fmuGUID : "(null)",
+                  INSTANTIATION_TOKEN);
+        return NULL;
+    }
+    m = fmu_calloc(&boot, 1, sizeof *m);
+    if (!m) {
+        fmu_error(&boot, "fmi2Instantiate: out of memory");
+        return NULL;
+    }
+    m->cb = boot.cb;
+    m->log_mask = loggingOn ? (LOG_ERROR | LOG_WARNING | LOG_EVENTS) : (LOG_ERROR | LOG_WARNING);
+    m->name = copy_string(m, instanceName);
+    m->resource_location = copy_string(m, fmuResourceLocation ? fmuResourceLocation : "");
+    set_start_values(m);
+    m->d.state = STATE_INSTANTIATED;
+    for (size_t k = 0; k < n_strings; k++) {
+        if (!m->s[k]) {
+            fmu_error(&boot, "fmi2Instantiate: out of memory");
+            fmi2FreeInstance(m);
+            return NULL;
+        }
+    }
+    if (!m->name || !m->resource_location) {
+        fmu_error(&boot, "fmi2Instantiate: out of memory");
+        fmi2FreeInstance(m);
+        return NULL;
+    }
+    fmu_event(m, "instantiated %s %s", MODEL_NAME, INSTANTIATION_TOKEN);
+    return m;
+}
+
+void fmi2FreeInstance(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!m) return;
+    for (size_t k = 0; k < n_strings; k++) fmu_free(m, m->s[k]);
+    fmu_free(m, m->resource_location);
+    fmu_free(m, m->name);
+    fmu_free(m, m);
+}
+
+/* --------------------------------------------------------------------------------- initialization */
+
+fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
+                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
+    ModelInstance *m = (ModelInstance *)c;
+    (void)toleranceDefined;
+    (void)tolerance;
+    if (!allowed(m, STATE_INSTANTIATED, "fmi2SetupExperiment")) return fmi2Error;
+    if (!isfinite(startTime) || (stopTimeDefined && !(stopTime >= startTime))) {
+        fmu_error(m, "fmi2SetupExperiment: startTime = %g, stopTime = %g is not a valid interval", startTime,
+                  stopTimeDefined ? stopTime : INFINITY);
+        return fmi2Error;
+    }
+    m->d.time = startTime;
+    return fmi2OK;
+}
+
+fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!allowed(m, STATE_INSTANTIATED, "fmi2EnterInitializationMode")) return fmi2Error;
+    m->d.state = STATE_INITIALIZATION;
+    m->d.outputs_dirty = 1;
+    return fmi2OK;
+}
+
+fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    fmi2Status status;
+    if (!allowed(m, STATE_INITIALIZATION, "fmi2ExitInitializationMode")) return fmi2Error;
+    m->d.outputs_dirty = 1;
+    status = update_initial_outputs(m);
+    if (status != fmi2OK) return status; /* stays in initialization mode: fix the value and retry */
+    status = check_outputs_finite(m);
+    if (status != fmi2OK) return status;
+    m->d.state = STATE_STEP_COMPLETE;
+    fmu_event(m, "initialized at t = %g s", m->d.time);
+    return fmi2OK;
+}
+
+fmi2Status fmi2Terminate(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!allowed(m, STATE_STEP_COMPLETE | STATE_ERROR, "fmi2Terminate")) return fmi2Error;
+    m->d.state = STATE_TERMINATED;
+    return fmi2OK;
+}
+
+fmi2Status fmi2Reset(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!allowed(m, ANY_STATE, "fmi2Reset")) return fmi2Error;
+    set_start_values(m);
+    m->d.state = STATE_INSTANTIATED;
+    return fmi2OK;
+}
+
+/* ----------------------------------------------------------------------------------- get and set */
+
+static fmi2Status check_get(ModelInstance *m, const fmi2ValueReference vr[], size_t nvr, const void *value,
+                            size_t n, const char *function) {
+    if (!allowed(m, AFTER_INSTANTIATION, function)) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) {
+        fmu_error(m, "%s: NULL array for %zu values", function, nvr);
+        return fmi2Error;
+    }
+    for (size_t k = 0; k < nvr; k++) {
+        if (vr[k] >= n) {
+            fmu_error(m, "%s: unknown value reference %u", function, vr[k]);
+            return fmi2Error;
+        }
+    }
+    return update_initial_outputs(m);
+}
+
+fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    fmi2Status status = check_get(m, vr, nvr, value, NUM_REAL, "fmi2GetReal");
+    if (status != fmi2OK) return status;
+    for (size_t k = 0; k < nvr; k++) value[k] = m->d.r[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    fmi2Status status = check_get(m, vr, nvr, value, NUM_INTEGER, "fmi2GetInteger");
+    if (status != fmi2OK) return status;
+    for (size_t k = 0; k < nvr; k++) value[k] = m->d.i[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    fmi2Status status = check_get(m, vr, nvr, value, NUM_BOOLEAN, "fmi2GetBoolean");
+    if (status != fmi2OK) return status;
+    for (size_t k = 0; k < nvr; k++) value[k] = m->d.b[vr[k]];
+    return fmi2OK;
+}
+
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    fmi2Status status = check_get(m, vr, nvr, value, NUM_STRING, "fmi2GetString");
+    if (status != fmi2OK) return status;
+    for (size_t k = 0; k < nvr; k++) value[k] = m->s[vr[k]];
+    return fmi2OK;
+}
+
+/* All values are checked before any is stored: a refused call changes nothing. */
+static fmi2Status check_set_array(ModelInstance *m, const VariableInfo *table, size_t n,
+                                  const fmi2ValueReference vr[], size_t nvr, const void *value, int kind,
+                                  const char *type) {
+    if (!allowed(m, STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP_COMPLETE, "fmi2Set")) return fmi2Error;
+    if (nvr > 0 && (!vr || !value)) {
+        fmu_error(m, "fmi2Set%s: NULL array for %zu values", type, nvr);
+        return fmi2Error;
+    }
+    for (size_t k = 0; k < nvr; k++) {
+        double x = kind == 0 ? ((const fmi2Real *)value)[k]
+                 : kind == 1 ? (double)((const fmi2Integer *)value)[k]
+                 : kind == 2 ? (double)((const fmi2Boolean *)value)[k] : 0.0;
+        if (kind == 3 && vr[k] < n && !((const fmi2String *)value)[k]) {
+            fmu_error(m, "fmi2SetString: %s set to NULL", table[vr[k]].name);
+            return fmi2Error;
+        }
+        if (check_set(m, table, n, vr[k], x, type) != fmi2OK) return fmi2Error;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (check_set_array(m, REAL_VARIABLES, NUM_REAL, vr, nvr, value, 0, "Real") != fmi2OK) return fmi2Error;
+    for (size_t k = 0; k < nvr; k++) {
+        m->d.r[vr[k]] = value[k];
+        mark_changed(m, &REAL_VARIABLES[vr[k]]);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (check_set_array(m, INTEGER_VARIABLES, NUM_INTEGER, vr, nvr, value, 1, "Integer") != fmi2OK) return fmi2Error;
+    for (size_t k = 0; k < nvr; k++) {
+        m->d.i[vr[k]] = value[k];
+        mark_changed(m, &INTEGER_VARIABLES[vr[k]]);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Boolean value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (check_set_array(m, BOOLEAN_VARIABLES, NUM_BOOLEAN, vr, nvr, value, 2, "Boolean") != fmi2OK) return fmi2Error;
+    for (size_t k = 0; k < nvr; k++) {
+        m->d.b[vr[k]] = value[k] ? fmi2True : fmi2False;
+        mark_changed(m, &BOOLEAN_VARIABLES[vr[k]]);
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2String value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (check_set_array(m, STRING_VARIABLES, NUM_STRING, vr, nvr, value, 3, "String") != fmi2OK) return fmi2Error;
+    for (size_t k = 0; k < nvr; k++) {
+        char *copy = copy_string(m, value[k]);
+        if (!copy) {
+            fmu_error(m, "fmi2SetString: out of memory");
+            return fmi2Error;
+        }
+        fmu_free(m, m->s[vr[k]]);
+        m->s[vr[k]] = copy;
+        mark_changed(m, &STRING_VARIABLES[vr[k]]);
+    }
+    return fmi2OK;
+}
+
+/* ------------------------------------------------------------------------------------- FMU states */
+
+typedef struct {
+    InstanceData d;
+    char *s[ARRAY_LEN(NUM_STRING)];
+} Snapshot;
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    ModelInstance *m = (ModelInstance *)c;
+    Snapshot *snap;
+    if (!allowed(m, ANY_STATE, "fmi2GetFMUstate")) return fmi2Error;
+    if (!state) {
+        fmu_error(m, "fmi2GetFMUstate: NULL state pointer");
+        return fmi2Error;
+    }
+    snap = *state ? (Snapshot *)*state : fmu_calloc(m, 1, sizeof *snap);
+    if (!snap) {
+        fmu_error(m, "fmi2GetFMUstate: out of memory");
+        return fmi2Error;
+    }
+    snap->d = m->d;
+    for (size_t k = 0; k < n_strings; k++) {
+        char *copy = copy_string(m, m->s[k]);
+        if (!copy) {
+            fmu_error(m, "fmi2GetFMUstate: out of memory");
+            return fmi2Error;
+        }
+        fmu_free(m, snap->s[k]);
+        snap->s[k] = copy;
+    }
+    *state = snap;
+    return fmi2OK;
+}
+
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
+    ModelInstance *m = (ModelInstance *)c;
+    const Snapshot *snap = (const Snapshot *)state;
+    char *copies[ARRAY_LEN(NUM_STRING)] = {0};
+    if (!allowed(m, ANY_STATE, "fmi2SetFMUstate")) return fmi2Error;
+    if (!snap) {
+        fmu_error(m, "fmi2SetFMUstate: NULL state");
+        return fmi2Error;
+    }
+    for (size_t k = 0; k < n_strings; k++) {
+        copies[k] = copy_string(m, snap->s[k]);
+        if (!copies[k]) {
+            for (size_t j = 0; j < k; j++) fmu_free(m, copies[j]);
+            fmu_error(m, "fmi2SetFMUstate: out of memory");
+            return fmi2Error;
+        }
+    }
+    m->d = snap->d;
+    for (size_t k = 0; k < n_strings; k++) {
+        fmu_free(m, m->s[k]);
+        m->s[k] = copies[k];
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    ModelInstance *m = (ModelInstance *)c;
+    Snapshot *snap;
+    if (!allowed(m, ANY_STATE, "fmi2FreeFMUstate")) return fmi2Error;
+    if (!state || !*state) return fmi2OK;
+    snap = (Snapshot *)*state;
+    for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
+    fmu_free(m, snap);
+    *state = NULL;
+    return fmi2OK;
+}
+
+/* Serialized layout: token, size of InstanceData, InstanceData, then each string with its length. */
+static size_t serialized_size(const Snapshot *snap) {
+    size_t n = sizeof INSTANTIATION_TOKEN + sizeof(uint64_t) + sizeof(InstanceData);
+    for (size_t k = 0; k < n_strings; k++) n += sizeof(uint64_t) + strlen(snap->s[k]);
+    return n;
+}
+
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!allowed(m, ANY_STATE, "fmi2SerializedFMUstateSize")) return fmi2Error;
+    if (!state || !size) {
+        fmu_error(m, "fmi2SerializedFMUstateSize: NULL argument");
+        return fmi2Error;
+    }
+    *size = serialized_size((const Snapshot *)state);
+    return fmi2OK;
+}
+
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
+    ModelInstance *m = (ModelInstance *)c;
+    const Snapshot *snap = (const Snapshot *)state;
+    uint64_t n = sizeof(InstanceData);
+    char *p = bytes;
+    if (!allowed(m, ANY_STATE, "fmi2SerializeFMUstate")) return fmi2Error;
+    if (!snap || !bytes || size < serialized_size(snap)) {
+        fmu_error(m, "fmi2SerializeFMUstate: NULL argument or buffer of %zu bytes too small", size);
+        return fmi2Error;
+    }
+    memcpy(p, INSTANTIATION_TOKEN, sizeof INSTANTIATION_TOKEN), p += sizeof INSTANTIATION_TOKEN;
+    memcpy(p, &n, sizeof n), p += sizeof n;
+    memcpy(p, &snap->d, sizeof snap->d), p += sizeof snap->d;
+    for (size_t k = 0; k < n_strings; k++) {
+        uint64_t len = strlen(snap->s[k]);
+        memcpy(p, &len, sizeof len), p += sizeof len;
+        memcpy(p, snap->s[k], len), p += len;
+    }
+    return fmi2OK;
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
+    ModelInstance *m = (ModelInstance *)c;
+    const char *p = bytes, *end = bytes + size;
+    uint64_t n;
+    Snapshot *snap;
+    if (!allowed(m, ANY_STATE, "fmi2DeSerializeFMUstate")) return fmi2Error;
+    if (!bytes || !state || size < sizeof INSTANTIATION_TOKEN + sizeof n + sizeof(InstanceData) ||
+        memcmp(p, INSTANTIATION_TOKEN, sizeof INSTANTIATION_TOKEN) != 0) {
+        fmu_error(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU build");
+        return fmi2Error;
+    }
+    p += sizeof INSTANTIATION_TOKEN;
+    memcpy(&n, p, sizeof n), p += sizeof n;
+    if (n != sizeof(InstanceData)) {
+        fmu_error(m, "fmi2DeSerializeFMUstate: state size %llu does not match %zu", (unsigned long long)n,
+                  sizeof(InstanceData));
+        return fmi2Error;
+    }
+    snap = fmu_calloc(m, 1, sizeof *snap);
+    if (!snap) {
+        fmu_error(m, "fmi2DeSerializeFMUstate: out of memory");
+        return fmi2Error;
+    }
+    memcpy(&snap->d, p, sizeof snap->d), p += sizeof snap->d;
+    for (size_t k = 0; k < n_strings; k++) {
+        uint64_t len;
+        if (end - p < (ptrdiff_t)sizeof len) goto truncated;
+        memcpy(&len, p, sizeof len), p += sizeof len;
+        if ((uint64_t)(end - p) < len) goto truncated;
+        snap->s[k] = fmu_calloc(m, (size_t)len + 1, 1);
+        if (!snap->s[k]) goto truncated;
+        memcpy(snap->s[k], p, (size_t)len), p += len;
+    }
+    if (*state) fmi2FreeFMUstate(c, state);
+    *state = snap;
+    return fmi2OK;
+truncated:
+    fmu_error(m, "fmi2DeSerializeFMUstate: truncated or unreadable bytes");
+    for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
+    fmu_free(m, snap);
+    return fmi2Error;
+}
+
+/* ---------------------------------------------------------------------------------- co-simulation */
+
+fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
+                      fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
+    ModelInstance *m = (ModelInstance *)c;
+    double t = currentCommunicationPoint, h = communicationStepSize;
+    fmi2Status status;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!allowed(m, STATE_STEP_COMPLETE, "fmi2DoStep")) return fmi2Error;
+    if (!isfinite(t) || !isfinite(h) || !(h > 0.0)) {
+        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %g s, communicationStepSize = %g s: the step "
+                  "must be finite and positive", t, h);
+        return fmi2Error;
+    }
+    if (fabs(t - m->d.time) > 1e-6 * h + 1e-12 * (1.0 + fabs(t))) {
+        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %.17g s but the FMU is at t = %.17g s", t, m->d.time);
+        return fmi2Error;
+    }
+    status = apply_parameters_if_dirty(m);
+    if (status != fmi2OK) return status;
+    status = model_step(m, t, h);
+    if (status == fmi2Discard) return fmi2Error; /* refused before anything changed */
+    if (status == fmi2Error) {
+        m->d.state = STATE_ERROR;
+        return status;
+    }
+    m->d.time = t + h;
+    if (check_outputs_finite(m) != fmi2OK) {
+        m->d.state = STATE_ERROR;
+        return fmi2Error;
+    }
+    return status;
+}
+
+fmi2Status fmi2CancelStep(fmi2Component c) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (m) fmu_error(m, "fmi2CancelStep: doStep never runs asynchronously here, there is nothing to cancel");
+    return fmi2Error;
+}
+
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                       const fmi2Integer order[], const fmi2Real value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    (void)vr, (void)nvr, (void)order, (void)value;
+    if (m) fmu_error(m, "fmi2SetRealInputDerivatives: canInterpolateInputs is false");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                                        const fmi2Integer order[], fmi2Real value[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    (void)vr, (void)nvr, (void)order, (void)value;
+    if (m) fmu_error(m, "fmi2GetRealOutputDerivatives: maxOutputDerivativeOrder is 0");
+    return fmi2Error;
+}
+
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[], size_t nUnknown,
+                                        const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[],
+                                        fmi2Real dvUnknown[]) {
+    ModelInstance *m = (ModelInstance *)c;
+    (void)vUnknown, (void)nUnknown, (void)vKnown, (void)nKnown, (void)dvKnown, (void)dvUnknown;
+    if (m) fmu_error(m, "fmi2GetDirectionalDerivative: providesDirectionalDerivative is false");
+    return fmi2Error;
+}
+
+static fmi2Status no_status(fmi2Component c, const char *function) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (!allowed(m, AFTER_INSTANTIATION, function)) return fmi2Error;
+    return fmi2Discard; /* no asynchronous step: there is no pending status to report */
+}
+
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetStatus");
+}
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (s == fmi2LastSuccessfulTime && value && allowed(m, AFTER_INSTANTIATION, "fmi2GetRealStatus")) {
+        *value = m->d.time;
+        return fmi2OK;
+    }
+    return no_status(c, "fmi2GetRealStatus");
+}
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetIntegerStatus");
+}
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
+    ModelInstance *m = (ModelInstance *)c;
+    if (s == fmi2Terminated && value && allowed(m, AFTER_INSTANTIATION, "fmi2GetBooleanStatus")) {
+        *value = fmi2False; /* the FMU never asks to end the simulation */
+        return fmi2OK;
+    }
+    return no_status(c, "fmi2GetBooleanStatus");
+}
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
+    (void)s, (void)value;
+    return no_status(c, "fmi2GetStringStatus");
+}

@@ -1,0 +1,88 @@
+/* The contract between the shared FMI 2.0 layer (fmi2_layer.c) and one model's equations.
+ *
+ * The layer owns every fmi2 entry point, the state machine, logging, value access and FMU states.
+ * A model supplies its internal data type `ModelData` (in its own model.h: plain data, no pointers,
+ * so an FMU state is a copy) and three functions:
+ *
+ *   model_apply_parameters  check the parameters (log + fmi2Error naming the variable if one is
+ *                           non-physical) and derive what the equations need; leaves ModelData
+ *                           untouched on error. Called before initialization and before a step
+ *                           that follows a change of a tunable parameter.
+ *   model_initialize        set the internal state from parameters and start values, compute the
+ *                           outputs at the start time. Idempotent: called again whenever a start
+ *                           value changes during initialization mode.
+ *   model_step              advance from t to t + h with the inputs held; compute the outputs at
+ *                           t + h. It returns fmi2Discard to refuse a step it cannot take (e.g. a
+ *                           step size its loops cannot divide) before changing anything: the layer
+ *                           then answers fmi2Error and the instance stays usable. fmi2Error from
+ *                           it is a failure during the step: the instance enters the error state.
+ *
+ * All instance data lives in ModelInstance: no global or static mutable state, so instances in one
+ * process, on different threads, are independent.
+ */
+#ifndef FMU_INSTANCE_H
+#define FMU_INSTANCE_H
+
+#include <stddef.h>
+#include "fmi2Functions.h"
+#include "variables.h"
+#include "model.h"
+
+#define ARRAY_LEN(n) ((n) > 0 ? (n) : 1)
+
+typedef enum {
+    STATE_INSTANTIATED = 1 << 0,
+    STATE_INITIALIZATION = 1 << 1,
+    STATE_STEP_COMPLETE = 1 << 2,
+    STATE_TERMINATED = 1 << 3,
+    STATE_ERROR = 1 << 4
+} FmuState;
+
+/* Everything an FMU state must capture, as plain data (strings are kept beside it). */
+typedef struct {
+    fmi2Real time;
+    FmuState state;
+    int parameters_dirty; /* a parameter changed since model_apply_parameters last ran */
+    int outputs_dirty;    /* a value changed in initialization mode since outputs were computed */
+    fmi2Real r[ARRAY_LEN(NUM_REAL)];
+    fmi2Integer i[ARRAY_LEN(NUM_INTEGER)];
+    fmi2Boolean b[ARRAY_LEN(NUM_BOOLEAN)];
+    ModelData model;
+} InstanceData;
+
+typedef struct ModelInstance {
+    InstanceData d;
+    char *s[ARRAY_LEN(NUM_STRING)];
+    char *name;
+    char *resource_location;
+    fmi2CallbackFunctions cb;
+    unsigned log_mask;
+} ModelInstance;
+
+/* Log categories, as listed in modelDescription.xml. Errors and warnings always reach the logger. */
+enum { LOG_ERROR = 1u, LOG_WARNING = 2u, LOG_EVENTS = 4u, LOG_CALLS = 8u };
+
+void fmu_log(const ModelInstance *m, fmi2Status status, unsigned category, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+#define fmu_error(m, ...) fmu_log((m), fmi2Error, LOG_ERROR, __VA_ARGS__)
+#define fmu_warning(m, ...) fmu_log((m), fmi2Warning, LOG_WARNING, __VA_ARGS__)
+#define fmu_event(m, ...) fmu_log((m), fmi2OK, LOG_EVENTS, __VA_ARGS__)
+
+/* Name of a Real variable by value reference, for messages. */
+const char *fmu_real_name(fmi2ValueReference vr);
+
+/* fmi2Error with a log line naming the Real `vr` and its value unless `condition` holds. */
+fmi2Status fmu_require(const ModelInstance *m, int condition, fmi2ValueReference vr, const char *why);
+
+/* Memory through the importer's callbacks (calloc/free when it gave none). */
+void *fmu_calloc(const ModelInstance *m, size_t count, size_t size);
+void fmu_free(const ModelInstance *m, void *p);
+
+fmi2Status model_apply_parameters(ModelInstance *m);
+fmi2Status model_initialize(ModelInstance *m);
+fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h);
+
+#endif

@@ -1,0 +1,432 @@
+#!/usr/bin/env python3
+"""One source of truth per FMU: ``variables.toml`` -> C header, C table, modelDescription.xml, .fmu.
+
+    fmugen.py generate MODEL_DIR OUT_DIR [--salt TEXT]   write variables.h, variable_table.inc,
+                                                          modelDescription.xml into OUT_DIR
+    fmugen.py sources MODEL_DIR                          print the C sources (';'-separated, for CMake)
+    fmugen.py pack MODEL_DIR OUT_DIR LIBRARY FMU_PATH     zip modelDescription.xml, the binary and sources/
+
+A ``variables.toml`` has a ``[model]`` table and a list of ``[[variable]]`` tables. A Real start
+given as a string is an expression over the parameter files in ``models_src/params`` (for
+example ``"arm.L1"`` or ``"motor.N**2 * motor.Jm"``), so FMU defaults and design scripts read the
+same numbers. A variable with ``size = n`` expands to the structured names ``x[1]`` .. ``x[n]``.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import sys
+import tomllib
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+from xml.sax.saxutils import escape
+
+MODELS_SRC = Path(__file__).resolve().parents[1]
+PARAMS_DIR = MODELS_SRC / "params"
+COMMON_DIR = MODELS_SRC / "common"
+TYPES = ("Real", "Integer", "Boolean", "String")
+
+# SI base-unit exponents of every unit a model may name; display units for angles.
+UNITS = {
+    "1": {}, "m": {"m": 1}, "kg": {"kg": 1}, "s": {"s": 1}, "rad": {"rad": 1},
+    "A": {"A": 1}, "V": {"kg": 1, "m": 2, "s": -3, "A": -1}, "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2}, "Hz": {"s": -1}, "W": {"kg": 1, "m": 2, "s": -3},
+    "J": {"kg": 1, "m": 2, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2}, "kg.m2": {"kg": 1, "m": 2},
+    "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},
+    "rad/s": {"rad": 1, "s": -1}, "rad/s2": {"rad": 1, "s": -2},
+    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1}, "V.s/rad": {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1}, "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "A/rad": {"A": 1, "rad": -1}, "V/A": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "A/(rad/s)": {"A": 1, "s": 1, "rad": -1}, "V/(A.s)": {"kg": 1, "m": 2, "s": -4, "A": -2},
+    "1/s": {"s": -1}, "rad/(rad.s)": {"s": -1},
+}
+DEG = 180.0 / math.pi
+DISPLAY_UNITS = {"rad": [("deg", DEG)], "rad/s": [("deg/s", DEG), ("rpm", 30.0 / math.pi)],
+                 "rad/s2": [("deg/s2", DEG)], "m": [("mm", 1000.0)]}
+
+CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
+VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+
+
+class SpecError(ValueError):
+    """A variables.toml that cannot describe a valid FMU; the message names file, variable and field."""
+
+
+@dataclass
+class Scalar:
+    name: str            # structured name, e.g. "q[2]"
+    base: str            # name of the (array) variable, e.g. "q"
+    index: int           # 0-based element index
+    type: str
+    vr: int
+    causality: str
+    variability: str
+    description: str
+    unit: str | None
+    start: object        # float/int/bool/str or None
+    min: float | None
+    max: float | None
+    positive: bool
+    depends_on: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Model:
+    name: str
+    description: str
+    directory: Path
+    uses: list[str]
+    default_experiment: dict
+    scalars: list[Scalar]
+    arrays: dict          # base name -> (type, first vr, size)
+
+
+def load_params() -> SimpleNamespace:
+    """Every parameter file as a namespace: ``arm.L1``, ``motor.Kt`` ..."""
+    spaces = {}
+    for path in sorted(PARAMS_DIR.glob("*.toml")):
+        with open(path, "rb") as f:
+            spaces[path.stem] = SimpleNamespace(**tomllib.load(f))
+    return SimpleNamespace(**spaces)
+
+
+def evaluate(expr: str, params: SimpleNamespace, where: str):
+    try:
+        return eval(expr, {"__builtins__": {}, "sqrt": math.sqrt, "pi": math.pi}, vars(params))
+    except Exception as exc:  # noqa: BLE001 - reported with the variable it belongs to
+        raise SpecError(f"{where}: start expression {expr!r} cannot be evaluated: {exc}") from exc
+
+
+def _starts(spec: dict, size: int, vtype: str, params, where: str) -> list:
+    start = spec.get("start")
+    if start is None:
+        return [None] * size
+    if vtype == "Real" and isinstance(start, str):
+        start = evaluate(start, params, where)
+    if isinstance(start, list):
+        if len(start) != size:
+            raise SpecError(f"{where}: start has {len(start)} values for size {size}")
+        values = start
+    else:
+        values = [start] * size
+    if vtype == "Real":
+        values = [float(v) for v in values]
+        if not all(math.isfinite(v) for v in values):
+            raise SpecError(f"{where}: start {values} is not finite")
+    return values
+
+
+def _check_rules(spec: dict, where: str) -> None:
+    causality, variability = spec["causality"], spec["variability"]
+    if causality not in CAUSALITIES:
+        raise SpecError(f"{where}: causality {causality!r} is not one of {CAUSALITIES}")
+    if variability not in VARIABILITIES:
+        raise SpecError(f"{where}: variability {variability!r} is not one of {VARIABILITIES}")
+    has_start = "start" in spec
+    if causality in ("parameter", "input") and not has_start:
+        raise SpecError(f"{where}: a {causality} needs a start value")
+    if causality in ("output", "local", "calculatedParameter") and has_start:
+        raise SpecError(f"{where}: a {causality} is calculated and takes no start value")
+    if causality == "parameter" and variability not in ("fixed", "tunable"):
+        raise SpecError(f"{where}: a parameter is fixed or tunable, not {variability}")
+    if spec.get("type", "Real") == "Real" and "unit" not in spec:
+        raise SpecError(f"{where}: every Real names its unit (use \"1\" for dimensionless)")
+    unit = spec.get("unit")
+    if unit is not None and unit not in UNITS:
+        raise SpecError(f"{where}: unit {unit!r} is not in fmugen.UNITS")
+    if not spec.get("description"):
+        raise SpecError(f"{where}: every variable has a description")
+
+
+def expand_includes(toml_path: Path, variables: list) -> list[tuple[Path, dict]]:
+    """``[[variable]] include = "mrobot/arm_parameters.toml"`` stands for that file's variables, in
+    order: one definition of a variable group shared by several FMUs, with one layout in C."""
+    out = []
+    for var in variables:
+        if "include" in var:
+            path = MODELS_SRC / var["include"]
+            with open(path, "rb") as f:
+                out += expand_includes(path, tomllib.load(f).get("variable", []))
+        else:
+            out.append((toml_path, dict(var)))
+    return out
+
+
+def load_model(model_dir: Path) -> Model:
+    toml_path = model_dir / "variables.toml"
+    with open(toml_path, "rb") as f:
+        spec = tomllib.load(f)
+    params = load_params()
+    head = spec["model"]
+    scalars, arrays, names = [], {}, set()
+    next_vr = {t: 0 for t in TYPES}
+    for k, (source, var) in enumerate(expand_includes(toml_path, spec.get("variable", []))):
+        where = f"{source}: variable #{k + 1} ({var.get('name', '?')})"
+        var.setdefault("type", "Real")
+        if var["type"] not in TYPES:
+            raise SpecError(f"{where}: type {var['type']!r} is not one of {TYPES}")
+        var.setdefault("variability", "continuous" if var["type"] == "Real" else "discrete")
+        _check_rules(var, where)
+        size = int(var.get("size", 1))
+        is_array = "size" in var
+        starts = _starts(var, size, var["type"], params, where)
+        base, vtype = var["name"], var["type"]
+        if base in names:
+            raise SpecError(f"{where}: name {base!r} is used twice")
+        names.add(base)
+        arrays[base] = (vtype, next_vr[vtype], size)
+        for i in range(size):
+            scalars.append(Scalar(
+                name=f"{base}[{i + 1}]" if is_array else base, base=base, index=i, type=vtype,
+                vr=next_vr[vtype], causality=var["causality"], variability=var["variability"],
+                description=var["description"] + (f" (joint/axis {i + 1})" if is_array and size > 1 else ""),
+                unit=var.get("unit"), start=starts[i], min=var.get("min"), max=var.get("max"),
+                positive=bool(var.get("positive", False)), depends_on=list(var.get("depends_on", []))))
+            next_vr[vtype] += 1
+    for s in scalars:
+        for dep in s.depends_on:
+            if dep not in arrays:
+                raise SpecError(f"{toml_path}: {s.name} depends_on unknown variable {dep!r}")
+    return Model(name=head["name"], description=head["description"], directory=model_dir,
+                 uses=list(head.get("uses", [])), default_experiment=head.get("default_experiment", {}),
+                 scalars=scalars, arrays=arrays)
+
+
+# ---------------------------------------------------------------------------------------- sources
+def source_files(model: Model) -> list[Path]:
+    """C sources of the FMU: the shared FMI layer, the model's folder and the libraries it uses."""
+    dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
+    return [p for d in dirs for p in sorted(d.glob("*.c"))]
+
+
+def header_files(model: Model) -> list[Path]:
+    dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
+    return [p for d in dirs for p in sorted(d.glob("*.h"))]
+
+
+def instantiation_token(model: Model, salt: str) -> str:
+    """A GUID that changes whenever anything that goes into the binary changes (sources, variables,
+    parameter files, build flags), so importers that cache unpacked FMUs by GUID never run a stale one."""
+    h = hashlib.sha256(salt.encode())
+    inputs = [model.directory / "variables.toml", *sorted(PARAMS_DIR.glob("*.toml")),
+              *sorted(p for lib in model.uses for p in (MODELS_SRC / lib).glob("*.toml")),
+              *source_files(model), *header_files(model), Path(__file__)]
+    for p in inputs:
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return "{" + str(uuid.UUID(bytes=h.digest()[:16], version=4)) + "}"
+
+
+# ----------------------------------------------------------------------------------------- C code
+def c_ident(name: str) -> str:
+    return name.replace("[", "_").replace("]", "").replace(".", "_")
+
+
+def c_number(x: float | None) -> str:
+    if x is None:
+        return "0.0"
+    return repr(float(x)) if math.isfinite(x) else ("INFINITY" if x > 0 else "-INFINITY")
+
+
+def write_header(model: Model, token: str, out: Path) -> None:
+    counts = {t: sum(1 for s in model.scalars if s.type == t) for t in TYPES}
+    lines = [
+        f"/* Generated by models_src/tools/fmugen.py from {model.name}/variables.toml. Do not edit. */",
+        "#ifndef VARIABLES_H", "#define VARIABLES_H", "",
+        f"#define MODEL_IDENTIFIER {model.name}",
+        f'#define MODEL_NAME "{model.name}"',
+        f'#define INSTANTIATION_TOKEN "{token}"', "",
+    ]
+    for t in TYPES:
+        lines.append(f"#define NUM_{t.upper()} {counts[t]}")
+    lines.append("")
+    lines.append("/* Value references (one space per type). An array's VR is that of its first element. */")
+    for base, (vtype, vr, size) in model.arrays.items():
+        suffix = f"  /* {vtype} {base}[1..{size}] */" if size > 1 else f"  /* {vtype} */"
+        lines.append(f"#define VR_{c_ident(base)} {vr}{suffix}")
+    lines += ["", "#endif", ""]
+    (out / "variables.h").write_text("\n".join(lines))
+
+
+def write_table(model: Model, out: Path) -> None:
+    """Per-type tables the FMI layer uses to check access and to reset start values."""
+    lines = [f"/* Generated by fmugen.py from {model.name}/variables.toml. Included by fmi2_layer.c only. */"]
+    for t in TYPES:
+        rows = [s for s in model.scalars if s.type == t]
+        lines.append(f"static const VariableInfo {t.upper()}_VARIABLES[] = {{")
+        for s in rows:
+            start_real = c_number(float(s.start)) if (s.start is not None and t != "String") else "0.0"
+            start_str = '"' + str(s.start).replace("\\", "\\\\").replace('"', '\\"') + '"' if t == "String" and s.start is not None else "NULL"
+            flags = " | ".join(f for f, on in (("CHECK_MIN", s.min is not None), ("CHECK_MAX", s.max is not None),
+                                                ("CHECK_POSITIVE", s.positive)) if on) or "0"
+            lines.append(f'    {{"{s.name}", {s.vr}u, CAUSALITY_{s.causality.upper()}, '
+                         f'VARIABILITY_{s.variability.upper()}, {start_real}, {start_str}, '
+                         f'{c_number(s.min)}, {c_number(s.max)}, {flags}, "{s.unit or ""}"}},')
+        if not rows:
+            lines.append('    {"", 0u, CAUSALITY_LOCAL, VARIABILITY_CONSTANT, 0.0, NULL, 0.0, 0.0, 0, ""},')
+        lines.append("};")
+    (out / "variable_table.inc").write_text("\n".join(lines) + "\n")
+
+
+# ------------------------------------------------------------------------------ modelDescription
+def _fmt(x) -> str:
+    if isinstance(x, bool):
+        return "true" if x else "false"
+    if isinstance(x, float):
+        return repr(x)
+    return escape(str(x), {'"': "&quot;"})
+
+
+def _initial(s: Scalar) -> str | None:
+    if s.causality == "parameter":
+        return "exact"
+    if s.causality in ("output", "local", "calculatedParameter"):
+        return "calculated"
+    return None
+
+
+def _index_of(model: Model) -> dict:
+    return {s.name: k + 1 for k, s in enumerate(model.scalars)}
+
+
+def _array_indices(model: Model, base: str) -> list[int]:
+    return [k + 1 for k, s in enumerate(model.scalars) if s.base == base]
+
+
+def model_description(model: Model, token: str) -> str:
+    used_units = sorted({s.unit for s in model.scalars if s.unit})
+    sources = [p.name for p in source_files(model)]
+    out = ['<?xml version="1.0" encoding="UTF-8"?>',
+           f'<fmiModelDescription fmiVersion="2.0" modelName="{model.name}" guid="{token}"',
+           f'  description="{_fmt(model.description)}"',
+           '  generationTool="MRobot models_src/tools/fmugen.py" variableNamingConvention="structured"',
+           '  numberOfEventIndicators="0">',
+           f'  <CoSimulation modelIdentifier="{model.name}" canHandleVariableCommunicationStepSize="true"',
+           '    canInterpolateInputs="false" canBeInstantiatedOnlyOncePerProcess="false" needsExecutionTool="false"',
+           '    canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="true" canSerializeFMUstate="true">',
+           '    <SourceFiles>']
+    out += [f'      <File name="{name}"/>' for name in sources]
+    out += ['    </SourceFiles>', '  </CoSimulation>', '  <UnitDefinitions>']
+    for unit in used_units:
+        exps = "".join(f' {k}="{v}"' for k, v in UNITS[unit].items())
+        out.append(f'    <Unit name="{unit}">')
+        out.append(f'      <BaseUnit{exps}/>')
+        for dname, factor in DISPLAY_UNITS.get(unit, []):
+            out.append(f'      <DisplayUnit name="{dname}" factor="{factor!r}"/>')
+        out.append('    </Unit>')
+    out += ['  </UnitDefinitions>', '  <LogCategories>',
+            '    <Category name="logStatusError" description="Errors: a call that returned fmi2Error or fmi2Discard, and why"/>',
+            '    <Category name="logStatusWarning" description="Warnings: a call that returned fmi2Warning"/>',
+            '    <Category name="logEvents" description="Mode changes and notable model events"/>',
+            '    <Category name="logCalls" description="Every FMI call with its arguments (verbose)"/>',
+            '  </LogCategories>']
+    de = model.default_experiment
+    if de:
+        attrs = "".join(f' {k}="{_fmt(float(v))}"' for k, v in de.items())
+        out.append(f'  <DefaultExperiment{attrs}/>')
+    out.append('  <ModelVariables>')
+    for k, s in enumerate(model.scalars):
+        attrs = [f'name="{_fmt(s.name)}"', f'valueReference="{s.vr}"', f'causality="{s.causality}"',
+                 f'variability="{s.variability}"']
+        initial = _initial(s)
+        if initial and not (initial == "exact" and s.causality == "parameter"):
+            attrs.append(f'initial="{initial}"')
+        attrs.append(f'description="{_fmt(s.description)}"')
+        out.append(f'    <!-- index {k + 1} -->')
+        out.append(f'    <ScalarVariable {" ".join(attrs)}>')
+        tattrs = []
+        if s.type == "Real" and s.unit:
+            tattrs.append(f'unit="{s.unit}"')
+            if DISPLAY_UNITS.get(s.unit):
+                tattrs.append(f'displayUnit="{DISPLAY_UNITS[s.unit][0][0]}"')
+        if s.min is not None:
+            tattrs.append(f'min="{_fmt(s.min if s.type != "Integer" else int(s.min))}"')
+        elif s.positive:
+            tattrs.append('min="0.0"')
+        if s.max is not None:
+            tattrs.append(f'max="{_fmt(s.max if s.type != "Integer" else int(s.max))}"')
+        if s.start is not None:
+            tattrs.append(f'start="{_fmt(s.start)}"')
+        out.append(f'      <{s.type} {" ".join(tattrs)}/>')
+        out.append('    </ScalarVariable>')
+    out.append('  </ModelVariables>')
+    out += model_structure(model)
+    out.append('</fmiModelDescription>')
+    return "\n".join(out) + "\n"
+
+
+def model_structure(model: Model) -> list[str]:
+    """Outputs list only their real direct feedthrough (``depends_on`` inputs); an output computed
+    from the FMU's internal state alone depends on nothing an importer can set during stepping."""
+    def deps(s: Scalar) -> str:
+        return " ".join(str(i) for d in s.depends_on for i in _array_indices(model, d))
+
+    outputs = [(k + 1, s) for k, s in enumerate(model.scalars) if s.causality == "output"]
+    knowns = [str(k + 1) for k, s in enumerate(model.scalars) if s.causality in ("parameter", "input")]
+    out = ['  <ModelStructure>', '    <Outputs>']
+    out += [f'      <Unknown index="{i}" dependencies="{deps(s)}"/>' for i, s in outputs]
+    out += ['    </Outputs>', '    <InitialUnknowns>']
+    # At initialization an output may depend on any parameter and any input.
+    out += [f'      <Unknown index="{i}" dependencies="{" ".join(knowns)}"/>' for i, s in outputs]
+    out += ['    </InitialUnknowns>', '  </ModelStructure>']
+    return out
+
+
+# ------------------------------------------------------------------------------------------- main
+def generate(model_dir: Path, out_dir: Path, salt: str) -> None:
+    model = load_model(model_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    token = instantiation_token(model, salt)
+    write_header(model, token, out_dir)
+    write_table(model, out_dir)
+    (out_dir / "modelDescription.xml").write_text(model_description(model, token))
+
+
+def pack(model_dir: Path, gen_dir: Path, library: Path, fmu_path: Path) -> None:
+    """Write the .fmu atomically: a reader never sees a half-written archive."""
+    model = load_model(model_dir)
+    tmp = fmu_path.with_suffix(".fmu.part")
+    fmu_path.parent.mkdir(parents=True, exist_ok=True)
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.write(gen_dir / "modelDescription.xml", "modelDescription.xml")
+        z.write(library, f"binaries/linux64/{model.name}.so")
+        for p in source_files(model) + header_files(model):
+            z.write(p, f"sources/{p.name}")
+        for name in ("variables.h", "variable_table.inc"):
+            z.write(gen_dir / name, f"sources/{name}")
+    tmp.replace(fmu_path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    g = sub.add_parser("generate")
+    g.add_argument("model_dir", type=Path)
+    g.add_argument("out_dir", type=Path)
+    g.add_argument("--salt", default="", help="build flags, so that another build kind gets another GUID")
+    s = sub.add_parser("sources")
+    s.add_argument("model_dir", type=Path)
+    p = sub.add_parser("pack")
+    for name in ("model_dir", "gen_dir", "library", "fmu_path"):
+        p.add_argument(name, type=Path)
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "generate":
+            generate(args.model_dir, args.out_dir, args.salt)
+        elif args.cmd == "sources":
+            model = load_model(args.model_dir)
+            print(";".join(p.as_posix() for p in source_files(model) + header_files(model)), end="")
+        else:
+            pack(args.model_dir, args.gen_dir, args.library, args.fmu_path)
+    except SpecError as exc:
+        print(f"fmugen: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,33 @@
+"""Shared test set-up: the FMUs are built from source once per session (quick when up to date)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+FMUS = ROOT / "fmus"
+BUILD = ROOT / "build"
+sys.path.insert(0, str(ROOT))
+
+
+def build_all() -> None:
+    """Configure and build every FMU and libmrobot.so, serialized with other builds by a lock."""
+    BUILD.mkdir(exist_ok=True)
+    cmd = (f"cmake -S models_src -B {BUILD} -DCMAKE_BUILD_TYPE=Release -DPython3_EXECUTABLE={sys.executable}"
+           f" > /dev/null && cmake --build {BUILD} -j 2 > /dev/null")
+    subprocess.run(["flock", str(BUILD / ".lock"), "sh", "-c", cmd], cwd=ROOT, check=True)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def built_fmus():
+    build_all()
+    return FMUS
+
+
+def fmu_path(name: str) -> Path:
+    path = FMUS / f"{name}.fmu"
+    assert path.exists(), f"{path} was not built"
+    return path
