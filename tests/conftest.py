@@ -1,6 +1,7 @@
 """Shared test set-up: the FMUs are built from source once per session (quick when up to date)."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -8,7 +9,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FMUS = ROOT / "fmus"
+# MROBOT_FMU_DIR points the FMU tests at another build of the same sources (e.g. the sanitizer
+# build); that build is then made by whoever set it, not here.
+FMUS = Path(os.environ.get("MROBOT_FMU_DIR", ROOT / "fmus")).resolve()
 BUILD = ROOT / "build"
 sys.path.insert(0, str(ROOT))
 
@@ -28,7 +31,8 @@ def build_all() -> None:
 
 @pytest.fixture(scope="session", autouse=True)
 def built_fmus():
-    build_all()
+    if "MROBOT_FMU_DIR" not in os.environ:
+        build_all()
     return FMUS
 
 
