@@ -1,0 +1,57 @@
+/* Pendulum: one joint, J q'' = tau - b q' - m g l sin(q), RK4 sub-steps with the torque held. */
+#include <math.h>
+
+#include "fmu_instance.h"
+
+fmi2Status model_apply_parameters(ModelInstance *m) {
+    const double *r = m->d.r;
+    const double J = r[VR_Jr] + r[VR_mass] * r[VR_length] * r[VR_length];
+    if (!(J > 0.0)) return fmu_require(m, 0, VR_Jr, "the total inertia Jr + mass*length^2 must be positive");
+    m->d.model.J = J;
+    m->d.model.mgl = r[VR_mass] * r[VR_g] * r[VR_length];
+    return fmi2OK;
+}
+
+static double acceleration(const ModelInstance *m, double q, double dq) {
+    const ModelData *d = &m->d.model;
+    return (m->d.r[VR_tau] - m->d.r[VR_b] * dq - d->mgl * sin(q)) / d->J;
+}
+
+static void update_outputs(ModelInstance *m) {
+    m->d.r[VR_q] = m->d.model.q;
+    m->d.r[VR_dq] = m->d.model.dq;
+    m->d.r[VR_ddq] = acceleration(m, m->d.model.q, m->d.model.dq);
+}
+
+fmi2Status model_initialize(ModelInstance *m) {
+    m->d.model.q = m->d.r[VR_q0];
+    m->d.model.dq = m->d.r[VR_dq0];
+    update_outputs(m);
+    return fmi2OK;
+}
+
+static void rk4_step(ModelInstance *m, double hs) {
+    ModelData *d = &m->d.model;
+    const double q = d->q, w = d->dq;
+    const double k1q = w, k1w = acceleration(m, q, w);
+    const double k2q = w + 0.5 * hs * k1w, k2w = acceleration(m, q + 0.5 * hs * k1q, k2q);
+    const double k3q = w + 0.5 * hs * k2w, k3w = acceleration(m, q + 0.5 * hs * k2q, k3q);
+    const double k4q = w + hs * k3w, k4w = acceleration(m, q + hs * k3q, k4q);
+    d->q = q + hs / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q);
+    d->dq = w + hs / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
+}
+
+fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+    /* equal sub-steps that end exactly on the communication point; the tolerance keeps h = n*h_int
+     * from becoming n + 1 sub-steps through rounding */
+    const double n_sub = ceil(h / m->d.r[VR_h_int] - 1e-9);
+    const long n = n_sub < 1.0 ? 1 : (long)n_sub;
+    if (n_sub > 1e7) {
+        fmu_error(m, "fmi2DoStep at t = %.9g s: a step of %g s needs %.3g RK4 sub-steps of h_int = %g s; "
+                  "take shorter steps", t, h, n_sub, m->d.r[VR_h_int]);
+        return fmi2Discard;
+    }
+    for (long k = 0; k < n; k++) rk4_step(m, h / (double)n);
+    update_outputs(m);
+    return fmi2OK;
+}
