@@ -1,0 +1,288 @@
+#!/usr/bin/env python3
+"""Export a co-simulated system as an SSP 1.0 package, from the same description the master runs.
+
+    python cosim/ssp.py draw_m results/draw_m.ssp        (a name in cosim/systems/ or a .toml path)
+    cosim.ssp.export_ssp(system, path)                   (a cosim.system.System)
+
+The ``.ssp`` is a zip with ``SystemStructure.ssd`` and every FMU under ``resources/``. The SSD holds:
+
+- one ``ssd:Component`` per instance (several instances of one FMU share its file), with a
+  connector for each input and output (type and unit, so a tool can check and convert units);
+- the instance's parameter and start values as an inline ``ssv:ParameterSet`` (ParameterBindings);
+- each instance's communication step as the Open Simulation Platform annotation libcosim reads,
+  ``<ssc:Annotation type="com.opensimulationplatform"><osp:StepSizeHint value="..."/>``, and the
+  base step in ``DefaultExperiment`` as ``<osp:Algorithm><osp:FixedStepAlgorithm baseStepSize=".."/>``
+  (libcosim's ssp_parser.cpp matches these element names with their prefixes, so the prefixes
+  ``ssd``, ``ssc``, ``ssv`` and ``osp`` are fixed here);
+- the connections, element by element (``q[1]`` ... as in the FMUs).
+
+SSP has no notion of a master algorithm: what the file fixes is the system (parts, wiring, values,
+rates). libcosim runs it with its fixed-step Jacobi scheme and zero-order hold, which is the
+project master with ``algorithm = "jacobi"`` and ``extrapolation = "zoh"``; the tests compare them.
+
+``validate(path)`` checks the SSD against the SSP 1.0 schema fmpy ships (fmpy/ssp/schema) and each
+inline ParameterSet against the SSV schema (XSD 1.0 can only check it laxly inside the SSD), and
+that every referenced FMU is in the archive.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import zipfile
+from functools import reduce
+from pathlib import Path
+
+from lxml import etree
+
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+OSP_TYPE = "com.opensimulationplatform"
+NANO = 1_000_000_000
+SSD_NAME = "SystemStructure.ssd"
+
+
+class SspError(ValueError):
+    """A system that cannot be written as an SSP libcosim runs exactly as described."""
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+def _sub(parent, prefix: str, tag: str, **attrs):
+    return etree.SubElement(parent, _q(prefix, tag), {k: str(v) for k, v in attrs.items()})
+
+
+def _num(x: float) -> str:
+    """Shortest text that reads back as the same double (repr), so no value changes on the way."""
+    return repr(float(x))
+
+
+def _nanoseconds(seconds: float, what: str) -> int:
+    """libcosim converts seconds to integer nanoseconds by truncation: refuse any step that would not
+    land exactly, rather than let libcosim run at a slightly different rate than the master."""
+    exact = seconds * NANO
+    ns = round(exact)
+    if ns < 1 or abs(exact - ns) > 1e-6 or math.floor(exact) != ns and math.floor(exact + 1e-9) != ns:
+        raise SspError(f"{what} = {seconds!r} s is not a whole number of nanoseconds")
+    return int(ns)
+
+
+def step_plan(system) -> tuple[float, dict[str, float]]:
+    """(base step, {instance: step}) in seconds: the base step is the greatest common divisor of
+    the instance steps, so libcosim's decimation factor for every instance is a whole number and
+    no base step is spent with nobody stepping."""
+    steps = {name: system.step_size(name) for name in system.instances}
+    ticks = [inst.step_ticks for inst in system.instances.values()]
+    base = reduce(math.gcd, ticks) * system.base_tick
+    base_ns = _nanoseconds(base, "base step")
+    for name, step in steps.items():
+        if _nanoseconds(step, f"{name} step") % base_ns:
+            raise SspError(f"{name}: step {step!r} s is not a whole multiple of the base step {base!r} s")
+    return base, steps
+
+
+def _type_element(parent, prefix: str, var, with_unit: bool = True, value=None):
+    """<ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/> (parameter) for an FMU variable."""
+    attrs = {}
+    if value is not None:
+        attrs["value"] = _num(value) if var.type == "Real" else (
+            ("true" if value else "false") if var.type == "Boolean" else str(value))
+    if with_unit and var.type == "Real" and var.unit:
+        attrs["unit"] = var.unit
+    if var.type not in ("Real", "Integer", "Boolean", "String"):
+        raise SspError(f"{var.name}: type {var.type} has no SSP mapping here")
+    return _sub(parent, prefix, var.type, **attrs)
+
+
+def _connectors(comp, fmu, units: dict) -> None:
+    connectors = _sub(comp, "ssd", "Connectors")
+    for var in fmu.md.modelVariables:
+        if var.causality not in ("input", "output"):
+            continue
+        conn = _sub(connectors, "ssd", "Connector", name=var.name, kind=var.causality)
+        if var.description:
+            conn.set("description", var.description)
+        _type_element(conn, "ssc", var)
+        if var.type == "Real" and var.unit:
+            units.setdefault(var.unit, fmu)
+
+
+def _parameter_bindings(comp, instance) -> None:
+    if not instance.parameters:
+        return
+    bindings = _sub(comp, "ssd", "ParameterBindings")
+    binding = _sub(bindings, "ssd", "ParameterBinding")
+    values = _sub(binding, "ssd", "ParameterValues")
+    pset = _sub(values, "ssv", "ParameterSet", version="1.0", name=f"{instance.name}_parameters")
+    params = _sub(pset, "ssv", "Parameters")
+    for name, value in instance.parameters.items():
+        var = instance.fmu.variables[name]
+        p = _sub(params, "ssv", "Parameter", name=name)
+        _type_element(p, "ssv", var, value=value)
+
+
+def _step_annotation(parent, step: float) -> None:
+    annotations = _sub(parent, "ssd", "Annotations")
+    ann = _sub(annotations, "ssc", "Annotation", type=OSP_TYPE)
+    _sub(ann, "osp", "StepSizeHint", value=_num(step))
+
+
+def _units(root, units: dict) -> None:
+    """ssd:Units for every unit a connector names, from the FMU's own unit definitions."""
+    if not units:
+        return
+    el = _sub(root, "ssd", "Units")
+    for name in sorted(units):
+        unit = next((u for u in units[name].md.unitDefinitions if u.name == name), None)
+        u = _sub(el, "ssc", "Unit", name=name)
+        base = unit.baseUnit if unit is not None else None
+        attrs = {}
+        if base is not None:
+            for key in ("kg", "m", "s", "A", "K", "mol", "cd", "rad"):
+                if getattr(base, key):
+                    attrs[key] = str(getattr(base, key))
+            if base.factor != 1.0:
+                attrs["factor"] = _num(base.factor)
+            if base.offset != 0.0:
+                attrs["offset"] = _num(base.offset)
+        _sub(u, "ssc", "BaseUnit", **attrs)
+
+
+def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
+    """The SystemStructure.ssd text and {resource path in the archive: FMU file}."""
+    base, steps = step_plan(system)
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=system.name)
+    if system.description:
+        root.set("description", system.description)
+    root.set("generationTool", "MRobot cosim/ssp.py")
+    sys_el = _sub(root, "ssd", "System", name=system.name)
+    elements = _sub(sys_el, "ssd", "Elements")
+    resources: dict[str, Path] = {}
+    units: dict = {}
+    for name, inst in system.instances.items():
+        source = f"resources/{inst.fmu.path.name}"
+        if resources.setdefault(source, inst.fmu.path) != inst.fmu.path:
+            raise SspError(f"two different FMUs are named {inst.fmu.path.name}")
+        comp = _sub(elements, "ssd", "Component", name=name, type="application/x-fmu-sharedlibrary", source=source)
+        _connectors(comp, inst.fmu, units)
+        _parameter_bindings(comp, inst)
+        _step_annotation(comp, steps[name])
+    if system.connections:
+        conns = _sub(sys_el, "ssd", "Connections")
+        for c in system.connections:
+            _sub(conns, "ssd", "Connection", startElement=c.src, startConnector=c.src_var,
+                 endElement=c.dst, endConnector=c.dst_var)
+    _units(root, units)
+    exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(system.stop_time))
+    ann = _sub(_sub(exp, "ssd", "Annotations"), "ssc", "Annotation", type=OSP_TYPE)
+    _sub(_sub(ann, "osp", "Algorithm"), "osp", "FixedStepAlgorithm", baseStepSize=_num(base))
+    text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+    return text, resources
+
+
+def export_ssp(system, path) -> Path:
+    """Write ``system`` (a cosim.system.System) as an .ssp archive at ``path``; returns the path.
+    Written to a temporary name first, so a reader never sees a half-written archive."""
+    path = Path(path)
+    ssd, resources = build_ssd(system)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr(SSD_NAME, ssd)
+        for arcname, fmu in sorted(resources.items()):
+            z.write(fmu, arcname)
+    tmp.replace(path)
+    return path
+
+
+# ------------------------------------------------------------------------------------ reading back
+def _read_ssd(path: Path) -> bytes:
+    path = Path(path)
+    if path.is_dir():
+        return (path / SSD_NAME).read_bytes()
+    if path.suffix == ".ssd":
+        return path.read_bytes()
+    with zipfile.ZipFile(path) as z:
+        return z.read(SSD_NAME)
+
+
+def read_base_step(path) -> float | None:
+    """The OSP FixedStepAlgorithm baseStepSize of an .ssp/.ssd, or None when it declares none."""
+    root = etree.fromstring(_read_ssd(path))
+    el = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
+    return float(el.get("baseStepSize")) if el is not None else None
+
+
+def _schema(name: str) -> etree.XMLSchema:
+    import fmpy
+    return etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" / name))
+
+
+def validate(path) -> list[str]:
+    """Problems with an .ssp (empty when valid): SSP 1.0 schema of the SSD, SSV schema of each inline
+    parameter set, every component source present in the archive, connectors and connections that
+    refer to each other."""
+    problems = []
+    root = etree.fromstring(_read_ssd(path))
+    ssd_schema = _schema("SystemStructureDescription.xsd")
+    if not ssd_schema.validate(root):
+        problems += [f"{SSD_NAME} line {e.line}: {e.message}" for e in ssd_schema.error_log]
+    ssv_schema = _schema("SystemStructureParameterValues.xsd")
+    for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NS):
+        if not ssv_schema.validate(etree.ElementTree(pset)):
+            problems += [f"ParameterSet {pset.get('name')}: {e.message}" for e in ssv_schema.error_log]
+    names = set()
+    if Path(path).suffix == ".ssp":
+        with zipfile.ZipFile(path) as z:
+            names = set(z.namelist())
+    connectors = {}
+    for comp in root.iterfind(".//ssd:Component", NS):
+        if names and comp.get("source") not in names:
+            problems.append(f"component {comp.get('name')}: source {comp.get('source')} is not in the archive")
+        connectors[comp.get("name")] = {c.get("name"): c.get("kind") for c in comp.iterfind("ssd:Connectors/ssd:Connector", NS)}
+    for c in root.iterfind(".//ssd:Connection", NS):
+        for end, kind in (("start", "output"), ("end", "input")):
+            el, conn = c.get(f"{end}Element"), c.get(f"{end}Connector")
+            if connectors.get(el, {}).get(conn) != kind:
+                problems.append(f"connection {c.get('startElement')}.{c.get('startConnector')} -> "
+                                f"{c.get('endElement')}.{c.get('endConnector')}: {el}.{conn} is not an {kind} connector")
+    return problems
+
+
+def load_named_system(name_or_path: str, overrides: dict | None = None):
+    """A system by name (cosim/systems/<name>.toml) or by path, through the master's own loader."""
+    from cosim.system import ROOT, load_system
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = ROOT / "cosim" / "systems" / f"{name_or_path}.toml"
+    return load_system(p, overrides)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("system", help="system name in cosim/systems/ or path to a system .toml")
+    ap.add_argument("out", type=Path, help="the .ssp file to write")
+    args = ap.parse_args(argv)
+    from cosim.system import SystemError as SysError
+    try:
+        system = load_named_system(args.system)
+        path = export_ssp(system, args.out)
+    except (SysError, SspError) as exc:
+        print(f"ssp: {exc}", file=sys.stderr)
+        return 2
+    problems = validate(path)
+    for p in problems:
+        print(f"ssp: invalid: {p}", file=sys.stderr)
+    print(f"wrote {path} ({len(system.instances)} components, {len(system.connections)} connections)")
+    return 1 if problems else 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    sys.exit(main())
