@@ -1,0 +1,129 @@
+"""The multi-rate schedule as flat integer arrays: pure functions, no FMUs, no floating-point time.
+
+Time is counted in base ticks. Instance ``i`` is at a communication point at every tick that is a
+multiple of its step ``n_i`` ticks, and steps from there by ``n_i`` ticks. The pattern of operations
+repeats with the period ``P = lcm(n_i, record interval)``, so it is stored once, for offsets
+``0 .. P-1``, as a CSR table: ``ops[op_start[j]:op_start[j+1]]`` are the operations at tick offset
+``offsets[j]``, each a pair (opcode, instance index). A compiled inner loop can run the same arrays.
+
+Operations, and what they mean for the values passed between instances:
+
+- ``RECORD``: the recorder samples its variables (first at a tick, before anything steps, so every
+  recorded instance is exactly at that tick's communication point).
+- ``GET i``: read instance i's connected outputs into the master's value buffer (one get per type).
+- ``SET i``: write instance i's connected inputs from the buffer (one set per type).
+- ``STEP i``: doStep(t, n_i * base_tick).
+
+Gauss-Seidel (default): at each tick, the instances at a communication point go in dependency
+order, each ``SET, STEP, GET``: an instance sees the outputs its sources produced for the end of
+their step just taken (supervisor -> drives -> arm hands the references on without a period of
+delay). Jacobi: at each tick, ``GET`` of every instance at a communication point, then ``SET`` of
+each, then ``STEP`` of each: every input is the source's output at the latest communication point
+of the source at or before the target's step start (what libcosim's fixed-step algorithm does).
+Between communication points a value stays as it was last published (zero-order hold).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+RECORD, GET, SET, STEP = 0, 1, 2, 3
+OP_NAMES = {RECORD: "RECORD", GET: "GET", SET: "SET", STEP: "STEP"}
+
+
+@dataclass(frozen=True)
+class Schedule:
+    names: tuple             # instance names; an instance's index in the op table
+    step_ticks: np.ndarray   # int64 per instance
+    period: int              # ticks after which the pattern repeats
+    offsets: np.ndarray      # int64 tick offsets (within the period) that have operations
+    op_start: np.ndarray     # int64, len(offsets) + 1
+    ops: np.ndarray          # int32 (n, 2): opcode, instance index (-1 for RECORD)
+
+    def ops_at(self, tick: int) -> list[tuple[str, str | None]]:
+        """The operations at an absolute tick, readable: [("STEP", "arm"), ...] (for tests and docs)."""
+        j = np.searchsorted(self.offsets, tick % self.period)
+        if j >= len(self.offsets) or self.offsets[j] != tick % self.period:
+            return []
+        return [(OP_NAMES[int(c)], None if i < 0 else self.names[i])
+                for c, i in self.ops[self.op_start[j]:self.op_start[j + 1]]]
+
+    def steppers_at(self, tick: int) -> list[str]:
+        return [n for op, n in self.ops_at(tick) if op == "STEP"]
+
+
+def dependency_order(names: list[str], edges: set[tuple[str, str]], explicit: list[str] | None = None) -> list[str]:
+    """Gauss-Seidel order: every instance after the instances it takes inputs from.
+
+    Kahn's topological sort over the connection graph (edge src -> dst). A feedback loop has no
+    topological order; it is broken at the instance fed by what is already ordered (the drive, fed
+    by the supervisor, goes before the arm it drives; the arm, whose outputs are its state and do
+    not depend on its input within a step, then reads the torque the drive produced for the step).
+    Among equals, file order decides, and a system file can give ``order`` explicitly."""
+    if explicit:
+        return list(explicit)
+    incoming = {n: {s for s, d in edges if d == n and s != n} for n in names}
+    placed: list[str] = []
+    remaining = list(names)
+    while remaining:
+        free = [n for n in remaining if not (incoming[n] & set(remaining))]
+        if not free:   # a loop: break it at the first instance fed by something already placed
+            fed = [n for n in remaining if incoming[n] & set(placed)]
+            free = fed or remaining
+        placed.append(free[0])
+        remaining.remove(free[0])
+    return placed
+
+
+def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str, record_ticks: int | None,
+                   has_inputs: set[str], has_outputs: set[str]) -> Schedule:
+    """The op table for instances (name -> step in ticks) in ``order``.
+
+    has_inputs / has_outputs: instances with connected inputs / outputs (only they get SET / GET)."""
+    if algorithm not in ("gauss-seidel", "jacobi"):
+        raise ValueError(f"algorithm {algorithm!r} is not gauss-seidel or jacobi")
+    for name, n in step_ticks.items():
+        if not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"instance {name!r}: step of {n!r} ticks is not a positive whole number of base ticks")
+    names = tuple(order)
+    index = {n: k for k, n in enumerate(names)}
+    periods = [int(step_ticks[n]) for n in names] + ([int(record_ticks)] if record_ticks else [])
+    period = math.lcm(*periods)
+    offsets, op_start, ops = [], [0], []
+    for off in range(period):
+        here = []
+        if record_ticks and off % record_ticks == 0:
+            here.append((RECORD, -1))
+        active = [n for n in names if off % step_ticks[n] == 0]
+        if algorithm == "gauss-seidel":
+            for n in active:
+                if n in has_inputs:
+                    here.append((SET, index[n]))
+                here.append((STEP, index[n]))
+                if n in has_outputs:
+                    here.append((GET, index[n]))
+        else:
+            here += [(GET, index[n]) for n in active if n in has_outputs]
+            here += [(SET, index[n]) for n in active if n in has_inputs]
+            here += [(STEP, index[n]) for n in active]
+        if here:
+            offsets.append(off)
+            ops += here
+            op_start.append(len(ops))
+    return Schedule(names=names, step_ticks=np.array([step_ticks[n] for n in names], dtype=np.int64),
+                    period=period, offsets=np.array(offsets, dtype=np.int64),
+                    op_start=np.array(op_start, dtype=np.int64),
+                    ops=np.array(ops, dtype=np.int32).reshape(-1, 2))
+
+
+def schedule_for(system) -> Schedule:
+    """The schedule of a validated cosim.system.System."""
+    names = list(system.instances)
+    edges = {(c.src, c.dst) for c in system.connections}
+    order = dependency_order(names, edges, system.order)
+    return build_schedule({n: system.instances[n].step_ticks for n in names}, order, system.algorithm,
+                          system.record_ticks if system.record else None,
+                          has_inputs={c.dst for c in system.connections},
+                          has_outputs={c.src for c in system.connections})

@@ -1,0 +1,437 @@
+"""A co-simulated system described in a TOML file, loaded and validated before anything runs.
+
+The same description drives the master (cosim/master.py) and the SSP export, so it holds
+everything a run needs and nothing about how a particular tool runs it::
+
+    name = "draw_m"
+    description = "..."
+    stop_time = 22.0          # s
+    base_tick = 2e-4          # s; every step and the record interval are whole multiples of it
+    algorithm = "gauss-seidel"   # or "jacobi"
+    extrapolation = "zoh"        # or "linear" (Real inputs, to the middle of the target's step)
+    order = ["sup", "drive1"]    # optional Gauss-Seidel order; by default derived from the connections
+
+    [[fmu]]
+    name = "arm"
+    path = "MRobotArm.fmu"    # relative to the system file, the repository root or fmus/
+
+    [[instance]]
+    name = "arm"
+    fmu = "arm"               # an [[fmu]] name, or directly a path to a .fmu
+    step = 2e-4               # s (or step_ticks = 1)
+    parameters = { q0 = [0.3, 1.0, -0.8], "b[1]" = 0.0 }
+
+    [[connection]]
+    from = "drive1.tau"       # "instance.variable"; a whole array connects element by element
+    to = "arm.tau[1]"
+
+    [record]
+    interval = 1e-3           # s, a whole multiple of the step of every recorded instance
+    variables = ["arm.q", "arm.E_total"]
+
+Every problem found is collected into one SystemError that lists them all, each naming the file,
+the field and the offending value, so a user fixes a file in one pass.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fmpy import read_model_description
+
+ROOT = Path(__file__).resolve().parents[1]
+FMU_DIR = ROOT / "fmus"
+ALGORITHMS = ("gauss-seidel", "jacobi")
+EXTRAPOLATIONS = ("zoh", "linear")
+TOP_KEYS = {"name", "description", "stop_time", "base_tick", "algorithm", "extrapolation", "order",
+            "fmu", "instance", "connection", "record", "scenario"}
+INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description"}
+PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
+
+
+class SystemError(ValueError):
+    """A system file that cannot be run; ``problems`` lists every message."""
+
+    def __init__(self, path, problems: list[str]):
+        self.path = Path(path)
+        self.problems = list(problems)
+        lines = "\n".join(f"  - {p}" for p in problems)
+        super().__init__(f"{path}: {len(problems)} problem(s) in the system description:\n{lines}")
+
+
+@dataclass
+class Fmu:
+    name: str
+    path: Path
+    md: object                      # fmpy ModelDescription
+    variables: dict                 # scalar name -> fmpy ScalarVariable
+    arrays: dict                    # array base name -> [scalar names] in index order
+
+    def expand(self, name: str) -> list[str]:
+        """Scalar names for ``name``: itself, or every element when it names an array."""
+        if name in self.variables:
+            return [name]
+        return list(self.arrays.get(name, []))
+
+
+@dataclass
+class Instance:
+    name: str
+    fmu: Fmu
+    step_ticks: int
+    parameters: dict                # scalar name -> value (already type-checked)
+
+
+@dataclass(frozen=True)
+class Connection:
+    src: str                        # instance name
+    src_var: str                    # scalar variable name
+    dst: str
+    dst_var: str
+    type: str                       # "Real", "Integer", "Boolean"
+
+
+@dataclass
+class System:
+    path: Path
+    name: str
+    description: str
+    base_tick: float                # s
+    stop_ticks: int
+    algorithm: str
+    extrapolation: str
+    fmus: dict                      # name -> Fmu
+    instances: dict                 # name -> Instance, in file order
+    connections: list
+    record_ticks: int
+    record: list                    # [(instance, scalar variable)]
+    order: list | None              # explicit Gauss-Seidel order, or None
+    scenario: dict = field(default_factory=dict)   # post-processing settings, free form
+
+    @property
+    def stop_time(self) -> float:
+        return self.stop_ticks * self.base_tick
+
+    def step_size(self, instance: str) -> float:
+        return self.instances[instance].step_ticks * self.base_tick
+
+
+def _split_fmu_arrays(variables: dict) -> dict:
+    arrays: dict[str, list[tuple[int, str]]] = {}
+    for name in variables:
+        if name.endswith("]") and "[" in name:
+            base, index = name[:-1].split("[", 1)
+            if index.isdigit():
+                arrays.setdefault(base, []).append((int(index), name))
+    return {base: [n for _, n in sorted(items)] for base, items in arrays.items()}
+
+
+def resolve_fmu_path(text: str, system_dir: Path) -> tuple[Path | None, list[Path]]:
+    """The first existing candidate for a path given in a system file, and all candidates tried."""
+    p = Path(text)
+    candidates = [p] if p.is_absolute() else [system_dir / p, ROOT / p, FMU_DIR / p]
+    for c in candidates:
+        if c.is_file():
+            return c.resolve(), candidates
+    return None, candidates
+
+
+class _Checker:
+    """Collects problems while reading one file; each message starts with the field it concerns."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.problems: list[str] = []
+
+    def error(self, where: str, message: str) -> None:
+        self.problems.append(f"{self.path.name}: {where}: {message}")
+
+    def ticks(self, where: str, seconds, base_tick: float | None) -> int | None:
+        """Seconds -> whole number of base ticks, or a problem naming the field and value."""
+        if isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not (seconds > 0) \
+                or not math.isfinite(seconds):
+            self.error(where, f"{seconds!r} is not a positive number of seconds")
+            return None
+        if base_tick is None:
+            return None
+        n = seconds / base_tick
+        if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+            self.error(where, f"{seconds!r} s is not a whole multiple of base_tick = {base_tick!r} s "
+                              f"({n:.6g} ticks)")
+            return None
+        return int(round(n))
+
+
+def _load_fmus(raw: dict, chk: _Checker, system_dir: Path) -> dict:
+    fmus = {}
+    for k, spec in enumerate(raw.get("fmu", [])):
+        where = f"fmu[{k}]"
+        name, path_text = spec.get("name"), spec.get("path")
+        if not isinstance(name, str) or not isinstance(path_text, str):
+            chk.error(where, f"needs a string 'name' and 'path', got name = {name!r}, path = {path_text!r}")
+            continue
+        fmu = _read_fmu(name, path_text, f"{where} ({name}) field 'path'", chk, system_dir)
+        if fmu:
+            fmus[name] = fmu
+    return fmus
+
+
+def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: Path) -> Fmu | None:
+    path, tried = resolve_fmu_path(path_text, system_dir)
+    if path is None:
+        chk.error(where, f"FMU file {path_text!r} not found (looked in {', '.join(str(t) for t in tried)}); "
+                         "if it is one of this project's FMUs it is not built yet: run `make fmus`")
+        return None
+    try:
+        md = read_model_description(str(path))
+    except Exception as exc:  # noqa: BLE001 - any unreadable FMU is reported the same way
+        chk.error(where, f"{path} is not a readable FMU: {exc}")
+        return None
+    if md.coSimulation is None:
+        chk.error(where, f"{path} has no Co-Simulation interface")
+        return None
+    variables = {v.name: v for v in md.modelVariables}
+    return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
+
+
+def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker) -> dict:
+    """Scalar name -> value; an array name takes a list (or one value for every element)."""
+    out = {}
+    if not isinstance(given, dict):
+        chk.error(where, f"must be a table {{name = value}}, got {given!r}")
+        return out
+    for name, value in given.items():
+        scalars = fmu.expand(name)
+        if not scalars:
+            chk.error(f"{where}.{name}", f"{inst} ({fmu.path.name}) has no variable {name!r}")
+            continue
+        values = value if isinstance(value, list) else [value] * len(scalars)
+        if len(values) != len(scalars):
+            chk.error(f"{where}.{name}", f"{len(values)} values {value!r} for the {len(scalars)} elements of {name}")
+            continue
+        for s, v in zip(scalars, values):
+            var = fmu.variables[s]
+            if var.causality not in ("parameter", "input"):
+                chk.error(f"{where}.{s}", f"{inst}.{s} has causality {var.causality!r}: only parameters and "
+                                          f"input start values can be set (value {v!r})")
+            elif not isinstance(v, PY_TYPES[var.type]) or (var.type != "Boolean" and isinstance(v, bool)):
+                chk.error(f"{where}.{s}", f"value {v!r} does not fit {inst}.{s} of type {var.type}")
+            elif var.type == "Real" and not math.isfinite(float(v)):
+                chk.error(f"{where}.{s}", f"value {v!r} is not finite")
+            else:
+                out[s] = float(v) if var.type == "Real" else v
+    return out
+
+
+def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir: Path) -> dict:
+    instances = {}
+    for k, spec in enumerate(raw.get("instance", [])):
+        name = spec.get("name")
+        where = f"instance[{k}] ({name})"
+        if not isinstance(name, str) or not name or "." in name:
+            chk.error(f"instance[{k}] field 'name'", f"{name!r} is not a name without dots")
+            continue
+        if name in instances:
+            chk.error(f"{where} field 'name'", f"instance name {name!r} is used twice")
+            continue
+        for key in set(spec) - INSTANCE_KEYS:
+            chk.error(f"{where} field {key!r}", f"unknown field (allowed: {', '.join(sorted(INSTANCE_KEYS))})")
+        ref = spec.get("fmu")
+        fmu = fmus.get(ref) if isinstance(ref, str) else None
+        if fmu is None and isinstance(ref, str) and ref.endswith(".fmu"):
+            fmu = _read_fmu(Path(ref).stem, ref, f"{where} field 'fmu'", chk, system_dir)
+            if fmu:
+                fmus.setdefault(fmu.name, fmu)
+        elif fmu is None:
+            chk.error(f"{where} field 'fmu'", f"{ref!r} is neither a declared [[fmu]] name "
+                                              f"({', '.join(fmus) or 'none declared'}) nor a .fmu path")
+        step_ticks = None
+        if "step_ticks" in spec:
+            st = spec["step_ticks"]
+            if isinstance(st, bool) or not isinstance(st, int) or st < 1:
+                chk.error(f"{where} field 'step_ticks'", f"{st!r} is not a positive whole number of ticks")
+            else:
+                step_ticks = st
+        elif "step" in spec:
+            step_ticks = chk.ticks(f"{where} field 'step'", spec["step"], base_tick)
+        else:
+            chk.error(where, "needs 'step' (s) or 'step_ticks'")
+        if fmu is None or step_ticks is None:
+            instances[name] = None       # known name, unusable: later checks skip it quietly
+            continue
+        params = _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk)
+        instances[name] = Instance(name=name, fmu=fmu, step_ticks=step_ticks, parameters=params)
+    return instances
+
+
+def _endpoint(text, where: str, instances: dict, chk: _Checker, role: str):
+    """"inst.var" -> (instance, [scalar names]) or None after recording the problem."""
+    if not isinstance(text, str) or "." not in text:
+        chk.error(where, f"{text!r} is not of the form \"instance.variable\"")
+        return None
+    inst, var = text.split(".", 1)
+    if inst not in instances:
+        chk.error(where, f"{text!r}: unknown instance {inst!r} (instances: {', '.join(instances)})")
+        return None
+    if instances[inst] is None:
+        return None
+    fmu = instances[inst].fmu
+    scalars = fmu.expand(var)
+    if not scalars:
+        chk.error(where, f"{text!r}: {fmu.path.name} has no variable {var!r}")
+        return None
+    return inst, scalars
+
+
+def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
+    connections, driven = [], {}
+    for k, spec in enumerate(raw.get("connection", [])):
+        where = f"connection[{k}]"
+        src = _endpoint(spec.get("from"), f"{where} field 'from'", instances, chk, "from")
+        dst = _endpoint(spec.get("to"), f"{where} field 'to'", instances, chk, "to")
+        if not src or not dst:
+            continue
+        (si, svars), (di, dvars) = src, dst
+        if len(svars) != len(dvars):
+            chk.error(where, f"{spec['from']!r} has {len(svars)} elements but {spec['to']!r} has {len(dvars)}")
+            continue
+        for sv, dv in zip(svars, dvars):
+            s = instances[si].fmu.variables[sv]
+            d = instances[di].fmu.variables[dv]
+            if s.causality != "output":
+                chk.error(f"{where} field 'from'", f"{si}.{sv} has causality {s.causality!r}, not an output")
+            elif d.causality != "input":
+                chk.error(f"{where} field 'to'", f"{di}.{dv} has causality {d.causality!r}: a connection "
+                                                 "can only drive an input")
+            elif s.type != d.type:
+                chk.error(where, f"type mismatch: {si}.{sv} is {s.type} but {di}.{dv} is {d.type}")
+            elif s.type == "String":
+                chk.error(where, f"{si}.{sv} -> {di}.{dv}: String connections are not supported")
+            elif (di, dv) in driven:
+                chk.error(f"{where} field 'to'", f"{di}.{dv} is already driven by {driven[(di, dv)]}")
+            elif dv in instances[di].parameters:
+                chk.error(f"{where} field 'to'", f"{di}.{dv} is connected and also given in parameters")
+            else:
+                driven[(di, dv)] = f"{si}.{sv}"
+                connections.append(Connection(si, sv, di, dv, s.type))
+    return connections
+
+
+def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
+    spec = raw.get("record", {})
+    names = spec.get("variables", [])
+    record = []
+    if not isinstance(names, list):
+        chk.error("record field 'variables'", f"{names!r} is not a list of \"instance.variable\"")
+        names = []
+    for k, text in enumerate(names):
+        ep = _endpoint(text, f"record field 'variables'[{k}]", instances, chk, "record")
+        if ep:
+            for v in ep[1]:
+                if instances[ep[0]].fmu.variables[v].type == "String":
+                    chk.error(f"record field 'variables'[{k}]", f"{ep[0]}.{v} is a String: not recordable")
+                elif (ep[0], v) not in record:
+                    record.append((ep[0], v))
+    interval = spec.get("interval")
+    ticks = None
+    if interval is None:
+        steps = [instances[i].step_ticks for i, _ in record if instances[i]]
+        ticks = math.lcm(*steps) if steps else 1
+    else:
+        ticks = chk.ticks("record field 'interval'", interval, base_tick)
+    if ticks:
+        for inst in sorted({i for i, _ in record}):
+            if instances[inst] and ticks % instances[inst].step_ticks:
+                chk.error("record field 'interval'", f"{interval!r} s is not a whole multiple of the step of "
+                          f"{inst} ({instances[inst].step_ticks * base_tick!r} s): recorded values must be "
+                          "taken where the instance is at a communication point")
+    return record, ticks
+
+
+def _check_order(raw: dict, instances: dict, chk: _Checker):
+    order = raw.get("order")
+    if order is None:
+        return None
+    if not isinstance(order, list) or sorted(map(str, order)) != sorted(instances):
+        chk.error("field 'order'", f"{order!r} must list every instance exactly once ({', '.join(instances)})")
+        return None
+    return list(order)
+
+
+def apply_overrides(raw: dict, overrides: dict | None) -> dict:
+    """Command-line overrides onto the raw description, so they are validated like the file itself.
+
+    overrides: stop_time, base_tick, algorithm, extrapolation (values), steps {instance or "*": s},
+    parameters {instance: {name: value}}."""
+    if not overrides:
+        return raw
+    for key in ("stop_time", "base_tick", "algorithm", "extrapolation"):
+        if overrides.get(key) is not None:
+            raw[key] = overrides[key]
+    for inst_name, step in (overrides.get("steps") or {}).items():
+        targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
+        if not targets:
+            raw.setdefault("_override_problems", []).append(f"--step: unknown instance {inst_name!r}")
+        for spec in targets:
+            spec.pop("step_ticks", None)
+            spec["step"] = step
+    for inst_name, params in (overrides.get("parameters") or {}).items():
+        targets = [s for s in raw.get("instance", []) if s.get("name") == inst_name]
+        if not targets:
+            raw.setdefault("_override_problems", []).append(f"--set: unknown instance {inst_name!r}")
+        for spec in targets:
+            spec.setdefault("parameters", {}).update(params)
+    return raw
+
+
+def load_system(path, overrides: dict | None = None) -> System:
+    """Read, override and validate a system file; raise SystemError listing every problem."""
+    path = Path(path)
+    chk = _Checker(path)
+    try:
+        with open(path, "rb") as f:
+            raw = tomllib.load(f)
+    except FileNotFoundError:
+        raise SystemError(path, [f"{path}: no such system file"]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SystemError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
+    raw = apply_overrides(raw, overrides)
+    for p in raw.pop("_override_problems", []):
+        chk.error("command line", p)
+    for key in sorted(set(raw) - TOP_KEYS):
+        chk.error(f"field {key!r}", f"unknown field (allowed: {', '.join(sorted(TOP_KEYS))})")
+
+    base_tick = raw.get("base_tick")
+    if isinstance(base_tick, bool) or not isinstance(base_tick, (int, float)) or not base_tick > 0:
+        chk.error("field 'base_tick'", f"{base_tick!r} is not a positive number of seconds")
+        base_tick = None
+    algorithm = raw.get("algorithm", "gauss-seidel")
+    if algorithm not in ALGORITHMS:
+        chk.error("field 'algorithm'", f"{algorithm!r} is not one of {', '.join(ALGORITHMS)}")
+    extrapolation = raw.get("extrapolation", "zoh")
+    if extrapolation not in EXTRAPOLATIONS:
+        chk.error("field 'extrapolation'", f"{extrapolation!r} is not one of {', '.join(EXTRAPOLATIONS)}")
+
+    fmus = _load_fmus(raw, chk, path.parent)
+    instances = _load_instances(raw, fmus, base_tick, chk, path.parent)
+    if not instances:
+        chk.error("field 'instance'", "the system has no [[instance]]")
+    connections = _load_connections(raw, instances, chk)
+    record, record_ticks = _load_record(raw, instances, base_tick, chk)
+    order = _check_order(raw, instances, chk)
+
+    stop_ticks = chk.ticks("field 'stop_time'", raw.get("stop_time"), base_tick)
+    usable = [i for i in instances.values() if i]
+    if stop_ticks:
+        for inst in usable:
+            if stop_ticks % inst.step_ticks:
+                chk.error("field 'stop_time'", f"{raw['stop_time']!r} s is not a whole multiple of the step of "
+                          f"{inst.name} ({inst.step_ticks * base_tick!r} s)")
+    if chk.problems:
+        raise SystemError(path, chk.problems)
+    return System(path=path, name=raw.get("name", path.stem), description=raw.get("description", ""),
+                  base_tick=float(base_tick), stop_ticks=stop_ticks, algorithm=algorithm,
+                  extrapolation=extrapolation, fmus=fmus, instances=instances, connections=connections,
+                  record_ticks=record_ticks, record=record, order=order, scenario=raw.get("scenario", {}))
