@@ -162,6 +162,8 @@ void mrobot_mass_matrix(const MRobotParams *p, const double q[3], double M[9]);
 void mrobot_coriolis(const MRobotParams *p, const double q[3], const double dq[3], double c[3]);
 /* Gravity torques G(q) = dV/dq [N.m]. */
 void mrobot_gravity(const MRobotParams *p, const double q[3], double G[3]);
+/* All three at once, for the integrator: terms[0..8] = M, terms[9..11] = C dq, terms[12..14] = G. */
+void mrobot_dynamics_terms(const MRobotParams *p, const double q[3], const double dq[3], double terms[15]);
 /* Kinetic (links and rotors) and potential energy [J]: E[0] = E_kin, E[1] = E_pot. */
 void mrobot_energy(const MRobotParams *p, const double q[3], const double dq[3], double E[2]);
 
@@ -188,6 +190,9 @@ void mrobot_energy(const MRobotParams *p, const double q[3], const double dq[3],
                    "const MRobotParams *p, const double q[3], const double dq[3], double c[3]", ex["c"], "c", q, dq, P),
         c_function("mrobot_gravity", "Gravity torques", "const MRobotParams *p, const double q[3], double G[3]",
                    ex["G"], "G", q, dq, P),
+        c_function("mrobot_dynamics_terms", "M (row-major), C dq and G in one pass: shared subexpressions computed once",
+                   "const MRobotParams *p, const double q[3], const double dq[3], double terms[15]",
+                   sp.Matrix(list(ex["M"]) + list(ex["c"]) + list(ex["G"])), "terms", q, dq, P),
         c_function("mrobot_energy", "Kinetic and potential energy",
                    "const MRobotParams *p, const double q[3], const double dq[3], double E[2]", ex["energy"], "E", q, dq, P),
     ]

@@ -75,22 +75,18 @@ int mrobot_solve_spd3(const double A[9], const double b[3], double x[3]) {
 
 int mrobot_forward_dynamics(const MRobotParams *p, const double q[3], const double dq[3], const double tau[3],
                             double ddq[3]) {
-    double M[9], c[3], G[3], rhs[3];
-    mrobot_mass_matrix(p, q, M);
-    mrobot_coriolis(p, q, dq, c);
-    mrobot_gravity(p, q, G);
-    for (int k = 0; k < 3; k++) rhs[k] = tau[k] - c[k] - G[k] - p->b[k] * dq[k];
-    return mrobot_solve_spd3(M, rhs, ddq);
+    double terms[15], rhs[3];
+    mrobot_dynamics_terms(p, q, dq, terms);
+    for (int k = 0; k < 3; k++) rhs[k] = tau[k] - terms[9 + k] - terms[12 + k] - p->b[k] * dq[k];
+    return mrobot_solve_spd3(terms, rhs, ddq);
 }
 
 void mrobot_inverse_dynamics(const MRobotParams *p, const double q[3], const double dq[3], const double ddq[3],
                              double tau[3]) {
-    double M[9], c[3], G[3];
-    mrobot_mass_matrix(p, q, M);
-    mrobot_coriolis(p, q, dq, c);
-    mrobot_gravity(p, q, G);
+    double t[15]; /* M, C dq, G */
+    mrobot_dynamics_terms(p, q, dq, t);
     for (int i = 0; i < 3; i++)
-        tau[i] = M[3 * i] * ddq[0] + M[3 * i + 1] * ddq[1] + M[3 * i + 2] * ddq[2] + c[i] + G[i] + p->b[i] * dq[i];
+        tau[i] = t[3 * i] * ddq[0] + t[3 * i + 1] * ddq[1] + t[3 * i + 2] * ddq[2] + t[9 + i] + t[12 + i] + p->b[i] * dq[i];
 }
 
 int mrobot_rk4_step(const MRobotParams *p, double q[3], double dq[3], const double tau[3], double h) {

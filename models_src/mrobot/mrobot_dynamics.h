@@ -69,6 +69,8 @@ void mrobot_mass_matrix(const MRobotParams *p, const double q[3], double M[9]);
 void mrobot_coriolis(const MRobotParams *p, const double q[3], const double dq[3], double c[3]);
 /* Gravity torques G(q) = dV/dq [N.m]. */
 void mrobot_gravity(const MRobotParams *p, const double q[3], double G[3]);
+/* All three at once, for the integrator: terms[0..8] = M, terms[9..11] = C dq, terms[12..14] = G. */
+void mrobot_dynamics_terms(const MRobotParams *p, const double q[3], const double dq[3], double terms[15]);
 /* Kinetic (links and rotors) and potential energy [J]: E[0] = E_kin, E[1] = E_pot. */
 void mrobot_energy(const MRobotParams *p, const double q[3], const double dq[3], double E[2]);
 
