@@ -144,6 +144,7 @@ class _Checker:
     def __init__(self, path: Path):
         self.path = path
         self.problems: list[str] = []
+        self.failed_fmus: set[str] = set()
 
     def error(self, where: str, message: str) -> None:
         self.problems.append(f"{self.path.name}: {where}: {message}")
@@ -175,6 +176,8 @@ def _load_fmus(raw: dict, chk: _Checker, system_dir: Path) -> dict:
         fmu = _read_fmu(name, path_text, f"{where} ({name}) field 'path'", chk, system_dir)
         if fmu:
             fmus[name] = fmu
+        else:
+            chk.failed_fmus.add(name)   # already reported; its instances are not reported again
     return fmus
 
 
@@ -244,7 +247,7 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             fmu = _read_fmu(Path(ref).stem, ref, f"{where} field 'fmu'", chk, system_dir)
             if fmu:
                 fmus.setdefault(fmu.name, fmu)
-        elif fmu is None:
+        elif fmu is None and ref not in chk.failed_fmus:
             chk.error(f"{where} field 'fmu'", f"{ref!r} is neither a declared [[fmu]] name "
                                               f"({', '.join(fmus) or 'none declared'}) nor a .fmu path")
         step_ticks = None
@@ -258,10 +261,11 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             step_ticks = chk.ticks(f"{where} field 'step'", spec["step"], base_tick)
         else:
             chk.error(where, "needs 'step' (s) or 'step_ticks'")
+        params = _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk) \
+            if fmu else {}
         if fmu is None or step_ticks is None:
             instances[name] = None       # known name, unusable: later checks skip it quietly
             continue
-        params = _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk)
         instances[name] = Instance(name=name, fmu=fmu, step_ticks=step_ticks, parameters=params)
     return instances
 

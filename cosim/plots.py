@@ -1,0 +1,177 @@
+"""The seed's figures from recorded signals (matplotlib, no display needed).
+
+Each function takes arrays and a file path and writes one PNG (or one video), so a scenario, a
+notebook or a test can call it on any run's table.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+JOINTS = ("q1 (about Z)", "q2 (about Y)", "q3 (about X)")
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)     # a figure is never seen half-written either
+    return path
+
+
+def joint_tracking(t, q_ref, q, path, title="Joint angles: reference vs actual (seed Fig. 4)"):
+    """q_ref, q: (n, 3) arrays [rad]."""
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for k, ax in enumerate(axes):
+        ax.plot(t, q_ref[:, k], "k--", lw=1.2, label="reference")
+        ax.plot(t, q[:, k], lw=1.0, label="actual")
+        ax.set_ylabel(f"{JOINTS[k]} [rad]")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time [s]")
+    return _save(fig, path)
+
+
+def joint_errors(t, err, path, title="Joint angle errors q_ref - q (seed Fig. 5)"):
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for k in range(err.shape[1]):
+        ax.plot(t, err[:, k] * 1e6, lw=1.0, label=JOINTS[k])
+    ax.set_ylabel("error [µrad]")
+    ax.set_xlabel("time [s]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    return _save(fig, path)
+
+
+def energy(t, e_kin, e_pot, e_total, path, title="Free fall: mechanical energy (seed Fig. 2)"):
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    ax.plot(t, e_kin, label="kinetic")
+    ax.plot(t, e_pot, label="potential")
+    ax.plot(t, e_total, "k", lw=1.5, label="total")
+    ax.set_ylabel("energy [J]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best")
+    ax2.plot(t, (e_total - e_total[0]) / abs(e_total[0]), "k")
+    ax2.set_ylabel("(E - E0) / |E0|")
+    ax2.set_xlabel("time [s]")
+    ax2.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def pendulum(t, q_ref, q, current, path, title="Pendulum position tracking (seed Fig. 3)"):
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(t, q_ref, "k--", lw=1.2, label="reference")
+    axes[0].plot(t, q, lw=1.0, label="pendulum")
+    axes[0].set_ylabel("angle [rad]")
+    axes[0].legend(loc="best")
+    axes[0].set_title(title)
+    axes[1].plot(t, (q_ref - q) * 1e3)
+    axes[1].set_ylabel("error [mrad]")
+    axes[2].plot(t, current)
+    axes[2].set_ylabel("motor current [A]")
+    axes[2].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def step_responses(curves, path, title="Drive loops: step responses through the FMU"):
+    """curves: [(label, t, reference, response, unit)]."""
+    fig, axes = plt.subplots(len(curves), 1, figsize=(8, 2.6 * len(curves)), squeeze=False)
+    for ax, (label, t, ref, y, unit) in zip(axes[:, 0], curves):
+        ax.plot(t * 1e3, ref, "k--", lw=1.2, label="reference")
+        ax.plot(t * 1e3, y, lw=1.0, label="response")
+        ax.set_ylabel(f"{label} [{unit}]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best")
+    axes[0, 0].set_title(title)
+    axes[-1, 0].set_xlabel("time [ms]")
+    return _save(fig, path)
+
+
+def drawn_path(p_ref, p, path, title="End point: drawn path over the planned path"):
+    """p_ref, p: (n, 3) [m]; a 3-D view plus the path error along the motion."""
+    fig = plt.figure(figsize=(11, 5))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.plot(*(p_ref.T * 1e3), "k--", lw=1.5, label="planned")
+    ax.plot(*(p.T * 1e3), lw=1.0, label="drawn")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    ax.set_title(title)
+    ax.legend(loc="best")
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.plot(np.linalg.norm(p - p_ref, axis=1) * 1e6)
+    ax2.set_xlabel("sample")
+    ax2.set_ylabel("|p - p_ref| [µm]")
+    ax2.set_title("End-point path error")
+    ax2.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def arm_points(q, L1, L2):
+    """Base, joint 2, joint 3 of the arm for joint angles q (n, 3) (the seed's kinematics: link 2
+    runs along its local Z after Rz(q1) Ry(q2)); the end point comes from the FMU itself."""
+    n = len(q)
+    c1, s1, c2, s2 = np.cos(q[:, 0]), np.sin(q[:, 0]), np.cos(q[:, 1]), np.sin(q[:, 1])
+    base = np.zeros((n, 3))
+    j2 = np.column_stack([np.zeros(n), np.zeros(n), np.full(n, L1)])
+    j3 = j2 + L2 * np.column_stack([c1 * s2, s1 * s2, c2])
+    return base, j2, j3
+
+
+def animation(t, q, p, p_ref, L1, L2, path, fps=20, speed=2.0, max_frames=400):
+    """Video of the arm drawing: MP4 through imageio-ffmpeg, a GIF if that is not available.
+
+    Cheap by construction: one figure re-drawn, ``speed`` x real time at ``fps``, at most
+    ``max_frames`` frames. Returns the path written."""
+    import imageio.v2 as imageio
+
+    duration = t[-1] - t[0]
+    n_frames = int(min(max_frames, max(2, duration / speed * fps)))
+    idx = np.unique(np.linspace(0, len(t) - 1, n_frames).round().astype(int))
+    base, j2, j3 = arm_points(q, L1, L2)
+    fig = plt.figure(figsize=(6.4, 4.8), dpi=100)
+    ax = fig.add_subplot(projection="3d")
+    ax.plot(*(p_ref.T), "k--", lw=1.0, alpha=0.6)
+    lim = L1 + L2 + 0.05
+    ax.set_xlim(-lim / 2, lim / 2 + 0.2)
+    ax.set_ylim(-lim / 2, lim / 2 + 0.2)
+    ax.set_zlim(0, lim)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    arm_line, = ax.plot([], [], [], "o-", lw=3, color="tab:blue")
+    ink, = ax.plot([], [], [], lw=1.5, color="tab:red")
+    label = ax.set_title("")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import imageio_ffmpeg  # noqa: F401
+        out, kwargs = path.with_suffix(".mp4"), {"fps": fps, "codec": "libx264", "quality": 6,
+                                                 "macro_block_size": 8}
+    except ImportError:
+        out, kwargs = path.with_suffix(".gif"), {"duration": 1.0 / fps}
+    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
+    with imageio.get_writer(tmp, **kwargs) as writer:
+        for k in idx:
+            pts = np.array([base[k], j2[k], j3[k], p[k]])
+            arm_line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
+            ink.set_data_3d(p[:k + 1, 0], p[:k + 1, 1], p[:k + 1, 2])
+            label.set_text(f"t = {t[k]:5.2f} s")
+            fig.canvas.draw()
+            frame = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+            writer.append_data(frame)
+    plt.close(fig)
+    tmp.replace(out)
+    return out

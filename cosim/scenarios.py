@@ -1,0 +1,183 @@
+"""The scenarios of ``python cosim/run.py``: a system file each, plus its metrics and figures.
+
+A scenario writes ``results/<scenario>/``: ``signals.csv`` (every recorded signal), the figures as
+PNG (and the drawing video for ``draw_m``), and ``summary.json``: the run (status, rates, wall time,
+real-time factor) and the scenario's metrics. Post-processing reads only the recorded table, so it
+can be re-run on a CSV.
+"""
+from __future__ import annotations
+
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from . import plots
+from .master import run as run_master
+from .recorder import atomic_write_json
+from .system import ROOT, load_system
+
+SYSTEMS = Path(__file__).resolve().parent / "systems"
+RESULTS = ROOT / "results"
+
+# draw_m targets of the issue, at the default settings
+JOINT_ERROR_TARGET = 2e-5   # rad, at every instant
+PATH_ERROR_TARGET = 5e-6    # m, at every instant
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    system: str             # file in cosim/systems/
+    help: str
+    post: Callable          # (table, system, out_dir, options) -> (metrics, [figure paths])
+
+    @property
+    def path(self) -> Path:
+        return SYSTEMS / self.system
+
+
+def tracking(ref: np.ndarray, actual: np.ndarray) -> dict:
+    """Max and RMS of ref - actual over all samples (and all columns)."""
+    e = np.asarray(ref) - np.asarray(actual)
+    return {"max": float(np.max(np.abs(e))) if e.size else float("nan"),
+            "rms": float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")}
+
+
+def _stack(table: dict, prefix: str, n: int = 3) -> np.ndarray:
+    return np.column_stack([table[f"{prefix}[{k + 1}]"] for k in range(n)])
+
+
+def _arm_lengths(system, inst: str = "arm") -> tuple[float, float]:
+    fmu = system.instances[inst].fmu
+    par = system.instances[inst].parameters
+    return tuple(float(par.get(n, fmu.variables[n].start)) for n in ("L1", "L2"))
+
+
+# ------------------------------------------------------------------------------------- energy
+def post_energy(table, system, out: Path, opt: dict):
+    t, E = table["time"], table["arm.E_total"]
+    drift = (E - E[0]) / abs(E[0])
+    metrics = {"E0": float(E[0]), "max_relative_energy_drift": float(np.max(np.abs(drift))),
+               "final_relative_energy_drift": float(drift[-1]),
+               "max_joint_rate": float(np.max(np.abs(_stack(table, "arm.dq"))))}
+    figs = []
+    if opt.get("figures", True):
+        figs.append(plots.energy(t, table["arm.E_kin"], table["arm.E_pot"], E, out / "energy.png"))
+    return metrics, figs
+
+
+# ----------------------------------------------------------------------------------- pendulum
+def post_pendulum(table, system, out: Path, opt: dict):
+    t, ref, q = table["time"], table["ref.y"], table["pendulum.q"]
+    metrics = {"tracking_error": tracking(ref, q),
+               "max_current": float(np.max(np.abs(table["drive.i"]))),
+               "max_voltage": float(np.max(np.abs(table["drive.u"])))}
+    figs = []
+    if opt.get("figures", True):
+        figs.append(plots.pendulum(t, ref, q, table["drive.i"], out / "pendulum_tracking.png"))
+    return metrics, figs
+
+
+# -------------------------------------------------------------------------------------- loops
+def step_metrics(t: np.ndarray, y: np.ndarray, t_step: float, target: float) -> dict:
+    """Rise time 10-90 %, overshoot and 2 % settling time of a step response starting at t_step."""
+    after = t >= t_step
+    tt, yy = t[after] - t_step, y[after] / target
+    def first(cond):
+        k = np.flatnonzero(cond)
+        return float(tt[k[0]]) if k.size else float("nan")
+    outside = np.flatnonzero(np.abs(yy - 1.0) > 0.02)
+    settle = float(tt[outside[-1] + 1]) if outside.size and outside[-1] + 1 < tt.size else (
+        0.0 if not outside.size else float("nan"))
+    return {"rise_time": first(yy >= 0.9) - first(yy >= 0.1), "overshoot": float(max(0.0, yy.max() - 1.0)),
+            "settling_time_2pct": settle, "final_value": float(y[-1]), "target": float(target)}
+
+
+LOOPS = (  # label, reference signal instance, response column, scale to the reference's units, unit
+    ("current", "ref_i", "drive_i.i", "drive_i.i_ref", "A"),
+    ("velocity", "ref_v", "load_v.dq", "ref_v.y", "rad/s"),
+    ("position", "ref_q", "load_q.q", "ref_q.y", "rad"),
+)
+
+
+def post_loops(table, system, out: Path, opt: dict):
+    t = table["time"]
+    metrics, curves = {}, []
+    for label, ref_inst, response, reference, unit in LOOPS:
+        par = system.instances[ref_inst].parameters
+        target = table[reference][-1]
+        metrics[label] = step_metrics(t, table[response], float(par.get("t_start", 0.0)), target)
+        curves.append((label, t, table[reference], table[response], unit))
+    figs = []
+    if opt.get("figures", True):
+        figs.append(plots.step_responses(curves, out / "loop_steps.png"))
+    return metrics, figs
+
+
+# ------------------------------------------------------------------------------------- draw_m
+def post_draw_m(table, system, out: Path, opt: dict):
+    t = table["time"]
+    q_ref, q = _stack(table, "sup.q_ref"), _stack(table, "arm.q")
+    p_ref, p = _stack(table, "sup.p_ref"), _stack(table, "arm.p")
+    err = q_ref - q
+    path_err = np.linalg.norm(p - p_ref, axis=1)
+    joint = tracking(q_ref, q)
+    metrics = {
+        "joint_error": {**joint, "max_per_joint": np.max(np.abs(err), axis=0).tolist()},
+        "path_error": {"max": float(path_err.max()), "rms": float(np.sqrt(np.mean(path_err ** 2)))},
+        "targets": {"joint_error_max": JOINT_ERROR_TARGET, "path_error_max": PATH_ERROR_TARGET,
+                    "met": bool(joint["max"] < JOINT_ERROR_TARGET and path_err.max() < PATH_ERROR_TARGET)},
+    }
+    if "sup.done" in table:
+        done = np.flatnonzero(table["sup.done"] > 0.5)
+        metrics["motion_done_at"] = float(t[done[0]]) if done.size else None
+    figs = []
+    if opt.get("figures", True):
+        figs.append(plots.joint_tracking(t, q_ref, q, out / "joint_tracking.png"))
+        figs.append(plots.joint_errors(t, err, out / "joint_errors.png"))
+        figs.append(plots.drawn_path(p_ref, p, out / "drawn_path_3d.png"))
+        if opt.get("video", True):
+            L1, L2 = _arm_lengths(system)
+            figs.append(plots.animation(t, q, p, p_ref, L1, L2, out / "drawing"))
+    return metrics, figs
+
+
+SCENARIOS = {s.name: s for s in (
+    Scenario("draw_m", "draw_m.toml", "the full system: supervisor + 3 drives + arm draw the letter M "
+             "(seed Figs. 4, 5, drawing video)", post_draw_m),
+    Scenario("energy", "energy.toml", "the arm alone in free fall, zero torque, no friction: energy "
+             "conservation (seed Fig. 2)", post_energy),
+    Scenario("pendulum", "pendulum.toml", "one drive in position mode swings a pendulum along a smooth "
+             "reference (seed Fig. 3)", post_pendulum),
+    Scenario("loops", "loops.toml", "step responses of the drive's current, velocity and position loops "
+             "through the FMU, on an inertia load", post_loops),
+)}
+
+
+def run_scenario(name: str, out_dir=None, overrides: dict | None = None, progress: bool | None = None,
+                 figures: bool = True, video: bool = True):
+    """Run one scenario end to end; returns (RunResult, summary dict). Raises SystemError before
+    anything runs if the system file (with overrides) is invalid, e.g. an FMU not built yet."""
+    scenario = SCENARIOS[name]
+    out = Path(out_dir) if out_dir is not None else RESULTS / name
+    system = load_system(scenario.path, overrides)
+    result = run_master(system, out, progress)
+    t0 = time.perf_counter()
+    metrics, figs = scenario.post(result.table, system, out, {"figures": figures, "video": video})
+    summary = {"scenario": name, **result.summary, "metrics": metrics,
+               "figures": [str(Path(f).relative_to(out)) for f in figs], "post_time": time.perf_counter() - t0}
+    atomic_write_json(out / "summary.json", summary)
+    result.summary = summary
+    return result, summary
+
+
+def parse_value(text: str):
+    """A command-line value as TOML would read it (number, bool, [list], "string"); bare text is a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
