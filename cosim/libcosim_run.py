@@ -83,6 +83,10 @@ def set_log_level(level: str = "warning") -> None:
     CosimLogging.log_output_level(CosimLogging.CosimLogLevel[level.upper()])
 
 
+# libcosim's default level is debug: several lines per FMU load and per call on stderr.
+set_log_level("warning")
+
+
 class _Variables:
     """Name -> (reference, type, causality) of every slave in an execution."""
 
@@ -220,6 +224,54 @@ def run_fmus(components: list[Component], connections: list[Connection], base_st
     return out
 
 
+# ------------------------------------------------------------------ from the master's system description
+def record_of(system) -> dict[str, list[str]]:
+    """The system's recorded variables as {instance: [variables]} (libcosim samples every step)."""
+    record: dict[str, list[str]] = {}
+    for inst, var in system.record:
+        record.setdefault(inst, []).append(var)
+    return record
+
+
+def run_system_ssp(system, ssp_path) -> dict:
+    """Run an SSP exported from ``system`` to the system's stop time, recording its record list."""
+    return run_ssp(ssp_path, system.stop_time, record_of(system))
+
+
+def run_system_fmus(system) -> dict:
+    """Build ``system`` FMU by FMU through the libcosimpy API (no SSP) and run it.
+
+    libcosimc has no per-instance step size (decimation factor) in its C API, so every instance
+    must have the same step; give the master the same steps (overrides {"steps": {"*": h}})."""
+    steps = {system.step_size(n) for n in system.instances}
+    if len(steps) != 1:
+        raise LibcosimError(f"{system.name}: the libcosimpy API runs all FMUs at one step, but the steps are "
+                            f"{ {n: system.step_size(n) for n in system.instances} }")
+    components = [Component(name, inst.fmu.path, dict(inst.parameters)) for name, inst in system.instances.items()]
+    connections = [Connection(c.src, c.src_var, c.dst, c.dst_var) for c in system.connections]
+    return run_fmus(components, connections, steps.pop(), system.stop_time, record_of(system))
+
+
+def differences(system, master_table: dict, result: dict) -> dict[str, float]:
+    """max |master - libcosim| of every recorded variable, at the master's record times.
+
+    libcosim samples each instance at each of its own communication points; the master records at
+    its record interval, always a multiple of the instance's step, so every master row has a
+    libcosim sample at the same tick (matched by integer tick, not by float time)."""
+    tick = system.base_tick
+    master_ticks = np.round(np.asarray(master_table["time"]) / tick).astype(np.int64)
+    out = {}
+    for inst, variables in record_of(system).items():
+        lc_ticks = np.round(result[inst]["time"] / tick).astype(np.int64)
+        idx = np.searchsorted(lc_ticks, master_ticks)
+        if np.any(idx >= len(lc_ticks)) or np.any(lc_ticks[np.minimum(idx, len(lc_ticks) - 1)] != master_ticks):
+            raise LibcosimError(f"{inst}: libcosim has no sample at some of the master's record times")
+        for var in variables:
+            a = np.asarray(master_table[f"{inst}.{var}"], dtype=float)
+            out[f"{inst}.{var}"] = float(np.max(np.abs(a - result[inst][var][idx])))
+    return out
+
+
 def write_csv(result: dict, path: Path) -> None:
     """One CSV per run: time and every recorded 'instance.variable' (instances must share times)."""
     columns, times = [], None
@@ -247,24 +299,73 @@ def _parse_record(items: list[str]) -> dict[str, list[str]]:
     return record
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("ssp", type=Path, help=".ssp archive (or folder with SystemStructure.ssd)")
-    ap.add_argument("--stop-time", type=float, required=True, help="simulated time [s]")
-    ap.add_argument("--record", nargs="+", default=[], metavar="INSTANCE.VAR", help="variables to record")
-    ap.add_argument("--out", type=Path, help="CSV file for the recorded variables")
-    ap.add_argument("--cpu", type=int, help="pin this process (and libcosim's worker threads) to one CPU")
-    ap.add_argument("--log-level", default="warning", help="libcosim log level (trace .. fatal)")
-    args = ap.parse_args(argv)
-    if args.cpu is not None:
-        os.sched_setaffinity(0, {args.cpu})  # before libcosim starts its thread pool, which inherits it
-    set_log_level(args.log_level)
-    result = run_ssp(args.ssp, args.stop_time, _parse_record(args.record))
-    print(f"libcosim: {args.ssp} to t = {args.stop_time} s in {result['_wall_time_s']:.3f} s wall time")
+def _run_file(args) -> int:
+    from cosim import ssp as ssp_mod
+    exp = ssp_mod.read_experiment(args.target)
+    stop = args.stop_time if args.stop_time is not None else exp["stop_time"]
+    if stop is None:
+        raise SystemExit(f"{args.target} has no DefaultExperiment stopTime: give --stop-time")
+    result = run_ssp(args.target, stop, _parse_record(args.record) if args.record else exp["outputs"])
+    print(f"libcosim: {args.target} to t = {stop} s in {result['_wall_time_s']:.3f} s wall time")
     if args.out:
         write_csv(result, args.out)
         print(f"wrote {args.out}")
     return 0
+
+
+def _run_system(args) -> int:
+    """Export the system, run the SSP in libcosim and, with --compare, the project master in the
+    algorithm libcosim uses (Jacobi, zero-order hold); report the largest difference per variable."""
+    from cosim import ssp as ssp_mod
+    overrides = {"algorithm": "jacobi", "extrapolation": "zoh"}
+    if args.stop_time is not None:
+        overrides["stop_time"] = args.stop_time
+    system = ssp_mod.load_named_system(args.target, overrides)
+    path = args.ssp or Path("results") / system.name / f"{system.name}.ssp"
+    ssp_mod.export_ssp(system, path)
+    problems = ssp_mod.validate(path)
+    if problems:
+        print("\n".join(f"invalid SSP: {p}" for p in problems), file=sys.stderr)
+        return 1
+    result = run_system_ssp(system, path)
+    print(f"libcosim: {path} to t = {system.stop_time:g} s in {result['_wall_time_s']:.3f} s wall time")
+    if args.out:
+        write_csv(result, args.out)
+    if not args.compare:
+        return 0
+    from cosim.master import run as run_master
+    ours = run_master(system)
+    diffs = differences(system, ours.table, result)
+    print(f"master (jacobi, zoh): {ours.wall_time:.3f} s wall time; max |master - libcosim| per variable:")
+    for name, d in diffs.items():
+        print(f"  {name:24s} {d:.3e}{'  > tolerance' if d > args.tol else ''}")
+    worst = max(diffs.values(), default=0.0)
+    print(f"largest difference {worst:.3e} (tolerance {args.tol:g}): {'agree' if worst <= args.tol else 'DISAGREE'}")
+    return 0 if worst <= args.tol else 1
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("target", help="an .ssp archive (or folder with SystemStructure.ssd), or a system name "
+                                   "in cosim/systems/ or a system .toml (exported to an .ssp first)")
+    ap.add_argument("--stop-time", type=float, help="simulated time [s] (default: the SSP's / system's)")
+    ap.add_argument("--record", nargs="+", default=[], metavar="INSTANCE.VAR",
+                    help="variables to record from an .ssp (default: every Real/Integer output)")
+    ap.add_argument("--out", type=Path, help="CSV file for the recorded variables")
+    ap.add_argument("--ssp", type=Path, help="for a system: where to write its .ssp (default results/NAME/NAME.ssp)")
+    ap.add_argument("--compare", action="store_true",
+                    help="for a system: also run the project master (Jacobi, ZOH) and compare every recorded variable")
+    ap.add_argument("--tol", type=float, default=1e-9, help="largest |master - libcosim| accepted by --compare")
+    ap.add_argument("--cpu", type=int, help="pin this process (and libcosim's worker threads) to one CPU, like taskset -c")
+    ap.add_argument("--log-level", default="warning", help="libcosim log level: trace, debug, info, warning, error")
+    args = ap.parse_args(argv)
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})  # before libcosim starts its thread pool, which inherits it
+    set_log_level(args.log_level)
+    target = Path(args.target)
+    is_file = target.suffix in (".ssp", ".ssd") or target.is_dir()
+    args.target = target if is_file else args.target
+    return _run_file(args) if is_file else _run_system(args)
 
 
 if __name__ == "__main__":

@@ -63,14 +63,21 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
-def _nanoseconds(seconds: float, what: str) -> int:
-    """libcosim converts seconds to integer nanoseconds by truncation: refuse any step that would not
-    land exactly, rather than let libcosim run at a slightly different rate than the master."""
+def libcosim_seconds(seconds: float, what: str) -> tuple[float, int]:
+    """(value to write, nanoseconds libcosim will use) for a time in seconds.
+
+    libcosim converts a double to integer nanoseconds by truncation (cosim::to_duration is a
+    std::chrono::duration_cast), so 3e-4 s could become 299999 ns. The value written is the double
+    nearest ns/1e9 nudged up until truncation gives exactly ns; a time that is not a whole number of
+    nanoseconds is refused rather than run at a slightly different rate than the master's."""
     exact = seconds * NANO
     ns = round(exact)
-    if ns < 1 or abs(exact - ns) > 1e-6 or math.floor(exact) != ns and math.floor(exact + 1e-9) != ns:
+    if ns < 1 or abs(exact - ns) > 1e-3:
         raise SspError(f"{what} = {seconds!r} s is not a whole number of nanoseconds")
-    return int(ns)
+    x = ns / NANO
+    while int(x * NANO) < ns:
+        x = math.nextafter(x, math.inf)
+    return x, int(ns)
 
 
 def step_plan(system) -> tuple[float, dict[str, float]]:
@@ -79,10 +86,10 @@ def step_plan(system) -> tuple[float, dict[str, float]]:
     no base step is spent with nobody stepping."""
     steps = {name: system.step_size(name) for name in system.instances}
     ticks = [inst.step_ticks for inst in system.instances.values()]
-    base = reduce(math.gcd, ticks) * system.base_tick
-    base_ns = _nanoseconds(base, "base step")
+    base, base_ns = libcosim_seconds(reduce(math.gcd, ticks) * system.base_tick, "base step")
     for name, step in steps.items():
-        if _nanoseconds(step, f"{name} step") % base_ns:
+        steps[name], ns = libcosim_seconds(step, f"{name} step")
+        if ns % base_ns:
             raise SspError(f"{name}: step {step!r} s is not a whole multiple of the base step {base!r} s")
     return base, steps
 
@@ -179,7 +186,8 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
             _sub(conns, "ssd", "Connection", startElement=c.src, startConnector=c.src_var,
                  endElement=c.dst, endConnector=c.dst_var)
     _units(root, units)
-    exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(system.stop_time))
+    stop, _ = libcosim_seconds(system.stop_time, "stop_time")
+    exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(stop))
     ann = _sub(_sub(exp, "ssd", "Annotations"), "ssc", "Annotation", type=OSP_TYPE)
     _sub(_sub(ann, "osp", "Algorithm"), "osp", "FixedStepAlgorithm", baseStepSize=_num(base))
     text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
@@ -217,6 +225,20 @@ def read_base_step(path) -> float | None:
     root = etree.fromstring(_read_ssd(path))
     el = root.find("ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation/osp:Algorithm/osp:FixedStepAlgorithm", NS)
     return float(el.get("baseStepSize")) if el is not None else None
+
+
+def read_experiment(path) -> dict:
+    """What a runner needs from an .ssp without loading FMUs: stop time (or None) and every
+    component's output connectors {component: [names]} of type Real or Integer."""
+    root = etree.fromstring(_read_ssd(path))
+    exp = root.find("ssd:DefaultExperiment", NS)
+    stop = exp.get("stopTime") if exp is not None else None
+    outputs = {}
+    for comp in root.iterfind(".//ssd:Component", NS):
+        outputs[comp.get("name")] = [c.get("name") for c in comp.iterfind("ssd:Connectors/ssd:Connector", NS)
+                                     if c.get("kind") == "output"
+                                     and (c.find("ssc:Real", NS) is not None or c.find("ssc:Integer", NS) is not None)]
+    return {"stop_time": float(stop) if stop is not None else None, "outputs": outputs}
 
 
 def _schema(name: str) -> etree.XMLSchema:
