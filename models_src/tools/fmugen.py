@@ -43,6 +43,7 @@ UNITS = {
     "A/rad": {"A": 1, "rad": -1}, "V/A": {"kg": 1, "m": 2, "s": -3, "A": -2},
     "A/(rad/s)": {"A": 1, "s": 1, "rad": -1}, "V/(A.s)": {"kg": 1, "m": 2, "s": -4, "A": -2},
     "1/s": {"s": -1}, "rad/(rad.s)": {"s": -1},
+    "m/rad": {"m": 1, "rad": -1},
 }
 DEG = 180.0 / math.pi
 DISPLAY_UNITS = {"rad": [("deg", DEG)], "rad/s": [("deg/s", DEG), ("rpm", 30.0 / math.pi)],
