@@ -1,0 +1,128 @@
+"""A small co-simulation bench for one Motor8526Drive on one Pendulum, driven by fmpy directly.
+
+One loop in Python, fixed communication step h, Gauss-Seidel order (the order analysis.drive.model
+predicts): at t_n the drive reads the load's q, dq as its encoder and steps; then the load steps
+with the drive's new tau, the exact mean joint torque over [t_n, t_n + h], held.
+
+Recorded samples follow the model's convention: row n holds the inputs applied over
+[t_n, t_n + h) and the outputs at t_n, read before the step.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CallbackAllocateMemoryTYPE, \
+    fmi2CallbackFreeMemoryTYPE, calloc, free
+
+ROOT = Path(__file__).resolve().parents[2]
+FMUS = ROOT / "fmus"
+STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
+_unzipped: dict[Path, tuple[str, object]] = {}
+
+DRIVE_REFERENCES = ("q_ref", "dq_ref", "tau_ff")
+DRIVE_OUTPUTS = ("tau", "i", "i_ref", "u", "omega_m")
+LOAD_OUTPUTS = ("q", "dq")
+
+
+class Instance:
+    """An instantiated, initialized FMU2Slave addressed by variable name; log lines in `log`."""
+
+    def __init__(self, fmu: str | Path, name: str, parameters: Mapping[str, float] | None = None,
+                 start_time: float = 0.0, initialize: bool = True):
+        fmu = Path(fmu) if Path(fmu).suffix == ".fmu" else FMUS / f"{fmu}.fmu"
+        if fmu not in _unzipped:
+            _unzipped[fmu] = (extract(fmu), read_model_description(fmu))
+        unzipdir, self.md = _unzipped[fmu]
+        self.variables = {v.name: v for v in self.md.modelVariables}
+        self.log: list[tuple[str, str]] = []
+        self._callbacks = fmi2CallbackFunctions()  # kept alive as long as the instance
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=unzipdir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks)
+        self.time = start_time
+        if initialize:
+            self.fmu.setupExperiment(startTime=start_time)
+            self.set(**(parameters or {}))
+            self.fmu.enterInitializationMode()
+            self.fmu.exitInitializationMode()
+
+    def _on_log(self, env, name, status, category, message):
+        self.log.append((STATUS[status], message.decode()))
+
+    def vrs(self, names) -> list[int]:
+        return [self.variables[n].valueReference for n in names]
+
+    def set(self, **values) -> None:
+        """Set variables by name (Integer variables take ints)."""
+        reals = {k: v for k, v in values.items() if self.variables[k].type == "Real"}
+        ints = {k: v for k, v in values.items() if self.variables[k].type == "Integer"}
+        if reals:
+            self.fmu.setReal(self.vrs(reals), [float(v) for v in reals.values()])
+        if ints:
+            self.fmu.setInteger(self.vrs(ints), [int(v) for v in ints.values()])
+
+    def get(self, *names) -> list[float]:
+        return self.fmu.getReal(self.vrs(names))
+
+    def step(self, h: float) -> None:
+        self.fmu.doStep(currentCommunicationPoint=self.time, communicationStepSize=h)
+        self.time += h
+
+    def free(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+Signal = Callable[[np.ndarray], np.ndarray] | np.ndarray | float
+
+
+def run(h: float, n: int, references: Mapping[str, Signal], drive_parameters: Mapping[str, float] | None = None,
+        load_parameters: Mapping[str, float] | None = None) -> dict[str, np.ndarray]:
+    """Co-simulate drive + pendulum for n steps of h seconds from t = 0.
+
+    `references` maps q_ref, dq_ref, tau_ff to arrays of n values, functions of the time array, or
+    constants (missing ones are 0). Returns t and every reference, drive output and load output."""
+    t = np.arange(n) * h
+    refs = {}
+    for name in DRIVE_REFERENCES:
+        value = references.get(name, 0.0)
+        value = value(t) if callable(value) else value
+        refs[name] = np.broadcast_to(np.asarray(value, float), (n,))
+    drive = Instance("Motor8526Drive", "drive", drive_parameters)
+    load = Instance("Pendulum", "load", load_parameters)
+    out = {k: np.empty(n) for k in DRIVE_OUTPUTS + LOAD_OUTPUTS}
+    try:
+        vr_in = drive.vrs(DRIVE_REFERENCES + ("q_meas", "dq_meas"))
+        vr_out, vr_tau = drive.vrs(DRIVE_OUTPUTS), load.vrs(("tau",))
+        vr_load = load.vrs(LOAD_OUTPUTS)
+        ref_rows = np.column_stack([refs[k] for k in DRIVE_REFERENCES])
+        q, dq = load.fmu.getReal(vr_load)
+        for k in range(n):
+            y = drive.fmu.getReal(vr_out)
+            for name, value in zip(DRIVE_OUTPUTS, y):
+                out[name][k] = value
+            out["q"][k], out["dq"][k] = q, dq
+            drive.fmu.setReal(vr_in, [*ref_rows[k], q, dq])
+            drive.step(h)
+            load.fmu.setReal(vr_tau, drive.fmu.getReal(vr_out[:1]))
+            load.step(h)
+            q, dq = load.fmu.getReal(vr_load)
+    finally:
+        drive.free()
+        load.free()
+    return {"t": t, **refs, **out}
+
+
+def inertia_load(J: float, b: float, Jr: float | None = None) -> dict[str, float]:
+    """Pendulum parameters that make it the pure inertia load J, b (g = 0, unit length)."""
+    starts = {v.name: v.start for v in read_model_description(FMUS / "Pendulum.fmu").modelVariables}
+    Jr = float(starts["Jr"]) if Jr is None else Jr
+    if J < Jr:
+        raise ValueError(f"load inertia {J} is below the reflected rotor inertia {Jr}")
+    return {"g": 0.0, "length": 1.0, "mass": J - Jr, "Jr": Jr, "b": b}
