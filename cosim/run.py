@@ -59,6 +59,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--step", action="append", metavar="INST=SECONDS",
                    help="communication step of an instance ('*' for all), a multiple of the base tick; repeatable")
     p.add_argument("--base-tick", type=float, help="base tick [s] of the integer schedule")
+    p.add_argument("--record-interval", type=float, metavar="SECONDS",
+                   help="record interval, a multiple of the step of every recorded instance")
     p.add_argument("--set", action="append", metavar="INST.PARAM=VALUE",
                    help="parameter override, e.g. drive1.Kp_q=120 or arm.q0=[0,0.6,-0.5]; repeatable")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm")
@@ -74,7 +76,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def overrides_from(args) -> dict:
-    return {"stop_time": args.stop_time, "base_tick": args.base_tick, "algorithm": args.algorithm,
+    return {"stop_time": args.stop_time, "base_tick": args.base_tick, "record_interval": args.record_interval,
+            "algorithm": args.algorithm,
             "extrapolation": args.extrapolation, "steps": _pairs(args.step, "--step", False),
             "parameters": _pairs(args.set, "--set", True)}
 

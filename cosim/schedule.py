@@ -54,27 +54,68 @@ class Schedule:
         return [n for op, n in self.ops_at(tick) if op == "STEP"]
 
 
-def dependency_order(names: list[str], edges: set[tuple[str, str]], explicit: list[str] | None = None) -> list[str]:
+def _reachable(start: str, succ: dict) -> set[str]:
+    seen, stack = {start}, [start]
+    while stack:
+        for m in succ[stack.pop()]:
+            if m not in seen:
+                seen.add(m)
+                stack.append(m)
+    return seen
+
+
+def dependency_order(names: list[str], edges: set[tuple[str, str]], explicit: list[str] | None = None,
+                     steps: dict[str, int] | None = None) -> list[str]:
     """Gauss-Seidel order: every instance after the instances it takes inputs from.
 
-    Kahn's topological sort over the connection graph (edge src -> dst). A feedback loop has no
-    topological order; it is broken at the instance fed by what is already ordered (the drive, fed
-    by the supervisor, goes before the arm it drives; the arm, whose outputs are its state and do
-    not depend on its input within a step, then reads the torque the drive produced for the step).
-    Among equals, file order decides, and a system file can give ``order`` explicitly."""
+    The connection graph (edge src -> dst) is split into strongly connected components (feedback
+    loops); the components go in topological order. Inside a loop, which has no topological order,
+    instances go by their distance from the loop's entry points, the instances fed from outside
+    the loop: the drives, fed by the supervisor, go before the arm they drive, and the arm, whose
+    outputs are its state and do not depend on its input within a step, then integrates under the
+    torque the drives produced for the step. A loop nobody feeds from outside (e.g. a supervisor
+    that also monitors the arm) is entered at its slowest instance (largest ``steps``), the outer
+    loop that leads. Among equals file order decides. A system file can give ``order`` explicitly."""
     if explicit:
         return list(explicit)
-    incoming = {n: {s for s, d in edges if d == n and s != n} for n in names}
-    placed: list[str] = []
-    remaining = list(names)
-    while remaining:
-        free = [n for n in remaining if not (incoming[n] & set(remaining))]
-        if not free:   # a loop: break it at the first instance fed by something already placed
-            fed = [n for n in remaining if incoming[n] & set(placed)]
-            free = fed or remaining
-        placed.append(free[0])
-        remaining.remove(free[0])
-    return placed
+    rank = {n: k for k, n in enumerate(names)}
+    succ = {n: {d for s, d in edges if s == n and d != n} for n in names}
+    pred = {n: {s for s, d in edges if d == n and s != n} for n in names}
+    reach = {n: _reachable(n, succ) for n in names}
+    comp_of, comps = {}, []
+    for n in names:
+        if n not in comp_of:
+            members = sorted((m for m in reach[n] if n in reach[m]), key=rank.get)
+            for m in members:
+                comp_of[m] = len(comps)
+            comps.append(members)
+    comp_pred = [{comp_of[p] for m in c for p in pred[m]} - {k} for k, c in enumerate(comps)]
+    order: list[str] = []
+    done: set[int] = set()
+    while len(done) < len(comps):
+        ready = [k for k in range(len(comps)) if k not in done and comp_pred[k] <= done]
+        k = min(ready, key=lambda c: rank[comps[c][0]])
+        done.add(k)
+        order += _loop_order(comps[k], pred, succ, rank, steps or {})
+    return order
+
+
+def _loop_order(members: list[str], pred: dict, succ: dict, rank: dict, steps: dict) -> list[str]:
+    """Members of one feedback loop by breadth-first distance from its entry points."""
+    inside = set(members)
+    slowest = max(steps.get(m, 1) for m in members)
+    entries = [m for m in members if pred[m] - inside] or [m for m in members if steps.get(m, 1) == slowest][:1]
+    dist = {m: 0 for m in entries}
+    frontier = list(entries)
+    while frontier:
+        nxt = []
+        for m in frontier:
+            for d in sorted(succ[m] & inside, key=rank.get):
+                if d not in dist:
+                    dist[d] = dist[m] + 1
+                    nxt.append(d)
+        frontier = nxt
+    return sorted(members, key=lambda m: (dist.get(m, len(members)), rank[m]))
 
 
 def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str, record_ticks: int | None,
@@ -122,7 +163,7 @@ def schedule_for(system) -> Schedule:
     """The schedule of a validated cosim.system.System."""
     names = list(system.instances)
     edges = {(c.src, c.dst) for c in system.connections}
-    order = dependency_order(names, edges, system.order)
+    order = dependency_order(names, edges, system.order, {n: system.instances[n].step_ticks for n in names})
     return build_schedule({n: system.instances[n].step_ticks for n in names}, order, system.algorithm,
                           system.record_ticks if system.record else None,
                           has_inputs={c.dst for c in system.connections},

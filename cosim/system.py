@@ -35,6 +35,7 @@ the field and the offending value, so a user fixes a file in one pass.
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,9 @@ from pathlib import Path
 from fmpy import read_model_description
 
 ROOT = Path(__file__).resolve().parents[1]
-FMU_DIR = ROOT / "fmus"
+# Bare FMU names resolve here; MROBOT_FMU_DIR selects another build of the same sources (e.g. with
+# sanitizers), as in the tests' conftest.
+FMU_DIR = Path(os.environ.get("MROBOT_FMU_DIR", ROOT / "fmus")).resolve()
 ALGORITHMS = ("gauss-seidel", "jacobi")
 EXTRAPOLATIONS = ("zoh", "linear")
 TOP_KEYS = {"name", "description", "stop_time", "base_tick", "algorithm", "extrapolation", "order",
@@ -367,13 +370,16 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: stop_time, base_tick, algorithm, extrapolation (values), steps {instance or "*": s},
+    overrides: stop_time, base_tick, algorithm, extrapolation, record_interval (values),
+    steps {instance or "*": s},
     parameters {instance: {name: value}}."""
     if not overrides:
         return raw
     for key in ("stop_time", "base_tick", "algorithm", "extrapolation"):
         if overrides.get(key) is not None:
             raw[key] = overrides[key]
+    if overrides.get("record_interval") is not None:
+        raw.setdefault("record", {})["interval"] = overrides["record_interval"]
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:

@@ -1,0 +1,144 @@
+"""The master's scheduling on its own: which instance steps when, when values transfer, and the
+refusal of a rate that is not a whole multiple of the base tick. Pure schedule tables first, then
+the same facts read back from real FMUs (TestCounter reports every step it takes)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim.master import run
+from cosim.schedule import build_schedule, dependency_order, schedule_for
+from cosim.system import SystemError, load_system
+from test_master_systems import connection, counter_instance, write_system
+
+MS = 1e-3
+
+
+# ------------------------------------------------------------------------------ pure schedule
+def test_steppers_follow_integer_ticks_and_the_pattern_repeats():
+    sch = build_schedule({"a": 2, "b": 3}, ["a", "b"], "gauss-seidel", record_ticks=6,
+                         has_inputs={"a", "b"}, has_outputs={"a", "b"})
+    assert sch.period == 6
+    expected = {0: ["a", "b"], 1: [], 2: ["a"], 3: ["b"], 4: ["a"], 5: []}
+    for tick in range(60):   # ten periods: no drift, the pattern is periodic by construction
+        assert sch.steppers_at(tick) == expected[tick % 6], tick
+    assert sch.ops_at(0) == [("RECORD", None), ("SET", "a"), ("STEP", "a"), ("GET", "a"),
+                             ("SET", "b"), ("STEP", "b"), ("GET", "b")]
+
+
+def test_jacobi_reads_all_outputs_before_any_step():
+    sch = build_schedule({"a": 1, "b": 1}, ["a", "b"], "jacobi", None, {"a", "b"}, {"a", "b"})
+    assert sch.ops_at(5) == [("GET", "a"), ("GET", "b"), ("SET", "a"), ("SET", "b"), ("STEP", "a"), ("STEP", "b")]
+
+
+def test_only_connected_instances_get_and_set():
+    sch = build_schedule({"src": 1, "dst": 1}, ["src", "dst"], "gauss-seidel", None, {"dst"}, {"src"})
+    assert sch.ops_at(0) == [("STEP", "src"), ("GET", "src"), ("SET", "dst"), ("STEP", "dst")]
+
+
+def test_dependency_order_supervisor_drives_arm_whatever_the_file_order():
+    edges = {("sup", "d1"), ("sup", "d2"), ("d1", "arm"), ("d2", "arm"), ("arm", "d1"), ("arm", "d2")}
+    for names in (["arm", "d1", "d2", "sup"], ["d2", "arm", "sup", "d1"]):
+        order = dependency_order(names, edges)
+        assert order[0] == "sup" and order[-1] == "arm", order
+    # a monitoring edge back to the supervisor closes one big loop nobody feeds: it is entered at
+    # the slowest instance, the supervisor, and the arm still goes last
+    steps = {"sup": 5, "d1": 1, "d2": 1, "arm": 1}
+    assert dependency_order(["arm", "d1", "d2", "sup"], edges | {("arm", "sup")}, steps=steps) == \
+        ["sup", "d1", "d2", "arm"]
+    # a loop with no source: broken at the first instance in file order; an explicit order wins
+    assert dependency_order(["x", "y"], {("x", "y"), ("y", "x")}) == ["x", "y"]
+    assert dependency_order(["x", "y"], {("x", "y")}, explicit=["y", "x"]) == ["y", "x"]
+
+
+def test_schedule_refuses_a_fractional_rate():
+    with pytest.raises(ValueError, match="not a positive whole number of base ticks"):
+        build_schedule({"a": 1.5}, ["a"], "jacobi", None, set(), set())
+
+
+# ------------------------------------------------------------------------- with real FMUs
+def _ramp_into_counter(tmp_path, algorithm: str):
+    """a: x = 0.5 + t (u = 1 as its input start value), every 2 ms; b reads a.x every 3 ms."""
+    body = (counter_instance("a", 2 * MS, x0=0.5, gain=1.0, u=1.0)
+            + counter_instance("b", 3 * MS, gain=2.0) + connection("a.x", "b.u"))
+    return write_system(tmp_path, body, stop_time=0.06, base_tick=MS, algorithm=algorithm, interval=3 * MS,
+                        record=["b.u_used", "b.t_end", "b.h_last", "b.n_steps", "b.y"], name=f"ramp_{algorithm}")
+
+
+def test_each_instance_steps_at_its_own_rate_on_exact_tick_times(tmp_path):
+    body = counter_instance("a", 2 * MS) + counter_instance("b", 3 * MS) + counter_instance("c", 6 * MS)
+    path = write_system(tmp_path, body, stop_time=0.6, base_tick=MS, interval=6 * MS,
+                        record=["a.n_steps", "b.n_steps", "c.n_steps", "a.t_end", "b.t_end", "c.h_last"])
+    r = run(load_system(path))
+    t = r.time
+    np.testing.assert_array_equal(r["a.n_steps"], np.round(t / (2 * MS)))
+    np.testing.assert_array_equal(r["b.n_steps"], np.round(t / (3 * MS)))
+    np.testing.assert_array_equal(r["c.n_steps"], np.round(t / (6 * MS)))
+    # communication points are tick * base_tick, never an accumulated sum: the FMU's own t + h
+    # lands on the sample time to rounding (1e-15 relative; a sum of 300 steps drifts ~1e-14)
+    np.testing.assert_allclose(r["a.t_end"], t, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(r["b.t_end"], t, rtol=1e-15, atol=0)
+    assert np.all(r["c.h_last"][1:] == 6 * MS)
+
+
+def test_jacobi_passes_the_sources_value_at_its_latest_point_not_after_the_step_start(tmp_path):
+    r = run(load_system(_ramp_into_counter(tmp_path, "jacobi")))
+    # row j: b's step that started at s = 3(j-1) ms used a.x at a's last point <= s
+    s = np.arange(len(r.time) - 1) * 3
+    a_point = (s // 2) * 2
+    np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + a_point * MS, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(r["b.h_last"][1:], 3 * MS)
+
+
+def test_gauss_seidel_passes_the_value_the_source_just_published(tmp_path):
+    r = run(load_system(_ramp_into_counter(tmp_path, "gauss-seidel")))
+    # a goes first (b depends on it): at b's step start s, a has already stepped from its point
+    # (s // 2) * 2 to 2 ms later and published x there
+    s = np.arange(len(r.time) - 1) * 3
+    np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + ((s // 2) * 2 + 2) * MS, rtol=0, atol=1e-15)
+
+
+def test_initialization_passes_outputs_to_inputs_before_the_first_step(tmp_path):
+    r = run(load_system(_ramp_into_counter(tmp_path, "jacobi")))
+    # at t = 0, before any step: b's input is a's initial output, and b's feedthrough y = 2 u sees it
+    assert r["b.u_used"][0] == 0.5
+    assert r["b.y"][0] == 1.0
+    assert r["b.n_steps"][0] == 0
+
+
+def test_an_algebraic_chain_initializes_consistently_in_any_file_order(tmp_path):
+    """c.u <- b.y <- b.u <- a.x: two feedthrough hops; the propagation passes settle them."""
+    body = (counter_instance("c", MS, gain=3.0) + counter_instance("b", MS, gain=2.0)
+            + counter_instance("a", MS, x0=0.25) + connection("b.y", "c.u") + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.002, base_tick=MS, interval=MS,
+                        record=["c.y", "c.u_used", "b.y"])
+    r = run(load_system(path))
+    assert r["b.y"][0] == 0.5 and r["c.u_used"][0] == 0.5 and r["c.y"][0] == 1.5
+
+
+def test_a_step_that_is_not_a_multiple_of_the_base_tick_is_refused_before_running(tmp_path):
+    body = counter_instance("a", 2.5 * MS) + counter_instance("b", 2 * MS)
+    path = write_system(tmp_path, body, stop_time=0.01, base_tick=MS, interval=2 * MS, record=["b.x"])
+    with pytest.raises(SystemError) as info:
+        load_system(path)
+    (problem,) = info.value.problems
+    assert path.name in problem and "instance[0] (a) field 'step'" in problem
+    assert "0.0025" in problem and "base_tick = 0.001" in problem and "2.5 ticks" in problem
+
+
+def test_step_override_is_validated_like_the_file(tmp_path):
+    body = counter_instance("a", 2 * MS)
+    path = write_system(tmp_path, body, stop_time=0.012, base_tick=MS, interval=2 * MS, record=["a.x"])
+    assert load_system(path, {"steps": {"a": 4 * MS}, "record_interval": 4 * MS}).instances["a"].step_ticks == 4
+    with pytest.raises(SystemError, match=r"field 'step': 0.0015 s is not a whole multiple"):
+        load_system(path, {"steps": {"*": 1.5 * MS}})
+
+
+def test_schedule_of_a_loaded_system_uses_dependency_order(tmp_path):
+    body = (counter_instance("b", MS) + counter_instance("a", MS) + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.002, base_tick=MS, interval=MS, record=["b.x"])
+    sch = schedule_for(load_system(path))
+    assert sch.names == ("a", "b")
+    assert math.isclose(sch.period, 1)
