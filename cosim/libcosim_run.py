@@ -124,6 +124,33 @@ def _samples(observer: CosimObserver, slave: int, ref: int, vtype: CosimVariable
     return np.array(steps[:n]), np.array(times[:n]), np.array(values[:n], dtype=float)
 
 
+def _simulate(execution: CosimExecution, stop_time: float, base_step: float, booleans: list) -> dict:
+    """Run to stop_time; returns {(slave, ref): {time_ns: value}} for the Booleans in ``booleans``.
+
+    libcosim's time-series observer cannot record Booleans, so when some are wanted the run goes
+    one base step at a time with a last-value observer read after each step (same algorithm,
+    same results, slower). Their value at t = 0 is not observable that way: it is NaN."""
+    if not booleans:
+        if not execution.simulate_until(to_ns(stop_time)):
+            raise LibcosimError(f"libcosim simulation failed: {_last_error()}")
+        return {}
+    last = CosimObserver.create_last_value()
+    if not execution.add_observer(last):
+        raise LibcosimError(f"add_observer: {_last_error()}")
+    by_slave: dict[int, list[int]] = {}
+    for slave, ref in booleans:
+        by_slave.setdefault(slave, []).append(ref)
+    seen: dict = {key: {} for key in booleans}
+    for _ in range(int(round(stop_time / base_step))):
+        if not execution.step(1):
+            raise LibcosimError(f"libcosim step failed: {_last_error()}")
+        now = execution.status().current_time
+        for slave, refs in by_slave.items():
+            for ref, value in zip(refs, last.last_boolean_values(slave, refs)):
+                seen[(slave, ref)][now] = float(value)
+    return seen
+
+
 def _observe_and_run(execution: CosimExecution, stop_time: float, base_step: float,
                      record: dict[str, list[str]]) -> dict:
     names = _Variables(execution)
@@ -132,24 +159,30 @@ def _observe_and_run(execution: CosimExecution, stop_time: float, base_step: flo
     observer = CosimObserver.create_time_series(buffer_size=n_steps + 2)
     if not execution.add_observer(observer):
         raise LibcosimError(f"add_observer: {_last_error()}")
-    watched = []
+    watched, booleans = [], []
     for instance, variables in record.items():
         for var in variables:
             slave, ref, vtype, _ = names.lookup(instance, var)
-            if vtype not in (CosimVariableType.REAL, CosimVariableType.INTEGER):
-                raise LibcosimError(f"{instance}.{var}: libcosim's time-series observer records Reals and Integers only")
-            if not observer.start_time_series(slave, ref, vtype):
+            if vtype == CosimVariableType.BOOLEAN:
+                booleans.append((slave, ref))
+            elif vtype not in (CosimVariableType.REAL, CosimVariableType.INTEGER):
+                raise LibcosimError(f"{instance}.{var}: {vtype.name} variables cannot be recorded")
+            elif not observer.start_time_series(slave, ref, vtype):
                 raise LibcosimError(f"observe {instance}.{var}: {_last_error()}")
             watched.append((instance, var, slave, ref, vtype))
     t0 = time.perf_counter()
-    if not execution.simulate_until(to_ns(stop_time)):
-        raise LibcosimError(f"libcosim simulation failed: {_last_error()}")
+    boolean_samples = _simulate(execution, stop_time, base_step, booleans)
     wall = time.perf_counter() - t0
     status = execution.status()
     if status.current_time != to_ns(stop_time):
         raise LibcosimError(f"libcosim stopped at {status.current_time} ns, not {to_ns(stop_time)} ns")
     out: dict = {}
-    for instance, var, slave, ref, vtype in watched:
+    for instance, var, slave, ref, vtype in sorted(watched, key=lambda w: w[4] == CosimVariableType.BOOLEAN):
+        if vtype == CosimVariableType.BOOLEAN:
+            samples = boolean_samples[(slave, ref)]
+            entry = out.setdefault(instance, {"time": np.array([0] + sorted(samples)) / NS})
+            entry[var] = np.array([samples.get(int(round(t * NS)), np.nan) for t in entry["time"]])
+            continue
         _, times, values = _samples(observer, slave, ref, vtype, n_steps + 2)
         entry = out.setdefault(instance, {"time": times / NS})
         if len(entry["time"]) != len(times) or np.any(entry["time"] != times / NS):
@@ -268,7 +301,11 @@ def differences(system, master_table: dict, result: dict) -> dict[str, float]:
             raise LibcosimError(f"{inst}: libcosim has no sample at some of the master's record times")
         for var in variables:
             a = np.asarray(master_table[f"{inst}.{var}"], dtype=float)
-            out[f"{inst}.{var}"] = float(np.max(np.abs(a - result[inst][var][idx])))
+            b = result[inst][var][idx]
+            known = ~np.isnan(b)   # a Boolean's value at t = 0 is not observable in libcosim
+            if np.count_nonzero(~known) > 1:
+                raise LibcosimError(f"{inst}.{var}: libcosim has no value at {np.count_nonzero(~known)} record times")
+            out[f"{inst}.{var}"] = float(np.max(np.abs(a[known] - b[known])))
     return out
 
 

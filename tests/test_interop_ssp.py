@@ -1,0 +1,218 @@
+"""SSP 1.0 export, checked by three readers: the SSP schema fmpy ships, fmpy's SSP reader, and
+libcosim, which runs the exported file and must reproduce the project master's trajectories.
+
+The comparison runs the master with algorithm = "jacobi", extrapolation = "zoh", the scheme
+libcosim's fixed-step algorithm uses (every instance reads its sources' outputs from the latest
+common communication point, held). Tolerance 1e-9 absolute on every recorded variable (all are
+O(0.1 .. 100) in SI units). The two runs are not bitwise equal, and should not be: libcosim counts
+time in integer nanoseconds and hands each FMU h = t(n+1) - t(n) computed in doubles (cosim::
+to_double_duration), which differs from the master's n*h by an ulp now and then. Measured: pendulum
+1.9e-11 (drive current), the multi-rate TestCounter pair 0 .. 1e-16.
+
+Commands the README shows and these tests run:
+    python cosim/run.py pendulum --export-ssp results/pendulum.ssp
+    python cosim/libcosim_run.py pendulum --compare
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from fmpy.ssp.ssd import read_ssd
+from lxml import etree
+
+from cosim import libcosim_run as lc
+from cosim import ssp
+from cosim.master import run as run_master
+from cosim.system import SystemError as SysError
+from cosim.system import load_system
+
+SYSTEMS = sorted(p.stem for p in (ROOT / "cosim" / "systems").glob("*.toml"))
+COMPARED = ["pendulum", "draw_m"]   # issue 5: libcosim must reproduce these two
+TOL = 1e-9
+
+
+def load(name: str, **overrides):
+    try:
+        return ssp.load_named_system(name, overrides or None)
+    except SysError as exc:
+        missing = [p for p in exc.problems if "not found" in p]
+        if missing:   # an FMU another part of the project has not delivered yet: say so, do not hide it
+            pytest.skip(f"{name}: {missing[0]}")
+        raise
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    """Export each system once per module: {name: (system, path)}."""
+    cache = {}
+
+    def get(name: str):
+        if name not in cache:
+            system = load(name, algorithm="jacobi", extrapolation="zoh")
+            cache[name] = (system, ssp.export_ssp(system, tmp_path_factory.mktemp("ssp") / f"{name}.ssp"))
+        return cache[name]
+    return get
+
+
+def ssd_root(path):
+    return etree.fromstring(zipfile.ZipFile(path).read("SystemStructure.ssd"))
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_exported_ssp_is_valid_ssp_1_0(name, exported):
+    system, path = exported(name)
+    assert ssp.validate(path) == []
+    names = zipfile.ZipFile(path).namelist()
+    assert names[0] == "SystemStructure.ssd"
+    assert {f"resources/{i.fmu.path.name}" for i in system.instances.values()} <= set(names)
+    parsed = read_ssd(str(path), validate=True)   # fmpy's own SSP reader, a second opinion
+    assert [e.name for e in parsed.system.elements] == list(system.instances)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_ssp_holds_the_system_exactly(name, exported):
+    """Components, step sizes, parameter values and connections read back equal the description."""
+    system, path = exported(name)
+    root, ns = ssd_root(path), ssp.NS
+    comps = {c.get("name"): c for c in root.iterfind(".//ssd:Component", ns)}
+    assert list(comps) == list(system.instances)
+    base = float(root.find(".//osp:FixedStepAlgorithm", ns).get("baseStepSize"))
+    for name_, inst in system.instances.items():
+        hint = float(comps[name_].find(".//osp:StepSizeHint", ns).get("value"))
+        assert int(hint * 1e9) == round(system.step_size(name_) * 1e9)   # libcosim truncates to ns
+        assert round(hint / base) * base == pytest.approx(hint, rel=1e-12)
+        params = {p.get("name"): p[0].get("value") for p in comps[name_].iterfind(".//ssv:Parameter", ns)}
+        assert set(params) == set(inst.parameters)
+        for pname, value in inst.parameters.items():
+            vtype = inst.fmu.variables[pname].type
+            text = params[pname]
+            got = float(text) if vtype == "Real" else (text == "true" if vtype == "Boolean" else int(text))
+            assert got == value, f"{name_}.{pname}: {text} in the SSP, {value!r} in the system"
+    conns = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+             for c in root.iterfind(".//ssd:Connection", ns)]
+    assert conns == [(c.src, c.src_var, c.dst, c.dst_var) for c in system.connections]
+    stop = float(root.find("ssd:DefaultExperiment", ns).get("stopTime"))
+    assert int(stop * 1e9) == round(system.stop_time * 1e9)
+
+
+def test_validation_finds_a_broken_ssp(exported, tmp_path):
+    """The checks can fail: a missing required attribute and a dangling connection are reported."""
+    _, path = exported("pendulum")
+    root = ssd_root(path)
+    del root.find(".//ssd:Component", ssp.NS).attrib["source"]
+    root.find(".//ssd:Connection", ssp.NS).set("endConnector", "no_such_input")
+    broken = tmp_path / "broken.ssp"
+    with zipfile.ZipFile(broken, "w") as z:
+        z.writestr("SystemStructure.ssd", etree.tostring(root))
+    problems = ssp.validate(broken)
+    assert any("source" in p for p in problems), problems
+    assert any("no_such_input" in p for p in problems), problems
+
+
+def test_a_step_that_is_not_whole_nanoseconds_is_refused(tmp_path):
+    text = (ROOT / "cosim" / "systems" / "energy.toml").read_text()
+    text = text.replace("base_tick = 1e-3", "base_tick = 1.5e-10").replace("step = 1e-3", "step = 1.5e-10")
+    path = tmp_path / "odd.toml"
+    path.write_text(text.replace("stop_time = 10.0", "stop_time = 1.5e-9").replace("interval = 1e-3", "interval = 1.5e-10"))
+    try:
+        system = load_system(path)
+    except SysError as exc:
+        pytest.skip(f"system not loadable here: {exc.problems[0]}")
+    with pytest.raises(ssp.SspError, match="nanoseconds"):
+        ssp.export_ssp(system, tmp_path / "odd.ssp")
+
+
+@pytest.mark.parametrize("name", COMPARED)
+def test_libcosim_runs_the_exported_ssp_like_the_master(name, exported):
+    system, path = exported(name)
+    ours = run_master(system)
+    theirs = lc.run_system_ssp(system, path)
+    diffs = lc.differences(system, ours.table, theirs)
+    assert len(ours.time) > 100 and set(diffs) == {f"{i}.{v}" for i, v in system.record}
+    worst = max(diffs, key=diffs.get)
+    assert diffs[worst] <= TOL, f"{name}: libcosim and the master differ by {diffs[worst]:.3g} in {worst}: {diffs}"
+    moving = [k for k in diffs if np.ptp(ours.table[k]) > 1e-3]
+    assert len(moving) >= len(diffs) // 2, "most recorded signals should move, or the comparison proves little"
+
+
+@pytest.mark.parametrize("name", COMPARED)
+def test_libcosim_fmu_by_fmu_through_its_api_matches_the_master(name):
+    """No SSP: the FMUs are added and connected one by one with libcosimpy's API. Its C API has no
+    per-instance step size, so both masters run every instance at the base tick here."""
+    tick = load(name).base_tick
+    system = load(name, algorithm="jacobi", extrapolation="zoh", steps={"*": tick})
+    ours = run_master(system)
+    diffs = lc.differences(system, ours.table, lc.run_system_fmus(system))
+    worst = max(diffs, key=diffs.get)
+    assert diffs[worst] <= TOL, f"{name} (all at {system.base_tick} s): {worst} differs by {diffs[worst]:.3g}"
+
+
+def test_multirate_steps_reach_libcosim_through_the_osp_annotation(tmp_path):
+    """Two TestCounters at 1e-4 s and 3e-4 s in a feedback loop: libcosim steps each at its own
+    rate (step counts and sizes as declared) and the values equal the master's Jacobi run."""
+    toml = tmp_path / "pair.toml"
+    toml.write_text("""
+name = "pair"
+stop_time = 0.03
+base_tick = 1e-4
+algorithm = "jacobi"
+[[instance]]
+name = "fast"
+fmu = "TestCounter.fmu"
+step = 1e-4
+parameters = { x0 = 1.0, gain = 1.0 }
+[[instance]]
+name = "slow"
+fmu = "TestCounter.fmu"
+step = 3e-4
+parameters = { x0 = 0.0, gain = -1.0 }
+[[connection]]
+from = "fast.x"
+to = "slow.u"
+[[connection]]
+from = "slow.x"
+to = "fast.u"
+[record]
+interval = 3e-4
+variables = ["fast.x", "slow.x", "fast.n_steps", "slow.n_steps", "slow.h_last", "slow.u_used"]
+""")
+    system = load_system(toml)
+    path = ssp.export_ssp(system, tmp_path / "pair.ssp")
+    assert ssp.validate(path) == []
+    theirs = lc.run_system_ssp(system, path)
+    assert theirs["fast"]["n_steps"][-1] == 300 and theirs["slow"]["n_steps"][-1] == 100
+    assert np.allclose(theirs["slow"]["h_last"][1:], 3e-4, rtol=1e-12, atol=0)
+    diffs = lc.differences(system, run_master(system).table, theirs)
+    assert max(diffs.values()) <= 1e-15, diffs
+
+
+def test_initial_states_set_in_the_ssp_reach_the_fmu(tmp_path):
+    """Initial states are parameters, so an SSP sets them: the arm starts where the SSP says."""
+    q0 = [0.25, 1.1, -0.7]
+    system = load("energy", stop_time=0.01, parameters={"arm": {"q0": q0, "dq0": [0.0, 0.0, 0.0]}})
+    path = ssp.export_ssp(system, tmp_path / "energy.ssp")
+    theirs = lc.run_system_ssp(system, path)
+    assert [theirs["arm"][f"q[{k}]"][0] for k in (1, 2, 3)] == q0
+    assert [theirs["arm"][f"dq[{k}]"][0] for k in (1, 2, 3)] == [0.0, 0.0, 0.0]
+    assert abs(theirs["arm"]["q[2]"][-1] - q0[1]) > 1e-6, "the arm should have started to fall"
+
+
+def test_readme_commands_export_and_compare(tmp_path):
+    """The two commands of the README section, as a user types them (from the repository root)."""
+    out = tmp_path / "pendulum.ssp"
+    r = subprocess.run([sys.executable, "cosim/run.py", "pendulum", "--export-ssp", str(out)],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert ssp.validate(out) == []
+    r = subprocess.run([sys.executable, "cosim/libcosim_run.py", "pendulum", "--compare", "--ssp", str(out)],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "agree" in r.stdout.splitlines()[-1]
+    worst = float(r.stdout.splitlines()[-1].split()[2])
+    assert math.isfinite(worst) and worst <= TOL
