@@ -75,7 +75,11 @@ class Instance:
         self.time += h
 
     def free(self) -> None:
-        self.fmu.terminate()
+        """Terminate (if initialized) and free the instance."""
+        try:
+            self.fmu.terminate()
+        except Exception:  # noqa: BLE001 - not initialized, or already in the error state
+            pass
         self.fmu.freeInstance()
 
 

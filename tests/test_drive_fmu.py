@@ -1,0 +1,263 @@
+"""Motor8526Drive as an FMU: validation, refused inputs, loop schedule, FMU states, instances, limits."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.validation import validate_fmu
+
+from analysis.drive import fmu_bench
+from analysis.drive.fmu_bench import Instance
+from analysis.drive.verify import Context
+from conftest import fmu_path
+
+OUTPUTS = ("tau", "i", "i_ref", "u", "omega_m")
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    return Context.default()
+
+
+def fails(call, *args, **kwargs) -> bool:
+    try:
+        call(*args, **kwargs)
+    except FMICallException:
+        return True
+    return False
+
+
+def drive(**parameters) -> Instance:
+    return Instance(fmu_path("Motor8526Drive"), "drive", parameters)
+
+
+def test_validates_clean_and_describes_every_variable():
+    path = fmu_path("Motor8526Drive")
+    assert validate_fmu(str(path)) == []
+    md = fmu_bench.read_model_description(path)
+    names = {v.name: v for v in md.modelVariables}
+    for name in ("q_ref", "dq_ref", "tau_ff", "q_meas", "dq_meas"):
+        assert names[name].causality == "input"
+    for name in OUTPUTS:
+        assert names[name].causality == "output"
+    assert names["mode"].type == "Integer"
+    for v in md.modelVariables:
+        assert v.description, v.name
+        if v.type == "Real":
+            assert v.unit, v.name
+
+
+def test_defaults_come_from_the_parameter_files(ctx):
+    d = drive()
+    m, g = ctx.motor, ctx.gains
+    names = ("R", "L", "Kt", "Ke", "N", "eta", "V_bus", "i_max", "Kp_i", "Ki_i", "Kp_v", "Ki_v", "Kp_q")
+    expected = [m.R, m.L, m.Kt, m.Ke, m.N, m.eta, m.V_bus, m.i_max, g.Kp_i, g.Ki_i, g.Kp_v, g.Ki_v, g.Kp_q]
+    assert d.get(*names) == pytest.approx(expected, rel=1e-15)
+    assert d.get("T_current", "T_velocity", "T_position") == [5e-5, 2e-4, 1e-3]
+    d.free()
+
+
+def test_step_not_a_multiple_of_the_current_period_is_refused_and_the_instance_stays_usable():
+    d = drive(mode=0)
+    d.set(tau_ff=1.0)
+    before = d.get(*OUTPUTS)
+    assert fails(d.fmu.doStep, currentCommunicationPoint=0.0, communicationStepSize=1.3e-4)
+    status, message = d.log[-1]
+    assert status == "Error" and "h = 0.00012999" in message and "T_current = 5e-05 s" in message
+    assert d.get(*OUTPUTS) == before  # nothing changed
+    d.step(1e-4)                      # a whole multiple is fine afterwards
+    assert d.get("i")[0] > 0.0
+    d.free()
+
+
+@pytest.mark.parametrize("name, value", [("T_velocity", 1.2e-4), ("T_position", 7.7e-5)])
+def test_loop_period_not_a_multiple_of_the_current_period_fails_initialization(name, value):
+    d = Instance(fmu_path("Motor8526Drive"), "drive", initialize=False)
+    d.fmu.setupExperiment(startTime=0.0)
+    d.set(**{name: value})
+    d.fmu.enterInitializationMode()
+    assert fails(d.fmu.exitInitializationMode)
+    assert any(name in text and "whole multiple of T_current" in text for _, text in d.log)
+    d.set(**{name: 4e-4})  # fixed: initialization can finish
+    d.fmu.exitInitializationMode()
+    d.free()
+
+
+@pytest.mark.parametrize("name, value", [("q_meas", float("nan")), ("dq_ref", float("inf")), ("R", -0.1),
+                                         ("eta", 1.5), ("T_current", 0.0), ("Kp_v", -1.0)])
+def test_bad_real_is_refused_with_a_message(name, value):
+    d = Instance(fmu_path("Motor8526Drive"), "drive", initialize=False)
+    assert fails(d.fmu.setReal, d.vrs([name]), [value])
+    assert d.log and name in d.log[-1][1]
+    d.free()
+
+
+def test_bad_mode_is_refused_with_a_message():
+    d = drive()
+    assert fails(d.fmu.setInteger, d.vrs(["mode"]), [3])
+    assert "mode" in d.log[-1][1]
+    d.free()
+
+
+def test_schedule_does_not_depend_on_how_time_is_cut_into_steps():
+    """Integer ticks: 4 steps of T_current, 1 of T_velocity or 1/5 of T_position give the same
+    drive trajectory (encoder inputs held constant, so the partition is the only difference)."""
+    inputs = dict(q_ref=0.01, dq_ref=0.2, tau_ff=0.3, q_meas=0.0, dq_meas=0.1)
+    records = {}
+    for h in (5e-5, 2e-4, 1e-3):
+        d = drive(mode=2)
+        d.set(**inputs)
+        k = int(round(4e-2 / h))
+        out = []
+        for _ in range(k):
+            d.step(h)
+            out.append(d.get("i", "i_ref", "u"))
+        records[h] = np.array(out)[int(round(1e-3 / h)) - 1::int(round(1e-3 / h))]
+        d.free()
+    assert np.abs(records[5e-5] - records[1e-3]).max() < 1e-12
+    assert np.abs(records[2e-4] - records[1e-3]).max() < 1e-12
+
+
+def test_fmu_state_round_trip_and_serialization():
+    d = drive(mode=2)
+    d.set(q_ref=0.002, q_meas=0.0, dq_meas=0.0)
+    for _ in range(7):
+        d.step(2e-4)
+    state = d.fmu.getFMUstate()
+    t_state = d.time
+
+    def run(n):
+        out = []
+        for k in range(n):
+            d.set(q_meas=1e-4 * k, dq_meas=0.05)
+            d.step(2e-4)
+            out.append(d.get(*OUTPUTS))
+        return np.array(out)
+    first = run(13)
+    d.fmu.setFMUstate(state)
+    d.time = t_state
+    np.testing.assert_array_equal(run(13), first)
+    blob = d.fmu.serializeFMUstate(state)
+    d.fmu.freeFMUstate(state)
+    restored = d.fmu.deSerializeFMUstate(blob)
+    d.fmu.setFMUstate(restored)
+    d.time = t_state
+    np.testing.assert_array_equal(run(13), first)
+    d.fmu.freeFMUstate(restored)
+    d.free()
+
+
+def test_instances_are_independent():
+    """Two drives stepped interleaved give what each gives alone."""
+    def alone(tau):
+        d = drive(mode=0)
+        d.set(tau_ff=tau, dq_meas=1.0)
+        out = []
+        for _ in range(50):
+            d.step(2e-4)
+            out.append(d.get("i", "u"))
+        d.free()
+        return np.array(out)
+    a, b = drive(mode=0), drive(mode=0)
+    a.set(tau_ff=1.0, dq_meas=1.0)
+    b.set(tau_ff=-3.0, dq_meas=1.0)
+    out_a, out_b = [], []
+    for _ in range(50):
+        a.step(2e-4)
+        b.step(2e-4)
+        out_a.append(a.get("i", "u"))
+        out_b.append(b.get("i", "u"))
+    a.free()
+    b.free()
+    np.testing.assert_array_equal(np.array(out_a), alone(1.0))
+    np.testing.assert_array_equal(np.array(out_b), alone(-3.0))
+
+
+def test_output_torque_is_the_exact_mean_over_the_step(ctx):
+    """Torque mode, rotor held (dq_meas = 0). A second instance stepped at h = T_current reports
+    the voltage of every tick; L di/dt + R i = u solved in closed form over each tick then gives
+    i and the mean torque N*eta*Kt*mean(i) over each 4-tick step, independently of the FMU."""
+    m, T = ctx.motor, ctx.periods.T_current
+    coarse, fine = drive(mode=0), drive(mode=0)
+    coarse.set(tau_ff=2.0)
+    fine.set(tau_ff=2.0)
+    taus = []
+    for _ in range(5):
+        coarse.step(4 * T)
+        taus.append(coarse.get("tau")[0])
+    a = np.exp(-m.R * T / m.L)
+    i, charge, expected = 0.0, 0.0, []
+    for k in range(20):
+        fine.step(T)
+        u = fine.get("u")[0]
+        charge += (m.L / m.R) * (1 - a) * i + (T - (m.L / m.R) * (1 - a)) * u / m.R
+        i = a * i + (1 - a) * u / m.R
+        if k % 4 == 3:
+            expected.append(m.k_tau * charge / (4 * T))
+            charge = 0.0
+    assert coarse.get("i")[0] == pytest.approx(i, rel=1e-12)
+    np.testing.assert_allclose(taus, expected, rtol=1e-10)
+    coarse.free()
+    fine.free()
+
+
+# ------------------------------------------------------------------------- limits and windup
+def velocity_step_run(ctx, reference, duration):
+    h = ctx.periods.T_velocity
+    n = int(round(duration / h))
+    ref = reference(np.arange(n) * h) if callable(reference) else reference
+    return fmu_bench.run(h, n, {"dq_ref": ref}, {"mode": 1, **ctx.gains.as_dict()}, ctx.load_parameters())
+
+
+def assert_within_limits(ctx, r):
+    m = ctx.motor
+    assert np.abs(r["i_ref"]).max() <= m.i_max
+    assert np.abs(r["u"]).max() <= m.V_bus
+    # the limit acts on the reference; the current loop follows it without overshoot, so the
+    # actual current rides i_max within its tracking error (measured 0.04 %)
+    assert np.abs(r["i"]).max() <= m.i_max * 1.01
+
+
+def settle_time(t, y, target, band=0.01):
+    outside = np.nonzero(np.abs(y - target) > band * abs(target))[0]
+    return t[outside[-1] + 1] if outside.size else t[0]
+
+
+def test_current_limited_speed_step_recovers_without_windup(ctx):
+    """dq_ref 0 -> 10 rad/s needs more than i_max: the drive accelerates at the current limit and
+    settles within 1 % at most 10 ms after a limit-bound move would (a wound-up integrator, about
+    Ki_v * 0.2 rad = 2000 A here, would overshoot for far longer)."""
+    m, load = ctx.motor, ctx.load
+    r = velocity_step_run(ctx, 10.0, 0.2)
+    assert_within_limits(ctx, r)
+    assert np.abs(r["i_ref"]).max() == m.i_max  # it did saturate
+    t_limit = 10.0 * load.J / (m.k_tau * m.i_max - load.b * 10.0)  # time at full torque, friction at 10 rad/s
+    assert settle_time(r["t"], r["dq"], 10.0) < t_limit + 0.010
+    assert r["dq"].max() < 10.0 * 1.02
+
+
+def test_voltage_limited_overspeed_recovers_without_windup(ctx):
+    """dq_ref 40 rad/s exceeds the no-load speed V_bus/(Ke N) = 27.9 rad/s: u sits at V_bus for
+    0.25 s with both integrators asked to grow. Back to 10 rad/s, the drive brakes at the current
+    limit and settles within 1 % at most 10 ms after the limit-bound deceleration would."""
+    m, load = ctx.motor, ctx.load
+    r = velocity_step_run(ctx, lambda t: np.where(t < 0.25, 40.0, 10.0), 0.45)
+    assert_within_limits(ctx, r)
+    assert np.abs(r["u"]).max() == m.V_bus
+    k = int(round(0.25 / ctx.periods.T_velocity))
+    speed = r["dq"][k]
+    assert speed == pytest.approx(m.V_bus / (m.Ke * m.N), rel=0.05)
+    t_limit = (speed - 10.0) * load.J / (m.k_tau * m.i_max)  # friction neglected: a conservative bound
+    assert settle_time(r["t"][k:] - r["t"][k], r["dq"][k:], 10.0) < t_limit + 0.010
+    assert r["dq"][k:].min() > 10.0 * 0.98
+
+
+def test_torque_beyond_the_limit_is_clamped(ctx):
+    m = ctx.motor
+    h = ctx.periods.T_current
+    r = fmu_bench.run(h, 800, {"tau_ff": np.where(np.arange(800) < 400, 2 * m.k_tau * m.i_max, -20.0)},
+                      {"mode": 0}, ctx.load_parameters())
+    assert_within_limits(ctx, r)
+    assert r["i"][399] == pytest.approx(m.i_max, rel=1e-3)
+    assert r["i"][-1] == pytest.approx(-m.i_max, rel=1e-3)
+    assert r["tau"][399] == pytest.approx(m.k_tau * m.i_max, rel=1e-3)
