@@ -65,18 +65,36 @@ static double position_error(const MRobotParams *p, const double target[3], cons
     return sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]);
 }
 
+/* One damped Newton step with backtracking: the step is halved until the error decreases, so every
+ * accepted step brings FK(q) closer to the target (for a target out of reach: towards the closest
+ * reachable point instead of jumping about). Returns 0 if no step helps (a local minimum). */
+static int newton_step(const MRobotParams *p, const IkSettings *s, const double target[3], double q[3], double e[3],
+                       double *err) {
+    double J[9], dq[3], q_try[3], e_try[3], step = 1.0;
+    mrobot_jacobian(p, q, J);
+    /* damping > 0 below the threshold keeps the system regular even at a singular pose */
+    if (!ik_dls_solve(J, ik_lambda2(s, ik_sigma_min(J)), e, dq)) return 0;
+    for (int halving = 0; halving < 10; halving++, step *= 0.5) {
+        double err_try;
+        for (int j = 0; j < 3; j++) q_try[j] = q[j] + step * dq[j];
+        err_try = position_error(p, target, q_try, e_try);
+        if (err_try < *err) {
+            for (int j = 0; j < 3; j++) {
+                q[j] = q_try[j];
+                e[j] = e_try[j];
+            }
+            *err = err_try;
+            return 1;
+        }
+    }
+    return 0;
+}
+
 void ik_solve(const MRobotParams *p, const IkSettings *s, const double target[3], double q[3], IkResult *r) {
-    double e[3], J[9], dq[3];
+    double e[3], J[9];
     double err = position_error(p, target, q, e);
     int it = 0;
-    while (!(err < s->tol) && it < s->max_iter) {
-        mrobot_jacobian(p, q, J);
-        /* damping > 0 below the threshold keeps the system regular even at a singular pose */
-        if (!ik_dls_solve(J, ik_lambda2(s, ik_sigma_min(J)), e, dq)) break;
-        for (int j = 0; j < 3; j++) q[j] += dq[j];
-        err = position_error(p, target, q, e);
-        it++;
-    }
+    while (!(err < s->tol) && it < s->max_iter && newton_step(p, s, target, q, e, &err)) it++;
     mrobot_jacobian(p, q, J);
     r->residual = err;
     r->iterations = it;

@@ -90,9 +90,13 @@ static void describe_target(const ModelInstance *m, double t, const double p[3],
 
 /* Log a change of the status bits. fmi2Error for a failure with stop_on_ik_failure; fmi2Warning
  * while a failure (without it) or a near-singular pose lasts. */
+/* The log follows the worst class of the status (failure, near-singular, regular), so a status
+ * flickering between two failure codes is logged once. */
+static int status_class(int status) { return (status & IK_FAILED) ? 2 : (status ? 1 : 0); }
+
 static fmi2Status report(ModelInstance *m, double t, const double p[3], const IkResult *r) {
     ModelData *d = &m->d.model;
-    const int changed = r->status != d->reported;
+    const int changed = status_class(r->status) != status_class(d->reported);
     char text[640];
     if (r->status & IK_FAILED) {
         describe_target(m, t, p, r, text, sizeof text);
