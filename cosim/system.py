@@ -328,6 +328,8 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
 
 def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
     spec = raw.get("record", {})
+    for key in sorted(set(spec) - {"interval", "variables"}):
+        chk.error(f"record field {key!r}", "unknown field (allowed: interval, variables)")
     names = spec.get("variables", [])
     record = []
     if not isinstance(names, list):
