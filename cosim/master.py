@@ -19,6 +19,7 @@ log lines. Ctrl-C likewise writes what was recorded, then lets the KeyboardInter
 from __future__ import annotations
 
 import ctypes
+import os
 import time as _time
 from ctypes import POINTER, c_uint
 from dataclasses import dataclass, field
@@ -107,6 +108,11 @@ class _Buffers:
 
 class Master:
     """One run of a System: load, initialize, step by the schedule, record, write."""
+
+    # Inner loop (issue 6): "auto" = the compiled loop of cosim/native when it is built and the
+    # run uses zero-order hold (bit-identical results), else the Python loop of _run_cycles;
+    # "python" forces the Python loop, "native" requires the compiled one.
+    engine = os.environ.get("MROBOT_ENGINE", "auto")
 
     def __init__(self, system, out_dir=None, progress: bool | None = None):
         self.system = system
@@ -222,6 +228,11 @@ class Master:
 
     def _run_cycles(self, c0: int, c1: int) -> None:
         """The inner loop: walk the op table for periods c0 .. c1-1. Locals only, no allocation."""
+        if self.engine != "python":   # the same op table run in C (cosim/native), see Master.engine
+            from .native import runner_for
+            native = runner_for(self)
+            if native is not None:
+                return native.run_cycles(c0, c1)
         sch, sys_ = self.schedule, self.system
         dt, stop, period = sys_.base_tick, sys_.stop_ticks, sch.period
         pattern = [(int(sch.offsets[j]), [(int(c), int(i)) for c, i in sch.ops[sch.op_start[j]:sch.op_start[j + 1]]])

@@ -76,3 +76,7 @@ target_include_directories(mrobot PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/mrobot)
 target_link_libraries(mrobot PRIVATE m)
 set_target_properties(mrobot PROPERTIES C_VISIBILITY_PRESET default LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 target_compile_options(mrobot PRIVATE -fvisibility=default)
+
+# Performance and accuracy references (issue 6): the master's compiled inner loop and the bare C
+# floor (cosim/native), the monolithic reference without FMI (analysis/monolithic).
+add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../cosim/native ${CMAKE_BINARY_DIR}/native)

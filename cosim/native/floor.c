@@ -1,0 +1,430 @@
+/* The floor: a bare C program that runs a co-simulation plan on the FMUs' own binaries.
+ *
+ *     cosim_floor PLAN RECORD_OUT      (PLAN written by cosim/native/plan.py)
+ *
+ * It dlopens the unzipped FMU binaries, instantiates every instance with the parameters of the
+ * system file, initializes exactly as the Python master does (outputs passed to inputs until
+ * nothing changes), then runs the master's own op table with cosim_loop.c: doStep/get/set called
+ * directly, no Python anywhere. It is the lower bound of what any master can cost on these FMUs.
+ * The recorded rows go to RECORD_OUT as raw doubles (rows x columns, C order); one JSON line on
+ * stdout gives the loop's wall time, the rows and the status.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <dlfcn.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "cosim_loop.h"
+#include "fmi2Functions.h"
+
+#define MAX_TOKEN 4096
+
+typedef struct {
+    char name[256], library[MAX_TOKEN], guid[256], resources[MAX_TOKEN];
+    void *dll;
+    fmi2Component c;
+    fmi2SetupExperimentTYPE *setup;
+    fmi2EnterInitializationModeTYPE *enter;
+    fmi2ExitInitializationModeTYPE *exit_init;
+    fmi2TerminateTYPE *terminate;
+    fmi2FreeInstanceTYPE *free_instance;
+    fmi2SetStringTYPE *set_string;
+    void *get[3], *set[3];   /* Real, Integer, Boolean */
+} Instance;
+
+/* Everything read from the plan; all arrays on the heap, owned here. */
+typedef struct {
+    FILE *f;
+    const char *path;
+    double dt, stop_time;
+    int64_t stop_ticks, period, n_offsets, n_ops, n_inst, n_get, n_set, n_rec, rows, cols;
+    int64_t init_passes, final_record, buffer_size[3];
+    int64_t *offsets, *op_start, *step_ticks, *get_start, *set_start;
+    int32_t *ops;
+    Instance *inst;
+    void **components;
+    cosim_do_step_fn *do_step;
+    CosimTransfer *gets, *sets, *recs;
+    void *buffer[3];
+    double *record, *scratch;
+} Plan;
+
+static void die(const Plan *p, const char *fmt, ...) {
+    va_list a;
+    va_start(a, fmt);
+    fprintf(stderr, "cosim_floor: %s: ", p->path);
+    vfprintf(stderr, fmt, a);
+    fputc('\n', stderr);
+    va_end(a);
+    exit(2);
+}
+
+static void *alloc(const Plan *p, int64_t n, size_t size) {
+    void *x = calloc((size_t)(n > 0 ? n : 1), size);
+    if (!x) die(p, "out of memory");
+    return x;
+}
+
+/* ------------------------------------------------------------------------------- plan reading */
+
+static void token(Plan *p, char *out) {
+    if (fscanf(p->f, " %4095s", out) != 1) die(p, "unexpected end of the plan");
+}
+
+static void expect(Plan *p, const char *word) {
+    char t[MAX_TOKEN];
+    token(p, t);
+    if (strcmp(t, word) != 0) die(p, "expected '%s', found '%s'", word, t);
+}
+
+static int64_t integer(Plan *p) {
+    char t[MAX_TOKEN], *end;
+    long long v;
+    token(p, t);
+    v = strtoll(t, &end, 10);
+    if (*end) die(p, "'%s' is not an integer", t);
+    return (int64_t)v;
+}
+
+/* Doubles are written as hexadecimal floats (float.hex()), so they arrive bit for bit. */
+static double real(Plan *p) {
+    char t[MAX_TOKEN], *end;
+    double v;
+    token(p, t);
+    v = strtod(t, &end);
+    if (*end) die(p, "'%s' is not a number", t);
+    return v;
+}
+
+static int type_index(Plan *p) {
+    char t[MAX_TOKEN];
+    token(p, t);
+    if (!strcmp(t, "Real")) return 0;
+    if (!strcmp(t, "Integer")) return 1;
+    if (!strcmp(t, "Boolean")) return 2;
+    die(p, "unknown type '%s'", t);
+    return -1;
+}
+
+/* A string written as hex bytes ("-" for the empty string). */
+static void hex_string(Plan *p, char *out) {
+    char t[MAX_TOKEN];
+    size_t n;
+    token(p, t);
+    n = strcmp(t, "-") ? strlen(t) / 2 : 0;
+    for (size_t k = 0; k < n; k++) {
+        unsigned byte;
+        if (sscanf(t + 2 * k, "%2x", &byte) != 1) die(p, "bad hex string '%s'", t);
+        out[k] = (char)byte;
+    }
+    out[n] = '\0';
+}
+
+static void *symbol(Plan *p, Instance *in, const char *name) {
+    void *s = dlsym(in->dll, name);
+    if (!s) die(p, "%s: no symbol %s", in->library, name);
+    return s;
+}
+
+static void logger(fmi2ComponentEnvironment env, fmi2String instance, fmi2Status status, fmi2String category,
+                   fmi2String message, ...) {
+    (void)env;
+    fprintf(stderr, "[%s] status %d [%s] %s\n", instance, (int)status, category, message);
+}
+
+static void instantiate(Plan *p, Instance *in) {
+    static const char *const get_names[] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBoolean"};
+    static const char *const set_names[] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean"};
+    fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
+    fmi2InstantiateTYPE *make;
+    in->dll = dlopen(in->library, RTLD_NOW | RTLD_LOCAL);
+    if (!in->dll) die(p, "dlopen %s: %s", in->library, dlerror());
+    make = (fmi2InstantiateTYPE *)symbol(p, in, "fmi2Instantiate");
+    in->setup = (fmi2SetupExperimentTYPE *)symbol(p, in, "fmi2SetupExperiment");
+    in->enter = (fmi2EnterInitializationModeTYPE *)symbol(p, in, "fmi2EnterInitializationMode");
+    in->exit_init = (fmi2ExitInitializationModeTYPE *)symbol(p, in, "fmi2ExitInitializationMode");
+    in->terminate = (fmi2TerminateTYPE *)symbol(p, in, "fmi2Terminate");
+    in->free_instance = (fmi2FreeInstanceTYPE *)symbol(p, in, "fmi2FreeInstance");
+    in->set_string = (fmi2SetStringTYPE *)symbol(p, in, "fmi2SetString");
+    for (int k = 0; k < 3; k++) {
+        in->get[k] = symbol(p, in, get_names[k]);
+        in->set[k] = symbol(p, in, set_names[k]);
+    }
+    /* the FMU copies the callback struct at instantiation (fmi2_layer.c), so a local is fine */
+    in->c = make(in->name, fmi2CoSimulation, in->guid, in->resources, &cb, fmi2False, fmi2False);
+    if (!in->c) die(p, "fmi2Instantiate of %s failed", in->name);
+}
+
+static void parameter(Plan *p) {
+    Instance *in = &p->inst[integer(p)];
+    const int type = type_index(p);
+    const fmi2ValueReference vr = (fmi2ValueReference)integer(p);
+    int status;
+    if (type == 0) {
+        const double v = real(p);
+        status = ((fmi2SetRealTYPE *)in->set[0])(in->c, &vr, 1, &v);
+    } else {
+        const int v = (int)integer(p);
+        status = ((fmi2SetIntegerTYPE *)in->set[type])(in->c, &vr, 1, &v);
+    }
+    if (status > fmi2Warning) die(p, "%s: setting parameter vr %u failed (status %d)", in->name, vr, status);
+}
+
+static void string_parameter(Plan *p) {
+    Instance *in = &p->inst[integer(p)];
+    const fmi2ValueReference vr = (fmi2ValueReference)integer(p);
+    char value[MAX_TOKEN];
+    const char *v = value;
+    hex_string(p, value);
+    if (in->set_string(in->c, &vr, 1, &v) > fmi2Warning) die(p, "%s: setting string vr %u failed", in->name, vr);
+}
+
+static unsigned *vr_list(Plan *p, int64_t n) {
+    unsigned *vr = alloc(p, n, sizeof *vr);
+    for (int64_t k = 0; k < n; k++) vr[k] = (unsigned)integer(p);
+    return vr;
+}
+
+static int64_t *int_list(Plan *p, int64_t n) {
+    int64_t *x = alloc(p, n, sizeof *x);
+    for (int64_t k = 0; k < n; k++) x[k] = integer(p);
+    return x;
+}
+
+static size_t elem_size(int type) { return type == 0 ? sizeof(double) : sizeof(int); }
+
+/* get INST TYPE START N VR... : into the value buffer at START */
+static void get_group(Plan *p, CosimTransfer *g) {
+    const int64_t i = integer(p);
+    const int type = type_index(p);
+    const int64_t start = integer(p);
+    g->instance = (int32_t)i;
+    g->n = integer(p);
+    g->vr = vr_list(p, g->n);
+    g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
+    g->fn = p->inst[i].get[type];
+    g->component = p->inst[i].c;
+    g->values = (char *)p->buffer[type] + (size_t)start * elem_size(type);
+}
+
+/* set INST TYPE N VR... GATHER... : inputs gathered from the value buffer */
+static void set_group(Plan *p, CosimTransfer *g) {
+    const int64_t i = integer(p);
+    const int type = type_index(p);
+    g->instance = (int32_t)i;
+    g->n = integer(p);
+    g->vr = vr_list(p, g->n);
+    g->index = int_list(p, g->n);
+    g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
+    g->fn = p->inst[i].set[type];
+    g->component = p->inst[i].c;
+    g->values = alloc(p, g->n, elem_size(type));
+    g->source = p->buffer[type];
+}
+
+/* record INST TYPE N VR... COLUMNS... */
+static void record_group(Plan *p, CosimTransfer *g) {
+    const int64_t i = integer(p);
+    const int type = type_index(p);
+    g->instance = (int32_t)i;
+    g->n = integer(p);
+    g->vr = vr_list(p, g->n);
+    g->index = int_list(p, g->n);
+    g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
+    g->fn = p->inst[i].get[type];
+    g->component = p->inst[i].c;
+}
+
+static void read_instances(Plan *p) {
+    expect(p, "instances");
+    p->n_inst = integer(p);
+    p->inst = alloc(p, p->n_inst, sizeof *p->inst);
+    p->step_ticks = alloc(p, p->n_inst, sizeof *p->step_ticks);
+    p->components = alloc(p, p->n_inst, sizeof *p->components);
+    p->do_step = alloc(p, p->n_inst, sizeof *p->do_step);
+    for (int64_t k = 0; k < p->n_inst; k++) {
+        Instance *in = &p->inst[k];
+        expect(p, "instance");
+        token(p, in->name);
+        p->step_ticks[k] = integer(p);
+        hex_string(p, in->library);
+        token(p, in->guid);
+        hex_string(p, in->resources);
+        instantiate(p, in);
+        p->components[k] = in->c;
+        p->do_step[k] = (cosim_do_step_fn)symbol(p, in, "fmi2DoStep");
+    }
+}
+
+static void read_transfers(Plan *p) {
+    expect(p, "buffers");
+    for (int k = 0; k < 3; k++) {
+        p->buffer_size[k] = integer(p);
+        p->buffer[k] = alloc(p, p->buffer_size[k], elem_size(k));
+    }
+    expect(p, "gets");
+    p->n_get = integer(p);
+    p->gets = alloc(p, p->n_get, sizeof *p->gets);
+    for (int64_t k = 0; k < p->n_get; k++) expect(p, "get"), get_group(p, &p->gets[k]);
+    expect(p, "sets");
+    p->n_set = integer(p);
+    p->sets = alloc(p, p->n_set, sizeof *p->sets);
+    for (int64_t k = 0; k < p->n_set; k++) expect(p, "set"), set_group(p, &p->sets[k]);
+    expect(p, "records");
+    p->n_rec = integer(p);
+    p->recs = alloc(p, p->n_rec, sizeof *p->recs);
+    for (int64_t k = 0; k < p->n_rec; k++) expect(p, "record"), record_group(p, &p->recs[k]);
+    /* groups are written instance by instance: the CSR starts per instance */
+    p->get_start = alloc(p, p->n_inst + 1, sizeof(int64_t));
+    p->set_start = alloc(p, p->n_inst + 1, sizeof(int64_t));
+    for (int64_t i = 0, g = 0, s = 0; i < p->n_inst; i++) {
+        while (g < p->n_get && p->gets[g].instance == i) g++;
+        while (s < p->n_set && p->sets[s].instance == i) s++;
+        p->get_start[i + 1] = g;
+        p->set_start[i + 1] = s;
+    }
+    if (p->get_start[p->n_inst] != p->n_get || p->set_start[p->n_inst] != p->n_set)
+        die(p, "get/set groups are not in instance order");
+}
+
+static void read_plan(Plan *p) {
+    char t[MAX_TOKEN];
+    expect(p, "cosim-floor-plan");
+    expect(p, "1");
+    expect(p, "dt"), p->dt = real(p);
+    expect(p, "stop_ticks"), p->stop_ticks = integer(p);
+    expect(p, "stop_time"), p->stop_time = real(p);
+    expect(p, "init_passes"), p->init_passes = integer(p);
+    read_instances(p);
+    for (;;) {   /* parameters in the order the master applies them */
+        token(p, t);
+        if (!strcmp(t, "param")) parameter(p);
+        else if (!strcmp(t, "string")) string_parameter(p);
+        else if (!strcmp(t, "end_parameters")) break;
+        else die(p, "unexpected '%s' among the parameters", t);
+    }
+    read_transfers(p);
+    expect(p, "period"), p->period = integer(p);
+    expect(p, "offsets"), p->n_offsets = integer(p), p->offsets = int_list(p, p->n_offsets);
+    expect(p, "op_start"), p->op_start = int_list(p, integer(p));
+    expect(p, "ops"), p->n_ops = integer(p);
+    p->ops = alloc(p, 2 * p->n_ops, sizeof *p->ops);
+    for (int64_t k = 0; k < 2 * p->n_ops; k++) p->ops[k] = (int32_t)integer(p);
+    expect(p, "record_rows"), p->rows = integer(p);
+    expect(p, "record_columns"), p->cols = integer(p);
+    expect(p, "final_record"), p->final_record = integer(p);
+    expect(p, "end");
+}
+
+/* ------------------------------------------------------------------------------------- running */
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void check(const Plan *p, int status, const char *what, int64_t i) {
+    if (status > fmi2Warning) die(p, "%s of %s returned status %d", what, p->inst[i].name, status);
+}
+
+static void get_all(const Plan *p, int64_t i) {
+    for (int64_t g = p->get_start[i]; g < p->get_start[i + 1]; g++) {
+        const CosimTransfer *x = &p->gets[g];
+        check(p, x->kind == COSIM_REAL ? ((cosim_real_fn)x->fn)(x->component, x->vr, (size_t)x->n, x->values)
+                                       : ((cosim_int_fn)x->fn)(x->component, x->vr, (size_t)x->n, x->values),
+              "fmi2Get (initialization)", i);
+    }
+}
+
+static void set_all(const Plan *p, int64_t i) {
+    for (int64_t g = p->set_start[i]; g < p->set_start[i + 1]; g++) {
+        const CosimTransfer *x = &p->sets[g];
+        const size_t e = x->kind == COSIM_REAL ? sizeof(double) : sizeof(int);
+        for (int64_t j = 0; j < x->n; j++)
+            memcpy((char *)x->values + j * e, (const char *)x->source + x->index[j] * e, e);
+        check(p, x->kind == COSIM_REAL ? ((cosim_real_fn)x->fn)(x->component, x->vr, (size_t)x->n, x->values)
+                                       : ((cosim_int_fn)x->fn)(x->component, x->vr, (size_t)x->n, x->values),
+              "fmi2Set (initialization)", i);
+    }
+}
+
+/* The master's _initialize: outputs to inputs in order until the value buffers stop changing. */
+static void initialize(Plan *p) {
+    void *snap[3];
+    for (int k = 0; k < 3; k++) snap[k] = alloc(p, p->buffer_size[k], elem_size(k));
+    for (int64_t i = 0; i < p->n_inst; i++) {
+        check(p, p->inst[i].setup(p->inst[i].c, fmi2False, 0.0, 0.0, fmi2True, p->stop_time), "fmi2SetupExperiment", i);
+        check(p, p->inst[i].enter(p->inst[i].c), "fmi2EnterInitializationMode", i);
+    }
+    for (int64_t i = 0; i < p->n_inst; i++) get_all(p, i);
+    for (int64_t pass = 0; pass < p->init_passes; pass++) {
+        int same = 1;
+        for (int k = 0; k < 3; k++) memcpy(snap[k], p->buffer[k], (size_t)p->buffer_size[k] * elem_size(k));
+        for (int64_t i = 0; i < p->n_inst; i++) set_all(p, i), get_all(p, i);
+        for (int k = 0; k < 3; k++) same &= !memcmp(snap[k], p->buffer[k], (size_t)p->buffer_size[k] * elem_size(k));
+        if (same) break;
+    }
+    for (int64_t i = 0; i < p->n_inst; i++) check(p, p->inst[i].exit_init(p->inst[i].c), "fmi2ExitInitializationMode", i);
+    for (int64_t i = 0; i < p->n_inst; i++) get_all(p, i);
+    for (int k = 0; k < 3; k++) free(snap[k]);
+}
+
+static CosimLoop loop_of(Plan *p) {
+    int64_t widest = 1;
+    CosimLoop L;
+    for (int64_t g = 0; g < p->n_rec; g++) widest = p->recs[g].n > widest ? p->recs[g].n : widest;
+    p->record = alloc(p, p->rows * p->cols, sizeof(double));
+    p->scratch = alloc(p, widest, sizeof(double));
+    memset(&L, 0, sizeof L);
+    L.dt = p->dt, L.stop_ticks = p->stop_ticks, L.period = p->period, L.n_offsets = p->n_offsets;
+    L.offsets = p->offsets, L.op_start = p->op_start, L.ops = p->ops;
+    L.n_instances = p->n_inst, L.components = p->components, L.do_step = p->do_step, L.step_ticks = p->step_ticks;
+    L.gets = p->gets, L.sets = p->sets, L.records = p->recs, L.get_start = p->get_start, L.set_start = p->set_start;
+    L.n_records = p->n_rec, L.record_data = p->record, L.record_rows = p->rows, L.record_columns = p->cols;
+    L.record_scratch = p->scratch;
+    return L;
+}
+
+int main(int argc, char **argv) {
+    Plan p;
+    CosimLoop L;
+    CosimState st;
+    FILE *out;
+    double t0, t1, t2;
+    int64_t cycles;
+    memset(&p, 0, sizeof p);
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
+        return 2;
+    }
+    p.path = argv[1];
+    p.f = fopen(argv[1], "r");
+    if (!p.f) die(&p, "cannot open");
+    t0 = now();
+    read_plan(&p);
+    fclose(p.f);
+    initialize(&p);
+    L = loop_of(&p);
+    memset(&st, 0, sizeof st);
+    cycles = (p.stop_ticks + p.period - 1) / p.period;
+    t1 = now();
+    cosim_run_periods(&L, 0, cycles, 0.0, &st);
+    if (st.status <= fmi2Warning && p.final_record) cosim_record(&L, &st, p.stop_ticks);
+    t2 = now();
+    out = fopen(argv[2], "wb");
+    if (!out || fwrite(p.record, sizeof(double), (size_t)(st.rows * p.cols), out) != (size_t)(st.rows * p.cols))
+        die(&p, "cannot write %s", argv[2]);
+    fclose(out);
+    printf("{\"loop_wall_s\": %.9g, \"setup_wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, "
+           "\"instance\": %d, \"tick\": %lld, \"ticks\": %lld}\n", t2 - t1, t1 - t0, (long long)st.rows,
+           (long long)p.cols, st.status, st.instance, (long long)st.tick, (long long)p.stop_ticks);
+    for (int64_t i = 0; i < p.n_inst; i++) {
+        p.inst[i].terminate(p.inst[i].c);
+        p.inst[i].free_instance(p.inst[i].c);
+    }
+    return st.status > fmi2Warning ? 1 : 0;
+}

@@ -1,0 +1,127 @@
+"""The plan file of the floor program (floor.c): the master's own schedule and transfers, as text.
+
+``write_plan(system, path, unzip_dir)`` builds the very layout the Python master uses for a run
+(its schedule, its value buffers and get/set groups, its recorder's groups: the master's own
+classes, not a re-derivation) from an actually loaded system, and writes it with the instances'
+parameters for floor.c to read. Doubles are written as hexadecimal floats, so every number
+arrives bit for bit, and the floor's records can be compared exactly with the master's.
+
+``run_floor(system, workdir)`` writes the plan, runs build/bin/cosim_floor on it and returns its
+timing and the recorded table.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+from fmpy import extract
+
+from ..fmu_loader import LoadedSystem
+from ..master import INIT_PASSES, _Buffers
+from ..recorder import Recorder
+from ..schedule import schedule_for
+from . import ROOT
+
+FLOOR = ROOT / "build" / "bin" / "cosim_floor"
+TYPES = ("Real", "Integer", "Boolean")
+
+
+def _hex(text: str) -> str:
+    return text.encode().hex() or "-"
+
+
+def _value(v, typ: str) -> str:
+    return float(v).hex() if typ == "Real" else str(int(v))
+
+
+def _lines(system, loaded, unzip: dict) -> list[str]:
+    sch = schedule_for(system)
+    names = list(sch.names)
+    li = [loaded.instances[n] for n in names]
+    buf = _Buffers(system, loaded.instances, names)
+    n_rows = system.stop_ticks // system.record_ticks + 1
+    rec = Recorder(loaded.instances, system.record, n_rows, system.record_ticks * system.base_tick)
+    out = ["cosim-floor-plan 1", f"dt {system.base_tick.hex()}", f"stop_ticks {system.stop_ticks}",
+           f"stop_time {float(system.stop_time).hex()}", f"init_passes {INIT_PASSES}", f"instances {len(names)}"]
+    for k, name in enumerate(names):
+        inst = system.instances[name]
+        if any(c.isspace() for c in name):
+            raise ValueError(f"instance name {name!r} contains white space: the floor plan cannot hold it")
+        md = inst.fmu.md
+        lib = Path(unzip[str(inst.fmu.path)]) / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
+        resources = (Path(unzip[str(inst.fmu.path)]) / "resources").as_uri()
+        out.append(f"instance {name} {int(sch.step_ticks[k])} {_hex(str(lib))} {md.guid} {_hex(resources)}")
+    for k, name in enumerate(names):   # in the master's order: LoadedSystem applies them instance by instance
+        inst = system.instances[name]
+        for var, value in inst.parameters.items():
+            v = inst.fmu.variables[var]
+            if v.type == "String":
+                out.append(f"string {k} {v.valueReference} {_hex(str(value))}")
+            else:
+                out.append(f"param {k} {v.type} {v.valueReference} {_value(value, v.type)}")
+    out.append("end_parameters")
+    out.append("buffers " + " ".join(str(len(buf.values.get(t, ()))) for t in TYPES))
+    gets = [(k, g) for k in range(len(names)) for g in buf.gets[k]]
+    out.append(f"gets {len(gets)}")
+    for k, (fn, vrs, n, ptr, typ, sl) in gets:
+        out.append(f"get {k} {typ} {sl.start} {n} " + " ".join(str(v) for v in vrs))
+    sets = [(k, s) for k in range(len(names)) for s in buf.sets[k]]
+    out.append(f"sets {len(sets)}")
+    for k, (fn, vrs, n, ptr, dest, gather, typ, _) in sets:
+        out.append(f"set {k} {typ} {n} " + " ".join(str(v) for v in vrs) + " " + " ".join(str(int(g)) for g in gather))
+    out.append(f"records {len(rec._groups)}")
+    index = {n: k for k, n in enumerate(names)}
+    for r_li, get, comp, vrs, n, ptr, scratch, cols in rec._groups:
+        typ = next(t for t in TYPES if r_li.fn[f"Get{t}"] is get)
+        out.append(f"record {index[r_li.name]} {typ} {n} " + " ".join(str(v) for v in vrs) + " "
+                   + " ".join(str(int(c)) for c in cols))
+    out.append(f"period {sch.period}")
+    out.append(f"offsets {len(sch.offsets)} " + " ".join(str(int(o)) for o in sch.offsets))
+    out.append(f"op_start {len(sch.op_start)} " + " ".join(str(int(o)) for o in sch.op_start))
+    out.append(f"ops {len(sch.ops)} " + " ".join(f"{int(c)} {int(i)}" for c, i in sch.ops))
+    out.append(f"record_rows {n_rows}")
+    out.append(f"record_columns {len(rec.columns)}")
+    out.append(f"final_record {int(system.stop_ticks % system.record_ticks == 0)}")
+    out.append("end")
+    return out, rec.columns
+
+
+def extract_fmus(system, folder: Path) -> dict:
+    """Unzip every FMU of the system once into ``folder``; {fmu path: unzip dir}."""
+    unzip = {}
+    for inst in system.instances.values():
+        key = str(inst.fmu.path)
+        if key not in unzip:
+            unzip[key] = extract(key, unzipdir=str(Path(folder) / f"{len(unzip)}-{inst.fmu.path.stem}"))
+    return unzip
+
+
+def write_plan(system, path: Path, unzip: dict) -> list[str]:
+    """Write the floor plan of ``system``; returns the recorded column names."""
+    with LoadedSystem(system) as loaded:
+        lines, columns = _lines(system, loaded, unzip)
+    Path(path).write_text("\n".join(lines) + "\n")
+    return columns
+
+
+def run_floor(system, workdir: Path, unzip: dict | None = None, pin_cpu: int | None = None) -> dict:
+    """Run the floor on ``system``: {"loop_wall_s", "rows", "status", ..., "table": {...}}."""
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    if not FLOOR.is_file():
+        raise FileNotFoundError(f"{FLOOR} is not built (make fmus)")
+    unzip = unzip or extract_fmus(system, workdir / "fmus")
+    plan, data = workdir / f"{system.name}.plan", workdir / f"{system.name}.rec"
+    columns = write_plan(system, plan, unzip)
+    cmd = ([f"taskset", "-c", str(pin_cpu)] if pin_cpu is not None else []) + [str(FLOOR), str(plan), str(data)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode not in (0, 1):
+        raise RuntimeError(f"cosim_floor failed ({proc.returncode}): {proc.stderr.strip()}")
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    rows = np.fromfile(data, dtype=np.float64).reshape(out["rows"], len(columns))
+    table = {"time": np.arange(out["rows"]) * (system.record_ticks * system.base_tick)}
+    table.update({c: rows[:, k] for k, c in enumerate(columns)})
+    out["table"], out["stderr"] = table, proc.stderr
+    return out

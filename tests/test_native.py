@@ -1,0 +1,129 @@
+"""The compiled inner loop (cosim/native) and the floor program give the Python loop's results bit for bit.
+
+Same op table, same calls, same memory: any difference (one transfer too early, a record taken
+at another point, a rounding of t) shows as a non-zero difference, so the comparisons are exact
+(np.array_equal), not within a tolerance. Failure reports must be the Python loop's, word for word.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import cosim.native as native
+from cosim.master import CosimError, Master
+from cosim.native.plan import FLOOR, run_floor
+from cosim.system import ROOT, load_system
+from test_master_systems import connection, counter_instance, oscillator, write_system
+
+pytestmark = pytest.mark.skipif(native.library() is None, reason="build/lib/libcosimloop.so not built")
+MS = 1e-3
+
+
+def _run(system, engine: str, out=None):
+    m = Master(system, out)
+    m.engine = engine
+    result = m.run()
+    assert (getattr(m, "_native_loop", None) is not None) == (engine == "native")
+    return result
+
+
+def _same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert a[k].shape == b[k].shape, k
+        assert np.array_equal(a[k], b[k]), (k, np.max(np.abs(a[k] - b[k])))
+
+
+@pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("loops", 0.05), ("energy", 1.0)])
+def test_native_loop_and_floor_match_the_python_loop_bit_for_bit(name, stop, tmp_path):
+    system = load_system(ROOT / "cosim" / "systems" / f"{name}.toml", {"stop_time": stop})
+    py, c = _run(system, "python"), _run(system, "native")
+    assert py.status == c.status == "complete"
+    _same(py.table, c.table)
+    if FLOOR.is_file():
+        floor = run_floor(system, tmp_path)
+        assert floor["status"] == 0
+        _same(py.table, floor["table"])
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_multirate_schedule(algorithm, tmp_path):
+    path = oscillator(tmp_path, 1e-3, algorithm=algorithm, ratio=(1, 2), stop_time=0.402)
+    system = load_system(path)
+    _same(_run(system, "python").table, _run(system, "native").table)
+
+
+def test_a_stop_inside_a_period_of_the_op_table(tmp_path):
+    # record every 4 ms, steps 1 and 2 ms: the op table repeats every 4 ticks, the stop at 10 ticks
+    # falls inside the third period, and the stop time is no record point (no final sample)
+    body = (counter_instance("a", MS, x0=1.0) + counter_instance("b", 2 * MS, gain=-1.0)
+            + connection("a.x", "b.u") + connection("b.x", "a.u"))
+    path = write_system(tmp_path, body, stop_time=0.01, base_tick=MS, interval=4 * MS,
+                        record=["a.x", "b.x", "a.n_steps", "b.n_steps"])
+    system = load_system(path)
+    py, c = _run(system, "python"), _run(system, "native")
+    assert len(py.time) == 3
+    _same(py.table, c.table)
+
+
+def test_small_chunks_resume_where_they_stopped(monkeypatch):
+    system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 1.0})
+    ref = _run(system, "python")
+    monkeypatch.setattr(native, "CHUNK_WALL", 1e-6)   # return to Python after (almost) every period
+    _same(ref.table, _run(system, "native").table)
+
+
+def test_a_failure_is_reported_exactly_as_the_python_loop_reports_it(tmp_path):
+    body = (counter_instance("a", MS, u=1.0) + counter_instance("b", 3 * MS, fail_at=0.05)
+            + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.099, base_tick=MS, interval=3 * MS,
+                        record=["a.x", "b.x", "b.n_steps"])
+    errors = {}
+    for engine in ("python", "native"):
+        with pytest.raises(CosimError) as info:
+            _run(load_system(path), engine, tmp_path / engine)
+        errors[engine] = info.value
+    py, c = errors["python"], errors["native"]
+    assert str(py).replace("python", "native") == str(c)
+    assert c.cause.instance == "b" and c.cause.function == "fmi2DoStep" and c.cause.status == 3
+    assert "failing on purpose" in str(c)
+    assert c.result.summary["rows"] == py.result.summary["rows"] == 17
+    assert c.result.time_reached == py.result.time_reached
+    _same(py.result.table, c.result.table)
+
+
+def test_linear_extrapolation_falls_back_to_python_and_native_refuses_it(tmp_path):
+    system = load_system(oscillator(tmp_path, 1e-3, extrapolation="linear", stop_time=0.1))
+    m = Master(system)
+    m.engine = "auto"
+    m.run()
+    assert getattr(m, "_native_loop", None) is None
+    m = Master(system)
+    m.engine = "native"
+    with pytest.raises(RuntimeError, match="linear extrapolation"):
+        m.run()
+
+
+def test_ctrl_c_reaches_python_during_a_long_native_run(tmp_path):
+    """SIGINT while the C loop runs: the run stops within a chunk, writes what it recorded, exits 130."""
+    out = tmp_path / "out"
+    env = dict(os.environ, MROBOT_ENGINE="native")
+    proc = subprocess.Popen([sys.executable, str(ROOT / "cosim" / "run.py"), "energy", "--stop-time", "5000",
+                             "--out", str(out), "--no-figures", "--no-progress"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(2.5)   # loading done, the C loop running
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert time.perf_counter() - t0 < 10.0
+    import json
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and 0 < summary["time_reached"] < 5000
+    assert summary["rows"] > 10
