@@ -1,0 +1,102 @@
+"""Convergence of the co-simulation as the coupling step shrinks, with the observed order checked.
+
+1. Two exact integrators in a loop (a harmonic oscillator, a = cos t exactly): the error against
+   the exact solution has order 1 with zero-order hold and order 2 with linear extrapolation to
+   the middle of the step, for Jacobi and Gauss-Seidel, single- and multi-rate.
+2. The arm with a joint spring in a feedback loop, and a drive with a pendulum: no exact solution,
+   so each run is compared with one at the finest step. The error of a run at step h against the
+   finest step h_f behaves like C (h^p - h_f^p) for an order-p method, so the order is read from
+   two steps h and 2h through that relation, not from the raw ratio, which would be biased by the
+   finest run's own error.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from cosim.master import run
+from cosim.scenarios import SCENARIOS
+from cosim.system import load_system
+from conftest import fmu_path
+from test_master_systems import connection, counter_instance, oscillator, write_system
+
+STEPS = [8e-3, 4e-3, 2e-3, 1e-3]
+
+
+def raw_orders(errors):
+    e = np.asarray(errors)
+    return np.log2(e[:-1] / e[1:])
+
+
+def observed_order(e_coarse: float, e_fine: float, h: float, h_ref: float) -> float:
+    """p such that (2h)^p - h_ref^p over h^p - h_ref^p equals the error ratio of steps 2h and h."""
+    ratio = e_coarse / e_fine
+    return brentq(lambda p: ((2 * h) ** p - h_ref ** p) / (h ** p - h_ref ** p) - ratio, 0.05, 6.0)
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+@pytest.mark.parametrize("extrapolation,order", [("zoh", 1), ("linear", 2)])
+@pytest.mark.parametrize("ratio", [(1, 1), (1, 2)], ids=["single-rate", "multi-rate"])
+def test_oscillator_converges_to_the_exact_solution_at_the_expected_order(tmp_path, algorithm, extrapolation,
+                                                                       order, ratio):
+    errors = []
+    for h in STEPS:
+        r = run(load_system(oscillator(tmp_path, h, algorithm=algorithm, extrapolation=extrapolation, ratio=ratio)))
+        errors.append(np.max(np.abs(r["a.x"] - np.cos(r.time))))
+    p = raw_orders(errors)
+    # measured: 0.99..1.00 (zoh) and 1.997..2.000 (linear); the exact solution makes the ratio clean,
+    # so +-0.05 would already flag a transfer at the wrong time (that shifts the order or the constant)
+    assert np.all(np.abs(p - order) < 0.05), (errors, p)
+    # and the constant: at 1 ms (2 ms for the slow side of the multi-rate loop, H) the measured
+    # errors are 0.42..0.50 H (zoh) and 0.5..1.0 H^2 (linear, H in s); bounds 0.55 H and 4 H^2
+    H = STEPS[-1] * max(ratio)
+    assert errors[-1] < (0.55 * H if order == 1 else 4.0 * H ** 2), errors
+
+
+HF = 1e-3 / 64      # finest coupling step of the arm loop [s]
+
+
+def _arm_with_springs(tmp_path, h: float, algorithm: str):
+    """The arm with a torsion spring tau = -50 N.m/rad * q on every joint, through three TestCounter
+    instances (y = gain * u): a stiff mechanical feedback loop swinging at about 50 rad/s."""
+    body = (f'\n[[instance]]\nname = "arm"\nfmu = "{fmu_path("MRobotArm")}"\nstep = {h!r}\n'
+            'parameters = { q0 = [0.0, 0.3, -0.2], dq0 = [1.0, 0.0, 0.5] }\n')
+    for k in (1, 2, 3):
+        body += (counter_instance(f"spring{k}", h, gain=-50.0) + connection(f"arm.q[{k}]", f"spring{k}.u")
+                 + connection(f"spring{k}.y", f"arm.tau[{k}]"))
+    path = write_system(tmp_path, body, stop_time=0.5, base_tick=HF, interval=2e-3, record=["arm.q"],
+                        algorithm=algorithm, name=f"arm_springs_{algorithm}_{h:g}")
+    r = run(load_system(path))
+    return np.column_stack([r[f"arm.q[{k}]"] for k in (1, 2, 3)])
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_arm_spring_loop_converges_to_the_finest_step_at_first_order(tmp_path, algorithm):
+    steps = [2e-3, 1e-3, 0.5e-3, 0.25e-3]
+    finest = _arm_with_springs(tmp_path, HF, algorithm)
+    errors = [np.max(np.abs(_arm_with_springs(tmp_path, h, algorithm) - finest)) for h in steps]
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    # measured order at the two finest steps: 1.04 (Gauss-Seidel), 1.13 (Jacobi, still approaching
+    # its asymptote from above); zero-order hold is a first-order coupling, so 0.85 .. 1.3
+    p = observed_order(errors[-2], errors[-1], steps[-1], HF)
+    assert 0.85 < p < 1.3, (errors, p)
+
+
+def test_drive_pendulum_loop_converges_to_the_finest_step(tmp_path):
+    """The pendulum scenario with every coupling step set to h (the drive accepts multiples of its
+    50 us current-loop period); compared with the run at 50 us."""
+    def pendulum_q(h):
+        s = load_system(SCENARIOS["pendulum"].path, {"base_tick": 5e-5, "steps": {"*": h}, "stop_time": 1.6,
+                                                     "record_interval": 1.6e-3})
+        return run(s)["pendulum.q"]
+    finest = pendulum_q(5e-5)
+    steps = [8e-4, 4e-4, 2e-4, 1e-4]
+    errors = [np.max(np.abs(pendulum_q(h) - finest)) for h in steps]
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors
+    # measured 1.00 at 2e-4 / 1e-4. Only steps up to the drive's 200 us velocity-loop period are in
+    # the asymptotic range: beyond it the loop sees its encoder held over several of its own periods,
+    # a different error mechanism, so the coarser steps are only required to be worse.
+    p = observed_order(errors[-2], errors[-1], steps[-1], 5e-5)
+    assert 0.8 < p < 1.3, (errors, p)
+    assert errors[-1] < 3e-4, errors
