@@ -28,6 +28,7 @@ import os
 import sys
 import time
 from dataclasses import dataclass, field
+from functools import reduce
 from pathlib import Path
 
 import numpy as np
@@ -98,6 +99,15 @@ class _Variables:
                                                  CosimVariableCausality(v.causality))
                                for v in execution.slave_variables(idx)}
 
+    def expand(self, instance: str, variable: str) -> list[str]:
+        """``q`` stands for ``q[1]``, ``q[2]`` ... when the FMU has no scalar named ``q``."""
+        known = self.vars.get(instance, {})
+        if variable in known:
+            return [variable]
+        elements = sorted((int(n[len(variable) + 1:-1]), n) for n in known
+                          if n.startswith(variable + "[") and n.endswith("]") and n[len(variable) + 1:-1].isdigit())
+        return [n for _, n in elements] or [variable]
+
     def lookup(self, instance: str, variable: str):
         if instance not in self.vars:
             raise LibcosimError(f"no instance {instance!r} in the libcosim execution (has {sorted(self.vars)})")
@@ -161,7 +171,7 @@ def _observe_and_run(execution: CosimExecution, stop_time: float, base_step: flo
         raise LibcosimError(f"add_observer: {_last_error()}")
     watched, booleans = [], []
     for instance, variables in record.items():
-        for var in variables:
+        for var in [v for name in variables for v in names.expand(instance, name)]:
             slave, ref, vtype, _ = names.lookup(instance, var)
             if vtype == CosimVariableType.BOOLEAN:
                 booleans.append((slave, ref))
@@ -310,18 +320,16 @@ def differences(system, master_table: dict, result: dict) -> dict[str, float]:
 
 
 def write_csv(result: dict, path: Path) -> None:
-    """One CSV per run: time and every recorded 'instance.variable' (instances must share times)."""
-    columns, times = [], None
-    for instance, entry in result.items():
-        if instance.startswith("_"):
-            continue
-        if times is None:
-            times = entry["time"]
-        elif len(entry["time"]) != len(times) or np.any(entry["time"] != times):
-            raise ValueError("instances were sampled at different times (different step sizes): "
-                             "write them separately")
-        columns += [(f"{instance}.{var}", values) for var, values in entry.items() if var != "time"]
-    data = np.column_stack([times] + [v for _, v in columns])
+    """time and every recorded 'instance.variable', at the times where every recorded instance is at
+    a communication point (with several step sizes: the multiples of their least common multiple)."""
+    entries = {k: v for k, v in result.items() if not k.startswith("_")}
+    ns = [np.round(e["time"] * NS).astype(np.int64) for e in entries.values()]
+    common = reduce(np.intersect1d, ns) if ns else np.array([], dtype=np.int64)
+    columns = []
+    for (instance, entry), t in zip(entries.items(), ns):
+        rows = np.searchsorted(t, common)
+        columns += [(f"{instance}.{var}", values[rows]) for var, values in entry.items() if var != "time"]
+    data = np.column_stack([common / NS] + [v for _, v in columns])
     header = ",".join(["time"] + [name for name, _ in columns])
     np.savetxt(path, data, delimiter=",", header=header, comments="", fmt="%.17g")
 

@@ -9,15 +9,10 @@ time in integer nanoseconds and hands each FMU h = t(n+1) - t(n) computed in dou
 to_double_duration), which differs from the master's n*h by an ulp now and then. Measured: pendulum
 1.9e-11 (drive current), the multi-rate TestCounter pair 0 .. 1e-16.
 
-Commands the README shows and these tests run:
-    python cosim/run.py pendulum --export-ssp results/pendulum.ssp
-    python cosim/libcosim_run.py pendulum --compare
+The README's commands (export, run, --compare) are run as written by test_interop_commands.py.
 """
 from __future__ import annotations
 
-import math
-import subprocess
-import sys
 import zipfile
 
 import numpy as np
@@ -201,18 +196,3 @@ def test_initial_states_set_in_the_ssp_reach_the_fmu(tmp_path):
     assert [theirs["arm"][f"q[{k}]"][0] for k in (1, 2, 3)] == q0
     assert [theirs["arm"][f"dq[{k}]"][0] for k in (1, 2, 3)] == [0.0, 0.0, 0.0]
     assert abs(theirs["arm"]["q[2]"][-1] - q0[1]) > 1e-6, "the arm should have started to fall"
-
-
-def test_readme_commands_export_and_compare(tmp_path):
-    """The two commands of the README section, as a user types them (from the repository root)."""
-    out = tmp_path / "pendulum.ssp"
-    r = subprocess.run([sys.executable, "cosim/run.py", "pendulum", "--export-ssp", str(out)],
-                       cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    assert ssp.validate(out) == []
-    r = subprocess.run([sys.executable, "cosim/libcosim_run.py", "pendulum", "--compare", "--ssp", str(out)],
-                       cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "agree" in r.stdout.splitlines()[-1]
-    worst = float(r.stdout.splitlines()[-1].split()[2])
-    assert math.isfinite(worst) and worst <= TOL

@@ -64,9 +64,10 @@ def test_rebuilt_source_fmu_gives_bitwise_the_shipped_results(name, tmp_path):
     assert f"binaries/linux64/{name}.so" in zipfile.ZipFile(rebuilt).namelist()
     a, b = driven_run(shipped), driven_run(rebuilt)
     assert a.dtype.names == b.dtype.names and len(a) == len(b) > 10
-    differ = {n: float(np.max(np.abs(a[n] - b[n]))) for n in a.dtype.names if not np.array_equal(a[n], b[n])}
+    differ = {n: float(np.max(np.abs(a[n].astype(float) - b[n].astype(float))))
+              for n in a.dtype.names if not np.array_equal(a[n], b[n])}
     assert not differ, f"rebuilt {name} differs from the shipped binary (max |diff|): {differ}"
-    moved = [n for n in a.dtype.names[1:] if np.ptp(a[n]) > 0]
+    moved = [n for n in a.dtype.names[1:] if np.ptp(a[n].astype(float)) > 0]
     assert moved, "the comparison run did not move any output: it would not detect a difference"
 
 

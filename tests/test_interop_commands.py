@@ -1,0 +1,57 @@
+"""The README's "Using the FMUs in other tools" commands, run exactly as written, in order, from the
+repository root (their outputs go to results/, which git ignores). The list below must appear
+verbatim in the README section (or, until it is merged, in docs_drafts/README_other_tools.md),
+so the documentation and the tested commands cannot drift apart."""
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import ROOT
+
+SECTION = "## Using the FMUs in other tools"
+COMMANDS = [
+    "python -m fmpy validate fmus/MRobotArm.fmu",
+    "python -m fmpy validate fmus/Motor8526Drive.fmu",
+    "python -m fmpy validate fmus/MRobotSupervisor.fmu",
+    "python -m fmpy validate fmus/Pendulum.fmu",
+    "mkdir -p results",
+    "python -m fmpy simulate fmus/MRobotArm.fmu --stop-time 1 --output-interval 2e-4 --output-file results/MRobotArm_fmpy.csv",
+    "cp fmus/MRobotArm.fmu results/MRobotArm_src.fmu && zip -qd results/MRobotArm_src.fmu 'binaries/*'",
+    "python -m fmpy compile results/MRobotArm_src.fmu",
+    "python cosim/run.py draw_m --export-ssp results/draw_m.ssp",
+    "python cosim/ssp.py pendulum results/pendulum.ssp",
+    "python cosim/libcosim_run.py results/draw_m.ssp --record arm.q sup.q_ref --out results/draw_m_libcosim.csv",
+    "python cosim/libcosim_run.py draw_m --compare",
+    "taskset -c 0 python cosim/libcosim_run.py results/pendulum.ssp",
+]
+
+
+def documented_commands() -> list[str]:
+    for doc in (ROOT / "README.md", ROOT / "docs_drafts" / "README_other_tools.md"):
+        text = doc.read_text() if doc.exists() else ""
+        if SECTION in text:
+            section = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
+            blocks = re.findall(r"```sh\n(.*?)```", section, flags=re.S)
+            return [line.strip() for b in blocks for line in b.splitlines() if line.strip()]
+    pytest.fail(f"no README section {SECTION!r}")
+
+
+def test_the_documented_commands_are_the_tested_ones():
+    assert documented_commands() == COMMANDS
+
+
+def test_the_documented_commands_run():
+    # `python` in the commands is the interpreter running the tests (the one with the packages)
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    log = []
+    for cmd in COMMANDS:
+        r = subprocess.run(["bash", "-c", cmd], cwd=ROOT, capture_output=True, text=True, env=env)
+        log.append(f"$ {cmd}\n{r.stdout[-1500:]}{r.stderr[-1500:]}")
+        assert r.returncode == 0, "\n".join(log[-2:])
+    assert "agree" in log[COMMANDS.index("python cosim/libcosim_run.py draw_m --compare")]
+    assert (ROOT / "results" / "draw_m_libcosim.csv").stat().st_size > 0
