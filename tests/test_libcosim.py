@@ -215,3 +215,10 @@ def test_libcosim_instantiates_on_one_thread_steps_on_another_and_logs(tmp_path)
                 thread["initialize"] = tid
     assert set(thread) == {"instantiate", "initialize"}, "\n".join(lines[-30:])
     assert thread["instantiate"] != thread["initialize"]
+
+
+def test_an_fmu_failing_in_libcosim_is_reported_with_its_own_message():
+    """The FMU's log line reaches the user through libcosim's error (instance name and reason)."""
+    comp = lc.Component("counter", fmu_path("TestCounter"), {"fail_at": 0.005})
+    with pytest.raises(lc.LibcosimError, match=r"counter: Model error: .*fail_at = 0\.005"):
+        lc.run_fmus([comp], [], 1e-3, 0.01, {"counter": ["x"]})
