@@ -2,6 +2,8 @@
 """Loop-shaping design of the Motor8526Drive's three loops; writes models_src/params/drive_gains.toml.
 
     python analysis/drive_design.py            design, write the gains file, plot to results/drive/
+    python analysis/drive_design.py --verify   also measure the loops through the FMUs (fmus/ built)
+                                               and plot measured over predicted, and the pendulum
     python analysis/drive_design.py --check    exit 1 if the committed gains file is not what the
                                                design gives (nothing is written)
 
@@ -113,6 +115,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--check", action="store_true", help="compare with the committed gains file, write nothing")
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--verify", action="store_true", help="measure the FMU loops and plot them over the prediction")
     ap.add_argument("--out", type=Path, default=GAINS_FILE)
     ap.add_argument("--plots", type=Path, default=ROOT / "results" / "drive")
     args = ap.parse_args(argv)
@@ -135,6 +138,11 @@ def main(argv=None) -> int:
     print(text)
     if not args.no_plots:
         for p in plot_design(gains, args.plots):
+            print("wrote", p.relative_to(ROOT) if p.is_relative_to(ROOT) else p)
+    if args.verify:
+        from analysis.drive import verify
+        ctx = verify.Context.default()
+        for p in verify.write_verification_plots(ctx, args.plots) + [verify.write_tracking_plot(ctx, args.plots)]:
             print("wrote", p.relative_to(ROOT) if p.is_relative_to(ROOT) else p)
     return 0
 

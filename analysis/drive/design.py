@@ -62,12 +62,12 @@ def shape_pi(plant: ct.LTI, target: LoopTarget) -> tuple[float, float]:
         lag = floor  # the PI cannot lag more than its integrator: more margin than asked
     ratio = brentq(lambda r: np.angle(1.0 + r * integ) - lag, 1e-9, 1e12, xtol=1e-14, rtol=1e-13, maxiter=500)
     kp = 1.0 / abs(response(plant, target.crossover_hz)[0] * (1.0 + ratio * integ))
-    return kp, kp * ratio
+    return float(kp), float(kp * ratio)
 
 
 def shape_p(plant: ct.LTI, target: LoopTarget) -> float:
     """Kp of a P controller that puts the crossover of Kp*plant at f_c."""
-    return 1.0 / abs(response(plant, target.crossover_hz)[0])
+    return float(1.0 / abs(response(plant, target.crossover_hz)[0]))
 
 
 # ------------------------------------------------------------------------------- loops of a design

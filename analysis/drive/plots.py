@@ -94,8 +94,8 @@ def plot_tracking(t, q_ref, q, out: Path = RESULTS, title: str = "") -> Path:
     ax.set_ylabel("joint angle [rad]")
     ax.set_title(title or "Drive + pendulum, position mode (seed Fig. 3)")
     ax.legend()
-    ax_e.plot(t, (np.asarray(q_ref) - np.asarray(q)) * 1e3)
-    ax_e.set_ylabel("error q_ref - q [mrad]")
+    ax_e.plot(t, (np.asarray(q_ref) - np.asarray(q)) * 1e6)
+    ax_e.set_ylabel("error q_ref - q [urad]")
     ax_e.set_xlabel("time [s]")
     for a in (ax, ax_e):
         a.grid(True, alpha=0.3)

@@ -13,6 +13,7 @@ record (no leakage), after settling periods that the analysis discards.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control as ct
@@ -90,10 +91,10 @@ def measure_frequency_response(ctx: Context, loop: str, fractions=(0.1, 0.3, 0.6
     bw = bandwidth(sys_)
     Ts = sys_.dt
     f0 = 0.5 * fractions[0] * bw                   # DFT resolution: the lowest line on bin 2
-    n_rec = int(np.ceil(1.0 / (f0 * Ts)))
+    n_rec = int(np.floor(1.0 / (f0 * Ts)))  # f0 rounds up: the lowest line stays at or above fractions[0]*bw
     f0 = 1.0 / (n_rec * Ts)
-    bins = np.unique(np.clip(np.round(np.asarray(fractions) * bw / f0).astype(int), 2, None))
-    bins = np.array([b if b * f0 <= bw else b - 1 for b in bins])
+    x = np.asarray(fractions) * bw / f0  # lines on bins, kept inside [fractions[0], fractions[-1]] * bw
+    bins = np.unique(np.concatenate([[math.ceil(x[0] - 1e-9)], np.round(x[1:-1]), [math.floor(x[-1] + 1e-9)]]).astype(int))
     phases = np.random.default_rng(seed).uniform(0, 2 * np.pi, bins.size)
     k = np.arange((settle_periods + 1) * n_rec)
     ref = SETUPS[loop].amplitude * np.sum(np.cos(2 * np.pi * np.outer(bins, k) / n_rec + phases[:, None]), axis=0)
@@ -166,5 +167,5 @@ def write_tracking_plot(ctx: Context | None = None, out=None):
     from . import plots
     r = pendulum_tracking(ctx)
     return plots.plot_tracking(r["t"], r["q_ref"], r["q"], out or plots.RESULTS,
-                               f"Drive + pendulum, position mode, PID cascade only (seed Fig. 3): "
-                               f"max |error| = {abs(r['error']).max() * 1e3:.3f} mrad")
+                               "Drive + pendulum under gravity, position mode, PID cascade only (seed Fig. 3)\n"
+                               f"max |error| = {abs(r['error']).max() * 1e6:.2f} urad")
