@@ -7,7 +7,7 @@
 The ``.ssp`` is a zip with ``SystemStructure.ssd`` and every FMU under ``resources/``. The SSD holds:
 
 - one ``ssd:Component`` per instance (several instances of one FMU share its file), with a
-  connector for each input and output (type and unit, so a tool can check and convert units);
+  connector for each input, output and parameter (type and unit, so a tool can check and convert);
 - the instance's parameter and start values as an inline ``ssv:ParameterSet`` (ParameterBindings);
 - each instance's communication step as the Open Simulation Platform annotation libcosim reads,
   ``<ssc:Annotation type="com.opensimulationplatform"><osp:StepSizeHint value="..."/>``, and the
@@ -108,9 +108,11 @@ def _type_element(parent, prefix: str, var, with_unit: bool = True, value=None):
 
 
 def _connectors(comp, fmu, units: dict) -> None:
+    """A connector for every input, output and parameter: SSP binds parameter values to connectors
+    of kind "parameter" (libcosim goes by variable name either way; other tools need them)."""
     connectors = _sub(comp, "ssd", "Connectors")
     for var in fmu.md.modelVariables:
-        if var.causality not in ("input", "output"):
+        if var.causality not in ("input", "output", "parameter"):
             continue
         conn = _sub(connectors, "ssd", "Connector", name=var.name, kind=var.causality)
         if var.description:
@@ -248,8 +250,8 @@ def _schema(name: str) -> etree.XMLSchema:
 
 def validate(path) -> list[str]:
     """Problems with an .ssp (empty when valid): SSP 1.0 schema of the SSD, SSV schema of each inline
-    parameter set, every component source present in the archive, connectors and connections that
-    refer to each other."""
+    parameter set, every component source present in the archive, connections from an output to an
+    input connector, parameter values only for parameter or input connectors."""
     problems = []
     root = etree.fromstring(_read_ssd(path))
     ssd_schema = _schema("SystemStructureDescription.xsd")
@@ -267,7 +269,12 @@ def validate(path) -> list[str]:
     for comp in root.iterfind(".//ssd:Component", NS):
         if names and comp.get("source") not in names:
             problems.append(f"component {comp.get('name')}: source {comp.get('source')} is not in the archive")
-        connectors[comp.get("name")] = {c.get("name"): c.get("kind") for c in comp.iterfind("ssd:Connectors/ssd:Connector", NS)}
+        own = {c.get("name"): c.get("kind") for c in comp.iterfind("ssd:Connectors/ssd:Connector", NS)}
+        connectors[comp.get("name")] = own
+        for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues//ssv:Parameter", NS):
+            if own.get(p.get("name")) not in ("parameter", "input"):
+                problems.append(f"component {comp.get('name')}: parameter value for {p.get('name')}, "
+                                "which is not a parameter or input connector")
     for c in root.iterfind(".//ssd:Connection", NS):
         for end, kind in (("start", "output"), ("end", "input")):
             el, conn = c.get(f"{end}Element"), c.get(f"{end}Connector")

@@ -97,17 +97,20 @@ def test_ssp_holds_the_system_exactly(name, exported):
 
 
 def test_validation_finds_a_broken_ssp(exported, tmp_path):
-    """The checks can fail: a missing required attribute and a dangling connection are reported."""
+    """The checks can fail: a missing required attribute, a dangling connection and a parameter
+    value for no parameter are each reported."""
     _, path = exported("pendulum")
     root = ssd_root(path)
     del root.find(".//ssd:Component", ssp.NS).attrib["source"]
     root.find(".//ssd:Connection", ssp.NS).set("endConnector", "no_such_input")
+    root.find(".//ssv:Parameter", ssp.NS).set("name", "no_such_parameter")
     broken = tmp_path / "broken.ssp"
     with zipfile.ZipFile(broken, "w") as z:
         z.writestr("SystemStructure.ssd", etree.tostring(root))
     problems = ssp.validate(broken)
     assert any("source" in p for p in problems), problems
     assert any("no_such_input" in p for p in problems), problems
+    assert any("no_such_parameter" in p for p in problems), problems
 
 
 def test_a_step_that_is_not_whole_nanoseconds_is_refused(tmp_path):
