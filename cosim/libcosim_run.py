@@ -366,7 +366,7 @@ def _run_system(args) -> int:
     if args.stop_time is not None:
         overrides["stop_time"] = args.stop_time
     system = ssp_mod.load_named_system(args.target, overrides)
-    path = args.ssp or Path("results") / system.name / f"{system.name}.ssp"
+    path = args.ssp or Path("results") / f"{system.name}.ssp"
     ssp_mod.export_ssp(system, path)
     problems = ssp_mod.validate(path)
     if problems:
@@ -397,7 +397,7 @@ def main(argv=None) -> int:
     ap.add_argument("--record", nargs="+", default=[], metavar="INSTANCE.VAR",
                     help="variables to record from an .ssp (default: every Real/Integer output)")
     ap.add_argument("--out", type=Path, help="CSV file for the recorded variables")
-    ap.add_argument("--ssp", type=Path, help="for a system: where to write its .ssp (default results/NAME/NAME.ssp)")
+    ap.add_argument("--ssp", type=Path, help="for a system: where to write its .ssp (default results/NAME.ssp)")
     ap.add_argument("--compare", action="store_true",
                     help="for a system: also run the project master (Jacobi, ZOH) and compare every recorded variable")
     ap.add_argument("--tol", type=float, default=1e-9, help="largest |master - libcosim| accepted by --compare")

@@ -151,6 +151,20 @@ def test_libcosim_fmu_by_fmu_through_its_api_matches_the_master(name):
     assert diffs[worst] <= TOL, f"{name} (all at {system.base_tick} s): {worst} differs by {diffs[worst]:.3g}"
 
 
+def test_chaotic_free_fall_agrees_until_ulps_grow_and_its_energy_always(tmp_path):
+    """The free-falling arm (energy) is chaotic: the last-bit differences in libcosim's step sizes
+    grow (measured 1e-12 at 2 s, 1e-6 at 10 s), so only its first 2 s are compared to 1e-9, while
+    the total energy, an invariant of the motion, agrees to 1e-9 over the whole 10 s."""
+    system = load("energy", algorithm="jacobi")
+    ours = run_master(system)
+    path = ssp.export_ssp(system, tmp_path / "energy.ssp")
+    theirs = lc.run_system_ssp(system, path)
+    early = {k: v[ours.time <= 2.0] for k, v in ours.table.items()}
+    assert max(lc.differences(system, early, theirs).values()) <= TOL
+    assert lc.differences(system, ours.table, theirs)["arm.E_total"] <= TOL
+    assert np.ptp(ours["arm.E_kin"]) > 1.0, "the arm should swing"
+
+
 def test_multirate_steps_reach_libcosim_through_the_osp_annotation(tmp_path):
     """Two TestCounters at 1e-4 s and 3e-4 s in a feedback loop: libcosim steps each at its own
     rate (step counts and sizes as declared) and the values equal the master's Jacobi run."""
