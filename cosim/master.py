@@ -242,6 +242,7 @@ class Master:
         hs = [int(n) * dt for n in sch.step_ticks]
         gets, sets, values = self.buf.gets, self.buf.sets, self.buf.values
         linear, gs = self.linear, sys_.algorithm == "gauss-seidel"
+        late = {self.names.index(n) for n in sch.late_get}
         sample = self.recorder.sample
         take = np.take
         for cyc in range(c0, c1):
@@ -267,8 +268,8 @@ class Master:
                             if status > 1:
                                 self.li[i].fail(f"fmi2Set{typ}", t, status)
                     elif code == GET:
-                        if linear:
-                            self._get(i, t, t + hs[i] if gs else t)
+                        if linear:   # the outputs' time: after the step, or before it (Jacobi, late GET)
+                            self._get(i, t, t + hs[i] if gs and i not in late else t)
                             continue
                         for fn, vrs, n, ptr, typ, _ in gets[i]:
                             status = fn(comps[i], vrs, n, ptr)

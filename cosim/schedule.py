@@ -15,11 +15,16 @@ Operations, and what they mean for the values passed between instances:
 - ``STEP i``: doStep(t, n_i * base_tick).
 
 Gauss-Seidel (default): at each tick, the instances at a communication point go in dependency
-order, each ``SET, STEP, GET``: an instance sees the outputs its sources produced for the end of
-their step just taken (supervisor -> drives -> arm hands the references on without a period of
-delay). Jacobi: at each tick, ``GET`` of every instance at a communication point, then ``SET`` of
-each, then ``STEP`` of each: every input is the source's output at the latest communication point
-of the source at or before the target's step start (what libcosim's fixed-step algorithm does).
+order, each ``SET, STEP, GET``: an instance sees the outputs its sources produced at the end of the
+step they just took (the drive's mean torque over the step reaches the arm for that same step).
+One exception keeps a value from the future out: an instance whose step is longer than that of
+one of its targets publishes its outputs only when time reaches them, with a ``GET`` at the start
+of its next communication point. Otherwise a 1 ms supervisor stepping first would hand a 5 kHz
+drive the reference for 1 ms ahead, five drive steps early (measured: 1.5e-3 rad of joint error in
+draw_m, against 9e-6 rad with the reference passed at its own time).
+Jacobi: at each tick, ``GET`` of every instance at a communication point, then ``SET`` of each, then
+``STEP`` of each: every input is the source's output at the latest communication point of the
+source at or before the target's step start (what libcosim's fixed-step algorithm does).
 Between communication points a value stays as it was last published (zero-order hold).
 """
 from __future__ import annotations
@@ -41,6 +46,7 @@ class Schedule:
     offsets: np.ndarray      # int64 tick offsets (within the period) that have operations
     op_start: np.ndarray     # int64, len(offsets) + 1
     ops: np.ndarray          # int32 (n, 2): opcode, instance index (-1 for RECORD)
+    late_get: tuple = ()     # Gauss-Seidel: instances whose GET comes before their STEP (at time t)
 
     def ops_at(self, tick: int) -> list[tuple[str, str | None]]:
         """The operations at an absolute tick, readable: [("STEP", "arm"), ...] (for tests and docs)."""
@@ -119,10 +125,12 @@ def _loop_order(members: list[str], pred: dict, succ: dict, rank: dict, steps: d
 
 
 def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str, record_ticks: int | None,
-                   has_inputs: set[str], has_outputs: set[str]) -> Schedule:
+                   has_inputs: set[str], has_outputs: set[str], late_get: set[str] = frozenset()) -> Schedule:
     """The op table for instances (name -> step in ticks) in ``order``.
 
-    has_inputs / has_outputs: instances with connected inputs / outputs (only they get SET / GET)."""
+    has_inputs / has_outputs: instances with connected inputs / outputs (only they get SET / GET).
+    late_get (Gauss-Seidel): instances whose outputs are read at the start of their communication
+    point instead of right after their step (see late_publishers)."""
     if algorithm not in ("gauss-seidel", "jacobi"):
         raise ValueError(f"algorithm {algorithm!r} is not gauss-seidel or jacobi")
     for name, n in step_ticks.items():
@@ -139,11 +147,12 @@ def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str,
             here.append((RECORD, -1))
         active = [n for n in names if off % step_ticks[n] == 0]
         if algorithm == "gauss-seidel":
+            here += [(GET, index[n]) for n in active if n in has_outputs and n in late_get]
             for n in active:
                 if n in has_inputs:
                     here.append((SET, index[n]))
                 here.append((STEP, index[n]))
-                if n in has_outputs:
+                if n in has_outputs and n not in late_get:
                     here.append((GET, index[n]))
         else:
             here += [(GET, index[n]) for n in active if n in has_outputs]
@@ -156,15 +165,23 @@ def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str,
     return Schedule(names=names, step_ticks=np.array([step_ticks[n] for n in names], dtype=np.int64),
                     period=period, offsets=np.array(offsets, dtype=np.int64),
                     op_start=np.array(op_start, dtype=np.int64),
-                    ops=np.array(ops, dtype=np.int32).reshape(-1, 2))
+                    ops=np.array(ops, dtype=np.int32).reshape(-1, 2),
+                    late_get=tuple(n for n in names if algorithm == "gauss-seidel" and n in late_get))
+
+
+def late_publishers(step_ticks: dict[str, int], edges: set[tuple[str, str]]) -> set[str]:
+    """Sources with a step longer than one of their targets': their new outputs lie beyond that
+    target's step, so Gauss-Seidel passes them on at the source's next communication point."""
+    return {s for s, d in edges if step_ticks[s] > step_ticks[d]}
 
 
 def schedule_for(system) -> Schedule:
     """The schedule of a validated cosim.system.System."""
     names = list(system.instances)
     edges = {(c.src, c.dst) for c in system.connections}
-    order = dependency_order(names, edges, system.order, {n: system.instances[n].step_ticks for n in names})
-    return build_schedule({n: system.instances[n].step_ticks for n in names}, order, system.algorithm,
-                          system.record_ticks if system.record else None,
+    steps = {n: system.instances[n].step_ticks for n in names}
+    order = dependency_order(names, edges, system.order, steps)
+    return build_schedule(steps, order, system.algorithm, system.record_ticks if system.record else None,
                           has_inputs={c.dst for c in system.connections},
-                          has_outputs={c.src for c in system.connections})
+                          has_outputs={c.src for c in system.connections},
+                          late_get=late_publishers(steps, edges))

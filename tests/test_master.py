@@ -100,6 +100,20 @@ def test_gauss_seidel_passes_the_value_the_source_just_published(tmp_path):
     np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + ((s // 2) * 2 + 2) * MS, rtol=0, atol=1e-15)
 
 
+def test_gauss_seidel_never_passes_a_value_from_beyond_the_targets_step(tmp_path):
+    """A slow source (3 ms) feeding a fast target (1 ms), like the 1 kHz supervisor feeding the
+    5 kHz drives: its new output, for 3 ms ahead, is passed on when time reaches it."""
+    body = (counter_instance("a", 3 * MS, x0=0.5, gain=1.0, u=1.0)
+            + counter_instance("b", MS) + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.06, base_tick=MS, interval=MS, record=["b.u_used"])
+    system = load_system(path)
+    sch = schedule_for(system)
+    assert sch.ops_at(3) == [("RECORD", None), ("GET", "a"), ("STEP", "a"), ("SET", "b"), ("STEP", "b")]
+    r = run(system)
+    s = np.arange(len(r.time) - 1)             # b's step start [ms] of row s + 1
+    np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + (s // 3) * 3 * MS, rtol=0, atol=1e-15)
+
+
 def test_initialization_passes_outputs_to_inputs_before_the_first_step(tmp_path):
     r = run(load_system(_ramp_into_counter(tmp_path, "jacobi")))
     # at t = 0, before any step: b's input is a's initial output, and b's feedthrough y = 2 u sees it
