@@ -20,9 +20,10 @@ SSP has no notion of a master algorithm: what the file fixes is the system (part
 rates). libcosim runs it with its fixed-step Jacobi scheme and zero-order hold, which is the
 project master with ``algorithm = "jacobi"`` and ``extrapolation = "zoh"``; the tests compare them.
 
-``validate(path)`` checks the SSD against the SSP 1.0 schema fmpy ships (fmpy/ssp/schema) and each
-inline ParameterSet against the SSV schema (XSD 1.0 can only check it laxly inside the SSD), and
-that every referenced FMU is in the archive.
+``validate(path)`` checks the SSD against the SSP 1.0 schema fmpy ships (fmpy/ssp/schema), each
+inline ParameterSet against the SSV schema (XSD 1.0 can only check it laxly inside the SSD), that
+every referenced FMU is in the archive, and that connections and parameter values name connectors
+of the right kind.
 """
 from __future__ import annotations
 
@@ -40,8 +41,10 @@ NS = {
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "mrobot": "urn:mrobot:cosim",
 }
 OSP_TYPE = "com.opensimulationplatform"
+MROBOT_TYPE = "org.mrobot.cosim"   # our own annotation: how the project master ran the system
 NANO = 1_000_000_000
 SSD_NAME = "SystemStructure.ssd"
 
@@ -94,13 +97,13 @@ def step_plan(system) -> tuple[float, dict[str, float]]:
     return base, steps
 
 
-def _type_element(parent, prefix: str, var, with_unit: bool = True, value=None):
+def _type_element(parent, prefix: str, var, value=None):
     """<ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/> (parameter) for an FMU variable."""
     attrs = {}
     if value is not None:
         attrs["value"] = _num(value) if var.type == "Real" else (
             ("true" if value else "false") if var.type == "Boolean" else str(value))
-    if with_unit and var.type == "Real" and var.unit:
+    if var.type == "Real" and var.unit:
         attrs["unit"] = var.unit
     if var.type not in ("Real", "Integer", "Boolean", "String"):
         raise SspError(f"{var.name}: type {var.type} has no SSP mapping here")
@@ -190,8 +193,14 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
     _units(root, units)
     stop, _ = libcosim_seconds(system.stop_time, "stop_time")
     exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(stop))
-    ann = _sub(_sub(exp, "ssd", "Annotations"), "ssc", "Annotation", type=OSP_TYPE)
+    annotations = _sub(exp, "ssd", "Annotations")
+    ann = _sub(annotations, "ssc", "Annotation", type=OSP_TYPE)
     _sub(_sub(ann, "osp", "Algorithm"), "osp", "FixedStepAlgorithm", baseStepSize=_num(base))
+    # Tools ignore annotation types they do not know; this one tells a reader that libcosim's
+    # Jacobi scheme equals the project master only when the master also ran Jacobi with ZOH.
+    ann = _sub(annotations, "ssc", "Annotation", type=MROBOT_TYPE)
+    _sub(ann, "mrobot", "Master", algorithm=system.algorithm, extrapolation=system.extrapolation,
+         baseTick=_num(system.base_tick))
     text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     return text, resources
 
@@ -309,6 +318,9 @@ def main(argv=None) -> int:
     for p in problems:
         print(f"ssp: invalid: {p}", file=sys.stderr)
     print(f"wrote {path} ({len(system.instances)} components, {len(system.connections)} connections)")
+    if (system.algorithm, system.extrapolation) != ("jacobi", "zoh"):
+        print(f"note: the system runs {system.algorithm} with {system.extrapolation} in the project master; "
+              "SSP tools such as libcosim run fixed-step Jacobi with zero-order hold")
     return 1 if problems else 0
 
 
