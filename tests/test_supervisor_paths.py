@@ -22,11 +22,14 @@ def csv_rows(path) -> np.ndarray:
     return np.array([[float(x) for x in ln.split(",")] for ln in lines])
 
 
-def open_supervisor(path_file: str = "", strict: bool = True, **reals) -> tuple[Slave, str]:
+def open_supervisor(path_file: str = "", strict: bool = True, integers: dict | None = None,
+                    **reals) -> tuple[Slave, str]:
     """A Slave with the path file and policy set, after initialization; returns its init status."""
     s = Slave(fmu_path("MRobotSupervisor"))
     s.fmu.setString([s.vr["path_file"]], [path_file])
     s.fmu.setBoolean([s.vr["stop_on_ik_failure"]], [strict])
+    for name, value in (integers or {}).items():
+        s.fmu.setInteger([s.vr[name]], [value])
     s.set(**reals)
     s.fmu.setupExperiment(startTime=0.0)
     s.fmu.enterInitializationMode()
@@ -89,6 +92,22 @@ def test_comments_blank_lines_header_crlf_and_512_waypoints_are_accepted(tmp_pat
     try:
         assert status == "OK", s.log
         assert any("512 waypoints" in text for _, _, text in s.log)
+    finally:
+        s.close()
+
+
+def test_a_single_waypoint_is_a_visit_and_back(tmp_path):
+    f = tmp_path / "point.csv"
+    f.write_text("0, 0.30, 0.10, 0.35\n")
+    s, status = open_supervisor(str(f))
+    try:
+        assert status == "OK"
+        run = step_through(s, 5.0)
+        drawing = run["p_ref"][run["phase"] == 1]
+        assert len(drawing) > 400
+        np.testing.assert_allclose(drawing, np.broadcast_to([0.30, 0.10, 0.35], drawing.shape), atol=1e-10)
+        t_done = TRAJ["T_approach"] + 2 * TRAJ["dwell"] + TRAJ["T_return"]
+        assert abs(run["t"][np.argmax(run["phase"] == 3)] - t_done) <= H + 1e-9
     finally:
         s.close()
 
@@ -217,6 +236,16 @@ def test_unreachable_target_without_stop_is_reported_and_followed_as_closely_as_
         assert np.linalg.norm(p - SHOULDER) > REACH
         assert any("near a singular pose" in w for w in warnings)
         assert len(warnings) < 10, "logged when the status changes, not at every step"
+    finally:
+        s.close()
+
+
+def test_ik_that_does_not_converge_within_the_cap_is_reported():
+    """A reachable path, but one Newton step cannot reach 1e-14 m from the home pose."""
+    s, status = open_supervisor(integers={"ik_max_iter": 1}, ik_tol=1e-14)
+    try:
+        assert status == "Error"
+        assert any("is not reached" in e and "after 1 iterations" in e for e in s.errors()), s.log
     finally:
         s.close()
 
