@@ -80,3 +80,4 @@ target_compile_options(mrobot PRIVATE -fvisibility=default)
 # Performance and accuracy references (issue 6): the master's compiled inner loop and the bare C
 # floor (cosim/native), the monolithic reference without FMI (analysis/monolithic).
 add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../cosim/native ${CMAKE_BINARY_DIR}/native)
+add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../analysis/monolithic ${CMAKE_BINARY_DIR}/monolithic)

@@ -1,0 +1,361 @@
+/* The monolithic reference: the system's model code in one program, no FMI, no coupling step.
+ *
+ *     mrobot_monolithic PLAN RECORD_OUT      (PLAN written by analysis/monolithic/reference.py)
+ *
+ * Every part (supervisor, drives, arm, ...) is the model's own C code (model.c and its helpers,
+ * linked in through part.c), and every part takes a step of the same size h (by default the
+ * drive's current-loop period, the fastest rate in the system). Within a step the parts go in the
+ * dependency order of the system file and each reads its inputs directly from the value arrays of
+ * the parts it is connected to, as they are at that moment: a part after its source sees the value
+ * the source produced for the end of the step, a part before it the value at the step's start.
+ * With h equal to the drive's current tick, that is exactly how the drive's own sampled loops see
+ * the plant, so no coupling step or hold other than the physical one remains.
+ *
+ * Recorded rows go to RECORD_OUT as raw doubles (rows x columns); one JSON line on stdout gives
+ * the wall time and the status (a failing part is named on stderr and the rows so far are kept).
+ */
+#define _POSIX_C_SOURCE 200809L
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include "mono.h"
+
+/* every model linked in: X(Model) for each, from the build (parts.inc) */
+#define X(M) extern const MonoModel M##_mono;
+#include "parts.inc"
+#undef X
+#define X(M) &M##_mono,
+static const MonoModel *const MODELS[] = {
+#include "parts.inc"
+    NULL};
+#undef X
+
+#define MAX_TOKEN 4096
+enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
+
+typedef struct {
+    const MonoModel *model;
+    void *m;
+    char name[256];
+    int64_t in_start, in_end;   /* this part's inputs: conn[in_start .. in_end) */
+} Part;
+
+typedef struct {
+    int type;
+    int64_t src, dst;
+    unsigned src_vr, dst_vr;
+} Connection;
+
+typedef struct {
+    FILE *f;
+    const char *path;
+    double h;
+    int64_t steps, record_every, n_parts, n_conn, n_rec, init_passes, rows;
+    Part *parts;
+    Connection *conn;
+    int *rec_type;
+    int64_t *rec_part;
+    unsigned *rec_vr;
+    double *record;
+} Plan;
+
+static void die(const Plan *p, const char *fmt, ...) {
+    va_list a;
+    va_start(a, fmt);
+    fprintf(stderr, "mrobot_monolithic: %s: ", p->path);
+    vfprintf(stderr, fmt, a);
+    fputc('\n', stderr);
+    va_end(a);
+    exit(2);
+}
+
+static void *alloc(const Plan *p, int64_t n, size_t size) {
+    void *x = calloc((size_t)(n > 0 ? n : 1), size);
+    if (!x) die(p, "out of memory");
+    return x;
+}
+
+static void token(Plan *p, char *out) {
+    if (fscanf(p->f, " %4095s", out) != 1) die(p, "unexpected end of the plan");
+}
+
+static void expect(Plan *p, const char *word) {
+    char t[MAX_TOKEN];
+    token(p, t);
+    if (strcmp(t, word)) die(p, "expected '%s', found '%s'", word, t);
+}
+
+static int64_t integer(Plan *p) {
+    char t[MAX_TOKEN], *end;
+    long long v;
+    token(p, t);
+    v = strtoll(t, &end, 10);
+    if (*end) die(p, "'%s' is not an integer", t);
+    return (int64_t)v;
+}
+
+static double real(Plan *p) {   /* hexadecimal floats: bit for bit */
+    char t[MAX_TOKEN], *end;
+    double v;
+    token(p, t);
+    v = strtod(t, &end);
+    if (*end) die(p, "'%s' is not a number", t);
+    return v;
+}
+
+static int64_t part_index(Plan *p) {
+    const int64_t k = integer(p);
+    if (k < 0 || k >= p->n_parts) die(p, "part %lld does not exist", (long long)k);
+    return k;
+}
+
+static int type_of(Plan *p) {
+    char t[MAX_TOKEN];
+    token(p, t);
+    if (!strcmp(t, "Real")) return T_REAL;
+    if (!strcmp(t, "Integer")) return T_INTEGER;
+    if (!strcmp(t, "Boolean")) return T_BOOLEAN;
+    die(p, "unknown type '%s'", t);
+    return -1;
+}
+
+static void hex_string(Plan *p, char *out) {
+    char t[MAX_TOKEN];
+    size_t n;
+    token(p, t);
+    n = strcmp(t, "-") ? strlen(t) / 2 : 0;
+    for (size_t k = 0; k < n; k++) {
+        unsigned byte;
+        if (sscanf(t + 2 * k, "%2x", &byte) != 1) die(p, "bad hex string '%s'", t);
+        out[k] = (char)byte;
+    }
+    out[n] = '\0';
+}
+
+static void check_vr(const Plan *p, const Part *part, int type, unsigned vr) {
+    const size_t n[] = {part->model->n_real, part->model->n_integer, part->model->n_boolean};
+    if (vr >= n[type]) die(p, "%s: value reference %u out of range for type %d", part->name, vr, type);
+}
+
+static void *values(const Part *part, int type) {
+    if (type == T_REAL) return part->model->reals(part->m);
+    return type == T_INTEGER ? (void *)part->model->integers(part->m) : (void *)part->model->booleans(part->m);
+}
+
+static void read_parts(Plan *p) {
+    char model[MAX_TOKEN];
+    expect(p, "parts");
+    p->n_parts = integer(p);
+    p->parts = alloc(p, p->n_parts, sizeof *p->parts);
+    for (int64_t k = 0; k < p->n_parts; k++) {
+        Part *part = &p->parts[k];
+        expect(p, "part");
+        token(p, model);
+        token(p, part->name);
+        for (const MonoModel *const *m = MODELS; *m && !part->model; m++)
+            if (!strcmp((*m)->name, model)) part->model = *m;
+        if (!part->model) die(p, "model %s is not linked into this program", model);
+        if (!(part->m = part->model->create(part->name))) die(p, "out of memory");
+    }
+}
+
+static void read_values(Plan *p) {
+    char t[MAX_TOKEN], s[MAX_TOKEN];
+    expect(p, "values");
+    for (;;) {
+        Part *part;
+        unsigned vr;
+        token(p, t);
+        if (!strcmp(t, "end_values")) return;
+        part = &p->parts[part_index(p)];
+        vr = (unsigned)integer(p);
+        if (!strcmp(t, "Real")) {
+            check_vr(p, part, T_REAL, vr);
+            part->model->reals(part->m)[vr] = real(p);
+        } else if (!strcmp(t, "Integer") || !strcmp(t, "Boolean")) {
+            const int type = t[0] == 'I' ? T_INTEGER : T_BOOLEAN;
+            check_vr(p, part, type, vr);
+            ((int *)values(part, type))[vr] = (int)integer(p);
+        } else if (!strcmp(t, "String")) {
+            hex_string(p, s);
+            if (part->model->set_string(part->m, vr, s)) die(p, "%s: string %u cannot be set", part->name, vr);
+        } else {
+            die(p, "unexpected '%s' among the values", t);
+        }
+    }
+}
+
+/* connections arrive sorted by destination part: each part's inputs are one slice */
+static void read_connections(Plan *p) {
+    expect(p, "connections");
+    p->n_conn = integer(p);
+    p->conn = alloc(p, p->n_conn, sizeof *p->conn);
+    for (int64_t k = 0; k < p->n_conn; k++) {
+        Connection *c = &p->conn[k];
+        expect(p, "conn");
+        c->type = type_of(p);
+        c->src = part_index(p), c->src_vr = (unsigned)integer(p);
+        c->dst = part_index(p), c->dst_vr = (unsigned)integer(p);
+        check_vr(p, &p->parts[c->src], c->type, c->src_vr);
+        check_vr(p, &p->parts[c->dst], c->type, c->dst_vr);
+        if (k > 0 && c->dst < p->conn[k - 1].dst) die(p, "connections are not sorted by destination");
+    }
+    for (int64_t k = 0, c = 0; k < p->n_parts; k++) {
+        p->parts[k].in_start = c;
+        while (c < p->n_conn && p->conn[c].dst == k) c++;
+        p->parts[k].in_end = c;
+    }
+}
+
+static void read_plan(Plan *p) {
+    expect(p, "mono-plan");
+    expect(p, "1");
+    expect(p, "h"), p->h = real(p);
+    expect(p, "steps"), p->steps = integer(p);
+    expect(p, "record_every"), p->record_every = integer(p);
+    expect(p, "init_passes"), p->init_passes = integer(p);
+    read_parts(p);
+    read_values(p);
+    read_connections(p);
+    expect(p, "records");
+    p->n_rec = integer(p);
+    p->rec_type = alloc(p, p->n_rec, sizeof(int));
+    p->rec_part = alloc(p, p->n_rec, sizeof(int64_t));
+    p->rec_vr = alloc(p, p->n_rec, sizeof(unsigned));
+    for (int64_t k = 0; k < p->n_rec; k++) {
+        expect(p, "rec");
+        p->rec_type[k] = type_of(p);
+        p->rec_part[k] = part_index(p);
+        p->rec_vr[k] = (unsigned)integer(p);
+        check_vr(p, &p->parts[p->rec_part[k]], p->rec_type[k], p->rec_vr[k]);
+    }
+    expect(p, "end");
+}
+
+/* ------------------------------------------------------------------------------------- running */
+
+static void take_inputs(const Plan *p, const Part *part) {
+    for (int64_t k = part->in_start; k < part->in_end; k++) {
+        const Connection *c = &p->conn[k];
+        const Part *src = &p->parts[c->src];
+        if (c->type == T_REAL) part->model->reals(part->m)[c->dst_vr] = src->model->reals(src->m)[c->src_vr];
+        else ((int *)values(part, c->type))[c->dst_vr] = ((const int *)values(src, c->type))[c->src_vr];
+    }
+}
+
+static int sources_equal(const Plan *p, const double *snap) {
+    for (int64_t k = 0; k < p->n_conn; k++) {
+        const Connection *c = &p->conn[k];
+        const Part *src = &p->parts[c->src];
+        const double v = c->type == T_REAL ? src->model->reals(src->m)[c->src_vr]
+                                           : (double)((const int *)values(src, c->type))[c->src_vr];
+        if (v != snap[k]) return 0;
+    }
+    return 1;
+}
+
+static void snapshot(const Plan *p, double *snap) {
+    for (int64_t k = 0; k < p->n_conn; k++) {
+        const Connection *c = &p->conn[k];
+        const Part *src = &p->parts[c->src];
+        snap[k] = c->type == T_REAL ? src->model->reals(src->m)[c->src_vr]
+                                    : (double)((const int *)values(src, c->type))[c->src_vr];
+    }
+}
+
+static void record_row(Plan *p) {
+    double *row = p->record + p->rows * p->n_rec;
+    for (int64_t k = 0; k < p->n_rec; k++) {
+        const Part *part = &p->parts[p->rec_part[k]];
+        row[k] = p->rec_type[k] == T_REAL ? part->model->reals(part->m)[p->rec_vr[k]]
+                                          : (double)((const int *)values(part, p->rec_type[k]))[p->rec_vr[k]];
+    }
+    p->rows++;
+}
+
+/* Parameters, then initial outputs passed on to inputs until they no longer change (what the
+ * co-simulation master does in initialization mode). Returns the failing part or -1. */
+static int64_t initialize(const Plan *p, int *status) {
+    double *snap = alloc(p, p->n_conn, sizeof(double));
+    for (int64_t k = 0; k < p->n_parts; k++) {
+        const Part *part = &p->parts[k];
+        if ((*status = part->model->apply_parameters(part->m)) > 1) return free(snap), k;
+        if ((*status = part->model->initialize(part->m)) > 1) return free(snap), k;
+    }
+    for (int64_t pass = 0; pass < p->init_passes; pass++) {
+        snapshot(p, snap);
+        for (int64_t k = 0; k < p->n_parts; k++) {
+            const Part *part = &p->parts[k];
+            take_inputs(p, part);
+            if ((*status = part->model->initialize(part->m)) > 1) return free(snap), k;
+        }
+        if (sources_equal(p, snap)) break;
+    }
+    free(snap);
+    return -1;
+}
+
+static double now(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* The steps; returns the failing part or -1, with its status and step. */
+static int64_t run(Plan *p, int *status, int64_t *failed_step) {
+    for (int64_t s = 0; s < p->steps; s++) {
+        const double t = (double)s * p->h;
+        for (int64_t k = 0; k < p->n_parts; k++) {
+            const Part *part = &p->parts[k];
+            take_inputs(p, part);
+            if ((*status = part->model->step(part->m, t, p->h)) > 1) {
+                *failed_step = s;
+                return k;
+            }
+        }
+        if ((s + 1) % p->record_every == 0) record_row(p);
+    }
+    return -1;
+}
+
+int main(int argc, char **argv) {
+    Plan p;
+    FILE *out;
+    int status = 0;
+    int64_t failed = -1, failed_step = -1;
+    double t0, t1;
+    memset(&p, 0, sizeof p);
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
+        return 2;
+    }
+    p.path = argv[1];
+    if (!(p.f = fopen(argv[1], "r"))) die(&p, "cannot open");
+    read_plan(&p);
+    fclose(p.f);
+    if (p.h <= 0.0 || p.steps < 0 || p.record_every < 1) die(&p, "h, steps or record_every out of range");
+    p.record = alloc(&p, (p.steps / p.record_every + 1) * p.n_rec, sizeof(double));
+    t0 = now();
+    failed = initialize(&p, &status);
+    if (failed < 0) {
+        record_row(&p);
+        failed = run(&p, &status, &failed_step);
+    }
+    t1 = now();
+    if (failed >= 0)
+        fprintf(stderr, "mrobot_monolithic: part %s failed with status %d at t = %.9g s\n", p.parts[failed].name,
+                status, failed_step < 0 ? 0.0 : (double)failed_step * p.h);
+    if (!(out = fopen(argv[2], "wb")) ||
+        fwrite(p.record, sizeof(double), (size_t)(p.rows * p.n_rec), out) != (size_t)(p.rows * p.n_rec))
+        die(&p, "cannot write %s", argv[2]);
+    fclose(out);
+    printf("{\"wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, \"failed_part\": %lld, "
+           "\"failed_step\": %lld}\n", t1 - t0, (long long)p.rows, (long long)p.n_rec, status, (long long)failed,
+           (long long)failed_step);
+    for (int64_t k = 0; k < p.n_parts; k++) p.parts[k].model->destroy(p.parts[k].m);
+    return failed >= 0 ? 1 : 0;
+}

@@ -1,0 +1,62 @@
+"""The monolithic reference (analysis/monolithic): the FMUs' model code in one program without FMI.
+
+Where the co-simulation has nothing to approximate, it must agree with the monolithic program
+bit for bit: a single FMU at its own step, and the full draw_m system with every instance at the
+monolithic step (then the master's Gauss-Seidel order passes every value on exactly as the
+monolithic program does). Any difference there would be a difference in the model code, the
+parameters or the data flow, not a coupling error, so the comparisons are exact.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from analysis.monolithic.reference import PROGRAM, compare, fastest_rate, run_monolithic
+from cosim.master import run
+from cosim.system import ROOT, load_system
+
+pytestmark = pytest.mark.skipif(not PROGRAM.is_file(), reason="build/bin/mrobot_monolithic not built")
+SYSTEMS = ROOT / "cosim" / "systems"
+
+
+def _exact(a: dict, b: dict) -> None:
+    assert len(a["time"]) == len(b["time"])
+    for k in b:
+        assert np.array_equal(a[k], b[k]), (k, np.max(np.abs(a[k] - b[k])))
+
+
+def test_a_single_fmu_is_the_same_program(tmp_path):
+    system = load_system(SYSTEMS / "energy.toml", {"stop_time": 2.0})
+    mono = run_monolithic(system, tmp_path)
+    assert mono["status"] == 0 and mono["h"] == system.step_size("arm")
+    _exact(run(system).table, mono["table"])
+
+
+def test_draw_m_at_the_monolithic_step_everywhere_is_bit_identical():
+    system = load_system(SYSTEMS / "draw_m.toml", {"stop_time": 1.0, "base_tick": 5e-5, "steps": {"*": 5e-5}})
+    mono = run_monolithic(system)
+    assert mono["h"] == 5e-5 == fastest_rate(system)   # the drive's current-loop period
+    cosim = run(system).table
+    _exact(cosim, mono["table"])
+    err = compare(cosim, mono["table"], system)
+    assert err["joint_error_max_rad"] == 0.0 and err["endpoint_error_max_m"] == 0.0
+
+
+def test_draw_m_default_rates_differ_from_the_reference_by_a_coupling_error():
+    """At the default rates the co-simulation is close to, but not equal to, the reference."""
+    system = load_system(SYSTEMS / "draw_m.toml", {"stop_time": 2.0})
+    mono = run_monolithic(system)
+    err = compare(run(system).table, mono["table"], system)
+    # a bound, not the target: the measured error (about 8e-5 rad, from the 1 kHz reference hold)
+    # is reported by the benchmark; this checks the comparison sees a real, small difference
+    assert 0 < err["joint_error_max_rad"] < 1e-3
+    assert 0 < err["endpoint_error_max_m"] < 1e-3
+
+
+def test_a_refused_step_names_the_part_and_keeps_the_rows():
+    system = load_system(SYSTEMS / "pendulum.toml", {"stop_time": 0.1})
+    mono = run_monolithic(system, h=2.5e-5)    # not a whole number of current-loop periods
+    assert mono["status"] > 1 and "part 'drive'" in mono["error"] and "T_current" in mono["error"]
+    assert mono["rows"] == 1                    # the initial row was recorded
+    with pytest.raises(ValueError, match="stop early"):
+        compare(run(system).table, mono["table"], system)
