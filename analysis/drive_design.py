@@ -12,13 +12,18 @@ delay included, inner loops closed; see analysis/drive/model.py and design.py):
 
     loop       period    crossover   phase margin designed / required
     current    50 us     1000 Hz     65 deg / >= 60 deg   (PI)
-    velocity   200 us     150 Hz     55 deg / >= 45 deg   (PI)
+    velocity   200 us     100 Hz     55 deg / >= 45 deg   (PI)
     position   1 ms        25 Hz     what a P leaves / >= 45 deg
 
+The required margins must also hold, with the same gains, on the lightest and the heaviest joint
+inertia of the arm (J_RANGE), because one default gain set drives all three joints.
+
 The crossovers are set by the sampling and the delays: at 1 kHz the current loop's 1.5-sample
-delay (computation delay plus zero-order hold) already costs 27 deg; the velocity loop at 150 Hz
-pays 16 deg for its own delay plus the current loop's lag; the position loop at 25 Hz keeps
-better than 70 deg with a plain P and its 1 ms delay.
+delay (computation delay plus zero-order hold) already costs 27 deg. The velocity loop's crossover
+scales with 1/J: 100 Hz on the design load moves to about 200 Hz on the lightest joint (0.023
+kg.m2), where the 200 us delays leave 48 deg; 150 Hz would leave 35 deg there. Its closed-loop
+bandwidth on the design load is still about 170 Hz. The position loop at 25 Hz keeps better than
+50 deg over the whole range with a plain P and its 1 ms delay.
 
 Design load: J_DESIGN = 0.05 kg.m2 joint-side inertia (reflected rotor N^2*Jm = 0.0162 plus
 0.034 of link), about the mean of the arm's joint inertias at its home pose (diag M(q_home) =
@@ -42,11 +47,11 @@ from analysis.drive.model import PARAMS, Gains, Load, Motor, Periods, fmugen  # 
 
 TARGETS = {
     "current": dd.LoopTarget(crossover_hz=1000.0, pm_design_deg=65.0, pm_min_deg=60.0),
-    "velocity": dd.LoopTarget(crossover_hz=150.0, pm_design_deg=55.0, pm_min_deg=45.0),
+    "velocity": dd.LoopTarget(crossover_hz=100.0, pm_design_deg=55.0, pm_min_deg=45.0),
     "position": dd.LoopTarget(crossover_hz=25.0, pm_design_deg=None, pm_min_deg=45.0),
 }
 J_DESIGN = 0.05                    # kg.m2, joint side, including N^2*Jm
-J_RANGE = (0.023, 0.10)            # kg.m2, the arm's joint inertias over its workspace (robustness check)
+J_RANGE = (0.023, 0.10)            # kg.m2, lightest and heaviest joint inertia of the arm (joint 3; joints 1, 2 stretched out)
 GAINS_FILE = PARAMS / "drive_gains.toml"
 UNITS = {"Kp_i": "V/A", "Ki_i": "V/(A.s)", "Kp_v": "A/(rad/s)", "Ki_v": "A/rad", "Kp_q": "1/s"}
 
@@ -59,7 +64,7 @@ def design_load() -> Load:
 def run_design() -> tuple[Gains, dict]:
     """The gains and a report: margins, bandwidths, robustness over J_RANGE."""
     motor, periods, load = Motor.from_toml(), Periods.default(), design_load()
-    gains = dd.design(motor, periods, load, TARGETS)
+    gains = dd.design(motor, periods, load, TARGETS, tuple(Load(J, load.b) for J in J_RANGE))
     L = dd.open_loops(motor, gains, periods, load)
     T = dd.closed_loops(motor, gains, periods, load)
     report = {"load": load, "periods": periods,

@@ -47,10 +47,14 @@ def test_margins_meet_their_targets(ctx, loop):
     assert m["pm_deg"] >= target.pm_min_deg
     assert m["f_gc_hz"] == pytest.approx(target.crossover_hz, rel=0.01)
     assert m["gm_db"] >= 6.0
+    for J in drive_design.J_RANGE:  # one gain set drives every joint of the arm
+        other = dd.open_loops(ctx.motor, ctx.gains, ctx.periods, Load(J, ctx.load.b))[loop]
+        assert dd.margins(other)["pm_deg"] >= target.pm_min_deg, J
     assert np.all(np.abs(np.linalg.eigvals(dd.closed_loops(ctx.motor, ctx.gains, ctx.periods, ctx.load)[loop].A))
                   < 1.0 + 1e-9)
 
 
+@pytest.mark.filterwarnings("ignore:stability_margins")
 def test_margin_computation_against_a_textbook_loop():
     """The grid margin finder on L = K / (s (s + 1)) with a one-sample delay, sampled; compared
     with python-control's stability_margins, which is reliable on this minimal loop."""

@@ -148,8 +148,11 @@ def step_metrics(t: np.ndarray, y: np.ndarray, final: float) -> dict[str, float]
     return {"rise_s": float(crossing(0.9) - crossing(0.1)), "overshoot": float(max(yn.max() - 1.0, 0.0))}
 
 
-def design(motor: Motor, periods: Periods, load: Load, targets: dict[str, LoopTarget]) -> Gains:
-    """Current, then velocity, then position, each on the plant with the inner loops closed."""
+def design(motor: Motor, periods: Periods, load: Load, targets: dict[str, LoopTarget],
+           robust_loads: tuple[Load, ...] = ()) -> Gains:
+    """Current, then velocity, then position, each on the plant with the inner loops closed.
+    The phase margins must reach their minimum on `load` and, with the same gains, on every one
+    of `robust_loads` (e.g. the lightest and heaviest joint the drive will see)."""
     gains = Gains(0.0, 0.0, 0.0, 0.0, 0.0)
     kp, ki = shape_pi(current_plant(motor, periods), targets["current"])
     gains = replace(gains, Kp_i=kp, Ki_i=ki)
@@ -159,8 +162,10 @@ def design(motor: Motor, periods: Periods, load: Load, targets: dict[str, LoopTa
     gains = replace(gains, Kp_v=kp, Ki_v=ki)
     pq = delay(periods.T_position, "d", "v", "v_q") * position_plant(motor, gains, periods, load)[1, 0]
     gains = replace(gains, Kp_q=shape_p(pq, targets["position"]))
-    for name, L in open_loops(motor, gains, periods, load).items():
-        pm = margins(L)["pm_deg"]
-        if not pm >= targets[name].pm_min_deg:
-            raise ValueError(f"{name} loop: phase margin {pm:.1f} deg is below {targets[name].pm_min_deg} deg")
+    for check in (load, *robust_loads):
+        for name, L in open_loops(motor, gains, periods, check).items():
+            pm = margins(L)["pm_deg"]
+            if not pm >= targets[name].pm_min_deg:
+                raise ValueError(f"{name} loop on J = {check.J} kg.m2: phase margin {pm:.1f} deg is below "
+                                 f"{targets[name].pm_min_deg} deg")
     return gains
