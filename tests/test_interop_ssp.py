@@ -6,8 +6,8 @@ libcosim's fixed-step algorithm uses (every instance reads its sources' outputs 
 common communication point, held). Tolerance 1e-9 absolute on every recorded variable (all are
 O(0.1 .. 100) in SI units). The two runs are not bitwise equal, and should not be: libcosim counts
 time in integer nanoseconds and hands each FMU h = t(n+1) - t(n) computed in doubles (cosim::
-to_double_duration), which differs from the master's n*h by an ulp now and then. Measured: pendulum
-1.9e-11 (drive current), the multi-rate TestCounter pair 0 .. 1e-16.
+to_double_duration), which differs from the master's n*h by an ulp now and then. Measured: draw_m
+1.7e-11, pendulum 1.5e-11 (drive currents), the multi-rate TestCounter pair below 1e-15.
 
 The README's commands (export, run, --compare) are run as written by test_interop_commands.py.
 """
