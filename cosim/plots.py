@@ -99,10 +99,13 @@ def step_responses(curves, path, title="Drive loops: step responses through the 
     return _save(fig, path)
 
 
-def drawn_path(p_ref, p, path, title="End point: drawn path over the planned path"):
-    """p_ref, p: (n, 3) [m]; a 3-D view plus the path error along the motion."""
-    fig = plt.figure(figsize=(11, 5))
-    ax = fig.add_subplot(1, 2, 1, projection="3d")
+def drawn_path(t, p_ref, p, path, drawing=None, title="End point: drawn path over the planned path"):
+    """p_ref, p: (n, 3) [m]. Three panels: the 3-D motion; the letter seen square-on in its own
+    plane (the two principal directions of the planned points while ``drawing``, a boolean mask,
+    holds), with the deviation magnified so that micrometres show; the path error over time."""
+    drawing = np.ones(len(t), bool) if drawing is None or not np.any(drawing) else np.asarray(drawing, bool)
+    fig = plt.figure(figsize=(15, 4.8))
+    ax = fig.add_subplot(1, 3, 1, projection="3d")
     ax.plot(*(p_ref.T * 1e3), "k--", lw=1.5, label="planned")
     ax.plot(*(p.T * 1e3), lw=1.0, label="drawn")
     ax.set_xlabel("x [mm]")
@@ -110,12 +113,35 @@ def drawn_path(p_ref, p, path, title="End point: drawn path over the planned pat
     ax.set_zlabel("z [mm]")
     ax.set_title(title)
     ax.legend(loc="best")
-    ax2 = fig.add_subplot(1, 2, 2)
-    ax2.plot(np.linalg.norm(p - p_ref, axis=1) * 1e6)
-    ax2.set_xlabel("sample")
-    ax2.set_ylabel("|p - p_ref| [µm]")
-    ax2.set_title("End-point path error")
+    # the drawing plane: principal axes of the planned letter
+    pts = p_ref[drawing]
+    centre = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
+    u, v = vt[0], vt[1]
+    if v[2] < 0 or (v[2] == 0 and v[np.argmax(np.abs(v))] < 0):   # height upwards: an M, not a W
+        v = -v
+    if np.dot(np.cross(u, v), centre) < 0:                     # seen from the arm's side
+        u = -u
+    dev = p - p_ref
+    err = np.linalg.norm(dev, axis=1)
+    gain = 10 ** np.floor(np.log10(0.02 * np.ptp(pts @ u) / max(err[drawing].max(), 1e-15)))
+    ax2 = fig.add_subplot(1, 3, 2)
+    ax2.plot((p_ref[drawing] - centre) @ u * 1e3, (p_ref[drawing] - centre) @ v * 1e3, "k--", lw=1.5, label="planned")
+    shown = p_ref[drawing] + gain * dev[drawing] - centre
+    ax2.plot(shown @ u * 1e3, shown @ v * 1e3, lw=1.0, label=f"drawn, deviation x {gain:.0e}")
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.set_xlabel("along the letter's width [mm]")
+    ax2.set_ylabel("along its height [mm]")
+    ax2.set_title("The letter in its plane")
+    ax2.legend(loc="best", fontsize=8)
     ax2.grid(True, alpha=0.3)
+    ax3 = fig.add_subplot(1, 3, 3)
+    ax3.plot(t, err * 1e6)
+    ax3.set_xlabel("time [s]")
+    ax3.set_ylabel("|p - p_ref| [µm]")
+    ax3.set_title("End-point path error")
+    ax3.grid(True, alpha=0.3)
+    fig.tight_layout()
     return _save(fig, path)
 
 
@@ -151,6 +177,7 @@ def animation(t, q, p, p_ref, L1, L2, path, fps=20, speed=2.0, max_frames=400):
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
+    ax.view_init(elev=18, azim=-150)    # from behind the arm's shoulder, towards the letter
     arm_line, = ax.plot([], [], [], "o-", lw=3, color="tab:blue")
     ink, = ax.plot([], [], [], lw=1.5, color="tab:red")
     label = ax.set_title("")

@@ -139,7 +139,8 @@ def post_draw_m(table, system, out: Path, opt: dict):
     if opt.get("figures", True):
         figs.append(plots.joint_tracking(t, q_ref, q, out / "joint_tracking.png"))
         figs.append(plots.joint_errors(t, err, out / "joint_errors.png"))
-        figs.append(plots.drawn_path(p_ref, p, out / "drawn_path_3d.png"))
+        drawing = table["sup.phase"] == 1 if "sup.phase" in table else None
+        figs.append(plots.drawn_path(t, p_ref, p, out / "drawn_path_3d.png", drawing))
         if opt.get("video", True):
             L1, L2 = _arm_lengths(system)
             figs.append(plots.animation(t, q, p, p_ref, L1, L2, out / "drawing"))
@@ -156,6 +157,15 @@ SCENARIOS = {s.name: s for s in (
     Scenario("loops", "loops.toml", "step responses of the drive's current, velocity and position loops "
              "through the FMU, on an inertia load", post_loops),
 )}
+
+
+def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False):
+    """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
+    scenario = SCENARIOS[name]
+    system = load_system(scenario.path, overrides)
+    result = run_master(system, None, progress)
+    metrics, _ = scenario.post(result.table, system, Path("."), {"figures": False, "video": False})
+    return result, metrics
 
 
 def run_scenario(name: str, out_dir=None, overrides: dict | None = None, progress: bool | None = None,
