@@ -233,3 +233,19 @@ def test_start_time_other_than_zero_shifts_the_plan():
     assert res["phase"][0] == 0
     t_draw = 2.0 + TRAJ["T_approach"]
     assert abs(res["time"][np.argmax(res["phase"] == 1)] - t_draw) <= H + 1e-9
+
+
+def test_nominal_parameters_and_home_pose_are_the_fmus_own():
+    """tau_ff follows the supervisor's own arm parameters (not a copy compiled in), and the motion
+    starts and ends at its q_home."""
+    changes = {"m2": 1.1, "rc3": 0.10, "Jr[2]": 0.02, "b[1]": 0.05, "g": 9.80}
+    q_home = [0.1, 0.7, -0.4]
+    run = simulate(stop=12.0, **changes, **{f"q_home[{k + 1}]": q for k, q in enumerate(q_home)})
+    params = default_parameters()
+    params.update(changes)
+    arm = PinocchioArm(params)
+    rows = range(0, len(run["t"]), 37)
+    tau = np.array([arm.inverse_dynamics(run["q_ref"][k], run["dq_ref"][k], run["ddq_ref"][k]) for k in rows])
+    assert np.abs(tau - run["tau_ff"][list(rows)]).max() < 1e-9
+    np.testing.assert_allclose(run["q_ref"][[0, -1]], [q_home, q_home], atol=1e-12)
+    assert np.all(run["status"] == 0)
