@@ -5,7 +5,8 @@ libcosim (Open Simulation Platform, DNV/SINTEF) is written by other people, load
 FMI Library and runs its own fixed-step master. The tests run our FMUs in it and compare with the
 project's own master; a user can run the exported SSP the same way:
 
-    python cosim/libcosim_run.py results/draw_m.ssp --stop-time 2 --record arm.q[1] arm.q[2] --out q.csv
+    python cosim/libcosim_run.py results/draw_m.ssp --stop-time 2 --record arm.q sup.phase --out q.csv
+    python cosim/libcosim_run.py draw_m --compare     (export, run in libcosim and in the master, compare)
 
 Two ways in, both returning ``{instance: {"time": t, variable: values}}`` sampled at every step
 the instance completed (its own communication points):
@@ -16,6 +17,9 @@ the instance completed (its own communication points):
   libcosimpy API (local slaves, initial values, ``connect_*_variables``), no SSP involved.
   libcosimc 0.11 exposes no step-size decimation factor, so on this path every FMU steps at the
   base step (a limitation of the C API, not of libcosim's algorithm).
+
+Reals and Integers come from libcosim's time-series observer; Booleans, which it cannot observe,
+by stepping one base step at a time with a last-value observer (their value at t = 0 is NaN).
 
 Benchmarks pin libcosim to one CPU (``--cpu N`` = ``taskset -c N``), since it runs FMUs on a
 thread pool; correctness does not depend on it.
