@@ -40,8 +40,7 @@ static int parse_fields(char *line, double v[4], const char *where, char *msg, s
         char *comma = strchr(field, ',');
         char *text, *end;
         if (k < 3 && !comma) {
-            snprintf(msg, msg_size, "%s: %d values where 4 are needed (t, x, y, z separated by commas)", where,
-                     k + 1);
+            snprintf(msg, msg_size, "%s: found %d of the 4 values t, x, y, z (separated by commas)", where, k + 1);
             return 0;
         }
         if (k == 3 && comma) {
@@ -50,9 +49,8 @@ static int parse_fields(char *line, double v[4], const char *where, char *msg, s
         }
         if (comma) *comma = '\0';
         text = trim(field);
-        errno = 0;
-        v[k] = strtod(text, &end);
-        if (end == text || *end != '\0' || errno == ERANGE || !isfinite(v[k])) {
+        v[k] = strtod(text, &end); /* overflow gives HUGE_VAL, caught by isfinite */
+        if (end == text || *end != '\0' || !isfinite(v[k])) {
             snprintf(msg, msg_size, "%s: '%s' is not a finite number (column %s)", where, text, column[k]);
             return 0;
         }
