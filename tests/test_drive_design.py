@@ -86,7 +86,7 @@ def test_step_response_matches_prediction(ctx, loop):
     t, y, pred, measured, predicted = verify.measure_step(ctx, loop)
     assert measured["rise_s"] == pytest.approx(predicted["rise_s"], rel=0.10)
     assert abs(measured["overshoot"] - predicted["overshoot"]) <= max(0.10 * predicted["overshoot"], 0.005)
-    plots.plot_step(loop, t, pred, t, y, loop)
+    plots.plot_step(loop, t, pred, t, y, verify.SETUPS[loop].label)
 
 
 def test_design_plots_are_written(tmp_path):

@@ -261,3 +261,33 @@ def test_torque_beyond_the_limit_is_clamped(ctx):
     assert r["i"][399] == pytest.approx(m.i_max, rel=1e-3)
     assert r["i"][-1] == pytest.approx(-m.i_max, rel=1e-3)
     assert r["tau"][399] == pytest.approx(m.k_tau * m.i_max, rel=1e-3)
+
+
+def test_a_position_tick_inside_a_step_extrapolates_the_encoder():
+    """One 2 ms step (position ticks at 0 and 1 ms inside it) sees q_meas + dq_meas * 1 ms at the
+    second tick: the same as two 1 ms steps with the encoder advanced by hand. The tick's output
+    takes effect one position period later, so the comparison runs one more step."""
+    inputs = dict(q_ref=0.0, dq_ref=0.0, tau_ff=0.0, dq_meas=0.005)  # small: no limit reached
+    one, two = drive(mode=2), drive(mode=2)
+    one.set(q_meas=0.0, **inputs)
+    one.step(2e-3)
+    two.set(q_meas=0.0, **inputs)
+    two.step(1e-3)
+    tau_first = two.get("tau")[0]
+    two.set(q_meas=0.5e-5)
+    two.step(1e-3)
+    # tau is the mean over the step: over 2 ms, the mean of the two 1 ms means
+    assert one.get("tau")[0] == pytest.approx(0.5 * (tau_first + two.get("tau")[0]), rel=1e-12)
+    for d in (one, two):
+        d.set(q_meas=1e-5)
+        d.step(1e-3)
+    assert one.get(*OUTPUTS) == pytest.approx(two.get(*OUTPUTS), rel=1e-12, abs=1e-15)
+    without = drive(mode=2)  # what the FMU would give had it held q_meas at the tick instead
+    without.set(q_meas=0.0, **inputs)
+    without.step(1e-3)
+    without.step(1e-3)
+    without.set(q_meas=1e-5)
+    without.step(1e-3)
+    assert abs(without.get("i")[0] - one.get("i")[0]) > 1e-3
+    for d in (one, two, without):
+        d.free()

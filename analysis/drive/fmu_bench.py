@@ -9,6 +9,8 @@ Recorded samples follow the model's convention: row n holds the inputs applied o
 """
 from __future__ import annotations
 
+import atexit
+import shutil
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -20,7 +22,7 @@ from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, 
 ROOT = Path(__file__).resolve().parents[2]
 FMUS = ROOT / "fmus"
 STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_unzipped: dict[Path, tuple[str, object]] = {}
+_unzipped: dict[tuple[Path, int], tuple[str, object]] = {}  # (fmu, mtime) -> (directory, model description)
 
 DRIVE_REFERENCES = ("q_ref", "dq_ref", "tau_ff")
 DRIVE_OUTPUTS = ("tau", "i", "i_ref", "u", "omega_m")
@@ -33,9 +35,11 @@ class Instance:
     def __init__(self, fmu: str | Path, name: str, parameters: Mapping[str, float] | None = None,
                  start_time: float = 0.0, initialize: bool = True):
         fmu = Path(fmu) if Path(fmu).suffix == ".fmu" else FMUS / f"{fmu}.fmu"
-        if fmu not in _unzipped:
-            _unzipped[fmu] = (extract(fmu), read_model_description(fmu))
-        unzipdir, self.md = _unzipped[fmu]
+        key = (fmu.resolve(), fmu.stat().st_mtime_ns)  # a rebuilt FMU is extracted afresh
+        if key not in _unzipped:
+            _unzipped[key] = (extract(fmu), read_model_description(fmu))
+            atexit.register(shutil.rmtree, _unzipped[key][0], True)
+        unzipdir, self.md = _unzipped[key]
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.log: list[tuple[str, str]] = []
         self._callbacks = fmi2CallbackFunctions()  # kept alive as long as the instance

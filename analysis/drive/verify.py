@@ -31,12 +31,13 @@ class LoopSetup:
     output: str
     amplitude: float      # per multisine line, in the loop's reference unit (current: A)
     step: float           # step size for the step-response check
+    label: str            # the measured output with its unit, for plots
 
 
 SETUPS = {
-    "current": LoopSetup(0, "tau_ff", "i", amplitude=0.5, step=1.0),
-    "velocity": LoopSetup(1, "dq_ref", "dq", amplitude=0.01, step=0.05),
-    "position": LoopSetup(2, "q_ref", "q", amplitude=5e-5, step=2e-4),
+    "current": LoopSetup(0, "tau_ff", "i", amplitude=0.5, step=1.0, label="i [A]"),
+    "velocity": LoopSetup(1, "dq_ref", "dq", amplitude=0.01, step=0.05, label="dq [rad/s]"),
+    "position": LoopSetup(2, "q_ref", "q", amplitude=5e-5, step=2e-4, label="q [rad]"),
 }
 
 
@@ -128,8 +129,7 @@ def write_verification_plots(ctx: Context | None = None, out=None) -> list:
         f, h_meas, _, _ = measure_frequency_response(ctx, loop, fractions=(0.1, 0.2, 0.4, 0.7, 1.0))
         paths.append(plots.plot_measured_bode(loop, ctx.predicted()[loop], f, h_meas, out))
         t, y, pred, _, _ = measure_step(ctx, loop)
-        unit = {"current": "i [A]", "velocity": "dq [rad/s]", "position": "q [rad]"}[loop]
-        paths.append(plots.plot_step(loop, t, pred, t, y, unit, out))
+        paths.append(plots.plot_step(loop, t, pred, t, y, SETUPS[loop].label, out))
     return paths
 
 
