@@ -1,0 +1,291 @@
+#!/usr/bin/env python3
+"""Benchmark: the project's master against libcosim and the bare C floor, in one run, side by side.
+
+    python cosim/bench.py                  (or: python cosim/run.py bench)
+    python cosim/bench.py --repeat 5 --no-sweep --out results/bench/bench.json
+
+On the same system (draw_m by default, at its own rates), each timed in a fresh process pinned to
+one CPU with ``taskset`` (libcosim runs its FMUs on a thread pool and is several times slower
+unpinned on these VMs; everything is pinned alike so the ratios are fair):
+
+- master:   cosim/master.py with its default engine (the compiled inner loop of cosim/native),
+            and, for reference, its Python loop (``--python-loop``);
+- libcosim: libcosimpy on the SSP exported from the same system file (same FMUs, parameters,
+            step sizes, recorded variables), timed over ``simulate_until``;
+- floor:    build/bin/cosim_floor, C calling doStep/get/set of the same binaries on the master's
+            own schedule (cosim/native/floor.c), no Python at all.
+
+Wall time here is the stepping loop (what libcosim's simulate_until covers: no loading, no
+initialization, no writing); the master's whole run() is reported beside it. Each measurement is
+repeated (``--repeat``, interleaved), the minimum is used for the ratios and the median shown.
+Per-step cost is the loop time divided by the number of doStep calls (all instances).
+
+Also: the co-simulation's error against the monolithic reference (analysis/monolithic), the cost
+at 5, 20 and 80 s simulated (linearity; past the end of the motion the supervisor holds the end
+pose), and a 64-run parameter sweep on 2 Dask workers against 1 (cosim/sweep.py).
+Results go to results/bench/bench.json. Targets (issue 6) are checked and printed, not asserted.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from cosim.master import Master  # noqa: E402
+from cosim.ssp import load_named_system  # noqa: E402
+
+TARGETS = {"master_over_libcosim_max": 0.5, "master_over_floor_max": 5.0, "real_time_factor_min": 50.0,
+           "sweep_speedup_min": 1.7, "joint_error_max_rad": 1e-5}
+
+
+def digest(table: dict) -> str:
+    """A fingerprint of a recorded table: equal iff every recorded number is equal, bit for bit."""
+    h = hashlib.sha256()
+    for k in sorted(table):
+        h.update(k.encode())
+        h.update(np.ascontiguousarray(table[k], dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
+
+
+def doStep_calls(system) -> int:
+    return sum(system.stop_ticks // inst.step_ticks for inst in system.instances.values())
+
+
+# ------------------------------------------------------------------------------------ children
+class _TimedMaster(Master):
+    """The master as it is, with its stepping loop timed (the same span libcosim's timer covers)."""
+
+    def _run_all(self) -> None:
+        t0 = time.perf_counter()
+        try:
+            super()._run_all()
+        finally:
+            self.loop_wall = time.perf_counter() - t0
+
+
+def child_master(system, engine: str) -> dict:
+    m = _TimedMaster(system, progress=False)
+    m.engine = engine
+    result = m.run()
+    return {"loop_wall_s": m.loop_wall, "run_wall_s": result.wall_time, "status": result.status,
+            "rows": len(result.time), "digest": digest(result.table),
+            "engine": "native" if getattr(m, "_native_loop", None) is not None else "python"}
+
+
+def child_libcosim(system, workdir: Path) -> dict:
+    from cosim.libcosim_run import run_ssp, set_log_level
+    from cosim.ssp import export_ssp
+    set_log_level("error")
+    ssp = export_ssp(system, Path(workdir) / f"{system.name}.ssp")
+    record: dict = {}
+    for inst, var in system.record:
+        record.setdefault(inst, []).append(var)
+    out = run_ssp(ssp, system.stop_time, record)
+    # a sanity check that libcosim ran the same system: its arm.q at the end (Jacobi, so not equal)
+    final = {f"{i}.{v}": float(out[i][v][-1]) for i, v in system.record if i in out and v in out[i]}
+    return {"loop_wall_s": out["_wall_time_s"], "status": "complete", "final": final}
+
+
+def _child_main(args) -> int:
+    system = load_named_system(args.system, {"stop_time": args.stop_time})
+    with tempfile.TemporaryDirectory() as tmp:
+        out = child_master(system, args.engine) if args.child == "master" else child_libcosim(system, Path(tmp))
+    print(json.dumps(out))
+    return 0
+
+
+def _spawn(kind: str, system_name: str, stop_time: float, cpu: int | None, engine: str = "auto") -> dict:
+    cmd = [sys.executable, "-m", "cosim.bench", "--child", kind, "--system", system_name,
+           "--stop-time", repr(stop_time), "--engine", engine]
+    if cpu is not None:
+        cmd = ["taskset", "-c", str(cpu)] + cmd
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{kind} benchmark child failed: {proc.stderr.strip()[-2000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ---------------------------------------------------------------------------------- measuring
+def _stats(samples: list[float]) -> dict:
+    return {"min": min(samples), "median": statistics.median(samples), "samples": samples}
+
+
+def measure(system_name: str, stop_time: float, repeat: int, cpu: int | None, python_loop: bool,
+            libcosim: bool, log=print) -> dict:
+    from cosim.native.plan import extract_fmus, run_floor
+    system = load_named_system(system_name, {"stop_time": stop_time})
+    kinds = ["master"] + (["python_loop"] if python_loop else []) + (["libcosim"] if libcosim else []) + ["floor"]
+    walls: dict = {k: [] for k in kinds}
+    info: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        unzip = extract_fmus(system, Path(tmp) / "fmus")
+        for r in range(repeat):
+            for kind in kinds:   # interleaved, so a slow phase of the VM hits every contender
+                if kind == "floor":
+                    out = run_floor(system, Path(tmp) / "floor", unzip, pin_cpu=cpu)
+                    if out["status"] != 0:
+                        raise RuntimeError(f"the floor failed: {out['stderr'][-2000:]}")
+                    out["digest"] = digest(out.pop("table"))
+                elif kind == "libcosim":
+                    out = _spawn("libcosim", system_name, stop_time, cpu)
+                else:
+                    out = _spawn("master", system_name, stop_time, cpu, "python" if kind == "python_loop" else "auto")
+                walls[kind].append(out["loop_wall_s"])
+                info[kind] = {k: v for k, v in out.items() if k not in ("loop_wall_s", "stderr")}
+            log(f"  round {r + 1}/{repeat}: " + ", ".join(f"{k} {walls[k][-1]:.3f} s" for k in kinds))
+    calls = doStep_calls(system)
+    res = {"system": system.name, "simulated_s": system.stop_time, "doStep_calls": calls,
+           "base_ticks": system.stop_ticks, "steps": {n: system.step_size(n) for n in system.instances}}
+    for kind in kinds:
+        st = _stats(walls[kind])
+        res[kind] = {"loop_wall_s": st, "per_step_us": 1e6 * st["min"] / calls,
+                     "real_time_factor": system.stop_time / st["min"], **info[kind]}
+    m = res["master"]["loop_wall_s"]["min"]
+    res["ratios"] = {f"master_over_{k}": m / res[k]["loop_wall_s"]["min"] for k in kinds if k != "master"}
+    res["master_matches_floor_bitwise"] = res["master"]["digest"] == res["floor"]["digest"]
+    return res
+
+
+def linearity(system_name: str, times: list[float], cpu: int | None, repeat: int, log=print) -> dict:
+    rows = []
+    for T in times:
+        samples = [_spawn("master", system_name, T, cpu)["loop_wall_s"] for _ in range(repeat)]
+        rows.append({"simulated_s": T, "loop_wall_s": min(samples), "wall_per_simulated_s": min(samples) / T})
+        log(f"  {T:g} s simulated: {min(samples):.3f} s wall, {1e3 * min(samples) / T:.2f} ms per simulated s")
+    per = [r["wall_per_simulated_s"] for r in rows]
+    t, w = np.array([r["simulated_s"] for r in rows]), np.array([r["loop_wall_s"] for r in rows])
+    slope, intercept = np.polyfit(t, w, 1)
+    return {"runs": rows, "max_over_min_cost_per_simulated_s": max(per) / min(per),
+            "fit_wall_s": {"per_simulated_s": float(slope), "offset": float(intercept)}}
+
+
+def accuracy(system_name: str) -> dict:
+    from analysis.monolithic.reference import compare, run_monolithic
+    from cosim.master import run
+    system = load_named_system(system_name)
+    mono = run_monolithic(system)
+    if "error" in mono:
+        raise RuntimeError(mono["error"])
+    err = compare(run(system).table, mono["table"], system)
+    return {"h_s": mono["h"], "monolithic_wall_s": mono["wall_s"],
+            **{k: v for k, v in err.items() if k != "columns"}, "columns_max_abs": err["columns"]}
+
+
+def sweep_scaling(runs: int, log=print) -> dict:
+    from cosim import sweep
+    out = {}
+    for workers in (1, 2):
+        t0 = time.perf_counter()
+        table = sweep.run_sweep(sweep.default_spec(runs), workers=workers, progress=False)
+        wall = time.perf_counter() - t0
+        failed = sum(1 for r in table if r["status"] != "complete")
+        out[f"workers_{workers}"] = {"wall_s": wall, "runs": len(table), "failed": failed}
+        log(f"  {runs} runs on {workers} worker(s): {wall:.2f} s ({failed} failed)")
+    out["speedup_2_over_1"] = out["workers_1"]["wall_s"] / out["workers_2"]["wall_s"]
+    return out
+
+
+# ------------------------------------------------------------------------------------ reporting
+def verdicts(res: dict) -> dict:
+    v = {}
+    b = res["benchmark"]
+    if "master_over_libcosim" in b["ratios"]:
+        v["master <= 0.5 x libcosim"] = (b["ratios"]["master_over_libcosim"], b["ratios"]["master_over_libcosim"]
+                                         <= TARGETS["master_over_libcosim_max"])
+    v["master <= 5 x floor"] = (b["ratios"]["master_over_floor"], b["ratios"]["master_over_floor"]
+                                <= TARGETS["master_over_floor_max"])
+    v["real-time factor >= 50"] = (b["master"]["real_time_factor"], b["master"]["real_time_factor"]
+                                   >= TARGETS["real_time_factor_min"])
+    if "linearity" in res:
+        x = res["linearity"]["max_over_min_cost_per_simulated_s"]
+        v["linear in simulated time (cost per s within 1.25x)"] = (x, x <= 1.25)
+    if "sweep" in res:
+        x = res["sweep"]["speedup_2_over_1"]
+        v["sweep 2 workers >= 1.7 x 1 worker"] = (x, x >= TARGETS["sweep_speedup_min"])
+    if "accuracy" in res and "joint_error_max_rad" in res["accuracy"]:
+        x = res["accuracy"]["joint_error_max_rad"]
+        v["joint error vs monolithic < 1e-5 rad"] = (x, x < TARGETS["joint_error_max_rad"])
+    return {k: {"value": val, "met": bool(ok)} for k, (val, ok) in v.items()}
+
+
+def print_report(res: dict) -> None:
+    b = res["benchmark"]
+    print(f"\n{b['system']}: {b['simulated_s']:g} s simulated, {b['doStep_calls']} doStep calls, "
+          f"{b['base_ticks']} base ticks")
+    print(f"{'':12}{'loop wall [s]':>14}{'median':>9}{'us/step':>9}{'RTF':>8}")
+    for kind in ("master", "python_loop", "libcosim", "floor"):
+        if kind in b:
+            r = b[kind]
+            print(f"{kind:12}{r['loop_wall_s']['min']:>14.4f}{r['loop_wall_s']['median']:>9.4f}"
+                  f"{r['per_step_us']:>9.3f}{r['real_time_factor']:>8.1f}")
+    print("ratios (min over min): " + ", ".join(f"{k} = {v:.3f}" for k, v in b["ratios"].items()))
+    print(f"master run() incl. loading/initialization: {b['master']['run_wall_s']:.3f} s; "
+          f"master results equal the floor's bit for bit: {b['master_matches_floor_bitwise']}")
+    if "accuracy" in res:
+        a = res["accuracy"]
+        print(f"vs monolithic (h = {a['h_s']:g} s): joints max {a.get('joint_error_max_rad', float('nan')):.3g} rad, "
+              f"end point max {a.get('endpoint_error_max_m', float('nan')):.3g} m")
+    print("targets:")
+    for k, v in res["verdicts"].items():
+        print(f"  {'met   ' if v['met'] else 'MISSED'} {k}: {v['value']:.4g}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python cosim/run.py bench", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--system", default="draw_m", help="system name in cosim/systems/ or .toml path")
+    ap.add_argument("--stop-time", type=float, help="simulated time of the main comparison (default: the file's)")
+    ap.add_argument("--repeat", type=int, default=3, help="repetitions of each timing (min is used)")
+    ap.add_argument("--cpu", type=int, default=0, help="CPU every timed process is pinned to (-1: no pinning)")
+    ap.add_argument("--linearity", type=float, nargs="*", default=[5.0, 20.0, 80.0], metavar="T",
+                    help="simulated times for the linearity check (none: skip)")
+    ap.add_argument("--sweep-runs", type=int, default=64, help="runs of the sweep scaling check (0: skip)")
+    ap.add_argument("--no-libcosim", action="store_true", help="skip libcosim")
+    ap.add_argument("--python-loop", action="store_true", help="also time the master's Python loop")
+    ap.add_argument("--no-accuracy", action="store_true", help="skip the monolithic comparison")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "bench.json")
+    ap.add_argument("--child", choices=["master", "libcosim"], help=argparse.SUPPRESS)
+    ap.add_argument("--engine", default="auto", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        return _child_main(args)
+    cpu = None if args.cpu < 0 else args.cpu
+    system = load_named_system(args.system, {"stop_time": args.stop_time})
+    res = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "pinned_cpu": cpu},
+           "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    print(f"timing {system.name} ({system.stop_time:g} s simulated), {args.repeat} rounds, pinned to CPU {cpu}")
+    res["benchmark"] = measure(args.system, system.stop_time, args.repeat, cpu, args.python_loop, not args.no_libcosim)
+    if not args.no_accuracy:
+        print("accuracy against the monolithic reference")
+        res["accuracy"] = accuracy(args.system)
+    if args.linearity:
+        print("linearity")
+        res["linearity"] = linearity(args.system, args.linearity, cpu, args.repeat)
+    if args.sweep_runs:
+        print("sweep scaling (Dask LocalCluster, unpinned)")
+        res["sweep"] = sweep_scaling(args.sweep_runs)
+    res["verdicts"] = verdicts(res)
+    print_report(res)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(res, indent=2, default=float) + "\n")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
