@@ -23,7 +23,6 @@ sense, so measured and predicted sequences line up sample by sample.
 """
 from __future__ import annotations
 
-import math
 import sys
 import tomllib
 from dataclasses import asdict, dataclass, fields
