@@ -10,6 +10,12 @@
  *    can correct the call and go on;
  *  - a failure of the model during a step (e.g. a non-finite result): fmi2Error and the instance
  *    enters the error state, from which only fmi2Reset, fmi2SetFMUstate or fmi2FreeInstance lead out.
+ *    The values are rolled back to the last successful communication point, so what fmi2GetReal
+ *    reports there (allowed in the error state, for debugging) is finite and consistent with
+ *    fmi2LastSuccessfulTime; the log line says what failed and where.
+ * Which call is allowed in which state follows the Co-Simulation table of FMI 2.0 section 4.2.4
+ * (the masks at each `allowed` call); doStep is synchronous, so the states stepInProgress,
+ * stepFailed and stepCanceled never occur. tests/test_fmi_robustness.py checks every entry.
  */
 #include <math.h>
 #include <stdarg.h>
@@ -47,6 +53,8 @@ static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = N
 
 #define ANY_STATE (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR)
 #define AFTER_INSTANTIATION (STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR)
+/* fmi2GetStatus & co. belong to stepComplete, stepInProgress, stepFailed and terminated only */
+#define STATUS_STATES (STATE_STEP_COMPLETE | STATE_TERMINATED)
 
 /* ------------------------------------------------------------------------------- logging, memory */
 
@@ -97,13 +105,24 @@ fmi2Status fmu_require(const ModelInstance *m, int condition, fmi2ValueReference
     return fmi2Error;
 }
 
+static const char *state_name(FmuState state) {
+    switch (state) {
+    case STATE_INSTANTIATED: return "instantiated";
+    case STATE_INITIALIZATION: return "initializationMode";
+    case STATE_STEP_COMPLETE: return "stepComplete";
+    case STATE_TERMINATED: return "terminated";
+    case STATE_ERROR: return "error";
+    default: return "?";
+    }
+}
+
 static int allowed(ModelInstance *m, int states, const char *function) {
     if (!m) return 0;
     if (m->d.state & states) {
         if (m->log_mask & LOG_CALLS) fmu_log(m, fmi2OK, LOG_CALLS, "%s", function);
         return 1;
     }
-    fmu_error(m, "%s may not be called in the current state (%d)", function, (int)m->d.state);
+    fmu_error(m, "%s may not be called in state %s (FMI 2.0, section 4.2.4)", function, state_name(m->d.state));
     return 0;
 }
 
@@ -145,8 +164,8 @@ static fmi2Status check_set(ModelInstance *m, const VariableInfo *table, size_t 
     }
     v = &table[vr];
     if (!settable(m, v)) {
-        fmu_error(m, "fmi2Set%s: %s (causality %d, variability %d) cannot be set in state %d", type, v->name,
-                  v->causality, v->variability, (int)m->d.state);
+        fmu_error(m, "fmi2Set%s: %s (causality %d, variability %d) cannot be set in state %s", type, v->name,
+                  v->causality, v->variability, state_name(m->d.state));
         return fmi2Error;
     }
     if (!isfinite(value)) {
@@ -177,18 +196,7 @@ static fmi2Status apply_parameters_if_dirty(ModelInstance *m) {
     return status;
 }
 
-/* In initialization mode outputs follow the values set so far (the importer propagates them). */
-static fmi2Status update_initial_outputs(ModelInstance *m) {
-    fmi2Status status;
-    if (m->d.state != STATE_INITIALIZATION || !m->d.outputs_dirty) return fmi2OK;
-    status = apply_parameters_if_dirty(m);
-    if (status != fmi2OK) return status;
-    status = model_initialize(m);
-    if (status == fmi2OK) m->d.outputs_dirty = 0;
-    return status;
-}
-
-/* A step may not hand a non-finite number to the importer. */
+/* No call may hand a non-finite number to the importer. */
 static fmi2Status check_outputs_finite(ModelInstance *m) {
     for (size_t k = 0; k < n_reals; k++) {
         if (!isfinite(m->d.r[k])) {
@@ -197,6 +205,21 @@ static fmi2Status check_outputs_finite(ModelInstance *m) {
         }
     }
     return fmi2OK;
+}
+
+/* In initialization mode outputs follow the values set so far (the importer propagates them).
+ * Outputs that come out non-finite (admissible but wild start values, e.g. dq0 = 1e308) are an
+ * error of this call, not a value to hand out: they stay dirty, so every get fails with a log line
+ * until the importer corrects the value that caused them. */
+static fmi2Status update_initial_outputs(ModelInstance *m) {
+    fmi2Status status;
+    if (m->d.state != STATE_INITIALIZATION || !m->d.outputs_dirty) return fmi2OK;
+    status = apply_parameters_if_dirty(m);
+    if (status != fmi2OK) return status;
+    status = model_initialize(m);
+    if (status == fmi2OK) status = check_outputs_finite(m);
+    if (status == fmi2OK) m->d.outputs_dirty = 0;
+    return status;
 }
 
 /* ------------------------------------------------------------------------- inquiry, instantiation */
@@ -208,7 +231,8 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
                                const fmi2String categories[]) {
     static const char *const names[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
     ModelInstance *m = (ModelInstance *)c;
-    if (!m) return fmi2Error;
+    unsigned bits = 0;
+    if (!allowed(m, ANY_STATE, "fmi2SetDebugLogging")) return fmi2Error;
     if (nCategories > 0 && !categories) {
         fmu_error(m, "fmi2SetDebugLogging: %zu categories but no array", nCategories);
         return fmi2Error;
@@ -217,6 +241,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
         m->log_mask = loggingOn ? (LOG_ERROR | LOG_WARNING | LOG_EVENTS) : (LOG_ERROR | LOG_WARNING);
         return fmi2OK;
     }
+    /* every category is checked before any takes effect: a refused call changes nothing */
     for (size_t k = 0; k < nCategories; k++) {
         unsigned bit = 0;
         for (unsigned j = 0; j < 4; j++)
@@ -225,9 +250,10 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
             fmu_error(m, "fmi2SetDebugLogging: unknown log category '%s'", categories[k] ? categories[k] : "(null)");
             return fmi2Error;
         }
-        if (loggingOn) m->log_mask |= bit;
-        else m->log_mask &= ~bit;
+        bits |= bit;
     }
+    if (loggingOn) m->log_mask |= bits;
+    else m->log_mask &= ~bits;
     m->log_mask |= LOG_ERROR | LOG_WARNING;
     return fmi2OK;
 }
@@ -322,8 +348,6 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     m->d.outputs_dirty = 1;
     status = update_initial_outputs(m);
     if (status != fmi2OK) return status; /* stays in initialization mode: fix the value and retry */
-    status = check_outputs_finite(m);
-    if (status != fmi2OK) return status;
     m->d.state = STATE_STEP_COMPLETE;
     fmu_event(m, "initialized at t = %g s", m->d.time);
     return fmi2OK;
@@ -331,7 +355,9 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     ModelInstance *m = (ModelInstance *)c;
-    if (!allowed(m, STATE_STEP_COMPLETE | STATE_ERROR, "fmi2Terminate")) return fmi2Error;
+    /* FMI 2.0 allows fmi2Terminate after a completed (or failed) step only; from the error state
+     * the way out is fmi2Reset, fmi2SetFMUstate or fmi2FreeInstance */
+    if (!allowed(m, STATE_STEP_COMPLETE, "fmi2Terminate")) return fmi2Error;
     m->d.state = STATE_TERMINATED;
     return fmi2OK;
 }
@@ -464,47 +490,69 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 
 /* ------------------------------------------------------------------------------------- FMU states */
 
+/* The tag marks a snapshot made by this binary: a state handed to another FMU (a master mixing up
+ * its handles) or a pointer that never was a state is refused with a log line instead of being
+ * copied from; the address differs per binary, so another FMU's states never pass. */
+static const char snapshot_tag[] = "MRobot FMU state " INSTANTIATION_TOKEN;
+
 typedef struct {
+    const char *tag;
     InstanceData d;
     char *s[ARRAY_LEN(NUM_STRING)];
 } Snapshot;
 
+static const Snapshot *as_snapshot(ModelInstance *m, fmi2FMUstate state, const char *function) {
+    const Snapshot *snap = (const Snapshot *)state;
+    if (!snap) fmu_error(m, "%s: NULL FMU state", function);
+    else if (snap->tag != snapshot_tag) fmu_error(m, "%s: not an FMU state of this FMU (%s)", function, MODEL_NAME);
+    else return snap;
+    return NULL;
+}
+
+static void free_snapshot(const ModelInstance *m, Snapshot *snap) {
+    for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
+    fmu_free(m, snap);
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ModelInstance *m = (ModelInstance *)c;
     Snapshot *snap;
+    int fresh;
     if (!allowed(m, ANY_STATE, "fmi2GetFMUstate")) return fmi2Error;
     if (!state) {
         fmu_error(m, "fmi2GetFMUstate: NULL state pointer");
         return fmi2Error;
     }
-    snap = *state ? (Snapshot *)*state : fmu_calloc(m, 1, sizeof *snap);
+    /* a non-NULL *state is a state of ours to overwrite (FMI 2.0, 2.1.8) */
+    if (*state && !as_snapshot(m, *state, "fmi2GetFMUstate")) return fmi2Error;
+    fresh = *state == NULL;
+    snap = fresh ? fmu_calloc(m, 1, sizeof *snap) : (Snapshot *)*state;
     if (!snap) {
         fmu_error(m, "fmi2GetFMUstate: out of memory");
         return fmi2Error;
     }
-    snap->d = m->d;
+    snap->tag = snapshot_tag;
     for (size_t k = 0; k < n_strings; k++) {
         char *copy = copy_string(m, m->s[k]);
         if (!copy) {
             fmu_error(m, "fmi2GetFMUstate: out of memory");
+            if (fresh) free_snapshot(m, snap); /* nothing leaks, and a reused state stays whole */
             return fmi2Error;
         }
         fmu_free(m, snap->s[k]);
         snap->s[k] = copy;
     }
+    snap->d = m->d;
     *state = snap;
     return fmi2OK;
 }
 
 fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     ModelInstance *m = (ModelInstance *)c;
-    const Snapshot *snap = (const Snapshot *)state;
+    const Snapshot *snap;
     char *copies[ARRAY_LEN(NUM_STRING)] = {0};
     if (!allowed(m, ANY_STATE, "fmi2SetFMUstate")) return fmi2Error;
-    if (!snap) {
-        fmu_error(m, "fmi2SetFMUstate: NULL state");
-        return fmi2Error;
-    }
+    if (!(snap = as_snapshot(m, state, "fmi2SetFMUstate"))) return fmi2Error;
     for (size_t k = 0; k < n_strings; k++) {
         copies[k] = copy_string(m, snap->s[k]);
         if (!copies[k]) {
@@ -523,42 +571,53 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
 
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     ModelInstance *m = (ModelInstance *)c;
-    Snapshot *snap;
     if (!allowed(m, ANY_STATE, "fmi2FreeFMUstate")) return fmi2Error;
-    if (!state || !*state) return fmi2OK;
-    snap = (Snapshot *)*state;
-    for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
-    fmu_free(m, snap);
+    if (!state || !*state) return fmi2OK; /* FMI 2.0: a NULL state is ignored */
+    if (!as_snapshot(m, *state, "fmi2FreeFMUstate")) return fmi2Error;
+    free_snapshot(m, (Snapshot *)*state);
     *state = NULL;
     return fmi2OK;
 }
 
-/* Serialized layout: token, size of InstanceData, InstanceData, then each string with its length. */
+/* Serialized layout: token, size of InstanceData, InstanceData, each string with its length, and
+ * a 64-bit FNV-1a checksum of all that. The checksum makes a corrupted or foreign buffer (a flipped
+ * bit, a file of the wrong FMU, garbage) an fmi2Error instead of a state with nonsense values. */
+static uint64_t fnv1a(uint64_t hash, const void *data, size_t n) {
+    const unsigned char *p = data;
+    for (size_t k = 0; k < n; k++) hash = (hash ^ p[k]) * 1099511628211ull;
+    return hash;
+}
+#define FNV_OFFSET 14695981039346656037ull
+
 static size_t serialized_size(const Snapshot *snap) {
-    size_t n = sizeof INSTANTIATION_TOKEN + sizeof(uint64_t) + sizeof(InstanceData);
+    size_t n = sizeof INSTANTIATION_TOKEN + sizeof(uint64_t) + sizeof(InstanceData) + sizeof(uint64_t);
     for (size_t k = 0; k < n_strings; k++) n += sizeof(uint64_t) + strlen(snap->s[k]);
     return n;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size) {
     ModelInstance *m = (ModelInstance *)c;
+    const Snapshot *snap;
     if (!allowed(m, ANY_STATE, "fmi2SerializedFMUstateSize")) return fmi2Error;
-    if (!state || !size) {
-        fmu_error(m, "fmi2SerializedFMUstateSize: NULL argument");
+    if (!(snap = as_snapshot(m, state, "fmi2SerializedFMUstateSize"))) return fmi2Error;
+    if (!size) {
+        fmu_error(m, "fmi2SerializedFMUstateSize: NULL size pointer");
         return fmi2Error;
     }
-    *size = serialized_size((const Snapshot *)state);
+    *size = serialized_size(snap);
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[], size_t size) {
     ModelInstance *m = (ModelInstance *)c;
-    const Snapshot *snap = (const Snapshot *)state;
-    uint64_t n = sizeof(InstanceData);
+    const Snapshot *snap;
+    uint64_t n = sizeof(InstanceData), sum;
     char *p = bytes;
     if (!allowed(m, ANY_STATE, "fmi2SerializeFMUstate")) return fmi2Error;
-    if (!snap || !bytes || size < serialized_size(snap)) {
-        fmu_error(m, "fmi2SerializeFMUstate: NULL argument or buffer of %zu bytes too small", size);
+    if (!(snap = as_snapshot(m, state, "fmi2SerializeFMUstate"))) return fmi2Error;
+    if (!bytes || size < serialized_size(snap)) {
+        fmu_error(m, "fmi2SerializeFMUstate: NULL buffer, or %zu bytes where %zu are needed", size,
+                  serialized_size(snap));
         return fmi2Error;
     }
     memcpy(p, INSTANTIATION_TOKEN, sizeof INSTANTIATION_TOKEN), p += sizeof INSTANTIATION_TOKEN;
@@ -569,18 +628,50 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte b
         memcpy(p, &len, sizeof len), p += sizeof len;
         memcpy(p, snap->s[k], len), p += len;
     }
+    sum = fnv1a(FNV_OFFSET, bytes, (size_t)(p - bytes));
+    memcpy(p, &sum, sizeof sum);
     return fmi2OK;
+}
+
+/* The checksum says the bytes are what this FMU wrote; the state machine value is checked too,
+ * since an instance in no valid state could not even be reset. */
+static int plausible(const InstanceData *d) {
+    switch (d->state) {
+    case STATE_INSTANTIATED: case STATE_INITIALIZATION: case STATE_STEP_COMPLETE: case STATE_TERMINATED:
+    case STATE_ERROR: break;
+    default: return 0;
+    }
+    return isfinite(d->time) && (d->parameters_dirty == 0 || d->parameters_dirty == 1) &&
+           (d->outputs_dirty == 0 || d->outputs_dirty == 1);
+}
+
+/* Reads the strings after InstanceData into snap; 0 if the bytes end early. */
+static int read_strings(const ModelInstance *m, Snapshot *snap, const char **p, const char *end) {
+    for (size_t k = 0; k < n_strings; k++) {
+        uint64_t len;
+        if ((size_t)(end - *p) < sizeof len) return 0;
+        memcpy(&len, *p, sizeof len), *p += sizeof len;
+        if ((uint64_t)(end - *p) < len) return 0;
+        snap->s[k] = fmu_calloc(m, (size_t)len + 1, 1);
+        if (!snap->s[k]) return 0;
+        memcpy(snap->s[k], *p, (size_t)len), *p += len;
+    }
+    return 1;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size, fmi2FMUstate *state) {
     ModelInstance *m = (ModelInstance *)c;
     const char *p = bytes, *end = bytes + size;
-    uint64_t n;
+    uint64_t n, sum;
     Snapshot *snap;
     if (!allowed(m, ANY_STATE, "fmi2DeSerializeFMUstate")) return fmi2Error;
-    if (!bytes || !state || size < sizeof INSTANTIATION_TOKEN + sizeof n + sizeof(InstanceData) ||
+    if (!state || (*state && !as_snapshot(m, *state, "fmi2DeSerializeFMUstate"))) {
+        if (!state) fmu_error(m, "fmi2DeSerializeFMUstate: NULL state pointer");
+        return fmi2Error;
+    }
+    if (!bytes || size < sizeof INSTANTIATION_TOKEN + sizeof n + sizeof(InstanceData) + sizeof sum ||
         memcmp(p, INSTANTIATION_TOKEN, sizeof INSTANTIATION_TOKEN) != 0) {
-        fmu_error(m, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU build");
+        fmu_error(m, "fmi2DeSerializeFMUstate: the %zu bytes are not a state of this FMU build", size);
         return fmi2Error;
     }
     p += sizeof INSTANTIATION_TOKEN;
@@ -595,27 +686,35 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
         fmu_error(m, "fmi2DeSerializeFMUstate: out of memory");
         return fmi2Error;
     }
+    snap->tag = snapshot_tag;
     memcpy(&snap->d, p, sizeof snap->d), p += sizeof snap->d;
-    for (size_t k = 0; k < n_strings; k++) {
-        uint64_t len;
-        if (end - p < (ptrdiff_t)sizeof len) goto truncated;
-        memcpy(&len, p, sizeof len), p += sizeof len;
-        if ((uint64_t)(end - p) < len) goto truncated;
-        snap->s[k] = fmu_calloc(m, (size_t)len + 1, 1);
-        if (!snap->s[k]) goto truncated;
-        memcpy(snap->s[k], p, (size_t)len), p += len;
-    }
+    if (!read_strings(m, snap, &p, end) || (size_t)(end - p) != sizeof sum) goto refused;
+    memcpy(&sum, p, sizeof sum);
+    if (sum != fnv1a(FNV_OFFSET, bytes, (size_t)(p - bytes)) || !plausible(&snap->d)) goto refused;
     if (*state) fmi2FreeFMUstate(c, state);
     *state = snap;
     return fmi2OK;
-truncated:
-    fmu_error(m, "fmi2DeSerializeFMUstate: truncated or unreadable bytes");
-    for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
-    fmu_free(m, snap);
+refused:
+    fmu_error(m, "fmi2DeSerializeFMUstate: %zu bytes that are truncated, corrupted or not written by this FMU", size);
+    free_snapshot(m, snap);
     return fmi2Error;
 }
 
 /* ---------------------------------------------------------------------------------- co-simulation */
+
+/* A step that cannot advance time, or whose end is not a finite number, is a bad step size. */
+static int check_step_arguments(ModelInstance *m, double t, double h) {
+    if (!isfinite(t) || !isfinite(h) || !(h > 0.0) || !isfinite(t + h) || !(t + h > t)) {
+        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %.17g s, communicationStepSize = %.17g s: the "
+                  "step must be finite and positive, and t + h a finite time later than t", t, h);
+        return 0;
+    }
+    if (fabs(t - m->d.time) > 1e-6 * h + 1e-12 * (1.0 + fabs(t))) {
+        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %.17g s but the FMU is at t = %.17g s", t, m->d.time);
+        return 0;
+    }
+    return 1;
+}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
@@ -624,29 +723,22 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     fmi2Status status;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(m, STATE_STEP_COMPLETE, "fmi2DoStep")) return fmi2Error;
-    if (!isfinite(t) || !isfinite(h) || !(h > 0.0)) {
-        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %g s, communicationStepSize = %g s: the step "
-                  "must be finite and positive", t, h);
+    if (!check_step_arguments(m, t, h)) return fmi2Error;
+    m->before_step = m->d; /* the rollback point: a step that does not complete leaves no trace */
+    if (apply_parameters_if_dirty(m) != fmi2OK) {
+        m->d = m->before_step; /* a changed tunable parameter the model refuses: a refused value */
         return fmi2Error;
     }
-    if (fabs(t - m->d.time) > 1e-6 * h + 1e-12 * (1.0 + fabs(t))) {
-        fmu_error(m, "fmi2DoStep: currentCommunicationPoint = %.17g s but the FMU is at t = %.17g s", t, m->d.time);
-        return fmi2Error;
-    }
-    status = apply_parameters_if_dirty(m);
-    if (status != fmi2OK) return status;
     status = model_step(m, t, h);
-    if (status == fmi2Discard) return fmi2Error; /* refused before anything changed */
-    if (status == fmi2Error) {
-        m->d.state = STATE_ERROR;
-        return status;
+    if (status == fmi2OK || status == fmi2Warning) {
+        m->d.time = t + h;
+        if (check_outputs_finite(m) == fmi2OK) return status;
+        status = fmi2Error;
     }
-    m->d.time = t + h;
-    if (check_outputs_finite(m) != fmi2OK) {
-        m->d.state = STATE_ERROR;
-        return fmi2Error;
-    }
-    return status;
+    m->d = m->before_step;
+    if (status == fmi2Discard) return fmi2Error; /* refused before anything changed: stays usable */
+    m->d.state = STATE_ERROR;
+    return fmi2Error;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component c) {
@@ -680,37 +772,42 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     return fmi2Error;
 }
 
-static fmi2Status no_status(fmi2Component c, const char *function) {
+/* The status inquiries: allowed in stepComplete and terminated (FMI 2.0 table; before the fix they
+ * also answered in initialization mode and in the error state). doStep is synchronous, so the only
+ * status there is to report is fmi2LastSuccessfulTime and fmi2Terminated (always false); any other
+ * kind is fmi2Discard, "the slave cannot give this status" (FMI 2.0, 4.2.3), with a log line. */
+static fmi2Status status_inquiry(fmi2Component c, const char *function, fmi2StatusKind s, int available,
+                                 const void *value) {
     ModelInstance *m = (ModelInstance *)c;
-    if (!allowed(m, AFTER_INSTANTIATION, function)) return fmi2Error;
-    return fmi2Discard; /* no asynchronous step: there is no pending status to report */
+    if (!allowed(m, STATUS_STATES, function)) return fmi2Error;
+    if (!value) {
+        fmu_error(m, "%s: NULL value pointer", function);
+        return fmi2Error;
+    }
+    if (!available) {
+        fmu_log(m, fmi2Discard, LOG_ERROR, "%s: status kind %d is not available (no asynchronous doStep)",
+                function, (int)s);
+        return fmi2Discard;
+    }
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetStatus");
+    return status_inquiry(c, "fmi2GetStatus", s, 0, value);
 }
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    ModelInstance *m = (ModelInstance *)c;
-    if (s == fmi2LastSuccessfulTime && value && allowed(m, AFTER_INSTANTIATION, "fmi2GetRealStatus")) {
-        *value = m->d.time;
-        return fmi2OK;
-    }
-    return no_status(c, "fmi2GetRealStatus");
+    fmi2Status status = status_inquiry(c, "fmi2GetRealStatus", s, s == fmi2LastSuccessfulTime, value);
+    if (status == fmi2OK) *value = ((ModelInstance *)c)->d.time;
+    return status;
 }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetIntegerStatus");
+    return status_inquiry(c, "fmi2GetIntegerStatus", s, 0, value);
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    ModelInstance *m = (ModelInstance *)c;
-    if (s == fmi2Terminated && value && allowed(m, AFTER_INSTANTIATION, "fmi2GetBooleanStatus")) {
-        *value = fmi2False; /* the FMU never asks to end the simulation */
-        return fmi2OK;
-    }
-    return no_status(c, "fmi2GetBooleanStatus");
+    fmi2Status status = status_inquiry(c, "fmi2GetBooleanStatus", s, s == fmi2Terminated, value);
+    if (status == fmi2OK) *value = fmi2False; /* the FMU never asks to end the simulation */
+    return status;
 }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s, (void)value;
-    return no_status(c, "fmi2GetStringStatus");
+    return status_inquiry(c, "fmi2GetStringStatus", s, 0, value);
 }

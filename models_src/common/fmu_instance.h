@@ -57,6 +57,7 @@ typedef struct ModelInstance {
     char *resource_location;
     fmi2CallbackFunctions cb;
     unsigned log_mask;
+    InstanceData before_step; /* fmi2DoStep's rollback point (layer-private; models never touch it) */
 } ModelInstance;
 
 /* Log categories, as listed in modelDescription.xml. Errors and warnings always reach the logger. */

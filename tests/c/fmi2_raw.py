@@ -1,0 +1,246 @@
+"""Raw FMI 2.0 calls into an FMU binary through ctypes, for the robustness tests.
+
+fmpy's FMU2Slave raises on every non-OK status and never calls a function out of order; the
+robustness tests need the bare status, calls in any order (also with a NULL instance) and every
+log line the FMU emits. This module loads binaries/linux64/<id>.so of an extracted FMU, declares
+every fmi2 prototype of fmi2Functions.h and captures log lines per instance.
+
+Memory callbacks are libc's calloc/free cast to the callback types (no Python thunk), so an FMU
+allocating from several threads at once never waits for the GIL, and a sanitizer preloaded into
+the process sees every allocation.
+"""
+from __future__ import annotations
+
+import ctypes as C
+import glob
+import math
+import shutil
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                       fmi2CallbackLoggerTYPE)
+
+ROOT = Path(__file__).resolve().parents[2]
+OK, WARNING, DISCARD, ERROR, FATAL, PENDING = range(6)
+STATUS = ["OK", "Warning", "Discard", "Error", "Fatal", "Pending"]
+ME, CS = 0, 1
+DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
+LOG_CATEGORIES = ["logStatusError", "logStatusWarning", "logEvents", "logCalls"]
+
+_libc = C.CDLL(None)
+_libc.calloc.restype, _libc.calloc.argtypes = C.c_void_p, [C.c_size_t, C.c_size_t]
+_libc.malloc.restype, _libc.malloc.argtypes = C.c_void_p, [C.c_size_t]
+_libc.free.restype, _libc.free.argtypes = None, [C.c_void_p]
+
+_vr, _real, _int, _str, _comp = C.POINTER(C.c_uint), C.POINTER(C.c_double), C.POINTER(C.c_int), C.POINTER(C.c_char_p), C.c_void_p
+PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
+    "fmi2GetTypesPlatform": (C.c_char_p, []),
+    "fmi2GetVersion": (C.c_char_p, []),
+    "fmi2SetDebugLogging": (C.c_int, [_comp, C.c_int, C.c_size_t, _str]),
+    "fmi2Instantiate": (C.c_void_p, [C.c_char_p, C.c_int, C.c_char_p, C.c_char_p,
+                                     C.POINTER(fmi2CallbackFunctions), C.c_int, C.c_int]),
+    "fmi2FreeInstance": (None, [_comp]),
+    "fmi2SetupExperiment": (C.c_int, [_comp, C.c_int, C.c_double, C.c_double, C.c_int, C.c_double]),
+    "fmi2EnterInitializationMode": (C.c_int, [_comp]),
+    "fmi2ExitInitializationMode": (C.c_int, [_comp]),
+    "fmi2Terminate": (C.c_int, [_comp]),
+    "fmi2Reset": (C.c_int, [_comp]),
+    "fmi2GetReal": (C.c_int, [_comp, _vr, C.c_size_t, _real]),
+    "fmi2GetInteger": (C.c_int, [_comp, _vr, C.c_size_t, _int]),
+    "fmi2GetBoolean": (C.c_int, [_comp, _vr, C.c_size_t, _int]),
+    "fmi2GetString": (C.c_int, [_comp, _vr, C.c_size_t, _str]),
+    "fmi2SetReal": (C.c_int, [_comp, _vr, C.c_size_t, _real]),
+    "fmi2SetInteger": (C.c_int, [_comp, _vr, C.c_size_t, _int]),
+    "fmi2SetBoolean": (C.c_int, [_comp, _vr, C.c_size_t, _int]),
+    "fmi2SetString": (C.c_int, [_comp, _vr, C.c_size_t, _str]),
+    "fmi2GetFMUstate": (C.c_int, [_comp, C.POINTER(C.c_void_p)]),
+    "fmi2SetFMUstate": (C.c_int, [_comp, C.c_void_p]),
+    "fmi2FreeFMUstate": (C.c_int, [_comp, C.POINTER(C.c_void_p)]),
+    "fmi2SerializedFMUstateSize": (C.c_int, [_comp, C.c_void_p, C.POINTER(C.c_size_t)]),
+    "fmi2SerializeFMUstate": (C.c_int, [_comp, C.c_void_p, C.c_void_p, C.c_size_t]),
+    "fmi2DeSerializeFMUstate": (C.c_int, [_comp, C.c_void_p, C.c_size_t, C.POINTER(C.c_void_p)]),
+    "fmi2GetDirectionalDerivative": (C.c_int, [_comp, _vr, C.c_size_t, _vr, C.c_size_t, _real, _real]),
+    "fmi2SetRealInputDerivatives": (C.c_int, [_comp, _vr, C.c_size_t, _int, _real]),
+    "fmi2GetRealOutputDerivatives": (C.c_int, [_comp, _vr, C.c_size_t, _int, _real]),
+    "fmi2DoStep": (C.c_int, [_comp, C.c_double, C.c_double, C.c_int]),
+    "fmi2CancelStep": (C.c_int, [_comp]),
+    "fmi2GetStatus": (C.c_int, [_comp, C.c_int, _int]),
+    "fmi2GetRealStatus": (C.c_int, [_comp, C.c_int, _real]),
+    "fmi2GetIntegerStatus": (C.c_int, [_comp, C.c_int, _int]),
+    "fmi2GetBooleanStatus": (C.c_int, [_comp, C.c_int, _int]),
+    "fmi2GetStringStatus": (C.c_int, [_comp, C.c_int, _str]),
+}
+
+
+def fmu_dir() -> Path:
+    """The FMU folder the session tests (conftest honours MROBOT_FMU_DIR the same way)."""
+    import conftest  # the tests' conftest, already imported by pytest
+    return conftest.FMUS
+
+
+def model_fmus() -> list[str]:
+    """Every FMU of the project (fmus/*.fmu), without the test-only FMUs named Test*.
+
+    Read at collection time, so an FMU another engineer adds is covered by the next run."""
+    names = sorted(Path(p).stem for p in glob.glob(str(fmu_dir() / "*.fmu")))
+    if not names:  # nothing built yet (fresh checkout): the models the sources describe
+        names = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
+    return [n for n in names if not n.startswith("Test")]
+
+
+@dataclass
+class Variable:
+    name: str
+    type: str            # Real, Integer, Boolean, String (Enumeration counts as Integer)
+    vr: int
+    causality: str
+    variability: str
+    start: object
+    min: float
+    max: float
+    positive: bool       # refused at <= 0 (variables.toml `positive`; the XML can only say min = 0)
+
+
+class FmuBinary:
+    """One FMU, extracted and dlopened once; instances log into ``self.log[name]``."""
+
+    def __init__(self, fmu: Path):
+        self.path = Path(fmu)
+        self.md = read_model_description(str(fmu))
+        self.guid = self.md.guid
+        self.identifier = self.md.coSimulation.modelIdentifier
+        de = self.md.defaultExperiment
+        self.step_size = float(de.stepSize) if de is not None and de.stepSize is not None else None
+        self.dir = extract(str(fmu))
+        self.so = Path(self.dir) / "binaries" / "linux64" / f"{self.identifier}.so"
+        self.lib = C.CDLL(str(self.so), mode=C.RTLD_LOCAL)
+        for name, (restype, argtypes) in PROTOTYPES.items():
+            f = getattr(self.lib, name)
+            f.restype, f.argtypes = restype, argtypes
+        self.variables = self._variables()
+        self.log: list[tuple[str, int, str, str]] = []   # (instance, status, category, message)
+        self._lock = threading.Lock()
+        self._logger = fmi2CallbackLoggerTYPE(self._on_log)
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = self._logger
+        self.callbacks.allocateMemory = C.cast(C.cast(_libc.calloc, C.c_void_p), fmi2CallbackAllocateMemoryTYPE)
+        self.callbacks.freeMemory = C.cast(C.cast(_libc.free, C.c_void_p), fmi2CallbackFreeMemoryTYPE)
+
+    def _variables(self) -> list[Variable]:
+        positive = _positive_names(self.md.modelName)
+        out = []
+        for v in self.md.modelVariables:
+            vtype = "Integer" if v.type == "Enumeration" else v.type
+            start = v.start
+            if start is not None and vtype == "Real":
+                start = float(start)
+            elif start is not None and vtype == "Integer":
+                start = int(start)
+            elif start is not None and vtype == "Boolean":
+                start = start in (True, "true", "1", 1)
+            out.append(Variable(v.name, vtype, v.valueReference, v.causality, v.variability, start,
+                                float(v.min) if v.min is not None else -math.inf,
+                                float(v.max) if v.max is not None else math.inf, v.name in positive))
+        return out
+
+    def _on_log(self, env, name, status, category, message):
+        with self._lock:
+            self.log.append(((name or b"").decode(), status, (category or b"").decode(), (message or b"").decode()))
+
+    def instantiate(self, name: str = "instance", guid: str | None = None, fmu_type: int = CS,
+                    logging_on: bool = False, resource: bytes | None = None):
+        """Raw fmi2Instantiate: the component pointer (an int) or None."""
+        res = resource if resource is not None else (Path(self.dir) / "resources").as_uri().encode()
+        return self.lib.fmi2Instantiate(name.encode() if name is not None else None, fmu_type,
+                                        (guid if guid is not None else self.guid).encode(), res,
+                                        C.byref(self.callbacks), 0, int(logging_on))
+
+    def by_type(self, vtype: str) -> list[Variable]:
+        return [v for v in self.variables if v.type == vtype]
+
+    def close(self):
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
+def _positive_names(model: str) -> set[str]:
+    """Names declared `positive = true` in the model's variables.toml (strictly > 0 at set time)."""
+    import sys
+    tools = str(ROOT / "models_src" / "tools")
+    if tools not in sys.path:
+        sys.path.insert(0, tools)
+    import fmugen
+    folder = ROOT / "models_src" / model
+    if not (folder / "variables.toml").exists():
+        return set()
+    return {s.name for s in fmugen.load_model(folder).scalars if s.positive}
+
+
+# ---------------------------------------------------------------------------------- array helpers
+def vrs(values) -> C.Array:
+    return (C.c_uint * max(len(values), 1))(*values)
+
+
+def reals(values) -> C.Array:
+    return (C.c_double * max(len(values), 1))(*values)
+
+
+def ints(values) -> C.Array:
+    return (C.c_int * max(len(values), 1))(*values)
+
+
+def strings(values) -> C.Array:
+    return (C.c_char_p * max(len(values), 1))(*values)
+
+
+def get_reals(lib, comp, refs) -> tuple[int, list[float]]:
+    out = reals([0.0] * len(refs))
+    status = lib.fmi2GetReal(comp, vrs(refs), len(refs), out)
+    return status, list(out[:len(refs)])
+
+
+def c_buffer(data: bytes) -> int:
+    """A malloc'ed copy of ``data`` of exactly its length (a sanitizer catches a read past it).
+    Free it with free_buffer."""
+    p = _libc.malloc(max(len(data), 1))
+    C.memmove(p, data, len(data))
+    return p
+
+
+def free_buffer(p: int) -> None:
+    _libc.free(p)
+
+
+def serialize(lib, comp, state) -> tuple[int, bytes]:
+    """fmi2SerializedFMUstateSize + fmi2SerializeFMUstate: (status, bytes)."""
+    size = C.c_size_t(0)
+    status = lib.fmi2SerializedFMUstateSize(comp, state, C.byref(size))
+    if status != OK:
+        return status, b""
+    buf = C.create_string_buffer(size.value)
+    status = lib.fmi2SerializeFMUstate(comp, state, buf, size.value)
+    return status, buf.raw[:size.value]
+
+
+def deserialize(lib, comp, data: bytes) -> tuple[int, int | None]:
+    """fmi2DeSerializeFMUstate from an exact-size C buffer: (status, new state pointer)."""
+    p = c_buffer(data)
+    state = C.c_void_p(None)
+    try:
+        status = lib.fmi2DeSerializeFMUstate(comp, p, len(data), C.byref(state))
+    finally:
+        free_buffer(p)
+    return status, state.value
+
+
+def get_state(lib, comp, reuse: int | None = None) -> tuple[int, int | None]:
+    state = C.c_void_p(reuse)
+    status = lib.fmi2GetFMUstate(comp, C.byref(state))
+    return status, state.value
+
+
+def free_state(lib, comp, state: int | None) -> int:
+    s = C.c_void_p(state)
+    return lib.fmi2FreeFMUstate(comp, C.byref(s))

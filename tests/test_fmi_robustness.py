@@ -1,0 +1,553 @@
+"""Random FMI call sequences against every FMU, checked call by call against the FMI 2.0 standard.
+
+hypothesis draws sequences of raw fmi2 calls (through ctypes, see tests/c/fmi2_raw.py): the
+nominal life cycle, calls out of the allowed state order, unknown value references, NaN, +-Inf,
+huge and negative values, zero and negative step sizes, a wrong currentCommunicationPoint, FMU
+states and (corrupted) serialized states, status inquiries, unsupported functions, a NULL instance.
+A small reference model (`Reference`) knows, for every call, what the standard prescribes:
+
+  * which call is allowed in which state: FMI 2.0 section 4.2.4, the Co-Simulation state table
+    (ALLOWED below; this FMU never has a step in progress, a failed or a cancelled step, so those
+    columns are absent), and which variable may be set in which state (its footnotes);
+  * the project's documented policy for the rest (fmi2_layer.c's header comment): a refused
+    argument returns fmi2Error with a log line and changes nothing; a failure during a step returns
+    fmi2Error and enters the error state.
+
+Every call must return exactly the prescribed status, every fmi2Error or fmi2Discard must come
+with a log line, every Real read back after a successful call must be finite, and every parameter
+or input read back must be the value last accepted. Where the outcome depends on the model's own
+physics (a step after wild but admissible values), both OK and fmi2Error are accepted, with its log
+line, and the test then checks which of the two documented outcomes happened: a refused step
+changed nothing (time and every Real unchanged), or the instance is in the error state. While every
+value set is sane (start values, small input changes) and the step is the default step, the model
+has no excuse: the call must return fmi2OK.
+"""
+from __future__ import annotations
+
+import ctypes as C
+import faulthandler
+import math
+import sys
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+sys.path.insert(0, str(Path(__file__).parent / "c"))
+import fmi2_raw as R  # noqa: E402
+from fmi2_raw import DISCARD, ERROR, OK, STATUS  # noqa: E402
+
+START, INST, INIT, STEP, TERM, ERR = "start", "instantiated", "initializationMode", "stepComplete", "terminated", "error"
+INSTANCE_STATES = {INST, INIT, STEP, TERM, ERR}
+# FMI 2.0, section 4.2.4, the table of allowed calls for Co-Simulation (columns stepInProgress,
+# stepFailed and stepCanceled never occur: fmi2DoStep is synchronous and never returns Discard).
+ALLOWED = {
+    "fmi2SetDebugLogging": INSTANCE_STATES,
+    "fmi2SetupExperiment": {INST},
+    "fmi2EnterInitializationMode": {INST},
+    "fmi2ExitInitializationMode": {INIT},
+    "fmi2Terminate": {STEP},
+    "fmi2Reset": INSTANCE_STATES,
+    "fmi2Get": {INIT, STEP, TERM, ERR},
+    "fmi2Set": {INST, INIT, STEP},
+    "FMUstate": INSTANCE_STATES,
+    "fmi2DoStep": {STEP},
+    "fmi2GetStatus": {STEP, TERM},
+}
+CALLS_PER_FMU = 10_000
+BAD_GUID = "{00000000-0000-0000-0000-000000000000}"
+SPECIAL_REALS = [math.nan, math.inf, -math.inf, 0.0, -0.0, -1.0, 1e308, -1e308, 5e-324, 1e20, -1e20, 1e-3]
+INT32 = st.integers(-2**31, 2**31 - 1)
+
+FMUS = R.model_fmus()
+COVERAGE: dict[tuple[str, str], int] = {}  # (function, state) -> calls, for the run's summary
+
+
+def settable(var: R.Variable, state: str) -> bool:
+    """FMI 2.0 table footnotes: which variable fmi2SetXXX may set in which state. Parameters are
+    the only initial="exact" variables of these FMUs (nothing is initial="approx")."""
+    if var.causality == "input":
+        return state in (INST, INIT, STEP)
+    if var.causality == "parameter":
+        return state in (INST, INIT) or (state == STEP and var.variability == "tunable")
+    return False
+
+
+def admissible(var: R.Variable, value) -> bool:
+    """The layer's value checks, from the model description (min/max) and variables.toml (positive)."""
+    if var.type == "String":
+        return value is not None
+    if var.type == "Boolean":
+        return True
+    if var.type == "Real" and not math.isfinite(value):
+        return False
+    if value < var.min or value > var.max:
+        return False
+    return not (var.positive and not value > 0)
+
+
+class Reference:
+    """What the FMU's state must be after each call, and the life cycle driving it."""
+
+    def __init__(self, fmu: R.FmuBinary):
+        self.fmu, self.lib = fmu, fmu.lib
+        self.by_vr = {(v.type, v.vr): v for v in fmu.variables}
+        self.known = {t: [v for v in fmu.variables if v.type == t] for t in ("Real", "Integer", "Boolean", "String")}
+        self.real_vrs = [v.vr for v in self.known["Real"]]
+        self.comp = None
+        self.state = START
+        self.calls = 0
+        self.snapshots: dict[int, tuple] = {}
+        self._reset_values()
+
+    # ---------------------------------------------------------------------------- bookkeeping
+    def _reset_values(self):
+        self.values = {(v.type, v.vr): v.start for v in self.fmu.variables if v.causality in ("parameter", "input")}
+        self.time = 0.0
+        self.sane = True   # every value set so far is a start value or a small input change
+
+    def snapshot(self):
+        return (self.state, dict(self.values), self.time, self.sane)
+
+    def restore(self, snap):
+        self.state, values, self.time, self.sane = snap
+        self.values = dict(values)
+
+    def enter(self, name: str, calls: int = 1):
+        """Book a call about to be made (count, coverage) and mark where its log lines begin."""
+        self.calls += calls
+        COVERAGE[(name, self.state)] = COVERAGE.get((name, self.state), 0) + 1
+        self.mark = len(self.fmu.log)
+
+    def call(self, name: str, *args):
+        self.enter(name)
+        return getattr(self.lib, name)(*args)
+
+    def check(self, name: str, status: int, expected, detail: str = "") -> int:
+        allowed = expected if isinstance(expected, set) else {expected}
+        assert status in allowed, (f"{self.fmu.identifier}: {name}({detail}) in state {self.state} returned "
+                                   f"{STATUS[status]}; FMI 2.0 / the layer's policy require "
+                                   f"{' or '.join(STATUS[s] for s in sorted(allowed))}. Log: {self.fmu.log[self.mark:]}")
+        if status in (ERROR, DISCARD) and self.comp is not None:
+            lines = [entry for entry in self.fmu.log[self.mark:] if entry[1] == status and entry[3]]
+            assert lines, f"{self.fmu.identifier}: {name}({detail}) returned {STATUS[status]} without a log line"
+        return status
+
+    def allowed(self, group: str) -> bool:
+        return self.state in ALLOWED[group]
+
+    def read_all_reals(self) -> list[float]:
+        status, values = R.get_reals(self.lib, self.comp, self.real_vrs)
+        self.calls += 1
+        assert status == OK, f"fmi2GetReal of every Real in state {self.state} returned {STATUS[status]}"
+        return values
+
+    def assert_finite(self, where: str):
+        if not self.real_vrs:
+            return
+        values = self.read_all_reals()
+        bad = [(v.name, x) for v, x in zip(self.known["Real"], values) if not math.isfinite(x)]
+        assert not bad, f"{self.fmu.identifier}: non-finite Reals after {where} returned OK: {bad}"
+
+    def free_all_states(self):
+        for ptr in list(self.snapshots):
+            self.check("fmi2FreeFMUstate", self.call_free_state(ptr), OK)
+        self.snapshots.clear()
+
+    def call_free_state(self, ptr):
+        self.enter("fmi2FreeFMUstate")
+        return R.free_state(self.lib, self.comp, ptr)
+
+    def close(self):
+        if self.comp is not None:
+            self.free_all_states()
+            self.lib.fmi2FreeInstance(self.comp)
+        self.comp, self.state = None, START
+
+    # --------------------------------------------------------------------------- the calls
+    def instantiate(self, name_ok=True, guid_ok=True, cs=True, logging_on=False):
+        name = "inst" if name_ok else ""
+        ok = name_ok and guid_ok and cs
+        self.enter("fmi2Instantiate")
+        comp = self.fmu.instantiate(name, self.fmu.guid if guid_ok else BAD_GUID, R.CS if cs else R.ME, logging_on)
+        detail = f"name={name!r}, guid_ok={guid_ok}, cs={cs}"
+        assert (comp is not None) == ok, f"fmi2Instantiate({detail}) returned {comp}"
+        if not ok:
+            assert any(e[1] == ERROR for e in self.fmu.log[self.mark:]), f"fmi2Instantiate({detail}): no log line"
+            return
+        if self.state != START:  # a second instance: independent, freed at once
+            self.lib.fmi2FreeInstance(comp)
+            return
+        self.comp, self.state = comp, INST
+        self._reset_values()
+
+    def free(self):
+        self.enter("fmi2FreeInstance")
+        if self.comp is None:
+            self.lib.fmi2FreeInstance(None)  # must be ignored
+            return
+        self.close()
+
+    def setup(self, start, stop_defined, stop_delta, tol_defined, tol):
+        stop = start + stop_delta
+        status = self.call("fmi2SetupExperiment", self.comp, tol_defined, tol, start, stop_defined, stop)
+        bad = not math.isfinite(start) or (stop_defined and not stop >= start)
+        expected = OK if self.allowed("fmi2SetupExperiment") and not bad else ERROR
+        if self.check("fmi2SetupExperiment", status, expected, f"start={start}, stop={stop}") == OK:
+            self.time = start
+            self.sane = self.sane and start in (0.0, 1.5)
+
+    def simple(self, name):
+        """Enter/Exit initialization mode, Terminate, Reset."""
+        group = name
+        status = self.call(name, self.comp)
+        if not self.allowed(group):
+            self.check(name, status, ERROR)
+            return
+        if name == "fmi2ExitInitializationMode":
+            if self.check(name, status, OK if self.sane else {OK, ERROR}) == OK:
+                self.state = STEP
+                self.assert_finite(name)
+            return  # a refused exit stays in initialization mode (fmi2_layer.c)
+        self.check(name, status, OK)
+        if name == "fmi2EnterInitializationMode":
+            self.state = INIT
+        elif name == "fmi2Terminate":
+            self.state = TERM
+        else:
+            self.state = INST
+            self._reset_values()
+
+    def set_values(self, vtype: str, pairs):
+        refs, values, expected_ok, sane = [], [], self.allowed("fmi2Set"), True
+        for (vr, value, is_sane) in pairs:
+            var = self.by_vr.get((vtype, vr))
+            refs.append(vr)
+            values.append(value)
+            sane = sane and is_sane
+            if var is None or not settable(var, self.state) or not admissible(var, value):
+                expected_ok = False
+        array = {"Real": R.reals, "Integer": R.ints, "Boolean": R.ints,
+                 "String": lambda v: R.strings([s.encode() if s is not None else None for s in v])}[vtype](values)
+        status = self.call(f"fmi2Set{vtype}", self.comp, R.vrs(refs), len(refs), array)
+        if self.check(f"fmi2Set{vtype}", status, OK if expected_ok else ERROR, f"{list(zip(refs, values))}") == OK:
+            for vr, value in zip(refs, values):
+                self.values[(vtype, vr)] = bool(value) if vtype == "Boolean" else value
+            self.sane = self.sane and sane
+
+    def get_values(self, vtype: str, refs):
+        known = all((vtype, vr) in self.by_vr for vr in refs)
+        out = {"Real": R.reals, "Integer": R.ints, "Boolean": R.ints, "String": R.strings}[vtype]([0] * len(refs) if vtype != "String" else [None] * len(refs))
+        status = self.call(f"fmi2Get{vtype}", self.comp, R.vrs(refs), len(refs), out)
+        if not self.allowed("fmi2Get") or not known:
+            self.check(f"fmi2Get{vtype}", status, ERROR, f"{refs}")
+            return
+        # in initialization mode a get computes the outputs from the values set: wild values may fail
+        expected = OK if self.sane or self.state != INIT else {OK, ERROR}
+        if self.check(f"fmi2Get{vtype}", status, expected, f"{refs}") != OK:
+            return
+        for vr, got in zip(refs, out[:len(refs)]):
+            var = self.by_vr[(vtype, vr)]
+            if vtype == "Real":
+                assert math.isfinite(got), f"{self.fmu.identifier}: fmi2GetReal returned {var.name} = {got}"
+            if (vtype, vr) in self.values:
+                want = self.values[(vtype, vr)]
+                got = bool(got) if vtype == "Boolean" else got.decode() if vtype == "String" else got
+                assert got == want, f"{self.fmu.identifier}: {var.name} reads {got!r}, last set {want!r}"
+
+    def do_step(self, t_offset, h, no_set_prior):
+        t = self.time + t_offset
+        before = self.read_all_reals() if self.state == STEP and self.real_vrs else None
+        status = self.call("fmi2DoStep", self.comp, t, h, no_set_prior)
+        detail = f"t={t!r} (FMU at {self.time!r}), h={h!r}"
+        if not self.allowed("fmi2DoStep"):
+            self.check("fmi2DoStep", status, ERROR, detail)
+            return
+        tolerance = 1e-6 * abs(h) + 1e-12 * (1.0 + abs(t)) if math.isfinite(h) else 0.0
+        bad = (not math.isfinite(t) or not math.isfinite(h) or not h > 0 or not abs(t - self.time) <= tolerance
+               or not math.isfinite(t + h) or not t + h > t)
+        nominal = self.sane and t_offset == 0.0 and h == self.fmu.step_size
+        expected = ERROR if bad else OK if nominal else {OK, ERROR}
+        if self.check("fmi2DoStep", status, expected, detail) == OK:
+            self.time = t + h
+            self.assert_finite("fmi2DoStep")
+            return
+        # refused (nothing changed) or failed (error state): the documented outcomes, told apart
+        # by fmi2GetRealStatus, which the error state does not allow
+        value = C.c_double(math.nan)
+        probe = self.call("fmi2GetRealStatus", self.comp, R.LAST_SUCCESSFUL_TIME, C.byref(value))
+        assert probe in (OK, ERROR), f"fmi2GetRealStatus after a failed step returned {STATUS[probe]}"
+        if probe == ERROR:
+            assert not bad, f"a refused fmi2DoStep({detail}) put the instance into the error state"
+            self.state = ERR
+            return
+        assert value.value == self.time, f"a refused fmi2DoStep({detail}) moved the time to {value.value!r}"
+        if before is not None:
+            after = self.read_all_reals()
+            changed = [v.name for v, a, b in zip(self.known["Real"], after, before) if not (a == b or a != a and b != b)]
+            assert not changed, f"a refused fmi2DoStep({detail}) changed {changed}"
+
+    def get_state(self, reuse_index):
+        reuse = sorted(self.snapshots)[reuse_index % len(self.snapshots)] if reuse_index is not None and self.snapshots else None
+        self.enter("fmi2GetFMUstate")
+        status, ptr = R.get_state(self.lib, self.comp, reuse)
+        if self.check("fmi2GetFMUstate", status, OK if self.allowed("FMUstate") else ERROR) == OK:
+            self.snapshots.pop(reuse, None)
+            self.snapshots[ptr] = self.snapshot()
+
+    def pick(self, index):
+        return sorted(self.snapshots)[index % len(self.snapshots)] if self.snapshots else None
+
+    def set_state(self, index):
+        ptr = self.pick(index)
+        status = self.call("fmi2SetFMUstate", self.comp, ptr)
+        expected = OK if self.allowed("FMUstate") and ptr is not None else ERROR
+        if self.check("fmi2SetFMUstate", status, expected) == OK:
+            self.restore(self.snapshots[ptr])
+
+    def free_state(self, index):
+        ptr = self.pick(index)
+        status = self.call_free_state(ptr)
+        if self.check("fmi2FreeFMUstate", status, OK if self.allowed("FMUstate") else ERROR) == OK:
+            self.snapshots.pop(ptr, None)
+
+    def serialize(self, index, mutation, position, byte):
+        ptr = self.pick(index)
+        self.enter("fmi2SerializeFMUstate", 2)
+        status, data = R.serialize(self.lib, self.comp, ptr)
+        if not self.allowed("FMUstate") or ptr is None:
+            self.check("fmi2SerializeFMUstate", status, ERROR)
+            return
+        self.check("fmi2SerializeFMUstate", status, OK)
+        if mutation == "small":
+            buf = C.create_string_buffer(len(data))
+            status = self.call("fmi2SerializeFMUstate", self.comp, ptr, buf, len(data) - 1)
+            self.check("fmi2SerializeFMUstate", status, ERROR, "buffer one byte too small")
+            return
+        if mutation == "truncate":
+            data = data[:position % len(data)]
+        elif mutation == "flip":
+            k = position % len(data)
+            data = data[:k] + bytes([data[k] ^ (byte | 1)]) + data[k + 1:]
+        elif mutation == "garbage":
+            data = bytes((position * 131 + 7 * k + byte) & 0xFF for k in range(len(data)))
+        elif mutation == "extend":
+            data = data + bytes([byte])
+        self.enter("fmi2DeSerializeFMUstate")
+        status, new = R.deserialize(self.lib, self.comp, data)
+        if self.check("fmi2DeSerializeFMUstate", status, OK if mutation == "none" else ERROR, mutation) == OK:
+            self.snapshots[new] = self.snapshots[ptr]
+
+    def status_inquiry(self, kind_of_value, kind):
+        name = f"fmi2Get{kind_of_value}Status"
+        ctype = {"": C.c_int, "Real": C.c_double, "Integer": C.c_int, "Boolean": C.c_int, "String": C.c_char_p}[kind_of_value]
+        value = ctype()
+        status = self.call(name, self.comp, kind, C.byref(value))
+        if not self.allowed("fmi2GetStatus"):
+            self.check(name, status, ERROR, f"kind={kind}")
+            return
+        if (kind_of_value, kind) == ("Real", R.LAST_SUCCESSFUL_TIME):
+            self.check(name, status, OK, f"kind={kind}")
+            assert value.value == self.time, f"fmi2LastSuccessfulTime = {value.value!r}, the FMU is at {self.time!r}"
+        elif (kind_of_value, kind) == ("Boolean", R.TERMINATED):
+            self.check(name, status, OK, f"kind={kind}")
+            assert value.value == 0, "the FMU never asks to terminate"
+        else:
+            self.check(name, status, DISCARD, f"kind={kind} (no such status here)")
+
+    def unsupported(self, name):
+        """Functions whose capability flag is false, and fmi2CancelStep (no step is ever pending)."""
+        one = R.vrs([0])
+        args = {"fmi2CancelStep": (),
+                "fmi2GetDirectionalDerivative": (one, 1, one, 1, R.reals([1.0]), R.reals([0.0])),
+                "fmi2SetRealInputDerivatives": (one, 1, R.ints([1]), R.reals([1.0])),
+                "fmi2GetRealOutputDerivatives": (one, 1, R.ints([1]), R.reals([0.0]))}[name]
+        self.check(name, self.call(name, self.comp, *args), ERROR)
+
+    def debug_logging(self, on, categories):
+        if categories == "null":
+            status = self.call("fmi2SetDebugLogging", self.comp, on, 2, None)
+            ok = False
+        else:
+            status = self.call("fmi2SetDebugLogging", self.comp, on, len(categories),
+                               R.strings([c.encode() for c in categories]))
+            ok = all(c in R.LOG_CATEGORIES for c in categories)
+        self.check("fmi2SetDebugLogging", status, OK if ok and self.allowed("fmi2SetDebugLogging") else ERROR, f"{categories}")
+
+    def inquiry(self):
+        self.calls += 2
+        assert self.lib.fmi2GetVersion() == b"2.0"
+        assert self.lib.fmi2GetTypesPlatform() == b"default"
+
+    def progress(self, choice):
+        """The next step of a nominal life cycle from the current state."""
+        if self.state == START:
+            self.instantiate()
+        elif self.state == INST:
+            self.setup(0.0, True, 10.0, False, 0.0) if choice % 2 else self.simple("fmi2EnterInitializationMode")
+        elif self.state == INIT:
+            self.simple("fmi2ExitInitializationMode")
+        elif self.state == STEP:
+            self.simple("fmi2Terminate") if choice % 11 == 10 else self.do_step(0.0, self.fmu.step_size, False)
+        else:
+            self.free() if choice % 3 == 2 else self.simple("fmi2Reset")
+
+
+# ------------------------------------------------------------------------------------ strategies
+def real_value(var_start):
+    """(value, sane) for a Real: a sane small change, a special value or any double."""
+    return st.one_of(
+        st.floats(-1.0, 1.0).map(lambda u: ("sane", u)),
+        st.sampled_from(SPECIAL_REALS).map(lambda x: ("raw", x)),
+        st.floats(allow_nan=True, allow_infinity=True).map(lambda x: ("raw", x)))
+
+
+def vr_choice():
+    return st.one_of(st.integers(0, 10_000).map(lambda k: ("known", k)),
+                     st.integers(0, 2**32 - 1).map(lambda k: ("raw", k)),
+                     st.integers(-3, 3).map(lambda k: ("edge", k)))
+
+
+CALL = st.one_of(
+    st.tuples(st.just("progress"), st.integers(0, 1000)),
+    st.tuples(st.just("progress"), st.integers(0, 1000)),
+    st.tuples(st.just("progress"), st.integers(0, 1000)),
+    st.tuples(st.just("set"), st.sampled_from(["Real", "Real", "Real", "Integer", "Boolean", "String"]),
+              st.lists(st.tuples(vr_choice(), real_value(0.0), INT32, st.one_of(st.none(), st.text(max_size=12))),
+                       min_size=0, max_size=4)),
+    st.tuples(st.just("wild_input"), st.integers(0, 100), st.sampled_from([1e20, -1e20, 1e300, 1e10, -1e6, 1e3])),
+    st.tuples(st.just("get"), st.sampled_from(["Real", "Real", "Integer", "Boolean", "String"]),
+              st.lists(vr_choice(), min_size=0, max_size=5)),
+    st.tuples(st.just("step"), st.sampled_from([0.0, 0.0, 0.0, 1e-3, -1e-3, 1.0, math.nan, math.inf, 1e300]),
+              st.sampled_from(["default", "default", "double", "half", 0.0, -1e-4, -math.inf, math.nan, math.inf,
+                               1e300, 1e-300, 10.0]), st.booleans()),
+    st.tuples(st.just("simple"), st.sampled_from(["fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
+                                                  "fmi2Terminate", "fmi2Reset"])),
+    st.tuples(st.just("setup"), st.sampled_from([0.0, 1.5, -2.0, 1e9, math.nan, math.inf, -math.inf, 1e308]),
+              st.booleans(), st.sampled_from([1.0, 0.0, -1.0, math.nan, math.inf]), st.booleans(),
+              st.sampled_from([1e-6, 0.0, -1.0, math.nan])),
+    st.tuples(st.just("instantiate"), st.booleans(), st.booleans(), st.booleans(), st.booleans()),
+    st.tuples(st.just("free"),),
+    st.tuples(st.just("get_state"), st.one_of(st.none(), st.integers(0, 100))),
+    st.tuples(st.just("set_state"), st.integers(0, 100)),
+    st.tuples(st.just("free_state"), st.integers(0, 100)),
+    st.tuples(st.just("serialize"), st.integers(0, 100),
+              st.sampled_from(["none", "none", "truncate", "flip", "garbage", "extend", "small"]),
+              st.integers(0, 2**20), st.integers(0, 255)),
+    st.tuples(st.just("status"), st.sampled_from(["", "Real", "Integer", "Boolean", "String"]),
+              st.sampled_from([0, 1, 2, 3, 99])),
+    st.tuples(st.just("unsupported"), st.sampled_from(["fmi2CancelStep", "fmi2GetDirectionalDerivative",
+                                                       "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives"])),
+    st.tuples(st.just("logging"), st.booleans(),
+              st.one_of(st.just("null"), st.lists(st.sampled_from(R.LOG_CATEGORIES[:3] + ["bogus", ""]), max_size=3))),
+    st.tuples(st.just("inquiry"),),
+)
+
+
+def resolve_vr(ref: Reference, vtype: str, choice) -> int:
+    kind, k = choice
+    known = ref.known[vtype]
+    if kind == "known" and known:
+        return known[k % len(known)].vr
+    if kind == "edge":  # just past the last value reference of the type, or the largest one
+        return (len(known) + k) % 2**32
+    return k
+
+
+def run_call(ref: Reference, call):
+    kind, *args = call
+    if kind == "progress":
+        ref.progress(args[0])
+    elif kind == "set":
+        vtype, raw = args
+        pairs = []
+        for vr_c, (rkind, x), i, s in raw:
+            vr = resolve_vr(ref, vtype, vr_c)
+            var = ref.by_vr.get((vtype, vr))
+            if vtype == "Real":
+                if rkind == "sane" and var is not None:
+                    start = var.start if var.start is not None else 0.0
+                    value = start + 0.1 * x * max(1.0, abs(start)) if var.causality == "input" else start
+                    pairs.append((vr, value, True))
+                else:
+                    pairs.append((vr, x, False))
+            elif vtype == "String":
+                is_start = rkind == "sane" and var is not None and var.start is not None
+                pairs.append((vr, var.start if is_start else s, is_start))
+            else:
+                is_start = rkind == "sane" and var is not None and var.start is not None
+                pairs.append((vr, int(var.start) if is_start else i, is_start))
+        ref.set_values(vtype, pairs)
+    elif kind == "wild_input":
+        inputs = [v for v in ref.known["Real"] if v.causality == "input"]
+        if inputs:
+            index, value = args
+            ref.set_values("Real", [(inputs[index % len(inputs)].vr, value, False)])
+    elif kind == "get":
+        vtype, choices = args
+        ref.get_values(vtype, [resolve_vr(ref, vtype, c) for c in choices])
+    elif kind == "step":
+        t_offset, h, no_set = args
+        step = ref.fmu.step_size
+        h = {"default": step, "double": 2 * step, "half": step / 2}.get(h, h)
+        ref.do_step(t_offset, h, no_set)
+    elif kind == "simple":
+        ref.simple(args[0])
+    elif kind == "setup":
+        ref.setup(*args)
+    elif kind == "instantiate":
+        ref.instantiate(*args)
+    elif kind == "free":
+        ref.free()
+    elif kind == "get_state":
+        ref.get_state(args[0])
+    elif kind == "set_state":
+        ref.set_state(args[0])
+    elif kind == "free_state":
+        ref.free_state(args[0])
+    elif kind == "serialize":
+        ref.serialize(*args)
+    elif kind == "status":
+        ref.status_inquiry(*args)
+    elif kind == "unsupported":
+        ref.unsupported(args[0])
+    elif kind == "logging":
+        ref.debug_logging(*args)
+    elif kind == "inquiry":
+        ref.inquiry()
+
+
+@pytest.fixture(scope="module", params=FMUS)
+def fmu(request):
+    binary = R.FmuBinary(R.fmu_dir() / f"{request.param}.fmu")
+    yield binary
+    binary.close()
+
+
+def test_random_call_sequences_follow_the_standard(fmu):
+    """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes."""
+    assert fmu.step_size, f"{fmu.identifier} declares no DefaultExperiment stepSize"
+    counter = {"calls": 0, "sequences": 0}
+    faulthandler.dump_traceback_later(240, exit=True)  # a hang fails the run instead of stalling CI
+
+    @settings(max_examples=100, derandomize=True, database=None, deadline=None,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(st.lists(CALL, min_size=100, max_size=140))
+    def run(calls):
+        ref = Reference(fmu)
+        fmu.log.clear()
+        try:
+            for call in calls:
+                run_call(ref, call)
+        finally:
+            ref.close()
+            counter["calls"] += ref.calls
+            counter["sequences"] += 1
+
+    try:
+        run()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+    print(f"{fmu.identifier}: {counter['calls']} FMI calls in {counter['sequences']} sequences")
+    assert counter["calls"] >= CALLS_PER_FMU
