@@ -125,14 +125,15 @@ class Master:
     def run(self) -> RunResult:
         sys_ = self.system
         t0 = _time.perf_counter()
-        with LoadedSystem(sys_) as loaded:
-            self.loaded = loaded.instances
-            self.li = [self.loaded[n] for n in self.names]
-            self.buf = _Buffers(sys_, self.loaded, self.names)
-            n_rows = sys_.stop_ticks // sys_.record_ticks + 1
-            self.recorder = Recorder(self.loaded, sys_.record, n_rows, sys_.record_ticks * sys_.base_tick)
-            self.tick = 0
+        self.recorder, self.tick, loaded = None, 0, None
+        try:
             try:
+                loaded = LoadedSystem(sys_)     # instantiate, apply parameters (may fail: reported alike)
+                self.loaded = loaded.instances
+                self.li = [self.loaded[n] for n in self.names]
+                self.buf = _Buffers(sys_, self.loaded, self.names)
+                n_rows = sys_.stop_ticks // sys_.record_ticks + 1
+                self.recorder = Recorder(self.loaded, sys_.record, n_rows, sys_.record_ticks * sys_.base_tick)
                 self._initialize()
                 self._run_all()
                 if sys_.stop_ticks % sys_.record_ticks == 0:
@@ -144,6 +145,9 @@ class Master:
                 self._finish("interrupted", t0, "interrupted by the user (SIGINT)", self.tick * sys_.base_tick)
                 raise
             return self._finish("complete", t0, None, sys_.stop_time)
+        finally:
+            if loaded is not None:
+                loaded.close()
 
     # ------------------------------------------------------------------------ initialization
     def _initialize(self) -> None:
@@ -151,12 +155,12 @@ class Master:
         for li in self.li:
             li.setup_and_enter_initialization(stop)
         for k in range(len(self.li)):
-            self._get(k, 0.0, 0.0)
+            self._get(k, 0.0, 0.0, "initialization mode")
         for _ in range(INIT_PASSES):
             snap = self.buf.snapshot()
             for k in range(len(self.li)):
-                self._set_zoh(k, 0.0)
-                self._get(k, 0.0, 0.0)
+                self._set_zoh(k, 0.0, "initialization mode")
+                self._get(k, 0.0, 0.0, "initialization mode")
             if self.buf.same_as(snap):
                 break
         for li in self.li:
@@ -166,24 +170,24 @@ class Master:
         self.buf.t_prev[:] = -np.inf
 
     # ---------------------------------------------------------------------------- transfers
-    def _get(self, k: int, t: float, t_out: float) -> None:
+    def _get(self, k: int, t: float, t_out: float, what: str = "") -> None:
         li = self.li[k]
         for fn, vrs, n, ptr, typ, sl in self.buf.gets[k]:
             if self.linear and typ == "Real":
                 self.buf.prev["Real"][sl] = self.buf.values["Real"][sl]
             status = fn(li.component, vrs, n, ptr)
             if status > 1:
-                li.fail(f"fmi2Get{typ}", t, status)
+                li.fail(f"fmi2Get{typ}", t, status, what)
         if self.linear:
             self.buf.t_prev[k], self.buf.t_cur[k] = self.buf.t_cur[k], t_out
 
-    def _set_zoh(self, k: int, t: float) -> None:
+    def _set_zoh(self, k: int, t: float, what: str = "") -> None:
         li = self.li[k]
         for fn, vrs, n, ptr, dest, gather, typ, _ in self.buf.sets[k]:
             np.take(self.buf.values[typ], gather, out=dest)
             status = fn(li.component, vrs, n, ptr)
             if status > 1:
-                li.fail(f"fmi2Set{typ}", t, status)
+                li.fail(f"fmi2Set{typ}", t, status, what)
 
     def _set_linear(self, k: int, t: float, h: float) -> None:
         """Real inputs extrapolated (or interpolated) linearly to the middle of the target's step
@@ -283,6 +287,9 @@ class Master:
     def _finish(self, status: str, t0: float, error: str | None, time_reached: float) -> RunResult:
         wall = _time.perf_counter() - t0
         sys_ = self.system
+        if self.recorder is None:    # failed before anything could be recorded: an empty table
+            self.recorder = Recorder({}, [], 0, sys_.record_ticks * sys_.base_tick, columns=[
+                f"{i}.{v}" for i, v in sys_.record])
         result = RunResult(system=sys_, status=status, table=self.recorder.table(), wall_time=wall,
                            time_reached=time_reached, error=error, out_dir=self.out_dir)
         result.summary = {

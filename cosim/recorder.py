@@ -68,12 +68,12 @@ def _json_default(x):
 class Recorder:
     """Samples ``variables`` [(instance, scalar)] of loaded instances into pre-allocated buffers."""
 
-    def __init__(self, loaded: dict, variables: list, n_rows: int, dt_row: float):
-        self.columns = [f"{i}.{v}" for i, v in variables]
+    def __init__(self, loaded: dict, variables: list, n_rows: int, dt_row: float, columns: list | None = None):
+        self.columns = columns if columns is not None else [f"{i}.{v}" for i, v in variables]
         self.dt_row = dt_row
         self.n_rows = n_rows
         self.rows = 0
-        self.data = np.zeros((n_rows, len(variables)))
+        self.data = np.zeros((n_rows, len(self.columns)))
         self._groups = []   # (get function, component, vr array, n, scratch array view, column indices)
         by_key: dict[tuple[str, str], list[tuple[int, str]]] = {}
         for col, (inst, var) in enumerate(variables):
@@ -121,8 +121,8 @@ def read_csv(path: Path) -> dict:
     path = Path(path)
     with open(path) as f:
         header = f.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    if data.size == 0:
-        data = np.zeros((0, len(header)))
+    with open(path) as f:
+        has_rows = len(f.readline()) > 0 and len(f.readline().strip()) > 0
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2) if has_rows else np.zeros((0, len(header)))
     return {name: data[:, k] for k, name in enumerate(header)}
 

@@ -57,10 +57,10 @@ def test_a_refused_parameter_quotes_the_fmus_message(tmp_path):
     from conftest import fmu_path
     body = f'\n[[instance]]\nname = "arm"\nfmu = "{fmu_path("MRobotArm")}"\nstep = 0.001\nparameters = {{ L2 = -0.3 }}\n'
     path = write_system(tmp_path, body, stop_time=0.01, base_tick=MS, interval=MS, record=["arm.q"])
-    from cosim.fmu_loader import FmuError
-    with pytest.raises(FmuError) as info:
+    with pytest.raises(CosimError) as info:
         run(load_system(path))
     msg = str(info.value)
+    assert info.value.cause.function == "fmi2SetReal"
     assert "instance 'arm'" in msg and "fmi2SetReal (L2 = -0.3)" in msg and "out of range" in msg, msg
 
 

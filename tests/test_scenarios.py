@@ -1,0 +1,116 @@
+"""`python cosim/run.py` as a user runs it: the scenario list, the output folder with signals,
+figures and summary, the options, and clear refusals (exit status 2, nothing run)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from cosim.recorder import read_csv
+from cosim.scenarios import SCENARIOS
+from cosim.system import ROOT, SystemError, load_system
+
+RUN = [sys.executable, str(ROOT / "cosim" / "run.py")]
+
+
+def cli(*args, cwd=None):
+    # from another folder than the repository: run.py must find its package by itself
+    return subprocess.run(RUN + list(args), capture_output=True, text=True, cwd=cwd or "/", timeout=300)
+
+
+def test_help_lists_every_scenario():
+    r = cli("--help")
+    assert r.returncode == 0
+    for name, s in SCENARIOS.items():
+        assert name in r.stdout and s.help.split(":")[0][:30] in r.stdout
+    for option in ("--stop-time", "--step", "--out", "--set", "--algorithm", "--export-ssp"):
+        assert option in r.stdout
+
+
+def test_energy_run_writes_signals_figure_and_summary(tmp_path):
+    out = tmp_path / "energy"
+    r = cli("energy", "--stop-time", "2", "--out", str(out), "--set", "arm.dq0=[0.5,0.0,0.0]")
+    assert r.returncode == 0, r.stderr
+    assert "real-time factor" in r.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "complete" and summary["stop_time"] == 2.0
+    assert summary["figures"] == ["energy.png"] and (out / "energy.png").stat().st_size > 10_000
+    assert summary["wall_time"] > 0 and summary["real_time_factor"] > 1
+    assert summary["metrics"]["max_relative_energy_drift"] < 1e-10
+    table = read_csv(out / "signals.csv")
+    assert table["time"][-1] == pytest.approx(2.0) and table["arm.dq[1]"][0] == 0.5   # the --set took effect
+    assert len(table["time"]) == 2001
+
+
+def test_draw_m_short_run_writes_the_seed_figures_and_the_video(tmp_path):
+    out = tmp_path / "draw_m"
+    r = cli("draw_m", "--stop-time", "2", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    figs = set(summary["figures"])
+    assert {"joint_tracking.png", "joint_errors.png", "drawn_path_3d.png"} <= figs
+    assert any(f.startswith("drawing.") for f in figs)      # mp4 (or a gif without ffmpeg)
+    for f in figs:
+        assert (out / f).stat().st_size > 5_000, f
+    m = summary["metrics"]
+    assert m["joint_error"]["max"] > 0 and m["path_error"]["rms"] > 0
+    assert set(m["targets"]) == {"joint_error_max", "path_error_max", "met"}
+
+
+def test_options_reach_the_system(tmp_path):
+    out = tmp_path / "p"
+    r = cli("pendulum", "--stop-time", "1", "--algorithm", "jacobi", "--step", "*=1e-3", "--base-tick", "1e-3",
+            "--record-interval", "2e-3", "--out", str(out), "--no-figures")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["algorithm"] == "jacobi" and set(s["steps"].values()) == {1e-3} and s["figures"] == []
+    assert len(read_csv(out / "signals.csv")["time"]) == 501
+
+
+def test_invalid_override_is_refused_before_anything_runs(tmp_path):
+    out = tmp_path / "nothing"
+    r = cli("pendulum", "--set", "drive.Kp_q=fast", "--step", "drive=3e-4", "--out", str(out))
+    assert r.returncode == 2
+    assert "pendulum.toml" in r.stderr and "'fast'" in r.stderr and "field 'step': 0.0003" in r.stderr
+    assert not out.exists()
+    r = cli("pendulum", "--set", "Kp_q=1")
+    assert r.returncode == 2 and "instance.parameter" in r.stderr
+
+
+def test_unknown_scenario_and_unavailable_tool():
+    r = cli("draw_w")
+    assert r.returncode == 2 and "draw_m" in r.stderr
+
+
+def test_a_missing_fmu_is_named_with_how_to_build_it(tmp_path):
+    text = (ROOT / "cosim" / "systems" / "pendulum.toml").read_text().replace('"Pendulum.fmu"', '"Pendulum2.fmu"')
+    path = tmp_path / "pendulum.toml"
+    path.write_text(text)
+    with pytest.raises(SystemError) as info:
+        load_system(path)
+    (p,) = info.value.problems
+    assert "Pendulum2.fmu" in p and "not built yet" in p and "make fmus" in p
+
+
+def test_failure_during_a_scenario_exits_1_with_the_fmus_message(tmp_path):
+    out = tmp_path / "fail"
+    # a negative current limit passes the system-file check (a number for a Real) but the FMU
+    # refuses it when it is applied: the run stops before the first step, and says why
+    r = cli("pendulum", "--set", "drive.i_max=-1.0", "--out", str(out))
+    assert r.returncode == 1, r.stderr
+    assert "instance 'drive'" in r.stderr and "fmi2SetReal (i_max = -1.0)" in r.stderr
+    assert "out of range" in r.stderr       # the FMU's own log line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["rows"] == 0
+    assert read_csv(out / "signals.csv")["time"].shape == (0,)
+
+
+def test_run_after_pip_install_style_import():
+    """`import cosim.run` works as a module too (the entry point after `pip install -e .`)."""
+    r = subprocess.run([sys.executable, "-c", "import cosim.run as r; print(r.parser().prog)"], capture_output=True,
+                       text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0 and "cosim/run.py" in r.stdout
