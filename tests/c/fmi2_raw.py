@@ -244,3 +244,69 @@ def get_state(lib, comp, reuse: int | None = None) -> tuple[int, int | None]:
 def free_state(lib, comp, state: int | None) -> int:
     s = C.c_void_p(state)
     return lib.fmi2FreeFMUstate(comp, C.byref(s))
+
+
+# ------------------------------------------------------------------------- a driven instance
+def input_signal(fmu: FmuBinary, step: int) -> tuple[list[int], list[float]]:
+    """A deterministic, smooth, small excitation of every Real input around its start value."""
+    inputs = [v for v in fmu.by_type("Real") if v.causality == "input"]
+    refs = [v.vr for v in inputs]
+    values = [(v.start or 0.0) + 0.05 * max(1.0, abs(v.start or 0.0)) * math.sin(0.37 * step + 1.3 * j)
+              for j, v in enumerate(inputs)]
+    return refs, values
+
+
+class Instance:
+    """One instance driven through its nominal life cycle; every call must return OK."""
+
+    def __init__(self, fmu: FmuBinary, name: str = "instance"):
+        self.fmu, self.lib, self.name = fmu, fmu.lib, name
+        self.comp = fmu.instantiate(name)
+        assert self.comp, f"{fmu.identifier}: fmi2Instantiate failed: {fmu.log[-3:]}"
+        self.real_vrs = [v.vr for v in fmu.by_type("Real")]
+        self.time = 0.0
+
+    def ok(self, status: int, what: str):
+        assert status == OK, f"{self.fmu.identifier} {self.name}: {what} returned {STATUS[status]}: {self.fmu.log[-3:]}"
+
+    def initialize(self, start: float = 0.0):
+        self.ok(self.lib.fmi2SetupExperiment(self.comp, 0, 0.0, start, 0, 0.0), "fmi2SetupExperiment")
+        self.ok(self.lib.fmi2EnterInitializationMode(self.comp), "fmi2EnterInitializationMode")
+        self.ok(self.lib.fmi2ExitInitializationMode(self.comp), "fmi2ExitInitializationMode")
+        self.time = start
+        return self
+
+    def reals(self) -> bytes:
+        """Every Real, as the bytes of the doubles: a bitwise fingerprint of the outputs."""
+        out = (C.c_double * len(self.real_vrs))()
+        self.ok(self.lib.fmi2GetReal(self.comp, vrs(self.real_vrs), len(self.real_vrs), out), "fmi2GetReal")
+        return bytes(out)
+
+    def step(self, k: int, h: float | None = None) -> bytes:
+        """Set the inputs of step k, do one step, return the Reals' fingerprint after it."""
+        h = h or self.fmu.step_size
+        refs, values = input_signal(self.fmu, k)
+        if refs:
+            self.ok(self.lib.fmi2SetReal(self.comp, vrs(refs), len(refs), reals(values)), "fmi2SetReal")
+        self.ok(self.lib.fmi2DoStep(self.comp, self.time, h, 1), f"fmi2DoStep at t = {self.time}")
+        self.time += h
+        return self.reals()
+
+    def run(self, first: int, n: int) -> list[bytes]:
+        return [self.step(k) for k in range(first, first + n)]
+
+    def get_state(self, reuse=None):
+        status, state = get_state(self.lib, self.comp, reuse)
+        self.ok(status, "fmi2GetFMUstate")
+        return state
+
+    def set_state(self, state, time: float):
+        self.ok(self.lib.fmi2SetFMUstate(self.comp, state), "fmi2SetFMUstate")
+        self.time = time
+
+    def free_state(self, state):
+        self.ok(free_state(self.lib, self.comp, state), "fmi2FreeFMUstate")
+
+    def free(self):
+        self.lib.fmi2FreeInstance(self.comp)
+        self.comp = None
