@@ -86,11 +86,15 @@ def pendulum(t, q_ref, q, current, path, title="Pendulum position tracking (seed
 
 
 def step_responses(curves, path, title="Drive loops: step responses through the FMU"):
-    """curves: [(label, t, reference, response, unit)]."""
+    """curves: [(label, t, reference, response, unit, predicted (t, y) or None)]."""
     fig, axes = plt.subplots(len(curves), 1, figsize=(8, 2.6 * len(curves)), squeeze=False)
-    for ax, (label, t, ref, y, unit) in zip(axes[:, 0], curves):
+    for ax, (label, t, ref, y, unit, pred) in zip(axes[:, 0], curves):
         ax.plot(t * 1e3, ref, "k--", lw=1.2, label="reference")
-        ax.plot(t * 1e3, y, lw=1.0, label="response")
+        ax.plot(t * 1e3, y, lw=1.5, label="FMU")
+        if pred is not None:
+            ax.plot(pred[0] * 1e3, pred[1], ":", color="tab:red", lw=1.5, label="python-control prediction")
+        t0 = t[np.argmax(np.abs(ref - ref[0]) > 0)] if np.any(ref != ref[0]) else t[0]
+        ax.set_xlim((t0 - 0.002) * 1e3, (t0 + (0.004 if label == "current" else 0.05)) * 1e3)
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(True, alpha=0.3)
         ax.legend(loc="best")

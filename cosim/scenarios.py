@@ -84,34 +84,70 @@ def post_pendulum(table, system, out: Path, opt: dict):
 
 # -------------------------------------------------------------------------------------- loops
 def step_metrics(t: np.ndarray, y: np.ndarray, t_step: float, target: float) -> dict:
-    """Rise time 10-90 %, overshoot and 2 % settling time of a step response starting at t_step."""
+    """Step response from t_step: 10-90 % rise time (crossings interpolated between samples),
+    overshoot, 2 % settling time, final value."""
     after = t >= t_step
     tt, yy = t[after] - t_step, y[after] / target
-    def first(cond):
-        k = np.flatnonzero(cond)
-        return float(tt[k[0]]) if k.size else float("nan")
+
+    def crossing(level):
+        k = np.flatnonzero(yy >= level)
+        if not k.size:
+            return float("nan")
+        k = k[0]
+        if k == 0:
+            return float(tt[0])
+        return float(tt[k - 1] + (level - yy[k - 1]) / (yy[k] - yy[k - 1]) * (tt[k] - tt[k - 1]))
     outside = np.flatnonzero(np.abs(yy - 1.0) > 0.02)
     settle = float(tt[outside[-1] + 1]) if outside.size and outside[-1] + 1 < tt.size else (
         0.0 if not outside.size else float("nan"))
-    return {"rise_time": first(yy >= 0.9) - first(yy >= 0.1), "overshoot": float(max(0.0, yy.max() - 1.0)),
+    return {"rise_time": crossing(0.9) - crossing(0.1), "overshoot": float(max(0.0, yy.max() - 1.0)),
             "settling_time_2pct": settle, "final_value": float(y[-1]), "target": float(target)}
 
 
-LOOPS = (  # label, reference signal instance, response column, scale to the reference's units, unit
+LOOPS = (  # label, reference signal instance, response column, reference column, unit
     ("current", "ref_i", "drive_i.i", "drive_i.i_ref", "A"),
     ("velocity", "ref_v", "load_v.dq", "ref_v.y", "rad/s"),
     ("position", "ref_q", "load_q.q", "ref_q.y", "rad"),
 )
 
 
+def predicted_steps(duration: float):
+    """Unit-step responses of the three loops as python-control predicts them from the design
+    model (analysis.drive: the parameter files' motor, gains, periods and the Pendulum's default
+    inertia): {loop: (t, y)}, or None if the analysis package is not available."""
+    try:
+        import control as ct
+        from analysis.drive.design import measured_loops
+        from analysis.drive.model import Gains, Load, Motor, Periods
+    except ImportError:
+        return None
+    loops = measured_loops(Motor.from_toml(), Gains.from_toml(), Periods.default(), Load.pendulum_default())
+    out = {}
+    for name, T in loops.items():
+        r = ct.step_response(T, T=np.arange(int(round(duration / T.dt)) + 1) * T.dt)
+        out[name] = (np.asarray(r.time), np.squeeze(r.outputs))
+    return out
+
+
 def post_loops(table, system, out: Path, opt: dict):
     t = table["time"]
     metrics, curves = {}, []
+    t_steps = {label: float(system.instances[ref].parameters.get("t_start", 0.0)) for label, ref, *_ in LOOPS}
+    predicted = predicted_steps(float(t[-1] - max(t_steps.values())))
     for label, ref_inst, response, reference, unit in LOOPS:
-        par = system.instances[ref_inst].parameters
-        target = table[reference][-1]
-        metrics[label] = step_metrics(t, table[response], float(par.get("t_start", 0.0)), target)
-        curves.append((label, t, table[reference], table[response], unit))
+        t0, target = t_steps[label], table[reference][-1]
+        m = {"fmu": step_metrics(t, table[response], t0, target)}
+        pred = None
+        if predicted is not None:
+            tp, yp = predicted[label]
+            m["predicted"] = {k: v for k, v in step_metrics(tp, yp, 0.0, 1.0).items()
+                              if k in ("rise_time", "overshoot", "settling_time_2pct")}
+            m["rise_time_ratio_fmu_to_predicted"] = m["fmu"]["rise_time"] / m["predicted"]["rise_time"]
+            pred = (tp + t0, yp * target)
+        metrics[label] = m
+        curves.append((label, t, table[reference], table[response], unit, pred))
+    metrics["predicted_from"] = ("analysis.drive design model (parameter files), python-control"
+                                 if predicted is not None else "not available (analysis.drive missing)")
     figs = []
     if opt.get("figures", True):
         figs.append(plots.step_responses(curves, out / "loop_steps.png"))

@@ -17,11 +17,17 @@ Operations, and what they mean for the values passed between instances:
 Gauss-Seidel (default): at each tick, the instances at a communication point go in dependency
 order, each ``SET, STEP, GET``: an instance sees the outputs its sources produced at the end of the
 step they just took (the drive's mean torque over the step reaches the arm for that same step).
-One exception keeps a value from the future out: an instance whose step is longer than that of
-one of its targets publishes its outputs only when time reaches them, with a ``GET`` at the start
-of its next communication point. Otherwise a 1 ms supervisor stepping first would hand a 5 kHz
-drive the reference for 1 ms ahead, five drive steps early (measured: 1.5e-3 rad of joint error in
-draw_m, against 9e-6 rad with the reference passed at its own time).
+Two kinds of source publish their outputs only when time reaches them, with a ``GET`` at the start
+of their next communication point instead (a "late" GET):
+- an instance whose step is longer than that of one of its targets: stepping first, a 1 ms
+  supervisor would hand a 5 kHz drive the reference for 1 ms ahead, five drive steps early
+  (measured in draw_m: 1.5e-3 rad of joint error, against 9e-6 rad with the reference passed at its
+  own time);
+- an instance with no connected input (a pure source such as a reference generator): there is no
+  loop for the Gauss-Seidel update to help, and its outputs are values at its current time, which a
+  sampling target (a drive reading its reference at the start of its step) wants at that time, not
+  one step early.
+The drives, whose torque output is the mean over the step just taken, keep the Gauss-Seidel GET.
 Jacobi: at each tick, ``GET`` of every instance at a communication point, then ``SET`` of each, then
 ``STEP`` of each: every input is the source's output at the latest communication point of the
 source at or before the target's step start (what libcosim's fixed-step algorithm does).
@@ -170,9 +176,10 @@ def build_schedule(step_ticks: dict[str, int], order: list[str], algorithm: str,
 
 
 def late_publishers(step_ticks: dict[str, int], edges: set[tuple[str, str]]) -> set[str]:
-    """Sources with a step longer than one of their targets': their new outputs lie beyond that
-    target's step, so Gauss-Seidel passes them on at the source's next communication point."""
-    return {s for s, d in edges if step_ticks[s] > step_ticks[d]}
+    """Sources Gauss-Seidel passes on at their next communication point (see the module notes):
+    those with a step longer than one of their targets', and those with no connected input."""
+    fed = {d for _, d in edges}
+    return {s for s, d in edges if step_ticks[s] > step_ticks[d] or s not in fed}
 
 
 def schedule_for(system) -> Schedule:

@@ -60,9 +60,10 @@ def test_schedule_refuses_a_fractional_rate():
 
 # ------------------------------------------------------------------------- with real FMUs
 def _ramp_into_counter(tmp_path, algorithm: str):
-    """a: x = 0.5 + t (u = 1 as its input start value), every 2 ms; b reads a.x every 3 ms."""
-    body = (counter_instance("a", 2 * MS, x0=0.5, gain=1.0, u=1.0)
-            + counter_instance("b", 3 * MS, gain=2.0) + connection("a.x", "b.u"))
+    """a: x = 0.5 + t (u = 1 from c, a constant), every 2 ms; b reads a.x every 3 ms. (a has a
+    connected input, so Gauss-Seidel hands on its outputs right after its step.)"""
+    body = (counter_instance("c", 2 * MS, x0=1.0, gain=0.0) + counter_instance("a", 2 * MS, x0=0.5, gain=1.0)
+            + counter_instance("b", 3 * MS, gain=2.0) + connection("c.x", "a.u") + connection("a.x", "b.u"))
     return write_system(tmp_path, body, stop_time=0.06, base_tick=MS, algorithm=algorithm, interval=3 * MS,
                         record=["b.u_used", "b.t_end", "b.h_last", "b.n_steps", "b.y"], name=f"ramp_{algorithm}")
 
@@ -109,9 +110,20 @@ def test_gauss_seidel_never_passes_a_value_from_beyond_the_targets_step(tmp_path
     system = load_system(path)
     sch = schedule_for(system)
     assert sch.ops_at(3) == [("RECORD", None), ("GET", "a"), ("STEP", "a"), ("SET", "b"), ("STEP", "b")]
+    assert sch.ops_at(1) == [("RECORD", None), ("SET", "b"), ("STEP", "b")]
     r = run(system)
     s = np.arange(len(r.time) - 1)             # b's step start [ms] of row s + 1
     np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + (s // 3) * 3 * MS, rtol=0, atol=1e-15)
+
+
+def test_gauss_seidel_passes_a_pure_source_at_its_own_time(tmp_path):
+    """A source with no input (a reference generator) at the target's rate: the target sees the
+    source's value at the start of its step, as a sampling drive would, not one step early."""
+    body = (counter_instance("a", MS, x0=0.5, gain=1.0, u=1.0) + counter_instance("b", MS)
+            + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.02, base_tick=MS, interval=MS, record=["b.u_used"])
+    r = run(load_system(path))
+    np.testing.assert_allclose(r["b.u_used"][1:], 0.5 + r.time[:-1], rtol=0, atol=1e-15)
 
 
 def test_initialization_passes_outputs_to_inputs_before_the_first_step(tmp_path):

@@ -94,9 +94,12 @@ def test_drive_pendulum_loop_converges_to_the_finest_step(tmp_path):
     steps = [8e-4, 4e-4, 2e-4, 1e-4]
     errors = [np.max(np.abs(pendulum_q(h) - finest)) for h in steps]
     assert all(a > b for a, b in zip(errors, errors[1:])), errors
-    # measured 1.00 at 2e-4 / 1e-4. Only steps up to the drive's 200 us velocity-loop period are in
-    # the asymptotic range: beyond it the loop sees its encoder held over several of its own periods,
-    # a different error mechanism, so the coarser steps are only required to be worse.
+    # Steps up to the drive's 200 us velocity-loop period are in the asymptotic range: every loop
+    # tick is then a communication point, so the loops sample the encoder exactly and only the
+    # back-EMF sees it held within a step: measured order 2.2 at 2e-4 / 1e-4, errors 1.9e-9 and
+    # 3.4e-10 rad. Beyond that period the velocity loop runs on an encoder held over several of its
+    # ticks, a first-order effect five orders of magnitude larger (2.3e-4 rad at 4e-4 s): the
+    # coarser steps are only required to be worse.
     p = observed_order(errors[-2], errors[-1], steps[-1], 5e-5)
-    assert 0.8 < p < 1.3, (errors, p)
-    assert errors[-1] < 3e-4, errors
+    assert 1.5 < p < 3.0, (errors, p)
+    assert errors[-1] < 1e-8 and errors[1] > 1e3 * errors[2], errors

@@ -81,26 +81,29 @@ def test_energy_is_conserved_in_free_fall(runs):
 
 def test_pendulum_follows_its_reference_within_limits(runs):
     result, m = runs("pendulum")
-    # measured 2.1e-5 rad max, without gravity feedforward: the 1.2 rad swing is followed to 5e-5 rad
+    # measured 2.2e-5 rad max, without gravity feedforward: the 1.2 rad swing is followed to 5e-5 rad
     assert m["tracking_error"]["max"] < 5e-5
     par = {v.name: v.start for v in result.system.instances["drive"].fmu.md.modelVariables}
     assert m["max_current"] <= float(par["i_max"]) + 1e-9 and m["max_voltage"] <= float(par["V_bus"]) + 1e-9
 
 
-def test_drive_loops_settle_on_their_targets(runs):
+def test_drive_loops_settle_on_their_targets_as_predicted(runs):
     _, m = runs("loops")
     for loop in ("current", "velocity", "position"):
-        s = m[loop]
-        assert abs(s["final_value"] - s["target"]) < 0.01 * abs(s["target"]), (loop, s)
-        assert s["overshoot"] < 0.25 and s["rise_time"] > 0, (loop, s)
+        fmu, pred = m[loop]["fmu"], m[loop]["predicted"]
+        assert abs(fmu["final_value"] - fmu["target"]) < 0.01 * abs(fmu["target"]), (loop, fmu)
+        # through the FMU vs python-control's model of the design (measured: rise times within
+        # 1.3 %, overshoots within 1e-4): the 10 % on rise time, 0.02 absolute on overshoot
+        assert abs(m[loop]["rise_time_ratio_fmu_to_predicted"] - 1) < 0.10, (loop, fmu, pred)
+        assert abs(fmu["overshoot"] - pred["overshoot"]) < 0.02, (loop, fmu, pred)
     # each loop is faster than the one it serves: the cascade's premise
-    assert m["current"]["rise_time"] < m["velocity"]["rise_time"] < m["position"]["rise_time"]
+    assert m["current"]["fmu"]["rise_time"] < m["velocity"]["fmu"]["rise_time"] < m["position"]["fmu"]["rise_time"]
 
 
 def test_draw_m_meets_the_tracking_targets_at_the_default_settings(runs):
     result, m = runs("draw_m")
-    assert m["joint_error"]["max"] < JOINT_ERROR_TARGET, m["joint_error"]     # 2e-5 rad; measured 8.8e-6
-    assert m["path_error"]["max"] < PATH_ERROR_TARGET, m["path_error"]        # 5 um; measured 3.2 um
+    assert m["joint_error"]["max"] < JOINT_ERROR_TARGET, m["joint_error"]     # 2e-5 rad; measured 9.2e-6
+    assert m["path_error"]["max"] < PATH_ERROR_TARGET, m["path_error"]        # 5 um; measured 3.3 um
     assert m["targets"]["met"]
     assert m["motion_done_at"] is not None and m["motion_done_at"] < result.system.stop_time
     assert np.all(result["sup.status"] == 0)      # the planned path stayed clear of the workspace limits
