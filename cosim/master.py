@@ -21,6 +21,7 @@ from __future__ import annotations
 import ctypes
 import os
 import time as _time
+import warnings
 from ctypes import POINTER, c_uint
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -156,13 +157,19 @@ class Master:
             li.setup_and_enter_initialization(stop)
         for k in range(len(self.li)):
             self._get(k, 0.0, 0.0, "initialization mode")
+        self.init_passes, self.init_converged = 0, False
         for _ in range(INIT_PASSES):
             snap = self.buf.snapshot()
             for k in range(len(self.li)):
                 self._set_zoh(k, 0.0, "initialization mode")
                 self._get(k, 0.0, 0.0, "initialization mode")
+            self.init_passes += 1
             if self.buf.same_as(snap):
+                self.init_converged = True
                 break
+        if not self.init_converged:   # an algebraic loop that does not settle: run, but say so
+            warnings.warn(f"{self.system.name}: connected values still changed after {INIT_PASSES} "
+                          "initialization passes (an algebraic loop?); starting from the last pass")
         for li in self.li:
             li.exit_initialization()
         for k in range(len(self.li)):
@@ -299,6 +306,8 @@ class Master:
             "stop_time": sys_.stop_time, "time_reached": time_reached, "wall_time": wall,
             "real_time_factor": result.real_time_factor, "rows": self.recorder.rows,
             "columns": self.recorder.columns,
+            "initialization": {"passes": getattr(self, "init_passes", 0),
+                               "converged": getattr(self, "init_converged", False)},
         }
         if self.out_dir is not None:
             self.recorder.write_csv(self.out_dir / "signals.csv")

@@ -142,6 +142,8 @@ def test_an_algebraic_chain_initializes_consistently_in_any_file_order(tmp_path)
                         record=["c.y", "c.u_used", "b.y"])
     r = run(load_system(path))
     assert r["b.y"][0] == 0.5 and r["c.u_used"][0] == 0.5 and r["c.y"][0] == 1.5
+    init = r.summary["initialization"]
+    assert init["converged"] and init["passes"] == 2     # one pass propagates, the second confirms
 
 
 def test_a_step_that_is_not_a_multiple_of_the_base_tick_is_refused_before_running(tmp_path):
