@@ -174,16 +174,25 @@ def linearity(system_name: str, times: list[float], cpu: int | None, repeat: int
             "fit_wall_s": {"per_simulated_s": float(slope), "offset": float(intercept)}}
 
 
-def accuracy(system_name: str) -> dict:
+def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
+    """The co-simulation at its default rates against the monolithic reference, twice: every part
+    at the fastest rate (the literal reference), and with ``keep`` (the supervisor) at its own
+    1 kHz, so that the reference differs from the co-simulation only in the coupling."""
     from analysis.monolithic.reference import compare, run_monolithic
     from cosim.master import run
     system = load_named_system(system_name)
-    mono = run_monolithic(system)
-    if "error" in mono:
-        raise RuntimeError(mono["error"])
-    err = compare(run(system).table, mono["table"], system)
-    return {"h_s": mono["h"], "monolithic_wall_s": mono["wall_s"],
-            **{k: v for k, v in err.items() if k != "columns"}, "columns_max_abs": err["columns"]}
+    cosim = run(system).table
+    out = {}
+    keep = tuple(k for k in keep if k in system.instances)
+    variants = [("all_parts_at_h", ())] + ([(f"kept_{'_'.join(keep)}", keep)] if keep else [])
+    for label, kept in variants:
+        mono = run_monolithic(system, keep=kept)
+        if "error" in mono:
+            raise RuntimeError(mono["error"])
+        err = compare(cosim, mono["table"], system)
+        out[label] = {"h_s": mono["h"], "kept_at_own_rate": list(kept), "monolithic_wall_s": mono["wall_s"],
+                      **{k: v for k, v in err.items() if k != "columns"}, "columns_max_abs": err["columns"]}
+    return out
 
 
 def sweep_scaling(runs: int, log=print) -> dict:
@@ -217,9 +226,11 @@ def verdicts(res: dict) -> dict:
     if "sweep" in res:
         x = res["sweep"]["speedup_2_over_1"]
         v["sweep 2 workers >= 1.7 x 1 worker"] = (x, x >= TARGETS["sweep_speedup_min"])
-    if "accuracy" in res and "joint_error_max_rad" in res["accuracy"]:
-        x = res["accuracy"]["joint_error_max_rad"]
-        v["joint error vs monolithic < 1e-5 rad"] = (x, x < TARGETS["joint_error_max_rad"])
+    for label, a in res.get("accuracy", {}).items():
+        if "joint_error_max_rad" in a:
+            x = a["joint_error_max_rad"]
+            what = "every part at h" if not a["kept_at_own_rate"] else f"{', '.join(a['kept_at_own_rate'])} at own rate"
+            v[f"joint error vs monolithic ({what}) < 1e-5 rad"] = (x, x < TARGETS["joint_error_max_rad"])
     return {k: {"value": val, "met": bool(ok)} for k, (val, ok) in v.items()}
 
 
@@ -236,10 +247,10 @@ def print_report(res: dict) -> None:
     print("ratios (min over min): " + ", ".join(f"{k} = {v:.3f}" for k, v in b["ratios"].items()))
     print(f"master run() incl. loading/initialization: {b['master']['run_wall_s']:.3f} s; "
           f"master results equal the floor's bit for bit: {b['master_matches_floor_bitwise']}")
-    if "accuracy" in res:
-        a = res["accuracy"]
-        print(f"vs monolithic (h = {a['h_s']:g} s): joints max {a.get('joint_error_max_rad', float('nan')):.3g} rad, "
-              f"end point max {a.get('endpoint_error_max_m', float('nan')):.3g} m")
+    for label, a in res.get("accuracy", {}).items():
+        kept = f", {', '.join(a['kept_at_own_rate'])} at own rate" if a["kept_at_own_rate"] else ", every part"
+        print(f"vs monolithic (h = {a['h_s']:g} s{kept}): joints max {a.get('joint_error_max_rad', float('nan')):.3g}"
+              f" rad, end point max {a.get('endpoint_error_max_m', float('nan')):.3g} m")
     print("targets:")
     for k, v in res["verdicts"].items():
         print(f"  {'met   ' if v['met'] else 'MISSED'} {k}: {v['value']:.4g}")

@@ -4,7 +4,10 @@
  *
  * Every part (supervisor, drives, arm, ...) is the model's own C code (model.c and its helpers,
  * linked in through part.c), and every part takes a step of the same size h (by default the
- * drive's current-loop period, the fastest rate in the system). Within a step the parts go in the
+ * drive's current-loop period, the fastest rate in the system), unless the plan keeps a part at
+ * its own, slower rate (a sampled-data controller such as a 1 kHz trajectory generator): such a
+ * part steps every `every` steps. Parts the master would read late (slower than a target, or
+ * without inputs) publish their outputs when time reaches them, as in the co-simulation. Within a step the parts go in the
  * dependency order of the system file and each reads its inputs directly from the value arrays of
  * the parts it is connected to, as they are at that moment: a part after its source sees the value
  * the source produced for the end of the step, a part before it the value at the step's start.
@@ -42,6 +45,13 @@ typedef struct {
     void *m;
     char name[256];
     int64_t in_start, in_end;   /* this part's inputs: conn[in_start .. in_end) */
+    int64_t every;              /* steps of h per step of this part: 1, or a kept slower rate */
+    int64_t late;               /* publishes its outputs when time reaches them (see below) */
+    /* A late publisher (the master's rule, cosim/schedule.py late_publishers: a part slower than
+     * one of its targets, or one without inputs) is read by its targets from these copies, taken
+     * at its communication points before it steps (the master's GET before STEP). */
+    double *pub_r;
+    int *pub_i, *pub_b;
 } Part;
 
 typedef struct {
@@ -146,6 +156,19 @@ static void *values(const Part *part, int type) {
     return type == T_INTEGER ? (void *)part->model->integers(part->m) : (void *)part->model->booleans(part->m);
 }
 
+/* What a target reads: the live values, or the published copy of a part kept at a slower rate. */
+static const void *outputs(const Part *part, int type) {
+    if (!part->late) return values(part, type);
+    return type == T_REAL ? (const void *)part->pub_r : type == T_INTEGER ? (const void *)part->pub_i
+                                                                            : (const void *)part->pub_b;
+}
+
+static void publish(const Part *part) {
+    memcpy(part->pub_r, part->model->reals(part->m), part->model->n_real * sizeof(double));
+    memcpy(part->pub_i, part->model->integers(part->m), part->model->n_integer * sizeof(int));
+    memcpy(part->pub_b, part->model->booleans(part->m), part->model->n_boolean * sizeof(int));
+}
+
 static void read_parts(Plan *p) {
     char model[MAX_TOKEN];
     expect(p, "parts");
@@ -156,10 +179,16 @@ static void read_parts(Plan *p) {
         expect(p, "part");
         token(p, model);
         token(p, part->name);
+        part->every = integer(p);
+        part->late = integer(p);
+        if (part->every < 1) die(p, "%s: a step of %lld h", part->name, (long long)part->every);
         for (const MonoModel *const *m = MODELS; *m && !part->model; m++)
             if (!strcmp((*m)->name, model)) part->model = *m;
         if (!part->model) die(p, "model %s is not linked into this program", model);
         if (!(part->m = part->model->create(part->name))) die(p, "out of memory");
+        part->pub_r = alloc(p, (int64_t)part->model->n_real, sizeof(double));
+        part->pub_i = alloc(p, (int64_t)part->model->n_integer, sizeof(int));
+        part->pub_b = alloc(p, (int64_t)part->model->n_boolean, sizeof(int));
     }
 }
 
@@ -242,8 +271,8 @@ static void take_inputs(const Plan *p, const Part *part) {
     for (int64_t k = part->in_start; k < part->in_end; k++) {
         const Connection *c = &p->conn[k];
         const Part *src = &p->parts[c->src];
-        if (c->type == T_REAL) part->model->reals(part->m)[c->dst_vr] = src->model->reals(src->m)[c->src_vr];
-        else ((int *)values(part, c->type))[c->dst_vr] = ((const int *)values(src, c->type))[c->src_vr];
+        if (c->type == T_REAL) part->model->reals(part->m)[c->dst_vr] = ((const double *)outputs(src, T_REAL))[c->src_vr];
+        else ((int *)values(part, c->type))[c->dst_vr] = ((const int *)outputs(src, c->type))[c->src_vr];
     }
 }
 
@@ -286,6 +315,7 @@ static int64_t initialize(const Plan *p, int *status) {
         if ((*status = part->model->apply_parameters(part->m)) > 1) return free(snap), k;
         if ((*status = part->model->initialize(part->m)) > 1) return free(snap), k;
     }
+    for (int64_t k = 0; k < p->n_parts; k++) publish(&p->parts[k]);
     for (int64_t pass = 0; pass < p->init_passes; pass++) {
         snapshot(p, snap);
         for (int64_t k = 0; k < p->n_parts; k++) {
@@ -293,8 +323,10 @@ static int64_t initialize(const Plan *p, int *status) {
             take_inputs(p, part);
             if ((*status = part->model->initialize(part->m)) > 1) return free(snap), k;
         }
+        for (int64_t k = 0; k < p->n_parts; k++) publish(&p->parts[k]);
         if (sources_equal(p, snap)) break;
     }
+    for (int64_t k = 0; k < p->n_parts; k++) publish(&p->parts[k]);
     free(snap);
     return -1;
 }
@@ -311,8 +343,10 @@ static int64_t run(Plan *p, int *status, int64_t *failed_step) {
         const double t = (double)s * p->h;
         for (int64_t k = 0; k < p->n_parts; k++) {
             const Part *part = &p->parts[k];
+            if (s % part->every) continue;
+            if (part->late) publish(part);   /* its outputs at t, before it steps past t */
             take_inputs(p, part);
-            if ((*status = part->model->step(part->m, t, p->h)) > 1) {
+            if ((*status = part->model->step(part->m, t, (double)part->every * p->h)) > 1) {
                 *failed_step = s;
                 return k;
             }

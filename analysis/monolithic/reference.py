@@ -9,6 +9,8 @@ start values from its modelDescription.xml, then the system file's values), the 
 connections and recorded variables, the parts in the master's Gauss-Seidel dependency order, and
 one step size h for every part: by default the fastest rate in the system, the drive's
 current-loop period (``T_current``) or the smallest communication step if that is smaller.
+``keep`` names parts that keep their own step instead (e.g. the supervisor's 1 kHz reference,
+as in the seed's design: then only the coupling of drives and arm is refined).
 
 ``compare(cosim, mono, system)`` gives the co-simulation's error against it: every common column,
 and for the arm the joint-angle error (max over joints and time) and the end-point error (max
@@ -29,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.schedule import dependency_order  # noqa: E402
+from cosim.schedule import dependency_order, late_publishers  # noqa: E402
 
 PROGRAM = ROOT / "build" / "bin" / "mrobot_monolithic"
 INIT_PASSES = 20
@@ -78,11 +80,18 @@ def whole(x: float, what: str) -> int:
 def part_order(system) -> list[str]:
     """The instances in the master's Gauss-Seidel dependency order: the order of the parts."""
     names = list(system.instances)
-    return dependency_order(names, {(c.src, c.dst) for c in system.connections}, system.order)
+    steps = {n: system.instances[n].step_ticks for n in names}
+    return dependency_order(names, {(c.src, c.dst) for c in system.connections}, system.order, steps)
 
 
-def plan_lines(system, h: float) -> list[str]:
+def plan_lines(system, h: float, keep: tuple = ()) -> list[str]:
     order = part_order(system)
+    unknown = set(keep) - set(order)
+    if unknown:
+        raise ValueError(f"keep: no instance {', '.join(sorted(unknown))} (instances: {', '.join(order)})")
+    every = {n: whole(system.step_size(n) / h, f"step of {n} / h") if n in keep else 1 for n in order}
+    # the master's own rule for which sources publish at their next point, at these rates
+    late = late_publishers(every, {(c.src, c.dst) for c in system.connections})
     index = {n: k for k, n in enumerate(order)}
     interval = system.record_ticks * system.base_tick
     lines = ["mono-plan 1", f"h {float(h).hex()}",
@@ -92,7 +101,7 @@ def plan_lines(system, h: float) -> list[str]:
     for name in order:
         if any(c.isspace() for c in name):
             raise ValueError(f"instance name {name!r} contains white space")
-        lines.append(f"part {system.instances[name].fmu.md.modelName} {name}")
+        lines.append(f"part {system.instances[name].fmu.md.modelName} {name} {every[name]} {int(name in late)}")
     lines.append("values")
     for name in order:
         inst, k = system.instances[name], index[name]
@@ -116,8 +125,13 @@ def plan_lines(system, h: float) -> list[str]:
     return lines
 
 
-def run_monolithic(system, workdir: Path | None = None, h: float | None = None) -> dict:
-    """Run the monolithic reference of ``system``: {"table", "wall_s", "h", "status", ...}."""
+def run_monolithic(system, workdir: Path | None = None, h: float | None = None, keep: tuple = ()) -> dict:
+    """Run the monolithic reference of ``system``: {"table", "wall_s", "h", "status", ...}.
+
+    ``keep``: instances that keep their own communication step of the system file instead of h:
+    sampled-data controllers whose rate is part of their design (the supervisor's 1 kHz
+    reference). They publish their outputs when time reaches them, as the master does for an
+    instance slower than its targets."""
     if not PROGRAM.is_file():
         raise FileNotFoundError(f"{PROGRAM} is not built (make fmus)")
     h = fastest_rate(system) if h is None else h
@@ -125,7 +139,7 @@ def run_monolithic(system, workdir: Path | None = None, h: float | None = None) 
         folder = Path(workdir or tmp)
         folder.mkdir(parents=True, exist_ok=True)
         plan, data = folder / f"{system.name}.mono", folder / f"{system.name}.mono.rec"
-        plan.write_text("\n".join(plan_lines(system, h)) + "\n")
+        plan.write_text("\n".join(plan_lines(system, h, tuple(keep))) + "\n")
         proc = subprocess.run([str(PROGRAM), str(plan), str(data)], capture_output=True, text=True)
         if proc.returncode not in (0, 1):
             raise RuntimeError(f"mrobot_monolithic failed ({proc.returncode}): {proc.stderr.strip()}")
@@ -134,7 +148,7 @@ def run_monolithic(system, workdir: Path | None = None, h: float | None = None) 
         rows = np.fromfile(data, dtype=np.float64).reshape(out["rows"], len(columns))
     table = {"time": np.arange(out["rows"]) * (system.record_ticks * system.base_tick)}
     table.update({c: rows[:, k] for k, c in enumerate(columns)})
-    out.update(table=table, h=h, stderr=proc.stderr, simulated_s=system.stop_time)
+    out.update(table=table, h=h, keep=list(keep), stderr=proc.stderr, simulated_s=system.stop_time)
     if out["status"] > 1:   # the model code refused or failed: its own log line says why
         failed = part_order(system)[out["failed_part"]]
         out["error"] = (f"part {failed!r} failed with status {out['status']} at step {out['failed_step']} "
@@ -174,11 +188,13 @@ def main(argv=None) -> int:
     ap.add_argument("system", help="a system name in cosim/systems/ or a .toml path")
     ap.add_argument("--h", type=float, help="the one step size of every part [s] (default: the fastest rate)")
     ap.add_argument("--stop-time", type=float, help="simulated time [s]")
+    ap.add_argument("--keep", nargs="*", default=[], metavar="INSTANCE",
+                    help="instances that keep their own step (e.g. sup: references held at 1 kHz)")
     ap.add_argument("--compare", action="store_true", help="also run the co-simulation and report its error")
     ap.add_argument("--out", type=Path, help="folder for reference.csv and comparison.json")
     args = ap.parse_args(argv)
     system = load_named_system(args.system, {"stop_time": args.stop_time})
-    mono = run_monolithic(system, h=args.h)
+    mono = run_monolithic(system, h=args.h, keep=tuple(args.keep))
     if "error" in mono:
         print(f"monolithic {system.name}: {mono['error']}", file=sys.stderr)
         return 1
