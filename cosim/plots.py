@@ -105,8 +105,8 @@ def step_responses(curves, path, title="Drive loops: step responses through the 
 
 def drawn_path(t, p_ref, p, path, drawing=None, title="End point: drawn path over the planned path"):
     """p_ref, p: (n, 3) [m]. Three panels: the 3-D motion; the letter seen square-on in its own
-    plane (the two principal directions of the planned points while ``drawing``, a boolean mask,
-    holds), with the deviation magnified so that micrometres show; the path error over time."""
+    plane (the best-fit plane of the planned points while ``drawing``, a boolean mask, holds; "up"
+    as in the world), with the deviation magnified so that micrometres show; the path error."""
     drawing = np.ones(len(t), bool) if drawing is None or not np.any(drawing) else np.asarray(drawing, bool)
     fig = plt.figure(figsize=(15, 4.8))
     ax = fig.add_subplot(1, 3, 1, projection="3d")
@@ -121,10 +121,13 @@ def drawn_path(t, p_ref, p, path, drawing=None, title="End point: drawn path ove
     pts = p_ref[drawing]
     centre = pts.mean(axis=0)
     _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
-    u, v = vt[0], vt[1]
-    if v[2] < 0 or (v[2] == 0 and v[np.argmax(np.abs(v))] < 0):   # height upwards: an M, not a W
-        v = -v
-    if np.dot(np.cross(u, v), centre) < 0:                     # seen from the arm's side
+    normal = vt[2]
+    # height: the world's "up" (or, for a letter lying flat, x) projected into the letter's plane
+    up = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    v = up - np.dot(up, normal) * normal
+    v /= np.linalg.norm(v)
+    u = np.cross(v, normal)
+    if np.dot(np.cross(u, v), centre) > 0:   # seen from the arm (at the origin): u x v towards it
         u = -u
     dev = p - p_ref
     err = np.linalg.norm(dev, axis=1)

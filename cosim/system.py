@@ -202,7 +202,7 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
 
 
-def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker) -> dict:
+def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, system_dir: Path) -> dict:
     """Scalar name -> value; an array name takes a list (or one value for every element)."""
     out = {}
     if not isinstance(given, dict):
@@ -226,9 +226,23 @@ def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker) -> 
                 chk.error(f"{where}.{s}", f"value {v!r} does not fit {inst}.{s} of type {var.type}")
             elif var.type == "Real" and not math.isfinite(float(v)):
                 chk.error(f"{where}.{s}", f"value {v!r} is not finite")
+            elif var.type == "String":
+                out[s] = _file_argument(v, system_dir)
             else:
                 out[s] = float(v) if var.type == "Real" else v
     return out
+
+
+def _file_argument(value: str, system_dir: Path) -> str:
+    """A String that names an existing file relative to the working folder, the system file or the
+    repository (e.g. the supervisor's path_file = "cosim/paths/Z.csv") becomes an absolute path:
+    the FMU opens it from the process's working folder, wherever the run is started."""
+    if not value or Path(value).is_absolute():
+        return value
+    for base in (Path.cwd(), system_dir, ROOT):
+        if (base / value).is_file():
+            return str((base / value).resolve())
+    return value
 
 
 def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir: Path) -> dict:
@@ -264,8 +278,8 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             step_ticks = chk.ticks(f"{where} field 'step'", spec["step"], base_tick)
         else:
             chk.error(where, "needs 'step' (s) or 'step_ticks'")
-        params = _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk) \
-            if fmu else {}
+        params = _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk,
+                             system_dir) if fmu else {}
         if fmu is None or step_ticks is None:
             instances[name] = None       # known name, unusable: later checks skip it quietly
             continue

@@ -114,3 +114,13 @@ def test_run_after_pip_install_style_import():
     r = subprocess.run([sys.executable, "-c", "import cosim.run as r; print(r.parser().prog)"], capture_output=True,
                        text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert r.returncode == 0 and "cosim/run.py" in r.stdout
+
+
+def test_a_path_file_given_relative_to_the_repository_works_from_any_folder(tmp_path):
+    """The FMU opens path_file from the process's working folder; the system loader hands it an
+    absolute path when the file exists relative to the repository (or the system file)."""
+    out = tmp_path / "z"
+    r = cli("draw_m", "--set", "sup.path_file=cosim/paths/Z.csv", "--stop-time", "2", "--no-figures", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    system = load_system(SCENARIOS["draw_m"].path, {"parameters": {"sup": {"path_file": "cosim/paths/Z.csv"}}})
+    assert system.instances["sup"].parameters["path_file"] == str(ROOT / "cosim" / "paths" / "Z.csv")
