@@ -114,6 +114,10 @@ class Master:
     # run uses zero-order hold (bit-identical results), else the Python loop of _run_cycles;
     # "python" forces the Python loop, "native" requires the compiled one.
     engine = os.environ.get("MROBOT_ENGINE", "auto")
+    # What gives a run its instantiated FMUs (with the system's parameters applied); its close()
+    # ends the run's use of them. cosim/sweep.py substitutes one that reuses a worker's instances
+    # across runs with fmi2Reset (issue 6).
+    loader = LoadedSystem
 
     def __init__(self, system, out_dir=None, progress: bool | None = None):
         self.system = system
@@ -129,7 +133,7 @@ class Master:
         self.recorder, self.tick, loaded = None, 0, None
         try:
             try:
-                loaded = LoadedSystem(sys_)     # instantiate, apply parameters (may fail: reported alike)
+                loaded = self.loader(sys_)      # instantiate, apply parameters (may fail: reported alike)
                 self.loaded = loaded.instances
                 self.li = [self.loaded[n] for n in self.names]
                 self.buf = _Buffers(sys_, self.loaded, self.names)
