@@ -196,15 +196,29 @@ def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
 
 
 def sweep_scaling(runs: int, log=print) -> dict:
+    """The same sweep on 1 and on 2 LocalCluster workers. Timed from submission to the last
+    result on a started cluster (the cluster's own start, under a second, is reported apart).
+    The mean wall time of one run tells whether the two workers really had a core each: on a
+    machine where something else keeps a core busy it grows, and the speed-up cannot show."""
     from cosim import sweep
-    out = {}
+    spec = sweep.default_spec(runs)
+    out = {"load_average_before": os.getloadavg()[0]}
     for workers in (1, 2):
         t0 = time.perf_counter()
-        table = sweep.run_sweep(sweep.default_spec(runs), workers=workers, progress=False)
-        wall = time.perf_counter() - t0
-        failed = sum(1 for r in table if r["status"] != "complete")
-        out[f"workers_{workers}"] = {"wall_s": wall, "runs": len(table), "failed": failed}
-        log(f"  {runs} runs on {workers} worker(s): {wall:.2f} s ({failed} failed)")
+        with sweep.dask_client(workers) as client:
+            t1 = time.perf_counter()
+            client.run(lambda: None)          # every worker is up
+            t1 = time.perf_counter()
+            rows = sweep.run_sweep(spec, client=client, progress=False)
+            wall = time.perf_counter() - t1
+        failed = sum(1 for r in rows if r["status"] != "complete")
+        per_run = float(np.mean([r["wall_s"] for r in rows]))
+        out[f"workers_{workers}"] = {"wall_s": wall, "cluster_start_s": t1 - t0, "runs": len(rows),
+                                     "failed": failed, "mean_run_wall_s": per_run,
+                                     "workers_used": len({r["worker"] for r in rows}),
+                                     "load_average_after": os.getloadavg()[0]}
+        log(f"  {runs} runs on {workers} worker(s): {wall:.2f} s, {1e3 * per_run:.0f} ms per run "
+            f"({failed} failed, load average {os.getloadavg()[0]:.2f})")
     out["speedup_2_over_1"] = out["workers_1"]["wall_s"] / out["workers_2"]["wall_s"]
     return out
 

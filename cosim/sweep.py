@@ -200,17 +200,26 @@ def _metrics(table: dict, system) -> dict:
     return flat
 
 
+_SYSTEM_NAMES: dict = {}    # per process: system name -> (file, instance names), for the globs
+
+
+def _system_names(system_name: str) -> tuple:
+    from cosim.ssp import load_named_system
+    if system_name not in _SYSTEM_NAMES:
+        system = load_named_system(system_name)
+        _SYSTEM_NAMES[system_name] = (system.path, list(system.instances))
+    return _SYSTEM_NAMES[system_name]
+
+
 def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool = True) -> dict:
     """One run on this worker: a row {run, status, error, wall_s, worker, <point>, <metrics>}.
     Never raises: a failure is the row's status and error."""
     from cosim.master import CosimError, Master
-    from cosim.ssp import load_named_system
     from cosim.system import load_system
     row = {"run": index, **point, "status": "failed", "error": "", "worker": f"{os.uname().nodename}:{os.getpid()}"}
     t0 = time.perf_counter()
     try:
-        names = list(load_named_system(system_name).instances)   # for the globs
-        path = load_named_system(system_name).path
+        path, names = _system_names(system_name)
         system = load_system(path, overrides_for(names, point, base))
         master = Master(system, progress=False)
         if reuse:
