@@ -6,6 +6,7 @@ at another point, a rounding of t) shows as a non-zero difference, so the compar
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -123,7 +124,6 @@ def test_ctrl_c_reaches_python_during_a_long_native_run(tmp_path):
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, (stdout, stderr)
     assert time.perf_counter() - t0 < 10.0
-    import json
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and 0 < summary["time_reached"] < 5000
     assert summary["rows"] > 10

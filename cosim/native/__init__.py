@@ -25,11 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..schedule import GET, SET, STEP   # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+
 ROOT = Path(__file__).resolve().parents[2]
 LIBRARY = Path(os.environ.get("MROBOT_NATIVE_LIB", ROOT / "build" / "lib" / "libcosimloop.so"))
 CHUNK_WALL = 0.1          # s of wall time per C call at most: Ctrl-C reaches Python this often
 KINDS = {"Real": 0, "Integer": 1, "Boolean": 1}   # COSIM_REAL, COSIM_INT
-STEP, SET, GET, RECORD = 3, 2, 1, 0
 
 
 class CosimTransfer(Structure):

@@ -36,7 +36,8 @@ def _value(v, typ: str) -> str:
     return float(v).hex() if typ == "Real" else str(int(v))
 
 
-def _lines(system, loaded, unzip: dict) -> list[str]:
+def _lines(system, loaded, unzip: dict) -> tuple[list[str], list[str]]:
+    """The plan's lines and the recorded column names."""
     sch = schedule_for(system)
     names = list(sch.names)
     li = [loaded.instances[n] for n in names]
@@ -115,7 +116,7 @@ def run_floor(system, workdir: Path, unzip: dict | None = None, pin_cpu: int | N
     unzip = unzip or extract_fmus(system, workdir / "fmus")
     plan, data = workdir / f"{system.name}.plan", workdir / f"{system.name}.rec"
     columns = write_plan(system, plan, unzip)
-    cmd = ([f"taskset", "-c", str(pin_cpu)] if pin_cpu is not None else []) + [str(FLOOR), str(plan), str(data)]
+    cmd = (["taskset", "-c", str(pin_cpu)] if pin_cpu is not None else []) + [str(FLOOR), str(plan), str(data)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode not in (0, 1):
         raise RuntimeError(f"cosim_floor failed ({proc.returncode}): {proc.stderr.strip()}")
