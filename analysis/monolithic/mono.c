@@ -390,6 +390,10 @@ int main(int argc, char **argv) {
     printf("{\"wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, \"failed_part\": %lld, "
            "\"failed_step\": %lld}\n", t1 - t0, (long long)p.rows, (long long)p.n_rec, status, (long long)failed,
            (long long)failed_step);
-    for (int64_t k = 0; k < p.n_parts; k++) p.parts[k].model->destroy(p.parts[k].m);
+    for (int64_t k = 0; k < p.n_parts; k++) {
+        p.parts[k].model->destroy(p.parts[k].m);
+        free(p.parts[k].pub_r), free(p.parts[k].pub_i), free(p.parts[k].pub_b);
+    }
+    free(p.parts), free(p.conn), free(p.rec_type), free(p.rec_part), free(p.rec_vr), free(p.record);
     return failed >= 0 ? 1 : 0;
 }

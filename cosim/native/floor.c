@@ -389,6 +389,30 @@ static CosimLoop loop_of(Plan *p) {
     return L;
 }
 
+static void free_transfers(CosimTransfer *t, int64_t n, int owns_values) {
+    for (int64_t k = 0; k < n; k++) {
+        free((void *)t[k].vr);
+        free((void *)t[k].index);
+        if (owns_values) free(t[k].values);
+    }
+    free(t);
+}
+
+/* Free the instances and everything read from the plan (so a leak checker sees none). */
+static void free_plan(Plan *p) {
+    for (int64_t i = 0; i < p->n_inst; i++) {
+        p->inst[i].terminate(p->inst[i].c);
+        p->inst[i].free_instance(p->inst[i].c);
+        dlclose(p->inst[i].dll);
+    }
+    free_transfers(p->gets, p->n_get, 0);
+    free_transfers(p->sets, p->n_set, 1);
+    free_transfers(p->recs, p->n_rec, 0);
+    for (int k = 0; k < 3; k++) free(p->buffer[k]);
+    free(p->offsets), free(p->op_start), free(p->ops), free(p->step_ticks), free(p->get_start), free(p->set_start);
+    free(p->inst), free(p->components), free(p->do_step), free(p->record), free(p->scratch);
+}
+
 int main(int argc, char **argv) {
     Plan p;
     CosimLoop L;
@@ -422,9 +446,6 @@ int main(int argc, char **argv) {
     printf("{\"loop_wall_s\": %.9g, \"setup_wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, "
            "\"instance\": %d, \"tick\": %lld, \"ticks\": %lld}\n", t2 - t1, t1 - t0, (long long)st.rows,
            (long long)p.cols, st.status, st.instance, (long long)st.tick, (long long)p.stop_ticks);
-    for (int64_t i = 0; i < p.n_inst; i++) {
-        p.inst[i].terminate(p.inst[i].c);
-        p.inst[i].free_instance(p.inst[i].c);
-    }
+    free_plan(&p);
     return st.status > fmi2Warning ? 1 : 0;
 }
