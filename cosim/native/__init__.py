@@ -149,9 +149,11 @@ class NativeLoop:
         c = c0
         while c < c1:
             st.rows = m.recorder.rows
-            c = self.fn(ctypes.byref(self.loop), c, c1, CHUNK_WALL, ctypes.byref(st))
-            m.recorder.rows = int(st.rows)
-            m.tick = int(st.tick)
+            try:
+                c = self.fn(ctypes.byref(self.loop), c, c1, CHUNK_WALL, ctypes.byref(st))
+            finally:   # a Ctrl-C raised as the call returns must not lose the rows it recorded
+                m.recorder.rows = int(st.rows)
+                m.tick = int(st.tick)
             if st.status > 1:
                 self._raise(int(st.status))
             # Python's signal handlers run here, between chunks: Ctrl-C interrupts the run
