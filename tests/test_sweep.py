@@ -72,3 +72,14 @@ def test_a_reused_fmu_set_gives_the_results_of_fresh_instances():
     for k in fresh:
         assert np.array_equal(fresh[k], reused[k]), k
     sweep._free_fmu_sets()
+
+
+def test_runs_on_an_existing_scheduler(tmp_path):
+    from dask.distributed import LocalCluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster:
+        assert sweep.main(["--scheduler", cluster.scheduler_address, "--grid", "arm.m3=0.3,0.4",
+                           "--stop-time", str(STOP), "--out", str(tmp_path), "--no-progress"]) == 0
+    with open(tmp_path / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["status"] for r in rows] == ["complete", "complete"]
