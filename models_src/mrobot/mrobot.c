@@ -73,6 +73,26 @@ int mrobot_solve_spd3(const double A[9], const double b[3], double x[3]) {
     return 1;
 }
 
+void mrobot_mass_matrix(const MRobotParams *p, const double q[3], double M[9]) {
+    const double rest[3] = {0.0, 0.0, 0.0};
+    double t[15];
+    mrobot_dynamics_terms(p, q, rest, t);
+    for (int k = 0; k < 9; k++) M[k] = t[k];
+}
+
+void mrobot_coriolis(const MRobotParams *p, const double q[3], const double dq[3], double c[3]) {
+    double t[15];
+    mrobot_dynamics_terms(p, q, dq, t);
+    for (int k = 0; k < 3; k++) c[k] = t[9 + k];
+}
+
+void mrobot_gravity(const MRobotParams *p, const double q[3], double G[3]) {
+    const double rest[3] = {0.0, 0.0, 0.0};
+    double t[15];
+    mrobot_dynamics_terms(p, q, rest, t);
+    for (int k = 0; k < 3; k++) G[k] = t[12 + k];
+}
+
 int mrobot_forward_dynamics(const MRobotParams *p, const double q[3], const double dq[3], const double tau[3],
                             double ddq[3]) {
     double terms[15], rhs[3];

@@ -10,6 +10,12 @@
  * of the offending parameter in the group (its value reference is VR_L1 + *bad). */
 const char *mrobot_check_params(const MRobotParams *p, int *bad);
 
+/* The terms of mrobot_dynamics_terms one at a time (for tests and analysis; the integrator and
+ * the inverse dynamics take all three at once). */
+void mrobot_mass_matrix(const MRobotParams *p, const double q[3], double M[9]);
+void mrobot_coriolis(const MRobotParams *p, const double q[3], const double dq[3], double c[3]);
+void mrobot_gravity(const MRobotParams *p, const double q[3], double G[3]);
+
 /* ddq = M^-1 (tau - C dq - G - b dq). Returns 0 if M(q) is not positive definite. */
 int mrobot_forward_dynamics(const MRobotParams *p, const double q[3], const double dq[3], const double tau[3],
                             double ddq[3]);

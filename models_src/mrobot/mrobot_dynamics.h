@@ -63,13 +63,9 @@ void mrobot_fk(const MRobotParams *p, const double q[3], double E[3]);
 void mrobot_jacobian(const MRobotParams *p, const double q[3], double J[9]);
 /* dJ/dt * dq [m/s2]: the velocity-product part of the end-point acceleration. */
 void mrobot_jdot_dq(const MRobotParams *p, const double q[3], const double dq[3], double out[3]);
-/* Joint-space mass matrix M(q) [kg.m2], including the reflected rotor inertias Jr; row-major. */
-void mrobot_mass_matrix(const MRobotParams *p, const double q[3], double M[9]);
-/* Coriolis and centrifugal torques C(q, dq) dq [N.m]. */
-void mrobot_coriolis(const MRobotParams *p, const double q[3], const double dq[3], double c[3]);
-/* Gravity torques G(q) = dV/dq [N.m]. */
-void mrobot_gravity(const MRobotParams *p, const double q[3], double G[3]);
-/* All three at once, for the integrator: terms[0..8] = M, terms[9..11] = C dq, terms[12..14] = G. */
+/* The terms of M(q) q'' + C(q, dq) dq + G(q) in one pass (shared subexpressions computed once):
+ * terms[0..8] = M [kg.m2] row-major, including the reflected rotor inertias Jr;
+ * terms[9..11] = C(q, dq) dq [N.m], Coriolis and centrifugal; terms[12..14] = G(q) = dV/dq [N.m]. */
 void mrobot_dynamics_terms(const MRobotParams *p, const double q[3], const double dq[3], double terms[15]);
 /* Kinetic (links and rotors) and potential energy [J]: E[0] = E_kin, E[1] = E_pot. */
 void mrobot_energy(const MRobotParams *p, const double q[3], const double dq[3], double E[2]);
