@@ -42,8 +42,12 @@ def test_model_description_matches_variables_toml(model_dir):
             assert var.start is None
         elif s.type == "Real":
             assert float(var.start) == s.start
-        elif s.type != "String":
+        elif s.type == "Boolean":
+            assert str(var.start).lower() == str(bool(s.start)).lower()
+        elif s.type == "Integer":
             assert int(var.start) == int(s.start)
+        else:
+            assert var.start == s.start
 
 
 @pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=lambda p: p.name)
