@@ -162,11 +162,15 @@ def measure(system_name: str, stop_time: float, repeat: int, cpu: int | None, py
 
 
 def linearity(system_name: str, times: list[float], cpu: int | None, repeat: int, log=print) -> dict:
+    samples: dict = {T: [] for T in times}
+    for _ in range(repeat):   # interleaved, like the main comparison
+        for T in times:
+            samples[T].append(_spawn("master", system_name, T, cpu)["loop_wall_s"])
     rows = []
     for T in times:
-        samples = [_spawn("master", system_name, T, cpu)["loop_wall_s"] for _ in range(repeat)]
-        rows.append({"simulated_s": T, "loop_wall_s": min(samples), "wall_per_simulated_s": min(samples) / T})
-        log(f"  {T:g} s simulated: {min(samples):.3f} s wall, {1e3 * min(samples) / T:.2f} ms per simulated s")
+        w = min(samples[T])
+        rows.append({"simulated_s": T, "loop_wall_s": w, "wall_per_simulated_s": w / T, "samples": samples[T]})
+        log(f"  {T:g} s simulated: {w:.3f} s wall, {1e3 * w / T:.2f} ms per simulated s")
     per = [r["wall_per_simulated_s"] for r in rows]
     t, w = np.array([r["simulated_s"] for r in rows]), np.array([r["loop_wall_s"] for r in rows])
     slope, intercept = np.polyfit(t, w, 1)
