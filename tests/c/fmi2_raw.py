@@ -310,3 +310,33 @@ class Instance:
     def free(self):
         self.lib.fmi2FreeInstance(self.comp)
         self.comp = None
+
+
+# ------------------------------------------------------------------------------- C harnesses
+HARNESS_DIR = Path(__file__).resolve().parent
+
+
+def fmi_headers() -> Path:
+    """fmpy ships the FMI 2.0 headers in fmpy/c-code (the FMUs are built against the same ones)."""
+    import fmpy
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def compile_harness(name: str, out_dir: Path, extra: tuple[str, ...] = ()) -> Path:
+    """gcc tests/c/<name>.c into out_dir/<name>; -Werror, so a harness with a warning fails the test."""
+    import subprocess
+    exe = Path(out_dir) / name
+    cmd = ["gcc", "-std=gnu99", "-O1", "-g", "-Wall", "-Wextra", "-Werror", f"-I{fmi_headers()}",
+           str(HARNESS_DIR / f"{name}.c"), "-o", str(exe), "-ldl", "-lm", "-lpthread", *extra]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    assert result.returncode == 0, f"{' '.join(cmd)}\n{result.stderr}"
+    return exe
+
+
+def harness_arguments(fmu: FmuBinary) -> list[str]:
+    """<binary> <guid> <step size> ... <number of Reals> [vr:start ...], as the harnesses take them.
+    The harnesses read every Real as value references 0..n-1: fmugen numbers each type from 0."""
+    real_vrs = sorted(v.vr for v in fmu.by_type("Real"))
+    assert real_vrs == list(range(len(real_vrs))), f"{fmu.identifier}: Real value references are not 0..n-1"
+    inputs = [f"{v.vr}:{v.start!r}" for v in fmu.by_type("Real") if v.causality == "input"]
+    return [str(fmu.so), fmu.guid, repr(fmu.step_size), str(len(real_vrs))] + inputs
