@@ -163,7 +163,7 @@ def arm_points(q, L1, L2):
     return base, j2, j3
 
 
-def animation(t, q, p, p_ref, L1, L2, path, fps=20, speed=2.0, max_frames=400):
+def animation(t, q, p, p_ref, L1, L2, path, fps=25, speed=1.0, max_frames=600):
     """Video of the arm drawing: MP4 through imageio-ffmpeg, a GIF if that is not available.
 
     Cheap by construction: one figure re-drawn, ``speed`` x real time at ``fps``, at most
@@ -185,9 +185,13 @@ def animation(t, q, p, p_ref, L1, L2, path, fps=20, speed=2.0, max_frames=400):
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.view_init(elev=18, azim=-150)    # from behind the arm's shoulder, towards the letter
-    arm_line, = ax.plot([], [], [], "o-", lw=3, color="tab:blue")
-    ink, = ax.plot([], [], [], lw=1.5, color="tab:red")
-    label = ax.set_title("")
+    # blitting: axes, panes and the planned path are drawn once; each frame restores that image
+    # and draws only the arm, the ink and the clock (the 3-D axes cost 60 ms a frame otherwise)
+    arm_line, = ax.plot([], [], [], "o-", lw=3, color="tab:blue", animated=True)
+    ink, = ax.plot([], [], [], lw=1.5, color="tab:red", animated=True)
+    label = fig.text(0.5, 0.93, "", ha="center", fontsize=12, animated=True)
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -203,8 +207,11 @@ def animation(t, q, p, p_ref, L1, L2, path, fps=20, speed=2.0, max_frames=400):
             arm_line.set_data_3d(pts[:, 0], pts[:, 1], pts[:, 2])
             ink.set_data_3d(p[:k + 1, 0], p[:k + 1, 1], p[:k + 1, 2])
             label.set_text(f"t = {t[k]:5.2f} s")
-            fig.canvas.draw()
-            frame = np.asarray(fig.canvas.buffer_rgba())[:, :, :3]
+            fig.canvas.restore_region(background)
+            ax.draw_artist(ink)
+            ax.draw_artist(arm_line)
+            fig.draw_artist(label)
+            frame = np.array(fig.canvas.buffer_rgba())[:, :, :3]
             writer.append_data(frame)
     plt.close(fig)
     tmp.replace(out)
