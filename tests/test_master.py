@@ -146,6 +146,21 @@ def test_an_algebraic_chain_initializes_consistently_in_any_file_order(tmp_path)
     assert init["converged"] and init["passes"] == 2     # one pass propagates, the second confirms
 
 
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_integer_and_boolean_values_transfer_like_reals(tmp_path, algorithm):
+    """a's step counter (Integer) and a Boolean pass to b every 2 ms; b hands them on as k_out, b_out."""
+    body = (counter_instance("a", 2 * MS, b_in=True) + counter_instance("b", 2 * MS)
+            + connection("a.n_steps", "b.k_in") + connection("a.b_out", "b.b_in"))
+    path = write_system(tmp_path, body, stop_time=0.02, base_tick=MS, interval=2 * MS, algorithm=algorithm,
+                        record=["a.n_steps", "b.k_out", "b.b_out"])
+    r = run(load_system(path))
+    n = r["a.n_steps"]
+    assert r["b.b_out"].tolist() == [1.0] * len(n)          # initialization passed it on already
+    # a is fed nothing, a pure source: b's step at row j-1 saw a's count then, in either algorithm
+    np.testing.assert_array_equal(r["b.k_out"][1:], n[:-1])
+    assert r["b.k_out"][0] == 0
+
+
 def test_a_step_that_is_not_a_multiple_of_the_base_tick_is_refused_before_running(tmp_path):
     body = counter_instance("a", 2.5 * MS) + counter_instance("b", 2 * MS)
     path = write_system(tmp_path, body, stop_time=0.01, base_tick=MS, interval=2 * MS, record=["b.x"])

@@ -13,7 +13,7 @@ from conftest import fmu_path
 
 
 def counter_instance(name: str, step: float, **parameters) -> str:
-    params = ", ".join(f"{k} = {v!r}" for k, v in parameters.items())
+    params = ", ".join(f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v)}" for k, v in parameters.items())
     return f"""
 [[instance]]
 name = "{name}"

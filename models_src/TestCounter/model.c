@@ -11,6 +11,8 @@ static void update_outputs(ModelInstance *m) {
     r[VR_x] = m->d.model.x;
     r[VR_y] = r[VR_gain] * r[VR_u];
     m->d.i[VR_n_steps] = (fmi2Integer)m->d.model.n_steps;
+    m->d.i[VR_k_out] = m->d.i[VR_k_in];
+    m->d.b[VR_b_out] = m->d.b[VR_b_in];
 }
 
 fmi2Status model_initialize(ModelInstance *m) {
