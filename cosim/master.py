@@ -307,6 +307,8 @@ class Master:
             "system": sys_.name, "file": str(sys_.path), "status": status, "error": error,
             "algorithm": sys_.algorithm, "extrapolation": sys_.extrapolation, "base_tick": sys_.base_tick,
             "steps": {n: sys_.step_size(n) for n in self.names}, "order": self.names,
+            "late_publishers": list(self.schedule.late_get),
+            "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "stop_time": sys_.stop_time, "time_reached": time_reached, "wall_time": wall,
             "real_time_factor": result.real_time_factor, "rows": self.recorder.rows,
             "columns": self.recorder.columns,
