@@ -1,0 +1,93 @@
+"""The FMUs built with AddressSanitizer + UndefinedBehaviorSanitizer pass the FMU test set.
+
+All FMUs are built from the same sources with -DMROBOT_SANITIZE=ON into build/asan (FMUs in
+build/asan/fmus; both git-ignored under build/), serialized with other sanitizer builds by
+flock build/asan/.lock. Then the FMU-level tests (SANITIZED_TESTS) run in a subprocess pytest
+against those FMUs (tests/conftest.py honours MROBOT_FMU_DIR and then skips its own build).
+Python itself is not instrumented, so the ASan and UBSan runtimes are preloaded; leaks are
+valgrind's job (tests/test_valgrind.py), so ASan's leak checker is off. Any sanitizer report
+fails: UBSan is built with -fno-sanitize-recover, ASan halts on the first error, and the output
+is searched for reports besides.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ASAN_BUILD = ROOT / "build" / "asan"
+ASAN_FMUS = ASAN_BUILD / "fmus"
+# The FMU-level test files run against the sanitizer build (every FMU each of them covers).
+SANITIZED_TESTS = [
+    "tests/test_fmi_robustness.py",
+    "tests/test_fmi_states.py",
+    "tests/test_threads.py",
+    "tests/test_arm*.py",
+    "tests/test_drive_fmu.py",
+    "tests/test_pendulum.py",
+    "tests/test_supervisor.py",
+]
+REPORTS = ["ERROR: AddressSanitizer", "SUMMARY: AddressSanitizer", "runtime error:", "SUMMARY: UndefinedBehaviorSanitizer",
+           "ERROR: LeakSanitizer"]
+
+
+def gcc_runtime(name: str) -> str:
+    path = subprocess.run(["gcc", f"-print-file-name={name}"], capture_output=True, text=True).stdout.strip()
+    if not os.path.isabs(path) or not Path(path).exists():
+        pytest.skip(f"gcc has no {name}: no sanitizer runtime on this machine")
+    return path
+
+
+@pytest.fixture(scope="module")
+def sanitizer_build():
+    ASAN_BUILD.mkdir(parents=True, exist_ok=True)
+    cmd = (f"cmake -S models_src -B {ASAN_BUILD} -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMROBOT_SANITIZE=ON "
+           f"-DFMU_OUTPUT_DIR={ASAN_FMUS} -DPython3_EXECUTABLE={sys.executable} > /dev/null && "
+           f"cmake --build {ASAN_BUILD} -j 2 -- -k > /dev/null")
+    result = subprocess.run(["flock", str(ASAN_BUILD / ".lock"), "sh", "-c", cmd], cwd=ROOT, capture_output=True,
+                            text=True, timeout=900)
+    fmus = sorted(ASAN_FMUS.glob("*.fmu"))
+    assert fmus, f"the sanitizer build produced no FMU:\n{result.stderr[-3000:]}"
+    if result.returncode != 0:  # one broken model should not hide the sanitizer results of the others
+        print(f"warning: part of the sanitizer build failed:\n{result.stderr[-2000:]}", file=sys.stderr)
+    return ASAN_FMUS
+
+
+def test_sanitizer_build_is_instrumented(sanitizer_build):
+    import zipfile
+    for fmu in sorted(sanitizer_build.glob("*.fmu")):
+        with zipfile.ZipFile(fmu) as z:
+            binary = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
+            assert binary, f"{fmu.name} has no linux64 binary"
+            data = z.read(binary[0])
+        assert b"__asan_init" in data and b"__ubsan_handle" in data, f"{fmu.name} is not built with ASan + UBSan"
+
+
+def run_under_sanitizers(files: list[str], fmu_dir: Path, log_dir: Path) -> tuple[subprocess.CompletedProcess, str]:
+    """pytest over `files` against the FMUs in `fmu_dir`, sanitizer runtimes preloaded. The reports
+    go to files in log_dir (a report written to stderr would be lost with pytest's captured output
+    when ASan ends the process); returns the result and every report."""
+    env = dict(os.environ,
+               MROBOT_FMU_DIR=str(fmu_dir),
+               LD_PRELOAD=f"{gcc_runtime('libasan.so')}:{gcc_runtime('libubsan.so')}",
+               ASAN_OPTIONS=f"detect_leaks=0:halt_on_error=1:detect_stack_use_after_return=1:log_path={log_dir}/asan",
+               UBSAN_OPTIONS=f"print_stacktrace=1:halt_on_error=1:log_path={log_dir}/ubsan")
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x", *files],
+                            cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
+    reports = "".join(p.read_text(errors="replace") for p in sorted(log_dir.glob("*san.*")))
+    return result, reports + result.stdout[-3000:] + result.stderr[-3000:]
+
+
+@pytest.mark.slow
+def test_fmu_tests_pass_under_asan_and_ubsan(sanitizer_build, tmp_path):
+    files = sorted({str(p.relative_to(ROOT)) for pattern in SANITIZED_TESTS for p in ROOT.glob(pattern)})
+    result, output = run_under_sanitizers(files, sanitizer_build, tmp_path)
+    found = [r for r in REPORTS if r in output]
+    tail = output[-8000:]
+    assert not found, f"sanitizer reports {found}:\n{tail}"
+    assert result.returncode == 0, f"the FMU tests failed against the sanitizer build:\n{tail}"
+    assert " passed" in result.stdout
