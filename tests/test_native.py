@@ -73,6 +73,22 @@ def test_a_stop_inside_a_period_of_the_op_table(tmp_path):
     _same(py.table, c.table)
 
 
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_integer_and_boolean_transfers(algorithm, tmp_path):
+    # a chain a -> b -> c of Integer and Boolean pass-throughs, multi-rate, next to the Reals
+    body = (counter_instance("a", MS, k_in=7, b_in=True, u=1.0) + counter_instance("b", 2 * MS)
+            + counter_instance("c", MS) + connection("a.k_out", "b.k_in") + connection("a.b_out", "b.b_in")
+            + connection("b.k_out", "c.k_in") + connection("b.b_out", "c.b_in") + connection("a.x", "b.u"))
+    path = write_system(tmp_path, body, stop_time=0.02, base_tick=MS, interval=2 * MS, algorithm=algorithm,
+                        record=["b.k_out", "b.b_out", "c.k_out", "c.b_out", "b.x", "c.n_steps"])
+    system = load_system(path)
+    py, c = _run(system, "python"), _run(system, "native")
+    assert py.table["c.k_out"][-1] == 7 and py.table["c.b_out"][-1] == 1
+    _same(py.table, c.table)
+    if FLOOR.is_file():
+        _same(py.table, run_floor(system, tmp_path)["table"])
+
+
 def test_small_chunks_resume_where_they_stopped(monkeypatch):
     system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 1.0})
     ref = _run(system, "python")
