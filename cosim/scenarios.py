@@ -151,6 +151,32 @@ def post_loops(table, system, out: Path, opt: dict):
     figs = []
     if opt.get("figures", True):
         figs.append(plots.step_responses(curves, out / "loop_steps.png"))
+    bode, bode_figs = bode_checks(out if opt.get("figures", True) else None)
+    if bode is not None:
+        metrics["bode"] = bode
+    return metrics, figs + bode_figs
+
+
+def bode_checks(out: Path | None):
+    """Closed-loop frequency response of each loop measured through the drive FMU (multisine on
+    an inertia load, analysis.drive.verify) against python-control's prediction, from a tenth of
+    the bandwidth up to it: worst gain [dB] and phase [deg] deviation, plus Bode figures."""
+    try:
+        from analysis.drive import plots as drive_plots
+        from analysis.drive import verify
+    except ImportError:
+        return None, []
+    ctx = verify.Context.default()
+    metrics, figs = {"measured_with": "analysis.drive.verify: multisine through Motor8526Drive + inertia load"}, []
+    for loop in verify.SETUPS:
+        f, h_meas, h_pred, bw = verify.measure_frequency_response(ctx, loop)
+        ratio = h_meas / h_pred
+        metrics[loop] = {"bandwidth_hz": float(bw), "f_min_hz": float(f[0]), "f_max_hz": float(f[-1]),
+                         "max_gain_error_db": float(np.max(np.abs(20 * np.log10(np.abs(ratio))))),
+                         "max_phase_error_deg": float(np.max(np.abs(np.degrees(np.angle(ratio)))))}
+        if out is not None:
+            path = Path(drive_plots.plot_measured_bode(loop, ctx.predicted()[loop], f, h_meas, out))
+            figs.append(path)
     return metrics, figs
 
 

@@ -12,7 +12,9 @@ Tolerances:
   0.2 ms step later, as Jacobi does, moves q by 7e-6 rad; a 0.1 % change of one position gain by
   8e-7 rad; the tolerance is 1.5e-9 rad).
 - Metrics: 1e-6 relative, 1e-12 absolute. They are maxima and RMS values of those trajectories;
-  the absolute part covers the energy drift, which is rounding noise of order 1e-14.
+  the absolute part covers the energy drift, which is rounding noise of order 1e-14. The loops'
+  Bode deviations from the prediction are rounding noise too (1e-14 .. 2e-12 dB and degrees):
+  compared to 1e-9 absolute here, and against the issue's 1 dB / 5 degrees below.
 If a change of the results is intended, regenerate with `python tests/reference/update.py` and
 commit the JSON files with the change.
 """
@@ -29,6 +31,7 @@ from cosim.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, SCENARIOS, ev
 REFERENCE = Path(__file__).resolve().parent / "reference"
 TRACE_RTOL = 1e-9
 METRIC_RTOL, METRIC_ATOL = 1e-6, 1e-12
+NOISE_ATOL = {"max_gain_error_db": 1e-9, "max_phase_error_deg": 1e-9}
 REGENERATE = "if the change is intended: python tests/reference/update.py"
 
 
@@ -40,7 +43,8 @@ def _compare_metrics(actual, expected, where="metrics"):
     elif isinstance(expected, list):
         np.testing.assert_allclose(actual, expected, rtol=METRIC_RTOL, atol=METRIC_ATOL, err_msg=f"{where}; {REGENERATE}")
     elif isinstance(expected, (int, float)) and not isinstance(expected, bool):
-        assert actual == pytest.approx(expected, rel=METRIC_RTOL, abs=METRIC_ATOL), f"{where}; {REGENERATE}"
+        atol = NOISE_ATOL.get(where.rsplit(".", 1)[-1], METRIC_ATOL)
+        assert actual == pytest.approx(expected, rel=METRIC_RTOL, abs=atol), f"{where}; {REGENERATE}"
     else:
         assert actual == expected, f"{where}: {actual!r} != {expected!r}"
 
@@ -96,6 +100,10 @@ def test_drive_loops_settle_on_their_targets_as_predicted(runs):
         # 1.3 %, overshoots within 1e-4): the issue's 10 % on rise time, 0.02 absolute on overshoot
         assert abs(m[loop]["rise_time_ratio_fmu_to_predicted"] - 1) < 0.10, (loop, fmu, pred)
         assert abs(fmu["overshoot"] - pred["overshoot"]) < 0.02, (loop, fmu, pred)
+    for loop in ("current", "velocity", "position"):   # closed-loop Bode through the FMU, 0.1 .. 1 bandwidth
+        b = m["bode"][loop]
+        assert b["max_gain_error_db"] < 1.0 and b["max_phase_error_deg"] < 5.0, (loop, b)
+        assert b["f_min_hz"] <= 0.11 * b["bandwidth_hz"] and b["f_max_hz"] >= 0.9 * b["bandwidth_hz"], (loop, b)
     # each loop is faster than the one it serves: the cascade's premise
     assert m["current"]["fmu"]["rise_time"] < m["velocity"]["fmu"]["rise_time"] < m["position"]["fmu"]["rise_time"]
 
