@@ -216,8 +216,8 @@ SCENARIOS = {s.name: s for s in (
              "conservation (seed Fig. 2)", post_energy),
     Scenario("pendulum", "pendulum.toml", "one drive in position mode swings a pendulum along a smooth "
              "reference (seed Fig. 3)", post_pendulum),
-    Scenario("loops", "loops.toml", "step responses of the drive's current, velocity and position loops "
-             "through the FMU, on an inertia load", post_loops),
+    Scenario("loops", "loops.toml", "step and Bode checks of the drive's current, velocity and position "
+             "loops through the FMU, on an inertia load, against python-control's prediction", post_loops),
 )}
 
 
