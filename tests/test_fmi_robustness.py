@@ -305,6 +305,8 @@ class Reference:
         expected = OK if self.allowed("FMUstate") and ptr is not None else ERROR
         if self.check("fmi2SetFMUstate", status, expected) == OK:
             self.restore(self.snapshots[ptr])
+            if self.state in (STEP, TERM, ERR):
+                self.assert_finite("fmi2SetFMUstate")
 
     def free_state(self, index):
         ptr = self.pick(index)

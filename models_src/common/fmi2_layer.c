@@ -84,8 +84,11 @@ void fmu_free(const ModelInstance *m, void *p) {
     else free(p);
 }
 
+/* NULL reads as "": a string lost to an out-of-memory in fmi2Reset must not crash a later copy. */
 static char *copy_string(const ModelInstance *m, const char *s) {
-    size_t n = strlen(s) + 1;
+    size_t n;
+    if (!s) s = "";
+    n = strlen(s) + 1;
     char *c = fmu_calloc(m, n, 1);
     if (c) memcpy(c, s, n);
     return c;
