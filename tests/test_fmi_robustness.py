@@ -236,6 +236,20 @@ class Reference:
                 self.values[(vtype, vr)] = bool(value) if vtype == "Boolean" else value
             self.sane = self.sane and sane
 
+    def null_arrays(self, function: str, vtype: str, which: str):
+        """fmi2Get/SetXXX with NULL arrays: refused (nvr > 0), or nothing to do (nvr = 0)."""
+        one = {"Real": R.reals, "Integer": R.ints, "Boolean": R.ints, "String": R.strings}[vtype]
+        refs = R.vrs([0, 0]) if which == "values" else None
+        values = one([0, 0] if vtype != "String" else [b"", b""]) if which == "vrs" else None
+        n = 0 if which == "both, nvr = 0" else 2
+        name = f"fmi2{function}{vtype}"
+        status = self.call(name, self.comp, None if n == 0 else refs, n, None if n == 0 else values)
+        group = "fmi2Get" if function == "Get" else "fmi2Set"
+        if n > 0 or not self.allowed(group):
+            self.check(name, status, ERROR, f"NULL {which}")
+        else:  # a get of nothing in initialization mode still computes the outputs
+            self.check(name, status, OK if self.sane or self.state != INIT or function == "Set" else {OK, ERROR})
+
     def get_values(self, vtype: str, refs):
         known = all((vtype, vr) in self.by_vr for vr in refs)
         out = {"Real": R.reals, "Integer": R.ints, "Boolean": R.ints, "String": R.strings}[vtype]([0] * len(refs) if vtype != "String" else [None] * len(refs))
@@ -419,6 +433,8 @@ CALL = st.one_of(
               st.lists(st.tuples(vr_choice(), real_value(0.0), INT32, st.one_of(st.none(), st.text(max_size=12))),
                        min_size=0, max_size=4)),
     st.tuples(st.just("wild_input"), st.integers(0, 100), st.sampled_from([1e20, -1e20, 1e300, 1e10, -1e6, 1e3])),
+    st.tuples(st.just("null_arrays"), st.sampled_from(["Get", "Set"]), st.sampled_from(["Real", "Integer", "Boolean", "String"]),
+              st.sampled_from(["vrs", "values", "both, nvr = 0"])),
     st.tuples(st.just("get"), st.sampled_from(["Real", "Real", "Integer", "Boolean", "String"]),
               st.lists(vr_choice(), min_size=0, max_size=5)),
     st.tuples(st.just("step"), st.sampled_from([0.0, 0.0, 0.0, 1e-3, -1e-3, 1.0, math.nan, math.inf, 1e300]),
@@ -486,6 +502,8 @@ def run_call(ref: Reference, call):
         if inputs:
             index, value = args
             ref.set_values("Real", [(inputs[index % len(inputs)].vr, value, False)])
+    elif kind == "null_arrays":
+        ref.null_arrays(*args)
     elif kind == "get":
         vtype, choices = args
         ref.get_values(vtype, [resolve_vr(ref, vtype, c) for c in choices])
@@ -553,3 +571,25 @@ def test_random_call_sequences_follow_the_standard(fmu):
         faulthandler.cancel_dump_traceback_later()
     print(f"{fmu.identifier}: {counter['calls']} FMI calls in {counter['sequences']} sequences")
     assert counter["calls"] >= CALLS_PER_FMU
+
+
+def test_missing_callbacks_do_not_crash(fmu):
+    """FMI 2.0 requires the callbacks; an importer that passes none (or no logger) must still get
+    statuses, not a crash, also on the error paths that would log."""
+    lib = fmu.lib
+    empty = R.fmi2CallbackFunctions()
+    for callbacks in (C.byref(empty), None):
+        comp = lib.fmi2Instantiate(b"bare", R.CS, fmu.guid.encode(), b"", callbacks, 0, 1)
+        assert comp, "fmi2Instantiate without callbacks"
+        assert lib.fmi2GetReal(comp, R.vrs([0]), 1, R.reals([0.0])) == ERROR  # forbidden in instantiated
+        assert lib.fmi2SetupExperiment(comp, 0, 0.0, 0.0, 0, 0.0) == OK
+        assert lib.fmi2EnterInitializationMode(comp) == OK
+        assert lib.fmi2ExitInitializationMode(comp) == OK
+        assert lib.fmi2DoStep(comp, 0.0, -1.0, 1) == ERROR
+        assert lib.fmi2DoStep(comp, 0.0, fmu.step_size, 1) == OK
+        status, state = R.get_state(lib, comp)
+        assert status == OK
+        assert R.deserialize(lib, comp, b"garbage")[0] == ERROR
+        assert R.free_state(lib, comp, state) == OK
+        lib.fmi2FreeInstance(comp)
+    assert lib.fmi2Instantiate(b"bare", R.CS, b"{wrong}", b"", None, 0, 0) is None
