@@ -96,9 +96,11 @@ class _Buffers:
                     src_idx = np.array([index[c.src] for c in ins], dtype=np.intp)
                     ptr = dest.ctypes.data_as(POINTER(ct))
                     self.sets[k].append((li.fn[f"Set{t}"], vrs, len(ins), ptr, dest, gather, t, src_idx))
-        # times of the outputs last published per instance (linear extrapolation only)
+        # times of the outputs last published per instance, and scratch arrays per SET group
+        # (linear extrapolation only)
         self.t_cur = np.zeros(len(names))
         self.t_prev = np.full(len(names), -np.inf)
+        self.scratch = [[tuple(np.zeros(g[2]) for _ in range(3)) for g in groups] for groups in self.sets]
 
     def snapshot(self):
         return {t: v.copy() for t, v in self.values.items()}
@@ -182,15 +184,17 @@ class Master:
 
     # ---------------------------------------------------------------------------- transfers
     def _get(self, k: int, t: float, t_out: float, what: str = "") -> None:
-        li = self.li[k]
-        for fn, vrs, n, ptr, typ, sl in self.buf.gets[k]:
-            if self.linear and typ == "Real":
-                self.buf.prev["Real"][sl] = self.buf.values["Real"][sl]
+        li, b = self.li[k], self.buf
+        # linear extrapolation keeps the previous publication, unless this one is at the same time
+        shift = self.linear and t_out > b.t_cur[k]
+        for fn, vrs, n, ptr, typ, sl in b.gets[k]:
+            if shift and typ == "Real":
+                b.prev["Real"][sl] = b.values["Real"][sl]
             status = fn(li.component, vrs, n, ptr)
             if status > 1:
                 li.fail(f"fmi2Get{typ}", t, status, what)
-        if self.linear:
-            self.buf.t_prev[k], self.buf.t_cur[k] = self.buf.t_cur[k], t_out
+        if shift:
+            b.t_prev[k], b.t_cur[k] = b.t_cur[k], t_out
 
     def _set_zoh(self, k: int, t: float, what: str = "") -> None:
         li = self.li[k]
@@ -202,16 +206,23 @@ class Master:
 
     def _set_linear(self, k: int, t: float, h: float) -> None:
         """Real inputs extrapolated (or interpolated) linearly to the middle of the target's step
-        from the source's last two published values; other types as zero-order hold."""
+        from the source's last two published values; other types as zero-order hold. In place, on
+        scratch arrays made once: before a source has published twice its t_prev is -inf, so the
+        weight (t_mid - t_cur) / (t_cur - t_prev) is 0 and the value is held."""
         li, b = self.li[k], self.buf
-        for fn, vrs, n, ptr, dest, gather, typ, src in b.sets[k]:
-            cur = b.values[typ][gather]
+        for group, (fn, vrs, n, ptr, dest, gather, typ, src) in enumerate(b.sets[k]):
+            np.take(b.values[typ], gather, out=dest)
             if typ == "Real":
-                span = b.t_cur[src] - b.t_prev[src]
-                ok = np.isfinite(span) & (span > 0)
-                w = np.where(ok, (t + 0.5 * h - b.t_cur[src]) / np.where(ok, span, 1.0), 0.0)
-                cur = cur + w * (cur - b.prev[typ][gather])
-            dest[:] = cur
+                tc, span, diff = b.scratch[k][group]
+                np.take(b.t_cur, src, out=tc)
+                np.take(b.t_prev, src, out=span)
+                np.subtract(tc, span, out=span)
+                np.subtract(t + 0.5 * h, tc, out=tc)
+                np.divide(tc, span, out=tc)                 # the weight per input
+                np.take(b.prev[typ], gather, out=diff)
+                np.subtract(dest, diff, out=diff)
+                np.multiply(diff, tc, out=diff)
+                np.add(dest, diff, out=dest)
             status = fn(li.component, vrs, n, ptr)
             if status > 1:
                 li.fail(f"fmi2Set{typ}", t, status)
