@@ -5,6 +5,7 @@
     python cosim/run.py energy --stop-time 2 --out /tmp/energy
     python cosim/run.py draw_m --set drive1.Kp_q=120 --step arm=1e-4 --algorithm jacobi
     python cosim/run.py draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
+    python cosim/run.py my_system.toml                            (any system file)
 
 Each run writes results/<scenario>/ (or --out): signals.csv, the figures, summary.json.
 Exit status: 0 done, 1 the co-simulation failed (results so far are written), 2 the system or
@@ -23,7 +24,7 @@ if __package__ in (None, ""):   # `python cosim/run.py` from anywhere: make `cos
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.master import CosimError  # noqa: E402
-from cosim.scenarios import SCENARIOS, parse_value, run_scenario  # noqa: E402
+from cosim.scenarios import SCENARIOS, parse_value, run_scenario, scenario_for  # noqa: E402
 from cosim.system import SystemError, load_system  # noqa: E402
 
 # Commands other parts of the project provide as cosim/<module>.py with main(argv) -> int.
@@ -54,8 +55,9 @@ def parser() -> argparse.ArgumentParser:
         description="Co-simulate the MRobot FMUs (fmpy master, multi-rate, integer ticks).",
         epilog=f"scenarios:\n{lines}\n\nother commands (if installed): {tools} "
                "(python cosim/run.py bench --help)")
-    p.add_argument("scenario", nargs="?", default="draw_m", choices=list(SCENARIOS),
-                   metavar="scenario", help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m)")
+    p.add_argument("scenario", nargs="?", default="draw_m", metavar="scenario",
+                   help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file "
+                        "(run with its signals and summary, no scenario metrics)")
     p.add_argument("--stop-time", type=float, help="simulated time [s] (a multiple of every step)")
     p.add_argument("--step", action="append", metavar="INST=SECONDS",
                    help="communication step of an instance ('*' for all), a multiple of the base tick; repeatable")
@@ -83,9 +85,9 @@ def overrides_from(args) -> dict:
             "parameters": _pairs(args.set, "--set", True)}
 
 
-def _export_ssp(scenario: str, overrides: dict, path: Path) -> int:
+def _export_ssp(scenario, overrides: dict, path: Path) -> int:
     from cosim import ssp   # the SSP exporter (issue 5); imported only when asked for
-    system = load_system(SCENARIOS[scenario].path, overrides)
+    system = load_system(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
     return 0
 
@@ -102,12 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)
     try:
+        scenario = scenario_for(args.scenario)
+    except KeyError as exc:
+        p.error(exc.args[0])
+    try:
         overrides = overrides_from(args)
     except argparse.ArgumentTypeError as exc:
         p.error(str(exc))
     try:
         if args.export_ssp:
-            return _export_ssp(args.scenario, overrides, args.export_ssp)
+            return _export_ssp(scenario, overrides, args.export_ssp)
         result, summary = run_scenario(args.scenario, args.out, overrides, args.progress,
                                        figures=not args.no_figures, video=not args.no_video)
     except SystemError as exc:
@@ -120,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
         print("\ninterrupted: the results recorded so far are written", file=sys.stderr)
         return 130
     out = result.out_dir
-    print(f"{args.scenario}: {summary['time_reached']:g} s simulated in {summary['wall_time']:.2f} s "
+    print(f"{scenario.name}: {summary['time_reached']:g} s simulated in {summary['wall_time']:.2f} s "
           f"(real-time factor {summary['real_time_factor']:.1f}); results in {out}")
     print(json.dumps(summary["metrics"], indent=2))
     return 0

@@ -221,9 +221,24 @@ SCENARIOS = {s.name: s for s in (
 )}
 
 
+def post_none(table, system, out: Path, opt: dict):
+    """Any other system file: its signals and run summary, no scenario metrics or figures."""
+    return {}, []
+
+
+def scenario_for(name_or_path: str) -> Scenario:
+    """A named scenario, or any system file (a path ending in .toml) run without post-processing."""
+    if name_or_path in SCENARIOS:
+        return SCENARIOS[name_or_path]
+    path = Path(name_or_path)
+    if path.suffix != ".toml":
+        raise KeyError(f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, or a system .toml file")
+    return Scenario(path.stem, str(path.resolve()), f"the system file {path}", post_none)
+
+
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False):
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
-    scenario = SCENARIOS[name]
+    scenario = scenario_for(name)
     system = load_system(scenario.path, overrides)
     result = run_master(system, None, progress)
     metrics, _ = scenario.post(result.table, system, Path("."), {"figures": False, "video": False})
@@ -234,13 +249,13 @@ def run_scenario(name: str, out_dir=None, overrides: dict | None = None, progres
                  figures: bool = True, video: bool = True):
     """Run one scenario end to end; returns (RunResult, summary dict). Raises SystemError before
     anything runs if the system file (with overrides) is invalid, e.g. an FMU not built yet."""
-    scenario = SCENARIOS[name]
-    out = Path(out_dir) if out_dir is not None else RESULTS / name
+    scenario = scenario_for(name)
     system = load_system(scenario.path, overrides)
+    out = Path(out_dir) if out_dir is not None else RESULTS / (scenario.name if name in SCENARIOS else system.name)
     result = run_master(system, out, progress)
     t0 = time.perf_counter()
     metrics, figs = scenario.post(result.table, system, out, {"figures": figures, "video": video})
-    summary = {"scenario": name, **result.summary, "metrics": metrics,
+    summary = {"scenario": scenario.name, **result.summary, "metrics": metrics,
                "figures": [str(Path(f).relative_to(out)) for f in figs], "post_time": time.perf_counter() - t0}
     atomic_write_json(out / "summary.json", summary)
     result.summary = summary

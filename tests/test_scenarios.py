@@ -124,3 +124,17 @@ def test_a_path_file_given_relative_to_the_repository_works_from_any_folder(tmp_
     assert r.returncode == 0, r.stderr
     system = load_system(SCENARIOS["draw_m"].path, {"parameters": {"sup": {"path_file": "cosim/paths/Z.csv"}}})
     assert system.instances["sup"].parameters["path_file"] == str(ROOT / "cosim" / "paths" / "Z.csv")
+
+
+def test_any_system_file_runs_with_signals_and_summary(tmp_path):
+    from test_master_systems import oscillator
+    path = oscillator(tmp_path, 1e-3, stop_time=0.5)
+    out = tmp_path / "osc"
+    r = cli(str(path), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == path.stem and summary["metrics"] == {} and summary["status"] == "complete"
+    table = read_csv(out / "signals.csv")
+    np.testing.assert_allclose(table["a.x"], np.cos(table["time"]), atol=1e-3)
+    r = cli(str(tmp_path / "absent.toml"))
+    assert r.returncode == 2 and "no such system file" in r.stderr
