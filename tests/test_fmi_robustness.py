@@ -59,9 +59,11 @@ CALLS_PER_FMU = 10_000
 BAD_GUID = "{00000000-0000-0000-0000-000000000000}"
 SPECIAL_REALS = [math.nan, math.inf, -math.inf, 0.0, -0.0, -1.0, 1e308, -1e308, 5e-324, 1e20, -1e20, 1e-3]
 INT32 = st.integers(-2**31, 2**31 - 1)
+# e.g. for a file-name parameter: endless files, a directory, format directives, a long name
+NASTY_STRINGS = ["/dev/zero", "/dev/urandom", "/", "/proc/self/mem", "/dev/null", "%s%n%x%s", "x" * 5000, ""]
 
 FMUS = R.model_fmus()
-COVERAGE: dict[tuple[str, str], int] = {}  # (function, state) -> calls, for the run's summary
+COVERAGE: dict[tuple[str, str, str], int] = {}  # (FMU, function, state) -> calls
 
 
 def settable(var: R.Variable, state: str) -> bool:
@@ -99,10 +101,13 @@ class Reference:
         self.state = START
         self.calls = 0
         self.snapshots: dict[int, tuple] = {}
+        self.by_name = {v.name: v for v in fmu.variables}
+        self.poison: dict[str, float] = {}  # parameters set after each instantiate/reset (see progress)
         self._reset_values()
 
     # ---------------------------------------------------------------------------- bookkeeping
     def _reset_values(self):
+        self.poisoned = False
         self.values = {(v.type, v.vr): v.start for v in self.fmu.variables if v.causality in ("parameter", "input")}
         self.time = 0.0
         self.sane = True   # every value set so far is a start value or a small input change
@@ -117,7 +122,8 @@ class Reference:
     def enter(self, name: str, calls: int = 1):
         """Book a call about to be made (count, coverage) and mark where its log lines begin."""
         self.calls += calls
-        COVERAGE[(name, self.state)] = COVERAGE.get((name, self.state), 0) + 1
+        key = (self.fmu.identifier, name, self.state)
+        COVERAGE[key] = COVERAGE.get(key, 0) + 1
         self.mark = len(self.fmu.log)
 
     def call(self, name: str, *args):
@@ -334,6 +340,8 @@ class Reference:
         status, data = R.serialize(self.lib, self.comp, ptr)
         if not self.allowed("FMUstate") or ptr is None:
             self.check("fmi2SerializeFMUstate", status, ERROR)
+            self.enter("fmi2DeSerializeFMUstate")  # bytes from elsewhere: refused here as well
+            self.check("fmi2DeSerializeFMUstate", R.deserialize(self.lib, self.comp, bytes(64))[0], ERROR)
             return
         self.check("fmi2SerializeFMUstate", status, OK)
         if mutation == "small":
@@ -405,9 +413,21 @@ class Reference:
         elif self.state == INIT:
             self.simple("fmi2ExitInitializationMode")
         elif self.state == STEP:
-            self.simple("fmi2Terminate") if choice % 11 == 10 else self.do_step(0.0, self.fmu.step_size, False)
-        else:
-            self.free() if choice % 3 == 2 else self.simple("fmi2Reset")
+            self.simple("fmi2Terminate") if choice % 7 == 6 else self.do_step(0.0, self.fmu.step_size, False)
+        elif choice % 6 == 5:
+            self.free()
+        elif choice % 6 == 4:
+            self.simple("fmi2Reset")
+        else:  # stay a while in the terminated or error state: what may (not) be called there
+            [lambda: self.get_values("Real", self.real_vrs[:3]),
+             lambda: self.status_inquiry("Real", R.LAST_SUCCESSFUL_TIME),
+             lambda: self.status_inquiry("", R.DO_STEP_STATUS),
+             lambda: self.unsupported("fmi2CancelStep"),
+             lambda: self.simple("fmi2ExitInitializationMode"),
+             lambda: self.do_step(0.0, self.fmu.step_size, False)][choice // 6 % 6]()
+        if self.poison and self.state == INST and self.comp is not None and not self.poisoned:
+            self.poisoned = True  # once per instantiation or reset: a step past this time fails
+            self.set_values("Real", [(self.by_name[name].vr, value, False) for name, value in self.poison.items()])
 
 
 # ------------------------------------------------------------------------------------ strategies
@@ -430,7 +450,8 @@ CALL = st.one_of(
     st.tuples(st.just("progress"), st.integers(0, 1000)),
     st.tuples(st.just("progress"), st.integers(0, 1000)),
     st.tuples(st.just("set"), st.sampled_from(["Real", "Real", "Real", "Integer", "Boolean", "String"]),
-              st.lists(st.tuples(vr_choice(), real_value(0.0), INT32, st.one_of(st.none(), st.text(max_size=12))),
+              st.lists(st.tuples(vr_choice(), real_value(0.0), INT32, st.one_of(st.none(), st.text(max_size=12),
+                                                                                   st.sampled_from(NASTY_STRINGS))),
                        min_size=0, max_size=4)),
     st.tuples(st.just("wild_input"), st.integers(0, 100), st.sampled_from([1e20, -1e20, 1e300, 1e10, -1e6, 1e3])),
     st.tuples(st.just("null_arrays"), st.sampled_from(["Get", "Set"]), st.sampled_from(["Real", "Integer", "Boolean", "String"]),
@@ -439,7 +460,7 @@ CALL = st.one_of(
               st.lists(vr_choice(), min_size=0, max_size=5)),
     st.tuples(st.just("step"), st.sampled_from([0.0, 0.0, 0.0, 1e-3, -1e-3, 1.0, math.nan, math.inf, 1e300]),
               st.sampled_from(["default", "default", "double", "half", 0.0, -1e-4, -math.inf, math.nan, math.inf,
-                               1e300, 1e-300, 10.0]), st.booleans()),
+                               1e300, 1e-300, 10.0, 1e4, 1e7]), st.booleans()),
     st.tuples(st.just("simple"), st.sampled_from(["fmi2EnterInitializationMode", "fmi2ExitInitializationMode",
                                                   "fmi2Terminate", "fmi2Reset"])),
     st.tuples(st.just("setup"), st.sampled_from([0.0, 1.5, -2.0, 1e9, math.nan, math.inf, -math.inf, 1e308]),
@@ -545,17 +566,19 @@ def fmu(request):
     binary.close()
 
 
-def test_random_call_sequences_follow_the_standard(fmu):
-    """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes."""
+def run_sequences(fmu: R.FmuBinary, poison: dict | None = None) -> dict:
+    """Run the random call sequences on one FMU; returns the call count and the (function, state)
+    cells of the state table the sequences exercised."""
     assert fmu.step_size, f"{fmu.identifier} declares no DefaultExperiment stepSize"
     counter = {"calls": 0, "sequences": 0}
     faulthandler.dump_traceback_later(240, exit=True)  # a hang fails the run instead of stalling CI
 
-    @settings(max_examples=100, derandomize=True, database=None, deadline=None,
+    @settings(max_examples=150, derandomize=True, database=None, deadline=None,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(st.lists(CALL, min_size=100, max_size=140))
     def run(calls):
         ref = Reference(fmu)
+        ref.poison = poison or {}
         fmu.log.clear()
         try:
             for call in calls:
@@ -570,7 +593,44 @@ def test_random_call_sequences_follow_the_standard(fmu):
     finally:
         faulthandler.cancel_dump_traceback_later()
     print(f"{fmu.identifier}: {counter['calls']} FMI calls in {counter['sequences']} sequences")
+    counter["cells"] = {(f, state) for (name, f, state) in COVERAGE if name == fmu.identifier}
+    return counter
+
+
+TABLE_FUNCTIONS = [
+    "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2SetReal", "fmi2GetFMUstate",
+    "fmi2SetFMUstate", "fmi2FreeFMUstate", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate", "fmi2DoStep",
+    "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus", "fmi2CancelStep"]
+
+
+def assert_table_covered(fmu, cells, states):
+    missing = [(f, state) for f in TABLE_FUNCTIONS for state in states if (f, state) not in cells]
+    assert not missing, f"{fmu.identifier}: the sequences never called {missing}: strengthen the strategy"
+
+
+def test_random_call_sequences_follow_the_standard(fmu):
+    """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes, and every cell of
+    the state table (function x state) exercised in every state these FMUs reach without a fault."""
+    counter = run_sequences(fmu)
     assert counter["calls"] >= CALLS_PER_FMU
+    assert_table_covered(fmu, counter["cells"], [START, INST, INIT, STEP, TERM])
+
+
+def test_random_call_sequences_in_the_error_state():
+    """The error state's column of the table, on the test FMU that fails on purpose (TestCounter,
+    fail_at): the project's FMUs are hard to make fail during a step (they saturate), but the error
+    state is the shared layer's, the same for all of them."""
+    path = R.fmu_dir() / "TestCounter.fmu"
+    if not path.exists():
+        pytest.skip("TestCounter.fmu is not built")
+    fmu = R.FmuBinary(path)
+    try:
+        counter = run_sequences(fmu, poison={"fail_at": 4.5 * fmu.step_size})
+    finally:
+        fmu.close()
+    assert counter["calls"] >= CALLS_PER_FMU
+    assert_table_covered(fmu, counter["cells"], [START, INST, INIT, STEP, TERM, ERR])
 
 
 def test_missing_callbacks_do_not_crash(fmu):
