@@ -199,30 +199,32 @@ def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
     return out
 
 
-def sweep_scaling(runs: int, log=print) -> dict:
-    """The same sweep on 1 and on 2 LocalCluster workers. Timed from submission to the last
-    result on a started cluster (the cluster's own start, under a second, is reported apart).
+def sweep_scaling(runs: int, repeat: int = 2, log=print) -> dict:
+    """The same sweep on 1 and on 2 LocalCluster workers, alternately ``repeat`` times on two
+    started clusters (their start, under a second each, is not timed), the minimum of each used.
     The mean wall time of one run tells whether the two workers really had a core each: on a
     machine where something else keeps a core busy it grows, and the speed-up cannot show."""
     from cosim import sweep
     spec = sweep.default_spec(runs)
-    out = {"load_average_before": os.getloadavg()[0]}
-    for workers in (1, 2):
-        t0 = time.perf_counter()
-        with sweep.dask_client(workers) as client:
-            t1 = time.perf_counter()
+    out: dict = {"load_average_before": os.getloadavg()[0]}
+    with sweep.dask_client(1) as one, sweep.dask_client(2) as two:
+        for client in (one, two):
             client.run(lambda: None)          # every worker is up
-            t1 = time.perf_counter()
-            rows = sweep.run_sweep(spec, client=client, progress=False)
-            wall = time.perf_counter() - t1
-        failed = sum(1 for r in rows if r["status"] != "complete")
-        per_run = float(np.mean([r["wall_s"] for r in rows]))
-        out[f"workers_{workers}"] = {"wall_s": wall, "cluster_start_s": t1 - t0, "runs": len(rows),
-                                     "failed": failed, "mean_run_wall_s": per_run,
-                                     "workers_used": len({r["worker"] for r in rows}),
-                                     "load_average_after": os.getloadavg()[0]}
-        log(f"  {runs} runs on {workers} worker(s): {wall:.2f} s, {1e3 * per_run:.0f} ms per run "
-            f"({failed} failed, load average {os.getloadavg()[0]:.2f})")
+        samples: dict = {1: [], 2: []}
+        for r in range(repeat):
+            for workers, client in ((1, one), (2, two)):
+                t0 = time.perf_counter()
+                rows = sweep.run_sweep(spec, client=client, progress=False)
+                wall = time.perf_counter() - t0
+                failed = sum(1 for row in rows if row["status"] != "complete")
+                per_run = float(np.mean([row["wall_s"] for row in rows]))
+                samples[workers].append(wall)
+                out[f"workers_{workers}"] = {"wall_s": min(samples[workers]), "samples": samples[workers],
+                                             "runs": len(rows), "failed": failed, "mean_run_wall_s": per_run,
+                                             "workers_used": len({row["worker"] for row in rows})}
+                log(f"  {runs} runs on {workers} worker(s): {wall:.2f} s, {1e3 * per_run:.0f} ms per run "
+                    f"({failed} failed, load average {os.getloadavg()[0]:.2f})")
+    out["load_average_after"] = os.getloadavg()[0]
     out["speedup_2_over_1"] = out["workers_1"]["wall_s"] / out["workers_2"]["wall_s"]
     return out
 
@@ -307,7 +309,7 @@ def main(argv=None) -> int:
         res["linearity"] = linearity(args.system, args.linearity, cpu, args.repeat)
     if args.sweep_runs:
         print("sweep scaling (Dask LocalCluster, unpinned)")
-        res["sweep"] = sweep_scaling(args.sweep_runs)
+        res["sweep"] = sweep_scaling(args.sweep_runs, max(1, min(args.repeat, 2)))
     res["verdicts"] = verdicts(res)
     print_report(res)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -76,7 +76,7 @@ def test_a_reused_fmu_set_gives_the_results_of_fresh_instances():
 
 def test_runs_on_an_existing_scheduler(tmp_path):
     from dask.distributed import LocalCluster
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
                       silence_logs=40) as cluster:
         assert sweep.main(["--scheduler", cluster.scheduler_address, "--grid", "arm.m3=0.3,0.4",
                            "--stop-time", str(STOP), "--out", str(tmp_path), "--no-progress"]) == 0
