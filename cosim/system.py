@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -49,7 +49,7 @@ FMU_DIR = Path(os.environ.get("MROBOT_FMU_DIR", ROOT / "fmus")).resolve()
 ALGORITHMS = ("gauss-seidel", "jacobi")
 EXTRAPOLATIONS = ("zoh", "linear")
 TOP_KEYS = {"name", "description", "stop_time", "base_tick", "algorithm", "extrapolation", "order",
-            "fmu", "instance", "connection", "record", "scenario"}
+            "fmu", "instance", "connection", "record"}
 INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description"}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
 
@@ -111,7 +111,6 @@ class System:
     record_ticks: int
     record: list                    # [(instance, scalar variable)]
     order: list | None              # explicit Gauss-Seidel order, or None
-    scenario: dict = field(default_factory=dict)   # post-processing settings, free form
 
     @property
     def stop_time(self) -> float:
@@ -287,7 +286,7 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
     return instances
 
 
-def _endpoint(text, where: str, instances: dict, chk: _Checker, role: str):
+def _endpoint(text, where: str, instances: dict, chk: _Checker):
     """"inst.var" -> (instance, [scalar names]) or None after recording the problem."""
     if not isinstance(text, str) or "." not in text:
         chk.error(where, f"{text!r} is not of the form \"instance.variable\"")
@@ -310,8 +309,8 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
     connections, driven = [], {}
     for k, spec in enumerate(raw.get("connection", [])):
         where = f"connection[{k}]"
-        src = _endpoint(spec.get("from"), f"{where} field 'from'", instances, chk, "from")
-        dst = _endpoint(spec.get("to"), f"{where} field 'to'", instances, chk, "to")
+        src = _endpoint(spec.get("from"), f"{where} field 'from'", instances, chk)
+        dst = _endpoint(spec.get("to"), f"{where} field 'to'", instances, chk)
         if not src or not dst:
             continue
         (si, svars), (di, dvars) = src, dst
@@ -350,7 +349,7 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
         chk.error("record field 'variables'", f"{names!r} is not a list of \"instance.variable\"")
         names = []
     for k, text in enumerate(names):
-        ep = _endpoint(text, f"record field 'variables'[{k}]", instances, chk, "record")
+        ep = _endpoint(text, f"record field 'variables'[{k}]", instances, chk)
         if ep:
             for v in ep[1]:
                 if instances[ep[0]].fmu.variables[v].type == "String":
@@ -460,4 +459,4 @@ def load_system(path, overrides: dict | None = None) -> System:
     return System(path=path, name=raw.get("name", path.stem), description=raw.get("description", ""),
                   base_tick=float(base_tick), stop_ticks=stop_ticks, algorithm=algorithm,
                   extrapolation=extrapolation, fmus=fmus, instances=instances, connections=connections,
-                  record_ticks=record_ticks, record=record, order=order, scenario=raw.get("scenario", {}))
+                  record_ticks=record_ticks, record=record, order=order)
