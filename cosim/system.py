@@ -52,6 +52,7 @@ TOP_KEYS = {"name", "description", "stop_time", "base_tick", "algorithm", "extra
             "fmu", "instance", "connection", "record"}
 INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description"}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
+RECORD_LIMIT_BYTES = 2 * 2**30     # recorded values held in memory during a run
 
 
 class SystemError(ValueError):
@@ -454,6 +455,13 @@ def load_system(path, overrides: dict | None = None) -> System:
             if stop_ticks % inst.step_ticks:
                 chk.error("field 'stop_time'", f"{raw['stop_time']!r} s is not a whole multiple of the step of "
                           f"{inst.name} ({inst.step_ticks * base_tick!r} s)")
+    if stop_ticks and record_ticks and record:
+        rows = stop_ticks // record_ticks + 1
+        size = rows * (len(record) + 1) * 8
+        if size > RECORD_LIMIT_BYTES:   # the recorder allocates its buffers for the whole run at once
+            chk.error("record field 'interval'", f"{record_ticks * base_tick!r} s over stop_time = "
+                      f"{raw['stop_time']!r} s makes {rows} rows x {len(record)} signals = {size / 2**30:.1f} GiB; "
+                      f"record less often or fewer signals (limit {RECORD_LIMIT_BYTES / 2**30:.0f} GiB)")
     if chk.problems:
         raise SystemError(path, chk.problems)
     return System(path=path, name=raw.get("name", path.stem), description=raw.get("description", ""),

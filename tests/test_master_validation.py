@@ -109,3 +109,10 @@ def test_shipped_system_files_are_valid_when_their_fmus_exist():
             assert all("not built yet" in p for p in exc.problems), exc
             continue
         assert system.record and system.stop_ticks > 0
+
+
+def test_a_recording_too_large_for_memory_is_refused(tmp_path):
+    path = write_system(tmp_path, counter_instance("a", MS), stop_time=1e6, base_tick=MS, interval=MS,
+                        record=["a.x", "a.u_used"])
+    (p,) = _problems(path)
+    assert "record field 'interval'" in p and "1000000001 rows x 2 signals" in p and "GiB" in p
