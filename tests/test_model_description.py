@@ -26,7 +26,7 @@ ANGLE_DISPLAY = {"rad": "deg", "rad/s": "deg/s", "rad/s2": "deg/s2"}
 # keeps the value of the torque held over the last step until the next fmi2DoStep). Either the layer
 # recomputes feedthrough outputs on fmi2Get after an input changed, or fmugen stops listing
 # depends_on under <Outputs>. strict: the marker must go when the FMU is fixed.
-FALSE_FEEDTHROUGH = {"Pendulum"}
+FALSE_FEEDTHROUGH: set[str] = set()  # models whose declared feedthrough is known false: none
 
 
 @pytest.fixture(scope="module", params=MODELS)
