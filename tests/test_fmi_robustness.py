@@ -425,8 +425,12 @@ class Reference:
              lambda: self.unsupported("fmi2CancelStep"),
              lambda: self.simple("fmi2ExitInitializationMode"),
              lambda: self.do_step(0.0, self.fmu.step_size, False)][choice // 6 % 6]()
+        self.apply_poison()
+
+    def apply_poison(self):
+        """Once per instantiation or reset, the `poison` parameters (e.g. a time past which a step fails)."""
         if self.poison and self.state == INST and self.comp is not None and not self.poisoned:
-            self.poisoned = True  # once per instantiation or reset: a step past this time fails
+            self.poisoned = True
             self.set_values("Real", [(self.by_name[name].vr, value, False) for name, value in self.poison.items()])
 
 
@@ -597,40 +601,101 @@ def run_sequences(fmu: R.FmuBinary, poison: dict | None = None) -> dict:
     return counter
 
 
-TABLE_FUNCTIONS = [
-    "fmi2SetDebugLogging", "fmi2Instantiate", "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2SetReal", "fmi2GetFMUstate",
-    "fmi2SetFMUstate", "fmi2FreeFMUstate", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate", "fmi2DoStep",
-    "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetBooleanStatus", "fmi2CancelStep"]
+# One call per function of the state table, as descriptors for run_call (the FMU-state functions
+# need a state first, in the same instance state).
+TABLE_CALLS = {
+    "fmi2SetDebugLogging": [("logging", True, ["logEvents"])],
+    "fmi2Instantiate": [("instantiate", True, True, True, False)],
+    "fmi2FreeInstance": [("free",)],
+    "fmi2SetupExperiment": [("setup", 0.0, True, 1.0, False, 0.0)],
+    "fmi2EnterInitializationMode": [("simple", "fmi2EnterInitializationMode")],
+    "fmi2ExitInitializationMode": [("simple", "fmi2ExitInitializationMode")],
+    "fmi2Terminate": [("simple", "fmi2Terminate")],
+    "fmi2Reset": [("simple", "fmi2Reset")],
+    "fmi2GetReal": [("get", "Real", [("known", 0), ("known", 10**4 - 1)])],
+    "fmi2SetReal (parameter)": [("set", "Real", [(("known", 0), ("sane", 0.0), 0, None)])],
+    "fmi2SetReal (input)": [("wild_input", 0, 1e-3)],
+    "fmi2GetFMUstate": [("get_state", None)],
+    "fmi2SetFMUstate": [("get_state", None), ("set_state", 0)],
+    "fmi2FreeFMUstate": [("get_state", None), ("free_state", 0)],
+    "fmi2SerializeFMUstate + fmi2DeSerializeFMUstate": [("get_state", None), ("serialize", 0, "none", 0, 0)],
+    "fmi2DoStep": [("step", 0.0, "default", True)],
+    "fmi2GetStatus": [("status", "", R.DO_STEP_STATUS)],
+    "fmi2GetRealStatus": [("status", "Real", R.LAST_SUCCESSFUL_TIME)],
+    "fmi2GetBooleanStatus": [("status", "Boolean", R.TERMINATED)],
+    "fmi2CancelStep": [("unsupported", "fmi2CancelStep")],
+}
+PATH_TO = {START: [], INST: ["fmi2Instantiate"], INIT: ["fmi2Instantiate", "fmi2EnterInitializationMode"],
+           STEP: ["fmi2Instantiate", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode"],
+           TERM: ["fmi2Instantiate", "fmi2EnterInitializationMode", "fmi2ExitInitializationMode", "fmi2Terminate"]}
 
 
-def assert_table_covered(fmu, cells, states):
-    missing = [(f, state) for f in TABLE_FUNCTIONS for state in states if (f, state) not in cells]
-    assert not missing, f"{fmu.identifier}: the sequences never called {missing}: strengthen the strategy"
+def drive_to(ref: Reference, state: str) -> None:
+    """From START into `state` by nominal calls (the error state: step until the step fails)."""
+    for name in PATH_TO.get(state, PATH_TO[STEP]):
+        for call in TABLE_CALLS[name]:
+            run_call(ref, call)
+        ref.apply_poison()
+    for _ in range(100):
+        if ref.state == state:
+            return
+        ref.do_step(0.0, ref.fmu.step_size, False)
+    assert ref.state == state, f"{ref.fmu.identifier}: could not reach state {state}"
+
+
+def check_table(fmu: R.FmuBinary, states, poison: dict | None = None) -> None:
+    """Every function of the table in every state, from a fresh instance each time: the status
+    the standard prescribes (the Reference's checks), whatever the random sequences happen to hit."""
+    failures = []
+    for state in states:
+        for function, calls in TABLE_CALLS.items():
+            ref = Reference(fmu)
+            ref.poison = poison or {}
+            try:
+                drive_to(ref, state)
+                for call in calls:
+                    run_call(ref, call)
+            except AssertionError as exc:
+                failures.append(f"{function} in {state}: {str(exc).splitlines()[0]}")
+            finally:
+                ref.close()
+    assert not failures, f"{fmu.identifier}:\n" + "\n".join(failures)
+
+
+def test_every_function_in_every_state_follows_the_table(fmu):
+    check_table(fmu, [START, INST, INIT, STEP, TERM])
 
 
 def test_random_call_sequences_follow_the_standard(fmu):
-    """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes, and every cell of
-    the state table (function x state) exercised in every state these FMUs reach without a fault."""
+    """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes."""
     counter = run_sequences(fmu)
+    print(f"{fmu.identifier}: {len(counter['cells'])} (function, state) cells exercised")
     assert counter["calls"] >= CALLS_PER_FMU
-    assert_table_covered(fmu, counter["cells"], [START, INST, INIT, STEP, TERM])
 
 
-def test_random_call_sequences_in_the_error_state():
-    """The error state's column of the table, on the test FMU that fails on purpose (TestCounter,
-    fail_at): the project's FMUs are hard to make fail during a step (they saturate), but the error
-    state is the shared layer's, the same for all of them."""
+@pytest.fixture(scope="module")
+def failing_fmu():
+    """The test FMU that fails on purpose (TestCounter, fail_at): the project's FMUs are hard to make
+    fail during a step (they saturate), but the error state belongs to the shared layer, the same
+    for all of them."""
     path = R.fmu_dir() / "TestCounter.fmu"
     if not path.exists():
         pytest.skip("TestCounter.fmu is not built")
     fmu = R.FmuBinary(path)
-    try:
-        counter = run_sequences(fmu, poison={"fail_at": 4.5 * fmu.step_size})
-    finally:
-        fmu.close()
+    yield fmu, {"fail_at": 4.5 * fmu.step_size}
+    fmu.close()
+
+
+def test_every_function_in_the_error_state_follows_the_table(failing_fmu):
+    fmu, poison = failing_fmu
+    check_table(fmu, [ERR], poison)
+
+
+def test_random_call_sequences_in_the_error_state(failing_fmu):
+    fmu, poison = failing_fmu
+    counter = run_sequences(fmu, poison)
     assert counter["calls"] >= CALLS_PER_FMU
-    assert_table_covered(fmu, counter["cells"], [START, INST, INIT, STEP, TERM, ERR])
+    assert sum(1 for (f, state) in counter["cells"] if state == ERR) >= 15, "the sequences rarely reach the error state"
 
 
 def test_missing_callbacks_do_not_crash(fmu):
