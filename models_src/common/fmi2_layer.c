@@ -225,6 +225,23 @@ static fmi2Status update_initial_outputs(ModelInstance *m) {
     return status;
 }
 
+/* Between steps, outputs with direct feedthrough follow newly set inputs (FMI 2.0 CS: a master
+ * may read them after setting the inputs, e.g. to solve an algebraic loop) -- for a model that
+ * provides model_outputs (MODEL_HAS_OUTPUTS in its model.h). A model without it keeps the outputs
+ * of the last communication point until the next step. */
+static fmi2Status update_outputs(ModelInstance *m) {
+    if (m->d.state == STATE_INITIALIZATION) return update_initial_outputs(m);
+#ifdef MODEL_HAS_OUTPUTS
+    if (m->d.state == STATE_STEP_COMPLETE && m->d.outputs_dirty) {
+        fmi2Status status = model_outputs(m);
+        if (status == fmi2OK) status = check_outputs_finite(m);
+        if (status == fmi2OK) m->d.outputs_dirty = 0;
+        return status; /* a failure leaves them dirty: the get is refused, the instance usable */
+    }
+#endif
+    return fmi2OK;
+}
+
 /* ------------------------------------------------------------------------- inquiry, instantiation */
 
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
@@ -388,7 +405,7 @@ static fmi2Status check_get(ModelInstance *m, const fmi2ValueReference vr[], siz
             return fmi2Error;
         }
     }
-    return update_initial_outputs(m);
+    return update_outputs(m);
 }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
@@ -735,6 +752,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     status = model_step(m, t, h);
     if (status == fmi2OK || status == fmi2Warning) {
         m->d.time = t + h;
+        m->d.outputs_dirty = 0; /* the step computed them with the inputs held over it */
         if (check_outputs_finite(m) == fmi2OK) return status;
         status = fmi2Error;
     }

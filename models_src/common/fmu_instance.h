@@ -16,6 +16,12 @@
  *                           step size its loops cannot divide) before changing anything: the layer
  *                           then answers fmi2Error and the instance stays usable. fmi2Error from
  *                           it is a failure during the step: the instance enters the error state.
+ *   model_outputs           optional: a model whose outputs depend directly on inputs (depends_on
+ *                           in variables.toml) defines MODEL_HAS_OUTPUTS in its model.h and
+ *                           recomputes here the outputs at the current time from its state and the
+ *                           inputs now set, without advancing anything else. The layer calls it on
+ *                           an fmi2GetXXX between steps after a value was set, so the declared
+ *                           feedthrough holds; without it, outputs keep the values of the last step.
  *
  * All instance data lives in ModelInstance: no global or static mutable state, so instances in one
  * process, on different threads, are independent.
@@ -85,5 +91,8 @@ void fmu_free(const ModelInstance *m, void *p);
 fmi2Status model_apply_parameters(ModelInstance *m);
 fmi2Status model_initialize(ModelInstance *m);
 fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h);
+#ifdef MODEL_HAS_OUTPUTS
+fmi2Status model_outputs(ModelInstance *m);
+#endif
 
 #endif
