@@ -102,6 +102,8 @@ class Reference:
         self.calls = 0
         self.snapshots: dict[int, tuple] = {}
         self.by_name = {v.name: v for v in fmu.variables}
+        feedthrough = any(any(d.causality == "input" for d in (u.dependencies or [])) for u in fmu.md.outputs)
+        self.computing_get_states = (INIT, STEP) if feedthrough else (INIT,)
         self.poison: dict[str, float] = {}  # parameters set after each instantiate/reset (see progress)
         self._reset_values()
 
@@ -254,7 +256,8 @@ class Reference:
         if n > 0 or not self.allowed(group):
             self.check(name, status, ERROR, f"NULL {which}")
         else:  # a get of nothing in initialization mode still computes the outputs
-            self.check(name, status, OK if self.sane or self.state != INIT or function == "Set" else {OK, ERROR})
+            lenient = not self.sane and self.state in self.computing_get_states and function == "Get"
+            self.check(name, status, {OK, ERROR} if lenient else OK)
 
     def get_values(self, vtype: str, refs):
         known = all((vtype, vr) in self.by_vr for vr in refs)
@@ -263,8 +266,9 @@ class Reference:
         if not self.allowed("fmi2Get") or not known:
             self.check(f"fmi2Get{vtype}", status, ERROR, f"{refs}")
             return
-        # in initialization mode a get computes the outputs from the values set: wild values may fail
-        expected = OK if self.sane or self.state != INIT else {OK, ERROR}
+        # in initialization mode a get computes the outputs from the values set, and between steps
+        # the outputs with direct feedthrough (if the model provides model_outputs): wild values may fail
+        expected = OK if self.sane or self.state not in self.computing_get_states else {OK, ERROR}
         if self.check(f"fmi2Get{vtype}", status, expected, f"{refs}") != OK:
             return
         for vr, got in zip(refs, out[:len(refs)]):
