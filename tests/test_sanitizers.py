@@ -31,6 +31,15 @@ SANITIZED_TESTS = [
     "tests/test_pendulum.py",
     "tests/test_supervisor.py",
 ]
+# UBSan's float-cast-overflow (a double too large for the integer it is converted to: undefined
+# behaviour) is not part of -fsanitize=undefined in gcc; the build adds it, in recover mode, so its
+# reports are collected by their own test below without stopping the others.
+EXTRA_FLAGS = "-fsanitize=float-cast-overflow"
+CAST_OVERFLOW = "is outside the range of representable values"
+# Known, reported findings (not this file's to fix): a huge communication step is converted to a
+# sub-step count before the count is checked against its limit. The fix is to compare n_sub with
+# the limit before the cast. strict: the marker must go when the models are fixed.
+KNOWN_CAST_OVERFLOWS = ["MRobotArm/model.c", "Pendulum/model.c"]
 REPORTS = ["ERROR: AddressSanitizer", "SUMMARY: AddressSanitizer", "runtime error:", "SUMMARY: UndefinedBehaviorSanitizer",
            "ERROR: LeakSanitizer"]
 
@@ -46,6 +55,7 @@ def gcc_runtime(name: str) -> str:
 def sanitizer_build():
     ASAN_BUILD.mkdir(parents=True, exist_ok=True)
     cmd = (f"cmake -S models_src -B {ASAN_BUILD} -DCMAKE_BUILD_TYPE=RelWithDebInfo -DMROBOT_SANITIZE=ON "
+           f"'-DCMAKE_C_FLAGS={EXTRA_FLAGS}' "
            f"-DFMU_OUTPUT_DIR={ASAN_FMUS} -DPython3_EXECUTABLE={sys.executable} > /dev/null && "
            f"cmake --build {ASAN_BUILD} -j 2 -- -k > /dev/null")
     result = subprocess.run(["flock", str(ASAN_BUILD / ".lock"), "sh", "-c", cmd], cwd=ROOT, capture_output=True,
@@ -68,26 +78,47 @@ def test_sanitizer_build_is_instrumented(sanitizer_build):
 
 
 def run_under_sanitizers(files: list[str], fmu_dir: Path, log_dir: Path) -> tuple[subprocess.CompletedProcess, str]:
-    """pytest over `files` against the FMUs in `fmu_dir`, sanitizer runtimes preloaded. The reports
-    go to files in log_dir (a report written to stderr would be lost with pytest's captured output
-    when ASan ends the process); returns the result and every report."""
+    """pytest over `files` against the FMUs in `fmu_dir`, sanitizer runtimes preloaded; returns the
+    result and its output with every report. The inner pytest runs with -s: a report written while
+    pytest captures the output would be lost when the sanitizer ends the process (UBSan ignores
+    log_path next to ASan); ASan's reports also go to files in log_dir."""
     env = dict(os.environ,
                MROBOT_FMU_DIR=str(fmu_dir),
                LD_PRELOAD=f"{gcc_runtime('libasan.so')}:{gcc_runtime('libubsan.so')}",
                ASAN_OPTIONS=f"detect_leaks=0:halt_on_error=1:detect_stack_use_after_return=1:log_path={log_dir}/asan",
-               UBSAN_OPTIONS=f"print_stacktrace=1:halt_on_error=1:log_path={log_dir}/ubsan")
-    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-x", *files],
+               # the -fsanitize=undefined checks abort anyway (-fno-sanitize-recover); the added
+               # float-cast-overflow check reports and goes on
+               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=0")
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "-p", "no:cacheprovider", "-x", *files],
                             cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
     reports = "".join(p.read_text(errors="replace") for p in sorted(log_dir.glob("*san.*")))
-    return result, reports + result.stdout[-3000:] + result.stderr[-3000:]
+    return result, reports + result.stdout + result.stderr
+
+
+@pytest.fixture(scope="module")
+def sanitized_run(sanitizer_build, tmp_path_factory):
+    files = sorted({str(p.relative_to(ROOT)) for pattern in SANITIZED_TESTS for p in ROOT.glob(pattern)})
+    return run_under_sanitizers(files, sanitizer_build, tmp_path_factory.mktemp("sanitizer-logs"))
+
+
+def report_lines(output: str, needle: str) -> list[str]:
+    return sorted({line.strip() for line in output.splitlines() if needle in line})
 
 
 @pytest.mark.slow
-def test_fmu_tests_pass_under_asan_and_ubsan(sanitizer_build, tmp_path):
-    files = sorted({str(p.relative_to(ROOT)) for pattern in SANITIZED_TESTS for p in ROOT.glob(pattern)})
-    result, output = run_under_sanitizers(files, sanitizer_build, tmp_path)
-    found = [r for r in REPORTS if r in output]
-    tail = output[-8000:]
-    assert not found, f"sanitizer reports {found}:\n{tail}"
-    assert result.returncode == 0, f"the FMU tests failed against the sanitizer build:\n{tail}"
+def test_fmu_tests_pass_under_asan_and_ubsan(sanitized_run):
+    result, output = sanitized_run
+    rest = "\n".join(line for line in output.splitlines() if CAST_OVERFLOW not in line)
+    found = [r for r in REPORTS if r in rest]
+    assert not found, f"sanitizer reports {found}:\n{output[-8000:]}"
+    assert result.returncode == 0, f"the FMU tests failed against the sanitizer build:\n{output[-8000:]}"
     assert " passed" in result.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="reported: " + ", ".join(KNOWN_CAST_OVERFLOWS) + " convert a huge step's "
+                   "sub-step count to an integer before checking it")
+def test_no_float_to_integer_overflow(sanitized_run):
+    _, output = sanitized_run
+    lines = report_lines(output, CAST_OVERFLOW)
+    assert not lines, "undefined float-to-integer conversions:\n" + "\n".join(lines)

@@ -29,7 +29,7 @@ import fmi2_raw as R  # noqa: E402
 
 CYCLES = 10_000
 STEPS = 5           # doSteps per cycle, besides the state round trip and the reset cycle's step
-CALIBRATION = 200   # cycles timed under valgrind to predict the full run
+CALIBRATION = 60    # cycles timed under valgrind to predict the full run
 BUDGET_S = 90.0     # per FMU under valgrind
 FMUS = R.model_fmus()
 VALGRIND = ["valgrind", "--leak-check=full", "--error-exitcode=3", "--errors-for-leak-kinds=definite,indirect"]
