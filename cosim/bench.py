@@ -199,6 +199,25 @@ def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
     return out
 
 
+_SPIN = "import time; t = time.perf_counter(); x = 0\nfor i in range(6_000_000): x += i\nprint(time.perf_counter() - t)"
+
+
+def parallel_capacity(log=print) -> dict:
+    """What two CPU-bound processes gain over one on this machine right now: the same pure-Python
+    loop alone, then two at once (unpinned, like the sweep's workers). 2.0 on two free cores; less
+    when the VM's cores are shared or other work is running. The sweep's speed-up cannot exceed it."""
+    def spin(n: int) -> float:
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN], stdout=subprocess.PIPE, text=True) for _ in range(n)]
+        return max(float(p.communicate()[0]) for p in procs)
+    solo = min(spin(1) for _ in range(2))
+    pair = min(spin(2) for _ in range(2))
+    out = {"one_process_s": solo, "two_processes_s": pair, "capacity_2_over_1": 2 * solo / pair,
+           "load_average": os.getloadavg()[0]}
+    log(f"  machine: one CPU-bound process {solo:.3f} s, two at once {pair:.3f} s each: "
+        f"two processes do {out['capacity_2_over_1']:.2f}x the work of one")
+    return out
+
+
 def sweep_scaling(runs: int, repeat: int = 2, log=print) -> dict:
     """The same sweep on 1 and on 2 LocalCluster workers, alternately ``repeat`` times on two
     started clusters (their start, under a second each, is not timed), the minimum of each used.
@@ -206,7 +225,7 @@ def sweep_scaling(runs: int, repeat: int = 2, log=print) -> dict:
     machine where something else keeps a core busy it grows, and the speed-up cannot show."""
     from cosim import sweep
     spec = sweep.default_spec(runs)
-    out: dict = {"load_average_before": os.getloadavg()[0]}
+    out: dict = {"load_average_before": os.getloadavg()[0], "machine": parallel_capacity(log)}
     with sweep.dask_client(1) as one, sweep.dask_client(2) as two:
         for client in (one, two):
             client.run(lambda: None)          # every worker is up
@@ -245,7 +264,9 @@ def verdicts(res: dict) -> dict:
         v["linear in simulated time (cost per s within 1.25x)"] = (x, x <= 1.25)
     if "sweep" in res:
         x = res["sweep"]["speedup_2_over_1"]
-        v["sweep 2 workers >= 1.7 x 1 worker"] = (x, x >= TARGETS["sweep_speedup_min"])
+        cap = res["sweep"]["machine"]["capacity_2_over_1"]
+        v[f"sweep 2 workers >= 1.7 x 1 worker (this machine's 2-process capacity now: {cap:.2f}x)"] = (
+            x, x >= TARGETS["sweep_speedup_min"])
     for label, a in res.get("accuracy", {}).items():
         if "joint_error_max_rad" in a:
             x = a["joint_error_max_rad"]
