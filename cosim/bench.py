@@ -330,7 +330,7 @@ def main(argv=None) -> int:
         res["linearity"] = linearity(args.system, args.linearity, cpu, args.repeat)
     if args.sweep_runs:
         print("sweep scaling (Dask LocalCluster, unpinned)")
-        res["sweep"] = sweep_scaling(args.sweep_runs, max(1, min(args.repeat, 2)))
+        res["sweep"] = sweep_scaling(args.sweep_runs, max(1, min(args.repeat, 3)))
     res["verdicts"] = verdicts(res)
     print_report(res)
     args.out.parent.mkdir(parents=True, exist_ok=True)
