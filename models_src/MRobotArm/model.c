@@ -2,6 +2,7 @@
 #include <math.h>
 
 #include "fmu_instance.h"
+#include "substeps.h"
 
 fmi2Status model_apply_parameters(ModelInstance *m) {
     MRobotParams p;
@@ -44,16 +45,10 @@ fmi2Status model_initialize(ModelInstance *m) {
 
 fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
     ModelData *d = &m->d.model;
-    /* equal sub-steps that end exactly on the communication point; the tolerance keeps h = n*h_int
-     * from becoming n + 1 sub-steps through rounding */
-    const double n_sub = ceil(h / m->d.r[VR_h_int] - 1e-9);
-    const long n = n_sub < 1.0 ? 1 : (long)n_sub;
-    const double hs = h / (double)n;
-    if (n_sub > 1e7) {
-        fmu_error(m, "fmi2DoStep: a step of %g s needs %.3g RK4 sub-steps of h_int = %g s; take shorter steps",
-                  h, n_sub, m->d.r[VR_h_int]);
-        return fmi2Discard;
-    }
+    long n;
+    double hs;
+    if (fmu_substeps(m, t, h, VR_h_int, &n) != fmi2OK) return fmi2Discard;
+    hs = h / (double)n;
     for (long k = 0; k < n; k++) {
         if (!mrobot_rk4_step(&d->p, d->q, d->dq, &m->d.r[VR_tau], hs)) {
             fmu_error(m, "integration failed near t = %.9g s (non-finite state or singular M)", t + (double)k * hs);

@@ -2,6 +2,7 @@
 #include <math.h>
 
 #include "fmu_instance.h"
+#include "substeps.h"
 
 fmi2Status model_apply_parameters(ModelInstance *m) {
     const double *r = m->d.r;
@@ -42,15 +43,8 @@ static void rk4_step(ModelInstance *m, double hs) {
 }
 
 fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
-    /* equal sub-steps that end exactly on the communication point; the tolerance keeps h = n*h_int
-     * from becoming n + 1 sub-steps through rounding */
-    const double n_sub = ceil(h / m->d.r[VR_h_int] - 1e-9);
-    const long n = n_sub < 1.0 ? 1 : (long)n_sub;
-    if (n_sub > 1e7) {
-        fmu_error(m, "fmi2DoStep at t = %.9g s: a step of %g s needs %.3g RK4 sub-steps of h_int = %g s; "
-                  "take shorter steps", t, h, n_sub, m->d.r[VR_h_int]);
-        return fmi2Discard;
-    }
+    long n;
+    if (fmu_substeps(m, t, h, VR_h_int, &n) != fmi2OK) return fmi2Discard;
     for (long k = 0; k < n; k++) rk4_step(m, h / (double)n);
     update_outputs(m);
     return fmi2OK;
