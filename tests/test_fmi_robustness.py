@@ -174,12 +174,15 @@ class Reference:
         self.comp, self.state = None, START
 
     # --------------------------------------------------------------------------- the calls
-    def instantiate(self, name_ok=True, guid_ok=True, cs=True, logging_on=False):
-        name = "inst" if name_ok else ""
+    def instantiate(self, name_ok=True, guid_ok=True, cs=True, logging_on=False, odd=None):
+        """odd: a legal but unusual instance name or resource location (the standard allows any)."""
+        name = ("inst" if odd is None or odd[0] != "name" else odd[1]) if name_ok else ""
+        resource = odd[1].encode() if odd is not None and odd[0] == "resource" else None
         ok = name_ok and guid_ok and cs
         self.enter("fmi2Instantiate")
-        comp = self.fmu.instantiate(name, self.fmu.guid if guid_ok else BAD_GUID, R.CS if cs else R.ME, logging_on)
-        detail = f"name={name!r}, guid_ok={guid_ok}, cs={cs}"
+        comp = self.fmu.instantiate(name, self.fmu.guid if guid_ok else BAD_GUID, R.CS if cs else R.ME, logging_on,
+                                    resource)
+        detail = f"name={name!r}, guid_ok={guid_ok}, cs={cs}, resource={resource!r}"
         assert (comp is not None) == ok, f"fmi2Instantiate({detail}) returned {comp}"
         if not ok:
             assert any(e[1] == ERROR for e in self.fmu.log[self.mark:]), f"fmi2Instantiate({detail}): no log line"
@@ -474,7 +477,9 @@ CALL = st.one_of(
     st.tuples(st.just("setup"), st.sampled_from([0.0, 1.5, -2.0, 1e9, math.nan, math.inf, -math.inf, 1e308]),
               st.booleans(), st.sampled_from([1.0, 0.0, -1.0, math.nan, math.inf]), st.booleans(),
               st.sampled_from([1e-6, 0.0, -1.0, math.nan])),
-    st.tuples(st.just("instantiate"), st.booleans(), st.booleans(), st.booleans(), st.booleans()),
+    st.tuples(st.just("instantiate"), st.booleans(), st.booleans(), st.booleans(), st.booleans(),
+              st.one_of(st.none(), st.tuples(st.just("name"), st.sampled_from(["%s%n%x", "n" * 3000, "ä ü"])),
+                        st.tuples(st.just("resource"), st.sampled_from(["", "file:///nonexistent/", "%s%n", "x" * 3000])))),
     st.tuples(st.just("free"),),
     st.tuples(st.just("get_state"), st.one_of(st.none(), st.integers(0, 100))),
     st.tuples(st.just("set_state"), st.integers(0, 100)),
