@@ -36,10 +36,8 @@ SANITIZED_TESTS = [
 # reports are collected by their own test below without stopping the others.
 EXTRA_FLAGS = "-fsanitize=float-cast-overflow"
 CAST_OVERFLOW = "is outside the range of representable values"
-# Known, reported findings (not this file's to fix): a huge communication step is converted to a
-# sub-step count before the count is checked against its limit. The fix is to compare n_sub with
-# the limit before the cast. strict: the marker must go when the models are fixed.
-KNOWN_CAST_OVERFLOWS = ["MRobotArm/model.c", "Pendulum/model.c"]
+# (It found the arm's and the pendulum's sub-step count converted to an integer before its limit
+# was checked, for a huge step; fixed in common/substeps.h.)
 REPORTS = ["ERROR: AddressSanitizer", "SUMMARY: AddressSanitizer", "runtime error:", "SUMMARY: UndefinedBehaviorSanitizer",
            "ERROR: LeakSanitizer"]
 
@@ -116,8 +114,6 @@ def test_fmu_tests_pass_under_asan_and_ubsan(sanitized_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="reported: " + ", ".join(KNOWN_CAST_OVERFLOWS) + " convert a huge step's "
-                   "sub-step count to an integer before checking it")
 def test_no_float_to_integer_overflow(sanitized_run):
     _, output = sanitized_run
     lines = report_lines(output, CAST_OVERFLOW)
