@@ -6,8 +6,9 @@
     python cosim/sweep.py --random 32 --range arm.m3=0.2:0.8 --range 'drive*.Kp_v=20:60:log' --seed 1
     python cosim/sweep.py --grid step:sup=1e-3,2e-3 --scheduler tcp://10.0.0.5:8786
 
-A key is ``instance.parameter`` (the instance may be a glob: ``drive*.Kp_q`` sets every drive),
-``step:instance`` (communication step [s], a glob too) or ``stop_time``. ``--grid`` takes the
+A key is ``instance.parameter`` (the instance may be a glob, or globs joined by ``|``:
+``drive*.Kp_q`` sets every drive),
+``step:instance`` (communication step [s], a glob too), ``base_tick`` or ``stop_time``. ``--grid`` takes the
 cartesian product of its value lists; ``--random N`` samples N points uniformly (``:log``
 log-uniformly) from the ``--range`` bounds with a seeded generator, so a sample is reproducible.
 
@@ -100,17 +101,18 @@ def overrides_for(system_raw_instances: list[str], point: dict, base: dict | Non
     """A point {key: value} as load_system overrides; globs expand over the instance names."""
     out: dict = {"parameters": {}, "steps": {}}
     for key, value in {**(base or {}), **point}.items():
-        if key == "stop_time":
-            out["stop_time"] = value
+        if key in ("stop_time", "base_tick"):
+            out[key] = value
             continue
         if key.startswith("step:"):
             pattern, target = key[5:], "steps"
         else:
             pattern, sep, param = key.partition(".")
             if not sep or not param:
-                raise ValueError(f"sweep key {key!r} is not instance.parameter, step:instance or stop_time")
+                raise ValueError(f"sweep key {key!r} is not instance.parameter, step:instance, base_tick "
+                                 "or stop_time")
             target = "parameters"
-        names = [n for n in system_raw_instances if fnmatch.fnmatchcase(n, pattern)]
+        names = [n for n in system_raw_instances if any(fnmatch.fnmatchcase(n, pat) for pat in pattern.split("|"))]
         if not names:
             raise ValueError(f"sweep key {key!r}: no instance matches {pattern!r} "
                              f"(instances: {', '.join(system_raw_instances)})")
@@ -383,8 +385,11 @@ def main(argv=None) -> int:
     spec = spec_from_args(args)
     from cosim.ssp import load_named_system
     system = load_named_system(spec.system)      # fails early on a bad system or sweep key
-    for p in spec.points[:1]:
-        overrides_for(list(system.instances), p, spec.base)
+    try:
+        for p in spec.points[:1]:
+            overrides_for(list(system.instances), p, spec.base)
+    except ValueError as exc:
+        raise SystemExit(f"python cosim/run.py sweep: {exc}") from None
     out = args.out or RESULTS / system.name
     print(f"sweep {system.name}: {len(spec.points)} runs over {', '.join(spec.keys)} on "
           f"{args.scheduler or f'a LocalCluster of {args.workers or os.cpu_count()} workers'}")

@@ -22,9 +22,9 @@ def test_grid_random_and_keys():
     assert r1 == sweep.random_sample({"a.x": (1.0, 2.0), "b.y": (1e-3, 1e-1, "log")}, 50, seed=3)
     assert all(1 <= p["a.x"] <= 2 and 1e-3 <= p["b.y"] <= 1e-1 for p in r1)
     o = sweep.overrides_for(["sup", "drive1", "drive2", "arm"], {"drive*.Kp_q": 50.0, "step:arm": 1e-4,
-                                                                  "stop_time": 2.0})
+                                                                  "stop_time": 2.0, "base_tick": 1e-4})
     assert o["parameters"] == {"drive1": {"Kp_q": 50.0}, "drive2": {"Kp_q": 50.0}}
-    assert o["steps"] == {"arm": 1e-4} and o["stop_time"] == 2.0
+    assert o["steps"] == {"arm": 1e-4} and o["stop_time"] == 2.0 and o["base_tick"] == 1e-4
     with pytest.raises(ValueError, match="no instance matches"):
         sweep.overrides_for(["arm"], {"drive*.Kp_q": 1.0})
     assert len(sweep.default_spec(64).points) == 64
