@@ -66,6 +66,12 @@ def library():
             lib = ctypes.CDLL(key)   # CDLL releases the GIL during the call; FMU log callbacks re-take it
             lib.cosim_run_periods.argtypes = [POINTER(CosimLoop), c_int64, c_int64, c_double, POINTER(CosimState)]
             lib.cosim_run_periods.restype = c_int64
+            sizes = (c_int64 * 3)()
+            lib.cosim_struct_sizes(sizes)
+            mine = [ctypes.sizeof(t) for t in (CosimTransfer, CosimLoop, CosimState)]
+            if list(sizes) != mine:   # cosim_loop.h and the Structures below have drifted apart
+                raise RuntimeError(f"{LIBRARY}: struct sizes {list(sizes)} differ from the binding's {mine}; "
+                                   "rebuild (make fmus) or update cosim/native/__init__.py")
         _lib_cache[key] = lib
     return _lib_cache[key]
 

@@ -90,6 +90,12 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick) 
     return 0;
 }
 
+void cosim_struct_sizes(int64_t sizes[3]) {
+    sizes[0] = (int64_t)sizeof(CosimTransfer);
+    sizes[1] = (int64_t)sizeof(CosimLoop);
+    sizes[2] = (int64_t)sizeof(CosimState);
+}
+
 int cosim_record(const CosimLoop *L, CosimState *s, int64_t tick) { return record_row(L, s, tick); }
 
 int64_t cosim_run_periods(const CosimLoop *L, int64_t c0, int64_t c1, double max_wall, CosimState *s) {

@@ -80,6 +80,9 @@ typedef struct {
  * done, less when stopped by the wall-time limit (resume from there) or a failure (state->status). */
 int64_t cosim_run_periods(const CosimLoop *loop, int64_t c0, int64_t c1, double max_wall, CosimState *state);
 
+/* sizeof CosimTransfer, CosimLoop, CosimState: the Python binding checks its mirror of them. */
+void cosim_struct_sizes(int64_t sizes[3]);
+
 /* One RECORD op at `tick` (used for the sample at the stop time after the last period). */
 int cosim_record(const CosimLoop *loop, CosimState *state, int64_t tick);
 
