@@ -4,8 +4,11 @@
 # fmi2_layer.c. Included from models_src/CMakeLists.txt (after the FMU targets, which generate
 # the headers used here).
 set(MONO_MODELS MRobotArm Motor8526Drive MRobotSupervisor Pendulum TestSignal)
-set(MONO_RENAMED model_apply_parameters model_initialize model_step fmu_log fmu_real_name fmu_require
-    fmu_calloc fmu_free)
+# model_outputs (optional, MODEL_HAS_OUTPUTS) is renamed too so two models with it still link; the
+# monolithic program never needs it: like the master, it reads a part's outputs only right after
+# the part's step (or its initialization), never after new inputs without a step.
+set(MONO_RENAMED model_apply_parameters model_initialize model_step model_outputs fmu_log fmu_real_name
+    fmu_require fmu_calloc fmu_free)
 set(MONO_PARTS "")
 set(MONO_OBJECTS "")
 foreach(M ${MONO_MODELS})
