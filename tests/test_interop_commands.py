@@ -1,7 +1,6 @@
 """The README's "Using the FMUs in other tools" commands, run exactly as written, in order, from the
 repository root (their outputs go to results/, which git ignores). The list below must appear
-verbatim in the README section (or, until it is merged, in docs_drafts/README_other_tools.md),
-so the documentation and the tested commands cannot drift apart."""
+verbatim in the README section, so the documentation and the tested commands cannot drift apart."""
 from __future__ import annotations
 
 import os
@@ -32,13 +31,12 @@ COMMANDS = [
 
 
 def documented_commands() -> list[str]:
-    for doc in (ROOT / "README.md", ROOT / "docs_drafts" / "README_other_tools.md"):
-        text = doc.read_text() if doc.exists() else ""
-        if SECTION in text:
-            section = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
-            blocks = re.findall(r"```sh\n(.*?)```", section, flags=re.S)
-            return [line.strip() for b in blocks for line in b.splitlines() if line.strip()]
-    pytest.fail(f"no README section {SECTION!r}")
+    text = (ROOT / "README.md").read_text()
+    if SECTION not in text:
+        pytest.fail(f"no README section {SECTION!r}")
+    section = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```sh\n(.*?)```", section, flags=re.S)
+    return [line.strip() for b in blocks for line in b.splitlines() if line.strip()]
 
 
 def test_the_documented_commands_are_the_tested_ones():
