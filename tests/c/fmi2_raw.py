@@ -82,13 +82,12 @@ def fmu_dir() -> Path:
 
 
 def model_fmus() -> list[str]:
-    """Every FMU of the project (fmus/*.fmu), without the test-only FMUs named Test*.
-
-    Read at collection time, so an FMU another engineer adds is covered by the next run."""
-    names = sorted(Path(p).stem for p in glob.glob(str(fmu_dir() / "*.fmu")))
-    if not names:  # nothing built yet (fresh checkout): the models the sources describe
-        names = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
-    return [n for n in names if not n.startswith("Test")]
+    """Every FMU of the project, without the test-only FMUs named Test*: those in the FMU folder
+    and those the sources describe (models_src/*/variables.toml; the session builds them after
+    collection, so a model added since the last build is covered, and fails if it does not build)."""
+    built = {Path(p).stem for p in glob.glob(str(fmu_dir() / "*.fmu"))}
+    sources = {p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml")}
+    return sorted(n for n in built | sources if not n.startswith("Test"))
 
 
 @dataclass
