@@ -6,10 +6,11 @@ a few doSteps / fmi2GetFMUstate + SetFMUstate + free / serialize + deserialize /
 (their log paths) / every 10th cycle a reset / terminate / free.
 
 * Under valgrind: no error and no definitely or indirectly lost block (exit code 3 otherwise).
-  Cycles are never reduced; the step count per cycle is already small. An FMU whose 10,000 cycles
-  would take longer than BUDGET_S under valgrind (measured on a short calibration run: the
-  supervisor's initialization solves the IK along its whole path, ~55 ms per cycle under valgrind,
-  ~10 min for 10,000) runs only with MROBOT_VALGRIND_FULL=1, and the skip message says so.
+  Cycles are never reduced; the step count per cycle is already small. The supervisor runs with a
+  tiny letter (LIGHT_INITIALIZATION): its initialization solves the IK along the whole path, and
+  the default letter costs ~55 ms per cycle under valgrind. An FMU whose 10,000 cycles would still
+  take longer than BUDGET_S under valgrind (measured on a short calibration run) runs only with
+  MROBOT_VALGRIND_FULL=1, and the skip message says so.
 * Natively, for every FMU: the harness's memory callbacks count the blocks the FMU holds, which
   must be 0 after every cycle (everything the layer allocates goes through the callbacks).
 """
@@ -47,9 +48,19 @@ def fmu(request):
     binary.close()
 
 
+# Parameters that make an FMU's initialization lighter without changing which calls a cycle makes
+# or what they allocate: the supervisor checks its whole path by IK at initialization (~55 ms per
+# cycle under valgrind with the default letter); a tiny letter drawn fast has the same phases,
+# the same IK code and the same fixed-size data, with about 1/50 of the IK solves.
+LIGHT_INITIALIZATION = {"MRobotSupervisor": {"letter_height": 0.005, "letter_width": 0.005, "draw_speed": 1.0,
+                                             "T_approach": 0.1, "T_return": 0.1, "dwell": 0.01}}
+
+
 def cycles_command(harness: Path, fmu: R.FmuBinary, cycles: int) -> list[str]:
     args = R.harness_arguments(fmu)
-    return [str(harness), *args[:3], str(cycles), str(STEPS), *args[3:]]
+    vrs = {v.name: v.vr for v in fmu.by_type("Real")}
+    light = [f"p{vrs[name]}:{value!r}" for name, value in LIGHT_INITIALIZATION.get(fmu.identifier, {}).items()]
+    return [str(harness), *args[:3], str(cycles), str(STEPS), *args[3:], *light]
 
 
 def run(cmd: list[str], timeout: float) -> tuple[subprocess.CompletedProcess, float]:

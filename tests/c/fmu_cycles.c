@@ -1,7 +1,9 @@
 /* Life cycles of one FMU, many times over, for valgrind memcheck: every allocation the FMU makes
  * in instantiate, initialization, steps, FMU states and (de)serialization must be freed again.
  *
- * usage: fmu_cycles <binary.so> <guid> <step size> <cycles> <steps> <number of Reals> [vr:start ...]
+ * usage: fmu_cycles <binary.so> <guid> <step size> <cycles> <steps> <number of Reals> [vr:start ...] [pvr:value ...]
+ * (vr:start an input and its start value; pvr:value a Real parameter set after each instantiate and
+ * reset, e.g. to give an FMU a lighter initialization: the cycle exercises the same calls).
  * Each cycle: instantiate, setup, enter + exit initialization, <steps> doSteps under changing
  * inputs, read every Real, get an FMU state, step, set it back, serialize + deserialize it and set
  * the copy, free both, two refused calls (a negative step, garbage bytes: the error paths log and
@@ -30,9 +32,12 @@ typedef struct {
     long steps;
     int n_reals;
     Inputs inputs;
+    Inputs parameters;
 } Setup;
 
 static int initialize(const Setup *s, fmi2Component c, long cycle) {
+    if (s->parameters.n > 0)
+        CHECK(s->fmu.set_real(c, s->parameters.vr, (size_t)s->parameters.n, s->parameters.start), fmi2OK);
     CHECK(s->fmu.setup_experiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0), fmi2OK);
     CHECK(s->fmu.enter_initialization(c), fmi2OK);
     CHECK(s->fmu.exit_initialization(c), fmi2OK);
@@ -117,7 +122,16 @@ int main(int argc, char **argv) {
     cycles = atol(argv[4]);
     s.steps = atol(argv[5]);
     s.n_reals = atoi(argv[6]);
-    parse_inputs(&s.inputs, argc - 7, argv + 7);
+    {
+        int n_inputs = 0, n_parameters = 0;
+        char *input_args[64], *parameter_args[64];
+        for (int k = 7; k < argc; k++) {
+            if (argv[k][0] == 'p' && n_parameters < 64) parameter_args[n_parameters++] = argv[k] + 1;
+            else if (argv[k][0] != 'p' && n_inputs < 64) input_args[n_inputs++] = argv[k];
+        }
+        parse_inputs(&s.inputs, n_inputs, input_args);
+        parse_inputs(&s.parameters, n_parameters, parameter_args);
+    }
     for (long cycle = 0; cycle < cycles; cycle++)
         if (cycle_once(&s, cycle, &log)) return 1;
     /* exactly the two refused calls of each cycle logged an error */
