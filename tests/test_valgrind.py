@@ -50,8 +50,9 @@ def fmu(request):
 
 # Parameters that make an FMU's initialization lighter without changing which calls a cycle makes
 # or what they allocate: the supervisor checks its whole path by IK at initialization (~55 ms per
-# cycle under valgrind with the default letter); a tiny letter drawn fast has the same phases,
-# the same IK code and the same fixed-size data, with about 1/50 of the IK solves.
+# cycle under valgrind with the default letter); a tiny letter drawn fast, with short approach and
+# return, has the same phases, the same IK code and the same fixed-size data, and measured
+# ~9.5 ms per cycle under valgrind (95 s for 10,000 cycles on a loaded 2-core machine).
 LIGHT_INITIALIZATION = {"MRobotSupervisor": {"letter_height": 0.005, "letter_width": 0.005, "draw_speed": 1.0,
                                              "T_approach": 0.1, "T_return": 0.1, "dwell": 0.01}}
 
