@@ -50,6 +50,7 @@ file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/parts.inc.new "${MONO_PARTS}")
 configure_file(${CMAKE_CURRENT_BINARY_DIR}/parts.inc.new ${CMAKE_CURRENT_BINARY_DIR}/parts.inc COPYONLY)
 add_executable(mrobot_monolithic ${CMAKE_CURRENT_SOURCE_DIR}/mono.c ${MROBOT_SOURCES} ${MONO_OBJECTS})
 target_include_directories(mrobot_monolithic PRIVATE ${CMAKE_CURRENT_SOURCE_DIR} ${CMAKE_CURRENT_BINARY_DIR}
-                           ${CMAKE_CURRENT_SOURCE_DIR}/../../models_src/mrobot)
+                           ${CMAKE_CURRENT_SOURCE_DIR}/../../models_src/mrobot
+                           ${CMAKE_CURRENT_SOURCE_DIR}/../../cosim/native)  # plan_reader.h
 target_link_libraries(mrobot_monolithic PRIVATE m)
 set_target_properties(mrobot_monolithic PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)

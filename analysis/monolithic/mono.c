@@ -26,6 +26,7 @@
 #include <time.h>
 
 #include "mono.h"
+#include "plan_reader.h"
 
 /* every model linked in: X(Model) for each, from the build (parts.inc) */
 #define X(M) extern const MonoModel M##_mono;
@@ -37,8 +38,6 @@ static const MonoModel *const MODELS[] = {
     NULL};
 #undef X
 
-#define MAX_TOKEN 4096
-enum { T_REAL = 0, T_INTEGER = 1, T_BOOLEAN = 2 };
 
 typedef struct {
     const MonoModel *model;
@@ -61,8 +60,7 @@ typedef struct {
 } Connection;
 
 typedef struct {
-    FILE *f;
-    const char *path;
+    PlanReader in; /* the plan file being read */
     double h;
     int64_t steps, record_every, n_parts, n_conn, n_rec, init_passes, rows;
     Part *parts;
@@ -73,93 +71,26 @@ typedef struct {
     double *record;
 } Plan;
 
-static void die(const Plan *p, const char *fmt, ...) {
-    va_list a;
-    va_start(a, fmt);
-    fprintf(stderr, "mrobot_monolithic: %s: ", p->path);
-    vfprintf(stderr, fmt, a);
-    fputc('\n', stderr);
-    va_end(a);
-    exit(2);
-}
-
-static void *alloc(const Plan *p, int64_t n, size_t size) {
-    void *x = calloc((size_t)(n > 0 ? n : 1), size);
-    if (!x) die(p, "out of memory");
-    return x;
-}
-
-static void token(Plan *p, char *out) {
-    if (fscanf(p->f, " %4095s", out) != 1) die(p, "unexpected end of the plan");
-}
-
-static void expect(Plan *p, const char *word) {
-    char t[MAX_TOKEN];
-    token(p, t);
-    if (strcmp(t, word)) die(p, "expected '%s', found '%s'", word, t);
-}
-
-static int64_t integer(Plan *p) {
-    char t[MAX_TOKEN], *end;
-    long long v;
-    token(p, t);
-    v = strtoll(t, &end, 10);
-    if (*end) die(p, "'%s' is not an integer", t);
-    return (int64_t)v;
-}
-
-static double real(Plan *p) {   /* hexadecimal floats: bit for bit */
-    char t[MAX_TOKEN], *end;
-    double v;
-    token(p, t);
-    v = strtod(t, &end);
-    if (*end) die(p, "'%s' is not a number", t);
-    return v;
-}
-
 static int64_t part_index(Plan *p) {
-    const int64_t k = integer(p);
-    if (k < 0 || k >= p->n_parts) die(p, "part %lld does not exist", (long long)k);
+    const int64_t k = plan_integer(&p->in);
+    if (k < 0 || k >= p->n_parts) plan_die(&p->in, "part %lld does not exist", (long long)k);
     return k;
-}
-
-static int type_of(Plan *p) {
-    char t[MAX_TOKEN];
-    token(p, t);
-    if (!strcmp(t, "Real")) return T_REAL;
-    if (!strcmp(t, "Integer")) return T_INTEGER;
-    if (!strcmp(t, "Boolean")) return T_BOOLEAN;
-    die(p, "unknown type '%s'", t);
-    return -1;
-}
-
-static void hex_string(Plan *p, char *out) {
-    char t[MAX_TOKEN];
-    size_t n;
-    token(p, t);
-    n = strcmp(t, "-") ? strlen(t) / 2 : 0;
-    for (size_t k = 0; k < n; k++) {
-        unsigned byte;
-        if (sscanf(t + 2 * k, "%2x", &byte) != 1) die(p, "bad hex string '%s'", t);
-        out[k] = (char)byte;
-    }
-    out[n] = '\0';
 }
 
 static void check_vr(const Plan *p, const Part *part, int type, unsigned vr) {
     const size_t n[] = {part->model->n_real, part->model->n_integer, part->model->n_boolean};
-    if (vr >= n[type]) die(p, "%s: value reference %u out of range for type %d", part->name, vr, type);
+    if (vr >= n[type]) plan_die(&p->in, "%s: value reference %u out of range for type %d", part->name, vr, type);
 }
 
 static void *values(const Part *part, int type) {
-    if (type == T_REAL) return part->model->reals(part->m);
-    return type == T_INTEGER ? (void *)part->model->integers(part->m) : (void *)part->model->booleans(part->m);
+    if (type == PLAN_REAL) return part->model->reals(part->m);
+    return type == PLAN_INTEGER ? (void *)part->model->integers(part->m) : (void *)part->model->booleans(part->m);
 }
 
 /* What a target reads: the live values, or the published copy of a part kept at a slower rate. */
 static const void *outputs(const Part *part, int type) {
     if (!part->late) return values(part, type);
-    return type == T_REAL ? (const void *)part->pub_r : type == T_INTEGER ? (const void *)part->pub_i
+    return type == PLAN_REAL ? (const void *)part->pub_r : type == PLAN_INTEGER ? (const void *)part->pub_i
                                                                             : (const void *)part->pub_b;
 }
 
@@ -170,68 +101,68 @@ static void publish(const Part *part) {
 }
 
 static void read_parts(Plan *p) {
-    char model[MAX_TOKEN];
-    expect(p, "parts");
-    p->n_parts = integer(p);
-    p->parts = alloc(p, p->n_parts, sizeof *p->parts);
+    char model[PLAN_MAX_TOKEN];
+    plan_expect(&p->in, "parts");
+    p->n_parts = plan_integer(&p->in);
+    p->parts = plan_alloc(&p->in, p->n_parts, sizeof *p->parts);
     for (int64_t k = 0; k < p->n_parts; k++) {
         Part *part = &p->parts[k];
-        expect(p, "part");
-        token(p, model);
-        token(p, part->name);
-        part->every = integer(p);
-        part->late = integer(p);
-        if (part->every < 1) die(p, "%s: a step of %lld h", part->name, (long long)part->every);
+        plan_expect(&p->in, "part");
+        plan_token(&p->in, model);
+        plan_token(&p->in, part->name);
+        part->every = plan_integer(&p->in);
+        part->late = plan_integer(&p->in);
+        if (part->every < 1) plan_die(&p->in, "%s: a step of %lld h", part->name, (long long)part->every);
         for (const MonoModel *const *m = MODELS; *m && !part->model; m++)
             if (!strcmp((*m)->name, model)) part->model = *m;
-        if (!part->model) die(p, "model %s is not linked into this program", model);
-        if (!(part->m = part->model->create(part->name))) die(p, "out of memory");
-        part->pub_r = alloc(p, (int64_t)part->model->n_real, sizeof(double));
-        part->pub_i = alloc(p, (int64_t)part->model->n_integer, sizeof(int));
-        part->pub_b = alloc(p, (int64_t)part->model->n_boolean, sizeof(int));
+        if (!part->model) plan_die(&p->in, "model %s is not linked into this program", model);
+        if (!(part->m = part->model->create(part->name))) plan_die(&p->in, "out of memory");
+        part->pub_r = plan_alloc(&p->in, (int64_t)part->model->n_real, sizeof(double));
+        part->pub_i = plan_alloc(&p->in, (int64_t)part->model->n_integer, sizeof(int));
+        part->pub_b = plan_alloc(&p->in, (int64_t)part->model->n_boolean, sizeof(int));
     }
 }
 
 static void read_values(Plan *p) {
-    char t[MAX_TOKEN], s[MAX_TOKEN];
-    expect(p, "values");
+    char t[PLAN_MAX_TOKEN], s[PLAN_MAX_TOKEN];
+    plan_expect(&p->in, "values");
     for (;;) {
         Part *part;
         unsigned vr;
-        token(p, t);
+        plan_token(&p->in, t);
         if (!strcmp(t, "end_values")) return;
         part = &p->parts[part_index(p)];
-        vr = (unsigned)integer(p);
+        vr = (unsigned)plan_integer(&p->in);
         if (!strcmp(t, "Real")) {
-            check_vr(p, part, T_REAL, vr);
-            part->model->reals(part->m)[vr] = real(p);
+            check_vr(p, part, PLAN_REAL, vr);
+            part->model->reals(part->m)[vr] = plan_real(&p->in);
         } else if (!strcmp(t, "Integer") || !strcmp(t, "Boolean")) {
-            const int type = t[0] == 'I' ? T_INTEGER : T_BOOLEAN;
+            const int type = t[0] == 'I' ? PLAN_INTEGER : PLAN_BOOLEAN;
             check_vr(p, part, type, vr);
-            ((int *)values(part, type))[vr] = (int)integer(p);
+            ((int *)values(part, type))[vr] = (int)plan_integer(&p->in);
         } else if (!strcmp(t, "String")) {
-            hex_string(p, s);
-            if (part->model->set_string(part->m, vr, s)) die(p, "%s: string %u cannot be set", part->name, vr);
+            plan_hex_string(&p->in, s);
+            if (part->model->set_string(part->m, vr, s)) plan_die(&p->in, "%s: string %u cannot be set", part->name, vr);
         } else {
-            die(p, "unexpected '%s' among the values", t);
+            plan_die(&p->in, "unexpected '%s' among the values", t);
         }
     }
 }
 
 /* connections arrive sorted by destination part: each part's inputs are one slice */
 static void read_connections(Plan *p) {
-    expect(p, "connections");
-    p->n_conn = integer(p);
-    p->conn = alloc(p, p->n_conn, sizeof *p->conn);
+    plan_expect(&p->in, "connections");
+    p->n_conn = plan_integer(&p->in);
+    p->conn = plan_alloc(&p->in, p->n_conn, sizeof *p->conn);
     for (int64_t k = 0; k < p->n_conn; k++) {
         Connection *c = &p->conn[k];
-        expect(p, "conn");
-        c->type = type_of(p);
-        c->src = part_index(p), c->src_vr = (unsigned)integer(p);
-        c->dst = part_index(p), c->dst_vr = (unsigned)integer(p);
+        plan_expect(&p->in, "conn");
+        c->type = plan_type(&p->in);
+        c->src = part_index(p), c->src_vr = (unsigned)plan_integer(&p->in);
+        c->dst = part_index(p), c->dst_vr = (unsigned)plan_integer(&p->in);
         check_vr(p, &p->parts[c->src], c->type, c->src_vr);
         check_vr(p, &p->parts[c->dst], c->type, c->dst_vr);
-        if (k > 0 && c->dst < p->conn[k - 1].dst) die(p, "connections are not sorted by destination");
+        if (k > 0 && c->dst < p->conn[k - 1].dst) plan_die(&p->in, "connections are not sorted by destination");
     }
     for (int64_t k = 0, c = 0; k < p->n_parts; k++) {
         p->parts[k].in_start = c;
@@ -241,28 +172,28 @@ static void read_connections(Plan *p) {
 }
 
 static void read_plan(Plan *p) {
-    expect(p, "mono-plan");
-    expect(p, "1");
-    expect(p, "h"), p->h = real(p);
-    expect(p, "steps"), p->steps = integer(p);
-    expect(p, "record_every"), p->record_every = integer(p);
-    expect(p, "init_passes"), p->init_passes = integer(p);
+    plan_expect(&p->in, "mono-plan");
+    plan_expect(&p->in, "1");
+    plan_expect(&p->in, "h"), p->h = plan_real(&p->in);
+    plan_expect(&p->in, "steps"), p->steps = plan_integer(&p->in);
+    plan_expect(&p->in, "record_every"), p->record_every = plan_integer(&p->in);
+    plan_expect(&p->in, "init_passes"), p->init_passes = plan_integer(&p->in);
     read_parts(p);
     read_values(p);
     read_connections(p);
-    expect(p, "records");
-    p->n_rec = integer(p);
-    p->rec_type = alloc(p, p->n_rec, sizeof(int));
-    p->rec_part = alloc(p, p->n_rec, sizeof(int64_t));
-    p->rec_vr = alloc(p, p->n_rec, sizeof(unsigned));
+    plan_expect(&p->in, "records");
+    p->n_rec = plan_integer(&p->in);
+    p->rec_type = plan_alloc(&p->in, p->n_rec, sizeof(int));
+    p->rec_part = plan_alloc(&p->in, p->n_rec, sizeof(int64_t));
+    p->rec_vr = plan_alloc(&p->in, p->n_rec, sizeof(unsigned));
     for (int64_t k = 0; k < p->n_rec; k++) {
-        expect(p, "rec");
-        p->rec_type[k] = type_of(p);
+        plan_expect(&p->in, "rec");
+        p->rec_type[k] = plan_type(&p->in);
         p->rec_part[k] = part_index(p);
-        p->rec_vr[k] = (unsigned)integer(p);
+        p->rec_vr[k] = (unsigned)plan_integer(&p->in);
         check_vr(p, &p->parts[p->rec_part[k]], p->rec_type[k], p->rec_vr[k]);
     }
-    expect(p, "end");
+    plan_expect(&p->in, "end");
 }
 
 /* ------------------------------------------------------------------------------------- running */
@@ -271,7 +202,7 @@ static void take_inputs(const Plan *p, const Part *part) {
     for (int64_t k = part->in_start; k < part->in_end; k++) {
         const Connection *c = &p->conn[k];
         const Part *src = &p->parts[c->src];
-        if (c->type == T_REAL) part->model->reals(part->m)[c->dst_vr] = ((const double *)outputs(src, T_REAL))[c->src_vr];
+        if (c->type == PLAN_REAL) part->model->reals(part->m)[c->dst_vr] = ((const double *)outputs(src, PLAN_REAL))[c->src_vr];
         else ((int *)values(part, c->type))[c->dst_vr] = ((const int *)outputs(src, c->type))[c->src_vr];
     }
 }
@@ -280,7 +211,7 @@ static int sources_equal(const Plan *p, const double *snap) {
     for (int64_t k = 0; k < p->n_conn; k++) {
         const Connection *c = &p->conn[k];
         const Part *src = &p->parts[c->src];
-        const double v = c->type == T_REAL ? src->model->reals(src->m)[c->src_vr]
+        const double v = c->type == PLAN_REAL ? src->model->reals(src->m)[c->src_vr]
                                            : (double)((const int *)values(src, c->type))[c->src_vr];
         if (v != snap[k]) return 0;
     }
@@ -291,7 +222,7 @@ static void snapshot(const Plan *p, double *snap) {
     for (int64_t k = 0; k < p->n_conn; k++) {
         const Connection *c = &p->conn[k];
         const Part *src = &p->parts[c->src];
-        snap[k] = c->type == T_REAL ? src->model->reals(src->m)[c->src_vr]
+        snap[k] = c->type == PLAN_REAL ? src->model->reals(src->m)[c->src_vr]
                                     : (double)((const int *)values(src, c->type))[c->src_vr];
     }
 }
@@ -300,7 +231,7 @@ static void record_row(Plan *p) {
     double *row = p->record + p->rows * p->n_rec;
     for (int64_t k = 0; k < p->n_rec; k++) {
         const Part *part = &p->parts[p->rec_part[k]];
-        row[k] = p->rec_type[k] == T_REAL ? part->model->reals(part->m)[p->rec_vr[k]]
+        row[k] = p->rec_type[k] == PLAN_REAL ? part->model->reals(part->m)[p->rec_vr[k]]
                                           : (double)((const int *)values(part, p->rec_type[k]))[p->rec_vr[k]];
     }
     p->rows++;
@@ -309,7 +240,7 @@ static void record_row(Plan *p) {
 /* Parameters, then initial outputs passed on to inputs until they no longer change (what the
  * co-simulation master does in initialization mode). Returns the failing part or -1. */
 static int64_t initialize(const Plan *p, int *status) {
-    double *snap = alloc(p, p->n_conn, sizeof(double));
+    double *snap = plan_alloc(&p->in, p->n_conn, sizeof(double));
     for (int64_t k = 0; k < p->n_parts; k++) {
         const Part *part = &p->parts[k];
         if ((*status = part->model->apply_parameters(part->m)) > 1) return free(snap), k;
@@ -367,12 +298,13 @@ int main(int argc, char **argv) {
         fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
         return 2;
     }
-    p.path = argv[1];
-    if (!(p.f = fopen(argv[1], "r"))) die(&p, "cannot open");
+    p.in.path = argv[1];
+    p.in.program = "mrobot_monolithic";
+    if (!(p.in.f = fopen(argv[1], "r"))) plan_die(&p.in, "cannot open");
     read_plan(&p);
-    fclose(p.f);
-    if (p.h <= 0.0 || p.steps < 0 || p.record_every < 1) die(&p, "h, steps or record_every out of range");
-    p.record = alloc(&p, (p.steps / p.record_every + 1) * p.n_rec, sizeof(double));
+    fclose(p.in.f);
+    if (p.h <= 0.0 || p.steps < 0 || p.record_every < 1) plan_die(&p.in, "h, steps or record_every out of range");
+    p.record = plan_alloc(&p.in, (p.steps / p.record_every + 1) * p.n_rec, sizeof(double));
     t0 = now();
     failed = initialize(&p, &status);
     if (failed < 0) {
@@ -385,7 +317,7 @@ int main(int argc, char **argv) {
                 status, failed_step < 0 ? 0.0 : (double)failed_step * p.h);
     if (!(out = fopen(argv[2], "wb")) ||
         fwrite(p.record, sizeof(double), (size_t)(p.rows * p.n_rec), out) != (size_t)(p.rows * p.n_rec))
-        die(&p, "cannot write %s", argv[2]);
+        plan_die(&p.in, "cannot write %s", argv[2]);
     fclose(out);
     printf("{\"wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, \"failed_part\": %lld, "
            "\"failed_step\": %lld}\n", t1 - t0, (long long)p.rows, (long long)p.n_rec, status, (long long)failed,

@@ -18,12 +18,11 @@
 #include <time.h>
 
 #include "cosim_loop.h"
+#include "plan_reader.h"
 #include "fmi2Functions.h"
 
-#define MAX_TOKEN 4096
-
 typedef struct {
-    char name[256], library[MAX_TOKEN], guid[256], resources[MAX_TOKEN];
+    char name[256], library[PLAN_MAX_TOKEN], guid[256], resources[PLAN_MAX_TOKEN];
     void *dll;
     fmi2Component c;
     fmi2SetupExperimentTYPE *setup;
@@ -37,8 +36,7 @@ typedef struct {
 
 /* Everything read from the plan; all arrays on the heap, owned here. */
 typedef struct {
-    FILE *f;
-    const char *path;
+    PlanReader in; /* the plan file being read */
     double dt, stop_time;
     int64_t stop_ticks, period, n_offsets, n_ops, n_inst, n_get, n_set, n_rec, rows, cols;
     int64_t init_passes, final_record, buffer_size[3];
@@ -52,80 +50,9 @@ typedef struct {
     double *record, *scratch;
 } Plan;
 
-static void die(const Plan *p, const char *fmt, ...) {
-    va_list a;
-    va_start(a, fmt);
-    fprintf(stderr, "cosim_floor: %s: ", p->path);
-    vfprintf(stderr, fmt, a);
-    fputc('\n', stderr);
-    va_end(a);
-    exit(2);
-}
-
-static void *alloc(const Plan *p, int64_t n, size_t size) {
-    void *x = calloc((size_t)(n > 0 ? n : 1), size);
-    if (!x) die(p, "out of memory");
-    return x;
-}
-
-/* ------------------------------------------------------------------------------- plan reading */
-
-static void token(Plan *p, char *out) {
-    if (fscanf(p->f, " %4095s", out) != 1) die(p, "unexpected end of the plan");
-}
-
-static void expect(Plan *p, const char *word) {
-    char t[MAX_TOKEN];
-    token(p, t);
-    if (strcmp(t, word) != 0) die(p, "expected '%s', found '%s'", word, t);
-}
-
-static int64_t integer(Plan *p) {
-    char t[MAX_TOKEN], *end;
-    long long v;
-    token(p, t);
-    v = strtoll(t, &end, 10);
-    if (*end) die(p, "'%s' is not an integer", t);
-    return (int64_t)v;
-}
-
-/* Doubles are written as hexadecimal floats (float.hex()), so they arrive bit for bit. */
-static double real(Plan *p) {
-    char t[MAX_TOKEN], *end;
-    double v;
-    token(p, t);
-    v = strtod(t, &end);
-    if (*end) die(p, "'%s' is not a number", t);
-    return v;
-}
-
-static int type_index(Plan *p) {
-    char t[MAX_TOKEN];
-    token(p, t);
-    if (!strcmp(t, "Real")) return 0;
-    if (!strcmp(t, "Integer")) return 1;
-    if (!strcmp(t, "Boolean")) return 2;
-    die(p, "unknown type '%s'", t);
-    return -1;
-}
-
-/* A string written as hex bytes ("-" for the empty string). */
-static void hex_string(Plan *p, char *out) {
-    char t[MAX_TOKEN];
-    size_t n;
-    token(p, t);
-    n = strcmp(t, "-") ? strlen(t) / 2 : 0;
-    for (size_t k = 0; k < n; k++) {
-        unsigned byte;
-        if (sscanf(t + 2 * k, "%2x", &byte) != 1) die(p, "bad hex string '%s'", t);
-        out[k] = (char)byte;
-    }
-    out[n] = '\0';
-}
-
 static void *symbol(Plan *p, Instance *in, const char *name) {
     void *s = dlsym(in->dll, name);
-    if (!s) die(p, "%s: no symbol %s", in->library, name);
+    if (!s) plan_die(&p->in, "%s: no symbol %s", in->library, name);
     return s;
 }
 
@@ -141,7 +68,7 @@ static void instantiate(Plan *p, Instance *in) {
     fmi2CallbackFunctions cb = {logger, calloc, free, NULL, NULL};
     fmi2InstantiateTYPE *make;
     in->dll = dlopen(in->library, RTLD_NOW | RTLD_LOCAL);
-    if (!in->dll) die(p, "dlopen %s: %s", in->library, dlerror());
+    if (!in->dll) plan_die(&p->in, "dlopen %s: %s", in->library, dlerror());
     make = (fmi2InstantiateTYPE *)symbol(p, in, "fmi2Instantiate");
     in->setup = (fmi2SetupExperimentTYPE *)symbol(p, in, "fmi2SetupExperiment");
     in->enter = (fmi2EnterInitializationModeTYPE *)symbol(p, in, "fmi2EnterInitializationMode");
@@ -155,42 +82,42 @@ static void instantiate(Plan *p, Instance *in) {
     }
     /* the FMU copies the callback struct at instantiation (fmi2_layer.c), so a local is fine */
     in->c = make(in->name, fmi2CoSimulation, in->guid, in->resources, &cb, fmi2False, fmi2False);
-    if (!in->c) die(p, "fmi2Instantiate of %s failed", in->name);
+    if (!in->c) plan_die(&p->in, "fmi2Instantiate of %s failed", in->name);
 }
 
 static void parameter(Plan *p) {
-    Instance *in = &p->inst[integer(p)];
-    const int type = type_index(p);
-    const fmi2ValueReference vr = (fmi2ValueReference)integer(p);
+    Instance *in = &p->inst[plan_integer(&p->in)];
+    const int type = plan_type(&p->in);
+    const fmi2ValueReference vr = (fmi2ValueReference)plan_integer(&p->in);
     int status;
     if (type == 0) {
-        const double v = real(p);
+        const double v = plan_real(&p->in);
         status = ((fmi2SetRealTYPE *)in->set[0])(in->c, &vr, 1, &v);
     } else {
-        const int v = (int)integer(p);
+        const int v = (int)plan_integer(&p->in);
         status = ((fmi2SetIntegerTYPE *)in->set[type])(in->c, &vr, 1, &v);
     }
-    if (status > fmi2Warning) die(p, "%s: setting parameter vr %u failed (status %d)", in->name, vr, status);
+    if (status > fmi2Warning) plan_die(&p->in, "%s: setting parameter vr %u failed (status %d)", in->name, vr, status);
 }
 
 static void string_parameter(Plan *p) {
-    Instance *in = &p->inst[integer(p)];
-    const fmi2ValueReference vr = (fmi2ValueReference)integer(p);
-    char value[MAX_TOKEN];
+    Instance *in = &p->inst[plan_integer(&p->in)];
+    const fmi2ValueReference vr = (fmi2ValueReference)plan_integer(&p->in);
+    char value[PLAN_MAX_TOKEN];
     const char *v = value;
-    hex_string(p, value);
-    if (in->set_string(in->c, &vr, 1, &v) > fmi2Warning) die(p, "%s: setting string vr %u failed", in->name, vr);
+    plan_hex_string(&p->in, value);
+    if (in->set_string(in->c, &vr, 1, &v) > fmi2Warning) plan_die(&p->in, "%s: setting string vr %u failed", in->name, vr);
 }
 
 static unsigned *vr_list(Plan *p, int64_t n) {
-    unsigned *vr = alloc(p, n, sizeof *vr);
-    for (int64_t k = 0; k < n; k++) vr[k] = (unsigned)integer(p);
+    unsigned *vr = plan_alloc(&p->in, n, sizeof *vr);
+    for (int64_t k = 0; k < n; k++) vr[k] = (unsigned)plan_integer(&p->in);
     return vr;
 }
 
 static int64_t *int_list(Plan *p, int64_t n) {
-    int64_t *x = alloc(p, n, sizeof *x);
-    for (int64_t k = 0; k < n; k++) x[k] = integer(p);
+    int64_t *x = plan_alloc(&p->in, n, sizeof *x);
+    for (int64_t k = 0; k < n; k++) x[k] = plan_integer(&p->in);
     return x;
 }
 
@@ -198,11 +125,11 @@ static size_t elem_size(int type) { return type == 0 ? sizeof(double) : sizeof(i
 
 /* get INST TYPE START N VR... : into the value buffer at START */
 static void get_group(Plan *p, CosimTransfer *g) {
-    const int64_t i = integer(p);
-    const int type = type_index(p);
-    const int64_t start = integer(p);
+    const int64_t i = plan_integer(&p->in);
+    const int type = plan_type(&p->in);
+    const int64_t start = plan_integer(&p->in);
     g->instance = (int32_t)i;
-    g->n = integer(p);
+    g->n = plan_integer(&p->in);
     g->vr = vr_list(p, g->n);
     g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
     g->fn = p->inst[i].get[type];
@@ -212,25 +139,25 @@ static void get_group(Plan *p, CosimTransfer *g) {
 
 /* set INST TYPE N VR... GATHER... : inputs gathered from the value buffer */
 static void set_group(Plan *p, CosimTransfer *g) {
-    const int64_t i = integer(p);
-    const int type = type_index(p);
+    const int64_t i = plan_integer(&p->in);
+    const int type = plan_type(&p->in);
     g->instance = (int32_t)i;
-    g->n = integer(p);
+    g->n = plan_integer(&p->in);
     g->vr = vr_list(p, g->n);
     g->index = int_list(p, g->n);
     g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
     g->fn = p->inst[i].set[type];
     g->component = p->inst[i].c;
-    g->values = alloc(p, g->n, elem_size(type));
+    g->values = plan_alloc(&p->in, g->n, elem_size(type));
     g->source = p->buffer[type];
 }
 
 /* record INST TYPE N VR... COLUMNS... */
 static void record_group(Plan *p, CosimTransfer *g) {
-    const int64_t i = integer(p);
-    const int type = type_index(p);
+    const int64_t i = plan_integer(&p->in);
+    const int type = plan_type(&p->in);
     g->instance = (int32_t)i;
-    g->n = integer(p);
+    g->n = plan_integer(&p->in);
     g->vr = vr_list(p, g->n);
     g->index = int_list(p, g->n);
     g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
@@ -239,20 +166,20 @@ static void record_group(Plan *p, CosimTransfer *g) {
 }
 
 static void read_instances(Plan *p) {
-    expect(p, "instances");
-    p->n_inst = integer(p);
-    p->inst = alloc(p, p->n_inst, sizeof *p->inst);
-    p->step_ticks = alloc(p, p->n_inst, sizeof *p->step_ticks);
-    p->components = alloc(p, p->n_inst, sizeof *p->components);
-    p->do_step = alloc(p, p->n_inst, sizeof *p->do_step);
+    plan_expect(&p->in, "instances");
+    p->n_inst = plan_integer(&p->in);
+    p->inst = plan_alloc(&p->in, p->n_inst, sizeof *p->inst);
+    p->step_ticks = plan_alloc(&p->in, p->n_inst, sizeof *p->step_ticks);
+    p->components = plan_alloc(&p->in, p->n_inst, sizeof *p->components);
+    p->do_step = plan_alloc(&p->in, p->n_inst, sizeof *p->do_step);
     for (int64_t k = 0; k < p->n_inst; k++) {
         Instance *in = &p->inst[k];
-        expect(p, "instance");
-        token(p, in->name);
-        p->step_ticks[k] = integer(p);
-        hex_string(p, in->library);
-        token(p, in->guid);
-        hex_string(p, in->resources);
+        plan_expect(&p->in, "instance");
+        plan_token(&p->in, in->name);
+        p->step_ticks[k] = plan_integer(&p->in);
+        plan_hex_string(&p->in, in->library);
+        plan_token(&p->in, in->guid);
+        plan_hex_string(&p->in, in->resources);
         instantiate(p, in);
         p->components[k] = in->c;
         p->do_step[k] = (cosim_do_step_fn)symbol(p, in, "fmi2DoStep");
@@ -260,26 +187,26 @@ static void read_instances(Plan *p) {
 }
 
 static void read_transfers(Plan *p) {
-    expect(p, "buffers");
+    plan_expect(&p->in, "buffers");
     for (int k = 0; k < 3; k++) {
-        p->buffer_size[k] = integer(p);
-        p->buffer[k] = alloc(p, p->buffer_size[k], elem_size(k));
+        p->buffer_size[k] = plan_integer(&p->in);
+        p->buffer[k] = plan_alloc(&p->in, p->buffer_size[k], elem_size(k));
     }
-    expect(p, "gets");
-    p->n_get = integer(p);
-    p->gets = alloc(p, p->n_get, sizeof *p->gets);
-    for (int64_t k = 0; k < p->n_get; k++) expect(p, "get"), get_group(p, &p->gets[k]);
-    expect(p, "sets");
-    p->n_set = integer(p);
-    p->sets = alloc(p, p->n_set, sizeof *p->sets);
-    for (int64_t k = 0; k < p->n_set; k++) expect(p, "set"), set_group(p, &p->sets[k]);
-    expect(p, "records");
-    p->n_rec = integer(p);
-    p->recs = alloc(p, p->n_rec, sizeof *p->recs);
-    for (int64_t k = 0; k < p->n_rec; k++) expect(p, "record"), record_group(p, &p->recs[k]);
+    plan_expect(&p->in, "gets");
+    p->n_get = plan_integer(&p->in);
+    p->gets = plan_alloc(&p->in, p->n_get, sizeof *p->gets);
+    for (int64_t k = 0; k < p->n_get; k++) plan_expect(&p->in, "get"), get_group(p, &p->gets[k]);
+    plan_expect(&p->in, "sets");
+    p->n_set = plan_integer(&p->in);
+    p->sets = plan_alloc(&p->in, p->n_set, sizeof *p->sets);
+    for (int64_t k = 0; k < p->n_set; k++) plan_expect(&p->in, "set"), set_group(p, &p->sets[k]);
+    plan_expect(&p->in, "records");
+    p->n_rec = plan_integer(&p->in);
+    p->recs = plan_alloc(&p->in, p->n_rec, sizeof *p->recs);
+    for (int64_t k = 0; k < p->n_rec; k++) plan_expect(&p->in, "record"), record_group(p, &p->recs[k]);
     /* groups are written instance by instance: the CSR starts per instance */
-    p->get_start = alloc(p, p->n_inst + 1, sizeof(int64_t));
-    p->set_start = alloc(p, p->n_inst + 1, sizeof(int64_t));
+    p->get_start = plan_alloc(&p->in, p->n_inst + 1, sizeof(int64_t));
+    p->set_start = plan_alloc(&p->in, p->n_inst + 1, sizeof(int64_t));
     for (int64_t i = 0, g = 0, s = 0; i < p->n_inst; i++) {
         while (g < p->n_get && p->gets[g].instance == i) g++;
         while (s < p->n_set && p->sets[s].instance == i) s++;
@@ -287,36 +214,36 @@ static void read_transfers(Plan *p) {
         p->set_start[i + 1] = s;
     }
     if (p->get_start[p->n_inst] != p->n_get || p->set_start[p->n_inst] != p->n_set)
-        die(p, "get/set groups are not in instance order");
+        plan_die(&p->in, "get/set groups are not in instance order");
 }
 
 static void read_plan(Plan *p) {
-    char t[MAX_TOKEN];
-    expect(p, "cosim-floor-plan");
-    expect(p, "1");
-    expect(p, "dt"), p->dt = real(p);
-    expect(p, "stop_ticks"), p->stop_ticks = integer(p);
-    expect(p, "stop_time"), p->stop_time = real(p);
-    expect(p, "init_passes"), p->init_passes = integer(p);
+    char t[PLAN_MAX_TOKEN];
+    plan_expect(&p->in, "cosim-floor-plan");
+    plan_expect(&p->in, "1");
+    plan_expect(&p->in, "dt"), p->dt = plan_real(&p->in);
+    plan_expect(&p->in, "stop_ticks"), p->stop_ticks = plan_integer(&p->in);
+    plan_expect(&p->in, "stop_time"), p->stop_time = plan_real(&p->in);
+    plan_expect(&p->in, "init_passes"), p->init_passes = plan_integer(&p->in);
     read_instances(p);
     for (;;) {   /* parameters in the order the master applies them */
-        token(p, t);
+        plan_token(&p->in, t);
         if (!strcmp(t, "param")) parameter(p);
         else if (!strcmp(t, "string")) string_parameter(p);
         else if (!strcmp(t, "end_parameters")) break;
-        else die(p, "unexpected '%s' among the parameters", t);
+        else plan_die(&p->in, "unexpected '%s' among the parameters", t);
     }
     read_transfers(p);
-    expect(p, "period"), p->period = integer(p);
-    expect(p, "offsets"), p->n_offsets = integer(p), p->offsets = int_list(p, p->n_offsets);
-    expect(p, "op_start"), p->op_start = int_list(p, integer(p));
-    expect(p, "ops"), p->n_ops = integer(p);
-    p->ops = alloc(p, 2 * p->n_ops, sizeof *p->ops);
-    for (int64_t k = 0; k < 2 * p->n_ops; k++) p->ops[k] = (int32_t)integer(p);
-    expect(p, "record_rows"), p->rows = integer(p);
-    expect(p, "record_columns"), p->cols = integer(p);
-    expect(p, "final_record"), p->final_record = integer(p);
-    expect(p, "end");
+    plan_expect(&p->in, "period"), p->period = plan_integer(&p->in);
+    plan_expect(&p->in, "offsets"), p->n_offsets = plan_integer(&p->in), p->offsets = int_list(p, p->n_offsets);
+    plan_expect(&p->in, "op_start"), p->op_start = int_list(p, plan_integer(&p->in));
+    plan_expect(&p->in, "ops"), p->n_ops = plan_integer(&p->in);
+    p->ops = plan_alloc(&p->in, 2 * p->n_ops, sizeof *p->ops);
+    for (int64_t k = 0; k < 2 * p->n_ops; k++) p->ops[k] = (int32_t)plan_integer(&p->in);
+    plan_expect(&p->in, "record_rows"), p->rows = plan_integer(&p->in);
+    plan_expect(&p->in, "record_columns"), p->cols = plan_integer(&p->in);
+    plan_expect(&p->in, "final_record"), p->final_record = plan_integer(&p->in);
+    plan_expect(&p->in, "end");
 }
 
 /* ------------------------------------------------------------------------------------- running */
@@ -328,7 +255,7 @@ static double now(void) {
 }
 
 static void check(const Plan *p, int status, const char *what, int64_t i) {
-    if (status > fmi2Warning) die(p, "%s of %s returned status %d", what, p->inst[i].name, status);
+    if (status > fmi2Warning) plan_die(&p->in, "%s of %s returned status %d", what, p->inst[i].name, status);
 }
 
 static void get_all(const Plan *p, int64_t i) {
@@ -355,7 +282,7 @@ static void set_all(const Plan *p, int64_t i) {
 /* The master's _initialize: outputs to inputs in order until the value buffers stop changing. */
 static void initialize(Plan *p) {
     void *snap[3];
-    for (int k = 0; k < 3; k++) snap[k] = alloc(p, p->buffer_size[k], elem_size(k));
+    for (int k = 0; k < 3; k++) snap[k] = plan_alloc(&p->in, p->buffer_size[k], elem_size(k));
     for (int64_t i = 0; i < p->n_inst; i++) {
         check(p, p->inst[i].setup(p->inst[i].c, fmi2False, 0.0, 0.0, fmi2True, p->stop_time), "fmi2SetupExperiment", i);
         check(p, p->inst[i].enter(p->inst[i].c), "fmi2EnterInitializationMode", i);
@@ -377,8 +304,8 @@ static CosimLoop loop_of(Plan *p) {
     int64_t widest = 1;
     CosimLoop L;
     for (int64_t g = 0; g < p->n_rec; g++) widest = p->recs[g].n > widest ? p->recs[g].n : widest;
-    p->record = alloc(p, p->rows * p->cols, sizeof(double));
-    p->scratch = alloc(p, widest, sizeof(double));
+    p->record = plan_alloc(&p->in, p->rows * p->cols, sizeof(double));
+    p->scratch = plan_alloc(&p->in, widest, sizeof(double));
     memset(&L, 0, sizeof L);
     L.dt = p->dt, L.stop_ticks = p->stop_ticks, L.period = p->period, L.n_offsets = p->n_offsets;
     L.offsets = p->offsets, L.op_start = p->op_start, L.ops = p->ops;
@@ -425,12 +352,13 @@ int main(int argc, char **argv) {
         fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
         return 2;
     }
-    p.path = argv[1];
-    p.f = fopen(argv[1], "r");
-    if (!p.f) die(&p, "cannot open");
+    p.in.path = argv[1];
+    p.in.program = "cosim_floor";
+    p.in.f = fopen(argv[1], "r");
+    if (!p.in.f) plan_die(&p.in, "cannot open");
     t0 = now();
     read_plan(&p);
-    fclose(p.f);
+    fclose(p.in.f);
     initialize(&p);
     L = loop_of(&p);
     memset(&st, 0, sizeof st);
@@ -441,7 +369,7 @@ int main(int argc, char **argv) {
     t2 = now();
     out = fopen(argv[2], "wb");
     if (!out || fwrite(p.record, sizeof(double), (size_t)(st.rows * p.cols), out) != (size_t)(st.rows * p.cols))
-        die(&p, "cannot write %s", argv[2]);
+        plan_die(&p.in, "cannot write %s", argv[2]);
     fclose(out);
     printf("{\"loop_wall_s\": %.9g, \"setup_wall_s\": %.9g, \"rows\": %lld, \"columns\": %lld, \"status\": %d, "
            "\"instance\": %d, \"tick\": %lld, \"ticks\": %lld}\n", t2 - t1, t1 - t0, (long long)st.rows,
