@@ -137,8 +137,8 @@ static void get_group(Plan *p, CosimTransfer *g) {
     g->values = (char *)p->buffer[type] + (size_t)start * elem_size(type);
 }
 
-/* set INST TYPE N VR... GATHER... : inputs gathered from the value buffer */
-static void set_group(Plan *p, CosimTransfer *g) {
+/* INST TYPE N VR... INDEX...: how every set and record group starts; returns TYPE */
+static int group_head(Plan *p, CosimTransfer *g) {
     const int64_t i = plan_integer(&p->in);
     const int type = plan_type(&p->in);
     g->instance = (int32_t)i;
@@ -146,23 +146,22 @@ static void set_group(Plan *p, CosimTransfer *g) {
     g->vr = vr_list(p, g->n);
     g->index = int_list(p, g->n);
     g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
-    g->fn = p->inst[i].set[type];
     g->component = p->inst[i].c;
+    return type;
+}
+
+/* set INST TYPE N VR... GATHER... : inputs gathered from the value buffer */
+static void set_group(Plan *p, CosimTransfer *g) {
+    const int type = group_head(p, g);
+    g->fn = p->inst[g->instance].set[type];
     g->values = plan_alloc(&p->in, g->n, elem_size(type));
     g->source = p->buffer[type];
 }
 
 /* record INST TYPE N VR... COLUMNS... */
 static void record_group(Plan *p, CosimTransfer *g) {
-    const int64_t i = plan_integer(&p->in);
-    const int type = plan_type(&p->in);
-    g->instance = (int32_t)i;
-    g->n = plan_integer(&p->in);
-    g->vr = vr_list(p, g->n);
-    g->index = int_list(p, g->n);
-    g->kind = type == 0 ? COSIM_REAL : COSIM_INT;
-    g->fn = p->inst[i].get[type];
-    g->component = p->inst[i].c;
+    const int type = group_head(p, g);
+    g->fn = p->inst[g->instance].get[type];
 }
 
 static void read_instances(Plan *p) {
