@@ -574,9 +574,7 @@ def run_call(ref: Reference, call):
 
 @pytest.fixture(scope="module", params=FMUS)
 def fmu(request):
-    binary = R.FmuBinary(R.fmu_dir() / f"{request.param}.fmu")
-    yield binary
-    binary.close()
+    yield from R.opened(request.param)
 
 
 def run_sequences(fmu: R.FmuBinary, poison: dict | None = None) -> dict:

@@ -23,9 +23,7 @@ WARMUP, CONTINUATION = 37, 60
 
 @pytest.fixture(scope="module", params=FMUS)
 def fmu(request):
-    binary = R.FmuBinary(R.fmu_dir() / f"{request.param}.fmu")
-    yield binary
-    binary.close()
+    yield from R.opened(request.param)
 
 
 @pytest.fixture

@@ -37,9 +37,7 @@ def harness(tmp_path_factory):
 
 @pytest.fixture(params=FMUS)
 def fmu(request):
-    binary = R.FmuBinary(R.fmu_dir() / f"{request.param}.fmu")
-    yield binary
-    binary.close()
+    yield from R.opened(request.param)
 
 
 def threads_command(harness: Path, fmu: R.FmuBinary, steps: int) -> list[str]:

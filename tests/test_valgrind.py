@@ -43,9 +43,7 @@ def harness(tmp_path_factory):
 
 @pytest.fixture(params=FMUS)
 def fmu(request):
-    binary = R.FmuBinary(R.fmu_dir() / f"{request.param}.fmu")
-    yield binary
-    binary.close()
+    yield from R.opened(request.param)
 
 
 # Parameters that make an FMU's initialization lighter without changing which calls a cycle makes

@@ -39,6 +39,13 @@ import fmugen  # noqa: E402  (the one reader of the parameter files and the vari
 
 
 # ------------------------------------------------------------------------------------ parameters
+def _fields_from_toml(cls, path: Path):
+    """A dataclass of floats filled from the same-named keys of a parameter file."""
+    with open(path, "rb") as f:
+        values = tomllib.load(f)
+    return cls(**{k.name: float(values[k.name]) for k in fields(cls)})
+
+
 @dataclass(frozen=True)
 class Motor:
     """The motor set of models_src/params/motor.toml (SI units)."""
@@ -55,9 +62,7 @@ class Motor:
 
     @classmethod
     def from_toml(cls, path: Path = PARAMS / "motor.toml") -> "Motor":
-        with open(path, "rb") as f:
-            values = tomllib.load(f)
-        return cls(**{k.name: float(values[k.name]) for k in fields(cls)})
+        return _fields_from_toml(cls, path)
 
     @property
     def k_tau(self) -> float:
@@ -81,9 +86,7 @@ class Gains:
 
     @classmethod
     def from_toml(cls, path: Path = PARAMS / "drive_gains.toml") -> "Gains":
-        with open(path, "rb") as f:
-            values = tomllib.load(f)
-        return cls(**{k.name: float(values[k.name]) for k in fields(cls)})
+        return _fields_from_toml(cls, path)
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

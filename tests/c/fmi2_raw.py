@@ -339,3 +339,10 @@ def harness_arguments(fmu: FmuBinary) -> list[str]:
     assert real_vrs == list(range(len(real_vrs))), f"{fmu.identifier}: Real value references are not 0..n-1"
     inputs = [f"{v.vr}:{v.start!r}" for v in fmu.by_type("Real") if v.causality == "input"]
     return [str(fmu.so), fmu.guid, repr(fmu.step_size), str(len(real_vrs))] + inputs
+
+
+def opened(identifier: str):
+    """Generator for a pytest fixture: the built FMU of that name, loaded, closed afterwards."""
+    binary = FmuBinary(fmu_dir() / f"{identifier}.fmu")
+    yield binary
+    binary.close()
