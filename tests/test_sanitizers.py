@@ -73,15 +73,21 @@ def sanitizer_build():
     result = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=900)
     fmus = sorted(ASAN_FMUS.glob("*.fmu"))
     assert fmus, f"the sanitizer build produced no FMU:\n{result.stderr[-3000:]}"
-    if result.returncode != 0:  # one broken model should not hide the sanitizer results of the others
-        print(f"warning: part of the sanitizer build failed:\n{result.stderr[-2000:]}", file=sys.stderr)
-    return ASAN_FMUS
+    # KEEP_GOING: one broken model does not hide the sanitizer results of the others, and
+    # test_every_model_builds_with_sanitizers fails for it (its FMU here may be an older build's)
+    return ASAN_FMUS, result
+
+
+def test_every_model_builds_with_sanitizers(sanitizer_build):
+    _, result = sanitizer_build
+    assert result.returncode == 0, f"part of the sanitizer build failed:\n{result.stderr[-3000:]}"
 
 
 def test_sanitizer_build_is_instrumented(sanitizer_build):
     import zipfile
 
-    for fmu in sorted(sanitizer_build.glob("*.fmu")):
+    fmu_dir, _ = sanitizer_build
+    for fmu in sorted(fmu_dir.glob("*.fmu")):
         with zipfile.ZipFile(fmu) as z:
             binary = [n for n in z.namelist() if n.startswith("binaries/linux64/") and n.endswith(".so")]
             assert binary, f"{fmu.name} has no linux64 binary"
@@ -118,7 +124,8 @@ def run_under_sanitizers(files: list[str], fmu_dir: Path, log_dir: Path) -> tupl
 @pytest.fixture(scope="module")
 def sanitized_run(sanitizer_build, tmp_path_factory):
     files = sorted({str(p.relative_to(ROOT)) for pattern in SANITIZED_TESTS for p in ROOT.glob(pattern)})
-    return run_under_sanitizers(files, sanitizer_build, tmp_path_factory.mktemp("sanitizer-logs"))
+    fmu_dir, _ = sanitizer_build
+    return run_under_sanitizers(files, fmu_dir, tmp_path_factory.mktemp("sanitizer-logs"))
 
 
 def report_lines(output: str, needle: str) -> list[str]:
