@@ -53,6 +53,18 @@ def short_status(status: int) -> str:
 C_TYPES = {"Real": c_double, "Integer": c_int, "Boolean": c_int}
 NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
 
+# The functions of both FMI versions that take the instance alone (fmi2X and fmi3X).
+INSTANCE_ONLY_CALLS = ("ExitInitializationMode", "EnterEventMode", "EnterContinuousTimeMode", "Terminate", "Reset")
+# The FMU state functions, the same in both FMI versions but for the spelling (fmi3 writes FMUState
+# and Deserialize): their arguments after the instance.
+FMU_STATE_ARGUMENTS = {
+    "GetFMUstate": [POINTER(c_void_p)],
+    "SetFMUstate": [c_void_p],
+    "FreeFMUstate": [POINTER(c_void_p)],
+    "SerializedFMUstateSize": [c_void_p, POINTER(c_size_t)],
+    "SerializeFMUstate": [c_void_p, c_void_p, c_size_t],
+    "DeSerializeFMUstate": [c_void_p, c_size_t, POINTER(c_void_p)],
+}
 _vr, _real, _int, _str, _comp = POINTER(c_uint), POINTER(c_double), POINTER(c_int), POINTER(c_char_p), c_void_p
 PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
     "fmi2GetTypesPlatform": (c_char_p, []),
@@ -61,29 +73,17 @@ PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
     "fmi2Instantiate": (c_void_p, [c_char_p, c_int, c_char_p, c_char_p, POINTER(fmi2CallbackFunctions), c_int, c_int]),
     "fmi2FreeInstance": (None, [_comp]),
     "fmi2SetupExperiment": (c_int, [_comp, c_int, c_double, c_double, c_int, c_double]),
-    "fmi2EnterInitializationMode": (c_int, [_comp]),
-    "fmi2ExitInitializationMode": (c_int, [_comp]),
-    "fmi2Terminate": (c_int, [_comp]),
-    "fmi2Reset": (c_int, [_comp]),
-    "fmi2GetReal": (c_int, [_comp, _vr, c_size_t, _real]),
-    "fmi2GetInteger": (c_int, [_comp, _vr, c_size_t, _int]),
-    "fmi2GetBoolean": (c_int, [_comp, _vr, c_size_t, _int]),
-    "fmi2GetString": (c_int, [_comp, _vr, c_size_t, _str]),
-    "fmi2SetReal": (c_int, [_comp, _vr, c_size_t, _real]),
-    "fmi2SetInteger": (c_int, [_comp, _vr, c_size_t, _int]),
-    "fmi2SetBoolean": (c_int, [_comp, _vr, c_size_t, _int]),
-    "fmi2SetString": (c_int, [_comp, _vr, c_size_t, _str]),
-    "fmi2GetFMUstate": (c_int, [_comp, POINTER(c_void_p)]),
-    "fmi2SetFMUstate": (c_int, [_comp, c_void_p]),
-    "fmi2FreeFMUstate": (c_int, [_comp, POINTER(c_void_p)]),
-    "fmi2SerializedFMUstateSize": (c_int, [_comp, c_void_p, POINTER(c_size_t)]),
-    "fmi2SerializeFMUstate": (c_int, [_comp, c_void_p, c_void_p, c_size_t]),
-    "fmi2DeSerializeFMUstate": (c_int, [_comp, c_void_p, c_size_t, POINTER(c_void_p)]),
+    **{f"fmi2{name}": (c_int, [_comp]) for name in (*INSTANCE_ONLY_CALLS, "EnterInitializationMode", "CancelStep")},
+    **{
+        f"fmi2{direction}{t}": (c_int, [_comp, _vr, c_size_t, values])
+        for direction in ("Get", "Set")
+        for t, values in (("Real", _real), ("Integer", _int), ("Boolean", _int), ("String", _str))
+    },
+    **{f"fmi2{name}": (c_int, [_comp, *arguments]) for name, arguments in FMU_STATE_ARGUMENTS.items()},
     "fmi2GetDirectionalDerivative": (c_int, [_comp, _vr, c_size_t, _vr, c_size_t, _real, _real]),
     "fmi2SetRealInputDerivatives": (c_int, [_comp, _vr, c_size_t, _int, _real]),
     "fmi2GetRealOutputDerivatives": (c_int, [_comp, _vr, c_size_t, _int, _real]),
     "fmi2DoStep": (c_int, [_comp, c_double, c_double, c_int]),
-    "fmi2CancelStep": (c_int, [_comp]),
     "fmi2GetStatus": (c_int, [_comp, c_int, _int]),
     "fmi2GetRealStatus": (c_int, [_comp, c_int, _real]),
     "fmi2GetIntegerStatus": (c_int, [_comp, c_int, _int]),
@@ -92,9 +92,7 @@ PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
     # Model Exchange
     "fmi2SetTime": (c_int, [_comp, c_double]),
     "fmi2SetContinuousStates": (c_int, [_comp, _real, c_size_t]),
-    "fmi2EnterEventMode": (c_int, [_comp]),
     "fmi2NewDiscreteStates": (c_int, [_comp, c_void_p]),
-    "fmi2EnterContinuousTimeMode": (c_int, [_comp]),
     "fmi2CompletedIntegratorStep": (c_int, [_comp, c_int, _int, _int]),
     "fmi2GetDerivatives": (c_int, [_comp, _real, c_size_t]),
     "fmi2GetEventIndicators": (c_int, [_comp, _real, c_size_t]),

@@ -32,6 +32,8 @@ import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 from fmpy.model_description import ScalarVariable
 
+from .fmu import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS
+
 FMI3_STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 OK, WARNING, DISCARD, ERROR, FATAL = range(len(FMI3_STATUS_NAMES))
 # FMI 3.0 type of each scalar type the master knows, and the C element type of its value arrays
@@ -72,20 +74,17 @@ PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the fun
     ),
     "fmi3FreeInstance": (None, [_inst]),
     "fmi3EnterInitializationMode": (c_int, [_inst, c_bool, c_double, c_double, c_bool, c_double]),
-    "fmi3ExitInitializationMode": (c_int, [_inst]),
-    "fmi3EnterEventMode": (c_int, [_inst]),
-    "fmi3EnterStepMode": (c_int, [_inst]),
-    "fmi3Terminate": (c_int, [_inst]),
-    "fmi3Reset": (c_int, [_inst]),
+    **{f"fmi3{name}": (c_int, [_inst]) for name in (*INSTANCE_ONLY_CALLS, "EnterStepMode")},
     **{f"fmi3Get{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
     **{f"fmi3Set{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
     "fmi3GetInt8": (c_int, [_inst, _vr, c_size_t, POINTER(ctypes.c_int8), c_size_t]),
-    "fmi3GetFMUState": (c_int, [_inst, POINTER(c_void_p)]),
-    "fmi3SetFMUState": (c_int, [_inst, c_void_p]),
-    "fmi3FreeFMUState": (c_int, [_inst, POINTER(c_void_p)]),
-    "fmi3SerializedFMUStateSize": (c_int, [_inst, c_void_p, POINTER(c_size_t)]),
-    "fmi3SerializeFMUState": (c_int, [_inst, c_void_p, c_void_p, c_size_t]),
-    "fmi3DeserializeFMUState": (c_int, [_inst, c_void_p, c_size_t, POINTER(c_void_p)]),
+    **{
+        "fmi3" + name.replace("FMUstate", "FMUState").replace("DeSerialize", "Deserialize"): (
+            c_int,
+            [_inst, *arguments],
+        )
+        for name, arguments in FMU_STATE_ARGUMENTS.items()
+    },
     "fmi3DoStep": (
         c_int,
         [_inst, c_double, c_double, c_bool, POINTER(c_bool), POINTER(c_bool), POINTER(c_bool), POINTER(c_double)],
@@ -104,7 +103,6 @@ PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the fun
         )
     },
     "fmi3SetTime": (c_int, [_inst, c_double]),
-    "fmi3EnterContinuousTimeMode": (c_int, [_inst]),
     "fmi3CompletedIntegratorStep": (c_int, [_inst, c_bool, POINTER(c_bool), POINTER(c_bool)]),
     "fmi3UpdateDiscreteStates": (c_int, [_inst, *[POINTER(c_bool)] * 5, POINTER(c_double)]),
 }
@@ -367,21 +365,16 @@ class Instance3:
     instantiate_function = "fmi3InstantiateCoSimulation"
 
     def _instantiate(self, resources: bytes, logging_on: bool):
-        """The instance handle (NULL if refused); another interface's subclass instantiates for it."""
+        """The instance handle (NULL if refused); another interface's subclass instantiates for it.
+        No event mode, no early return, no intermediate variables, no intermediate update callback."""
         return self.dll.fmi3InstantiateCoSimulation(
-            self.name.encode(),
-            self.md.instantiationToken.encode(),
-            resources,
-            False,
-            logging_on,
-            False,
-            False,
-            None,
-            0,
-            None,
-            self._logger,
-            None,
+            *self._instantiation_arguments(resources, logging_on), False, False, None, 0, None, self._logger, None
         )
+
+    def _instantiation_arguments(self, resources: bytes, logging_on: bool) -> tuple:
+        """What every fmi3Instantiate function takes first: instance name, instantiation token,
+        resource path, visible (never: the master has no user interface) and loggingOn."""
+        return self.name.encode(), self.md.instantiationToken.encode(), resources, False, logging_on
 
     def _on_log(self, environment, status, category, message) -> None:
         self.log.append(

@@ -139,17 +139,9 @@ class ScheduledInstance(Instance3):
         for function, (restype, argtypes) in PROTOTYPES_SE.items():
             f = getattr(self.dll, function)
             f.restype, f.argtypes = restype, argtypes
+        # no instance environment; no clock update, preemption lock or unlock callbacks
         return self.dll.fmi3InstantiateScheduledExecution(
-            self.name.encode(),
-            self.md.instantiationToken.encode(),
-            resources,
-            False,
-            logging_on,
-            None,
-            self._logger,
-            None,
-            None,
-            None,
+            *self._instantiation_arguments(resources, logging_on), None, self._logger, None, None, None
         )
 
     @property

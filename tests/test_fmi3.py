@@ -31,10 +31,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
-from fmpy.validation import validate_fmu
-from lxml import etree
 
 from helpers import FMUS, ROOT
+from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
 sys.path.insert(0, str(Path(__file__).parent / "c"))
@@ -43,7 +42,6 @@ from cosim.fmu3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_
 
 MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 FMI3_FMUS = FMUS / "fmi3"
-SCHEMA = Path(__import__("fmpy").__file__).parent / "schema" / "fmi3"
 HEADERS = Path(__import__("fmpy").__file__).parent / "c-code"
 STEPS = 400  # per comparison run: every loop rate of the drive and the supervisor's 1 ms
 LAYER = ROOT / "models_src" / "common"
@@ -238,16 +236,7 @@ def test_every_model_has_an_fmi3_fmu():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
-    path = FMI3_FMUS / f"{model}.fmu"
-    with zipfile.ZipFile(path) as z:
-        md = etree.fromstring(z.read("modelDescription.xml"))
-        build = etree.fromstring(z.read("sources/buildDescription.xml"))
-        names = set(z.namelist())
-    for doc, xsd in ((md, "fmi3ModelDescription.xsd"), (build, "fmi3BuildDescription.xsd")):
-        schema = etree.XMLSchema(etree.parse(str(SCHEMA / xsd)))
-        assert schema.validate(doc), f"{model} {xsd}: {schema.error_log}"
-    assert validate_fmu(str(path)) == []
-    read_model_description(str(path), validate=True)
+    _, build, names = validated_fmi3_fmu(FMI3_FMUS / f"{model}.fmu", f"{model} ")
     assert f"binaries/{PLATFORM}/{model}.so" in names
     for f in build.iter("SourceFile"):
         assert f"sources/{f.get('name')}" in names
@@ -455,24 +444,64 @@ def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused(
     assert defined == tabled | refused, sorted(defined ^ (tabled | refused))
 
 
-class Driver:
-    """TestCounter instances brought into each state: its fail_at parameter makes a step fail."""
+class StateDriver:
+    """Instances of one interface brought into each of its states, and a call of each of its
+    functions that the standard allows to succeed where the table allows it. An interface's
+    subclass names its states, its table, the fixture of the FMU it drives, the variables it gets
+    and sets Float64 values of, and the state a donor of a serialized FMU state is taken in."""
+
+    states: tuple[str, ...]
+    allowed: dict[str, set[str]]
+    fmu_fixture: str
+    float_output: str
+    float_input: str
+    donor_state: str
 
     def __init__(self, b: Binary3):
         self.b, self.dll = b, b.dll
         self.vr = {v.name: v.valueReference for v in b.md.modelVariables}
 
     def instance_in(self, state: str):
+        raise NotImplementedError
+
+    def call(self, function: str, c, state: str) -> int:
+        d, vr = self.dll, self.vr
+        count, state_p = C.c_size_t(0), C.c_void_p(None)
+        calls = {
+            "fmi3SetDebugLogging": lambda: d.fmi3SetDebugLogging(c, True, 0, None),
+            "fmi3EnterInitializationMode": lambda: d.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0),
+            "fmi3ExitInitializationMode": lambda: d.fmi3ExitInitializationMode(c),
+            "fmi3Terminate": lambda: d.fmi3Terminate(c),
+            "fmi3Reset": lambda: d.fmi3Reset(c),
+            "fmi3GetFloat64": lambda: d.fmi3GetFloat64(c, vrs3([vr[self.float_output]]), 1, floats([0.0]), 1),
+            "fmi3SetFloat64": lambda: d.fmi3SetFloat64(c, vrs3([vr[self.float_input]]), 1, floats([0.5]), 1),
+            "fmi3GetFMUState": lambda: d.fmi3GetFMUState(c, C.byref(state_p)),
+            **self.interface_calls(c, state, count),
+        }
+        if function in calls:
+            return calls[function]()
+        # the other FMU state functions work on a state, made first (allowed in every state)
+        assert d.fmi3GetFMUState(c, C.byref(state_p)) == OK
+        return getattr(d, function)(c, *FMU_STATE_ARGUMENTS[function](state_p, count))
+
+    def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
+        """function -> a call of it, for the functions only this interface's calls pass (or the
+        standard's values of this FMU's variables)."""
+        raise NotImplementedError
+
+
+class Driver(StateDriver):
+    """TestCounter instances of Co-Simulation: its fail_at parameter makes a step fail."""
+
+    states, allowed, fmu_fixture = STATES, CS_ALLOWED, "counter"
+    float_output, float_input, donor_state = "x", "u", STEP
+
+    def instance_in(self, state: str):
         c = self.b.instantiate(state)
         assert c
         if state == ERR:
             self.dll.fmi3SetFloat64(c, vrs3([self.vr["fail_at"]]), 1, floats([0.0015]), 1)
-        if state != INST:
-            assert self.dll.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0) == OK
-        if state in (STEP, TERM, ERR):
-            assert self.dll.fmi3ExitInitializationMode(c) == OK
-        if state == TERM:
-            assert self.dll.fmi3Terminate(c) == OK
+        initialize_into(self.dll, c, state, (STEP, TERM, ERR))
         if state == ERR:
             assert self.do_step(c, 0.0) == OK and self.do_step(c, 0.001) == ERROR
         return c
@@ -481,34 +510,18 @@ class Driver:
         flags = [C.c_bool() for _ in range(3)] + [C.c_double()]
         return self.dll.fmi3DoStep(c, t, 0.001, True, *[C.byref(f) for f in flags])
 
-    def call(self, function: str, c, state: str) -> int:
-        """A call that the standard allows to succeed where the table allows it."""
+    def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
         d, vr = self.dll, self.vr
-        time = 0.002 if state == ERR else 0.0
-        one = C.c_size_t(0)
-        state_p = C.c_void_p(None)
-        calls = {
-            "fmi3SetDebugLogging": lambda: d.fmi3SetDebugLogging(c, True, 0, None),
-            "fmi3EnterInitializationMode": lambda: d.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0),
-            "fmi3ExitInitializationMode": lambda: d.fmi3ExitInitializationMode(c),
-            "fmi3Terminate": lambda: d.fmi3Terminate(c),
-            "fmi3Reset": lambda: d.fmi3Reset(c),
-            "fmi3GetFloat64": lambda: d.fmi3GetFloat64(c, vrs3([vr["x"]]), 1, floats([0.0]), 1),
-            "fmi3SetFloat64": lambda: d.fmi3SetFloat64(c, vrs3([vr["u"]]), 1, floats([0.5]), 1),
+        time = 0.002 if state == ERR else 0.0  # the step after the one that failed
+        return {
             "fmi3GetInt32": lambda: d.fmi3GetInt32(c, vrs3([vr["k_out"]]), 1, (C.c_int32 * 1)(), 1),
             "fmi3SetInt32": lambda: d.fmi3SetInt32(c, vrs3([vr["k_in"]]), 1, (C.c_int32 * 1)(3), 1),
             "fmi3GetBoolean": lambda: d.fmi3GetBoolean(c, vrs3([vr["b_out"]]), 1, (C.c_bool * 1)(), 1),
             "fmi3SetBoolean": lambda: d.fmi3SetBoolean(c, vrs3([vr["b_in"]]), 1, (C.c_bool * 1)(True), 1),
             "fmi3GetString": lambda: d.fmi3GetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
             "fmi3SetString": lambda: d.fmi3SetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
-            "fmi3GetFMUState": lambda: d.fmi3GetFMUState(c, C.byref(state_p)),
             "fmi3DoStep": lambda: self.do_step(c, time),
         }
-        if function in calls:
-            return calls[function]()
-        # the other FMU state functions work on a state, made first (allowed in every state)
-        assert d.fmi3GetFMUState(c, C.byref(state_p)) == OK
-        return getattr(d, function)(c, *FMU_STATE_ARGUMENTS[function](state_p, one))
 
 
 def _serialized(state_p, size):
@@ -523,45 +536,14 @@ FMU_STATE_ARGUMENTS = {
 }
 
 
-@pytest.fixture(scope="module")
-def counter():
-    return Binary3("TestCounter")
+class MeDriver(StateDriver):
+    """Pendulum instances of Model Exchange."""
 
-
-@pytest.mark.parametrize("function", sorted(CS_ALLOWED))
-@pytest.mark.parametrize("state", STATES)
-def test_every_function_in_every_state(counter, function, state):
-    driver = Driver(counter)
-    c = driver.instance_in(state)
-    try:
-        counter.log.clear()
-        if function == "fmi3DeserializeFMUState":
-            status = _deserialize_own_state(driver, c)
-        else:
-            status = driver.call(function, c, state)
-        if state in CS_ALLOWED[function]:
-            assert status == OK, f"{function} in {state}: {counter.messages()[-3:]}"
-        else:
-            assert status == ERROR, f"{function} in {state} returned {status}"
-            assert any(m.startswith(f"{function} may not be called in ") for m in counter.messages()), (
-                counter.messages()
-            )
-    finally:
-        counter.dll.fmi3FreeInstance(c)
-
-
-def _deserialize_own_state(driver: Driver, c) -> int:
-    """Serialize a state of another instance of the same FMU, then deserialize it in `c`."""
-    return _deserialize_state_of(driver.dll, driver.instance_in(STEP), c, driver.b)
-
-
-# -------------------------------------------------------------------- Model Exchange state table
-class MeDriver:
-    """Pendulum instances of Model Exchange brought into each state."""
+    states, allowed, fmu_fixture = ME_STATES, ME_ALLOWED, "pendulum3"
+    float_output, float_input, donor_state = "q", "tau", EVENT
 
     def __init__(self, b: Binary3):
-        self.b, self.dll = b, b.dll
-        self.vr = {v.name: v.valueReference for v in b.md.modelVariables}
+        super().__init__(b)
         self.nx = b.md.numberOfContinuousStates
 
     def instantiate(self, name: str = "me"):
@@ -572,32 +554,16 @@ class MeDriver:
     def instance_in(self, state: str):
         c = self.instantiate(state)
         assert c, self.b.messages()[-3:]
-        d = self.dll
-        if state != INST:
-            assert d.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0) == OK
-        if state in (EVENT, CT, TERM):
-            assert d.fmi3ExitInitializationMode(c) == OK
+        initialize_into(self.dll, c, state, (EVENT, CT, TERM))
         if state == CT:
-            assert d.fmi3EnterContinuousTimeMode(c) == OK
-        if state == TERM:
-            assert d.fmi3Terminate(c) == OK
+            assert self.dll.fmi3EnterContinuousTimeMode(c) == OK
         return c
 
-    def call(self, function: str, c) -> int:
-        """A call that the standard allows to succeed where the table allows it."""
-        d, vr, nx = self.dll, self.vr, self.nx
-        count, state_p = C.c_size_t(0), C.c_void_p(None)
+    def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
+        d, nx = self.dll, self.nx
         flags, time = [C.c_bool() for _ in range(5)], C.c_double()
-        calls = {
-            "fmi3SetDebugLogging": lambda: d.fmi3SetDebugLogging(c, True, 0, None),
-            "fmi3EnterInitializationMode": lambda: d.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0),
-            "fmi3ExitInitializationMode": lambda: d.fmi3ExitInitializationMode(c),
-            "fmi3Terminate": lambda: d.fmi3Terminate(c),
-            "fmi3Reset": lambda: d.fmi3Reset(c),
-            "fmi3GetFloat64": lambda: d.fmi3GetFloat64(c, vrs3([vr["q"]]), 1, floats([0.0]), 1),
-            "fmi3SetFloat64": lambda: d.fmi3SetFloat64(c, vrs3([vr["tau"]]), 1, floats([0.5]), 1),
+        return {
             **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in VALUE_TYPES[1:]},
-            "fmi3GetFMUState": lambda: d.fmi3GetFMUState(c, C.byref(state_p)),
             "fmi3GetNumberOfContinuousStates": lambda: d.fmi3GetNumberOfContinuousStates(c, C.byref(count)),
             "fmi3GetNumberOfEventIndicators": lambda: d.fmi3GetNumberOfEventIndicators(c, C.byref(count)),
             **{
@@ -612,10 +578,6 @@ class MeDriver:
             "fmi3CompletedIntegratorStep": lambda: d.fmi3CompletedIntegratorStep(c, True, *map(C.byref, flags[:2])),
             "fmi3EnterEventMode": lambda: d.fmi3EnterEventMode(c),
         }
-        if function in calls:
-            return calls[function]()
-        assert d.fmi3GetFMUState(c, C.byref(state_p)) == OK
-        return getattr(d, function)(c, *FMU_STATE_ARGUMENTS[function](state_p, count))
 
     def _empty(self, function: str, c):
         """Get or Set of a type Pendulum has no variables of: an empty call."""
@@ -627,31 +589,42 @@ class MeDriver:
 
 
 @pytest.fixture(scope="module")
+def counter():
+    return Binary3("TestCounter")
+
+
+@pytest.fixture(scope="module")
 def pendulum3():
     return Binary3("Pendulum")
 
 
-@pytest.mark.parametrize("function", sorted(ME_ALLOWED))
-@pytest.mark.parametrize("state", ME_STATES)
-def test_every_model_exchange_function_in_every_state(pendulum3, function, state):
-    driver = MeDriver(pendulum3)
+EVERY_FUNCTION_IN_EVERY_STATE = [
+    pytest.param(interface, function, state, id=f"{interface.__name__}-{state}-{function}")
+    for interface in (Driver, MeDriver)
+    for function in sorted(interface.allowed)
+    for state in interface.states
+]
+
+
+@pytest.mark.parametrize(("interface", "function", "state"), EVERY_FUNCTION_IN_EVERY_STATE)
+def test_every_function_in_every_state(request, interface, function, state):
+    """Of each interface (Co-Simulation: TestCounter; Model Exchange: Pendulum)."""
+    b = request.getfixturevalue(interface.fmu_fixture)
+    driver = interface(b)
     c = driver.instance_in(state)
     try:
-        pendulum3.log.clear()
+        b.log.clear()
         if function == "fmi3DeserializeFMUState":
-            donor = driver.instance_in(EVENT)
-            status = _deserialize_state_of(driver.dll, donor, c, pendulum3)
+            status = _deserialize_state_of(driver.dll, driver.instance_in(driver.donor_state), c, b)
         else:
-            status = driver.call(function, c)
-        if state in ME_ALLOWED[function]:
-            assert status == OK, f"{function} in {state}: {pendulum3.messages()[-3:]}"
+            status = driver.call(function, c, state)
+        if state in interface.allowed[function]:
+            assert status == OK, f"{function} in {state}: {b.messages()[-3:]}"
         else:
             assert status == ERROR, f"{function} in {state} returned {status}"
-            assert any(m.startswith(f"{function} may not be called in ") for m in pendulum3.messages()), (
-                pendulum3.messages()
-            )
+            assert any(m.startswith(f"{function} may not be called in ") for m in b.messages()), b.messages()
     finally:
-        pendulum3.dll.fmi3FreeInstance(c)
+        b.dll.fmi3FreeInstance(c)
 
 
 @pytest.mark.parametrize("function", ME_ONLY)
@@ -664,7 +637,7 @@ def test_a_model_exchange_function_on_a_co_simulation_instance_is_refused(pendul
         c = driver.instance_in(state)
         try:
             pendulum3.log.clear()
-            assert me.call(function, c) == ERROR, f"{function} on a Co-Simulation instance in {state}"
+            assert me.call(function, c, state) == ERROR, f"{function} on a Co-Simulation instance in {state}"
             assert any(m.startswith(function) for m in pendulum3.messages()), pendulum3.messages()
         finally:
             pendulum3.dll.fmi3FreeInstance(c)

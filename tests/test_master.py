@@ -12,7 +12,7 @@ import pytest
 from cosim.master import run_system
 from cosim.schedule import build_schedule, dependency_order, schedule_for
 from cosim.system import SystemFileError, load_system
-from helpers.systems import connection, counter_instance, write_system
+from helpers.systems import connection, counter_instance, discrete_transfer_system, write_system
 
 MS = 1e-3
 
@@ -179,15 +179,7 @@ def test_integer_and_boolean_values_transfer_like_reals(tmp_path, algorithm):
         + connection("a.n_steps", "b.k_in")
         + connection("a.b_out", "b.b_in")
     )
-    path = write_system(
-        tmp_path,
-        body,
-        stop_time=0.02,
-        base_tick=MS,
-        interval=2 * MS,
-        algorithm=algorithm,
-        record=["a.n_steps", "b.k_out", "b.b_out"],
-    )
+    path = discrete_transfer_system(tmp_path, body, algorithm=algorithm, record=["a.n_steps", "b.k_out", "b.b_out"])
     r = run_system(load_system(path))
     n = r["a.n_steps"]
     assert r["b.b_out"].tolist() == [1.0] * len(n)  # initialization passed it on already

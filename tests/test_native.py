@@ -27,7 +27,14 @@ from analysis.benchmarks.plan import FLOOR, run_floor
 from cosim.master import CosimError, Master
 from cosim.system import load_system
 from helpers import ROOT, fmu_path, require_built
-from helpers.systems import connection, counter_instance, oscillator, with_fmi3_fmus, write_system
+from helpers.systems import (
+    connection,
+    counter_instance,
+    discrete_transfer_system,
+    oscillator,
+    with_fmi3_fmus,
+    write_system,
+)
 
 MS = 1e-3
 
@@ -103,15 +110,8 @@ def test_integer_and_boolean_transfers(algorithm, fmi, tmp_path):
         + connection("b.b_out", "c.b_in")
         + connection("a.x", "b.u")
     )
-    path = write_system(
-        tmp_path,
-        body,
-        stop_time=0.02,
-        base_tick=MS,
-        interval=2 * MS,
-        algorithm=algorithm,
-        record=["b.k_out", "b.b_out", "c.k_out", "c.b_out", "b.x", "c.n_steps"],
-    )
+    record = ["b.k_out", "b.b_out", "c.k_out", "c.b_out", "b.x", "c.n_steps"]
+    path = discrete_transfer_system(tmp_path, body, algorithm=algorithm, record=record)
     system = load_system(path if fmi == "2.0" else with_fmi3_fmus(path, tmp_path / "fmi3"))
     assert {f.md.fmiVersion for f in system.fmus.values()} == {fmi}
     py, c = _run(system, "python"), _run(system, "native")

@@ -128,16 +128,19 @@ def platform_fmus(tmp_path_factory) -> Path:
     return out
 
 
+def unpack_each_model(fmu_folder: Path, into: Path) -> dict[str, Path]:
+    """Each model's FMU in ``fmu_folder`` unpacked into ``into``/<model>: model name -> folder."""
+    folders = {model: into / model for model in MODELS}
+    for model, folder in folders.items():
+        with zipfile.ZipFile(fmu_folder / f"{model}.fmu") as z:
+            z.extractall(folder)
+    return folders
+
+
 @pytest.fixture(scope="session")
 def extracted(platform_fmus, tmp_path_factory):
     """Each model's FMU unpacked once: model name -> folder."""
-    root = tmp_path_factory.mktemp("unpacked")
-    folders = {}
-    for model in MODELS:
-        folders[model] = root / model
-        with zipfile.ZipFile(platform_fmus / f"{model}.fmu") as z:
-            z.extractall(folders[model])
-    return folders
+    return unpack_each_model(platform_fmus, tmp_path_factory.mktemp("unpacked"))
 
 
 def compile_importer(out_dir: Path, target: str | None, name: str = "fmu_run") -> Path:
@@ -182,13 +185,7 @@ def importers3(tmp_path_factory) -> dict:
 @pytest.fixture(scope="session")
 def extracted3(platform_fmus, tmp_path_factory):
     """Each model's FMI 3.0 FMU unpacked once: model name -> folder."""
-    root = tmp_path_factory.mktemp("unpacked3")
-    folders = {}
-    for model in MODELS:
-        folders[model] = root / model
-        with zipfile.ZipFile(platform_fmus / "fmi3" / f"{model}.fmu") as z:
-            z.extractall(folders[model])
-    return folders
+    return unpack_each_model(platform_fmus / "fmi3", tmp_path_factory.mktemp("unpacked3"))
 
 
 def wine_prefix() -> Path:
@@ -211,6 +208,16 @@ def wine():
         if server and Path(server).is_file():
             subprocess.run([server, "-w"], env=env, capture_output=True, timeout=60)
             break
+
+
+@pytest.fixture(scope="session")
+def qemu_aarch64() -> list[str]:
+    """The command that runs an aarch64 Linux program here: qemu-user with Debian's aarch64 glibc as
+    the root its dynamic loader and libraries are found in."""
+    qemu = shutil.which("qemu-aarch64") or missing("qemu-user", "apt-get install qemu-user")
+    if not (AARCH64_SYSROOT / "lib" / "ld-linux-aarch64.so.1").exists():
+        missing("the aarch64 glibc", "apt-get install libc6-arm64-cross")
+    return [qemu, "-L", str(AARCH64_SYSROOT)]
 
 
 # -------------------------------------------------------------------------------------- running
@@ -361,16 +368,13 @@ def test_win64_dll_under_wine_equals_linux64(extracted, importers, wine, model):
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_aarch64_linux_so_under_qemu_equals_linux64(extracted, importers, model):
-    qemu = shutil.which("qemu-aarch64") or missing("qemu-user", "apt-get install qemu-user")
-    if not (AARCH64_SYSROOT / "lib" / "ld-linux-aarch64.so.1").exists():
-        missing("the aarch64 glibc", "apt-get install libc6-arm64-cross")
+def test_aarch64_linux_so_under_qemu_equals_linux64(extracted, importers, qemu_aarch64, model):
     unpacked = extracted[model]
     want = linux64_values(importers, unpacked, model)
     args = importer_arguments(
         unpacked, str(unpacked / "binaries" / "aarch64-linux" / f"{model}.so"), (unpacked / "resources").as_uri()
     )
-    got = parse_values(run([qemu, "-L", str(AARCH64_SYSROOT), str(importers["aarch64-linux"]), *args]).stdout)
+    got = parse_values(run([*qemu_aarch64, str(importers["aarch64-linux"]), *args]).stdout)
     deviation = max_deviation(model, "aarch64-linux", got, want)
     print(f"{model} aarch64-linux under qemu: max deviation from linux64 {deviation:.3g} over {len(want)} values")
     assert deviation <= TOLERANCE
@@ -415,24 +419,13 @@ def test_fmi3_x86_64_windows_dll_under_wine_equals_x86_64_linux(extracted3, impo
 
 
 @pytest.mark.parametrize("model", MODELS)
-def test_fmi3_aarch64_linux_so_under_qemu_equals_x86_64_linux(extracted3, importers3, model):
-    qemu = shutil.which("qemu-aarch64") or missing("qemu-user", "apt-get install qemu-user")
-    if not (AARCH64_SYSROOT / "lib" / "ld-linux-aarch64.so.1").exists():
-        missing("the aarch64 glibc", "apt-get install libc6-arm64-cross")
+def test_fmi3_aarch64_linux_so_under_qemu_equals_x86_64_linux(extracted3, importers3, qemu_aarch64, model):
     unpacked = extracted3[model]
     md = read_model_description(str(unpacked / "modelDescription.xml"))
     want = fmi3_native_rows(importers3, unpacked, model)
     binary = unpacked / "binaries" / "aarch64-linux" / f"{model}.so"
     got = fmi3_rows(
-        run(
-            [
-                qemu,
-                "-L",
-                str(AARCH64_SYSROOT),
-                str(importers3["aarch64-linux"]),
-                *R.fmi3_run_arguments(md, binary, FMI3_STEPS),
-            ]
-        ).stdout
+        run([*qemu_aarch64, str(importers3["aarch64-linux"]), *R.fmi3_run_arguments(md, binary, FMI3_STEPS)]).stdout
     )
     deviation = fmi3_deviation(model, "aarch64-linux", got, want)
     print(

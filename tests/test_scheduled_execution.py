@@ -19,15 +19,12 @@ from __future__ import annotations
 
 import ctypes as C
 import re
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
-from fmpy.validation import validate_fmu
-from lxml import etree
 
 from cosim.fmu import FmuError, LoadedSystem
 from cosim.fmu3 import ERROR, OK, open_library3, scalar_view
@@ -35,10 +32,10 @@ from cosim.master import Master
 from cosim.scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.system import load_system
 from helpers import FMUS, ROOT
+from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 
 SE_FMU = FMUS / "fmi3" / "scheduled" / "Motor8526Drive.fmu"
 CS_FMU = FMUS / "Motor8526Drive.fmu"
-SCHEMA = Path(__import__("fmpy").__file__).parent / "schema" / "fmi3"
 LAYER = ROOT / "models_src" / "common"
 PERIODS = {"current_clock": "T_current", "velocity_clock": "T_velocity", "position_clock": "T_position"}
 PARTITION_VARIABLES = {  # the drive's [[clock]] tables: what each loop reads and computes
@@ -152,15 +149,7 @@ def run_standalone(se: SE, clocks: list, steps: int) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ model description
 def test_the_scheduled_execution_fmu_validates_against_the_fmi3_schema():
-    with zipfile.ZipFile(SE_FMU) as z:
-        md = etree.fromstring(z.read("modelDescription.xml"))
-        build = etree.fromstring(z.read("sources/buildDescription.xml"))
-        names = set(z.namelist())
-    for doc, xsd in ((md, "fmi3ModelDescription.xsd"), (build, "fmi3BuildDescription.xsd")):
-        schema = etree.XMLSchema(etree.parse(str(SCHEMA / xsd)))
-        assert schema.validate(doc), f"{xsd}: {schema.error_log}"
-    assert validate_fmu(str(SE_FMU)) == []
-    read_model_description(str(SE_FMU), validate=True)
+    md, _, names = validated_fmi3_fmu(SE_FMU)
     assert {
         "binaries/x86_64-linux/Motor8526Drive.so",
         "sources/fmi3_scheduled.c",
@@ -289,12 +278,7 @@ def test_the_scheduled_execution_rows_are_the_standards():
 
 def instance_in(se: SE, state: str):
     c = se.instantiate(state)
-    if state != INST:
-        assert se.dll.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0) == OK
-    if state in (ACT, TERM, ERR):
-        assert se.dll.fmi3ExitInitializationMode(c) == OK
-    if state == TERM:
-        assert se.dll.fmi3Terminate(c) == OK
+    initialize_into(se.dll, c, state, (ACT, TERM, ERR))
     if state == ERR:  # a back-EMF that overflows: the activation fails, the instance is in error
         assert se.set_reals(c, {"dq_meas": 1e308}) == OK
         assert se.activate(c, "current_clock", 0.0) == ERROR

@@ -245,3 +245,8 @@ def run_command(importer: Importer, args) -> int:
         args.target = target
         return _run_file(importer, args)
     return _run_system(importer, args)
+
+
+def main(importer: Importer, description: str, argv=None) -> int:
+    """The command of a runner whose importer takes no options of its own."""
+    return run_command(importer, argument_parser(description).parse_args(argv))

@@ -179,9 +179,5 @@ def run_ssp(ssp: Path | str, stop_time: float, record: dict[str, list[str]]) -> 
 IMPORTER = Importer("fmpy.ssp", run_ssp, system_overrides=compare.one_step_for_all)
 
 
-def main(argv=None) -> int:
-    return compare.run_command(IMPORTER, compare.argument_parser(__doc__).parse_args(argv))
-
-
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(compare.main(IMPORTER, __doc__))

@@ -639,37 +639,32 @@ def _source_files(parent: ET.Element, model: Model) -> None:
         _element(files, "File", name=path.name)
 
 
-def _model_exchange(root: ET.Element, model: Model) -> None:
-    """No events and nothing to do after an integrator step: any importer's solver integrates it."""
-    me = _element(
-        root,
-        "ModelExchange",
-        modelIdentifier=model.name,
-        needsExecutionTool=False,
-        completedIntegratorStepNotNeeded=True,
-        canBeInstantiatedOnlyOncePerProcess=False,
-        canNotUseMemoryManagementFunctions=False,
-        canGetAndSetFMUstate=True,
-        canSerializeFMUstate=True,
-        providesDirectionalDerivative=False,
-    )
-    _source_files(me, model)
+# What the interface elements of these FMUs say alike in both FMI versions (FMI 3.0 spells it
+# FMUState): no tool needed beside the binary, any number of instances in a process, states got,
+# set and serialized.
+INTERFACE_CAPABILITIES = dict(
+    needsExecutionTool=False,
+    canBeInstantiatedOnlyOncePerProcess=False,
+    canGetAndSetFMUstate=True,
+    canSerializeFMUstate=True,
+)
+# FMI 2.0: those and the importer's memory functions used; what each interface element says beyond
+# them (Model Exchange: no events and nothing to do after an integrator step, so any importer's
+# solver integrates it).
+FMI2_INTERFACE_CAPABILITIES = dict(INTERFACE_CAPABILITIES, canNotUseMemoryManagementFunctions=False)
+FMI2_INTERFACES = {
+    "ModelExchange": dict(completedIntegratorStepNotNeeded=True, providesDirectionalDerivative=False),
+    "CoSimulation": dict(canHandleVariableCommunicationStepSize=True, canInterpolateInputs=False),
+}
 
 
-def _co_simulation(root: ET.Element, model: Model) -> None:
-    cs = _element(
-        root,
-        "CoSimulation",
-        modelIdentifier=model.name,
-        canHandleVariableCommunicationStepSize=True,
-        canInterpolateInputs=False,
-        canBeInstantiatedOnlyOncePerProcess=False,
-        needsExecutionTool=False,
-        canNotUseMemoryManagementFunctions=False,
-        canGetAndSetFMUstate=True,
-        canSerializeFMUstate=True,
-    )
-    _source_files(cs, model)
+def _interface_elements(root: ET.Element, model: Model, common: dict, interfaces: dict) -> list[ET.Element]:
+    """The interface elements of those in ``interfaces`` (tag: its own attributes) that the model offers."""
+    return [
+        _element(root, tag, modelIdentifier=model.name, **common, **own)
+        for tag, own in interfaces.items()
+        if tag in model.interfaces
+    ]
 
 
 def _unit_definitions(root: ET.Element, model: Model, extra_units: tuple[str, ...] = ()) -> None:
@@ -725,10 +720,8 @@ def model_description(model: Model, token: str) -> str:
             "numberOfEventIndicators": "0",
         },
     )
-    if "ModelExchange" in model.interfaces:
-        _model_exchange(root, model)
-    if "CoSimulation" in model.interfaces:
-        _co_simulation(root, model)
+    for interface in _interface_elements(root, model, FMI2_INTERFACE_CAPABILITIES, FMI2_INTERFACES):
+        _source_files(interface, model)
     _unit_definitions(root, model)
     categories = _element(root, "LogCategories")
     for name, description in LOG_CATEGORIES:
@@ -905,44 +898,32 @@ def write_fmi3_table(model: Model, out: Path) -> None:
     (out / "fmi3_variable_table.inc").write_text("\n".join(lines))
 
 
-# What every FMI 3.0 interface element of these FMUs says alike.
-FMI3_INTERFACE_CAPABILITIES = dict(
-    canBeInstantiatedOnlyOncePerProcess=False,
-    needsExecutionTool=False,
-    canGetAndSetFMUState=True,
-    canSerializeFMUState=True,
-    providesDirectionalDerivatives=False,
-    providesAdjointDerivatives=False,
-    providesPerElementDependencies=False,
-)
-
-
-def _fmi3_model_exchange(root: ET.Element, model: Model) -> None:
-    """No events and nothing to do after an integrator step: any importer's solver integrates it."""
-    _element(
-        root,
-        "ModelExchange",
-        modelIdentifier=model.name,
-        **FMI3_INTERFACE_CAPABILITIES,
-        needsCompletedIntegratorStep=False,
-        providesEvaluateDiscreteStates=False,
-    )
-
-
-def _fmi3_co_simulation(root: ET.Element, model: Model) -> None:
-    _element(
-        root,
-        "CoSimulation",
-        modelIdentifier=model.name,
-        **FMI3_INTERFACE_CAPABILITIES,
+# FMI 3.0: those and no derivatives or per-element dependencies, in every interface element (the
+# Scheduled Execution one too); what Model Exchange and Co-Simulation each say beyond them.
+FMI3_INTERFACE_CAPABILITIES = {
+    **{name.replace("FMUstate", "FMUState"): value for name, value in INTERFACE_CAPABILITIES.items()},
+    **dict.fromkeys(
+        ("providesDirectionalDerivatives", "providesAdjointDerivatives", "providesPerElementDependencies"), False
+    ),
+}
+FMI3_INTERFACES = {
+    "ModelExchange": dict(needsCompletedIntegratorStep=False, providesEvaluateDiscreteStates=False),
+    "CoSimulation": dict(
         canHandleVariableCommunicationStepSize=True,
         maxOutputDerivativeOrder=0,
-        providesIntermediateUpdate=False,
-        mightReturnEarlyFromDoStep=False,
-        canReturnEarlyAfterIntermediateUpdate=False,
-        hasEventMode=False,
         providesEvaluateDiscreteStates=False,
-    )
+        # none of FMI 3.0 Co-Simulation's intermediate update, early return and event mode
+        **dict.fromkeys(
+            (
+                "providesIntermediateUpdate",
+                "mightReturnEarlyFromDoStep",
+                "canReturnEarlyAfterIntermediateUpdate",
+                "hasEventMode",
+            ),
+            False,
+        ),
+    ),
+}
 
 
 def _fmi3_start(var: Fmi3Variable) -> str | None:
@@ -1098,10 +1079,7 @@ def fmi3_model_description(model: Model, token: str, scheduled: bool = False) ->
     if scheduled:
         _fmi3_scheduled_execution(root, model)
     else:
-        if "ModelExchange" in model.interfaces:
-            _fmi3_model_exchange(root, model)
-        if "CoSimulation" in model.interfaces:
-            _fmi3_co_simulation(root, model)
+        _interface_elements(root, model, FMI3_INTERFACE_CAPABILITIES, FMI3_INTERFACES)
     _unit_definitions(root, model, extra_units=("s",))
     categories = _element(root, "LogCategories")
     for name, description in LOG_CATEGORIES:

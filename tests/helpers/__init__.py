@@ -1,6 +1,7 @@
 """What the tests share: the checkout, the session's build, the built FMUs (no tests here).
 
 ``systems`` writes small system files around the TestCounter FMU for the master's tests.
+``fmi3`` checks an FMI 3.0 FMU's XML against the standard's schema and brings instances into states.
 """
 
 from __future__ import annotations

@@ -51,6 +51,14 @@ def write_system(
     return path
 
 
+def discrete_transfer_system(tmp_path: Path, body: str, *, algorithm: str, record: list[str]) -> Path:
+    """The TestCounter instances of ``body`` handing Integer and Boolean values on, for 20 ms on a
+    1 ms base tick, recorded every 2 ms (the step of the slowest of them): ten transfers."""
+    return write_system(
+        tmp_path, body, stop_time=0.02, base_tick=1e-3, interval=2e-3, algorithm=algorithm, record=record
+    )
+
+
 def oscillator(
     tmp_path: Path, h: float, *, algorithm="jacobi", extrapolation="zoh", stop_time=2.0, ratio: tuple[int, int] = (1, 1)
 ) -> Path:
