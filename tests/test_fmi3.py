@@ -450,6 +450,7 @@ class StateDriver:
     subclass names its states, its table, the fixture of the FMU it drives, the variables it gets
     and sets Float64 values of, and the state a donor of a serialized FMU state is taken in."""
 
+    interface: str
     states: tuple[str, ...]
     allowed: dict[str, set[str]]
     fmu_fixture: str
@@ -465,6 +466,7 @@ class StateDriver:
         raise NotImplementedError
 
     def call(self, function: str, c, state: str) -> int:
+        """A call that the standard allows to succeed where the table allows it."""
         d, vr = self.dll, self.vr
         count, state_p = C.c_size_t(0), C.c_void_p(None)
         calls = {
@@ -485,15 +487,15 @@ class StateDriver:
         return getattr(d, function)(c, *FMU_STATE_ARGUMENTS[function](state_p, count))
 
     def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
-        """function -> a call of it, for the functions only this interface's calls pass (or the
-        standard's values of this FMU's variables)."""
+        """function -> a call of it, for the functions called otherwise on this interface: those
+        only it has, and the gets and sets of the types of this FMU's variables."""
         raise NotImplementedError
 
 
-class Driver(StateDriver):
+class CsDriver(StateDriver):
     """TestCounter instances of Co-Simulation: its fail_at parameter makes a step fail."""
 
-    states, allowed, fmu_fixture = STATES, CS_ALLOWED, "counter"
+    interface, states, allowed, fmu_fixture = "CoSimulation", STATES, CS_ALLOWED, "counter"
     float_output, float_input, donor_state = "x", "u", STEP
 
     def instance_in(self, state: str):
@@ -539,7 +541,7 @@ FMU_STATE_ARGUMENTS = {
 class MeDriver(StateDriver):
     """Pendulum instances of Model Exchange."""
 
-    states, allowed, fmu_fixture = ME_STATES, ME_ALLOWED, "pendulum3"
+    interface, states, allowed, fmu_fixture = "ModelExchange", ME_STATES, ME_ALLOWED, "pendulum3"
     float_output, float_input, donor_state = "q", "tau", EVENT
 
     def __init__(self, b: Binary3):
@@ -599,18 +601,20 @@ def pendulum3():
 
 
 EVERY_FUNCTION_IN_EVERY_STATE = [
-    pytest.param(interface, function, state, id=f"{interface.__name__}-{state}-{function}")
-    for interface in (Driver, MeDriver)
-    for function in sorted(interface.allowed)
-    for state in interface.states
+    pytest.param(driver_type, function, state, id=f"{driver_type.interface}-{state}-{function}")
+    for driver_type in (CsDriver, MeDriver)
+    for function in sorted(driver_type.allowed)
+    for state in driver_type.states
 ]
 
 
-@pytest.mark.parametrize(("interface", "function", "state"), EVERY_FUNCTION_IN_EVERY_STATE)
-def test_every_function_in_every_state(request, interface, function, state):
-    """Of each interface (Co-Simulation: TestCounter; Model Exchange: Pendulum)."""
-    b = request.getfixturevalue(interface.fmu_fixture)
-    driver = interface(b)
+@pytest.mark.parametrize(("driver_type", "function", "state"), EVERY_FUNCTION_IN_EVERY_STATE)
+def test_every_function_in_every_state(request, driver_type, function, state):
+    """Every function of each interface (Co-Simulation: TestCounter, Model Exchange: Pendulum) in
+    every state of an instance of it: fmi3OK inside the table's row, fmi3Error with a line naming
+    the function outside it."""
+    b = request.getfixturevalue(driver_type.fmu_fixture)
+    driver = driver_type(b)
     c = driver.instance_in(state)
     try:
         b.log.clear()
@@ -618,7 +622,7 @@ def test_every_function_in_every_state(request, interface, function, state):
             status = _deserialize_state_of(driver.dll, driver.instance_in(driver.donor_state), c, b)
         else:
             status = driver.call(function, c, state)
-        if state in interface.allowed[function]:
+        if state in driver_type.allowed[function]:
             assert status == OK, f"{function} in {state}: {b.messages()[-3:]}"
         else:
             assert status == ERROR, f"{function} in {state} returned {status}"
@@ -632,7 +636,7 @@ def test_a_model_exchange_function_on_a_co_simulation_instance_is_refused(pendul
     """In every state of a Co-Simulation instance (of the FMU that offers both interfaces), with a
     line naming the function: its row holds no state of that instance, or the function checks the
     interface (the state-vector functions in Initialization Mode, Terminated, ...)."""
-    driver, me = Driver(pendulum3), MeDriver(pendulum3)
+    driver, me = CsDriver(pendulum3), MeDriver(pendulum3)
     for state in (INST, INIT, STEP, TERM):
         c = driver.instance_in(state)
         try:
@@ -648,7 +652,7 @@ def test_do_step_on_a_model_exchange_instance_is_refused(pendulum3):
     c = me.instance_in(CT)
     try:
         pendulum3.log.clear()
-        assert Driver(pendulum3).do_step(c, 0.0) == ERROR
+        assert CsDriver(pendulum3).do_step(c, 0.0) == ERROR
         assert pendulum3.messages()[-1].startswith("fmi3DoStep may not be called in Continuous-Time Mode")
     finally:
         pendulum3.dll.fmi3FreeInstance(c)
@@ -724,7 +728,7 @@ NO_VARIABLES = {f for f in REFUSED if re.match(r"fmi3(Get|Set)(Float32|U?Int(8|1
 
 @pytest.mark.parametrize("function", sorted(REFUSED))
 def test_a_missing_capability_is_refused_with_a_line_naming_the_function(counter, function):
-    c = Driver(counter).instance_in(STEP)
+    c = CsDriver(counter).instance_in(STEP)
     try:
         f = getattr(counter.dll, function)
         f.restype = C.c_int
