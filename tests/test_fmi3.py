@@ -448,8 +448,11 @@ def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused(
     source = (LAYER / "fmi3_layer.c").read_text()
     defined = set(re.findall(r"^fmi3Status (fmi3\w+)\(fmi3Instance", source, re.M))
     defined |= {
-        f"fmi3{k}{t}" for k in ("Get", "Set") for t in re.findall(r"^NO_VARIABLES_OF_TYPE\((\w+),", source, re.M)
+        f"fmi3{k}{t}"
+        for k in ("Get", "Set")
+        for t in re.findall(r"^(?:NO_VARIABLES_OF_TYPE|FORWARDED_TYPE)\((\w+),", source, re.M)
     }
+    defined |= set(re.findall(r"^\s*REFUSED_CLOCK_FUNCTION\((fmi3\w+),", source, re.M))
     tabled = set(CS_ALLOWED) | set(ME_ALLOWED)
     refused = set(REFUSED)
     assert defined == tabled | refused, sorted(defined ^ (tabled | refused))

@@ -16,7 +16,7 @@ from cosim.isolation import PROXY, WORKER
 from cosim.master import CosimError, run_system
 from cosim.recorder import read_csv
 from cosim.system import SystemFileError, load_named_system, load_system
-from helpers import require_built
+from helpers import FMUS, require_built
 
 
 @pytest.fixture(autouse=True)
@@ -98,3 +98,49 @@ def _workers() -> set[int]:
             except OSError:
                 pass
     return pids
+
+
+def _status_answers(unzip_dir, model_identifier: str, md) -> list:
+    """TestCounter after one 1 ms step: each status inquiry's status and value, read through the raw
+    entry points (fmpy's wrappers raise on the fmi2Discard of a kind the FMU does not report)."""
+    from ctypes import byref, c_double, c_int
+
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzip_dir), modelIdentifier=model_identifier, instanceName="s")
+    fmu.instantiate()
+    try:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.doStep(0.0, 1e-3)
+        answers = []
+        for getter, kind, value in (
+            (fmu.dll.fmi2GetStatus, 0, c_int(-1)),  # fmi2DoStepStatus
+            (fmu.dll.fmi2GetRealStatus, 2, c_double(-1.0)),  # fmi2LastSuccessfulTime
+            (fmu.dll.fmi2GetIntegerStatus, 1, c_int(-1)),  # fmi2PendingStatus
+            (fmu.dll.fmi2GetBooleanStatus, 3, c_int(-1)),  # fmi2Terminated
+        ):
+            status = getter(fmu.component, kind, byref(value))
+            answers.append((status, value.value if status == 0 else None))
+        return answers
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+
+
+def test_status_inquiries_of_an_isolated_fmu_are_its_own(tmp_path):
+    """Each of fmi2GetStatus, fmi2GetRealStatus, fmi2GetIntegerStatus and fmi2GetBooleanStatus
+    through the worker gives the status and value the FMU gives in process."""
+    from fmpy import extract, read_model_description
+
+    from cosim.isolation import isolated_copy
+
+    path = FMUS / "TestCounter.fmu"
+    md = read_model_description(path)
+    model_identifier = md.coSimulation.modelIdentifier
+    unzip_dir = extract(path, unzipdir=tmp_path / "fmu")
+    in_process = _status_answers(unzip_dir, model_identifier, md)
+    isolated = _status_answers(isolated_copy(unzip_dir, model_identifier, tmp_path / "isolated"), model_identifier, md)
+    assert in_process == [(2, None), (0, 1e-3), (2, None), (0, 0)]  # fmi2Discard: the kinds it has no answer to
+    assert isolated == in_process

@@ -184,9 +184,7 @@ static void read_sampler(Plan *p, CosimSampler *S) {
 }
 
 static void read_instances(Plan *p) {
-    plan_expect(&p->in, "instances");
-    p->n_inst = plan_integer(&p->in);
-    p->inst = plan_alloc(&p->in, p->n_inst, sizeof *p->inst);
+    p->inst = plan_section(&p->in, "instances", &p->n_inst, sizeof *p->inst);
     p->step_ticks = plan_alloc(&p->in, p->n_inst, sizeof *p->step_ticks);
     p->components = plan_alloc(&p->in, p->n_inst, sizeof *p->components);
     p->do_step = plan_alloc(&p->in, p->n_inst, sizeof *p->do_step);
@@ -210,17 +208,11 @@ static void read_transfers(Plan *p) {
         p->buffer_size[k] = plan_integer(&p->in);
         p->buffer[k] = plan_alloc(&p->in, p->buffer_size[k], elem_size(k));
     }
-    plan_expect(&p->in, "gets");
-    p->n_get = plan_integer(&p->in);
-    p->gets = plan_alloc(&p->in, p->n_get, sizeof *p->gets);
+    p->gets = plan_section(&p->in, "gets", &p->n_get, sizeof *p->gets);
     for (int64_t k = 0; k < p->n_get; k++) plan_expect(&p->in, "get"), get_group(p, &p->gets[k]);
-    plan_expect(&p->in, "sets");
-    p->n_set = plan_integer(&p->in);
-    p->sets = plan_alloc(&p->in, p->n_set, sizeof *p->sets);
+    p->sets = plan_section(&p->in, "sets", &p->n_set, sizeof *p->sets);
     for (int64_t k = 0; k < p->n_set; k++) plan_expect(&p->in, "set"), set_group(p, &p->sets[k]);
-    plan_expect(&p->in, "samplers");
-    p->n_samplers = plan_integer(&p->in);
-    p->samplers = plan_alloc(&p->in, p->n_samplers, sizeof *p->samplers);
+    p->samplers = plan_section(&p->in, "samplers", &p->n_samplers, sizeof *p->samplers);
     for (int64_t k = 0; k < p->n_samplers; k++) read_sampler(p, &p->samplers[k]);
     /* groups are written instance by instance: the CSR starts per instance */
     p->get_start = plan_alloc(&p->in, p->n_inst + 1, sizeof(int64_t));
@@ -379,14 +371,7 @@ int main(int argc, char **argv) {
     double t0, t1, t2;
     int64_t cycles, rows;
     memset(&p, 0, sizeof p);
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
-        return 2;
-    }
-    p.in.path = argv[1];
-    p.in.program = "bare_c_master";
-    p.in.f = fopen(argv[1], "r");
-    if (!p.in.f) plan_die(&p.in, "cannot open");
+    plan_open(&p.in, argc, argv, "bare_c_master");
     t0 = now();
     read_plan(&p);
     fclose(p.in.f);

@@ -37,6 +37,18 @@ static inline void *plan_alloc(const PlanReader *r, int64_t n, size_t size) {
     return x;
 }
 
+/* The plan of a command line `PROGRAM PLAN RECORD_OUT`, open for reading as `program`; a usage line
+ * and exit status 2 for another command line, as for a plan that cannot be opened. */
+static inline void plan_open(PlanReader *r, int argc, char **argv, const char *program) {
+    if (argc != 3) {
+        fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
+        exit(2);
+    }
+    r->path = argv[1];
+    r->program = program;
+    if (!(r->f = fopen(r->path, "r"))) plan_die(r, "cannot open");
+}
+
 static inline void plan_token(PlanReader *r, char *out) {
     if (fscanf(r->f, " %4095s", out) != 1) plan_die(r, "unexpected end of the plan");
 }
@@ -54,6 +66,14 @@ static inline int64_t plan_integer(PlanReader *r) {
     v = strtoll(t, &end, 10);
     if (*end) plan_die(r, "'%s' is not an integer", t);
     return (int64_t)v;
+}
+
+/* A counted section, `SECTION N`: N in *n, and an array of N zeroed elements of `size` bytes for
+ * the section's records. */
+static inline void *plan_section(PlanReader *r, const char *section, int64_t *n, size_t size) {
+    plan_expect(r, section);
+    *n = plan_integer(r);
+    return plan_alloc(r, *n, size);
 }
 
 static inline double plan_real(PlanReader *r) {

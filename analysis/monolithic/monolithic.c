@@ -102,9 +102,7 @@ static void publish(const Part *part) {
 
 static void read_parts(Plan *p) {
     char model[PLAN_MAX_TOKEN];
-    plan_expect(&p->in, "parts");
-    p->n_parts = plan_integer(&p->in);
-    p->parts = plan_alloc(&p->in, p->n_parts, sizeof *p->parts);
+    p->parts = plan_section(&p->in, "parts", &p->n_parts, sizeof *p->parts);
     for (int64_t k = 0; k < p->n_parts; k++) {
         Part *part = &p->parts[k];
         plan_expect(&p->in, "part");
@@ -152,9 +150,7 @@ static void read_values(Plan *p) {
 
 /* connections arrive sorted by destination part: each part's inputs are one slice */
 static void read_connections(Plan *p) {
-    plan_expect(&p->in, "connections");
-    p->n_conn = plan_integer(&p->in);
-    p->conn = plan_alloc(&p->in, p->n_conn, sizeof *p->conn);
+    p->conn = plan_section(&p->in, "connections", &p->n_conn, sizeof *p->conn);
     for (int64_t k = 0; k < p->n_conn; k++) {
         Connection *c = &p->conn[k];
         plan_expect(&p->in, "conn");
@@ -182,9 +178,7 @@ static void read_plan(Plan *p) {
     read_parts(p);
     read_values(p);
     read_connections(p);
-    plan_expect(&p->in, "records");
-    p->n_rec = plan_integer(&p->in);
-    p->rec_type = plan_alloc(&p->in, p->n_rec, sizeof(int));
+    p->rec_type = plan_section(&p->in, "records", &p->n_rec, sizeof(int));
     p->rec_part = plan_alloc(&p->in, p->n_rec, sizeof(int64_t));
     p->rec_vr = plan_alloc(&p->in, p->n_rec, sizeof(unsigned));
     for (int64_t k = 0; k < p->n_rec; k++) {
@@ -296,13 +290,7 @@ int main(int argc, char **argv) {
     int64_t failed = -1, failed_step = -1;
     double t0, t1;
     memset(&p, 0, sizeof p);
-    if (argc != 3) {
-        fprintf(stderr, "usage: %s PLAN RECORD_OUT\n", argv[0]);
-        return 2;
-    }
-    p.in.path = argv[1];
-    p.in.program = "mrobot_monolithic";
-    if (!(p.in.f = fopen(argv[1], "r"))) plan_die(&p.in, "cannot open");
+    plan_open(&p.in, argc, argv, "mrobot_monolithic");
     read_plan(&p);
     fclose(p.in.f);
     if (p.h <= 0.0 || p.steps < 0 || p.record_every < 1) plan_die(&p.in, "h, steps or record_every out of range");

@@ -971,25 +971,27 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
     return fmi2OK;
 }
 
+/* A get of a state-length vector (`out`, nx values): its argument checks, then `update` bringing the
+ * values up to date; fmi2OK when they may be copied. */
+static fmi2Status state_vector_ready(ModelInstance *m, const char *function, const fmi2Real out[], size_t nx,
+                                     fmi2Status (*update)(ModelInstance *)) {
+    if (!check_vector(m, function, out, nx, n_states)) return fmi2Error;
+    return update(m);
+}
+
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx) {
     BEGIN_FUNCTION(fmi2GetContinuousStates);
-    fmi2Status status;
-    if (!check_vector(m, __func__, x, nx, n_states)) return fmi2Error;
     /* in initialization mode the states follow the start values set so far */
-    status = update_initial_outputs(m);
-    if (status != fmi2OK) return status;
-    model_get_states(m, x);
-    return fmi2OK;
+    fmi2Status status = state_vector_ready(m, __func__, x, nx, update_initial_outputs);
+    if (status == fmi2OK) model_get_states(m, x);
+    return status;
 }
 
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives[], size_t nx) {
     BEGIN_FUNCTION(fmi2GetDerivatives);
-    fmi2Status status;
-    if (!check_vector(m, __func__, derivatives, nx, n_states)) return fmi2Error;
-    status = update_outputs(m);
-    if (status != fmi2OK) return status;
-    for (size_t k = 0; k < nx; k++) derivatives[k] = m->data.r[DERIVATIVE_VRS[k]];
-    return fmi2OK;
+    fmi2Status status = state_vector_ready(m, __func__, derivatives, nx, update_outputs);
+    for (size_t k = 0; status == fmi2OK && k < nx; k++) derivatives[k] = m->data.r[DERIVATIVE_VRS[k]];
+    return status;
 }
 
 /* Angles in rad and rates in rad/s of order one: the importer's absolute tolerance as it is. */

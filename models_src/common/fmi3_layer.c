@@ -19,8 +19,9 @@
  * intermediate update, directional derivatives, configuration mode, value types without variables)
  * return fmi3Error with a log line naming the function and the capability's flag in
  * modelDescription.xml.
- * The Scheduled Execution build of a model with clocks (FMI3_SCHEDULED_EXECUTION) takes the
- * instantiation, clock and interval functions and fmi3DoStep from fmi3_scheduled.c, included at the end.
+ * The Scheduled Execution build of a model with clocks (FMI3_SCHEDULED_EXECUTION) takes its
+ * instance's importer, the clock and interval functions and fmi3DoStep from fmi3_scheduled.c, included
+ * at the end.
  */
 #include "fmi2Functions.h"
 /* The FMI 2.0 entry points compiled below get names of their own, hidden (-fvisibility=hidden): the
@@ -152,23 +153,45 @@ static fmi3Instance instantiate_for(Importer *importer, fmi2Type type, fmi3Strin
     return fmi2Instantiate(instanceName, type, instantiationToken, resourcePath, &callbacks, visible, loggingOn);
 }
 
-#if !defined(FMI3_SCHEDULED_EXECUTION) || defined(MODEL_EXCHANGE) /* the functions that use it */
-/* A new instance of the layer below for `type`, its log lines going to the importer's callback;
- * NULL (logged) when that layer refuses the arguments or memory runs out. */
-static fmi3Instance instantiate(const Importer *boot, fmi2Type type, fmi3String instanceName,
+/* A copy of `boot` on the heap, for an instance to keep; NULL when memory runs out. */
+static Importer *importer_copy(const Importer *boot) {
+    Importer *importer = calloc(1, sizeof *importer);
+    if (importer) *importer = *boot;
+    return importer;
+}
+
+/* A new instance of the layer below for `type` with `importer` (the caller's allocation, NULL when
+ * that failed), which the instance frees; NULL (logged) when there is no importer, that layer refuses
+ * the arguments or memory runs out. */
+static fmi3Instance instantiate(const Importer *boot, Importer *importer, fmi2Type type, fmi3String instanceName,
                                 fmi3String instantiationToken, fmi3String resourcePath, fmi3Boolean visible,
                                 fmi3Boolean loggingOn) {
-    Importer *importer = calloc(1, sizeof *importer);
     fmi2Component c;
     if (!importer) return refuse_instantiation(boot, boot->function, "out of memory");
-    *importer = *boot;
     c = instantiate_for(importer, type, instanceName, instantiationToken, resourcePath, visible, loggingOn);
     if (!c) free(importer);
     return c;
 }
+
+#ifdef FMI3_SCHEDULED_EXECUTION /* in fmi3_scheduled.c */
+#define NOT_SCHEDULED_EXECUTION(function) "this FMU offers Scheduled Execution only: " function " is not offered"
+static Importer *scheduled_importer(const Importer *boot, fmi3LockPreemptionCallback lock_preemption,
+                                    fmi3UnlockPreemptionCallback unlock_preemption);
+static int clock_periods_are_intervals(const ModelInstance *m);
 #endif
 
-#ifndef FMI3_SCHEDULED_EXECUTION /* that build's instantiation functions are in fmi3_scheduled.c */
+/* Why this build refuses a Co-Simulation instance with these arguments; NULL: it does not. */
+static const char *co_simulation_refusal(fmi3Boolean event_mode_used, size_t n_required_intermediate_variables) {
+#ifdef FMI3_SCHEDULED_EXECUTION
+    (void)event_mode_used, (void)n_required_intermediate_variables;
+    return NOT_SCHEDULED_EXECUTION("Co-Simulation");
+#else
+    if (event_mode_used) return "hasEventMode is false";
+    if (n_required_intermediate_variables > 0) return "providesIntermediateUpdate is false";
+    return NULL;
+#endif
+}
+
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                          fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
@@ -177,15 +200,13 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
     const Importer boot = {instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation"};
+    const char *refused = co_simulation_refusal(eventModeUsed, nRequiredIntermediateVariables);
     (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)intermediateUpdate;
-    if (eventModeUsed) return refuse_instantiation(&boot, boot.function, "hasEventMode is false");
-    if (nRequiredIntermediateVariables > 0)
-        return refuse_instantiation(&boot, boot.function, "providesIntermediateUpdate is false");
-    return instantiate(&boot, fmi2CoSimulation, instanceName, instantiationToken, resourcePath, visible, loggingOn);
+    if (refused) return refuse_instantiation(&boot, boot.function, refused);
+    return instantiate(&boot, importer_copy(&boot), fmi2CoSimulation, instanceName, instantiationToken, resourcePath,
+                       visible, loggingOn);
 }
-#endif
 
-#ifndef FMI3_SCHEDULED_EXECUTION
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
                                                fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
                                                fmi3InstanceEnvironment instanceEnvironment,
@@ -193,13 +214,16 @@ fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3Stri
                                                fmi3LockPreemptionCallback lockPreemption,
                                                fmi3UnlockPreemptionCallback unlockPreemption) {
     const Importer boot = {instanceEnvironment, logMessage, "fmi3InstantiateScheduledExecution"};
-    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
-    (void)clockUpdate, (void)lockPreemption, (void)unlockPreemption;
-    return refuse_instantiation(&boot, boot.function, MODEL_NAME " is a Co-Simulation FMU only");
-}
+    (void)clockUpdate; /* no output or countdown clocks: the FMU never calls it */
+#ifdef FMI3_SCHEDULED_EXECUTION
+    return instantiate(&boot, scheduled_importer(&boot, lockPreemption, unlockPreemption), fmi2CoSimulation,
+                       instanceName, instantiationToken, resourcePath, visible, loggingOn);
 #else
-static int clock_periods_are_intervals(const ModelInstance *m); /* fmi3_scheduled.c */
+    (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
+    (void)lockPreemption, (void)unlockPreemption;
+    return refuse_instantiation(&boot, boot.function, MODEL_NAME " is a Co-Simulation FMU only");
 #endif
+}
 
 void fmi3FreeInstance(fmi3Instance instance) {
     ModelInstance *m = instance;
@@ -238,11 +262,32 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 /* ----------------------------------------------------------------------------------- get and set */
 
+/* The arrays a get or set works on (its element value references, a Boolean copy) have up to
+ * SMALL_ARRAY elements in the co-simulation loop's calls: those live on the caller's stack, so a get
+ * or set allocates nothing. A longer one comes from the heap. */
+enum { SMALL_ARRAY = 64 };
+
+/* `stack` (SMALL_ARRAY elements) when `count` elements fit there, else `count` zeroed elements of
+ * `size` bytes from the heap; NULL with a log line naming `function` when memory runs out. */
+static void *working_array(const ModelInstance *m, const char *function, void *stack, size_t count, size_t size) {
+    void *heap;
+    if (count <= SMALL_ARRAY) return stack;
+    heap = fmu_calloc(m, count, size);
+    if (!heap) out_of_memory(m, function);
+    return heap;
+}
+
+static void free_working_array(const ModelInstance *m, void *array, const void *stack) {
+    if (array != stack) fmu_free(m, array);
+}
+
 /* The value references, in the layer below, of the elements of the FMI 3.0 variables `vr` (all of
- * type `type`, nValues elements in all), in order, allocated; NULL with a log line for an unknown
- * value reference, one of another type, or a wrong nValues. */
+ * type `type`, nValues elements in all), in order, in `stack` (SMALL_ARRAY) or on the heap
+ * (free_working_array); NULL with a log line for an unknown value reference, one of another type, a
+ * wrong nValues, or no memory. */
 static fmi2ValueReference *element_references(const ModelInstance *m, const char *function, Fmi3Type type,
-                                              const fmi3ValueReference vr[], size_t nvr, size_t nValues) {
+                                              const fmi3ValueReference vr[], size_t nvr, size_t nValues,
+                                              fmi2ValueReference stack[SMALL_ARRAY]) {
     size_t n = 0;
     fmi2ValueReference *elements;
     if (nvr > 0 && !vr) {
@@ -266,11 +311,8 @@ static fmi2ValueReference *element_references(const ModelInstance *m, const char
         fmu_error(m, "%s: the %zu value references have %zu elements, not nValues = %zu", function, nvr, n, nValues);
         return NULL;
     }
-    elements = fmu_calloc(m, n + 1, sizeof *elements);
-    if (!elements) {
-        out_of_memory(m, function);
-        return NULL;
-    }
+    elements = working_array(m, function, stack, n, sizeof *elements);
+    if (!elements) return NULL;
     n = 0;
     for (size_t k = 0; k < nvr; k++)
         for (size_t j = 0; j < FMI3_VARIABLES[vr[k]].count; j++) elements[n++] = FMI3_VARIABLES[vr[k]].first + j;
@@ -279,13 +321,14 @@ static fmi2ValueReference *element_references(const ModelInstance *m, const char
 
 /* The body of an fmi3Get/Set for a type the layer below stores as the FMI 3.0 type itself: the
  * state check, the element value references, and `call` on them. */
-#define FORWARD_VALUES(function, type, call, values)                                         \
-    BEGIN_FMI3_FUNCTION(function);                                                           \
-    fmi2ValueReference *elements = element_references(m, #function, type, vr, nvr, nValues); \
-    fmi2Status status;                                                                       \
-    if (!elements) return fmi3Error;                                                         \
-    status = call(m, elements, nValues, values);                                             \
-    fmu_free(m, elements);                                                                   \
+#define FORWARD_VALUES(function, type, call, values)                                                \
+    BEGIN_FMI3_FUNCTION(function);                                                                  \
+    fmi2ValueReference stack[SMALL_ARRAY];                                                          \
+    fmi2ValueReference *elements = element_references(m, #function, type, vr, nvr, nValues, stack); \
+    fmi2Status status;                                                                              \
+    if (!elements) return fmi3Error;                                                                \
+    status = call(m, elements, nValues, values);                                                    \
+    free_working_array(m, elements, stack);                                                         \
     return (fmi3Status)status
 
 /* The layer's value types are the FMI 3.0 ones, so values pass through unconverted. */
@@ -333,62 +376,48 @@ fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     FORWARD_VALUES(fmi3SetFloat64, FMI3_FLOAT64, fmi2SetReal, values);
 }
 
-fmi3Status fmi3GetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Int32 values[],
-                        size_t nValues) {
-    FORWARD_VALUES(fmi3GetInt32, FMI3_INT32, fmi2GetInteger, (fmi2Integer *)values);
-}
-
-fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 values[],
-                        size_t nValues) {
-    FORWARD_VALUES(fmi3SetInt32, FMI3_INT32, fmi2SetInteger, (const fmi2Integer *)values);
-}
-
-fmi3Status fmi3GetString(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3String values[],
-                         size_t nValues) {
-    FORWARD_VALUES(fmi3GetString, FMI3_STRING, fmi2GetString, values);
-}
-
-fmi3Status fmi3SetString(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3String values[],
-                         size_t nValues) {
-    FORWARD_VALUES(fmi3SetString, FMI3_STRING, fmi2SetString, values);
-}
-
 /* The layer below keeps a Boolean in an int: get and set go through a converted copy. */
 static fmi2Status get_booleans(fmi2Component m, const fmi2ValueReference elements[], size_t n, fmi3Boolean values[]) {
-    fmi2Boolean *copy = fmu_calloc(m, n + 1, sizeof *copy);
+    fmi2Boolean stack[SMALL_ARRAY];
+    fmi2Boolean *copy = working_array(m, "fmi3GetBoolean", stack, n, sizeof *copy);
     fmi2Status status;
-    if (!copy) return out_of_memory(m, "fmi3GetBoolean");
+    if (!copy) return fmi2Error;
     status = fmi2GetBoolean(m, elements, n, n > 0 && !values ? NULL : copy); /* NULL: refused there, logged */
     if (status == fmi2OK)
         for (size_t k = 0; k < n; k++) values[k] = copy[k] != fmi2False;
-    fmu_free(m, copy);
+    free_working_array(m, copy, stack);
     return status;
 }
 
 static fmi2Status set_booleans(fmi2Component m, const fmi2ValueReference elements[], size_t n,
                                const fmi3Boolean values[]) {
-    fmi2Boolean *copy = fmu_calloc(m, n + 1, sizeof *copy);
+    fmi2Boolean stack[SMALL_ARRAY];
+    fmi2Boolean *copy;
     fmi2Status status;
-    if (!copy) return out_of_memory(m, "fmi3SetBoolean");
-    if (n > 0 && !values) {
-        fmu_free(m, copy);
-        return fmi2SetBoolean(m, elements, n, NULL); /* refused there, with its log line */
-    }
+    if (n > 0 && !values) return fmi2SetBoolean(m, elements, n, NULL); /* refused there, with its log line */
+    copy = working_array(m, "fmi3SetBoolean", stack, n, sizeof *copy);
+    if (!copy) return fmi2Error;
     for (size_t k = 0; k < n; k++) copy[k] = values[k] ? fmi2True : fmi2False;
     status = fmi2SetBoolean(m, elements, n, copy);
-    fmu_free(m, copy);
+    free_working_array(m, copy, stack);
     return status;
 }
 
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Boolean values[],
-                          size_t nValues) {
-    FORWARD_VALUES(fmi3GetBoolean, FMI3_BOOLEAN, get_booleans, values);
-}
+/* fmi3Get<T> and fmi3Set<T>, FORWARD_VALUES to `get` and `set` of the layer below, which takes the
+ * values as `Fmi2T`. */
+#define FORWARDED_TYPE(T, type, get, set, Fmi2T)                                                                    \
+    fmi3Status fmi3Get##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3##T values[],       \
+                          size_t nValues) {                                                                         \
+        FORWARD_VALUES(fmi3Get##T, type, get, (Fmi2T *)values);                                                     \
+    }                                                                                                               \
+    fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3##T values[], \
+                          size_t nValues) {                                                                         \
+        FORWARD_VALUES(fmi3Set##T, type, set, (const Fmi2T *)values);                                               \
+    }
 
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Boolean values[],
-                          size_t nValues) {
-    FORWARD_VALUES(fmi3SetBoolean, FMI3_BOOLEAN, set_booleans, values);
-}
+FORWARDED_TYPE(Int32, FMI3_INT32, fmi2GetInteger, fmi2SetInteger, fmi2Integer)
+FORWARDED_TYPE(String, FMI3_STRING, fmi2GetString, fmi2SetString, fmi2String)
+FORWARDED_TYPE(Boolean, FMI3_BOOLEAN, get_booleans, set_booleans, fmi3Boolean)
 
 /* ------------------------------------------------------------------------------------- FMU states */
 
@@ -459,7 +488,8 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
                                           fmi3LogMessageCallback logMessage) {
     const Importer boot = {instanceEnvironment, logMessage, "fmi3InstantiateModelExchange"};
 #ifdef MODEL_EXCHANGE
-    return instantiate(&boot, fmi2ModelExchange, instanceName, instantiationToken, resourcePath, visible, loggingOn);
+    return instantiate(&boot, importer_copy(&boot), fmi2ModelExchange, instanceName, instantiationToken, resourcePath,
+                       visible, loggingOn);
 #else
     (void)instanceName, (void)instantiationToken, (void)resourcePath, (void)visible, (void)loggingOn;
     return refuse_instantiation(
@@ -667,6 +697,27 @@ fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
     return refuse(instance, "fmi3ExitConfigurationMode", NO_STRUCTURAL);
 }
 
+/* An FMI 3.0 function on clocks (the instance, the clocks' value references and their number, then
+ * `...`: its arrays) that the build refuses in every state, `why` in the log line. */
+#define REFUSED_CLOCK_FUNCTION(function, why, ...)                                                       \
+    fmi3Status function(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, __VA_ARGS__) { \
+        return refuse(instance, #function, why);                                                         \
+    }
+
+/* The clock functions that every build refuses: reading an interval or a shift as a fraction
+ * (`why_fraction`) and setting an interval or a shift (`why_set`). A build without clocks refuses
+ * them for that; the Scheduled Execution build (fmi3_scheduled.c) has clocks, constant ones whose
+ * intervals and shifts are decimals. */
+#define REFUSED_CLOCK_FUNCTIONS(why_fraction, why_set)                                                             \
+    REFUSED_CLOCK_FUNCTION(fmi3GetIntervalFraction, why_fraction, fmi3UInt64 counters[], fmi3UInt64 resolutions[], \
+                           fmi3IntervalQualifier qualifiers[])                                                     \
+    REFUSED_CLOCK_FUNCTION(fmi3GetShiftFraction, why_fraction, fmi3UInt64 counters[], fmi3UInt64 resolutions[])    \
+    REFUSED_CLOCK_FUNCTION(fmi3SetIntervalDecimal, why_set, const fmi3Float64 intervals[])                         \
+    REFUSED_CLOCK_FUNCTION(fmi3SetIntervalFraction, why_set, const fmi3UInt64 counters[],                          \
+                           const fmi3UInt64 resolutions[])                                                         \
+    REFUSED_CLOCK_FUNCTION(fmi3SetShiftDecimal, why_set, const fmi3Float64 shifts[])                               \
+    REFUSED_CLOCK_FUNCTION(fmi3SetShiftFraction, why_set, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
+
 #ifndef FMI3_SCHEDULED_EXECUTION /* that build's clock functions are in fmi3_scheduled.c */
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
     return no_variables_of_type(instance, "fmi3GetClock", "Clock", vr, nvr);
@@ -676,45 +727,9 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_variables_of_type(instance, "fmi3SetClock", "Clock", vr, nvr);
 }
 
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                  fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
-    return refuse(instance, "fmi3GetIntervalDecimal", NO_CLOCKS);
-}
-
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-                                   fmi3IntervalQualifier qualifiers[]) {
-    return refuse(instance, "fmi3GetIntervalFraction", NO_CLOCKS);
-}
-
-fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]) {
-    return refuse(instance, "fmi3GetShiftDecimal", NO_CLOCKS);
-}
-
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
-                                fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3GetShiftFraction", NO_CLOCKS);
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                  const fmi3Float64 intervals[]) {
-    return refuse(instance, "fmi3SetIntervalDecimal", NO_CLOCKS);
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3SetIntervalFraction", NO_CLOCKS);
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                               const fmi3Float64 shifts[]) {
-    return refuse(instance, "fmi3SetShiftDecimal", NO_CLOCKS);
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3SetShiftFraction", NO_CLOCKS);
-}
+REFUSED_CLOCK_FUNCTION(fmi3GetIntervalDecimal, NO_CLOCKS, fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[])
+REFUSED_CLOCK_FUNCTION(fmi3GetShiftDecimal, NO_CLOCKS, fmi3Float64 shifts[])
+REFUSED_CLOCK_FUNCTIONS(NO_CLOCKS, NO_CLOCKS)
 
 fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
                                       fmi3Float64 activationTime) {

@@ -6,8 +6,8 @@
  * variables.toml); an activation runs the clock's model partition, model_activate_partition.
  *
  * What this adds to the layers below:
- *  - fmi3InstantiateScheduledExecution: the instance of the layer below, with the importer's
- *    preemption callbacks kept beside its log callback;
+ *  - the importer of fmi3InstantiateScheduledExecution's instance: the importer's preemption
+ *    callbacks kept beside its log callback;
  *  - fmi3ActivateModelPartition: the state check, the clock, then the partition as one transaction,
  *    as fmi2DoStep takes a step: a tunable parameter set since is applied first; an activation the
  *    partition refuses (not its clock's next tick) is fmi3Error with nothing changed; a failure (a
@@ -18,8 +18,8 @@
  *    between activations, never inside one;
  *  - the clocks' intervals and shifts from the table; fmi3ExitInitializationMode refuses a period
  *    parameter that no longer equals its clock's interval (they are one quantity here);
- *  - refused in every state, with a log line: fmi3DoStep and fmi3InstantiateCoSimulation (this
- *    build is Scheduled Execution only), fmi3SetClock (not for Scheduled Execution), fmi3GetClock (no
+ *  - refused in every state, with a log line: fmi3DoStep (fmi3InstantiateCoSimulation too, in
+ *    fmi3_layer.c: this build is Scheduled Execution only), fmi3SetClock (not for Scheduled Execution), fmi3GetClock (no
  *    output clocks), setting intervals or shifts (constant clocks) and fractions (supportsFraction
  *    is false).
  */
@@ -49,39 +49,18 @@ typedef struct {
     ModelInstance *const m = (ModelInstance *)instance; \
     if (!fmi3_allowed(m, SE_MASK_##function, #function)) return fmi3Error
 
-#define NOT_SCHEDULED_EXECUTION(function) "this FMU offers Scheduled Execution only: " function " is not offered"
-
 /* ------------------------------------------------------------------------------- instantiation */
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
-                                         fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate) {
-    const Importer boot = {instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation"};
-    return refuse_instantiation(&boot, boot.function, NOT_SCHEDULED_EXECUTION("Co-Simulation"));
-}
-
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
-                                               fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
-                                               fmi3InstanceEnvironment instanceEnvironment,
-                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
-                                               fmi3LockPreemptionCallback lockPreemption,
-                                               fmi3UnlockPreemptionCallback unlockPreemption) {
-    const Importer boot = {instanceEnvironment, logMessage, "fmi3InstantiateScheduledExecution"};
+/* The importer of an instance of fmi3InstantiateScheduledExecution: `boot` and the preemption
+ * callbacks; NULL when memory runs out. */
+static Importer *scheduled_importer(const Importer *boot, fmi3LockPreemptionCallback lock_preemption,
+                                    fmi3UnlockPreemptionCallback unlock_preemption) {
     ScheduledImporter *importer = calloc(1, sizeof *importer);
-    fmi3Instance instance;
-    (void)clockUpdate; /* no output or countdown clocks: the FMU never calls it */
-    if (!importer) return refuse_instantiation(&boot, boot.function, "out of memory");
-    importer->importer = boot;
-    importer->lock_preemption = lockPreemption;
-    importer->unlock_preemption = unlockPreemption;
-    instance = instantiate_for(&importer->importer, fmi2CoSimulation, instanceName, instantiationToken, resourcePath,
-                               visible, loggingOn);
-    if (!instance) free(importer);
-    return instance;
+    if (!importer) return NULL;
+    importer->importer = *boot;
+    importer->lock_preemption = lock_preemption;
+    importer->unlock_preemption = unlock_preemption;
+    return &importer->importer;
 }
 
 /* ------------------------------------------------------------------------------------- clocks */
@@ -146,36 +125,7 @@ fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference v
 #define CONSTANT_CLOCKS "the clocks are constant: intervals and shifts are those of modelDescription.xml"
 #define NO_FRACTIONS    "supportsFraction is false: fmi3GetIntervalDecimal and fmi3GetShiftDecimal give them"
 
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-                                   fmi3IntervalQualifier qualifiers[]) {
-    return refuse(instance, "fmi3GetIntervalFraction", NO_FRACTIONS);
-}
-
-fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3UInt64 counters[],
-                                fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3GetShiftFraction", NO_FRACTIONS);
-}
-
-fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                  const fmi3Float64 intervals[]) {
-    return refuse(instance, "fmi3SetIntervalDecimal", CONSTANT_CLOCKS);
-}
-
-fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3SetIntervalFraction", CONSTANT_CLOCKS);
-}
-
-fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                               const fmi3Float64 shifts[]) {
-    return refuse(instance, "fmi3SetShiftDecimal", CONSTANT_CLOCKS);
-}
-
-fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr,
-                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
-    return refuse(instance, "fmi3SetShiftFraction", CONSTANT_CLOCKS);
-}
+REFUSED_CLOCK_FUNCTIONS(NO_FRACTIONS, CONSTANT_CLOCKS)
 
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Clock values[]) {
     return refuse(instance, "fmi3GetClock", "the FMU has no output clocks; its input clocks are not read");

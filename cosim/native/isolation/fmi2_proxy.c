@@ -426,29 +426,18 @@ static fmi2Status status_call(Proxy *p, int call, const char *function, fmi2Stat
     return transact(p, call, function);
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Status *value) {
-    fmi2Status st = status_call(c, CALL_GET_STATUS, "fmi2GetStatus", kind);
-    *value = (fmi2Status)((Proxy *)c)->hdr->flag[1];
-    return st;
-}
+/* fmi2Get<Kind>, the worker's answer of type T in the header's `answer` (flag[1] or real[0]). */
+#define STATUS_GETTER(Kind, T, call, answer)                                         \
+    fmi2Status fmi2Get##Kind(fmi2Component c, const fmi2StatusKind kind, T *value) { \
+        fmi2Status st = status_call(c, call, "fmi2Get" #Kind, kind);                 \
+        *value = (T)((Proxy *)c)->hdr->answer;                                       \
+        return st;                                                                   \
+    }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
-    fmi2Status st = status_call(c, CALL_GET_REAL_STATUS, "fmi2GetRealStatus", kind);
-    *value = ((Proxy *)c)->hdr->real[0];
-    return st;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Integer *value) {
-    fmi2Status st = status_call(c, CALL_GET_INTEGER_STATUS, "fmi2GetIntegerStatus", kind);
-    *value = ((Proxy *)c)->hdr->flag[1];
-    return st;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Boolean *value) {
-    fmi2Status st = status_call(c, CALL_GET_BOOLEAN_STATUS, "fmi2GetBooleanStatus", kind);
-    *value = ((Proxy *)c)->hdr->flag[1];
-    return st;
-}
+STATUS_GETTER(Status, fmi2Status, CALL_GET_STATUS, flag[1])
+STATUS_GETTER(RealStatus, fmi2Real, CALL_GET_REAL_STATUS, real[0])
+STATUS_GETTER(IntegerStatus, fmi2Integer, CALL_GET_INTEGER_STATUS, flag[1])
+STATUS_GETTER(BooleanStatus, fmi2Boolean, CALL_GET_BOOLEAN_STATUS, flag[1])
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind kind, fmi2String *value) {
     Proxy *p = c;
