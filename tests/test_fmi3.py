@@ -423,6 +423,38 @@ def test_a_partial_array_set_keeps_the_other_elements():
     fmu2.close()
 
 
+def test_gets_and_sets_longer_than_the_layers_stack_array_give_what_short_ones_give():
+    """A call of more than 64 elements (the layer keeps up to SMALL_ARRAY = 64 on the stack) takes its
+    element list, and for Booleans its converted copy, from the heap: the values are those of the
+    one-variable calls, and a set of a variable named again and again leaves the last value."""
+
+    def initialized(b: Binary3):
+        comp = b.instantiate()
+        assert b.dll.fmi3EnterInitializationMode(comp, False, 0.0, 0.0, False, 0.0) == OK
+        assert b.dll.fmi3ExitInitializationMode(comp) == OK, b.messages()[-3:]
+        return comp
+
+    b = Binary3("TestCounter")
+    comp = initialized(b)
+    d, vr = b.dll, {v.name: v.valueReference for v in b.md.modelVariables}
+    n = 70
+    for last in (True, False):
+        values = (C.c_bool * n)(*[k % 2 == 0 for k in range(n - 1)], last)
+        assert d.fmi3SetBoolean(comp, vrs3([vr["b_in"]] * n), n, values, n) == OK, b.messages()[-3:]
+        out = (C.c_bool * n)()
+        assert d.fmi3GetBoolean(comp, vrs3([vr["b_in"]] * n), n, out, n) == OK, b.messages()[-3:]
+        assert list(out) == [last] * n
+    arm = Binary3("MRobotArm")
+    comp3 = initialized(arm)
+    q0 = arm.by_name["q0"].valueReference
+    one, many = (C.c_double * 3)(), (C.c_double * (3 * n))()
+    assert arm.dll.fmi3GetFloat64(comp3, vrs3([q0]), 1, one, 3) == OK, arm.messages()[-3:]
+    assert arm.dll.fmi3GetFloat64(comp3, vrs3([q0] * n), n, many, 3 * n) == OK, arm.messages()[-3:]
+    assert list(many) == list(one) * n
+    arm.dll.fmi3FreeInstance(comp3)
+    d.fmi3FreeInstance(comp)
+
+
 # ------------------------------------------------------------------------------------ state table
 def c_table() -> dict[str, set[str]]:
     """fmi3_states.h's rows: function -> states, the groups of states (FMI3_..._STATES) expanded."""
