@@ -10,8 +10,12 @@ import pytest
 from helpers import FMUS, build_all
 
 
+@pytest.fixture(scope="session")
+def session_build():
+    """The session's build (None when MROBOT_FMU_DIR names FMUs someone else built)."""
+    return None if "MROBOT_FMU_DIR" in os.environ else build_all()
+
+
 @pytest.fixture(scope="session", autouse=True)
-def built_fmus():
-    if "MROBOT_FMU_DIR" not in os.environ:
-        build_all()
+def built_fmus(session_build):
     return FMUS

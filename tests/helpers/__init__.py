@@ -20,18 +20,22 @@ FMUS = Path(os.environ.get("MROBOT_FMU_DIR", ROOT / "fmus")).resolve()
 BUILD = ROOT / "build"
 
 
-def build_all() -> None:
+def build_all() -> subprocess.CompletedProcess:
     """Build every FMU and C program with the Makefile's one build command (quick when up to date).
 
     The build keeps going past a target that fails, so one broken model fails its own tests (its
-    .fmu is missing or stale) rather than the whole session; the make step already failed loudly."""
+    .fmu is missing, or stale: an older build's) rather than the whole session; tests/test_build.py
+    fails the session for it, so that no green run rests on a stale FMU."""
     result = subprocess.run(
         ["make", "-s", "build", f"BUILD={BUILD}", f"PYTHON={sys.executable}", "KEEP_GOING=1"],
         cwd=ROOT,
         stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     if result.returncode != 0:
-        print("\nwarning: the FMU build failed for some target; see `make fmus`", file=sys.stderr)
+        print(f"\nwarning: the FMU build failed for some target:\n{result.stderr[-3000:]}", file=sys.stderr)
+    return result
 
 
 def fmu_path(name: str) -> Path:
