@@ -231,10 +231,10 @@ static void read_plan(Plan *p) {
     char t[PLAN_MAX_TOKEN];
     plan_expect(&p->in, "cosim-floor-plan");
     plan_expect(&p->in, "1");
-    plan_expect(&p->in, "dt"), p->dt = plan_real(&p->in);
-    plan_expect(&p->in, "stop_ticks"), p->stop_ticks = plan_integer(&p->in);
-    plan_expect(&p->in, "stop_time"), p->stop_time = plan_real(&p->in);
-    plan_expect(&p->in, "init_passes"), p->init_passes = plan_integer(&p->in);
+    p->dt = plan_real_field(&p->in, "dt");
+    p->stop_ticks = plan_integer_field(&p->in, "stop_ticks");
+    p->stop_time = plan_real_field(&p->in, "stop_time");
+    p->init_passes = plan_integer_field(&p->in, "init_passes");
     read_instances(p);
     for (;;) { /* parameters in the order the master applies them */
         plan_token(&p->in, t);
@@ -244,10 +244,10 @@ static void read_plan(Plan *p) {
         else plan_die(&p->in, "unexpected '%s' among the parameters", t);
     }
     read_transfers(p);
-    plan_expect(&p->in, "period"), p->period = plan_integer(&p->in);
+    p->period = plan_integer_field(&p->in, "period");
     plan_expect(&p->in, "offsets"), p->n_offsets = plan_integer(&p->in), p->offsets = int_list(p, p->n_offsets);
     plan_expect(&p->in, "op_start"), p->op_start = int_list(p, plan_integer(&p->in));
-    plan_expect(&p->in, "ops"), p->n_ops = plan_integer(&p->in);
+    p->n_ops = plan_integer_field(&p->in, "ops");
     p->ops = plan_alloc(&p->in, 2 * p->n_ops, sizeof *p->ops);
     for (int64_t k = 0; k < 2 * p->n_ops; k++) p->ops[k] = (int32_t)plan_integer(&p->in);
     plan_expect(&p->in, "end");

@@ -85,6 +85,17 @@ static inline double plan_real(PlanReader *r) {
     return v;
 }
 
+/* A field `KEY VALUE` of the plan's header. */
+static inline int64_t plan_integer_field(PlanReader *r, const char *key) {
+    plan_expect(r, key);
+    return plan_integer(r);
+}
+
+static inline double plan_real_field(PlanReader *r, const char *key) {
+    plan_expect(r, key);
+    return plan_real(r);
+}
+
 /* "Real", "Integer" or "Boolean" -> PLAN_REAL, PLAN_INTEGER, PLAN_BOOLEAN */
 static inline int plan_type(PlanReader *r) {
     char t[PLAN_MAX_TOKEN];

@@ -171,10 +171,10 @@ static void read_connections(Plan *p) {
 static void read_plan(Plan *p) {
     plan_expect(&p->in, "mono-plan");
     plan_expect(&p->in, "1");
-    plan_expect(&p->in, "h"), p->h = plan_real(&p->in);
-    plan_expect(&p->in, "steps"), p->steps = plan_integer(&p->in);
-    plan_expect(&p->in, "record_every"), p->record_every = plan_integer(&p->in);
-    plan_expect(&p->in, "init_passes"), p->init_passes = plan_integer(&p->in);
+    p->h = plan_real_field(&p->in, "h");
+    p->steps = plan_integer_field(&p->in, "steps");
+    p->record_every = plan_integer_field(&p->in, "record_every");
+    p->init_passes = plan_integer_field(&p->in, "init_passes");
     read_parts(p);
     read_values(p);
     read_connections(p);
