@@ -13,8 +13,27 @@ inner loop), locations (where the FMUs, the compiled loop and the results are, c
 installed).
 """
 
-from .master import CosimError, Master, RunResult, run_system
-from .system import System, SystemFileError, load_named_system, load_system
+# Exported lazily (PEP 562): ``python cosim/run.py`` imports cosim.cli, which starts the render pool
+# before the master and fmpy are imported, so that matplotlib's import in the pool overlaps theirs.
+_EXPORTS = {
+    "CosimError": "master",
+    "Master": "master",
+    "RunResult": "master",
+    "run_system": "master",
+    "System": "system",
+    "SystemFileError": "system",
+    "load_named_system": "system",
+    "load_system": "system",
+}
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module 'cosim' has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+
 
 __all__ = [
     "CosimError",

@@ -26,10 +26,11 @@ import sys
 from pathlib import Path
 
 from .checkpoint import ResumeError
-from .master import CosimError
 from .scenarios import SCENARIOS, parse_value, resume_scenario, run_scenario, scenario_for
 from .stream import ResultsFolderError
-from .system import SystemFileError, load_system
+
+# The master and the system loader (fmpy) are imported by the run itself, once it has started the
+# render pool (cosim/scenarios.py), so that matplotlib's import in the pool overlaps with theirs.
 
 PROG = "mrobot-cosim"
 
@@ -144,6 +145,7 @@ def overrides_from(args) -> dict:
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
     from . import ssp  # the SSP exporter (lxml); imported only when asked for
+    from .system import load_system
 
     system = load_system(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
@@ -159,6 +161,17 @@ def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> No
             f"--resume continues the run as it was started; it takes no scenario or other options "
             f"(got {', '.join(([args.scenario] if args.scenario else []) + others)})"
         )
+
+
+def _failure_status(exc: Exception) -> int | None:
+    """The exit status for a run that failed with ``exc``: 2 the system, the results folder or
+    the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
+    from .master import CosimError
+    from .system import SystemFileError
+
+    if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
+        return 2
+    return 1 if isinstance(exc, CosimError) else None
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
@@ -198,12 +211,12 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
                 video=not args.no_video,
                 mat=args.mat,
             )
-    except (SystemFileError, ResultsFolderError, ResumeError) as exc:
+    except Exception as exc:
+        status = _failure_status(exc)
+        if status is None:
+            raise
         print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except CosimError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        return status
     except KeyboardInterrupt:
         print("\ninterrupted: the results recorded so far are written", file=sys.stderr)
         return 130

@@ -274,14 +274,14 @@ class DrawingFrames:
     shoulder at the letter; on the right the letter square-on in its own plane, filling the panel.
     Both show the planned path (dashed), the drawn trace (``INK``, pen down only) and the pen-up
     moves (dotted); the pen is a filled dot when down, a ring when up; the time, the phase and the
-    path error are written above. Everything that never moves is drawn once; ``render(k)``
-    restores that image and draws only what sample ``k`` changes."""
+    path error are written above. Everything that never moves is drawn once, and the trace, which
+    only grows, is drawn into a saved image piece by piece as the frames reach it: ``render(k)``
+    restores that image, adds the samples since the frame before and draws what moves."""
 
     def __init__(self, t, q, p, p_ref, L1, L2, phase=None):
         self.t = np.asarray(t)
         self.phase = np.full(len(t), PEN_DOWN) if phase is None else np.rint(phase).astype(int)
         self.pen_down = self.phase == PEN_DOWN
-        self.first_down = int(np.argmax(self.pen_down)) if self.pen_down.any() else len(t)
         self.err = np.linalg.norm(p - p_ref, axis=1)
         self.arm = np.stack(arm_points(q, L1, L2) + (p,), axis=1)  # (n, 4 points, xyz)
         down = self.pen_down[:, None]
@@ -291,9 +291,10 @@ class DrawingFrames:
         def in_plane(x):  # [mm] along the letter's width and height
             return np.column_stack([(x - centre) @ u, (x - centre) @ v]) * 1e3
 
-        self.ink3, self.up3 = np.where(down, p, np.nan), np.where(down, np.nan, p)
-        self.ink2, self.up2 = in_plane(self.ink3), in_plane(self.up3)
-        self.pen2 = in_plane(p)
+        self.pen3, self.pen2 = np.asarray(p), in_plane(p)
+        # the runs of samples with the pen down (ink) or up: [start, end) each
+        self.run_starts = np.flatnonzero(np.diff(self.pen_down, prepend=not self.pen_down[:1].any()))
+        self.run_ends = np.append(self.run_starts[1:], len(t))
         self.fig = agg_figure(figsize=(VIDEO_SIZE[0] / 100, VIDEO_SIZE[1] / 100), dpi=100)
         self.arm_axes = self._arm_panel(np.where(down, p_ref, np.nan), np.cross(u, v))
         self.letter_axes = self._letter_panel(in_plane(np.where(down, p_ref, np.nan)), in_plane(letter))
@@ -311,10 +312,12 @@ class DrawingFrames:
         number = dict(fontsize=13, family="monospace")
         self.time_field = _NumberField(self.fig, 0.14 * w, 0.905 * h, 6, **number)
         self.err_field = _NumberField(self.fig, 0.76 * w, 0.905 * h, 7, **number)
-        self.backgrounds = self._phase_backgrounds()
+        self.background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
+        self.phase_names = self._phase_names()
+        self.traced, self.trace = 0, self.background  # samples [0, traced) of the trace are in `trace`
 
     def _header(self):
-        """The title and the clock line but its numbers (``_NumberField``) and phase (per background)."""
+        """The title and the clock line but its numbers (``_NumberField``) and phase (``_phase_names``)."""
         text = dict(fontsize=13, family="monospace")
         self.fig.text(
             0.5,
@@ -329,15 +332,22 @@ class DrawingFrames:
         self.fig.text(0.765, 0.905, "µm", **text)
         self.phase_text = self.fig.text(0.42, 0.905, "", ha="center", animated=True, **text)
 
-    def _phase_backgrounds(self) -> dict:
-        """The static image with each phase's name written in, {phase: saved region}."""
-        canvas, base = self.fig.canvas, self.fig.canvas.copy_from_bbox(self.fig.bbox)
+    def _phase_names(self) -> dict:
+        """Each phase's name written into the static image, {phase: the saved box around it}."""
+        canvas, renderer = self.fig.canvas, self.fig.canvas.get_renderer()
+        names = {phase: PHASE_NAMES.get(int(phase), f"phase {phase}") for phase in np.unique(self.phase)}
+        boxes = []
+        for name in names.values():
+            self.phase_text.set_text(name)
+            boxes.append(self.phase_text.get_window_extent(renderer).padded(3))
+        box = Bbox.union(boxes)
         out = {}
-        for phase in np.unique(self.phase):
-            canvas.restore_region(base)
-            self.phase_text.set_text(PHASE_NAMES.get(int(phase), f"phase {phase}"))
+        for phase, name in names.items():
+            canvas.restore_region(self.background)
+            self.phase_text.set_text(name)
             self.fig.draw_artist(self.phase_text)
-            out[phase] = canvas.copy_from_bbox(self.fig.bbox)
+            out[phase] = canvas.copy_from_bbox(box)
+        canvas.restore_region(self.background)
         return out
 
     def _arm_panel(self, planned, towards_arm):
@@ -358,7 +368,8 @@ class DrawingFrames:
         ax.view_init(elev=20, azim=np.degrees(np.arctan2(towards_arm[1], towards_arm[0])) + 35)
         ax.tick_params(labelsize=8)
         (self.arm_line,) = ax.plot([], [], [], "o-", lw=3, ms=5, color="tab:blue", animated=True)
-        (self.ink3_line,) = ax.plot([], [], [], lw=2, color=INK, animated=True)
+        # round caps: the trace drawn in pieces joins as one line's round joins would
+        (self.ink3_line,) = ax.plot([], [], [], lw=2, color=INK, solid_capstyle="round", animated=True)
         (self.up3_line,) = ax.plot([], [], [], ":", lw=1.2, color="0.45", animated=True)
         return ax
 
@@ -375,29 +386,52 @@ class DrawingFrames:
         )
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
-        (self.ink_line,) = ax.plot([], [], lw=2.5, color=INK, animated=True)
+        (self.ink_line,) = ax.plot([], [], lw=2.5, color=INK, solid_capstyle="round", animated=True)
         (self.up_line,) = ax.plot([], [], ":", lw=1.2, color="0.45", animated=True)
         (self.pen_dot,) = ax.plot([], [], "o", ms=10, mew=2, animated=True)
         return ax
 
+    def _draw_trace(self, first: int, end: int) -> None:
+        """Samples [first, end) of the trace, each run (pen down: ink; up: dotted) with its lines."""
+        for start, stop in zip(self.run_starts, self.run_ends):
+            if stop <= first or start >= end:
+                continue
+            piece = slice(max(start, first), min(stop, end))
+            lines = (self.ink3_line, self.ink_line) if self.pen_down[start] else (self.up3_line, self.up_line)
+            lines[0].set_data_3d(*self.pen3[piece].T)
+            lines[1].set_data(*self.pen2[piece].T)
+            for line in lines:
+                line.axes.draw_artist(line)
+
+    def _trace_until(self, end: int) -> None:
+        """Restore the image with the trace of samples [0, end): the saved one, with the samples it
+        lacks drawn into it and saved again (from the bare background for an earlier frame)."""
+        canvas = self.fig.canvas
+        if end < self.traced:
+            self.traced, self.trace = 0, self.background
+        canvas.restore_region(self.trace)
+        if end > self.traced:
+            self._draw_trace(max(self.traced - 1, 0), end)  # from the last sample drawn: the pieces join
+            self.traced, self.trace = end, canvas.copy_from_bbox(self.fig.bbox)
+
     def render(self, k: int):
         """Frame ``k`` (a sample index): the canvas's RGBA buffer, (height, width, 4) bytes."""
-        self.fig.canvas.restore_region(self.backgrounds[self.phase[k]])
         down = bool(self.pen_down[k])
-        # the ink from its first sample on: a masked (NaN) head costs matplotlib a Python loop per point
-        ink = slice(self.first_down, max(k + 1, self.first_down))
+        run_start = int(self.run_starts[np.searchsorted(self.run_starts, k, side="right") - 1])
+        # a dotted run is saved only once it is complete: drawn in one piece, its dots stay even
+        self._trace_until(k + 1 if down else run_start)
+        if not down:
+            self._draw_trace(run_start, k + 1)
+        canvas = self.fig.canvas
+        canvas.restore_region(self.phase_names[self.phase[k]])
         self.arm_line.set_data_3d(*self.arm[k].T)
-        self.ink3_line.set_data_3d(*self.ink3[ink].T)
-        self.up3_line.set_data_3d(*self.up3[: k + 1].T)
-        self.ink_line.set_data(*self.ink2[ink].T)
-        self.up_line.set_data(*self.up2[: k + 1].T)
         self.pen_dot.set_data(self.pen2[k : k + 1].T)
         self.pen_dot.set(markerfacecolor=INK if down else "none", markeredgecolor=INK if down else "0.3")
-        for artist in (self.up3_line, self.ink3_line, self.arm_line, self.up_line, self.ink_line, self.pen_dot):
+        for artist in (self.arm_line, self.pen_dot):
             artist.axes.draw_artist(artist)
-        self.time_field.draw(self.fig.canvas, f"{self.t[k]:.2f}")
-        self.err_field.draw(self.fig.canvas, f"{self.err[k] * 1e6:.2f}")
-        return self.fig.canvas.buffer_rgba()
+        self.time_field.draw(canvas, f"{self.t[k]:.2f}")
+        self.err_field.draw(canvas, f"{self.err[k] * 1e6:.2f}")
+        return canvas.buffer_rgba()
 
 
 class Yuv420:
@@ -423,20 +457,24 @@ class Yuv420:
         self.v = self.buffer[n + n // 4 :].reshape(rows, half, cols, half)
         self.tiles = (rows, cols)
         self.previous: np.ndarray | None = None
-        self.changed = np.empty((height, width), bool)  # reused: a fresh array a frame costs page faults
+        # compared two pixels at a time (uint64: half the elements), into an array reused: a
+        # fresh one a frame costs page faults
+        self.changed = np.empty((height, width // 2), bool)
 
     def __call__(self, rgba) -> np.ndarray:
         """The frame's yuv420p bytes (this object's buffer: valid until the next call); ``rgba``:
         any buffer of its bytes (the canvas's ``buffer_rgba()``)."""
         (rows, cols), tile = self.tiles, self.TILE
-        rgba = np.frombuffer(rgba, np.uint8).reshape(rows * tile, cols * tile, 4)
-        pixels = rgba.view(np.uint32)[..., 0]
+        raw = np.frombuffer(rgba, np.uint8)
+        rgba, pairs = raw.reshape(rows * tile, cols * tile, 4), raw.view(np.uint64).reshape(rows * tile, -1)
         if self.previous is None:
             ti, tj = np.nonzero(np.ones(self.tiles, bool))
-            self.previous = pixels.copy()
+            self.previous = pairs.copy()
         else:
-            ti, tj = self._changed_tiles(np.not_equal(pixels, self.previous, out=self.changed))
-            np.copyto(self.previous, pixels)
+            ti, tj = self._changed_tiles(np.not_equal(pairs, self.previous, out=self.changed))
+            # only the changed tiles differ from the frame before: copied, the rest is already equal
+            previous = self.previous.reshape(rows, tile, cols, tile // 2)
+            previous[ti, :, tj, :] = pairs.reshape(rows, tile, cols, tile // 2)[ti, :, tj, :]
         if ti.size:
             rgb = rgba.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :3].astype(np.float32)
             self.y[ti, :, tj, :] = np.rint(rgb @ self.Y + 16.0)
@@ -445,13 +483,14 @@ class Yuv420:
             self.v[ti, :, tj, :] = np.rint(mean @ self.V + 128.0)
         return self.buffer
 
-    def _changed_tiles(self, changed_pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(tile rows, tile columns) of the tiles holding a changed pixel: the rows of tiles first,
-        then the columns within those only (numpy's any over two strided axes is several times slower)."""
+    def _changed_tiles(self, changed_pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(tile rows, tile columns) of the tiles holding a changed pair of pixels: the rows of
+        tiles first, then the columns within those only (numpy's any over two strided axes is
+        several times slower)."""
         (rows, cols), tile = self.tiles, self.TILE
-        bands = np.flatnonzero(changed_pixels.reshape(rows, -1).any(axis=1))
-        columns = changed_pixels.reshape(rows, tile, -1)[bands].any(axis=1).reshape(len(bands), cols, tile).any(axis=2)
-        at, tj = np.nonzero(columns)
+        bands = np.flatnonzero(changed_pairs.reshape(rows, -1).any(axis=1))
+        within = changed_pairs.reshape(rows, tile, -1)[bands].any(axis=1)
+        at, tj = np.nonzero(within.reshape(len(bands), cols, tile // 2).any(axis=2))
         return bands[at], tj
 
 

@@ -19,16 +19,22 @@ import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .checkpoint import Checkpoint, ResumeError
 from .locations import CLOSED_LOOPS, results_dir
-from .master import RunResult, run_system
 from .recorder import atomic_write_json
 from .render import RenderPool, collect, inline
 from .stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
-from .system import SYSTEMS_DIR, PathLike, load_system
+
+if TYPE_CHECKING:
+    from .master import RunResult
+    from .system import PathLike
+
+# The master and the system loader (fmpy) are imported where a run needs them: the command line
+# reads its options and starts the render pool first, which then imports matplotlib meanwhile.
 
 # draw_m targets of the issue, at the default settings
 JOINT_ERROR_TARGET = 1e-6  # rad, at every instant
@@ -45,6 +51,8 @@ class Scenario:
 
     @property
     def path(self) -> Path:
+        from .system import SYSTEMS_DIR
+
         return SYSTEMS_DIR / self.system
 
 
@@ -267,6 +275,9 @@ def scenario_for(name_or_path: str) -> Scenario:
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
+    from .master import run_system
+    from .system import load_system
+
     scenario = scenario_for(name)
     system = load_system(scenario.path, overrides)
     result = run_system(system, None, progress)
@@ -290,20 +301,23 @@ def run_scenario(
     anything runs if the system file (with overrides) is invalid, e.g. an FMU not built yet.
     ``mat``: also write signals.mat (MATLAB) from the recording."""
     scenario = scenario_for(name)
-    system = load_system(scenario.path, overrides)
-    out = (
-        Path(out_dir) if out_dir is not None else results_dir() / (scenario.name if name in SCENARIOS else system.name)
-    )
-    started = {
-        "scenario": name if name in SCENARIOS else str(scenario.path),
-        "overrides": overrides or {},
-        "figures": figures,
-        "video": video,
-        "mat": mat,
-    }
-    check_results_folder(out, results_bytes(system))
-    atomic_write_json(out / RUN_FILE, started)
-    return _run_and_post(scenario, system, out, started, progress)
+    with _renderer(scenario, figures) as render:
+        from .system import load_system
+
+        system = load_system(scenario.path, overrides)
+        out = (
+            results_dir() / (scenario.name if name in SCENARIOS else system.name) if out_dir is None else Path(out_dir)
+        )
+        started = {
+            "scenario": name if name in SCENARIOS else str(scenario.path),
+            "overrides": overrides or {},
+            "figures": figures,
+            "video": video,
+            "mat": mat,
+        }
+        check_results_folder(out, results_bytes(system))
+        atomic_write_json(out / RUN_FILE, started)
+        return _run_and_post(scenario, system, out, started, progress, render)
 
 
 def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[RunResult, dict]:
@@ -318,21 +332,32 @@ def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[Ru
     if status == "complete":
         raise ResumeError(f"the run in {out} is complete: there is nothing to resume")
     scenario = scenario_for(started["scenario"])
-    system = load_system(scenario.path, started["overrides"])
-    return _run_and_post(scenario, system, out, started, progress, Checkpoint.load(out))
+    with _renderer(scenario, started["figures"]) as render:
+        from .system import load_system
+
+        system = load_system(scenario.path, started["overrides"])
+        return _run_and_post(scenario, system, out, started, progress, render, Checkpoint.load(out))
 
 
 def _run_and_post(
-    scenario: Scenario, system, out: Path, started: dict, progress: bool | None, resume: Checkpoint | None = None
+    scenario: Scenario,
+    system,
+    out: Path,
+    started: dict,
+    progress: bool | None,
+    render,
+    resume: Checkpoint | None = None,
 ) -> tuple[RunResult, dict]:
-    with _renderer(scenario, started["figures"]) as render:
-        post = _PostWhenRecorded(scenario, system, out, started, render)
-        return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))
+    from .master import run_system
+
+    post = _PostWhenRecorded(scenario, system, out, started, render)
+    return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))
 
 
 def _renderer(scenario: Scenario, figures: bool):
-    """The figures' processes, started before the run so they import matplotlib while it runs
-    (cosim/render.py); drawing in this process when the scenario has no figures to draw."""
+    """The figures' processes, started before the system is loaded so that they import matplotlib
+    while the master is imported and runs (cosim/render.py); drawing in this process when the
+    scenario has no figures to draw."""
     return RenderPool() if figures and scenario.renders else contextlib.nullcontext(inline)
 
 
