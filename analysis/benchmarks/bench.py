@@ -488,11 +488,7 @@ def print_report(res: dict) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python analysis/benchmarks/bench.py",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    ap = end_to_end.script_parser(__file__, __doc__)
     ap.add_argument("--system", default="draw_m", help="system name in cosim/systems/ or .toml path")
     ap.add_argument("--stop-time", type=float, help="simulated time of the main comparison (default: the file's)")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions of each timing (min is used)")

@@ -128,12 +128,18 @@ def print_table(res: dict, scenario: str = "draw_m") -> None:
         print(f"  {label:10s} artefacts: {', '.join(r['artefacts'])}")
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python analysis/benchmarks/end_to_end.py",
-        description=__doc__,
+def script_parser(script: str, doc: str | None) -> argparse.ArgumentParser:
+    """The command line of a benchmark script, run as ``python <its path in the checkout>``,
+    with its module docstring as the help (bench.py's too)."""
+    return argparse.ArgumentParser(
+        prog=f"python {Path(script).resolve().relative_to(ROOT)}",
+        description=doc,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+
+
+def main(argv=None) -> int:
+    ap = script_parser(__file__, __doc__)
     ap.add_argument(
         "--against",
         type=Path,
