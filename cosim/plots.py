@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 from matplotlib.transforms import Bbox, IdentityTransform
 
 JOINTS = ("q1 (about Z)", "q2 (about Y)", "q3 (about X)")
@@ -558,6 +559,7 @@ def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_na
     ax.barh(y + 0.2, np.maximum(worst, floor), height=0.4, label="max", color="tab:red")
     ax.barh(y - 0.2, np.maximum(rms, floor), height=0.4, label="RMS", color="tab:blue")
     ax.set_xscale("log")
+    ax.xaxis.set_major_formatter(FuncFormatter(_decade))
     ax.set_yticks(y)
     ax.set_yticklabels(names, fontsize=7)
     ax.invert_yaxis()
@@ -576,6 +578,16 @@ def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_na
     ax_e.grid(True, alpha=0.3)
     _leave_room_for_names(fig, ax)
     return _save(fig, path)
+
+
+SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _decade(x: float, pos=None) -> str:
+    """A log axis's label at a power of ten, "10⁻⁵", in plain text with superscript digits: as the
+    default (mathtext) labels look, without parsing TeX for each label (some 15 % of this figure)."""
+    exponent = round(np.log10(x))
+    return f"10{str(exponent).translate(SUPERSCRIPT)}" if np.isclose(x, 10.0**exponent) else ""
 
 
 def _leave_room_for_names(fig, ax) -> None:
