@@ -35,13 +35,8 @@ def __getattr__(name: str):
     return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
 
 
-__all__ = [
-    "CosimError",
-    "Master",
-    "RunResult",
-    "System",
-    "SystemFileError",
-    "load_named_system",
-    "load_system",
-    "run_system",
-]
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+__all__ = sorted(_EXPORTS)
