@@ -4,11 +4,12 @@ Matplotlib costs a few tenths of a second to import and each figure a few more t
 Python. ``RenderPool`` forks one process before the co-simulation, which imports matplotlib
 while the master runs; every job handed to it (a function of ``cosim.plots`` by name, and its
 arguments) is then drawn in a child forked from that warm process, so all the jobs of a run draw
-at the same time and none imports anything. The jobs' arguments go to the warm process from a
-thread of the caller's, so handing over a job never waits for matplotlib's import. ``report()``
-says where the time went: the import, and each job's CPU (with ffmpeg's) and start and end.
-``inline`` draws a job in the calling process, for callers without a pool. The caller of either
-never imports matplotlib itself.
+at the same time and none imports anything; the first job handed over (the longest, by the
+callers' convention) at the caller's priority, the others a little lower. The jobs' arguments go
+to the warm process from a thread of the caller's, so handing over a job never waits for
+matplotlib's import. ``report()`` says where the time went: the import, and each job's CPU (with
+ffmpeg's) and start and end. ``inline`` draws a job in the calling process, for callers without a
+pool. The caller of either never imports matplotlib itself.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from multiprocessing.reduction import ForkingPickler
 from pathlib import Path
 
 READY = -1  # the key of the warm process's message that it has imported matplotlib
+# The niceness added to every job but the first: callers hand the longest job first (the video),
+# which then ends last; when the cores are short, the short jobs, which have time to spare, yield
+# to it. Five steps: they still come before other work started with `nice` (ten).
+LATER_JOBS_NICE = 5
 
 
 def _draw(name: str, *args, **kwargs):
@@ -99,6 +104,8 @@ def _serve(jobs) -> None:
                 pid = os.fork()
                 if pid == 0:
                     jobs.close()
+                    if key != 0:
+                        os.nice(LATER_JOBS_NICE)
                     _run_job(result_out, name, args, kwargs)
                 result_out.close()
                 children[result_in] = (key, pid)

@@ -217,7 +217,7 @@ def post_draw_m(table, system, out: Path, opt: dict):
     if opt.get("figures", True):
         draw = opt.get("render", inline)
         phase = table.get("sup.phase")
-        if opt.get("video", True):  # the longest job first: it starts first
+        if opt.get("video", True):  # the longest job first: it starts first, at a higher priority
             figs.append(draw("animation", t, q, p, p_ref, *_arm_lengths(system), out / "drawing", phase))
         figs.append(draw("drawn_path", t, p_ref, p, out / "drawn_path_3d.png", None if phase is None else phase == 1))
         figs.append(draw("joint_tracking", t, q_ref, q, out / "joint_tracking.png"))
