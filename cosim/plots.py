@@ -251,7 +251,7 @@ class _NumberField:
         box = Bbox([[x0, field.y0 - 2], [x0 + int(np.ceil(cell)) + 1, field.y1 + 2]])
         self.width = width
         self.shifts = [round(field.x0 + i * cell) - x0 for i in range(width)]
-        clean = canvas.copy_from_bbox(fig.bbox)
+        clean = canvas.copy_from_bbox(box.padded(4))  # all that a glyph drawn at x0 can touch
         probe.set(ha="left", x=x0)
         self.glyphs = {}
         for char in self.CHARS:
@@ -495,51 +495,79 @@ class Yuv420:
         return bands[at], tj
 
 
+class _VideoFile:
+    """An H.264 MP4 through imageio-ffmpeg (a GIF if that is not available) of RGBA frames added
+    one at a time, written atomically when the block ends (removed if it raised); ``path``: the
+    file it writes. ffmpeg starts on entering, so it gets ready while the caller draws."""
+
+    def __init__(self, path, fps: float):
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            imageio_ffmpeg = None
+        self.path = path.with_suffix(".mp4" if imageio_ffmpeg else ".gif")
+        self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        if imageio_ffmpeg:
+            # a white page with a few lines: the fast x264 preset costs little on disk; one thread,
+            # as the frames come slower than it encodes them, and its threads cost CPU the figures need
+            self.writer = imageio_ffmpeg.write_frames(
+                str(self.tmp),
+                VIDEO_SIZE,
+                pix_fmt_in="yuv420p",
+                fps=fps,
+                codec="libx264",
+                quality=6,
+                macro_block_size=8,
+                ffmpeg_log_level="error",
+                output_params=["-preset", "ultrafast", "-threads", "1"],
+            )
+            self.writer.send(None)
+            self.planes = Yuv420(*VIDEO_SIZE)
+        else:
+            import imageio.v2 as imageio
+
+            self.gif = imageio.get_writer(self.tmp, duration=1.0 / fps)
+            self.writer = None
+
+    def add(self, rgba) -> None:
+        if self.writer is not None:
+            self.writer.send(self.planes(rgba))
+        else:
+            self.gif.append_data(np.asarray(rgba)[:, :, :3])
+
+    def __enter__(self) -> _VideoFile:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self.writer is not None:
+            self.writer.close()  # ffmpeg finishes the file (or is stopped, after an error)
+        else:
+            self.gif.close()
+        if exc_type is None:
+            self.tmp.replace(self.path)
+        else:
+            self.tmp.unlink(missing_ok=True)
+
+
 def write_video(frames: DrawingFrames, indices, path, fps=16.0) -> Path:
     """Frames ``indices`` of ``frames`` as an H.264 MP4 through imageio-ffmpeg (a GIF if that is
     not available), written atomically; returns the path written."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        import imageio_ffmpeg
-    except ImportError:
-        imageio_ffmpeg = None
-    out = path.with_suffix(".mp4" if imageio_ffmpeg else ".gif")
-    tmp = out.with_name(f".{out.stem}.tmp{out.suffix}")
-    if imageio_ffmpeg:
-        # a white page with a few lines: the fast x264 preset costs little on disk; one thread, as
-        # the frames come slower than it encodes them, and its threads cost CPU the figures need
-        writer = imageio_ffmpeg.write_frames(
-            str(tmp),
-            VIDEO_SIZE,
-            pix_fmt_in="yuv420p",
-            fps=fps,
-            codec="libx264",
-            quality=6,
-            macro_block_size=8,
-            ffmpeg_log_level="error",
-            output_params=["-preset", "ultrafast", "-threads", "1"],
-        )
-        writer.send(None)
-        planes = Yuv420(*VIDEO_SIZE)
+    with _VideoFile(path, fps) as video:
         for k in indices:
-            writer.send(planes(frames.render(k)))
-        writer.close()
-    else:
-        import imageio.v2 as imageio
-
-        with imageio.get_writer(tmp, duration=1.0 / fps) as writer:
-            for k in indices:
-                writer.append_data(np.asarray(frames.render(k))[:, :, :3])
-    tmp.replace(out)
-    return out
+            video.add(frames.render(k))
+    return video.path
 
 
 def animation(t, q, p, p_ref, L1, L2, path, phase=None, fps=16.0, speed=2.0, idle_speed=8.0):
     """The video of the arm drawing (see ``DrawingFrames`` and ``frame_indices``); ``phase`` is the
     supervisor's phase per sample (pen down while it is ``PEN_DOWN``). Returns the path written."""
-    frames = DrawingFrames(t, q, p, p_ref, L1, L2, phase)
-    return write_video(frames, frame_indices(t, frames.pen_down, fps, speed, idle_speed), path, fps)
+    with _VideoFile(path, fps) as video:  # ffmpeg starts while the figure is drawn
+        frames = DrawingFrames(t, q, p, p_ref, L1, L2, phase)
+        for k in frame_indices(t, frames.pen_down, fps, speed, idle_speed):
+            video.add(frames.render(k))
+    return video.path
 
 
 # ------------------------------------------------------------------------------- coupling estimate
