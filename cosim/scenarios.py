@@ -36,7 +36,7 @@ if TYPE_CHECKING:
 # The master and the system loader (fmpy) are imported where a run needs them: the command line
 # reads its options and starts the render pool first, which then imports matplotlib meanwhile.
 
-# draw_m targets of the issue, at the default settings
+# draw_m tracking targets at the default settings
 JOINT_ERROR_TARGET = 1e-6  # rad, at every instant
 PATH_ERROR_TARGET = 4e-7  # m, at every instant
 

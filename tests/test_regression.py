@@ -14,7 +14,7 @@ Tolerances:
 - Metrics: 1e-6 relative, 1e-12 absolute. They are maxima and RMS values of those trajectories;
   the absolute part covers the energy drift, which is rounding noise of order 1e-14. The loops'
   Bode deviations from the prediction are rounding noise too (1e-14 .. 2e-12 dB and degrees):
-  compared to 1e-9 absolute here, and against the issue's 1 dB / 5 degrees below.
+  compared to 1e-9 absolute here, and against the design's 1 dB / 5 degrees below.
 If a change of the results is intended, regenerate with `python tests/reference/update.py` and
 commit the JSON files with the change.
 """
@@ -107,7 +107,7 @@ def test_drive_loops_settle_on_their_targets_as_predicted(runs):
         fmu, pred = m[loop]["fmu"], m[loop]["predicted"]
         assert abs(fmu["final_value"] - fmu["target"]) < 0.01 * abs(fmu["target"]), (loop, fmu)
         # through the FMU vs python-control's model of the design (measured: rise times within
-        # 1.3 %, overshoots within 1e-4): the issue's 10 % on rise time, 0.02 absolute on overshoot
+        # 1.3 %, overshoots within 1e-4): 10 % on rise time, 0.02 absolute on overshoot
         assert abs(m[loop]["rise_time_ratio_fmu_to_predicted"] - 1) < 0.10, (loop, fmu, pred)
         assert abs(fmu["overshoot"] - pred["overshoot"]) < 0.02, (loop, fmu, pred)
     # the closed-loop Bode check through the FMU (1 dB, 5 deg, 0.1 .. 1 bandwidth) is a control-design

@@ -203,7 +203,7 @@ def test_drive_rough_steps_match_the_integer_tick_run(mode, seed):
 
 @pytest.mark.parametrize("step_ticks, stop", [(1, 0.3), (1, 1.0), (4, 1.0), (20, 1.0), (4, 0.7)])
 def test_drive_whole_tick_steps_with_time_in_doubles_equal_the_integer_run_bit_for_bit(step_ticks, stop):
-    """The importer of the issue: h a whole number of ticks, t += h, up to a stop time it misses by
+    """The summing importer: h a whole number of ticks, t += h, up to a stop time it misses by
     the drift of the sum (7.7e-14 s after 1 s of 0.2 ms steps), closing with the sliver left.
     Every output after every step equals the integer-tick run's bit for bit; after the sliver, the
     state equals the integer run's at the stop time (tau is the mean over the sliver itself, the
