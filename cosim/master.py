@@ -18,7 +18,9 @@ outputs from the inputs set in initialization mode), so the first step starts fr
 
 Failure: when an FMI call returns fmi2Discard or worse the run stops; the results recorded so far
 are written (atomically) and a CosimError names the instance, call, time, status and the FMU's last
-log lines. Ctrl-C likewise writes what was recorded, then lets the KeyboardInterrupt through.
+log lines. Ctrl-C likewise writes what was recorded, then lets the KeyboardInterrupt through. A
+write of the results that fails mid-run (the disk full) ends the run "failed" alike, with every
+whole row kept in the stream and what could not be written named in the error.
 
 Death: with an out_dir the recorder streams to out_dir/signals.npy as the run goes (cosim/stream.py)
 and summary.json says "running" until the run ends, so a killed process leaves every row written
@@ -52,9 +54,10 @@ ENGINES = ("auto", "python", "native")
 
 
 class CosimError(RuntimeError):
-    """The run stopped on a failed FMI call; ``result`` holds what was recorded (already written)."""
+    """The run stopped on a failed FMI call, or on writing its results (the disk full, the folder
+    gone); ``result`` holds what was recorded (already written, as far as the disk allowed)."""
 
-    def __init__(self, message: str, result: RunResult, cause: FmuError):
+    def __init__(self, message: str, result: RunResult, cause: FmuError | OSError):
         super().__init__(message)
         self.result, self.cause = result, cause
 
@@ -356,6 +359,11 @@ class Master:
             except FmuError as exc:
                 result = self._finish("failed", t0, str(exc), exc.time)
                 raise CosimError(self._failure_message(exc, result), result, exc) from exc
+            except OSError as exc:  # writing the results mid-run: the disk full, the folder gone
+                reached = self._tick() * self.system.base_tick
+                error = f"writing the results failed at t = {reached:.9g} s: {exc}"
+                result = self._finish("failed", t0, error, reached)
+                raise CosimError(self._failure_message(error, result), result, exc) from exc
             except KeyboardInterrupt:
                 self._finish(
                     "interrupted", t0, "interrupted by the user (SIGINT)", self._tick() * self.system.base_tick
@@ -480,10 +488,23 @@ class Master:
 
     # ------------------------------------------------------------------------------- results
     def _finish(self, status: str, t0: float, error: str | None, time_reached: float) -> RunResult:
+        """The run's result, its observers stopped and its files written. A run that failed keeps
+        what it can: a step that fails to write (the disk full) is named in the error and the
+        others are still tried, summary.json last, so that it says why."""
+        lost: list[str] = []
+
+        def attempt(what: str, step, *args):
+            if status == "complete":
+                return step(*args)
+            try:
+                return step(*args)
+            except OSError as exc:
+                lost.append(f"{what}: {exc}")
+
         if self.sampling is not None:
-            self.sampling.deliver()
+            attempt("the last samples not written", self.sampling.deliver)
         for obs in self.observers:
-            obs.stop(status)
+            attempt(f"stopping {type(obs).__name__}", obs.stop, status)
         wall = _time.perf_counter() - t0
         recorder = self.recorder if self.recorder is not None else Recorder([], 1)
         result = RunResult(
@@ -496,10 +517,13 @@ class Master:
             out_dir=self.out_dir,
             coupling=self.history if self.coupling_estimate else None,
         )
+        if self.out_dir is not None:
+            attempt("signals.csv not written", recorder.write_csv, self.out_dir / "signals.csv")
+        if lost:
+            result.error = "; ".join([error or status, *lost])
         result.summary = self._summary(result, recorder)
         if self.out_dir is not None:
-            recorder.write_csv(self.out_dir / "signals.csv")
-            atomic_write_json(self.out_dir / "summary.json", result.summary)
+            attempt("summary.json not written", atomic_write_json, self.out_dir / "summary.json", result.summary)
         return result
 
     def _summary(self, result: RunResult, recorder: Recorder) -> dict:
@@ -520,7 +544,7 @@ class Master:
             "time_reached": result.time_reached,
             "wall_time": result.wall_time,
             "real_time_factor": result.real_time_factor,
-            "rows": recorder.rows,
+            "rows": len(result.table["time"]),  # what the recording holds (a stream: its whole rows)
             "columns": recorder.columns,
             "initialization": {"passes": self.init_passes, "converged": self.init_converged},
             "coupling": self._coupling_summary(),
@@ -538,13 +562,16 @@ class Master:
             "power_bonds": self.history.bond_summary() if self.history is not None else {},
         }
 
-    def _failure_message(self, exc: FmuError, result: RunResult) -> str:
-        where = (
-            f"; the {result.summary['rows']} rows recorded up to then are in {self.out_dir / 'signals.csv'}"
-            if self.out_dir is not None
-            else ""
-        )
-        return f"{self.system.name}: the co-simulation stopped. {exc}{where}"
+    def _failure_message(self, why: FmuError | str, result: RunResult) -> str:
+        """What stopped the run and where the rows recorded up to then are (signals.csv, or the
+        stream signals.npy when the CSV could not be written)."""
+        where = ""
+        if self.out_dir is not None:
+            csv = self.out_dir / "signals.csv"
+            kept = csv if csv.is_file() else self.out_dir / "signals.npy"
+            where = f"; the {result.summary['rows']} rows recorded up to then are in {kept}"
+        lost = result.error[len(str(why)) :] if result.error and result.error.startswith(str(why)) else ""
+        return f"{self.system.name}: the co-simulation stopped. {why}{lost}{where}"
 
 
 @contextlib.contextmanager

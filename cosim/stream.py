@@ -252,10 +252,13 @@ class StreamRecorder(Recorder):
 
     def close(self) -> None:
         if self._fd is not None:
-            self.sync()
-            os.fsync(self._fd)
-            os.close(self._fd)
-            self._fd = None
+            fd = self._fd
+            try:
+                self.sync()
+                os.fsync(fd)
+            finally:  # closed even when the disk refuses the last sync (full)
+                os.close(fd)
+                self._fd = None
 
     def _create(self) -> None:
         """A new file (a new inode: a table still mapped from an earlier run's file stays valid)."""

@@ -266,3 +266,48 @@ def test_signals_csv_is_numpy_savetxt_text_byte_for_byte(tmp_path):
         comments="",
     )
     assert (tmp_path / "s.csv").read_text() == expected.getvalue()
+
+
+def _file_size_limited(limit_bytes: int):
+    """A child's set-up: files it writes stop at ``limit_bytes`` (a write beyond fails with EFBIG,
+    as one on a full disk fails with ENOSPC; SIGXFSZ, which would kill it instead, ignored)."""
+
+    def limit():
+        import resource
+
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
+
+    return limit
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_FSIZE and SIGXFSZ")
+def test_results_that_outgrow_the_disk_mid_run_keep_every_whole_row_and_say_why(reference, tmp_path):
+    """The results folder had room when the run started (checked), then a write fails mid-run: the
+    run ends "failed" with the cause in summary.json and on stderr, signals.csv (larger still) is
+    not written, and the stream keeps every whole row it got, bitwise those of the full run."""
+    out = tmp_path / "full"
+    limit = 2**20  # signals.npy of the 30 s run is some 6 MiB: the limit is reached near t = 5 s
+    done = subprocess.run(
+        runs.command(*DRAW_M_30, "--out", str(out)),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        preexec_fn=_file_size_limited(limit),
+    )
+    assert done.returncode == 1, (done.returncode, done.stderr[-3000:])
+    assert "Traceback" not in done.stderr, done.stderr[-3000:]
+    assert "writing the results failed at t = " in done.stderr and "File too large" in done.stderr, done.stderr
+    assert "signals.csv not written" in done.stderr and f"are in {out / 'signals.npy'}" in done.stderr, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "File too large" in summary["error"], summary
+    assert not (out / "signals.csv").exists()
+    table = signals_table(out / "signals.npy")
+    n = len(table["time"])
+    header = len(header_bytes(np.dtype([(c, "<f8") for c in table]), 0))
+    assert n == (limit - header) // (8 * len(table)), (n, limit, header)  # every whole row that fitted
+    # the loop hands the rows over in chunks: it may have stepped past the last row that fitted
+    assert summary["rows"] == n and 0 < table["time"][-1] <= summary["time_reached"]
+    print(f"\nfiles limited to {limit} bytes: {n} rows kept, up to t = {table['time'][-1]:.3f} s")
+    runs.assert_rows_equal(table, signals_table(reference / "signals.npy"), n)
