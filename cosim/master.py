@@ -45,7 +45,7 @@ from .observers import Observer, SamplingPlan, check_observer
 from .recorder import Recorder, atomic_write_json
 from .schedule import SET, STEP, schedule_for
 from .stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
-from .system import PathLike, System
+from .system import PathLike, System, check_recording_fits_in_memory
 from .transfers import Transfers
 
 INIT_PASSES = 20  # output -> input propagation passes in initialization mode, at most
@@ -332,6 +332,7 @@ class Master:
 
     def _recorder(self) -> Recorder:
         if self.out_dir is None:
+            check_recording_fits_in_memory(self.system)
             return Recorder.for_system(self.system)
         rows = self.resume.rows if self.resume is not None else None
         return StreamRecorder.for_system(self.system, self.out_dir / SIGNALS, resume_rows=rows)

@@ -73,7 +73,9 @@ TOP_KEYS = {
 }
 INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate"}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
-RECORD_LIMIT_BYTES = 2 * 2**30  # recorded values held in memory during a run
+# What an in-memory recording may hold (cosim/recorder.py allocates it for the whole run at once);
+# a run streamed to a results folder is bounded by the folder's free space instead (cosim/stream.py).
+RECORD_LIMIT_BYTES = 2 * 2**30
 
 
 class SystemFileError(ValueError):
@@ -84,6 +86,25 @@ class SystemFileError(ValueError):
         self.problems = list(problems)
         lines = "\n".join(f"  - {p}" for p in problems)
         super().__init__(f"{path}: {len(problems)} problem(s) in the system description:\n{lines}")
+
+
+def check_recording_fits_in_memory(system: System) -> None:
+    """SystemFileError (naming the record interval) when the system's [record] over its whole run
+    is more than an in-memory recording may hold (``RECORD_LIMIT_BYTES``)."""
+    if not (system.record and system.record_ticks and system.stop_ticks):
+        return
+    rows = system.stop_ticks // system.record_ticks + 1
+    size = rows * (len(system.record) + 1) * 8
+    if size > RECORD_LIMIT_BYTES:
+        raise SystemFileError(
+            system.path,
+            [
+                f"record field 'interval': {system.record_ticks * system.base_tick!r} s over stop_time = "
+                f"{system.stop_time!r} s makes {rows} rows x {len(system.record)} signals = {size / 2**30:.1f} GiB "
+                f"to hold in memory; record less often or fewer signals, or stream the run to a results "
+                f"folder (limit {RECORD_LIMIT_BYTES / 2**30:.0f} GiB in memory)"
+            ],
+        )
 
 
 @dataclass
@@ -531,16 +552,6 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
                     f"{raw['stop_time']!r} s is not a whole multiple of the step of "
                     f"{inst.name} ({inst.step_ticks * base_tick!r} s)",
                 )
-    if stop_ticks and record_ticks and record:
-        rows = stop_ticks // record_ticks + 1
-        size = rows * (len(record) + 1) * 8
-        if size > RECORD_LIMIT_BYTES:  # the recorder allocates its buffers for the whole run at once
-            chk.error(
-                "record field 'interval'",
-                f"{record_ticks * base_tick!r} s over stop_time = "
-                f"{raw['stop_time']!r} s makes {rows} rows x {len(record)} signals = {size / 2**30:.1f} GiB; "
-                f"record less often or fewer signals (limit {RECORD_LIMIT_BYTES / 2**30:.0f} GiB)",
-            )
     if chk.problems:
         raise SystemFileError(path, chk.problems)
     return System(

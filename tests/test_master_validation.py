@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from cosim.master import Master
 from cosim.system import SystemFileError, load_system
 from helpers import fmu_path
 from helpers.systems import connection, counter_instance, write_system
@@ -123,9 +124,15 @@ def test_shipped_system_files_are_valid_when_their_fmus_exist():
         assert system.record and system.stop_ticks > 0
 
 
-def test_a_recording_too_large_for_memory_is_refused(tmp_path):
+def test_a_recording_too_large_for_memory_is_refused_in_memory_and_streamed_to_disk(tmp_path):
     path = write_system(
         tmp_path, counter_instance("a", MS), stop_time=1e6, base_tick=MS, interval=MS, record=["a.x", "a.u_used"]
     )
-    (p,) = _problems(path)
+    system = load_system(path)  # a valid file: streamed to a results folder, its size is the disk's affair
+    with pytest.raises(SystemFileError) as info:
+        Master(system)  # in memory: refused before anything runs
+    (p,) = info.value.problems
+    assert info.value.path == path
     assert "record field 'interval'" in p and "1000000001 rows x 2 signals" in p and "GiB" in p
+    streamed = Master(system, tmp_path / "out")  # the folder's room is checked when it runs
+    assert type(streamed.recorder).__name__ == "StreamRecorder"
