@@ -296,38 +296,47 @@ class LoadedInstance(Slave):
     def serialized_state(self, time: float) -> bytes:
         """The instance's whole state as bytes (fmi2GetFMUstate, fmi2SerializeFMUstate), e.g. for a
         checkpoint; ``time`` is the simulated time, for the error message of a failed call."""
-        state = c_void_p()
-        self.check(self.raw.fmi2GetFMUstate(self.component, ctypes.byref(state)), "fmi2GetFMUstate", time)
-        try:
-            size = c_size_t()
-            self.check(
-                self.raw.fmi2SerializedFMUstateSize(self.component, state, ctypes.byref(size)),
-                "fmi2SerializedFMUstateSize",
-                time,
-            )
-            buf = ctypes.create_string_buffer(size.value)
-            self.check(
-                self.raw.fmi2SerializeFMUstate(self.component, state, buf, size.value), "fmi2SerializeFMUstate", time
-            )
-            return buf.raw
-        finally:
-            self.raw.fmi2FreeFMUstate(self.component, ctypes.byref(state))
+        return serialized_fmu_state(self, lambda name: (getattr(self.raw, f"fmi2{name}"), f"fmi2{name}"), time)
 
     def restore_serialized_state(self, data: bytes, time: float) -> None:
         """Put the instance into a state ``serialized_state`` gave (fmi2DeSerializeFMUstate,
         fmi2SetFMUstate); the FMU refuses bytes that are not a state of its build."""
-        state = c_void_p()
-        buf = ctypes.create_string_buffer(data, len(data))
-        self.check(
-            self.raw.fmi2DeSerializeFMUstate(self.component, buf, len(data), ctypes.byref(state)),
-            "fmi2DeSerializeFMUstate",
-            time,
-            f"{len(data)} bytes",
-        )
-        try:
-            self.check(self.raw.fmi2SetFMUstate(self.component, state), "fmi2SetFMUstate", time)
-        finally:
-            self.raw.fmi2FreeFMUstate(self.component, ctypes.byref(state))
+        restore_fmu_state(self, lambda name: (getattr(self.raw, f"fmi2{name}"), f"fmi2{name}"), data, time)
+
+
+# The FMU state calls of either FMI version, for an instance with ``component`` and ``check(status,
+# function, time, what)``; ``function(name)`` gives the FMI 2.0-named function (``GetFMUstate``) of
+# the instance's version and its own name, for the error message.
+def serialized_fmu_state(instance, function, time: float) -> bytes:
+    state = c_void_p()
+
+    def call(name: str, *args, what: str = "") -> None:
+        fn, label = function(name)
+        instance.check(fn(instance.component, *args), label, time, what)
+
+    call("GetFMUstate", ctypes.byref(state))
+    try:
+        size = c_size_t()
+        call("SerializedFMUstateSize", state, ctypes.byref(size))
+        buf = ctypes.create_string_buffer(size.value)
+        call("SerializeFMUstate", state, buf, size.value)
+        return buf.raw
+    finally:
+        function("FreeFMUstate")[0](instance.component, ctypes.byref(state))
+
+
+def restore_fmu_state(instance, function, data: bytes, time: float) -> None:
+    state = c_void_p()
+    buf = ctypes.create_string_buffer(data, len(data))
+    deserialize, label = function("DeSerializeFMUstate")
+    instance.check(
+        deserialize(instance.component, buf, len(data), ctypes.byref(state)), label, time, f"{len(data)} bytes"
+    )
+    try:
+        set_state, label = function("SetFMUstate")
+        instance.check(set_state(instance.component, state), label, time)
+    finally:
+        function("FreeFMUstate")[0](instance.component, ctypes.byref(state))
 
 
 class LoadedSystem:
@@ -356,15 +365,7 @@ class LoadedSystem:
         from .fmu3 import is_fmi3
         from .scheduled import instance_for
 
-        if is_fmi3(inst.fmu.md):
-            if inst.isolate:
-                raise FmuError(
-                    inst.name,
-                    "fmi3InstantiateCoSimulation",
-                    0.0,
-                    ERROR,
-                    ["isolate = true is available for FMI 2.0 FMUs only"],
-                )
+        if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
             return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES, FmuError)
         return LoadedInstance(inst.name, self._unzip_dir_for(inst, unzip_dir), inst.fmu.md)
 

@@ -32,7 +32,7 @@ import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 from fmpy.model_description import ScalarVariable
 
-from .fmu import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS
+from .fmu import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, restore_fmu_state, serialized_fmu_state
 
 FMI3_STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 OK, WARNING, DISCARD, ERROR, FATAL = range(len(FMI3_STATUS_NAMES))
@@ -48,6 +48,13 @@ C_TYPES3 = {"Float64": c_double, "Int32": c_int32, "Boolean": c_bool, "String": 
 PLATFORM = "x86_64-linux"
 
 _vr, _inst = POINTER(c_uint32), c_void_p
+
+
+def fmi3_state_call(name: str) -> str:
+    """The FMI 3.0 name of an FMU state call named as in FMI 2.0: fmi3GetFMUState for GetFMUstate."""
+    return "fmi3" + name.replace("FMUstate", "FMUState").replace("DeSerialize", "Deserialize")
+
+
 PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the functions used here and in the tests)
     "fmi3GetVersion": (c_char_p, []),
     "fmi3SetDebugLogging": (c_int, [_inst, c_bool, c_size_t, POINTER(c_char_p)]),
@@ -78,13 +85,7 @@ PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the fun
     **{f"fmi3Get{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
     **{f"fmi3Set{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
     "fmi3GetInt8": (c_int, [_inst, _vr, c_size_t, POINTER(ctypes.c_int8), c_size_t]),
-    **{
-        "fmi3" + name.replace("FMUstate", "FMUState").replace("DeSerialize", "Deserialize"): (
-            c_int,
-            [_inst, *arguments],
-        )
-        for name, arguments in FMU_STATE_ARGUMENTS.items()
-    },
+    **{fmi3_state_call(name): (c_int, [_inst, *arguments]) for name, arguments in FMU_STATE_ARGUMENTS.items()},
     "fmi3DoStep": (
         c_int,
         [_inst, c_double, c_double, c_bool, POINTER(c_bool), POINTER(c_bool), POINTER(c_bool), POINTER(c_double)],
@@ -445,6 +446,22 @@ class Instance3:
     def reset(self) -> None:
         self.check(self.dll.fmi3Reset(self.component), "fmi3Reset", 0.0)
         self.functions.reset()
+
+    # ---------------------------------------------------------------------------- FMU state
+    # The FMU's state alone: the element values the translation last set (``ScalarFunctions``)
+    # need no saving, as a resumed run's new instance has its parameters applied again and the
+    # master sets every connected element from its restored buffers before the next step.
+    def serialized_state(self, time: float) -> bytes:
+        """The FMU's state as bytes (fmi3GetFMUState, fmi3SerializeFMUState), e.g. for a checkpoint."""
+        return serialized_fmu_state(self, self._state_call, time)
+
+    def restore_serialized_state(self, data: bytes, time: float) -> None:
+        """Put the FMU into a state ``serialized_state`` gave (fmi3DeserializeFMUState, fmi3SetFMUState)."""
+        restore_fmu_state(self, self._state_call, data, time)
+
+    def _state_call(self, name: str):
+        call = fmi3_state_call(name)
+        return getattr(self.dll, call), call
 
     # ------------------------------------------------------------------- for the compiled loop
     def native_call(self, direction: str, stype: str, vrs, n: int) -> NativeCall:

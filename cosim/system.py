@@ -345,6 +345,8 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
         isolate = spec.get("isolate", False)
         if not isinstance(isolate, bool):
             chk.error(f"{where} field 'isolate'", f"{isolate!r} is not true or false")
+        elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/isolation.py) speaks FMI 2.0
+            chk.error(f"{where} field 'isolate'", f"true: {fmu.path.name} is an FMI 3.0 FMU; isolation is for FMI 2.0")
         instances[name] = Instance(
             name=name, fmu=fmu, step_ticks=step_ticks, parameters=params, isolate=isolate is True
         )

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 
 from cosim.master import Master
-from cosim.system import SystemFileError, load_system
+from cosim.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
-from helpers.systems import connection, counter_instance, write_system
+from helpers.systems import connection, counter_instance, with_fmi3_fmus, write_system
 
 MS = 1e-3
 
@@ -136,3 +136,12 @@ def test_a_recording_too_large_for_memory_is_refused_in_memory_and_streamed_to_d
     assert "record field 'interval'" in p and "1000000001 rows x 2 signals" in p and "GiB" in p
     streamed = Master(system, tmp_path / "out")  # the folder's room is checked when it runs
     assert type(streamed.recorder).__name__ == "StreamRecorder"
+
+
+def test_isolating_an_fmi3_instance_is_refused_before_anything_runs(tmp_path):
+    path = with_fmi3_fmus(SYSTEMS_DIR / "pendulum.toml", tmp_path)
+    problems = _problems(path, {"isolate": ["drive"]})
+    assert problems == [
+        "pendulum.toml: instance[1] (drive) field 'isolate': true: Motor8526Drive.fmu is an FMI 3.0 FMU; "
+        "isolation is for FMI 2.0"
+    ], problems

@@ -15,8 +15,9 @@ import pytest
 import cosim.native as native
 from cosim.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from cosim.master import Master
-from cosim.system import load_named_system
+from cosim.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
+from helpers.systems import with_fmi3_fmus
 
 ENGINES = ["python"] + (["native"] if native.library() is not None else [])
 # simulated seconds per case: the Python loop is about ten times slower than the compiled one
@@ -133,6 +134,20 @@ def test_a_run_resumes_bitwise_on_the_other_engine_and_isolated(tmp_path):
     resumed = Master(isolated, tmp_path, progress=False, engine="python", resume=ckpt).run()
     _same_tables(resumed.table, reference.table)
     assert resumed.summary["resumed_from"] == ckpt.time > 0
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_fmi3_instances_resume_bitwise(tmp_path, engine):
+    """FMI 3.0 FMUs: their state, and the element values the master last set per array variable
+    (the arm's tau is set element by element, one drive each), are part of the checkpoint."""
+    path = with_fmi3_fmus(SYSTEMS_DIR / "draw_m.toml", tmp_path / "fmi3")
+    system = load_system(path, {"stop_time": 2.0, "checkpoint_interval": 0.3})
+    reference = Master(system, progress=False, engine=engine).run()
+    ckpt = _interrupted(system, tmp_path / "out", engine, 1500)
+    assert 0 < ckpt.time < 2.0
+    resumed = Master(system, tmp_path / "out", progress=False, engine=engine, resume=ckpt).run()
+    _same_tables(resumed.table, reference.table)
+    assert resumed.summary["resumed_from"] == ckpt.time
 
 
 def test_a_checkpoint_of_another_system_is_refused(tmp_path):
