@@ -583,10 +583,22 @@ def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_na
     rms = np.array([coupling["connections"][n]["defect_rms"] for n in names])
     worst = np.array([coupling["connections"][n]["defect_max"] for n in names])
     y = np.arange(len(names))
-    floor = np.min(rms[rms > 0]) / 10 if np.any(rms > 0) else 1e-12  # exact zeros drawn at the floor
-    ax.barh(y + 0.2, np.maximum(worst, floor), height=0.4, label="max", color="tab:red")
-    ax.barh(y - 0.2, np.maximum(rms, floor), height=0.4, label="RMS", color="tab:blue")
+    floor = np.min(rms[rms > 0]) / 10 if np.any(rms > 0) else 1e-12  # the axis's left end
+    exact = worst == 0  # nothing extrapolated: a log axis has no bar for it, so it says so
+    ax.barh(y[~exact] + 0.2, worst[~exact], height=0.4, label="max", color="tab:red")
+    ax.barh(y[~exact] - 0.2, rms[~exact], height=0.4, label="RMS", color="tab:blue")
+    for row in y[exact]:
+        ax.text(
+            floor * 1.3,
+            row,
+            "0: published before the step",
+            va="center",
+            fontsize=7,
+            color="0.3",
+            backgroundcolor="white",
+        )
     ax.set_xscale("log")
+    ax.set_xlim(left=floor)
     ax.xaxis.set_major_formatter(FuncFormatter(_decade))
     ax.set_yticks(y)
     ax.set_yticklabels(names, fontsize=7)
