@@ -328,6 +328,8 @@ class Master:
         self.coupling_choice = coupling_estimate
         self.coupling_estimate = False  # what the run does, once it has chosen its engine
         self.history: History | None = None
+        # whether the last run wrote its signals.csv (one left from an earlier run is no record of it)
+        self.csv_written = False
         self._checkpoints: Checkpointing | None = None
 
     def _recorder(self) -> Recorder:
@@ -359,12 +361,12 @@ class Master:
                 self._run_all()
             except FmuError as exc:
                 result = self._finish("failed", t0, str(exc), exc.time)
-                raise CosimError(self._failure_message(exc, result), result, exc) from exc
+                raise CosimError(self._failure_message(result), result, exc) from exc
             except OSError as exc:  # writing the results mid-run: the disk full, the folder gone
                 reached = self._tick() * self.system.base_tick
                 error = f"writing the results failed at t = {reached:.9g} s: {exc}"
                 result = self._finish("failed", t0, error, reached)
-                raise CosimError(self._failure_message(error, result), result, exc) from exc
+                raise CosimError(self._failure_message(result), result, exc) from exc
             except KeyboardInterrupt:
                 self._finish(
                     "interrupted", t0, "interrupted by the user (SIGINT)", self._tick() * self.system.base_tick
@@ -493,6 +495,7 @@ class Master:
         what it can: a step that fails to write (the disk full) is named in the error and the
         others are still tried, summary.json last, so that it says why."""
         lost: list[str] = []
+        self.csv_written = False
 
         def attempt(what: str, step, *args):
             if status == "complete":
@@ -520,6 +523,7 @@ class Master:
         )
         if self.out_dir is not None:
             attempt("signals.csv not written", recorder.write_csv, self.out_dir / "signals.csv")
+            self.csv_written = not any(x.startswith("signals.csv") for x in lost)
         if lost:
             result.error = "; ".join([error or status, *lost])
         result.summary = self._summary(result, recorder)
@@ -563,16 +567,14 @@ class Master:
             "power_bonds": self.history.bond_summary() if self.history is not None else {},
         }
 
-    def _failure_message(self, why: FmuError | str, result: RunResult) -> str:
-        """What stopped the run and where the rows recorded up to then are (signals.csv, or the
-        stream signals.npy when the CSV could not be written)."""
+    def _failure_message(self, result: RunResult) -> str:
+        """What stopped the run (and what could not be written then) and where the rows recorded up
+        to then are: signals.csv, or the stream signals.npy when the CSV could not be written."""
         where = ""
         if self.out_dir is not None:
-            csv = self.out_dir / "signals.csv"
-            kept = csv if csv.is_file() else self.out_dir / "signals.npy"
+            kept = self.out_dir / ("signals.csv" if self.csv_written else "signals.npy")
             where = f"; the {result.summary['rows']} rows recorded up to then are in {kept}"
-        lost = result.error[len(str(why)) :] if result.error and result.error.startswith(str(why)) else ""
-        return f"{self.system.name}: the co-simulation stopped. {why}{lost}{where}"
+        return f"{self.system.name}: the co-simulation stopped. {result.error}{where}"
 
 
 @contextlib.contextmanager
