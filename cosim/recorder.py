@@ -11,7 +11,6 @@ writing) never sees a half-written CSV or JSON. SIGINT is held back while a file
 from __future__ import annotations
 
 import contextlib
-import io
 import json
 import os
 import signal
@@ -54,6 +53,20 @@ def atomic_open(path: Path, mode: str = "w"):
         finally:
             if tmp.exists():
                 tmp.unlink()
+
+
+def write_csv_blocks(csv: Path | str, names, blocks) -> None:
+    """A CSV file, atomically: the header line of ``names``, then the rows of each float64 block
+    (rows, len(names)), every value as "%.17g" (np.savetxt's text), by the compiled formatter when
+    it is built (cosim/native/csv_text.c, some six times faster), else by Python's '%'."""
+    from .native import csv_rows  # the compiled library's binding: imported when a CSV is written
+
+    row = ",".join(["%.17g"] * len(names)) + "\n"
+    with atomic_open(Path(csv), "wb") as f:
+        f.write((",".join(names) + "\n").encode())
+        for block in blocks:
+            text = csv_rows(block)
+            f.write(text if text is not None else ((row * len(block)) % tuple(block.ravel().tolist())).encode())
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -116,13 +129,7 @@ class Recorder:
         return out
 
     def write_csv(self, path: Path) -> None:
-        header = ",".join(["time"] + self.columns)
-        block = (
-            np.column_stack([self.time, self.data[: self.rows]]) if self.rows else np.zeros((0, 1 + len(self.columns)))
-        )
-        buf = io.StringIO()
-        np.savetxt(buf, block, delimiter=",", header=header, comments="", fmt="%.17g")
-        atomic_write_text(path, buf.getvalue())
+        write_csv_blocks(path, ["time"] + self.columns, [np.column_stack([self.time, self.data[: self.rows]])])
 
 
 def read_csv(path: Path) -> dict:

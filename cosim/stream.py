@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
-from .recorder import Recorder, atomic_open
+from .recorder import Recorder, atomic_open, write_csv_blocks
 
 SIGNALS = "signals.npy"
 SYNC_WALL = 0.1  # s of wall time between fdatasyncs (and header updates) at least: ~1 ms each
@@ -119,12 +119,7 @@ def write_csv(signals: Path | str, csv: Path | str) -> int:
     rec = read_signals(signals)
     rows, names = len(rec), rec.dtype.names
     del rec
-    row = ",".join(["%.17g"] * len(names)) + "\n"
-    with atomic_open(Path(csv), "w") as f:
-        f.write(",".join(names) + "\n")
-        for block in _blocks(signals, rows, CSV_BLOCK_ROWS):
-            # np.savetxt's text (its "%.17g" per value), formatted a block at a time, not a row
-            f.write((row * len(block)) % tuple(block.ravel().tolist()))
+    write_csv_blocks(csv, names, _blocks(signals, rows, CSV_BLOCK_ROWS))
     return rows
 
 

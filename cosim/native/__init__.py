@@ -1,4 +1,5 @@
-"""The master's compiled inner loop (cosim_loop.c), handed the FMUs exactly as they were loaded.
+"""The master's compiled inner loop (cosim_loop.c), handed the FMUs exactly as they were loaded, and
+the text of signals.csv (csv_text.c, ``csv_rows``).
 
 The Python master (cosim/master.py) builds, per run, a flat op table (cosim/schedule.py), value
 buffers and get/set groups (cosim/transfers.py) and samplers with their chunk buffers
@@ -153,6 +154,8 @@ def library():
         lib = ctypes.CDLL(key)  # CDLL releases the GIL during the call; FMU log callbacks re-take it
         lib.cosim_run_periods.argtypes = [POINTER(CosimLoop), c_int64, c_int64, c_double, POINTER(CosimState)]
         lib.cosim_run_periods.restype = c_int64
+        lib.cosim_csv_rows.argtypes = [c_void_p, c_int64, c_int64, c_void_p, c_int64]
+        lib.cosim_csv_rows.restype = c_int64
         sizes = (c_int64 * 5)()
         lib.cosim_struct_sizes(sizes)
         mine = [ctypes.sizeof(t) for t in (CosimTransfer, CosimSampler, CosimLoop, CosimState, CosimHistory)]
@@ -163,6 +166,24 @@ def library():
             )
         _lib_cache[key] = lib
     return _lib_cache[key]
+
+
+CSV_VALUE_BYTES = 25  # csv_text.c's longest value, "-1.2345678901234567e-308", and its separator
+
+
+def csv_rows(block: np.ndarray) -> memoryview | None:
+    """The rows of a float64 block (rows, columns) as CSV lines, every value as "%.17g" (csv_text.c,
+    the same bytes as Python's '%' formats), or None when the library is not built."""
+    lib = library()
+    if lib is None:
+        return None
+    block = np.ascontiguousarray(block, dtype=np.float64)
+    rows, columns = block.shape
+    out = np.empty(rows * columns * CSV_VALUE_BYTES, np.uint8)
+    n = lib.cosim_csv_rows(block.ctypes.data, rows, columns, out.ctypes.data, out.size)
+    if n < 0:
+        raise RuntimeError(f"{LIBRARY}: cosim_csv_rows refused a buffer of {out.size} bytes")
+    return memoryview(out)[:n]
 
 
 def unusable_reason(system) -> str | None:
