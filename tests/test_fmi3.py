@@ -293,13 +293,20 @@ def _by_variable(unknowns, base_of) -> dict:
     return out
 
 
-def test_model_structure_is_the_fmi2_one_by_variable(pair):
+def test_model_structure_is_the_fmi2_one_by_variable_with_parameters_and_time(pair):
+    """FMI 3.0's lists by variable are FMI 2.0's, but that an <Output> or <ContinuousStateDerivative>
+    also lists parameters and time, knowns FMI 3.0 has there and FMI 2.0 has not (section 2.4.8 and
+    2.2.8; test_model_description measures them)."""
     fmu2, b = pair
     md2 = fmu2.md
     base = {s.name: re.sub(r"\[[\d,]+\]", "", s.name) for s in b.scalars.values()}  # der(q[1]) -> der(q)
+    fmi3_only = {v.name for v in b.md.modelVariables if v.causality in ("parameter", "independent")}
     for name in ("outputs", "derivatives", "initialUnknowns"):
         want = _by_variable(getattr(md2, name), base.get)
         got = _by_variable(getattr(b.md, name), lambda n: n)
+        if name != "initialUnknowns":
+            assert not {v for deps in want.values() for v in deps} & fmi3_only, f"FMI 2.0 {name} list parameters"
+            got = {unknown: deps - fmi3_only for unknown, deps in got.items()}
         assert got == want, name
     assert [u.variable.name for u in b.md.derivatives] == list(
         dict.fromkeys(base[u.variable.name] for u in md2.derivatives)

@@ -114,6 +114,7 @@ def test_guid_follows_the_content(tmp_path):
             'description = "d"',
             "arm.nothing",
         ),
+        ('name = "time"\ncausality = "input"\nunit = "s"\nstart = 0.0\ndescription = "d"', "independent variable"),
     ],
 )
 def test_a_bad_variable_spec_is_refused_naming_what_is_wrong(tmp_path, variable, message):
@@ -194,6 +195,20 @@ initial_depends_on = [["u", { name = "x0[1]", kind = "constant" }, "k"], ["x0[2]
     ]
 
 
+def test_parameters_and_time_are_knowns_of_the_fmi3_output_only(tmp_path):
+    """depends_on names the input u, the parameter k, an element of x0 and time. FMI 2.0's <Outputs>
+    keep u (section 2.2.8: parameters are no knowns there, and no independent variable is declared);
+    FMI 3.0's <Output> lists all four variables by value reference (time 0, k 1, x0 2, u 3; y 5) with
+    their kinds."""
+    keys = 'depends_on = ["u", "k", "x0[2]", { name = "time", kind = "constant" }]'
+    model = fmugen.load_model(_write_model(tmp_path, keys))
+    assert _structure(tmp_path, keys)[0] == [{"index": "6", "dependencies": "4"}, {"index": "7", "dependencies": "4"}]
+    root = ET.fromstring(fmugen.fmi3_model_description(model, "{token}"))
+    assert [u.attrib for u in root.iter("Output")] == [
+        {"valueReference": "5", "dependencies": "0 1 2 3", "dependenciesKind": "constant dependent dependent dependent"}
+    ]
+
+
 def test_undeclared_dependencies_are_none_for_outputs_and_all_knowns_at_initialization(tmp_path):
     outputs, initial = _structure(tmp_path, "")
     assert outputs == [{"index": "6", "dependencies": ""}, {"index": "7", "dependencies": ""}]
@@ -205,7 +220,12 @@ def test_undeclared_dependencies_are_none_for_outputs_and_all_knowns_at_initiali
     [
         ('initial_depends_on = ["nothing"]', "unknown variable 'nothing'"),
         ('initial_depends_on = ["x0[3]"]', "unknown variable 'x0\\[3\\]'"),
-        ('depends_on = ["k"]', "k has causality parameter; only input variables and continuous states"),
+        (
+            'depends_on = ["y[2]"]',
+            "y\\[2\\] has causality output; only input and parameter variables and continuous states and time",
+        ),
+        ('initial_depends_on = ["time"]', "unknown variable 'time'"),
+        ('depends_on = ["time", "time"]', "time is listed twice"),
         ('initial_depends_on = ["y[1]"]', "y\\[1\\] has causality output"),
         ('initial_depends_on = [{ name = "u", kind = "fixed" }]', "kind 'fixed' of 'u' is not one of"),
         ('depends_on = [{ name = "n", kind = "constant" }]', "for Real variables only"),
@@ -237,7 +257,8 @@ def test_built_model_structure_is_the_declared_one(model_dir):
     md = read_model_description(built(model_dir))
     declared = {s.name: s for s in spec.scalars}
     for u in md.outputs:
-        assert sorted(d.name for d in u.dependencies) == sorted(n for n, _ in declared[u.variable.name].depends_on)
+        want = fmugen.fmi2_depends_on(declared[u.variable.name], declared)
+        assert sorted(d.name for d in u.dependencies) == sorted(n for n, _ in want), u.variable.name
     for u in md.initialUnknowns:
         want = declared[u.variable.name].initial_depends_on
         got = None if u.dependencies is None else sorted(d.name for d in u.dependencies)

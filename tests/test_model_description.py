@@ -12,17 +12,22 @@ from __future__ import annotations
 
 import ctypes
 import graphlib
+import itertools
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
+from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
+from cosim.fmu import extracted
+from cosim.fmu3 import _element_name, _size, scalar_view, start_values
 from cosim.system import load_system
 from fmu_harness import Slave
-from helpers import ROOT, fmu_path
+from helpers import FMUS, ROOT, fmu_path
 
 ALL_MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their
@@ -172,8 +177,9 @@ POINTS = {
     "TestCounter": [Point(), Point(start_time=0.5, values={"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True})],
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
 }
-# Loop periods must stay whole multiples of each other: they double and quadruple instead.
-SCALED_PERTURBATION = {"T_current", "T_velocity", "T_position"}
+# Loop periods must stay whole multiples of each other: they double and quadruple instead. So do the
+# IK's tolerance, damping and damping threshold: a small move of theirs hides in a converged solution.
+SCALED_PERTURBATION = {"T_current", "T_velocity", "T_position", "ik_tol", "ik_damping", "ik_sigma_min"}
 RELATIVE_PERTURBATION = 1e-3
 ROUNDING = 1e-12
 
@@ -236,7 +242,8 @@ class StateProbe(Probe):
 
 def _perturbed(var, base) -> list:
     """Two values unlike ``base`` that the variable's min/max still allow; small relative moves keep
-    physical parameters physical (a link's inertias stay those of a rigid body)."""
+    physical parameters physical (a link's inertias stay those of a rigid body). ``var``: an FMI 2.0
+    scalar (cosim.fmu3.scalar_view gives an FMI 3.0 element as one)."""
     if var.type == "Boolean":
         return [not base]
     if var.name in SCALED_PERTURBATION:
@@ -472,6 +479,357 @@ def test_outputs_and_derivatives_declare_exactly_their_model_exchange_dependenci
     deps = declared(md.outputs + md.derivatives, model_exchange_knowns(md))
     _compare(deps, moves, f"{name} Model Exchange Outputs and Derivatives")
     _check_kinds(deps, moves, f"{name} Model Exchange Outputs and Derivatives")
+
+
+# ------------------------------------------------------------------ FMI 3.0: parameters and time
+# FMI 3.0 section 2.4.8: the knowns of <Output> and <ContinuousStateDerivative> are the inputs, the
+# states, the parameters and the independent variable; a known left out is one the unknown's
+# partial derivative is identically zero in. Each FMI 3.0 FMU is measured with its own binary:
+# Model Exchange where it has it (every known is a known there, so the measurement is exact both
+# ways), Co-Simulation otherwise.
+FMI3 = {m: FMUS / "fmi3" / f"{m}.fmu" for m in ALL_MODELS}
+ME3_MODELS = [m for m in ALL_MODELS if read_model_description(str(FMI3[m])).modelExchange is not None]
+CS3_MODELS = [m for m in ALL_MODELS if m not in ME3_MODELS]
+TIME = "time"
+# Model Exchange operating points: time, continuous states (in state order), inputs; away from
+# rest and from symmetric poses, so no factor of a term vanishes (two points, their union counts).
+ME3_POINTS = {
+    "MRobotArm": [
+        (0.7, [0.3, 0.7, -0.4, 0.3, -0.2, 0.4], {"tau[1]": 1.5, "tau[2]": -2.0, "tau[3]": 0.7}),
+        (2.5, [-0.6, 1.1, 0.5, -0.4, 0.9, -0.3], {"tau[1]": -0.5, "tau[2]": 1.0, "tau[3]": -1.2}),
+    ],
+    "Pendulum": [(0.7, [0.4, 0.5], {"tau": 0.2}), (2.5, [-1.2, -0.8], {"tau": -0.1})],
+}
+# Co-Simulation runs: start values set before initialization (FMI 2.0 scalar names), start time and
+# the communication steps after it; the outputs are compared at every communication point. The
+# supervisor's points lie in each phase of its plan (approach, dwell, letter, return, hold), with
+# the straight strokes and with the spline (path_shape 1: v_max limits it, and a_max where it is
+# the tighter limit), and with damping along the whole letter (ik_sigma_min above its sigma_min).
+SUPERVISOR_STEPS = [0.8, 0.85, 1.5, 3.0, 4.5, 1.0, 0.75]
+CS3_RUNS = {
+    "MRobotSupervisor": [
+        ({}, 0.0, SUPERVISOR_STEPS),
+        ({"path_shape": 1, "q_home[1]": 0.3, "q_home[2]": 0.9, "q_home[3]": -0.4}, 0.0, SUPERVISOR_STEPS),
+        ({"path_shape": 1, "a_max": 0.02}, 0.0, SUPERVISOR_STEPS + [8.0]),  # a slower letter: later return
+        ({"ik_sigma_min": 0.2}, 0.0, SUPERVISOR_STEPS),
+    ],
+    "Motor8526Drive": [
+        ({}, 0.0, [2e-4] * 5),
+        ({"q_ref": 0.2, "dq_ref": 0.1, "tau_ff": 0.3, "q_meas": 0.1, "dq_meas": 0.5}, 0.0, [2e-4] * 5),
+    ],
+    "TestCounter": [({"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True}, 0.0, [1e-3] * 3)],
+    "TestCrash": [({"u": 0.7}, 0.0, [1e-3] * 3)],
+    "TestSignal": [
+        ({}, 0.0, [0.5, 0.25]),
+        ({"kind": 2}, 0.0, [0.3, 0.4]),
+        ({"kind": 0}, 0.0, [0.1, 0.5]),
+    ],
+}
+# The start time moved by this much at the same steps: an output that moves with it depends on time.
+START_SHIFT = 0.25
+# Outputs whose value at a communication point is a function of time and the parameters only (no
+# input, no hidden state: measured below, the same values reached in other steps); an output of
+# theirs that changes from one communication point to the next depends on time even where the
+# start time moves nothing (the supervisor's plan is laid from the start time).
+PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0}
+# A discrete output of a plan that switches at instants the parameters set (the supervisor's phase:
+# T_approach, dwell, the letter's duration, T_return): the runs also stop just before and just after
+# each switch, found by bisection, where a parameter that moves the switch flips the output.
+SWITCHING = {"MRobotSupervisor": "phase"}
+SWITCH_RESOLUTION = 1e-7  # s
+SWITCH_MARGIN = 1e-5  # s, less than any parameter's move shifts a switch (T_approach: 1.5e-3 s)
+# Co-Simulation measures the whole effect of a parameter set before initialization, through the
+# FMU's hidden states too; these reach an output only that way (not listed: its equation does not
+# read them). Each entry must be measured, so the table cannot outgrow the model.
+THROUGH_HIDDEN_STATES = {
+    "TestCounter": {"x": ["x0", "gain"]},  # the integrator's state starts at x0, integrates gain*u
+    # the current, the loops' integrators and references, over the first five communication steps
+    "Motor8526Drive": {
+        "tau": ["Ki_i", "Kp_i", "Kp_v", "L", "R", "T_current", "T_velocity", "mode"],
+        "i": ["Ki_i", "Kp_i", "Kp_v", "Kt", "L", "N", "R", "T_current", "T_velocity", "eta", "mode"],
+        "i_ref": ["Kp_v", "Kt", "N", "T_velocity", "eta", "mode"],
+        "u": ["Ke", "Ki_i", "Kp_i", "Kp_v", "Kt", "L", "N", "R", "T_current", "T_velocity", "eta", "mode"],
+    },
+}
+
+
+class Probe3:
+    """An FMI 3.0 instance whose scalars are read and set by their FMI 2.0 names (an array element
+    through its whole array), reset and brought back to its operating point with fmi3Reset."""
+
+    def __init__(self, path, model_exchange: bool):
+        unzip, md = extracted(path)
+        interface = md.modelExchange if model_exchange else md.coSimulation
+        kind = FMU3Model if model_exchange else FMU3Slave
+        self.md = md
+        self.fmu = kind(
+            guid=md.instantiationToken,
+            unzipDirectory=unzip,
+            modelIdentifier=interface.modelIdentifier,
+            instanceName="probe",
+        )
+        self.fmu.instantiate()
+        scalars, where = scalar_view(md)
+        self.var = scalars
+        self.element = {name: where[(s.type, s.valueReference)] for name, s in scalars.items()}
+        by_vr = {v.valueReference: v.name for v in md.modelVariables}
+        self.variable_of = {name: by_vr[e.vr] for name, e in self.element.items()} | {TIME: TIME}
+        self.starts = start_values(md)
+
+    def _array(self, name: str) -> list:
+        e = self.element[name]
+        return list(getattr(self.fmu, f"get{e.type}")([e.vr], e.size))
+
+    def get(self, names) -> dict:
+        arrays: dict = {}
+        out = {}
+        for name in names:
+            e = self.element[name]
+            if e.vr not in arrays:
+                arrays[e.vr] = self._array(name)
+            out[name] = arrays[e.vr][e.index]
+        return out
+
+    def set(self, name: str, value) -> None:
+        e = self.element[name]
+        values = self._array(name)
+        values[e.index] = value
+        getattr(self.fmu, f"set{e.type}")([e.vr], values)
+
+    def start_with(self, values: dict) -> None:
+        """From a reset: these scalars set before initialization (where an FMU may not be read, so an
+        array's other elements are set to their start values), the rest left at their starts."""
+        self.fmu.reset()
+        arrays: dict[int, list] = {}
+        for name, value in values.items():
+            e = self.element[name]
+            arrays.setdefault(e.vr, list(self.starts[e.vr]))[e.index] = value
+        for vr, array in arrays.items():
+            e = next(e for e in self.element.values() if e.vr == vr)
+            getattr(self.fmu, f"set{e.type}")([vr], array)
+
+    def start_value(self, name: str):
+        e = self.element[name]
+        return self.starts[e.vr][e.index]
+
+    def knowns(self, *causalities: str) -> list:
+        """The scalars of these causalities an importer can move (Strings name files, not moved)."""
+        return [s for s in self.var.values() if s.causality in causalities and s.type != "String"]
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+class ModelExchangeProbe3(Probe3):
+    """In continuous-time mode at an operating point (time, states, inputs) kept by the probe: a state
+    is moved through fmi3SetContinuousStates, time through fmi3SetTime, a parameter by setting it
+    before a new initialization (fmi3Reset) that returns to the same point; state derivatives are
+    read through fmi3GetContinuousStateDerivatives."""
+
+    def __init__(self, path, time: float, x: list[float], inputs: dict):
+        super().__init__(path, model_exchange=True)
+        self.derivatives = [
+            _element_name(u.variable.name, str(k + 1)) if u.variable.dimensions else u.variable.name
+            for u in self.md.derivatives
+            for k in range(_size(u.variable))
+        ]
+        self.states = [d[4:-1] for d in self.derivatives]
+        self.time, self.x, self.inputs, self.parameters = time, list(x), dict(inputs), {}
+        self._restart()
+
+    def _restart(self) -> None:
+        self.start_with(self.parameters)
+        self.fmu.enterInitializationMode(startTime=0.0)
+        self.fmu.exitInitializationMode()
+        self.fmu.updateDiscreteStates()
+        self.fmu.enterContinuousTimeMode()
+        self.fmu.setTime(self.time)
+        self.fmu.setContinuousStates((ctypes.c_double * len(self.x))(*self.x), len(self.x))
+        for name, value in self.inputs.items():
+            super().set(name, value)
+
+    def get(self, names) -> dict:
+        dx = (ctypes.c_double * len(self.x))()
+        self.fmu.getContinuousStateDerivatives(dx, len(self.x))
+        derivatives = dict(zip(self.derivatives, dx))
+        out = super().get([n for n in names if n not in derivatives and n != TIME])
+        return (
+            out | {n: derivatives[n] for n in names if n in derivatives} | ({TIME: self.time} if TIME in names else {})
+        )
+
+    def set(self, name: str, value) -> None:
+        if name == TIME:
+            self.time = value
+            self.fmu.setTime(value)
+        elif name in self.states:
+            self.x[self.states.index(name)] = value
+            self.fmu.setContinuousStates((ctypes.c_double * len(self.x))(*self.x), len(self.x))
+        elif self.var[name].causality == "input":
+            self.inputs[name] = value
+            super().set(name, value)
+        else:
+            self.parameters[name] = value
+            self._restart()
+
+
+def _by_variable(probe: Probe3, moves: Moves) -> Moves:
+    """Scalar moves as moves of the FMI 3.0 variables (an array known or unknown as a whole)."""
+    merged = Moves()
+    for unknown, knowns in moves.seen.items():
+        for known, seen in knowns.items():
+            for dv, dy in seen:
+                merged.add(probe.variable_of.get(unknown, unknown), probe.variable_of[known], dv, dy)
+    return merged
+
+
+def declared3(unknowns, knowns: set[str]) -> dict[str, dict[str, str]]:
+    """FMI 3.0 variable -> {known variable: dependenciesKind} over ``knowns``."""
+    out = {}
+    for u in unknowns:
+        kinds = u.dependenciesKind or ["dependent"] * len(u.dependencies)
+        out[u.variable.name] = {d.name: k for d, k in zip(u.dependencies, kinds) if d.name in knowns}
+    return out
+
+
+def measure_model_exchange3(name: str) -> tuple[Moves, set[str]]:
+    """Every known moved in continuous-time mode at each operating point: (moves, the knowns)."""
+    moves = Moves()
+    time_known = SimpleNamespace(name=TIME, type="Real", min=None, max=None)
+    for time, x, inputs in ME3_POINTS[name]:
+        probe = ModelExchangeProbe3(FMI3[name], time, x, inputs)
+        try:
+            outputs = {u.variable.name for u in probe.md.outputs}
+            unknowns = [n for n in probe.var if probe.variable_of[n] in outputs] + probe.derivatives
+            knowns = [probe.var[n] for n in probe.states] + probe.knowns("input", "parameter") + [time_known]
+            _measure(probe, knowns, unknowns, moves)
+        finally:
+            probe.close()
+    return _by_variable(probe, moves), {probe.variable_of[v.name] for v in knowns}
+
+
+@pytest.mark.parametrize("name", ME3_MODELS)
+def test_fmi3_outputs_and_derivatives_declare_exactly_their_parameters_states_inputs_and_time(name):
+    """<Output> and <ContinuousStateDerivative> of the FMI 3.0 Model Exchange FMU: each parameter,
+    state, input and time moved in continuous-time mode at the same states, the rest unchanged; a
+    known is declared iff some unknown's element moves with it (the end point p with the link
+    lengths, the accelerations with the masses and inertias, nothing with time: the plants are
+    autonomous)."""
+    moves, knowns = measure_model_exchange3(name)
+    md = read_model_description(str(FMI3[name]))
+    deps = declared3(md.outputs + md.derivatives, knowns)
+    _compare(deps, moves, f"{name} FMI 3.0 Outputs and ContinuousStateDerivatives")
+    _check_kinds(deps, moves, f"{name} FMI 3.0 Outputs and ContinuousStateDerivatives")
+
+
+def _run(probe: Probe3, values: dict, start: float, steps: list[float]) -> list[dict]:
+    """The outputs at each communication point of a run from a reset, ``values`` set before it."""
+    outputs = [n for n, s in probe.var.items() if s.causality == "output" and s.type != "String"]
+    probe.start_with(values)
+    probe.fmu.enterInitializationMode(startTime=start)
+    probe.fmu.exitInitializationMode()
+    rows, t = [probe.get(outputs)], start
+    for h in steps:
+        probe.fmu.doStep(t, h)
+        t += h
+        rows.append(probe.get(outputs))
+    return rows
+
+
+def _record(moves: Moves, known: str, dv, base: list[dict], moved: list[dict]) -> None:
+    for row, other in zip(base, moved):
+        for output, y in row.items():
+            if _moved(y, other[output]):
+                moves.add(output, known, dv, _difference(other[output], y))
+
+
+def measure_co_simulation3(name: str) -> Moves:
+    """Each parameter moved before initialization and the start time moved, at the same inputs and
+    steps; for a plan of time, also the change from one communication point to the next."""
+    moves = Moves()
+    probe = Probe3(FMI3[name], model_exchange=False)
+    try:
+        for values, start, steps in CS3_RUNS[name]:
+            if name in SWITCHING:
+                steps = _with_switches(probe, SWITCHING[name], values, start, steps)
+            base = _run(probe, values, start, steps)
+            for var in probe.knowns("parameter"):
+                value = values.get(var.name, probe.start_value(var.name))
+                for other in _perturbed(var, value):
+                    _record(
+                        moves,
+                        var.name,
+                        _difference(other, value),
+                        base,
+                        _run(probe, values | {var.name: other}, start, steps),
+                    )
+            _record(moves, TIME, START_SHIFT, base, _run(probe, values, start + START_SHIFT, steps))
+            if name in PLANS_OF_TIME:
+                _check_plan_of_time(probe, name, values, start, steps, base)
+                for h, row, later in zip(steps, base, base[1:]):
+                    _record(moves, TIME, h, [row], [later])
+    finally:
+        probe.close()
+    return _by_variable(probe, moves)
+
+
+def _with_switches(probe: Probe3, output: str, values: dict, start: float, steps: list[float]) -> list[float]:
+    """``steps`` with communication points SWITCH_MARGIN before and after each switch of ``output``."""
+    times = list(itertools.accumulate(steps, initial=start))
+    values_at = [row[output] for row in _run(probe, values, start, steps)]
+    points = set(times)
+    for (t0, y0), (t1, y1) in zip(zip(times, values_at), zip(times[1:], values_at[1:])):
+        if y0 == y1:
+            continue
+        while t1 - t0 > SWITCH_RESOLUTION:
+            mid = 0.5 * (t0 + t1)
+            if _run(probe, values, start, [mid - start])[-1][output] == y0:
+                t0 = mid
+            else:
+                t1 = mid
+        points |= {t1 - SWITCH_MARGIN, t1 + SWITCH_MARGIN}
+    ordered = sorted(points)
+    return [b - a for a, b in zip(ordered, ordered[1:])]
+
+
+def _check_plan_of_time(probe: Probe3, name: str, values: dict, start: float, steps: list[float], base) -> None:
+    """The Real outputs at each communication point are those a run straight to it in one step gives."""
+    t = start
+    for h, row in zip(steps, base[1:]):
+        t += h
+        straight = _run(probe, values, start, [t - start])[-1]
+        worst = max(abs(float(straight[n]) - float(y)) for n, y in row.items() if probe.var[n].type == "Real")
+        assert worst <= PLANS_OF_TIME[name], f"{name}: outputs at t = {t} s depend on the steps before ({worst:.3g})"
+
+
+@pytest.mark.parametrize("name", CS3_MODELS)
+def test_fmi3_co_simulation_outputs_declare_exactly_their_parameters_and_time(name):
+    """<Output> of an FMI 3.0 Co-Simulation-only FMU, at communication points: each parameter and the
+    start time moved (the inputs are FMI 2.0's, test_outputs_declare_exactly_their_direct_feedthrough).
+    A hidden state (an integrator, a controller's memory, an input held over the step) is no known,
+    so what reaches an output only through one is listed in THROUGH_HIDDEN_STATES instead; the rest
+    of what moves an output must be declared, and everything declared must move a Real output. A
+    discrete output (the supervisor's IK iteration count and status) moves only where a known
+    carries some value across a threshold, which few operating points show: it may declare more
+    than is measured (FMI 3.0 states "identically zero" for Real unknowns and knowns only)."""
+    moves = measure_co_simulation3(name)
+    md = read_model_description(str(FMI3[name]))
+    knowns = {v.name for v in md.modelVariables if v.causality in ("parameter", "independent") and v.type != "String"}
+    deps = declared3(md.outputs, knowns)
+    for u in md.outputs:
+        if u.variable.type not in ("Float64", "String"):
+            deps[u.variable.name] = {
+                k: v for k, v in deps[u.variable.name].items() if k in moves.knowns_of(u.variable.name)
+            }
+    hidden = THROUGH_HIDDEN_STATES.get(name, {})
+    for output, through in hidden.items():
+        assert not set(through) & set(deps[output]), f"{name}: {output} declares what reaches it through a state"
+        assert set(through) <= moves.knowns_of(output), (
+            f"{name}: {output} no longer follows {through}; update the table"
+        )
+        moves.seen[output] = {k: v for k, v in moves.seen[output].items() if k not in through}
+    _compare(deps, moves, f"{name} FMI 3.0 Outputs")
+    _check_kinds(deps, moves, f"{name} FMI 3.0 Outputs")
 
 
 # ---------------------------------------------------------------------------------- system graphs

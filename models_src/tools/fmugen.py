@@ -18,10 +18,20 @@ same numbers. A variable with ``size = n`` expands to the structured names ``x[1
 
 An output states what it is computed from, for ``<ModelStructure>``:
 
-    depends_on = ["u"]                   inputs that reach it at the same communication point (direct
-                                         feedthrough, <Outputs>); none when absent
+    depends_on = ["u", "L1", "time"]     what its value at a communication point (Model Exchange: at any
+                                         instant) is computed from directly (<Outputs>): the inputs
+                                         that reach it at that point (direct feedthrough), the
+                                         parameters and the independent variable ``time`` its equation
+                                         reads there; none when absent. A hidden state carries no
+                                         dependency (an integrator's x is no function of its x0).
     initial_depends_on = ["q0", "tau"]   inputs and parameters its value at the end of initialization
                                          is computed from (<InitialUnknowns>); when absent, all of them
+
+Each FMI version writes the knowns it has (INDEPENDENT_KNOWNS below): FMI 2.0's <Outputs> and
+<Derivatives> take inputs and continuous states only (section 2.2.8: parameters are no knowns
+there, and with no independent variable declared every unknown is taken to depend on time), so
+parameters and ``time`` are left out of them; FMI 3.0 (section 2.4.8) lists every one, ``time`` as
+the independent variable's value reference 0.
 
 An entry is a variable (every element of an array), one element (``"q0[2]"``), or a table that also
 names how the known enters, ``{ name = "q0[2]", kind = "constant" }`` (FMI dependenciesKind: a
@@ -30,8 +40,9 @@ array the value is either one list for every element or one list per element (``
 
 Model Exchange: ``[model] interfaces = ["CoSimulation", "ModelExchange"]`` (the default is Co-Simulation
 only) and, for every continuous state, a ``[variable.derivative]`` table under the state's variable
-(a continuous Real output) with the derivative's ``description``, ``unit``, ``depends_on`` (the inputs
-and states it is computed from, <Derivatives>) and ``initial_depends_on``. fmugen appends a local
+(a continuous Real output) with the derivative's ``description``, ``unit``, ``depends_on``
+(the inputs, states, parameters and ``time`` it is computed from, <Derivatives>) and
+``initial_depends_on``. fmugen appends a local
 variable ``der(x[i])`` per state element after all declared variables (so the value references of
 the declared ones do not depend on the interfaces); the states are numbered in that order. An
 output of such a model may name states in its ``depends_on`` too: in Model Exchange the knowns of
@@ -107,12 +118,16 @@ DISPLAY_UNITS = {
 
 CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
 INTERFACES = ("CoSimulation", "ModelExchange")
-# FMI 2.0 section 2.2.8: what an unknown of each ModelStructure list may depend on, and how.
-# "state" stands for a continuous state (a variable with a derivative table), whatever its causality.
+# The independent variable: FMI 3.0 declares it (value reference 0), FMI 2.0 FMUs here do not.
+INDEPENDENT = "time"
+# What an unknown of each ModelStructure list may depend on, and how: FMI 3.0 section 2.4.8 for
+# depends_on (FMI 2.0 keeps FMI2_OUTPUT_KNOWNS of them), FMI 2.0 section 2.2.8 and FMI 3.0 alike for
+# initial_depends_on. "state" stands for a continuous state (a variable with a derivative table),
+# whatever its causality; INDEPENDENT for the independent variable.
 DEPENDENCY_FIELDS = {
     "depends_on": {
         "unknowns": ("output",),
-        "knowns": ("input", "state"),
+        "knowns": ("input", "state", "parameter", INDEPENDENT),
         "kinds": ("dependent", "constant", "fixed", "tunable", "discrete"),
     },
     "initial_depends_on": {
@@ -121,6 +136,9 @@ DEPENDENCY_FIELDS = {
         "kinds": ("dependent", "constant"),
     },
 }
+# FMI 2.0 section 2.2.8: the knowns of <Outputs> and <Derivatives> (the independent variable too, but
+# none is declared, so every unknown depends on it without saying so).
+FMI2_OUTPUT_KNOWNS = ("input", "state")
 VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
 
 
@@ -282,11 +300,12 @@ def _per_element(value, size: int, where: str) -> list[list]:
 
 def _check_known(here: str, rule: dict, element: Scalar, known: Scalar, kind: str) -> None:
     if known.causality not in rule["knowns"] and not (known.is_state and "state" in rule["knowns"]):
-        causalities = " and ".join(k for k in rule["knowns"] if k != "state")
+        causalities = " and ".join(k for k in rule["knowns"] if k not in ("state", INDEPENDENT))
         states = " and continuous states" if "state" in rule["knowns"] else ""
+        independent = f" and {INDEPENDENT}" if INDEPENDENT in rule["knowns"] else ""
         raise SpecError(
             f"{here}: {known.name} has causality {known.causality}; only {causalities} variables{states}"
-            f" are knowns here (FMI 2.0 ModelStructure)"
+            f"{independent} are knowns here (FMI ModelStructure)"
         )
     if kind != "dependent" and (known.type, element.type) != ("Real", "Real"):
         raise SpecError(f"{here}: kind {kind!r} ({known.name}) is for Real variables only")
@@ -300,6 +319,13 @@ def _element_dependencies(
         name, kind = _dependency_entry(entry, here)
         if kind not in rule["kinds"]:
             raise SpecError(f"{here}: kind {kind!r} of {name!r} is not one of {rule['kinds']}")
+        if name == INDEPENDENT and INDEPENDENT in rule["knowns"]:
+            if kind != "dependent" and element.type != "Real":
+                raise SpecError(f"{here}: kind {kind!r} ({INDEPENDENT}) is for Real variables only")
+            if INDEPENDENT in resolved:
+                raise SpecError(f"{here}: {INDEPENDENT} is listed twice for {element.name}")
+            resolved[INDEPENDENT] = kind
+            continue
         for known in _known_scalars(name, arrays, by_name, here):
             _check_known(here, rule, element, by_name[known], kind)
             if known in resolved:
@@ -309,7 +335,7 @@ def _element_dependencies(
 
 
 def _resolve_dependencies(where: str, var: dict, elements: list[Scalar], arrays: dict, by_name: dict) -> None:
-    """Check a variable's depends_on / initial_depends_on against FMI 2.0 and store them per element."""
+    """Check a variable's depends_on / initial_depends_on against DEPENDENCY_FIELDS and store them per element."""
     for key, rule in DEPENDENCY_FIELDS.items():
         if key not in var:
             continue
@@ -341,6 +367,8 @@ def load_model(model_dir: Path) -> Model:
         base, vtype = var["name"], var["type"]
         if base in names:
             raise SpecError(f"{where}: name {base!r} is used twice")
+        if base == INDEPENDENT:
+            raise SpecError(f"{where}: name {base!r} is the independent variable's (FMI 3.0 value reference 0)")
         names.add(base)
         arrays[base] = (vtype, next_vr[vtype], size)
         for i in range(size):
@@ -757,21 +785,31 @@ def _is_initial_unknown(s: Scalar) -> bool:
     return (s.causality == "output" or s.is_state or s.derivative_of is not None) and _initial(s) == "calculated"
 
 
+def fmi2_depends_on(s: Scalar, by_name: dict) -> list[tuple[str, str]]:
+    """The knowns of ``depends_on`` that FMI 2.0 has (FMI2_OUTPUT_KNOWNS): no parameter, no time."""
+    return [
+        (name, kind)
+        for name, kind in s.depends_on
+        if name != INDEPENDENT and (by_name[name].causality in FMI2_OUTPUT_KNOWNS or by_name[name].is_state)
+    ]
+
+
 def model_structure(root: ET.Element, model: Model) -> None:
     """<Outputs>: every output with its direct feedthrough (``depends_on``: inputs, and in Model
     Exchange the states). <Derivatives>: every state derivative with the inputs and states it is
     computed from. <InitialUnknowns>: see _is_initial_unknown, in index order, with the inputs and
     parameters its initial value is computed from (``initial_depends_on``)."""
     index_of = _index_of(model)
+    by_name = {s.name: s for s in model.scalars}
     structure = _element(root, "ModelStructure")
     outputs = _element(structure, "Outputs")
     for s in model.scalars:
         if s.causality == "output":
-            _unknown(outputs, index_of[s.name], s.depends_on, index_of)
+            _unknown(outputs, index_of[s.name], fmi2_depends_on(s, by_name), index_of)
     if model.derivatives:
         derivatives = _element(structure, "Derivatives")
         for s in model.derivatives:
-            _unknown(derivatives, index_of[s.name], s.depends_on, index_of)
+            _unknown(derivatives, index_of[s.name], fmi2_depends_on(s, by_name), index_of)
     initial = _element(structure, "InitialUnknowns")
     for s in model.scalars:
         if _is_initial_unknown(s):
@@ -990,25 +1028,26 @@ def _fmi3_unknown(parent: ET.Element, tag: str, var: Fmi3Variable, key: str, vr_
 
 
 def _fmi3_value_references(variables: list[Fmi3Variable]) -> dict[str, int]:
-    """FMI 2.0 scalar name -> the value reference of its FMI 3.0 variable."""
-    return {s.name: var.vr for var in variables for s in var.elements}
+    """FMI 2.0 scalar name -> the value reference of its FMI 3.0 variable; INDEPENDENT -> 0."""
+    return {INDEPENDENT: 0} | {s.name: var.vr for var in variables for s in var.elements}
 
 
 def fmi3_model_structure(
     root: ET.Element, model: Model, variables: list[Fmi3Variable], clocks_of: dict[int, list[int]] | None = None
 ) -> None:
-    """FMI 2.0's lists by variable (FMI 3.0 section 2.4.8): <Output>s with their direct feedthrough,
-    <ContinuousStateDerivative>s (Model Exchange) with the inputs and states they are computed
-    from, in the order of the state vector, then <InitialUnknown>s (outputs, calculated parameters,
+    """FMI 2.0's lists by variable (FMI 3.0 section 2.4.8): <Output>s with their direct feedthrough
+    and the parameters and time they are computed from, <ContinuousStateDerivative>s (Model
+    Exchange) with the inputs, states, parameters and time they are computed from, in the order of
+    the state vector, then <InitialUnknown>s (outputs, calculated parameters,
     states and state derivatives calculated at initialization, each once) with what their initial
     values are computed from. With clocks (``clocks_of``: variable vr -> its clocks' vrs), an output
     of a model partition depends on the partition's clocks and inputs, which the activation takes at
-    its time, and is no initial unknown."""
+    its time, and on the parameters and time it declares, and is no initial unknown."""
     vr_of = _fmi3_value_references(variables)
     structure = _element(root, "ModelStructure")
     for var in variables:
         if var.first.causality == "output" and clocks_of and var.vr in clocks_of:
-            _partition_output(structure, var, variables, clocks_of)
+            _partition_output(structure, var, variables, clocks_of, vr_of)
         elif var.first.causality == "output":
             _fmi3_unknown(structure, "Output", var, "depends_on", vr_of)
     for var in variables:
@@ -1022,13 +1061,17 @@ def fmi3_model_structure(
 
 
 def _partition_output(
-    structure: ET.Element, var: Fmi3Variable, variables: list[Fmi3Variable], clocks_of: dict[int, list[int]]
+    structure: ET.Element,
+    var: Fmi3Variable,
+    variables: list[Fmi3Variable],
+    clocks_of: dict[int, list[int]],
+    vr_of: dict[str, int],
 ) -> None:
     clocks = set(clocks_of[var.vr])
     inputs = {v.vr for v in variables if v.first.causality == "input" and clocks & set(clocks_of.get(v.vr, ()))}
-    _element(
-        structure, "Output", valueReference=var.vr, dependencies=" ".join(str(vr) for vr in sorted(inputs | clocks))
-    )
+    declared = {vr for vr, _ in _fmi3_dependencies(var, "depends_on", vr_of)}
+    knowns = sorted(inputs | clocks | declared)
+    _element(structure, "Output", valueReference=var.vr, dependencies=" ".join(str(vr) for vr in knowns))
 
 
 def clock_value_references(model: Model) -> dict[str, int]:
