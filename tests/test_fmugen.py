@@ -342,3 +342,17 @@ def test_model_exchange_without_states_is_refused(tmp_path):
     (tmp_path / "variables.toml").write_text('[model]\nname = "T"\ndescription = "t"\ninterfaces = ["ModelExchange"]\n')
     with pytest.raises(fmugen.SpecError, match="declares its continuous states"):
         fmugen.load_model(tmp_path)
+
+
+def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
+    """The drive's Scheduled Execution tau: the clock and inputs of its partition (the current loop)
+    and the parameters its equation reads (Kt, N, eta), by value reference."""
+    model = fmugen.load_model(ROOT / "models_src" / "Motor8526Drive")
+    root = ET.fromstring(fmugen.fmi3_model_description(model, "{token}", scheduled=True))
+    vr = {e.get("name"): e.get("valueReference") for e in root.find("ModelVariables")}
+    clocks = {e.get("name"): e.get("valueReference") for e in root.find("ModelVariables").iter("Clock")}
+    tau = next(u for u in root.iter("Output") if u.get("valueReference") == vr["tau"])
+    partition = next(c for c in model.clocks if "tau" in c.variables)
+    inputs = [v for v in partition.variables if next(s for s in model.scalars if s.base == v).causality == "input"]
+    want = {vr[n] for n in ["Kt", "N", "eta", *inputs]} | {clocks[partition.name]}
+    assert tau.get("dependencies").split() == sorted(want, key=int)

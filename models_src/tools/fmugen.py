@@ -27,7 +27,7 @@ An output states what it is computed from, for ``<ModelStructure>``:
     initial_depends_on = ["q0", "tau"]   inputs and parameters its value at the end of initialization
                                          is computed from (<InitialUnknowns>); when absent, all of them
 
-Each FMI version writes the knowns it has (INDEPENDENT_KNOWNS below): FMI 2.0's <Outputs> and
+Each FMI version writes the knowns it has (FMI2_OUTPUT_KNOWNS below): FMI 2.0's <Outputs> and
 <Derivatives> take inputs and continuous states only (section 2.2.8: parameters are no knowns
 there, and with no independent variable declared every unknown is taken to depend on time), so
 parameters and ``time`` are left out of them; FMI 3.0 (section 2.4.8) lists every one, ``time`` as
@@ -40,13 +40,12 @@ array the value is either one list for every element or one list per element (``
 
 Model Exchange: ``[model] interfaces = ["CoSimulation", "ModelExchange"]`` (the default is Co-Simulation
 only) and, for every continuous state, a ``[variable.derivative]`` table under the state's variable
-(a continuous Real output) with the derivative's ``description``, ``unit``, ``depends_on``
-(the inputs, states, parameters and ``time`` it is computed from, <Derivatives>) and
-``initial_depends_on``. fmugen appends a local
-variable ``der(x[i])`` per state element after all declared variables (so the value references of
-the declared ones do not depend on the interfaces); the states are numbered in that order. An
-output of such a model may name states in its ``depends_on`` too: in Model Exchange the knowns of
-<Outputs> are the inputs and the continuous states.
+(a continuous Real output) with the derivative's ``description``, ``unit``, ``depends_on`` (the
+inputs, states, parameters and ``time`` it is computed from, <Derivatives>) and
+``initial_depends_on``. fmugen appends a local variable ``der(x[i])`` per state element after all
+declared variables (so the value references of the declared ones do not depend on the
+interfaces); the states are numbered in that order. An output of such a model may name states in
+its ``depends_on`` too: in Model Exchange the continuous states are knowns of <Outputs>.
 
 Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per constant periodic input clock, with
 ``name``, ``period`` (a fixed Real parameter whose start value is the interval), ``priority``
