@@ -209,6 +209,40 @@ def test_parameters_and_time_are_knowns_of_the_fmi3_output_only(tmp_path):
     ]
 
 
+def _with_knowns(tmp_path: Path, table: str, output_keys: str) -> Path:
+    path = _write_model(tmp_path, output_keys) / "variables.toml"
+    path.write_text(path.read_text().replace("[model]", f"[knowns]\n{table}\n\n[model]", 1))
+    return tmp_path
+
+
+def test_a_knowns_group_stands_for_its_entries(tmp_path):
+    """A "@g" entry is the [knowns] table's list g, in a flat list and in a list per element."""
+    flat = 'depends_on = ["@g", "x0[2]"]\ninitial_depends_on = [["@g"], ["x0[1]"]]'
+    grouped = fmugen.load_model(_with_knowns(tmp_path, 'g = ["u", { name = "k", kind = "constant" }]', flat))
+    spelt = 'depends_on = ["u", { name = "k", kind = "constant" }, "x0[2]"]\n'
+    spelt += 'initial_depends_on = [["u", { name = "k", kind = "constant" }], ["x0[1]"]]'
+    (tmp_path / "spelt").mkdir()
+    plain = fmugen.load_model(_write_model(tmp_path / "spelt", spelt))
+    for key in ("depends_on", "initial_depends_on"):
+        assert [getattr(s, key) for s in grouped.scalars] == [getattr(s, key) for s in plain.scalars]
+    assert grouped.scalars[-1].depends_on  # the output's list is not empty
+
+
+@pytest.mark.parametrize(
+    "table, keys, message",
+    [
+        ('g = ["u"]', 'depends_on = ["@h"]', "'@h' names no list of the \\[knowns\\] table \\['g'\\]"),
+        ('g = ["@f"]', 'depends_on = ["@g"]', "\\[knowns\\] g must be a list of variable names"),
+        ('g = "u"', 'depends_on = ["@g"]', "\\[knowns\\] g must be a list of variable names"),
+        ('g = ["nothing"]', 'depends_on = ["@g"]', "unknown variable 'nothing'"),
+    ],
+)
+def test_a_bad_knowns_group_is_refused(tmp_path, table, keys, message):
+    with pytest.raises(fmugen.SpecError, match=message) as err:
+        fmugen.load_model(_with_knowns(tmp_path, table, keys))
+    assert "variables.toml" in str(err.value)
+
+
 def test_undeclared_dependencies_are_none_for_outputs_and_all_knowns_at_initialization(tmp_path):
     outputs, initial = _structure(tmp_path, "")
     assert outputs == [{"index": "6", "dependencies": ""}, {"index": "7", "dependencies": ""}]

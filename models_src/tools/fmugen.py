@@ -37,6 +37,8 @@ An entry is a variable (every element of an array), one element (``"q0[2]"``), o
 names how the known enters, ``{ name = "q0[2]", kind = "constant" }`` (FMI dependenciesKind: a
 constant factor; ``fixed``, ``tunable`` and ``discrete`` factors only in ``depends_on``). For an
 array the value is either one list for every element or one list per element (``[[...], [...]]``).
+Entries several variables share are named once in a ``[knowns]`` table (``plan = ["time", "L1"]``)
+and written ``"@plan"`` in a list.
 
 Model Exchange: ``[model] interfaces = ["CoSimulation", "ModelExchange"]`` (the default is Co-Simulation
 only) and, for every continuous state, a ``[variable.derivative]`` table under the state's variable
@@ -333,7 +335,36 @@ def _element_dependencies(
     return list(resolved.items())
 
 
-def _resolve_dependencies(where: str, var: dict, elements: list[Scalar], arrays: dict, by_name: dict) -> None:
+GROUP_MARK = "@"  # "@plan" in a dependency list: every name of the [knowns] table's list "plan"
+
+
+def _knowns_groups(spec: dict, toml_path: Path) -> dict[str, list]:
+    """The [knowns] table: named lists of dependency entries that several variables share."""
+    groups = spec.get("knowns", {})
+    for name, entries in groups.items():
+        if not isinstance(entries, list) or any(isinstance(e, str) and e.startswith(GROUP_MARK) for e in entries):
+            raise SpecError(f"{toml_path}: [knowns] {name} must be a list of variable names (no {GROUP_MARK}group)")
+    return groups
+
+
+def _expand_groups(value, groups: dict, where: str):
+    """A dependency list with each "@name" entry replaced by the entries of [knowns] ``name``."""
+    if not isinstance(value, list):
+        return value
+    out = []
+    for entry in value:
+        if isinstance(entry, str) and entry.startswith(GROUP_MARK):
+            if entry[1:] not in groups:
+                raise SpecError(f"{where}: {entry!r} names no list of the [knowns] table {sorted(groups)}")
+            out.extend(groups[entry[1:]])
+        else:
+            out.append(_expand_groups(entry, groups, where))
+    return out
+
+
+def _resolve_dependencies(
+    where: str, var: dict, elements: list[Scalar], arrays: dict, by_name: dict, groups: dict
+) -> None:
     """Check a variable's depends_on / initial_depends_on against DEPENDENCY_FIELDS and store them per element."""
     for key, rule in DEPENDENCY_FIELDS.items():
         if key not in var:
@@ -341,7 +372,8 @@ def _resolve_dependencies(where: str, var: dict, elements: list[Scalar], arrays:
         here = f"{where}: {key}"
         if var["causality"] not in rule["unknowns"] and not elements[0].derivative_of:
             raise SpecError(f"{here}: only a variable of causality {' or '.join(rule['unknowns'])} declares it")
-        for element, entries in zip(elements, _per_element(var[key], len(elements), here)):
+        entries_per_element = _per_element(_expand_groups(var[key], groups, here), len(elements), here)
+        for element, entries in zip(elements, entries_per_element):
             setattr(element, key, _element_dependencies(here, rule, element, entries, arrays, by_name))
 
 
@@ -351,6 +383,7 @@ def load_model(model_dir: Path) -> Model:
         spec = tomllib.load(f)
     params = load_params()
     head = spec["model"]
+    groups = _knowns_groups(spec, toml_path)
     scalars, arrays, names, declared = [], {}, set(), []
     next_vr = {t: 0 for t in TYPES}
     for k, (source, var) in enumerate(expand_includes(toml_path, spec.get("variable", []))):
@@ -395,7 +428,7 @@ def load_model(model_dir: Path) -> Model:
     declared += _append_derivatives(declared, scalars, arrays, names, next_vr, interfaces)
     by_name = {s.name: s for s in scalars}
     for where, var, first in declared:
-        _resolve_dependencies(where, var, scalars[first : first + int(var.get("size", 1))], arrays, by_name)
+        _resolve_dependencies(where, var, scalars[first : first + int(var.get("size", 1))], arrays, by_name, groups)
     return Model(
         name=head["name"],
         description=head["description"],
