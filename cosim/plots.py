@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 from matplotlib.transforms import Bbox, IdentityTransform
+from mpl_toolkits.mplot3d import proj3d
 
 JOINTS = ("q1 (about Z)", "q2 (about Y)", "q3 (about X)")
 SAVE_DPI = 110
@@ -251,6 +253,7 @@ class _NumberField:
         box = Bbox([[x0, field.y0 - 2], [x0 + int(np.ceil(cell)) + 1, field.y1 + 2]])
         self.width = width
         self.shifts = [round(field.x0 + i * cell) - x0 for i in range(width)]
+        self.box = Bbox([[x0, box.y0], [x0 + self.shifts[-1] + box.width, box.y1]])  # all its cells
         clean = canvas.copy_from_bbox(box.padded(4))  # all that a glyph drawn at x0 can touch
         probe.set(ha="left", x=x0)
         self.glyphs = {}
@@ -275,16 +278,19 @@ class DrawingFrames:
     shoulder at the letter; on the right the letter square-on in its own plane, filling the panel.
     Both show the planned path (dashed), the drawn trace (``INK``, pen down only) and the pen-up
     moves (dotted); the pen is a filled dot when down, a ring when up; the time, the phase and the
-    path error are written above. Everything that never moves is drawn once, and the trace, which
-    only grows, is drawn into a saved image piece by piece as the frames reach it: ``render(k)``
-    restores that image, adds the samples since the frame before and draws what moves."""
+    path error are written above. Everything that never moves is drawn once. The view never
+    changes either, so the arm and the trace are projected to pixels once, and each frame draws
+    plain 2-D lines (mplot3d re-projects a 3-D line each time it is drawn). The trace, which only
+    grows, is drawn into a saved image piece by piece as the frames reach it: ``render(k)`` puts
+    back from that image the boxes that moved in the frame before, adds the samples since then and
+    draws what moves; ``changed`` lists the boxes of pixels that may differ from the frame before."""
 
     def __init__(self, t, q, p, p_ref, L1, L2, phase=None):
         self.t = np.asarray(t)
         self.phase = np.full(len(t), PEN_DOWN) if phase is None else np.rint(phase).astype(int)
         self.pen_down = self.phase == PEN_DOWN
         self.err = np.linalg.norm(p - p_ref, axis=1)
-        self.arm = np.stack(arm_points(q, L1, L2) + (p,), axis=1)  # (n, 4 points, xyz)
+        arm = np.stack(arm_points(q, L1, L2) + (p,), axis=1)  # (n, 4 points, xyz)
         down = self.pen_down[:, None]
         letter = p_ref[self.pen_down] if self.pen_down.any() else p_ref
         centre, u, v = letter_plane(letter)
@@ -292,12 +298,11 @@ class DrawingFrames:
         def in_plane(x):  # [mm] along the letter's width and height
             return np.column_stack([(x - centre) @ u, (x - centre) @ v]) * 1e3
 
-        self.pen3, self.pen2 = np.asarray(p), in_plane(p)
         # the runs of samples with the pen down (ink) or up: [start, end) each
         self.run_starts = np.flatnonzero(np.diff(self.pen_down, prepend=not self.pen_down[:1].any()))
         self.run_ends = np.append(self.run_starts[1:], len(t))
         self.fig = agg_figure(figsize=(VIDEO_SIZE[0] / 100, VIDEO_SIZE[1] / 100), dpi=100)
-        self.arm_axes = self._arm_panel(np.where(down, p_ref, np.nan), np.cross(u, v))
+        self.arm_axes = self._arm_panel(arm, np.where(down, p_ref, np.nan), np.cross(u, v))
         self.letter_axes = self._letter_panel(in_plane(np.where(down, p_ref, np.nan)), in_plane(letter))
         self._header()
         self.fig.legend(
@@ -309,13 +314,30 @@ class DrawingFrames:
             frameon=False,
         )
         self.fig.canvas.draw()
+        # pixels (display coordinates) of the arm's points and of the pen in either panel
+        self.arm = self._projected(arm.reshape(-1, 3)).reshape(len(arm), 4, 2)
+        self.pen3 = self._projected(np.asarray(p))
+        self.pen2 = self.letter_axes.transData.transform(in_plane(p))
         w, h = VIDEO_SIZE
         number = dict(fontsize=13, family="monospace")
         self.time_field = _NumberField(self.fig, 0.14 * w, 0.905 * h, 6, **number)
         self.err_field = _NumberField(self.fig, 0.76 * w, 0.905 * h, 7, **number)
-        self.background = self.fig.canvas.copy_from_bbox(self.fig.bbox)
-        self.phase_names = self._phase_names()
-        self.traced, self.trace = 0, self.background  # samples [0, traced) of the trace are in `trace`
+        self.phase_names, phase_box = self._phase_names()
+        # the canvas's pixels, top row first, and the image of the trace so far beside them
+        self.pixels = np.asarray(self.fig.canvas.buffer_rgba())
+        self.background = self.pixels.copy()
+        self.trace = self.background.copy()
+        self.traced = 0  # samples [0, traced) of the trace are in `trace`
+        # what is written over the header every frame, its old text cleared first
+        self.header = np.array([_rows_and_columns(box) for box in (phase_box, self.time_field.box, self.err_field.box)])
+        self.moved = _WHOLE_FRAME  # boxes drawn over since `trace`: put back before the next frame
+        self.changed = _WHOLE_FRAME
+
+    def _projected(self, xyz) -> np.ndarray:
+        """Pixels (display coordinates, n x 2) of points (n, 3) [m] in the arm's panel as drawn."""
+        ax = self.arm_axes
+        x, y, _ = proj3d.proj_transform(*np.asarray(xyz, float).T, ax.get_proj())
+        return ax.transData.transform(np.column_stack([x, y]))
 
     def _header(self):
         """The title and the clock line but its numbers (``_NumberField``) and phase (``_phase_names``)."""
@@ -333,8 +355,9 @@ class DrawingFrames:
         self.fig.text(0.765, 0.905, "µm", **text)
         self.phase_text = self.fig.text(0.42, 0.905, "", ha="center", animated=True, **text)
 
-    def _phase_names(self) -> dict:
-        """Each phase's name written into the static image, {phase: the saved box around it}."""
+    def _phase_names(self) -> tuple[dict, Bbox]:
+        """Each phase's name written into the static image, {phase: the saved box around it}, and
+        that box (the same for all)."""
         canvas, renderer = self.fig.canvas, self.fig.canvas.get_renderer()
         names = {phase: PHASE_NAMES.get(int(phase), f"phase {phase}") for phase in np.unique(self.phase)}
         boxes = []
@@ -342,20 +365,21 @@ class DrawingFrames:
             self.phase_text.set_text(name)
             boxes.append(self.phase_text.get_window_extent(renderer).padded(3))
         box = Bbox.union(boxes)
+        background = canvas.copy_from_bbox(box)
         out = {}
         for phase, name in names.items():
-            canvas.restore_region(self.background)
+            canvas.restore_region(background)
             self.phase_text.set_text(name)
             self.fig.draw_artist(self.phase_text)
             out[phase] = canvas.copy_from_bbox(box)
-        canvas.restore_region(self.background)
-        return out
+        canvas.restore_region(background)
+        return out, box
 
-    def _arm_panel(self, planned, towards_arm):
+    def _arm_panel(self, arm, planned, towards_arm):
         ax = self.fig.add_axes((0.0, 0.08, 0.44, 0.8), projection="3d")
         (self.planned_line,) = ax.plot(*planned.T, "--", color="0.2", lw=1.0)
-        lo = np.nanmin(self.arm.reshape(-1, 3), axis=0) - 0.02
-        hi = np.nanmax(self.arm.reshape(-1, 3), axis=0) + 0.02
+        lo = np.nanmin(arm.reshape(-1, 3), axis=0) - 0.02
+        hi = np.nanmax(arm.reshape(-1, 3), axis=0) + 0.02
         ax.set(
             xlim=(lo[0], hi[0]),
             ylim=(lo[1], hi[1]),
@@ -368,10 +392,10 @@ class DrawingFrames:
         # over the arm's shoulder: 35 deg beside the letter's normal, from the arm's side
         ax.view_init(elev=20, azim=np.degrees(np.arctan2(towards_arm[1], towards_arm[0])) + 35)
         ax.tick_params(labelsize=8)
-        (self.arm_line,) = ax.plot([], [], [], "o-", lw=3, ms=5, color="tab:blue", animated=True)
+        self.arm_line = self._pixel_line(ax, marker="o", lw=3, ms=5, color="tab:blue")
         # round caps: the trace drawn in pieces joins as one line's round joins would
-        (self.ink3_line,) = ax.plot([], [], [], lw=2, color=INK, solid_capstyle="round", animated=True)
-        (self.up3_line,) = ax.plot([], [], [], ":", lw=1.2, color="0.45", animated=True)
+        self.ink3_line = self._pixel_line(ax, lw=2, color=INK, solid_capstyle="round")
+        self.up3_line = self._pixel_line(ax, ls=":", lw=1.2, color="0.45")
         return ax
 
     def _letter_panel(self, planned, letter):
@@ -387,60 +411,116 @@ class DrawingFrames:
         )
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
-        (self.ink_line,) = ax.plot([], [], lw=2.5, color=INK, solid_capstyle="round", animated=True)
-        (self.up_line,) = ax.plot([], [], ":", lw=1.2, color="0.45", animated=True)
-        (self.pen_dot,) = ax.plot([], [], "o", ms=10, mew=2, animated=True)
+        self.ink_line = self._pixel_line(ax, lw=2.5, color=INK, solid_capstyle="round")
+        self.up_line = self._pixel_line(ax, ls=":", lw=1.2, color="0.45")
+        self.pen_dot = self._pixel_line(ax, ls="none", marker="o", ms=10, mew=2)
         return ax
 
-    def _draw_trace(self, first: int, end: int) -> None:
-        """Samples [first, end) of the trace, each run (pen down: ink; up: dotted) with its lines."""
+    def _pixel_line(self, ax, **style) -> Line2D:
+        """A line drawn over ``ax`` at given pixels (display coordinates), clipped to it as the
+        axes' own lines are; ``line.pad``: how far its ink reaches beyond its points [px]."""
+        line = Line2D([], [], transform=IdentityTransform(), animated=True, **style)
+        line.set_figure(self.fig)
+        line.set_clip_box(ax.bbox)
+        reach = max(
+            line.get_linewidth(),
+            line.get_markersize() + line.get_markeredgewidth() if line.get_marker() != "None" else 0.0,
+        )
+        line.pad = reach / 2 * self.fig.dpi / 72 + 2  # and antialiasing's pixel
+        return line
+
+    def _draw(self, line, xy, points_per_box=16) -> np.ndarray:
+        """``line`` through pixels ``xy`` (n, 2) drawn on the canvas; the boxes it may have drawn
+        in (``_boxes_along``)."""
+        line.set_data(xy[:, 0], xy[:, 1])
+        self.fig.draw_artist(line)
+        return _boxes_along(xy, line.pad, points_per_box)
+
+    def _draw_trace(self, first: int, end: int) -> list[np.ndarray]:
+        """Samples [first, end) of the trace, each run (pen down: ink; up: dotted) with its lines;
+        the boxes drawn in."""
+        boxes = []
         for start, stop in zip(self.run_starts, self.run_ends):
             if stop <= first or start >= end:
                 continue
             piece = slice(max(start, first), min(stop, end))
             lines = (self.ink3_line, self.ink_line) if self.pen_down[start] else (self.up3_line, self.up_line)
-            lines[0].set_data_3d(*self.pen3[piece].T)
-            lines[1].set_data(*self.pen2[piece].T)
-            for line in lines:
-                line.axes.draw_artist(line)
+            boxes += [self._draw(lines[0], self.pen3[piece]), self._draw(lines[1], self.pen2[piece])]
+        return boxes
 
-    def _trace_until(self, end: int) -> None:
-        """Restore the image with the trace of samples [0, end): the saved one, with the samples it
-        lacks drawn into it and saved again (from the bare background for an earlier frame)."""
-        canvas = self.fig.canvas
+    def _trace_until(self, end: int) -> list[np.ndarray]:
+        """The canvas holding the trace of samples [0, end), as ``trace`` does after it (from the
+        bare background for an earlier frame); the boxes that changed in it."""
+        boxes = [self.moved]
+        _copy_boxes(self.trace, self.pixels, self.moved)
         if end < self.traced:
-            self.traced, self.trace = 0, self.background
-        canvas.restore_region(self.trace)
+            self.pixels[:], self.trace[:], self.traced = self.background, self.background, 0
+            boxes.append(_WHOLE_FRAME)
         if end > self.traced:
-            self._draw_trace(max(self.traced - 1, 0), end)  # from the last sample drawn: the pieces join
-            self.traced, self.trace = end, canvas.copy_from_bbox(self.fig.bbox)
+            drawn = self._draw_trace(max(self.traced - 1, 0), end)  # from the last sample drawn: the pieces join
+            _copy_boxes(self.pixels, self.trace, np.concatenate(drawn))
+            self.traced = end
+            boxes += drawn
+        return boxes
 
     def render(self, k: int):
         """Frame ``k`` (a sample index): the canvas's RGBA buffer, (height, width, 4) bytes."""
         down = bool(self.pen_down[k])
         run_start = int(self.run_starts[np.searchsorted(self.run_starts, k, side="right") - 1])
         # a dotted run is saved only once it is complete: drawn in one piece, its dots stay even
-        self._trace_until(k + 1 if down else run_start)
-        if not down:
-            self._draw_trace(run_start, k + 1)
+        changed = self._trace_until(k + 1 if down else run_start)
+        moved = [] if down else self._draw_trace(run_start, k + 1)
         canvas = self.fig.canvas
         canvas.restore_region(self.phase_names[self.phase[k]])
-        self.arm_line.set_data_3d(*self.arm[k].T)
-        self.pen_dot.set_data(self.pen2[k : k + 1].T)
         self.pen_dot.set(markerfacecolor=INK if down else "none", markeredgecolor=INK if down else "0.3")
-        for artist in (self.arm_line, self.pen_dot):
-            artist.axes.draw_artist(artist)
+        moved += [
+            self._draw(self.arm_line, self.arm[k], points_per_box=1),
+            self._draw(self.pen_dot, self.pen2[k : k + 1]),
+            self.header,
+        ]
         self.time_field.draw(canvas, f"{self.t[k]:.2f}")
         self.err_field.draw(canvas, f"{self.err[k] * 1e6:.2f}")
+        self.moved = np.concatenate(moved)
+        self.changed = np.concatenate(changed + [self.moved])
         return canvas.buffer_rgba()
+
+
+# A box of pixels: [first row, end row, first column, end column), rows from the top of the image.
+_WHOLE_FRAME = np.array([[0, VIDEO_SIZE[1], 0, VIDEO_SIZE[0]]])
+
+
+def _rows_and_columns(box: Bbox) -> np.ndarray:
+    """A box in display coordinates (y up) as pixels of the image, [row0, row1, col0, col1)."""
+    height = VIDEO_SIZE[1]
+    return np.array([height - np.ceil(box.y1), height - np.floor(box.y0), np.floor(box.x0), np.ceil(box.x1)], int)
+
+
+def _boxes_along(xy, pad: float, points_per_box: int) -> np.ndarray:
+    """Boxes of pixels (m, 4: [row0, row1, col0, col1), clipped to the image) that together hold
+    a line through display points ``xy`` (n, 2) and ``pad`` pixels around it: one a run of
+    ``points_per_box`` segments (one box a segment for a few long ones: a box around a slanted
+    line holds mostly what it does not touch; many boxes cost more than they save)."""
+    starts = np.arange(0, max(len(xy) - 1, 1), points_per_box)
+    ends = np.minimum(starts + points_per_box, len(xy) - 1)
+    lo, hi = np.minimum.reduceat(xy, starts), np.maximum.reduceat(xy, starts)
+    lo, hi = np.minimum(lo, xy[ends]), np.maximum(hi, xy[ends])
+    width, height = VIDEO_SIZE
+    rows = np.clip(np.column_stack([height - np.ceil(hi[:, 1] + pad), height - np.floor(lo[:, 1] - pad)]), 0, height)
+    cols = np.clip(np.column_stack([np.floor(lo[:, 0] - pad), np.ceil(hi[:, 0] + pad)]), 0, width)
+    return np.column_stack([rows, cols]).astype(int)
+
+
+def _copy_boxes(source: np.ndarray, target: np.ndarray, boxes: np.ndarray) -> None:
+    for r0, r1, c0, c1 in boxes.tolist():
+        target[r0:r1, c0:c1] = source[r0:r1, c0:c1]
 
 
 class Yuv420:
     """RGBA frames (height, width, 4) as yuv420p, the encoder's own input, in one buffer (the Y,
     U and V planes, BT.601 limited range as ffmpeg converts by default). Only the 8 x 8 tiles that
-    differ from the frame before are converted: a drawing video changes in a few per cent of them
-    a frame, and converting whole frames (ffmpeg's swscale, fed RGBA) doubles the encoder's time;
-    a third of the bytes go through the pipe."""
+    a frame may have changed (the boxes its drawing says) are converted: a drawing video changes
+    in a few per cent of them a frame, and converting whole frames (ffmpeg's swscale, fed RGBA)
+    doubles the encoder's time; a third of the bytes go through the pipe."""
 
     TILE = 8
     Y = np.array([0.256788, 0.504129, 0.097906], np.float32)  # per unit of R, G, B in 0..255
@@ -457,42 +537,48 @@ class Yuv420:
         self.u = self.buffer[n : n + n // 4].reshape(rows, half, cols, half)
         self.v = self.buffer[n + n // 4 :].reshape(rows, half, cols, half)
         self.tiles = (rows, cols)
-        self.previous: np.ndarray | None = None
-        # compared two pixels at a time (uint64: half the elements), into an array reused: a
-        # fresh one a frame costs page faults
-        self.changed = np.empty((height, width // 2), bool)
+        self.whole = np.array([[0, height, 0, width]])
+        self.previous: np.ndarray | None = None  # the frame before, as it was converted
 
-    def __call__(self, rgba) -> np.ndarray:
+    def __call__(self, rgba, changed=None) -> np.ndarray:
         """The frame's yuv420p bytes (this object's buffer: valid until the next call); ``rgba``:
-        any buffer of its bytes (the canvas's ``buffer_rgba()``)."""
+        any buffer of its bytes (the canvas's ``buffer_rgba()``); ``changed``: the boxes of pixels
+        that may differ from the frame converted before, (m, 4) [row0, row1, col0, col1) (all of
+        it if not given)."""
         (rows, cols), tile = self.tiles, self.TILE
         raw = np.frombuffer(rgba, np.uint8)
-        rgba, pairs = raw.reshape(rows * tile, cols * tile, 4), raw.view(np.uint64).reshape(rows * tile, -1)
+        # compared two pixels at a time (uint64: half the elements)
+        pairs = raw.view(np.uint64).reshape(rows, tile, cols, tile // 2)
         if self.previous is None:
             ti, tj = np.nonzero(np.ones(self.tiles, bool))
             self.previous = pairs.copy()
         else:
-            ti, tj = self._changed_tiles(np.not_equal(pairs, self.previous, out=self.changed))
-            # only the changed tiles differ from the frame before: copied, the rest is already equal
-            previous = self.previous.reshape(rows, tile, cols, tile // 2)
-            previous[ti, :, tj, :] = pairs.reshape(rows, tile, cols, tile // 2)[ti, :, tj, :]
+            ti, tj = np.nonzero(self._tiles(self.whole if changed is None else changed))
+            # a box drawn in holds many tiles the frame left as they were: those are not converted
+            now = pairs[ti, :, tj, :]
+            differ = np.flatnonzero((now != self.previous[ti, :, tj, :]).any(axis=(1, 2)))
+            ti, tj = ti[differ], tj[differ]
+            self.previous[ti, :, tj, :] = now[differ]
         if ti.size:
-            rgb = rgba.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :3].astype(np.float32)
+            rgb = raw.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :3].astype(np.float32)
             self.y[ti, :, tj, :] = np.rint(rgb @ self.Y + 16.0)
             mean = (rgb[:, 0::2, 0::2] + rgb[:, 0::2, 1::2] + rgb[:, 1::2, 0::2] + rgb[:, 1::2, 1::2]) * 0.25
             self.u[ti, :, tj, :] = np.rint(mean @ self.U + 128.0)
             self.v[ti, :, tj, :] = np.rint(mean @ self.V + 128.0)
         return self.buffer
 
-    def _changed_tiles(self, changed_pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(tile rows, tile columns) of the tiles holding a changed pair of pixels: the rows of
-        tiles first, then the columns within those only (numpy's any over two strided axes is
-        several times slower)."""
+    def _tiles(self, boxes) -> np.ndarray:
+        """The tiles (rows, cols of them) that the boxes of pixels touch, as a mask: +1 and -1 at
+        each box's corners, summed down and across (a loop over the boxes costs more)."""
         (rows, cols), tile = self.tiles, self.TILE
-        bands = np.flatnonzero(changed_pairs.reshape(rows, -1).any(axis=1))
-        within = changed_pairs.reshape(rows, tile, -1)[bands].any(axis=1)
-        at, tj = np.nonzero(within.reshape(len(bands), cols, tile // 2).any(axis=2))
-        return bands[at], tj
+        boxes = np.asarray(boxes).reshape(-1, 4)
+        boxes = boxes[(boxes[:, 0] < boxes[:, 1]) & (boxes[:, 2] < boxes[:, 3])]
+        r0, c0 = boxes[:, 0] // tile, boxes[:, 2] // tile
+        r1, c1 = -(-boxes[:, 1] // tile), -(-boxes[:, 3] // tile)
+        corners = np.zeros((rows + 1, cols + 1), np.int32)
+        for r, c, sign in ((r0, c0, 1), (r0, c1, -1), (r1, c0, -1), (r1, c1, 1)):
+            np.add.at(corners, (r, c), sign)
+        return corners.cumsum(axis=0).cumsum(axis=1)[:rows, :cols] > 0
 
 
 class _VideoFile:
@@ -531,9 +617,10 @@ class _VideoFile:
             self.gif = imageio.get_writer(self.tmp, duration=1.0 / fps)
             self.writer = None
 
-    def add(self, rgba) -> None:
+    def add(self, rgba, changed=None) -> None:
+        """A frame; ``changed``: as ``Yuv420`` takes it."""
         if self.writer is not None:
-            self.writer.send(self.planes(rgba))
+            self.writer.send(self.planes(rgba, changed))
         else:
             self.gif.append_data(np.asarray(rgba)[:, :, :3])
 
@@ -556,7 +643,7 @@ def write_video(frames: DrawingFrames, indices, path, fps=16.0) -> Path:
     not available), written atomically; returns the path written."""
     with _VideoFile(path, fps) as video:
         for k in indices:
-            video.add(frames.render(k))
+            video.add(frames.render(k), frames.changed)
     return video.path
 
 
@@ -566,7 +653,7 @@ def animation(t, q, p, p_ref, L1, L2, path, phase=None, fps=16.0, speed=2.0, idl
     with _VideoFile(path, fps) as video:  # ffmpeg starts while the figure is drawn
         frames = DrawingFrames(t, q, p, p_ref, L1, L2, phase)
         for k in frame_indices(t, frames.pen_down, fps, speed, idle_speed):
-            video.add(frames.render(k))
+            video.add(frames.render(k), frames.changed)
     return video.path
 
 

@@ -78,17 +78,50 @@ def test_the_video_is_a_small_1280x720_mp4(run, tmp_path):
     assert n_frames == len(plots.frame_indices(t, np.rint(phase) == plots.PEN_DOWN))
 
 
+def test_the_arm_is_drawn_where_mplot3d_projects_it(frames, run):
+    """The arm and the pen are projected to pixels once; mplot3d projecting a 3-D line of the same
+    points in the same axes puts them within a hundredth of a pixel of that."""
+    from matplotlib.backends.backend_agg import RendererAgg
+
+    t, q, p, _, _ = run
+    arm = np.stack(plots.arm_points(q, 0.30, 0.30) + (p,), axis=1)
+    ax = frames.arm_axes
+    scratch = RendererAgg(*plots.VIDEO_SIZE, frames.fig.dpi)  # the video's canvas stays as it is
+    for k in (0, len(t) // 2, len(t) - 1):
+        (line,) = ax.plot(*arm[k].T)
+        line.draw(scratch)  # a Line3D projects its points as it draws
+        line.remove()
+        assert np.allclose(ax.transData.transform(line.get_xydata()), frames.arm[k], atol=0.01)
+    (line,) = ax.plot(*p.T)
+    line.draw(scratch)
+    line.remove()
+    assert np.allclose(ax.transData.transform(line.get_xydata()), frames.pen3, atol=0.01)
+
+
+def test_a_frame_is_the_same_whichever_frame_came_before(frames):
+    """Each frame puts back only the boxes the frame before drew in: nothing of the arm, the pen
+    or the header before stays behind (a longer time, the other phase's name)."""
+    returning = int(np.flatnonzero(frames.phase == 2)[0])  # the pen up from here on: the saved trace stays
+    assert frames.t[returning] < 10.0 < frames.t[-1]
+    frames.render(0)  # an earlier frame than the one before: drawn from the bare background
+    frames.render(returning + 1)
+    after_the_next_sample = np.asarray(frames.render(returning)).copy()
+    frames.render(len(frames.t) - 1)  # the arm back home, "done", a clock of one digit more
+    assert np.array_equal(np.asarray(frames.render(returning)), after_the_next_sample)
+
+
 def test_frames_reach_the_encoder_as_ffmpeg_would_convert_them(frames):
-    """Yuv420 converts only the tiles a frame changed: the result is that of converting the whole
-    frame afresh, and ffmpeg's own RGBA conversion within a level of luma (chroma is filtered a
-    little differently: within a few levels, on a few pixels)."""
+    """Yuv420 converts only the tiles a frame changed (within the boxes the frame says it drew
+    in): the result is that of converting the whole frame afresh, and ffmpeg's own RGBA conversion
+    within a level of luma (chroma is filtered a little differently: within a few levels, on a few
+    pixels)."""
     imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
     import subprocess
 
     frames.render(0)
     size, incremental = plots.VIDEO_SIZE, plots.Yuv420(*plots.VIDEO_SIZE)
     for k in range(0, len(frames.t), 500):
-        planes = incremental(frames.render(k)).copy()
+        planes = incremental(frames.render(k), frames.changed).copy()
     rgba = bytes(frames.render(k))
     assert np.array_equal(planes, plots.Yuv420(*size)(rgba))
     ffmpeg = subprocess.run(
