@@ -523,9 +523,9 @@ class Yuv420:
     doubles the encoder's time; a third of the bytes go through the pipe."""
 
     TILE = 8
-    Y = np.array([0.256788, 0.504129, 0.097906], np.float32)  # per unit of R, G, B in 0..255
-    U = np.array([-0.148223, -0.290993, 0.439216], np.float32)
-    V = np.array([0.439216, -0.367788, -0.071427], np.float32)
+    Y = np.array([0.256788, 0.504129, 0.097906])  # per unit of R, G, B in 0..255
+    U = np.array([-0.148223, -0.290993, 0.439216])
+    V = np.array([0.439216, -0.367788, -0.071427])
 
     def __init__(self, width: int, height: int):
         if width % self.TILE or height % self.TILE:
@@ -559,13 +559,33 @@ class Yuv420:
             differ = np.flatnonzero((now != self.previous[ti, :, tj, :]).any(axis=(1, 2)))
             ti, tj = ti[differ], tj[differ]
             self.previous[ti, :, tj, :] = now[differ]
-        if ti.size:
-            rgb = raw.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :3].astype(np.float32)
-            self.y[ti, :, tj, :] = np.rint(rgb @ self.Y + 16.0)
-            mean = (rgb[:, 0::2, 0::2] + rgb[:, 0::2, 1::2] + rgb[:, 1::2, 0::2] + rgb[:, 1::2, 1::2]) * 0.25
-            self.u[ti, :, tj, :] = np.rint(mean @ self.U + 128.0)
-            self.v[ti, :, tj, :] = np.rint(mean @ self.V + 128.0)
+        if ti.size == rows * cols:  # the same arithmetic, on whole planes: no copying into tiles
+            y, u, v = self._converted(raw.reshape(rows * tile, cols * tile, 4))
+            self.buffer[:] = np.concatenate([y.ravel(), u.ravel(), v.ravel()])
+        elif ti.size:
+            y, u, v = self._converted(raw.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :])
+            self.y[ti, :, tj, :], self.u[ti, :, tj, :], self.v[ti, :, tj, :] = y, u, v
         return self.buffer
+
+    def _converted(self, rgba) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The Y, U, V of pixels (..., rows, columns, 4), the chroma of each 2 x 2 pixels' mean,
+        as uint8: in integers, the coefficients in 16 fraction bits (float32 arithmetic costs
+        five times as much), element by element, so a pixel's value does not depend on the shape."""
+        r, g, b = (rgba[..., channel].astype(np.int32) for channel in range(3))
+        y = self._weighed((r, g, b), self.Y, 16)
+        r, g, b = (c[..., 0::2, 0::2] + c[..., 0::2, 1::2] + c[..., 1::2, 0::2] + c[..., 1::2, 1::2] for c in (r, g, b))
+        return y, self._weighed((r, g, b), self.U, 128, 2), self._weighed((r, g, b), self.V, 128, 2)
+
+    @staticmethod
+    def _weighed(rgb, weights, offset: int, sum_bits: int = 0) -> np.ndarray:
+        """offset + weights . rgb, rounded to uint8; ``rgb``: int32 channels, sums of 2**sum_bits
+        pixels each."""
+        shift = 16 + sum_bits
+        total = np.full(rgb[0].shape, (offset << shift) + (1 << (shift - 1)), np.int32)
+        for channel, weight in zip(rgb, np.rint(weights * 65536).astype(np.int32)):
+            total += channel * weight
+        total >>= shift
+        return total.astype(np.uint8)
 
     def _tiles(self, boxes) -> np.ndarray:
         """The tiles (rows, cols of them) that the boxes of pixels touch, as a mask: +1 and -1 at
@@ -596,18 +616,20 @@ class _VideoFile:
         self.path = path.with_suffix(".mp4" if imageio_ffmpeg else ".gif")
         self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
         if imageio_ffmpeg:
-            # a white page with a few lines: the fast x264 preset costs little on disk; one thread,
-            # as the frames come slower than it encodes them, and its threads cost CPU the figures need
+            # a white page with a few lines: the fast x264 preset costs little on disk; a constant
+            # quantizer (no rate control's look at each frame first) a fifth less CPU than a
+            # constant rate factor and a third less on disk at 52 dB PSNR; one thread, as the
+            # frames come slower than it encodes them, and its threads cost CPU the figures need
             self.writer = imageio_ffmpeg.write_frames(
                 str(self.tmp),
                 VIDEO_SIZE,
                 pix_fmt_in="yuv420p",
                 fps=fps,
                 codec="libx264",
-                quality=6,
+                quality=None,
                 macro_block_size=8,
                 ffmpeg_log_level="error",
-                output_params=["-preset", "ultrafast", "-threads", "1"],
+                output_params=["-preset", "ultrafast", "-qp", "20", "-threads", "1"],
             )
             self.writer.send(None)
             self.planes = Yuv420(*VIDEO_SIZE)
