@@ -6,6 +6,11 @@ notebook or a test can call it on any run's table.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import shlex
+import subprocess
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -602,9 +607,11 @@ class Yuv420:
 
 
 class _VideoFile:
-    """An H.264 MP4 through imageio-ffmpeg (a GIF if that is not available) of RGBA frames added
-    one at a time, written atomically when the block ends (removed if it raised); ``path``: the
-    file it writes. ffmpeg starts on entering, so it gets ready while the caller draws."""
+    """An H.264 MP4 through imageio-ffmpeg's ffmpeg (a GIF if that is not available) of RGBA
+    frames added one at a time, written atomically when the block ends (removed if it raised);
+    ``path``: the file it writes. ffmpeg starts on entering, so it gets ready while the caller draws."""
+
+    PIPE_BYTES = 1 << 20  # Linux's most for an unprivileged process: ffmpeg reads while we draw
 
     def __init__(self, path, fps: float):
         path = Path(path)
@@ -615,34 +622,24 @@ class _VideoFile:
             imageio_ffmpeg = None
         self.path = path.with_suffix(".mp4" if imageio_ffmpeg else ".gif")
         self.tmp = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix}")
+        self.ffmpeg = self.gif = None
         if imageio_ffmpeg:
-            # a white page with a few lines: the fast x264 preset costs little on disk; a constant
-            # quantizer (no rate control's look at each frame first) a fifth less CPU than a
-            # constant rate factor and a third less on disk at 52 dB PSNR; one thread, as the
-            # frames come slower than it encodes them, and its threads cost CPU the figures need
-            self.writer = imageio_ffmpeg.write_frames(
-                str(self.tmp),
-                VIDEO_SIZE,
-                pix_fmt_in="yuv420p",
-                fps=fps,
-                codec="libx264",
-                quality=None,
-                macro_block_size=8,
-                ffmpeg_log_level="error",
-                output_params=["-preset", "ultrafast", "-qp", "20", "-threads", "1"],
-            )
-            self.writer.send(None)
+            self.ffmpeg = _start_encoder(imageio_ffmpeg.get_ffmpeg_exe(), self.tmp, fps)
+            with contextlib.suppress(OSError):  # a smaller pipe only costs waiting
+                fcntl.fcntl(self.ffmpeg.stdin, getattr(fcntl, "F_SETPIPE_SZ", 1031), self.PIPE_BYTES)
             self.planes = Yuv420(*VIDEO_SIZE)
         else:
             import imageio.v2 as imageio
 
             self.gif = imageio.get_writer(self.tmp, duration=1.0 / fps)
-            self.writer = None
 
     def add(self, rgba, changed=None) -> None:
         """A frame; ``changed``: as ``Yuv420`` takes it."""
-        if self.writer is not None:
-            self.writer.send(self.planes(rgba, changed))
+        if self.ffmpeg is not None:
+            try:
+                self.ffmpeg.stdin.write(self.planes(rgba, changed))
+            except BrokenPipeError:
+                raise self._failure(self.ffmpeg.wait()) from None
         else:
             self.gif.append_data(np.asarray(rgba)[:, :, :3])
 
@@ -650,18 +647,51 @@ class _VideoFile:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        if self.writer is not None:
-            self.writer.close()  # ffmpeg finishes the file (or is stopped, after an error)
-        else:
-            self.gif.close()
+        try:
+            if self.ffmpeg is not None:
+                self._finish(stop=exc_type is not None)
+            else:
+                self.gif.close()
+        except BaseException:
+            self.tmp.unlink(missing_ok=True)
+            raise
         if exc_type is None:
             self.tmp.replace(self.path)
         else:
             self.tmp.unlink(missing_ok=True)
 
+    def _finish(self, stop: bool) -> None:
+        """ffmpeg finishes the file once its input ends (or is stopped, after an error)."""
+        if stop:
+            self.ffmpeg.kill()
+        with contextlib.suppress(BrokenPipeError):
+            self.ffmpeg.stdin.close()
+        status = self.ffmpeg.wait()
+        if status and not stop:
+            raise self._failure(status)
+
+    def _failure(self, status: int) -> RuntimeError:
+        return RuntimeError(f"ffmpeg failed (exit status {status}) writing {self.tmp}: {shlex.join(self.ffmpeg.args)}")
+
+
+def _start_encoder(ffmpeg: str, path: Path, fps: float) -> subprocess.Popen:
+    """ffmpeg reading yuv420p frames of ``VIDEO_SIZE`` on its stdin into an H.264 MP4 ``path``.
+    A white page with a few lines: x264's fastest preset costs little on disk; a constant
+    quantizer (no rate control's look at each frame first) a fifth less CPU than a constant rate
+    factor and a third less on disk, at 52 dB PSNR; one thread, as the frames come slower than it
+    encodes them, and its threads cost CPU the figures need. Its own process group, as
+    imageio-ffmpeg starts it: a Ctrl-C reaches us, who stop it, not it half-way through a frame
+    (without imageio-ffmpeg's ``preexec_fn``, which makes Python fork this process whole)."""
+    width, height = VIDEO_SIZE
+    rate = Fraction(fps).limit_denominator()
+    cmd = [ffmpeg, "-nostdin", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "yuv420p"]
+    cmd += ["-s", f"{width}x{height}", "-r", str(rate), "-i", "pipe:0"]
+    cmd += ["-c:v", "libx264", "-preset", "ultrafast", "-qp", "20", "-threads", "1", "-pix_fmt", "yuv420p"]
+    return subprocess.Popen([*cmd, str(path)], stdin=subprocess.PIPE, process_group=0)
+
 
 def write_video(frames: DrawingFrames, indices, path, fps=16.0) -> Path:
-    """Frames ``indices`` of ``frames`` as an H.264 MP4 through imageio-ffmpeg (a GIF if that is
+    """Frames ``indices`` of ``frames`` as an H.264 MP4 by imageio-ffmpeg's ffmpeg (a GIF if that is
     not available), written atomically; returns the path written."""
     with _VideoFile(path, fps) as video:
         for k in indices:

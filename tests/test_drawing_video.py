@@ -110,6 +110,13 @@ def test_a_frame_is_the_same_whichever_frame_came_before(frames):
     assert np.array_equal(np.asarray(frames.render(returning)), after_the_next_sample)
 
 
+def test_an_encoder_that_fails_is_an_error_and_leaves_no_file(frames, tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    with pytest.raises(RuntimeError, match=r"ffmpeg failed \(exit status [1-9]\d*\) writing .*-r 0 "):
+        plots.write_video(frames, [0, 1, 2], tmp_path / "drawing", fps=0.0)  # ffmpeg refuses a rate of 0
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_frames_reach_the_encoder_as_ffmpeg_would_convert_them(frames):
     """Yuv420 converts only the tiles a frame changed (within the boxes the frame says it drew
     in): the result is that of converting the whole frame afresh, and ffmpeg's own RGBA conversion
