@@ -236,11 +236,12 @@ def frame_indices(t, pen_down, fps=16.0, speed=2.0, idle_speed=8.0):
 class _NumberField:
     """A right-aligned number of at most ``width`` characters, written by copying glyphs drawn
     once (monospace cells): laying out and rasterising a Text costs milliseconds a frame, copying a
-    few hundred pixels microseconds. ``right`` and ``baseline`` are figure pixels."""
+    few hundred pixels microseconds. ``right`` and ``baseline`` are figure pixels; ``like``: a
+    field of the same ``text`` style on the same baseline, whose glyphs this one copies too."""
 
     CHARS = "0123456789.-"
 
-    def __init__(self, fig, right: float, baseline: float, width: int, **text):
+    def __init__(self, fig, right: float, baseline: float, width: int, like: _NumberField | None = None, **text):
         canvas = fig.canvas
         probe = fig.text(
             right,
@@ -254,28 +255,34 @@ class _NumberField:
         )
         field = probe.get_window_extent(canvas.get_renderer())
         cell = field.width / width
-        x0 = round(field.x0)
-        box = Bbox([[x0, field.y0 - 2], [x0 + int(np.ceil(cell)) + 1, field.y1 + 2]])
+        self.x0 = round(field.x0)
+        box = Bbox([[self.x0, field.y0 - 2], [self.x0 + int(np.ceil(cell)) + 1, field.y1 + 2]])
         self.width = width
-        self.shifts = [round(field.x0 + i * cell) - x0 for i in range(width)]
-        self.box = Bbox([[x0, box.y0], [x0 + self.shifts[-1] + box.width, box.y1]])  # all its cells
+        self.shifts = [round(field.x0 + i * cell) - self.x0 for i in range(width)]
+        self.box = Bbox([[self.x0, box.y0], [self.x0 + self.shifts[-1] + box.width, box.y1]])  # all its cells
+        self.glyphs = like.glyphs if like is not None else self._glyphs(fig, probe, box)
+        probe.remove()
+
+    def _glyphs(self, fig, probe, box: Bbox) -> dict:
+        """{character: its image in ``box``}, each drawn at the box's left edge."""
+        canvas = fig.canvas
         clean = canvas.copy_from_bbox(box.padded(4))  # all that a glyph drawn at x0 can touch
-        probe.set(ha="left", x=x0)
-        self.glyphs = {}
+        probe.set(ha="left", x=self.x0)
+        glyphs = {}
         for char in self.CHARS:
             canvas.restore_region(clean)
             probe.set_text(char)
             fig.draw_artist(probe)
-            self.glyphs[char] = canvas.copy_from_bbox(box)
+            glyphs[char] = canvas.copy_from_bbox(box)
         canvas.restore_region(clean)
-        probe.remove()
+        return glyphs
 
     def draw(self, canvas, text: str) -> None:
         for shift, char in zip(self.shifts, text.rjust(self.width)[-self.width :]):
             if char in self.glyphs:
                 region = self.glyphs[char]
-                x1, y1, _, _ = region.get_extents()
-                canvas.restore_region(region, xy=(x1 + shift, y1))
+                _, y1, _, _ = region.get_extents()
+                canvas.restore_region(region, xy=(self.x0 + shift, y1))
 
 
 class DrawingFrames:
@@ -326,7 +333,7 @@ class DrawingFrames:
         w, h = VIDEO_SIZE
         number = dict(fontsize=13, family="monospace")
         self.time_field = _NumberField(self.fig, 0.14 * w, 0.905 * h, 6, **number)
-        self.err_field = _NumberField(self.fig, 0.76 * w, 0.905 * h, 7, **number)
+        self.err_field = _NumberField(self.fig, 0.76 * w, 0.905 * h, 7, like=self.time_field, **number)
         self.phase_names, phase_box = self._phase_names()
         # the canvas's pixels, top row first, and the image of the trace so far beside them
         self.pixels = np.asarray(self.fig.canvas.buffer_rgba())
