@@ -277,12 +277,14 @@ class _NumberField:
         canvas.restore_region(clean)
         return glyphs
 
-    def draw(self, canvas, text: str) -> None:
+    def draw(self, renderer, text: str) -> None:
+        """``text`` written into the Agg ``renderer`` (the canvas's: its own restore_region looks
+        the renderer up for each glyph)."""
         for shift, char in zip(self.shifts, text.rjust(self.width)[-self.width :]):
             if char in self.glyphs:
                 region = self.glyphs[char]
                 _, y1, _, _ = region.get_extents()
-                canvas.restore_region(region, xy=(self.x0 + shift, y1))
+                renderer.restore_region(region, None, (self.x0 + shift, y1))
 
 
 class DrawingFrames:
@@ -490,8 +492,9 @@ class DrawingFrames:
             self._draw(self.pen_dot, self.pen2[k : k + 1]),
             self.header,
         ]
-        self.time_field.draw(canvas, f"{self.t[k]:.2f}")
-        self.err_field.draw(canvas, f"{self.err[k] * 1e6:.2f}")
+        renderer = canvas.get_renderer()
+        self.time_field.draw(renderer, f"{self.t[k]:.2f}")
+        self.err_field.draw(renderer, f"{self.err[k] * 1e6:.2f}")
         self.moved = np.concatenate(moved)
         self.changed = np.concatenate(changed + [self.moved])
         return canvas.buffer_rgba()
