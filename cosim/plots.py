@@ -14,6 +14,7 @@ from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+from matplotlib import path as mpath
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -320,7 +321,7 @@ class DrawingFrames:
         self.letter_axes = self._letter_panel(in_plane(np.where(down, p_ref, np.nan)), in_plane(letter))
         self._header()
         self.fig.legend(
-            handles=[self.planned_line, self.ink_line, self.up_line, self.arm_line],
+            handles=[self.planned_line, self.ink_line.line, self.up_line.line, self.arm_line.line],
             labels=["planned", "drawn (pen down)", "pen up", "arm"],
             loc="lower left",
             bbox_to_anchor=(0.02, 0.01),
@@ -427,27 +428,20 @@ class DrawingFrames:
         ax.grid(True, alpha=0.3)
         self.ink_line = self._pixel_line(ax, lw=2.5, color=INK, solid_capstyle="round")
         self.up_line = self._pixel_line(ax, ls=":", lw=1.2, color="0.45")
-        self.pen_dot = self._pixel_line(ax, ls="none", marker="o", ms=10, mew=2)
+        dot = dict(ls="none", marker="o", ms=10, mew=2)
+        self.pen_dot = {  # a dot when down, a ring when up
+            True: self._pixel_line(ax, color=INK, **dot),
+            False: self._pixel_line(ax, markerfacecolor="none", markeredgecolor="0.3", **dot),
+        }
         return ax
 
-    def _pixel_line(self, ax, **style) -> Line2D:
-        """A line drawn over ``ax`` at given pixels (display coordinates), clipped to it as the
-        axes' own lines are; ``line.pad``: how far its ink reaches beyond its points [px]."""
-        line = Line2D([], [], transform=IdentityTransform(), animated=True, **style)
-        line.set_figure(self.fig)
-        line.set_clip_box(ax.bbox)
-        reach = max(
-            line.get_linewidth(),
-            line.get_markersize() + line.get_markeredgewidth() if line.get_marker() != "None" else 0.0,
-        )
-        line.pad = reach / 2 * self.fig.dpi / 72 + 2  # and antialiasing's pixel
-        return line
+    def _pixel_line(self, ax, **style) -> _PixelLine:
+        return _PixelLine(self.fig, ax, **style)
 
-    def _draw(self, line, xy, points_per_box=16) -> np.ndarray:
+    def _draw(self, line: _PixelLine, xy, points_per_box=16) -> np.ndarray:
         """``line`` through pixels ``xy`` (n, 2) drawn on the canvas; the boxes it may have drawn
         in (``_boxes_along``)."""
-        line.set_data(xy[:, 0], xy[:, 1])
-        self.fig.draw_artist(line)
+        line.draw(self.fig.canvas.get_renderer(), xy)
         return _boxes_along(xy, line.pad, points_per_box)
 
     def _draw_trace(self, first: int, end: int) -> list[np.ndarray]:
@@ -486,10 +480,9 @@ class DrawingFrames:
         moved = [] if down else self._draw_trace(run_start, k + 1)
         canvas = self.fig.canvas
         canvas.restore_region(self.phase_names[self.phase[k]])
-        self.pen_dot.set(markerfacecolor=INK if down else "none", markeredgecolor=INK if down else "0.3")
         moved += [
             self._draw(self.arm_line, self.arm[k], points_per_box=1),
-            self._draw(self.pen_dot, self.pen2[k : k + 1]),
+            self._draw(self.pen_dot[down], self.pen2[k : k + 1]),
             self.header,
         ]
         renderer = canvas.get_renderer()
@@ -500,6 +493,55 @@ class DrawingFrames:
         return canvas.buffer_rgba()
 
 
+class _PixelLine:
+    """A line of one style drawn at given pixels (display coordinates) over ``ax``, clipped to it
+    as the axes' own lines are. Its Line2D (``line``) draws once into a renderer that keeps what
+    it is handed instead of drawing, its graphics contexts and markers; each frame hands Agg those
+    with a path through its pixels: Line2D's own work for a draw (units, a new path and its
+    transform, fresh graphics contexts) costs more than Agg drawing it. ``pad``: how far its ink
+    reaches beyond its points [px], antialiasing included."""
+
+    def __init__(self, fig, ax, **style):
+        self.line = Line2D([0.0, 1.0], [0.0, 1.0], transform=IdentityTransform(), **style)
+        self.line.set_figure(fig)
+        self.line.set_clip_box(ax.bbox)  # a live box: where the axes end up once laid out
+        recorder = _DrawRecorder(fig.canvas.get_renderer())
+        self.line.draw(recorder)
+        self.calls = recorder.calls
+        line = self.line
+        marker = line.get_markersize() + line.get_markeredgewidth() if line.get_marker() != "None" else 0.0
+        self.pad = max(self.line.get_linewidth(), marker) / 2 * fig.dpi / 72 + 2
+
+    def draw(self, renderer, xy) -> None:
+        path = mpath.Path(xy)
+        for gc, marker in self.calls:
+            if marker is None:
+                renderer.draw_path(gc, path, _PIXELS)
+            else:
+                marker_path, marker_transform, face = marker
+                renderer.draw_markers(gc, marker_path, marker_transform, path, _PIXELS, face)
+
+
+class _DrawRecorder:
+    """A renderer that keeps the graphics context (and the marker) of each path it is asked to
+    draw, draws nothing, and passes everything else to ``renderer``."""
+
+    def __init__(self, renderer):
+        self.renderer, self.calls = renderer, []
+
+    def __getattr__(self, name):
+        return getattr(self.renderer, name)
+
+    def draw_path(self, gc, path, transform, rgbFace=None) -> None:
+        if rgbFace is not None:
+            raise ValueError("a line's filled path: only strokes and markers are replayed")
+        self.calls.append((gc, None))
+
+    def draw_markers(self, gc, marker_path, marker_trans, path, trans, rgbFace=None) -> None:
+        self.calls.append((gc, (marker_path, marker_trans, rgbFace)))
+
+
+_PIXELS = IdentityTransform()
 # A box of pixels: [first row, end row, first column, end column), rows from the top of the image.
 _WHOLE_FRAME = np.array([[0, VIDEO_SIZE[1], 0, VIDEO_SIZE[0]]])
 
