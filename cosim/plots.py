@@ -556,15 +556,16 @@ def _boxes_along(xy, pad: float, points_per_box: int) -> np.ndarray:
     """Boxes of pixels (m, 4: [row0, row1, col0, col1), clipped to the image) that together hold
     a line through display points ``xy`` (n, 2) and ``pad`` pixels around it: one a run of
     ``points_per_box`` segments (one box a segment for a few long ones: a box around a slanted
-    line holds mostly what it does not touch; many boxes cost more than they save)."""
+    line holds mostly what it does not touch; many boxes cost more than they save). Points that
+    are not numbers are not drawn, nor boxed."""
     starts = np.arange(0, max(len(xy) - 1, 1), points_per_box)
     ends = np.minimum(starts + points_per_box, len(xy) - 1)
-    lo, hi = np.minimum.reduceat(xy, starts), np.maximum.reduceat(xy, starts)
-    lo, hi = np.minimum(lo, xy[ends]), np.maximum(hi, xy[ends])
+    lo, hi = np.fmin.reduceat(xy, starts), np.fmax.reduceat(xy, starts)
+    lo, hi = np.fmin(lo, xy[ends]), np.fmax(hi, xy[ends])
     width, height = VIDEO_SIZE
     rows = np.clip(np.column_stack([height - np.ceil(hi[:, 1] + pad), height - np.floor(lo[:, 1] - pad)]), 0, height)
     cols = np.clip(np.column_stack([np.floor(lo[:, 0] - pad), np.ceil(hi[:, 0] + pad)]), 0, width)
-    return np.column_stack([rows, cols]).astype(int)
+    return np.nan_to_num(np.column_stack([rows, cols]), nan=0.0).astype(int)  # no number: an empty box
 
 
 def _copy_boxes(source: np.ndarray, target: np.ndarray, boxes: np.ndarray) -> None:
