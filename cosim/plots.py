@@ -317,8 +317,13 @@ class DrawingFrames:
         self.run_starts = np.flatnonzero(np.diff(self.pen_down, prepend=not self.pen_down[:1].any()))
         self.run_ends = np.append(self.run_starts[1:], len(t))
         self.fig = agg_figure(figsize=(VIDEO_SIZE[0] / 100, VIDEO_SIZE[1] / 100), dpi=100)
-        self.arm_axes = self._arm_panel(arm, np.where(down, p_ref, np.nan), np.cross(u, v))
-        self.letter_axes = self._letter_panel(in_plane(np.where(down, p_ref, np.nan)), in_plane(letter))
+        # the planned strokes, one NaN between them: the same line as a NaN for each pen-up
+        # sample, and one that starts with a number (mplot3d masks what is not, and matplotlib's
+        # unit check steps through masked samples one by one in Python until it finds one)
+        stroke_end = ~self.pen_down & np.concatenate([[False], self.pen_down[:-1]])
+        planned = np.where(down, p_ref, np.nan)[self.pen_down | stroke_end]
+        self.arm_axes = self._arm_panel(arm, planned, np.cross(u, v))
+        self.letter_axes = self._letter_panel(in_plane(planned), in_plane(letter))
         self._header()
         self.fig.legend(
             handles=[self.planned_line, self.ink_line.line, self.up_line.line, self.arm_line.line],
