@@ -586,6 +586,7 @@ class Yuv420:
     doubles the encoder's time; a third of the bytes go through the pipe."""
 
     TILE = 8
+    BAND = 48  # rows of pixels converted at a time when the whole frame is (an even number)
     Y = np.array([0.256788, 0.504129, 0.097906])  # per unit of R, G, B in 0..255
     U = np.array([-0.148223, -0.290993, 0.439216])
     V = np.array([0.439216, -0.367788, -0.071427])
@@ -622,13 +623,23 @@ class Yuv420:
             differ = np.flatnonzero((now != self.previous[ti, :, tj, :]).any(axis=(1, 2)))
             ti, tj = ti[differ], tj[differ]
             self.previous[ti, :, tj, :] = now[differ]
-        if ti.size == rows * cols:  # the same arithmetic, on whole planes: no copying into tiles
-            y, u, v = self._converted(raw.reshape(rows * tile, cols * tile, 4))
-            self.buffer[:] = np.concatenate([y.ravel(), u.ravel(), v.ravel()])
+        if ti.size == rows * cols:  # the same arithmetic, on whole rows: no copying into tiles
+            self._convert_rows(raw.reshape(rows * tile, cols * tile, 4))
         elif ti.size:
             y, u, v = self._converted(raw.reshape(rows, tile, cols, tile, 4)[ti, :, tj, :, :])
             self.y[ti, :, tj, :], self.u[ti, :, tj, :], self.v[ti, :, tj, :] = y, u, v
         return self.buffer
+
+    def _convert_rows(self, rgba) -> None:
+        """A whole frame (height, width, 4), a band of ``BAND`` rows at a time: the arrays the
+        arithmetic goes through stay small, in the cache and reused (a whole frame's are fresh
+        pages, 11 MB of int32, and cost more than the arithmetic)."""
+        (rows, cols), tile = self.tiles, self.TILE
+        y = self.y.reshape(rows * tile, cols * tile)
+        u, v = (plane.reshape(rows * tile // 2, cols * tile // 2) for plane in (self.u, self.v))
+        for top in range(0, rows * tile, self.BAND):
+            band, half = slice(top, top + self.BAND), slice(top // 2, (top + self.BAND) // 2)
+            y[band], u[half], v[half] = self._converted(rgba[band])
 
     def _converted(self, rgba) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The Y, U, V of pixels (..., rows, columns, 4), the chroma of each 2 x 2 pixels' mean,
@@ -658,10 +669,10 @@ class Yuv420:
         boxes = boxes[(boxes[:, 0] < boxes[:, 1]) & (boxes[:, 2] < boxes[:, 3])]
         r0, c0 = boxes[:, 0] // tile, boxes[:, 2] // tile
         r1, c1 = -(-boxes[:, 1] // tile), -(-boxes[:, 3] // tile)
-        corners = np.zeros((rows + 1, cols + 1), np.int32)
-        for r, c, sign in ((r0, c0, 1), (r0, c1, -1), (r1, c0, -1), (r1, c1, 1)):
-            np.add.at(corners, (r, c), sign)
-        return corners.cumsum(axis=0).cumsum(axis=1)[:rows, :cols] > 0
+        at = np.concatenate([r0 * (cols + 1) + c0, r0 * (cols + 1) + c1, r1 * (cols + 1) + c0, r1 * (cols + 1) + c1])
+        signs = np.repeat([1.0, -1.0, -1.0, 1.0], len(boxes))
+        corners = np.bincount(at, signs, (rows + 1) * (cols + 1)).reshape(rows + 1, cols + 1)
+        return corners.cumsum(axis=0).cumsum(axis=1)[:rows, :cols] > 0.5
 
 
 class _VideoFile:
