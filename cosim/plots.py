@@ -562,15 +562,16 @@ def _boxes_along(xy, pad: float, points_per_box: int) -> np.ndarray:
     a line through display points ``xy`` (n, 2) and ``pad`` pixels around it: one a run of
     ``points_per_box`` segments (one box a segment for a few long ones: a box around a slanted
     line holds mostly what it does not touch; many boxes cost more than they save). Points that
-    are not numbers are not drawn, nor boxed."""
+    are not numbers are not drawn, nor boxed (fmin and fmax pass over them)."""
     starts = np.arange(0, max(len(xy) - 1, 1), points_per_box)
     ends = np.minimum(starts + points_per_box, len(xy) - 1)
-    lo, hi = np.fmin.reduceat(xy, starts), np.fmax.reduceat(xy, starts)
-    lo, hi = np.fmin(lo, xy[ends]), np.fmax(hi, xy[ends])
+    lo = np.fmin(np.fmin.reduceat(xy, starts), xy[ends])
+    hi = np.fmax(np.fmax.reduceat(xy, starts), xy[ends])
     width, height = VIDEO_SIZE
-    rows = np.clip(np.column_stack([height - np.ceil(hi[:, 1] + pad), height - np.floor(lo[:, 1] - pad)]), 0, height)
-    cols = np.clip(np.column_stack([np.floor(lo[:, 0] - pad), np.ceil(hi[:, 0] + pad)]), 0, width)
-    return np.nan_to_num(np.column_stack([rows, cols]), nan=0.0).astype(int)  # no number: an empty box
+    # display y runs up, rows down; whole pixels outward (floor + 1 for the far edges)
+    edges = np.floor(np.column_stack([hi[:, 1] + pad, lo[:, 1] - pad, lo[:, 0] - pad, hi[:, 0] + pad]))
+    boxes = edges * [-1.0, -1.0, 1.0, 1.0] + [height - 1.0, height, 0.0, 1.0]
+    return np.fmax(np.fmin(boxes, [height, height, width, width]), 0.0).astype(int)  # no number: empty
 
 
 def _copy_boxes(source: np.ndarray, target: np.ndarray, boxes: np.ndarray) -> None:
