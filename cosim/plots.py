@@ -412,10 +412,10 @@ class DrawingFrames:
         # over the arm's shoulder: 35 deg beside the letter's normal, from the arm's side
         ax.view_init(elev=20, azim=np.degrees(np.arctan2(towards_arm[1], towards_arm[0])) + 35)
         ax.tick_params(labelsize=8)
-        self.arm_line = self._pixel_line(ax, marker="o", lw=3, ms=5, color="tab:blue")
+        self.arm_line = _PixelLine(self.fig, ax, marker="o", lw=3, ms=5, color="tab:blue")
         # round caps: the trace drawn in pieces joins as one line's round joins would
-        self.ink3_line = self._pixel_line(ax, lw=2, color=INK, solid_capstyle="round")
-        self.up3_line = self._pixel_line(ax, ls=":", lw=1.2, color="0.45")
+        self.ink3_line = _PixelLine(self.fig, ax, lw=2, color=INK, solid_capstyle="round")
+        self.up3_line = _PixelLine(self.fig, ax, ls=":", lw=1.2, color="0.45")
         return ax
 
     def _letter_panel(self, planned, letter):
@@ -431,17 +431,14 @@ class DrawingFrames:
         )
         ax.set_aspect("equal", adjustable="box")
         ax.grid(True, alpha=0.3)
-        self.ink_line = self._pixel_line(ax, lw=2.5, color=INK, solid_capstyle="round")
-        self.up_line = self._pixel_line(ax, ls=":", lw=1.2, color="0.45")
+        self.ink_line = _PixelLine(self.fig, ax, lw=2.5, color=INK, solid_capstyle="round")
+        self.up_line = _PixelLine(self.fig, ax, ls=":", lw=1.2, color="0.45")
         dot = dict(ls="none", marker="o", ms=10, mew=2)
         self.pen_dot = {  # a dot when down, a ring when up
-            True: self._pixel_line(ax, color=INK, **dot),
-            False: self._pixel_line(ax, markerfacecolor="none", markeredgecolor="0.3", **dot),
+            True: _PixelLine(self.fig, ax, color=INK, **dot),
+            False: _PixelLine(self.fig, ax, markerfacecolor="none", markeredgecolor="0.3", **dot),
         }
         return ax
-
-    def _pixel_line(self, ax, **style) -> _PixelLine:
-        return _PixelLine(self.fig, ax, **style)
 
     def _draw(self, line: _PixelLine, xy, points_per_box=16) -> np.ndarray:
         """``line`` through pixels ``xy`` (n, 2) drawn on the canvas; the boxes it may have drawn
@@ -515,7 +512,7 @@ class _PixelLine:
         self.calls = recorder.calls
         line = self.line
         marker = line.get_markersize() + line.get_markeredgewidth() if line.get_marker() != "None" else 0.0
-        self.pad = max(self.line.get_linewidth(), marker) / 2 * fig.dpi / 72 + 2
+        self.pad = max(line.get_linewidth(), marker) / 2 * fig.dpi / 72 + 2
 
     def draw(self, renderer, xy) -> None:
         path = mpath.Path(xy)
