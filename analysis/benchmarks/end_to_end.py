@@ -13,7 +13,8 @@ command and every process it waited for (the rendering workers, ffmpeg): on a lo
 moves less than the wall time. Below them, where the time went: the startup (``run.py --help``:
 the interpreter and the imports), the time after the run (summary.json's ``post_time``), and what
 the render pool reports in summary.json's ``rendering`` (its matplotlib import, each figure's CPU,
-with ffmpeg's for the video, and wall time), as far as the checkout records them.
+with ffmpeg's for the video, and wall time), as far as the checkout records them. The command runs
+with Python's bytecode cache as on a user's machine (``COMMAND_ENV``).
 ``python analysis/benchmarks/bench.py`` reports the same measurement for this checkout beside its
 other benchmarks.
 """
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import statistics
 import subprocess
@@ -31,6 +33,12 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+# The command runs as on a user's machine, where Python writes the bytecode cache of the modules
+# it imports on the first run and reads it after: this VM sets PYTHONDONTWRITEBYTECODE, which
+# leaves every module changed since its cache was written compiled again in every run (some
+# 0.05 s of CPU), and more so in one checkout than the other. Each checkout's first round writes
+# its cache.
+COMMAND_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
 def _children_cpu() -> float:
@@ -44,7 +52,7 @@ def run_once(root: Path, out: Path, scenario: str = "draw_m", stop_time: float |
     if stop_time is not None:
         cmd += ["--stop-time", repr(stop_time)]
     cpu0, t0 = _children_cpu(), time.perf_counter()
-    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    proc = subprocess.run(cmd, cwd=root, capture_output=True, text=True, env=COMMAND_ENV)
     wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed ({proc.returncode}): {proc.stderr.strip()[-2000:]}")
@@ -62,7 +70,11 @@ def startup_once(root: Path) -> float:
     """Wall time of ``python <root>/cosim/run.py --help``: the interpreter and the command's imports."""
     t0 = time.perf_counter()
     subprocess.run(
-        [sys.executable, str(root / "cosim" / "run.py"), "--help"], cwd=root, capture_output=True, check=True
+        [sys.executable, str(root / "cosim" / "run.py"), "--help"],
+        cwd=root,
+        capture_output=True,
+        check=True,
+        env=COMMAND_ENV,
     )
     return time.perf_counter() - t0
 
