@@ -154,6 +154,8 @@ def library():
         lib = ctypes.CDLL(key)  # CDLL releases the GIL during the call; FMU log callbacks re-take it
         lib.cosim_run_periods.argtypes = [POINTER(CosimLoop), c_int64, c_int64, c_double, POINTER(CosimState)]
         lib.cosim_run_periods.restype = c_int64
+        if not hasattr(lib, "cosim_csv_rows"):  # built before csv_text.c was part of it
+            raise RuntimeError(f"{LIBRARY} has no cosim_csv_rows: rebuild it (make build)")
         lib.cosim_csv_rows.argtypes = [c_void_p, c_int64, c_int64, c_void_p, c_int64]
         lib.cosim_csv_rows.restype = c_int64
         sizes = (c_int64 * 5)()
