@@ -12,8 +12,15 @@ import pytest
 
 from cosim import native
 from cosim.locations import SOURCE_TREE
+from helpers import require_built
 
-pytestmark = pytest.mark.skipif(native.library() is None, reason="the compiled library is not built (make build)")
+
+@pytest.fixture(autouse=True)
+def _library_built(built_fmus):
+    """The session's build has made the library (a skip decided at collection would come before it)."""
+    require_built(native.LIBRARY)
+    assert native.library() is not None
+
 
 SPECIAL = [
     0.0,
