@@ -1,4 +1,5 @@
-"""The FMUs built with AddressSanitizer + UndefinedBehaviorSanitizer pass the FMU test set.
+"""The FMUs and the master's compiled loop built with AddressSanitizer + UndefinedBehaviorSanitizer
+pass the FMU test set and the compiled loop's tests.
 
 All FMUs are built from the same sources with -DMROBOT_SANITIZE=ON into build/asan (FMUs in
 build/asan/fmus; both git-ignored under build/), serialized with other sanitizer builds by
@@ -33,7 +34,11 @@ SANITIZED_TESTS = [
     "tests/test_model_exchange.py",
     "tests/test_supervisor.py",
     "tests/test_fmi3.py",
+    "tests/test_native.py",  # the master's compiled loop, against the sanitized library below
+    "tests/test_csv_text.py",
 ]
+# The compiled loop and the CSV formatter (cosim/native/) of the sanitizer build.
+ASAN_NATIVE_LIB = ASAN_BUILD / "lib" / "libcosimloop.so"
 # UBSan's float-cast-overflow (a double too large for the integer it is converted to: undefined
 # behaviour) is not part of -fsanitize=undefined in gcc; the build adds it, in recover mode, so its
 # reports are collected by their own test below without stopping the others.
@@ -93,6 +98,8 @@ def test_sanitizer_build_is_instrumented(sanitizer_build):
             assert binary, f"{fmu.name} has no linux64 binary"
             data = z.read(binary[0])
         assert b"__asan_init" in data and b"__ubsan_handle" in data, f"{fmu.name} is not built with ASan + UBSan"
+    native = ASAN_NATIVE_LIB.read_bytes()
+    assert b"__asan_init" in native and b"__ubsan_handle" in native, f"{ASAN_NATIVE_LIB} is not built with ASan + UBSan"
 
 
 def run_under_sanitizers(files: list[str], fmu_dir: Path, log_dir: Path) -> tuple[subprocess.CompletedProcess, str]:
@@ -103,6 +110,7 @@ def run_under_sanitizers(files: list[str], fmu_dir: Path, log_dir: Path) -> tupl
     env = dict(
         os.environ,
         MROBOT_FMU_DIR=str(fmu_dir),
+        MROBOT_NATIVE_LIB=str(ASAN_NATIVE_LIB),
         LD_PRELOAD=f"{gcc_runtime('libasan.so')}:{gcc_runtime('libubsan.so')}",
         ASAN_OPTIONS=f"detect_leaks=0:halt_on_error=1:detect_stack_use_after_return=1:log_path={log_dir}/asan",
         # the -fsanitize=undefined checks abort anyway (-fno-sanitize-recover); the added
