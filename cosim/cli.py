@@ -25,12 +25,10 @@ import os
 import sys
 from pathlib import Path
 
-from .checkpoint import ResumeError
-from .scenarios import SCENARIOS, parse_value, resume_scenario, run_scenario, scenario_for
-from .stream import ResultsFolderError
-
-# The master and the system loader (fmpy) are imported by the run itself, once it has started the
-# render pool (cosim/scenarios.py), so that matplotlib's import in the pool overlaps with theirs.
+# Nothing here imports numpy at module level: run_from_command_line sets the BLAS thread count
+# first (single_threaded_blas). The master and the system loader (fmpy) are imported by the run
+# itself, once it has started the render pool (cosim/scenarios.py), so that matplotlib's import in
+# the pool overlaps with theirs.
 
 PROG = "mrobot-cosim"
 
@@ -38,7 +36,24 @@ PROG = "mrobot-cosim"
 TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
 
 
+# The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
+# where a BLAS thread pool only costs: OpenBLAS's threads spin for a while after each call, on the
+# cores the figures need, and each render process forked from this one starts a pool of its own.
+# On this project's 2-core machine the 3-D path figure took 0.35 s of CPU with numpy's default
+# pool and 0.21 s with one thread. Read by OpenBLAS (and MKL) when numpy loads them; a value the
+# user set is kept.
+SINGLE_THREADED_BLAS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def single_threaded_blas() -> None:
+    """BLAS on one thread for this process and the ones it starts, where numpy is not yet imported."""
+    for name, value in SINGLE_THREADED_BLAS.items():
+        os.environ.setdefault(name, value)
+
+
 def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
+    from .scenarios import parse_value
+
     out: dict = {}
     for item in items or []:
         key, sep, value = item.partition("=")
@@ -55,6 +70,8 @@ def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
+    from .scenarios import SCENARIOS
+
     lines = "\n".join(f"  {s.name:<10} {s.help}" for s in SCENARIOS.values())
     tools = ", ".join(TOOLS)
     p = argparse.ArgumentParser(
@@ -166,7 +183,9 @@ def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> No
 def _failure_status(exc: Exception) -> int | None:
     """The exit status for a run that failed with ``exc``: 2 the system, the results folder or
     the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
+    from .checkpoint import ResumeError
     from .master import CosimError
+    from .stream import ResultsFolderError
     from .system import SystemFileError
 
     if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
@@ -175,6 +194,8 @@ def _failure_status(exc: Exception) -> int | None:
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    from .scenarios import resume_scenario, run_scenario, scenario_for
+
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TOOLS:
         try:
@@ -231,6 +252,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 def run_from_command_line(prog: str = PROG) -> int:
     """main() for a process of its own (the console command, ``python -m cosim``, cosim/run.py)."""
+    single_threaded_blas()
     try:
         return main(prog=prog)
     except BrokenPipeError:  # output piped into `head` and the like: not an error of the run

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+from cosim.cli import SINGLE_THREADED_BLAS
 from cosim.recorder import read_csv
 from cosim.scenarios import SCENARIOS
 from cosim.system import SystemFileError, load_system
@@ -135,6 +136,43 @@ def test_run_after_pip_install_style_import():
         env={**os.environ, "PYTHONPATH": str(ROOT)},
     )
     assert r.returncode == 0 and "mrobot-cosim" in r.stdout
+
+
+BLAS_THREADS = """
+import os, sys
+from cosim import cli
+assert "numpy" not in sys.modules, "importing the command line imported numpy"
+if sys.argv[1] == "single":
+    cli.single_threaded_blas()
+import numpy as np
+np.linalg.svd(np.random.default_rng(0).standard_normal((2000, 300)))  # a BLAS call big enough to share
+print(len(os.listdir("/proc/self/task")))
+"""
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2 or not os.path.isdir("/proc/self/task"), reason="needs 2 cores, Linux")
+def test_the_command_runs_blas_on_one_thread():
+    """run_from_command_line sets the BLAS thread count before numpy is first imported (the command
+    line module imports none): the process keeps one thread after a BLAS call, where numpy's
+    default pool has more (a BLAS user's OPENBLAS_NUM_THREADS is kept: setdefault)."""
+    env = {k: v for k, v in os.environ.items() if k not in SINGLE_THREADED_BLAS}
+    env["PYTHONPATH"] = str(ROOT)
+
+    def threads(mode: str) -> int:
+        command = [sys.executable, "-c", BLAS_THREADS, mode]
+        r = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, env=env)
+        assert r.returncode == 0, r.stderr
+        return int(r.stdout)
+
+    assert threads("default") > 1  # the measurement sees a pool
+    assert threads("single") == 1
+    entry = (
+        "import atexit, os, sys; from cosim.cli import run_from_command_line; sys.argv = ['run.py', '--help'];"
+        " atexit.register(lambda: print(os.environ.get('OPENBLAS_NUM_THREADS'), file=sys.stderr));"
+        " run_from_command_line()"
+    )
+    r = subprocess.run([sys.executable, "-c", entry], capture_output=True, text=True, cwd=ROOT, env=env)
+    assert r.returncode == 0 and r.stderr.strip() == "1", r.stderr  # the command's entry sets it
 
 
 def test_a_path_file_given_relative_to_the_repository_works_from_any_folder(tmp_path):
