@@ -136,9 +136,11 @@ class RenderPool:
         ctx = multiprocessing.get_context("fork")
         self._conn, theirs = ctx.Pipe()
         self._server = ctx.Process(target=_serve, args=(theirs,), daemon=True, name="cosim-render")
+        # before the fork: the warm process may be ready (matplotlib already imported) before
+        # this process runs again after it
+        self._started = time.perf_counter()
         self._server.start()
         theirs.close()
-        self._started = time.perf_counter()
         self._results: dict = {}
         self._timings: list[dict] = []
         self._keys = iter(range(1 << 62))
