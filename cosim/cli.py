@@ -38,10 +38,9 @@ TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
 
 # The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
 # where a BLAS thread pool only costs: OpenBLAS's threads spin for a while after each call, on the
-# cores the figures need, and each render process forked from this one starts a pool of its own.
-# On this project's 2-core machine the 3-D path figure took 0.35 s of CPU with numpy's default
-# pool and 0.21 s with one thread. Read by OpenBLAS (and MKL) when numpy loads them; a value the
-# user set is kept.
+# cores the figures need, and each render process forked from this one starts a pool of its own
+# (the figure that fits the letter's plane spends a third of its CPU there). Read by OpenBLAS (and
+# MKL) when numpy loads them; a value the user set is kept.
 SINGLE_THREADED_BLAS = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 

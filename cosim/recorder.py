@@ -55,6 +55,12 @@ def atomic_open(path: Path, mode: str = "w"):
                 tmp.unlink()
 
 
+# rows formatted at a time when writing CSV: the text of a block is held in memory once (25 bytes
+# a value at most), and Python's formatter, when the compiled one is not built, holds the GIL for
+# a block, which short ones let the render pool's sender thread interleave with
+CSV_BLOCK_ROWS = 500
+
+
 def write_csv_blocks(csv: Path | str, names, blocks) -> None:
     """A CSV file, atomically: the header line of ``names``, then the rows of each float64 block
     (rows, len(names)), every value as "%.17g" (np.savetxt's text), by the compiled formatter when
@@ -65,8 +71,10 @@ def write_csv_blocks(csv: Path | str, names, blocks) -> None:
     with atomic_open(Path(csv), "wb") as f:
         f.write((",".join(names) + "\n").encode())
         for block in blocks:
-            text = csv_rows(block)
-            f.write(text if text is not None else ((row * len(block)) % tuple(block.ravel().tolist())).encode())
+            for first in range(0, len(block), CSV_BLOCK_ROWS):
+                rows = block[first : first + CSV_BLOCK_ROWS]
+                text = csv_rows(rows)
+                f.write(text if text is not None else ((row * len(rows)) % tuple(rows.ravel().tolist())).encode())
 
 
 def atomic_write_text(path: Path, text: str) -> None:

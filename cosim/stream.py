@@ -29,14 +29,10 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
-from .recorder import Recorder, atomic_open, write_csv_blocks
+from .recorder import CSV_BLOCK_ROWS, Recorder, atomic_open, write_csv_blocks
 
 SIGNALS = "signals.npy"
 SYNC_WALL = 0.1  # s of wall time between fdatasyncs (and header updates) at least: ~1 ms each
-# rows read and formatted at a time when writing CSV: formatting a block is one C call that holds
-# the GIL (some 15 ms per 1000 rows of 35 columns); short ones let the render pool's sender thread
-# hand the figures over while the CSV is written, instead of after it
-CSV_BLOCK_ROWS = 500
 MAX_HEADER_BYTES = 2**24  # the header of a file with very many columns is larger than numpy's default limit
 
 

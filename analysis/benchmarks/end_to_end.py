@@ -34,10 +34,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 # The command runs as on a user's machine, where Python writes the bytecode cache of the modules
-# it imports on the first run and reads it after: this VM sets PYTHONDONTWRITEBYTECODE, which
-# leaves every module changed since its cache was written compiled again in every run (some
-# 0.05 s of CPU), and more so in one checkout than the other. Each checkout's first round writes
-# its cache.
+# it imports on the first run and reads it after. With PYTHONDONTWRITEBYTECODE set (some CI
+# machines set it) every module changed since its cache was written would be compiled again in
+# every run, and unequally in two checkouts compared; without it, each checkout's first round
+# writes its cache.
 COMMAND_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 
 
