@@ -106,8 +106,8 @@ def test_drive_loops_settle_on_their_targets_as_predicted(runs):
     for loop in ("current", "velocity", "position"):
         fmu, pred = m[loop]["fmu"], m[loop]["predicted"]
         assert abs(fmu["final_value"] - fmu["target"]) < 0.01 * abs(fmu["target"]), (loop, fmu)
-        # through the FMU vs python-control's model of the design (measured: rise times within
-        # 1.3 %, overshoots within 1e-4): 10 % on rise time, 0.02 absolute on overshoot
+        # through the FMU vs python-control's model of the design, which it follows closely (rise
+        # times a few per cent apart, overshoots equal to 1e-4): 10 % on rise time, 0.02 absolute on overshoot
         assert abs(m[loop]["rise_time_ratio_fmu_to_predicted"] - 1) < 0.10, (loop, fmu, pred)
         assert abs(fmu["overshoot"] - pred["overshoot"]) < 0.02, (loop, fmu, pred)
     # the closed-loop Bode check through the FMU (1 dB, 5 deg, 0.1 .. 1 bandwidth) is a control-design
