@@ -30,12 +30,15 @@ if(MROBOT_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
 endif()
-# Part of every FMU's GUID: a build with other flags is another binary (see fmugen.py).
+# Part of every FMU's GUID: a build with other flags is another binary (see fmugen/pack.py).
 string(TOUPPER "${CMAKE_BUILD_TYPE}" BUILD_TYPE_UPPER)
 set(BUILD_SALT "${CMAKE_C_COMPILER_ID} ${CMAKE_BUILD_TYPE} ${CMAKE_C_FLAGS} ${CMAKE_C_FLAGS_${BUILD_TYPE_UPPER}} sanitize=${MROBOT_SANITIZE}")
 
-# Used by models_src/ and analysis/monolithic/ alike.
-set(FMUGEN ${CMAKE_CURRENT_SOURCE_DIR}/models_src/tools/fmugen.py)
+# Used by models_src/ and analysis/monolithic/ alike: the generator's command (the package run with
+# -m from the checkout's root, every path it is given absolute) and its source files (what the
+# generated files depend on besides the model's).
+set(FMUGEN ${CMAKE_COMMAND} -E chdir ${CMAKE_CURRENT_SOURCE_DIR} ${Python3_EXECUTABLE} -m models_src.tools.fmugen)
+file(GLOB FMUGEN_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/models_src/tools/fmugen/*.py)
 file(GLOB MROBOT_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/models_src/mrobot/*.c)
 
 add_subdirectory(models_src)

@@ -29,7 +29,7 @@ fmus: setup
 # FMI 3.0 FMUs: x86_64-windows, x86_64-darwin, aarch64-darwin, aarch64-linux beside x86_64-linux),
 # cross-compiled with zig (pip install ziglang); the first run also builds zig's libcs (~2 min).
 platforms: fmus
-	flock $(BUILD)/.lock $(PYTHON) models_src/tools/cross_build.py --build $(BUILD) -j 2
+	flock $(BUILD)/.lock $(PYTHON) -m models_src.tools.cross_build --build $(BUILD) -j 2
 
 demo: fmus
 	$(PYTHON) cosim/run.py draw_m

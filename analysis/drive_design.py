@@ -44,7 +44,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from analysis.drive import design as dd  # noqa: E402
-from analysis.drive.model import PARAMS, Gains, Load, Motor, Periods, fmugen  # noqa: E402
+from analysis.drive.model import PARAMS, Gains, Load, Motor, Periods  # noqa: E402
+from models_src.tools.fmugen.params import load_params  # noqa: E402
 
 TARGETS = {
     "current": dd.LoopTarget(crossover_hz=1000.0, pm_design_deg=65.0, pm_min_deg=60.0),
@@ -61,7 +62,7 @@ UNITS = {"Kp_i": "V/A", "Ki_i": "V/(A.s)", "Kp_v": "A/(rad/s)", "Ki_v": "A/rad",
 
 
 def design_load() -> Load:
-    p = fmugen.load_params()
+    p = load_params()
     return Load(J=J_DESIGN, b=p.arm.b_gear + p.motor.N**2 * p.motor.Bm)
 
 

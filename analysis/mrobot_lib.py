@@ -1,7 +1,7 @@
 """The arm's C mechanics (build/lib/libmrobot.so, the code the FMUs run) called from Python.
 
 For tests, design scripts and the monolithic reference: one place that knows the C signatures.
-Parameters come from models_src/params/ exactly as the FMU defaults do (via fmugen's evaluator).
+Parameters come from models_src/params/ exactly as the FMU defaults do (via fmugen.spec.group_defaults).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models_src.tools import fmugen  # the one reader of the parameter files and the variable group
+from models_src.tools.fmugen import spec  # the one reader of the parameter files and the variable group
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "build" / "lib" / "libmrobot.so"
@@ -20,25 +20,17 @@ _D3 = ctypes.c_double * 3
 _D9 = ctypes.c_double * 9
 
 
+ARM_PARAMETERS = "mrobot/arm_parameters.toml"  # the variable group, under models_src/
+
+
 def parameter_names() -> list[str]:
     """Scalar names of the arm parameter group in C layout order (Jr[1] .. b[3] expanded)."""
-    names = []
-    for _, var in fmugen.expand_includes(Path("arm"), [{"include": "mrobot/arm_parameters.toml"}]):
-        size = int(var.get("size", 1))
-        names += [f"{var['name']}[{k + 1}]" for k in range(size)] if "size" in var else [var["name"]]
-    return names
+    return list(default_parameters())
 
 
 def default_parameters() -> dict[str, float]:
-    """The arm group's start values, as the FMUs get them."""
-    params = fmugen.load_params()
-    out = {}
-    for source, var in fmugen.expand_includes(Path("arm"), [{"include": "mrobot/arm_parameters.toml"}]):
-        size = int(var.get("size", 1))
-        starts = fmugen._starts(var, size, "Real", params, str(source))
-        for k in range(size):
-            out[f"{var['name']}[{k + 1}]" if "size" in var else var["name"]] = starts[k]
-    return out
+    """The arm group's start values, as the FMUs get them, in C layout order."""
+    return spec.group_defaults(ARM_PARAMETERS)
 
 
 class MRobotLib:

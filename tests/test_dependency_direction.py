@@ -15,6 +15,8 @@ from helpers import ROOT
 
 PRODUCT = ("cosim", "models_src")
 ABOVE = ("analysis", "benchmarks")
+# the generator package, one module per job: the scan must see every one of them
+FMUGEN_MODULES = {"__init__.py", "params.py", "spec.py", "c_code.py", "fmi2.py", "fmi3.py", "pack.py", "__main__.py"}
 
 
 def product_files() -> list:
@@ -49,7 +51,8 @@ def test_the_scan_sees_function_level_and_dynamic_imports():
 
 def test_no_product_module_imports_analysis_or_benchmarks():
     files = product_files()
-    assert len(files) > 10 and any(p.name == "fmugen.py" for p in files)
+    assert len(files) > 10
+    assert {p.name for p in files if p.parent == ROOT / "models_src" / "tools" / "fmugen"} >= FMUGEN_MODULES
     upward = [
         f"{p.relative_to(ROOT)}:{line}: {module}"
         for p in files
@@ -59,16 +62,35 @@ def test_no_product_module_imports_analysis_or_benchmarks():
     assert not upward, "the product imports from above it:\n" + "\n".join(upward)
 
 
+def test_the_generator_modules_import_one_way_and_leave_sys_path_alone():
+    """fmugen's modules import only those before them (no circle, the parameter evaluator at the
+    bottom), relatively, and run with -m from the checkout's root, not through sys.path."""
+    order = ["params", "spec", "fmi2", "fmi3", "c_code", "pack", "__main__"]
+    package = ROOT / "models_src" / "tools" / "fmugen"
+    assert (
+        {p.name for p in package.glob("*.py")} == {f"{name}.py" for name in order} | {"__init__.py"} == FMUGEN_MODULES
+    )
+    for name in ["__init__", *order]:
+        source = (package / f"{name}.py").read_text()
+        assert "sys.path" not in source, name
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                for imported in [node.module] if node.module else [alias.name for alias in node.names]:
+                    assert name in order and order.index(imported) < order.index(name), (name, imported)
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                assert "fmugen" not in (getattr(node, "module", None) or ""), (name, "imports itself absolutely")
+
+
 def test_importing_every_product_module_loads_nothing_from_above():
     modules = sorted(
         ".".join(p.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
-        for p in (ROOT / "cosim").rglob("*.py")
+        for p in [*(ROOT / "cosim").rglob("*.py"), *(ROOT / "models_src" / "tools").rglob("*.py")]
         if p.name != "__main__.py"
     )
+    assert "models_src.tools.fmugen.pack" in modules
     probe = (
         "import importlib, json, sys\n"
         f"for m in {modules!r}: importlib.import_module(m)\n"
-        "import models_src.tools.fmugen\n"
         f"print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in {ABOVE!r})))\n"
     )
     r = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120)

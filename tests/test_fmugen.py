@@ -14,7 +14,7 @@ import pytest
 from fmpy import read_model_description
 
 from helpers import FMUS, ROOT
-from models_src.tools import fmugen
+from models_src.tools.fmugen import c_code, fmi2, fmi3, pack, spec
 
 MODEL_DIRS = sorted(p.parent for p in (ROOT / "models_src").glob("*/variables.toml"))
 
@@ -28,11 +28,11 @@ def built(model_dir: Path) -> Path:
 
 @pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=lambda p: p.name)
 def test_model_description_matches_variables_toml(model_dir):
-    spec = fmugen.load_model(model_dir)
+    model = spec.load_model(model_dir)
     md = read_model_description(built(model_dir))
-    assert md.coSimulation.modelIdentifier == spec.name
-    assert len(md.modelVariables) == len(spec.scalars)
-    for var, s in zip(md.modelVariables, spec.scalars):
+    assert md.coSimulation.modelIdentifier == model.name
+    assert len(md.modelVariables) == len(model.scalars)
+    for var, s in zip(md.modelVariables, model.scalars):
         assert (var.name, var.type, var.valueReference, var.causality, var.variability) == (
             s.name,
             s.type,
@@ -68,7 +68,7 @@ def test_c_header_value_references_match_the_model_description(model_dir):
     macros = {name: (int(vr), vtype) for name, vr, vtype in re.findall(r"#define VR_(\w+) (\d+)\s+/\* (\w+)", header)}
     assert macros, "no value references in the header"
     for (vtype, base), vr in first_vr.items():
-        assert macros[fmugen.c_ident(base)] == (vr, vtype), base
+        assert macros[c_code.c_ident(base)] == (vr, vtype), base
     guid = re.search(r'#define INSTANTIATION_TOKEN "([^"]+)"', header).group(1)
     assert f'guid="{guid}"' in xml
 
@@ -92,9 +92,20 @@ def test_generated_dynamics_are_reproducible_from_the_derivation():
 def test_guid_follows_the_content(tmp_path):
     """Same sources and flags give the same GUID; other build flags give another."""
     arm = ROOT / "models_src" / "MRobotArm"
-    model = fmugen.load_model(arm)
-    assert fmugen.instantiation_token(model, "Release") == fmugen.instantiation_token(model, "Release")
-    assert fmugen.instantiation_token(model, "Release") != fmugen.instantiation_token(model, "Debug asan")
+    model = spec.load_model(arm)
+    assert pack.instantiation_token(model, "Release") == pack.instantiation_token(model, "Release")
+    assert pack.instantiation_token(model, "Release") != pack.instantiation_token(model, "Debug asan")
+
+
+def test_the_guid_hashes_every_module_of_the_generator(monkeypatch):
+    """Another generator may write other files from the same sources: every module of the package
+    is an input of the token, not only the one that computes it."""
+    read = []
+    read_bytes = Path.read_bytes
+    monkeypatch.setattr(Path, "read_bytes", lambda path: read.append(path.resolve()) or read_bytes(path))
+    pack.instantiation_token(spec.load_model(ROOT / "models_src" / "MRobotArm"), "Release")
+    modules = set(Path(pack.__file__).resolve().parent.glob("*.py"))
+    assert len(modules) >= 8 and modules <= set(read)
 
 
 @pytest.mark.parametrize(
@@ -119,8 +130,8 @@ def test_guid_follows_the_content(tmp_path):
 )
 def test_a_bad_variable_spec_is_refused_naming_what_is_wrong(tmp_path, variable, message):
     (tmp_path / "variables.toml").write_text(f'[model]\nname = "T"\ndescription = "t"\n\n[[variable]]\n{variable}\n')
-    with pytest.raises(fmugen.SpecError, match=message) as err:
-        fmugen.load_model(tmp_path)
+    with pytest.raises(spec.SpecError, match=message) as err:
+        spec.load_model(tmp_path)
     assert "variables.toml" in str(err.value)
 
 
@@ -173,8 +184,8 @@ description = "output"
 
 
 def _structure(tmp_path: Path, output_keys: str):
-    model = fmugen.load_model(_write_model(tmp_path, output_keys))
-    root = ET.fromstring(fmugen.model_description(model, "{guid}"))
+    model = spec.load_model(_write_model(tmp_path, output_keys))
+    root = ET.fromstring(fmi2.model_description(model, "{guid}"))
     return [[u.attrib for u in root.find(f"ModelStructure/{part}")] for part in ("Outputs", "InitialUnknowns")]
 
 
@@ -201,9 +212,9 @@ def test_parameters_and_time_are_knowns_of_the_fmi3_output_only(tmp_path):
     FMI 3.0's <Output> lists all four variables by value reference (time 0, k 1, x0 2, u 3; y 5) with
     their kinds."""
     keys = 'depends_on = ["u", "k", "x0[2]", { name = "time", kind = "constant" }]'
-    model = fmugen.load_model(_write_model(tmp_path, keys))
+    model = spec.load_model(_write_model(tmp_path, keys))
     assert _structure(tmp_path, keys)[0] == [{"index": "6", "dependencies": "4"}, {"index": "7", "dependencies": "4"}]
-    root = ET.fromstring(fmugen.fmi3_model_description(model, "{token}"))
+    root = ET.fromstring(fmi3.model_description(model, "{token}"))
     assert [u.attrib for u in root.iter("Output")] == [
         {"valueReference": "5", "dependencies": "0 1 2 3", "dependenciesKind": "constant dependent dependent dependent"}
     ]
@@ -218,11 +229,11 @@ def _with_knowns(tmp_path: Path, table: str, output_keys: str) -> Path:
 def test_a_knowns_group_stands_for_its_entries(tmp_path):
     """A "@g" entry is the [knowns] table's list g, in a flat list and in a list per element."""
     flat = 'depends_on = ["@g", "x0[2]"]\ninitial_depends_on = [["@g"], ["x0[1]"]]'
-    grouped = fmugen.load_model(_with_knowns(tmp_path, 'g = ["u", { name = "k", kind = "constant" }]', flat))
+    grouped = spec.load_model(_with_knowns(tmp_path, 'g = ["u", { name = "k", kind = "constant" }]', flat))
     spelt = 'depends_on = ["u", { name = "k", kind = "constant" }, "x0[2]"]\n'
     spelt += 'initial_depends_on = [["u", { name = "k", kind = "constant" }], ["x0[1]"]]'
     (tmp_path / "spelt").mkdir()
-    plain = fmugen.load_model(_write_model(tmp_path / "spelt", spelt))
+    plain = spec.load_model(_write_model(tmp_path / "spelt", spelt))
     for key in ("depends_on", "initial_depends_on"):
         assert [getattr(s, key) for s in grouped.scalars] == [getattr(s, key) for s in plain.scalars]
     assert grouped.scalars[-1].depends_on  # the output's list is not empty
@@ -238,8 +249,8 @@ def test_a_knowns_group_stands_for_its_entries(tmp_path):
     ],
 )
 def test_a_bad_knowns_group_is_refused(tmp_path, table, keys, message):
-    with pytest.raises(fmugen.SpecError, match=message) as err:
-        fmugen.load_model(_with_knowns(tmp_path, table, keys))
+    with pytest.raises(spec.SpecError, match=message) as err:
+        spec.load_model(_with_knowns(tmp_path, table, keys))
     assert "variables.toml" in str(err.value)
 
 
@@ -269,8 +280,8 @@ def test_undeclared_dependencies_are_none_for_outputs_and_all_knowns_at_initiali
     ],
 )
 def test_a_bad_dependency_is_refused_naming_file_variable_and_known(tmp_path, keys, message):
-    with pytest.raises(fmugen.SpecError, match=message) as err:
-        fmugen.load_model(_write_model(tmp_path, keys))
+    with pytest.raises(spec.SpecError, match=message) as err:
+        spec.load_model(_write_model(tmp_path, keys))
     assert "variables.toml" in str(err.value) and "(y)" in str(err.value)
 
 
@@ -280,18 +291,18 @@ def test_only_outputs_declare_dependencies(tmp_path):
         'causality = "input"\nunit = "1"\nstart = 0.0\ndescription = "d"\n'
         "depends_on = []\n"
     )
-    with pytest.raises(fmugen.SpecError, match="only a variable of causality output declares it"):
-        fmugen.load_model(tmp_path)
+    with pytest.raises(spec.SpecError, match="only a variable of causality output declares it"):
+        spec.load_model(tmp_path)
 
 
 @pytest.mark.parametrize("model_dir", MODEL_DIRS, ids=lambda p: p.name)
 def test_built_model_structure_is_the_declared_one(model_dir):
     """The FMU that was built carries the ModelStructure its variables.toml declares now."""
-    spec = fmugen.load_model(model_dir)
+    model = spec.load_model(model_dir)
     md = read_model_description(built(model_dir))
-    declared = {s.name: s for s in spec.scalars}
+    declared = {s.name: s for s in model.scalars}
     for u in md.outputs:
-        want = fmugen.fmi2_depends_on(declared[u.variable.name], declared)
+        want = fmi2.fmi2_depends_on(declared[u.variable.name], declared)
         assert sorted(d.name for d in u.dependencies) == sorted(n for n, _ in want), u.variable.name
     for u in md.initialUnknowns:
         want = declared[u.variable.name].initial_depends_on
@@ -333,8 +344,8 @@ description = "state"
 
 def test_a_state_gets_a_derivative_variable_and_the_model_exchange_structure(tmp_path):
     """Indices: u 1, x 2-3, then der(x[1]) 4 and der(x[2]) 5 after every declared variable."""
-    model = fmugen.load_model(_write_state_model(tmp_path))
-    root = ET.fromstring(fmugen.model_description(model, "{guid}"))
+    model = spec.load_model(_write_state_model(tmp_path))
+    root = ET.fromstring(fmi2.model_description(model, "{guid}"))
     assert [e.tag for e in root if e.tag in ("ModelExchange", "CoSimulation")] == ["ModelExchange", "CoSimulation"]
     variables = root.find("ModelVariables").findall("ScalarVariable")
     assert [(v.get("name"), v.get("causality"), v.find("Real").get("derivative")) for v in variables[3:]] == [
@@ -351,7 +362,7 @@ def test_a_state_gets_a_derivative_variable_and_the_model_exchange_structure(tmp
     ]
     assert structure["Derivatives"] == [{"index": "4", "dependencies": "1"}, {"index": "5", "dependencies": "1"}]
     assert [u["index"] for u in structure["InitialUnknowns"]] == ["2", "3", "4", "5"]
-    fmugen.write_header(model, "{guid}", tmp_path)
+    c_code.write_header(model, "{guid}", tmp_path)
     header = (tmp_path / "variables.h").read_text()
     assert "#define MODEL_EXCHANGE 1" in header and "#define NUM_STATES 2" in header
     assert "#define VR_der_x 3" in header
@@ -368,21 +379,21 @@ def test_a_state_gets_a_derivative_variable_and_the_model_exchange_structure(tmp
     ],
 )
 def test_a_bad_state_declaration_is_refused(tmp_path, interfaces, derivative, message):
-    with pytest.raises(fmugen.SpecError, match=message):
-        fmugen.load_model(_write_state_model(tmp_path, interfaces, derivative))
+    with pytest.raises(spec.SpecError, match=message):
+        spec.load_model(_write_state_model(tmp_path, interfaces, derivative))
 
 
 def test_model_exchange_without_states_is_refused(tmp_path):
     (tmp_path / "variables.toml").write_text('[model]\nname = "T"\ndescription = "t"\ninterfaces = ["ModelExchange"]\n')
-    with pytest.raises(fmugen.SpecError, match="declares its continuous states"):
-        fmugen.load_model(tmp_path)
+    with pytest.raises(spec.SpecError, match="declares its continuous states"):
+        spec.load_model(tmp_path)
 
 
 def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
     """The drive's Scheduled Execution tau: the clock and inputs of its partition (the current loop)
     and the parameters its equation reads (Kt, N, eta), by value reference."""
-    model = fmugen.load_model(ROOT / "models_src" / "Motor8526Drive")
-    root = ET.fromstring(fmugen.fmi3_model_description(model, "{token}", scheduled=True))
+    model = spec.load_model(ROOT / "models_src" / "Motor8526Drive")
+    root = ET.fromstring(fmi3.model_description(model, "{token}", scheduled=True))
     vr = {e.get("name"): e.get("valueReference") for e in root.find("ModelVariables")}
     clocks = {e.get("name"): e.get("valueReference") for e in root.find("ModelVariables").iter("Clock")}
     tau = next(u for u in root.iter("Output") if u.get("valueReference") == vr["tau"])

@@ -115,7 +115,8 @@ def platform_fmus(tmp_path_factory) -> Path:
             "flock",
             str(helpers.BUILD / ".lock"),
             sys.executable,
-            str(helpers.ROOT / "models_src" / "tools" / "cross_build.py"),
+            "-m",
+            "models_src.tools.cross_build",
             "--build",
             str(helpers.BUILD),
             "--fmus",
@@ -124,6 +125,7 @@ def platform_fmus(tmp_path_factory) -> Path:
             "2",
         ],
         timeout=1200,
+        cwd=helpers.ROOT,
     )
     return out
 

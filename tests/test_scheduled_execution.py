@@ -509,7 +509,7 @@ CLOCK = {"name": "c", "period": "T", "priority": 0, "description": "a clock", "v
     ],
 )
 def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path, change, why):
-    from models_src.tools import fmugen
+    from models_src.tools.fmugen import pack, spec
 
     clock = {**CLOCK, **change}
     lines = [
@@ -537,8 +537,8 @@ def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path,
         "[[clock]]",
     ] + [f"{k} = {v!r}".replace("'", '"') for k, v in clock.items()]
     (tmp_path / "variables.toml").write_text("\n".join(lines) + "\n")
-    with pytest.raises(fmugen.SpecError, match=re.escape(why)):
-        fmugen.load_model(tmp_path)
+    with pytest.raises(spec.SpecError, match=re.escape(why)):
+        spec.load_model(tmp_path)
     (tmp_path / "variables.toml").write_text("\n".join(lines[: -len(clock) - 1]) + "\n")
-    with pytest.raises(fmugen.SpecError, match="needs \\[\\[clock\\]\\] tables"):
-        fmugen.generate3(tmp_path, tmp_path / "gen", "", scheduled=True)
+    with pytest.raises(spec.SpecError, match="needs \\[\\[clock\\]\\] tables"):
+        pack.generate3(tmp_path, tmp_path / "gen", "", scheduled=True)

@@ -32,7 +32,7 @@ import control as ct
 import numpy as np
 from scipy.linalg import expm
 
-from models_src.tools import fmugen  # the one reader of the parameter files and the variable tables
+from models_src.tools.fmugen import spec  # the one reader of the parameter files and the variable tables
 
 ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ROOT / "models_src" / "params"
@@ -132,8 +132,7 @@ class Load:
 
 def fmu_defaults(model: str) -> dict[str, float]:
     """Start values of a model's scalar variables, exactly as its FMU gets them."""
-    spec = fmugen.load_model(ROOT / "models_src" / model)
-    return {s.name: s.start for s in spec.scalars if s.start is not None}
+    return spec.model_defaults(ROOT / "models_src" / model)
 
 
 # --------------------------------------------------------------------------- sampled-data blocks

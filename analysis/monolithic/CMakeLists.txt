@@ -17,7 +17,7 @@ foreach(M ${MONO_MODELS})
     continue()   # a model that is not (yet) built is simply not linked in
   endif()
   set(DIR ${CMAKE_SOURCE_DIR}/models_src/${M})
-  execute_process(COMMAND ${Python3_EXECUTABLE} ${FMUGEN} sources ${DIR} OUTPUT_VARIABLE FILES RESULT_VARIABLE RC)
+  execute_process(COMMAND ${FMUGEN} sources ${DIR} OUTPUT_VARIABLE FILES RESULT_VARIABLE RC)
   if(NOT RC EQUAL 0)
     message(FATAL_ERROR "monolithic: fmugen sources ${M} failed")
   endif()

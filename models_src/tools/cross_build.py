@@ -1,15 +1,14 @@
-#!/usr/bin/env python3
 """Cross-compile every FMU for Windows, macOS and ARM Linux and pack all binaries into its .fmu.
 
-    cross_build.py [--build DIR] [--fmus DIR] [--platforms win64,darwin64,...]
-                   [--fmi3-platforms x86_64-windows,...] [-j N]
+    python -m models_src.tools.cross_build [--build DIR] [--fmus DIR] [--platforms win64,darwin64,...]
+                                           [--fmi3-platforms x86_64-windows,...] [-j N]
 
 Runs after the native build (``make fmus``), which leaves per model the generated headers and
 modelDescription.xml in ``<build>/generated/<Model>`` and the linux64 library in
 ``<build>/lib/<Model>.so`` (the FMI 3.0 FMU's in ``<build>/generated/fmi3/<Model>`` and
 ``<build>/lib/fmi3/<Model>.so``). Each platform's library is compiled from the same C sources
-(``fmugen.source_files``, ``fmugen.fmi3_source_files``) and the same generated headers with zig's
-clang (``pip install ziglang``), which carries every target's libc and so needs no system
+(``fmugen.spec.source_files``, ``fmugen.spec.fmi3_source_files``) and the same generated headers
+with zig's clang (``pip install ziglang``), which carries every target's libc and so needs no system
 packages. Each .fmu (``<fmus>/<Model>.fmu``, ``<fmus>/fmi3/<Model>.fmu``) is then repacked with
 the native library and every cross-built one beside it.
 
@@ -35,13 +34,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-if __package__:
-    from . import fmugen
-else:  # run as a script: python models_src/tools/cross_build.py
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    import fmugen
+from .fmugen import spec
+from .fmugen.pack import FMI3_PLATFORM, pack, pack3
+from .fmugen.params import MODELS_SRC
 
-REPO = fmugen.MODELS_SRC.parent
+REPO = MODELS_SRC.parent
 
 
 @dataclass(frozen=True)
@@ -123,7 +120,7 @@ def fmi_headers() -> Path:
 
 @dataclass
 class Job:
-    model: fmugen.Model
+    model: spec.Model
     platform: Platform
     gen_dir: Path
     output: Path
@@ -131,9 +128,9 @@ class Job:
 
     def command(self, target: str, output: Path) -> list[str]:
         if self.fmi_version == 3:
-            sources, headers = fmugen.fmi3_source_files(self.model), fmugen.fmi3_header_files(self.model)
+            sources, headers = spec.fmi3_source_files(self.model), spec.fmi3_header_files(self.model)
         else:
-            sources, headers = fmugen.source_files(self.model), fmugen.header_files(self.model)
+            sources, headers = spec.source_files(self.model), spec.header_files(self.model)
         include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers), fmi_headers()]
         return [
             *zig_cc(),
@@ -198,7 +195,7 @@ def write_universal_macho(slices: list[Path], out: Path) -> None:
 
 
 def model_dirs() -> list[Path]:
-    return sorted(p.parent for p in fmugen.MODELS_SRC.glob("*/variables.toml"))
+    return sorted(p.parent for p in MODELS_SRC.glob("*/variables.toml"))
 
 
 @dataclass(frozen=True)
@@ -210,7 +207,7 @@ class NativeBuild:
     lib: Path
     platforms_dir: Path
 
-    def of(self, model: fmugen.Model) -> tuple[Path, Path]:
+    def of(self, model: spec.Model) -> tuple[Path, Path]:
         return self.generated / model.name, self.lib / f"{model.name}.so"
 
 
@@ -225,7 +222,7 @@ def cross_build(
     build: Path, fmus: Path, platforms: list[Platform], jobs: int, platforms3: list[Platform] | None = None
 ) -> None:
     require_zig()
-    models = [fmugen.load_model(d) for d in model_dirs()]
+    models = [spec.load_model(d) for d in model_dirs()]
     natives = native_builds(build)
     wanted = {2: platforms, 3: PLATFORMS3.values() if platforms3 is None else platforms3}
     for m in models:
@@ -251,11 +248,11 @@ def cross_build(
             extra = {j.platform.folder: j.output for j in work if j.model is m and j.fmi_version == native.version}
             if native.version == 2:
                 fmu = fmus / f"{m.name}.fmu"
-                fmugen.pack(m.directory, gen, lib, fmu, extra)
+                pack(m.directory, gen, lib, fmu, extra)
             else:
                 fmu = fmus / "fmi3" / f"{m.name}.fmu"
-                fmugen.pack3(m.directory, gen, lib, fmu, extra_binaries=extra)
-            print(f"packed {fmu}: {'linux64' if native.version == 2 else fmugen.FMI3_PLATFORM} {' '.join(extra)}")
+                pack3(m.directory, gen, lib, fmu, extra_binaries=extra)
+            print(f"packed {fmu}: {'linux64' if native.version == 2 else FMI3_PLATFORM} {' '.join(extra)}")
 
 
 def main(argv=None) -> int:

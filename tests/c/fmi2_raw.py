@@ -154,12 +154,12 @@ class FmuBinary:
 
 def _positive_names(model: str) -> set[str]:
     """Names declared `positive = true` in the model's variables.toml (strictly > 0 at set time)."""
-    from models_src.tools import fmugen
+    from models_src.tools.fmugen import spec
 
     folder = ROOT / "models_src" / model
     if not (folder / "variables.toml").exists():
         return set()
-    return {s.name for s in fmugen.load_model(folder).scalars if s.positive}
+    return {s.name for s in spec.load_model(folder).scalars if s.positive}
 
 
 # ---------------------------------------------------------------------------------- array helpers

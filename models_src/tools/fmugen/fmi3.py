@@ -1,0 +1,294 @@
+"""FMI 3.0 modelDescription.xml, of the Co-Simulation (and Model Exchange) FMU and of the Scheduled
+Execution FMU, the FMI 3.0 numbering of the variables and clocks, and sources/buildDescription.xml.
+
+The FMI 3.0 FMU of the same model, with the same interfaces: the same variables.toml, model code
+and layer (common/fmi3_layer.c includes fmi2_layer.c), in its own build and .fmu. What differs:
+ - a variable declared with `size` is one array variable with one value reference and a
+   <Dimension>; value references are unique over all types: 0 is the independent variable
+   `time` (FMI 3.0 wants one), then 1, 2, ... in declaration order; the C side keeps one
+   value reference per element, and fmi3_variable_table.inc (c_code.py) maps FMI 3.0's to its
+   element range;
+ - the source files are listed in sources/buildDescription.xml, not in modelDescription.xml;
+ - the binary sits under the FMI 3.0 platform name (pack.FMI3_PLATFORM).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+from .fmi2 import (
+    GENERATION_TOOL,
+    INTERFACE_CAPABILITIES,
+    bound,
+    default_experiment,
+    initial,
+    interface_elements,
+    is_initial_unknown,
+    log_categories,
+    unit_definitions,
+    xml_document,
+    xml_element,
+    xml_value,
+)
+from .spec import DISPLAY_UNITS, INDEPENDENT, Model, Scalar, fmi3_source_files
+
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+
+
+@dataclass
+class Fmi3Variable:
+    vr: int
+    elements: list[Scalar]  # one for a scalar; in index order for an array
+    is_array: bool
+
+    @property
+    def first(self) -> Scalar:
+        return self.elements[0]
+
+
+def fmi3_variables(model: Model) -> list[Fmi3Variable]:
+    """The FMI 3.0 variables in the order of the FMI 2.0 scalars, numbered from 1 (0 is time): the
+    declared ones, then the state derivatives of Model Exchange (``der(q)``, one array per state
+    array), so the value references of the declared variables do not depend on the interfaces."""
+    grouped: dict[str, list[Scalar]] = {}
+    for s in model.scalars:
+        grouped.setdefault(s.base, []).append(s)
+    return [
+        Fmi3Variable(vr=k + 1, elements=elements, is_array=elements[0].name != elements[0].base)
+        for k, elements in enumerate(grouped.values())
+    ]
+
+
+# FMI 3.0: those and no derivatives or per-element dependencies, in every interface element (the
+# Scheduled Execution one too); what Model Exchange and Co-Simulation each say beyond them.
+FMI3_INTERFACE_CAPABILITIES = {
+    **{name.replace("FMUstate", "FMUState"): value for name, value in INTERFACE_CAPABILITIES.items()},
+    **dict.fromkeys(
+        ("providesDirectionalDerivatives", "providesAdjointDerivatives", "providesPerElementDependencies"), False
+    ),
+}
+FMI3_INTERFACES = {
+    "ModelExchange": dict(needsCompletedIntegratorStep=False, providesEvaluateDiscreteStates=False),
+    "CoSimulation": dict(
+        canHandleVariableCommunicationStepSize=True,
+        maxOutputDerivativeOrder=0,
+        providesEvaluateDiscreteStates=False,
+        # none of FMI 3.0 Co-Simulation's intermediate update, early return and event mode
+        **dict.fromkeys(
+            (
+                "providesIntermediateUpdate",
+                "mightReturnEarlyFromDoStep",
+                "canReturnEarlyAfterIntermediateUpdate",
+                "hasEventMode",
+            ),
+            False,
+        ),
+    ),
+}
+
+
+def _fmi3_start(var: Fmi3Variable) -> str | None:
+    starts = [s.start for s in var.elements]
+    if starts[0] is None:
+        return None
+    return " ".join(xml_value(bound(var.first, x) if var.first.type == "Integer" else x) for x in starts)
+
+
+def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: list[int] | None = None) -> None:
+    """One FMI 3.0 variable; `vr_of`: FMI 2.0 scalar name -> FMI 3.0 value reference (for a state
+    derivative's `derivative`); `clocks`: the value references of the clocks whose partitions it
+    belongs to (a clocked variable is discrete)."""
+    s = var.first
+    has_unit = s.type == "Real" and bool(s.unit)
+    display = DISPLAY_UNITS.get(s.unit or "") if has_unit else None
+    low = bound(s, s.min) if s.min is not None else (0.0 if s.positive else None)
+    start = _fmi3_start(var)
+    element = xml_element(
+        parent,
+        FMI3_TYPES[s.type],
+        name=s.base,
+        valueReference=var.vr,
+        description=s.base_description,
+        causality=s.causality,
+        variability="discrete" if clocks else s.variability,
+        clocks=" ".join(str(vr) for vr in clocks) if clocks else None,
+        initial=initial(s),
+        unit=s.unit if has_unit else None,
+        displayUnit=display[0][0] if display else None,
+        min=low,
+        max=bound(s, s.max) if s.max is not None else None,
+        start=start if s.type != "String" else None,
+        derivative=vr_of[s.derivative_of] if s.derivative_of else None,
+    )
+    if var.is_array:
+        xml_element(element, "Dimension", start=len(var.elements))
+    if s.type == "String" and start is not None:
+        xml_element(element, "Start", value=str(s.start))
+
+
+def _fmi3_dependencies(var: Fmi3Variable, key: str, vr_of: dict) -> list[tuple[int, str]] | None:
+    """The knowns of an FMI 3.0 variable, the union over its elements, by value reference; a known
+    that enters the elements in different ways is "dependent". None: every known."""
+    merged: dict[int, str] = {}
+    for element in var.elements:
+        dependencies = getattr(element, key)
+        if dependencies is None:
+            return None
+        for name, kind in dependencies:
+            vr = vr_of[name]
+            merged[vr] = kind if merged.get(vr, kind) == kind else "dependent"
+    return sorted(merged.items())
+
+
+def _fmi3_unknown(parent: ET.Element, tag: str, var: Fmi3Variable, key: str, vr_of: dict) -> None:
+    dependencies = _fmi3_dependencies(var, key, vr_of)
+    attrs: dict = {"valueReference": var.vr}
+    if dependencies is not None:
+        attrs["dependencies"] = " ".join(str(vr) for vr, _ in dependencies)
+        if any(kind != "dependent" for _, kind in dependencies):
+            attrs["dependenciesKind"] = " ".join(kind for _, kind in dependencies)
+    xml_element(parent, tag, **attrs)
+
+
+def _fmi3_value_references(variables: list[Fmi3Variable]) -> dict[str, int]:
+    """FMI 2.0 scalar name -> the value reference of its FMI 3.0 variable; INDEPENDENT -> 0."""
+    return {INDEPENDENT: 0} | {s.name: var.vr for var in variables for s in var.elements}
+
+
+def model_structure(
+    root: ET.Element, model: Model, variables: list[Fmi3Variable], clocks_of: dict[int, list[int]] | None = None
+) -> None:
+    """FMI 2.0's lists by variable (FMI 3.0 section 2.4.8): <Output>s with their direct feedthrough
+    and the parameters and time they are computed from, <ContinuousStateDerivative>s (Model
+    Exchange) with the inputs, states, parameters and time they are computed from, in the order of
+    the state vector, then <InitialUnknown>s (outputs, calculated parameters,
+    states and state derivatives calculated at initialization, each once) with what their initial
+    values are computed from. With clocks (``clocks_of``: variable vr -> its clocks' vrs), an output
+    of a model partition depends on the partition's clocks and inputs, which the activation takes at
+    its time, and on the parameters and time it declares, and is no initial unknown."""
+    vr_of = _fmi3_value_references(variables)
+    structure = xml_element(root, "ModelStructure")
+    for var in variables:
+        if var.first.causality == "output" and clocks_of and var.vr in clocks_of:
+            _partition_output(structure, var, variables, clocks_of, vr_of)
+        elif var.first.causality == "output":
+            _fmi3_unknown(structure, "Output", var, "depends_on", vr_of)
+    for var in variables:
+        if var.first.derivative_of is not None:
+            _fmi3_unknown(structure, "ContinuousStateDerivative", var, "depends_on", vr_of)
+    for var in variables:
+        # a clocked output is not declared an initial unknown (optional, section 2.2.9; fmpy's check
+        # expects none), though these FMUs compute it in initialization mode as the others
+        if is_initial_unknown(var.first) and var.vr not in (clocks_of or {}):
+            _fmi3_unknown(structure, "InitialUnknown", var, "initial_depends_on", vr_of)
+
+
+def _partition_output(
+    structure: ET.Element,
+    var: Fmi3Variable,
+    variables: list[Fmi3Variable],
+    clocks_of: dict[int, list[int]],
+    vr_of: dict[str, int],
+) -> None:
+    clocks = set(clocks_of[var.vr])
+    inputs = {v.vr for v in variables if v.first.causality == "input" and clocks & set(clocks_of.get(v.vr, ()))}
+    declared = {vr for vr, _ in _fmi3_dependencies(var, "depends_on", vr_of)}
+    knowns = sorted(inputs | clocks | declared)
+    xml_element(structure, "Output", valueReference=var.vr, dependencies=" ".join(str(vr) for vr in knowns))
+
+
+def clock_value_references(model: Model) -> dict[str, int]:
+    """Clock name -> FMI 3.0 value reference: after every variable, in declaration order."""
+    first = len(fmi3_variables(model)) + 1
+    return {c.name: first + k for k, c in enumerate(model.clocks)}
+
+
+def _fmi3_scheduled_execution(root: ET.Element, model: Model) -> None:
+    xml_element(
+        root,
+        "ScheduledExecution",
+        modelIdentifier=model.name,
+        **FMI3_INTERFACE_CAPABILITIES,
+    )
+
+
+def _clock_variables(parent: ET.Element, model: Model) -> None:
+    for clock, vr in zip(model.clocks, clock_value_references(model).values()):
+        xml_element(
+            parent,
+            "Clock",
+            name=clock.name,
+            valueReference=vr,
+            description=clock.description,
+            causality="input",
+            variability="discrete",
+            intervalVariability="constant",
+            intervalDecimal=clock.interval,
+            priority=clock.priority,
+        )
+
+
+def model_description(model: Model, token: str, scheduled: bool = False) -> str:
+    """The FMI 3.0 modelDescription.xml: of the Co-Simulation FMU, or (``scheduled``) of the Scheduled
+    Execution FMU, whose partitions' variables are clocked and whose clocks follow the variables."""
+    root = ET.Element(
+        "fmiModelDescription",
+        {
+            "fmiVersion": "3.0",
+            "modelName": model.name,
+            "instantiationToken": token,
+            "description": model.description,
+            "generationTool": GENERATION_TOOL,
+            "variableNamingConvention": "structured",
+        },
+    )
+    if scheduled:
+        _fmi3_scheduled_execution(root, model)
+    else:
+        interface_elements(root, model, FMI3_INTERFACE_CAPABILITIES, FMI3_INTERFACES)
+    unit_definitions(root, model, extra_units=("s",))
+    log_categories(root, "fmi3")
+    default_experiment(root, model)
+    variables = fmi3_variables(model)
+    model_variables = xml_element(root, "ModelVariables")
+    xml_element(
+        model_variables,
+        "Float64",
+        name="time",
+        valueReference=0,
+        description="Simulation time",
+        causality="independent",
+        variability="continuous",
+        unit="s",
+    )
+    vr_of = _fmi3_value_references(variables)
+    clocks_of = partition_clocks(model, variables) if scheduled else {}
+    for var in variables:
+        _fmi3_variable(model_variables, var, vr_of, clocks_of.get(var.vr))
+    if scheduled:
+        _clock_variables(model_variables, model)
+    model_structure(root, model, variables, clocks_of)
+    return xml_document(root)
+
+
+def partition_clocks(model: Model, variables: list[Fmi3Variable]) -> dict[int, list[int]]:
+    """Variable vr -> the vrs of the clocks whose partitions list it."""
+    clock_vr = clock_value_references(model)
+    vr_of = {var.first.base: var.vr for var in variables}
+    out: dict[int, list[int]] = {}
+    for clock in model.clocks:
+        for name in clock.variables:
+            out.setdefault(vr_of[name], []).append(clock_vr[clock.name])
+    return out
+
+
+def build_description(model: Model) -> str:
+    """sources/buildDescription.xml: the C99 files to compile (the rest are included) and libm."""
+    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
+    config = xml_element(root, "BuildConfiguration", modelIdentifier=model.name)
+    files = xml_element(config, "SourceFileSet", language="C99")
+    for path in fmi3_source_files(model):
+        xml_element(files, "SourceFile", name=path.name)
+    xml_element(config, "Library", name="m")
+    return xml_document(root)

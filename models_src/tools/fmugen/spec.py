@@ -1,0 +1,549 @@
+"""A model's ``variables.toml``, loaded and checked (load_model), and the C files it is built from.
+
+A ``variables.toml`` has a ``[model]`` table and a list of ``[[variable]]`` tables. A Real start
+given as a string is an expression over the parameter files in ``models_src/params`` (for
+example ``"arm.L1"`` or ``"motor.N**2 * motor.Jm"``; params.py evaluates it), so FMU defaults and
+design scripts read the same numbers. A variable with ``size = n`` expands to the structured names ``x[1]`` .. ``x[n]``.
+
+An output states what it is computed from, for ``<ModelStructure>``:
+
+    depends_on = ["u", "L1", "time"]     what its value at a communication point (Model Exchange: at any
+                                         instant) is computed from directly (<Outputs>): the inputs
+                                         that reach it at that point (direct feedthrough), the
+                                         parameters and the independent variable ``time`` its equation
+                                         reads there; none when absent. A hidden state carries no
+                                         dependency (an integrator's x is no function of its x0).
+    initial_depends_on = ["q0", "tau"]   inputs and parameters its value at the end of initialization
+                                         is computed from (<InitialUnknowns>); when absent, all of them
+
+Each FMI version writes the knowns it has (fmi2.FMI2_OUTPUT_KNOWNS): FMI 2.0's <Outputs> and
+<Derivatives> take inputs and continuous states only (section 2.2.8: parameters are no knowns
+there, and with no independent variable declared every unknown is taken to depend on time), so
+parameters and ``time`` are left out of them; FMI 3.0 (section 2.4.8) lists every one, ``time`` as
+the independent variable's value reference 0.
+
+An entry is a variable (every element of an array), one element (``"q0[2]"``), or a table that also
+names how the known enters, ``{ name = "q0[2]", kind = "constant" }`` (FMI dependenciesKind: a
+constant factor; ``fixed``, ``tunable`` and ``discrete`` factors only in ``depends_on``). For an
+array the value is either one list for every element or one list per element (``[[...], [...]]``).
+Entries several variables share are named once in a ``[knowns]`` table (``plan = ["time", "L1"]``)
+and written ``"@plan"`` in a list.
+
+Model Exchange: ``[model] interfaces = ["CoSimulation", "ModelExchange"]`` (the default is Co-Simulation
+only) and, for every continuous state, a ``[variable.derivative]`` table under the state's variable
+(a continuous Real output) with the derivative's ``description``, ``unit``, ``depends_on`` (the
+inputs, states, parameters and ``time`` it is computed from, <Derivatives>) and
+``initial_depends_on``. fmugen appends a local variable ``der(x[i])`` per state element after all
+declared variables (so the value references of the declared ones do not depend on the
+interfaces); the states are numbered in that order. An output of such a model may name states in
+its ``depends_on`` too: in Model Exchange the continuous states are knowns of <Outputs>.
+
+Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per constant periodic input clock, with
+``name``, ``period`` (a fixed Real parameter whose start value is the interval), ``priority``
+(distinct, smallest first), ``description`` and ``variables`` (the inputs and outputs of its model
+partition). A model with clocks gets a Scheduled Execution FMU beside its Co-Simulation ones.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .params import MODELS_SRC, SpecError, load_params, start_values
+
+COMMON_DIR = MODELS_SRC / "common"
+# The FMI 3.0 layer's own files: not part of an FMI 2.0 build (see fmi3_source_files).
+FMI3_ONLY = ("fmi3_layer.c", "fmi3_states.h", "fmi3_scheduled.c")
+FMI3_LAYER = COMMON_DIR / "fmi3_layer.c"
+FMI2_LAYER = COMMON_DIR / "fmi2_layer.c"
+FMI3_SCHEDULED = COMMON_DIR / "fmi3_scheduled.c"
+TYPES = ("Real", "Integer", "Boolean", "String")
+
+# SI base-unit exponents of every unit a model may name; display units for angles.
+UNITS = {
+    "1": {},
+    "m": {"m": 1},
+    "kg": {"kg": 1},
+    "s": {"s": 1},
+    "rad": {"rad": 1},
+    "A": {"A": 1},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "Ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
+    "Hz": {"s": -1},
+    "W": {"kg": 1, "m": 2, "s": -3},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m/A": {"kg": 1, "m": 2, "s": -2, "A": -1},
+    "V.s/rad": {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "A/rad": {"A": 1, "rad": -1},
+    "V/A": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "A/(rad/s)": {"A": 1, "s": 1, "rad": -1},
+    "V/(A.s)": {"kg": 1, "m": 2, "s": -4, "A": -2},
+    "1/s": {"s": -1},
+    "rad/(rad.s)": {"s": -1},
+    "m/rad": {"m": 1, "rad": -1},
+}
+DEG = 180.0 / math.pi
+DISPLAY_UNITS = {
+    "rad": [("deg", DEG)],
+    "rad/s": [("deg/s", DEG), ("rpm", 30.0 / math.pi)],
+    "rad/s2": [("deg/s2", DEG)],
+    "m": [("mm", 1000.0)],
+}
+
+CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
+INTERFACES = ("CoSimulation", "ModelExchange")
+# The independent variable: FMI 3.0 declares it (value reference 0), FMI 2.0 FMUs here do not.
+INDEPENDENT = "time"
+# What an unknown of each ModelStructure list may depend on, and how: FMI 3.0 section 2.4.8 for
+# depends_on (FMI 2.0 keeps fmi2.FMI2_OUTPUT_KNOWNS of them), FMI 2.0 section 2.2.8 and FMI 3.0 alike for
+# initial_depends_on. "state" stands for a continuous state (a variable with a derivative table),
+# whatever its causality; INDEPENDENT for the independent variable.
+DEPENDENCY_FIELDS = {
+    "depends_on": {
+        "unknowns": ("output",),
+        "knowns": ("input", "state", "parameter", INDEPENDENT),
+        "kinds": ("dependent", "constant", "fixed", "tunable", "discrete"),
+    },
+    "initial_depends_on": {
+        "unknowns": ("output", "calculatedParameter"),
+        "knowns": ("input", "parameter"),
+        "kinds": ("dependent", "constant"),
+    },
+}
+# FMI 2.0 section 2.2.8: the knowns of <Outputs> and <Derivatives> (the independent variable too, but
+# none is declared, so every unknown depends on it without saying so).
+VARIABILITIES = ("constant", "fixed", "tunable", "discrete", "continuous")
+
+
+@dataclass
+class Scalar:
+    name: str  # structured name, e.g. "q[2]"
+    base: str  # name of the (array) variable, e.g. "q"
+    index: int  # 0-based element index
+    type: str
+    vr: int
+    causality: str
+    variability: str
+    description: str
+    unit: str | None
+    start: object  # float/int/bool/str or None
+    min: float | None
+    max: float | None
+    positive: bool
+    base_description: str  # the variable's description; `description` adds the element for an array
+    # (scalar name, dependenciesKind) of <Outputs> and <InitialUnknowns>; None: every known
+    depends_on: list[tuple[str, str]] = field(default_factory=list)
+    initial_depends_on: list[tuple[str, str]] | None = None
+    is_state: bool = False
+    derivative_of: str | None = None  # a state derivative: the name of its state
+
+
+@dataclass
+class Clock:
+    """A constant periodic input clock of the Scheduled Execution FMU and its model partition."""
+
+    name: str
+    period: str  # the fixed Real parameter whose start value is the interval
+    interval: float  # [s]
+    priority: int
+    description: str
+    variables: list[str]  # base names of the partition's inputs and outputs
+
+
+@dataclass
+class Model:
+    name: str
+    description: str
+    directory: Path
+    uses: list[str]
+    default_experiment: dict
+    scalars: list[Scalar]
+    arrays: dict  # base name -> (type, first vr, size)
+    interfaces: tuple[str, ...] = ("CoSimulation",)
+    clocks: list[Clock] = field(default_factory=list)
+
+    @property
+    def derivatives(self) -> list[Scalar]:
+        """The state derivatives in the order of <Derivatives>, which numbers the continuous states."""
+        return [s for s in self.scalars if s.derivative_of is not None]
+
+
+def _check_rules(spec: dict, where: str) -> None:
+    causality, variability = spec["causality"], spec["variability"]
+    if causality not in CAUSALITIES:
+        raise SpecError(f"{where}: causality {causality!r} is not one of {CAUSALITIES}")
+    if variability not in VARIABILITIES:
+        raise SpecError(f"{where}: variability {variability!r} is not one of {VARIABILITIES}")
+    has_start = "start" in spec
+    if causality in ("parameter", "input") and not has_start:
+        raise SpecError(f"{where}: a {causality} needs a start value")
+    if causality in ("output", "local", "calculatedParameter") and has_start:
+        raise SpecError(f"{where}: a {causality} is calculated and takes no start value")
+    if causality == "parameter" and variability not in ("fixed", "tunable"):
+        raise SpecError(f"{where}: a parameter is fixed or tunable, not {variability}")
+    if spec.get("type", "Real") == "Real" and "unit" not in spec:
+        raise SpecError(f'{where}: every Real names its unit (use "1" for dimensionless)')
+    unit = spec.get("unit")
+    if unit is not None and unit not in UNITS:
+        raise SpecError(f"{where}: unit {unit!r} is not in fmugen.spec.UNITS")
+    if not spec.get("description"):
+        raise SpecError(f"{where}: every variable has a description")
+
+
+def scalar_names(var: dict) -> list[str]:
+    """The structured names of a ``[[variable]]``'s elements: ``x[1]`` .. ``x[n]`` for one with ``size = n``."""
+    if "size" not in var:
+        return [var["name"]]
+    return [f"{var['name']}[{k + 1}]" for k in range(int(var["size"]))]
+
+
+def expand_includes(toml_path: Path, variables: list) -> list[tuple[Path, dict]]:
+    """``[[variable]] include = "mrobot/arm_parameters.toml"`` stands for that file's variables, in
+    order: one definition of a variable group shared by several FMUs, with one layout in C."""
+    out = []
+    for var in variables:
+        if "include" in var:
+            path = MODELS_SRC / var["include"]
+            with open(path, "rb") as f:
+                out += expand_includes(path, tomllib.load(f).get("variable", []))
+        else:
+            out.append((toml_path, dict(var)))
+    return out
+
+
+def _dependency_entry(entry, where: str) -> tuple[str, str]:
+    if isinstance(entry, str):
+        return entry, "dependent"
+    if isinstance(entry, dict) and set(entry) <= {"name", "kind"} and isinstance(entry.get("name"), str):
+        return entry["name"], entry.get("kind", "dependent")
+    raise SpecError(f"{where}: dependency {entry!r} is neither a variable name nor {{ name = ..., kind = ... }}")
+
+
+def _known_scalars(name: str, arrays: dict, by_name: dict, where: str) -> list[str]:
+    """The scalar names a dependency entry stands for: an element, or every element of a variable."""
+    if name in by_name and name not in arrays:
+        return [name]
+    if name in arrays:
+        _, _, size = arrays[name]
+        return [name] if name in by_name else [f"{name}[{i + 1}]" for i in range(size)]
+    raise SpecError(f"{where}: names unknown variable {name!r}")
+
+
+def _per_element(value, size: int, where: str) -> list[list]:
+    if not isinstance(value, list):
+        raise SpecError(f"{where}: expected a list of variable names, got {value!r}")
+    if value and all(isinstance(v, list) for v in value):
+        if len(value) != size:
+            raise SpecError(f"{where}: {len(value)} lists for the {size} elements")
+        return value
+    return [value] * size
+
+
+def _check_known(here: str, rule: dict, element: Scalar, known: Scalar, kind: str) -> None:
+    if known.causality not in rule["knowns"] and not (known.is_state and "state" in rule["knowns"]):
+        causalities = " and ".join(k for k in rule["knowns"] if k not in ("state", INDEPENDENT))
+        states = " and continuous states" if "state" in rule["knowns"] else ""
+        independent = f" and {INDEPENDENT}" if INDEPENDENT in rule["knowns"] else ""
+        raise SpecError(
+            f"{here}: {known.name} has causality {known.causality}; only {causalities} variables{states}"
+            f"{independent} are knowns here (FMI ModelStructure)"
+        )
+    if kind != "dependent" and (known.type, element.type) != ("Real", "Real"):
+        raise SpecError(f"{here}: kind {kind!r} ({known.name}) is for Real variables only")
+
+
+def _element_dependencies(
+    here: str, rule: dict, element: Scalar, entries: list, arrays: dict, by_name: dict
+) -> list[tuple[str, str]]:
+    resolved = {}
+    for entry in entries:
+        name, kind = _dependency_entry(entry, here)
+        if kind not in rule["kinds"]:
+            raise SpecError(f"{here}: kind {kind!r} of {name!r} is not one of {rule['kinds']}")
+        if name == INDEPENDENT and INDEPENDENT in rule["knowns"]:
+            if kind != "dependent" and element.type != "Real":
+                raise SpecError(f"{here}: kind {kind!r} ({INDEPENDENT}) is for Real variables only")
+            if INDEPENDENT in resolved:
+                raise SpecError(f"{here}: {INDEPENDENT} is listed twice for {element.name}")
+            resolved[INDEPENDENT] = kind
+            continue
+        for known in _known_scalars(name, arrays, by_name, here):
+            _check_known(here, rule, element, by_name[known], kind)
+            if known in resolved:
+                raise SpecError(f"{here}: {known} is listed twice for {element.name}")
+            resolved[known] = kind
+    return list(resolved.items())
+
+
+GROUP_MARK = "@"  # "@plan" in a dependency list: every name of the [knowns] table's list "plan"
+
+
+def _knowns_groups(spec: dict, toml_path: Path) -> dict[str, list]:
+    """The [knowns] table: named lists of dependency entries that several variables share."""
+    groups = spec.get("knowns", {})
+    for name, entries in groups.items():
+        if not isinstance(entries, list) or any(isinstance(e, str) and e.startswith(GROUP_MARK) for e in entries):
+            raise SpecError(f"{toml_path}: [knowns] {name} must be a list of variable names (no {GROUP_MARK}group)")
+    return groups
+
+
+def _expand_groups(value, groups: dict, where: str):
+    """A dependency list with each "@name" entry replaced by the entries of [knowns] ``name``."""
+    if not isinstance(value, list):
+        return value
+    out = []
+    for entry in value:
+        if isinstance(entry, str) and entry.startswith(GROUP_MARK):
+            if entry[1:] not in groups:
+                raise SpecError(f"{where}: {entry!r} names no list of the [knowns] table {sorted(groups)}")
+            out.extend(groups[entry[1:]])
+        else:
+            out.append(_expand_groups(entry, groups, where))
+    return out
+
+
+def _resolve_dependencies(
+    where: str, var: dict, elements: list[Scalar], arrays: dict, by_name: dict, groups: dict
+) -> None:
+    """Check a variable's depends_on / initial_depends_on against DEPENDENCY_FIELDS and store them per element."""
+    for key, rule in DEPENDENCY_FIELDS.items():
+        if key not in var:
+            continue
+        here = f"{where}: {key}"
+        if var["causality"] not in rule["unknowns"] and not elements[0].derivative_of:
+            raise SpecError(f"{here}: only a variable of causality {' or '.join(rule['unknowns'])} declares it")
+        entries_per_element = _per_element(_expand_groups(var[key], groups, here), len(elements), here)
+        for element, entries in zip(elements, entries_per_element):
+            setattr(element, key, _element_dependencies(here, rule, element, entries, arrays, by_name))
+
+
+def load_model(model_dir: Path) -> Model:
+    """The model of ``model_dir``/variables.toml, checked (SpecError names file, variable and field)."""
+    toml_path = model_dir / "variables.toml"
+    with open(toml_path, "rb") as f:
+        spec = tomllib.load(f)
+    params = load_params()
+    head = spec["model"]
+    groups = _knowns_groups(spec, toml_path)
+    scalars, arrays, names, declared = [], {}, set(), []
+    next_vr = {t: 0 for t in TYPES}
+    for k, (source, var) in enumerate(expand_includes(toml_path, spec.get("variable", []))):
+        where = f"{source}: variable #{k + 1} ({var.get('name', '?')})"
+        var.setdefault("type", "Real")
+        if var["type"] not in TYPES:
+            raise SpecError(f"{where}: type {var['type']!r} is not one of {TYPES}")
+        var.setdefault("variability", "continuous" if var["type"] == "Real" else "discrete")
+        _check_rules(var, where)
+        size = int(var.get("size", 1))
+        is_array = "size" in var
+        starts = start_values(var, size, var["type"], params, where)
+        base, vtype = var["name"], var["type"]
+        if base in names:
+            raise SpecError(f"{where}: name {base!r} is used twice")
+        if base == INDEPENDENT:
+            raise SpecError(f"{where}: name {base!r} is the independent variable's (FMI 3.0 value reference 0)")
+        names.add(base)
+        arrays[base] = (vtype, next_vr[vtype], size)
+        for i, name in enumerate(scalar_names(var)):
+            scalars.append(
+                Scalar(
+                    name=name,
+                    base=base,
+                    index=i,
+                    type=vtype,
+                    vr=next_vr[vtype],
+                    causality=var["causality"],
+                    variability=var["variability"],
+                    description=var["description"] + (f" (joint/axis {i + 1})" if is_array and size > 1 else ""),
+                    unit=var.get("unit"),
+                    start=starts[i],
+                    min=var.get("min"),
+                    max=var.get("max"),
+                    positive=bool(var.get("positive", False)),
+                    base_description=var["description"],
+                )
+            )
+            next_vr[vtype] += 1
+        declared.append((where, var, len(scalars) - size))
+    interfaces = _interfaces(head, toml_path)
+    declared += _append_derivatives(declared, scalars, arrays, names, next_vr, interfaces)
+    by_name = {s.name: s for s in scalars}
+    for where, var, first in declared:
+        _resolve_dependencies(where, var, scalars[first : first + int(var.get("size", 1))], arrays, by_name, groups)
+    return Model(
+        name=head["name"],
+        description=head["description"],
+        directory=model_dir,
+        uses=list(head.get("uses", [])),
+        default_experiment=head.get("default_experiment", {}),
+        scalars=scalars,
+        arrays=arrays,
+        interfaces=interfaces,
+        clocks=_load_clocks(toml_path, spec.get("clock", []), by_name, arrays),
+    )
+
+
+CLOCK_KEYS = {"name", "period", "priority", "description", "variables"}
+
+
+def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> list[Clock]:
+    """The [[clock]] tables, checked: a fixed positive Real parameter as period, distinct names and
+    priorities, and the partition's variables inputs or outputs of the model."""
+    clocks = []
+    for k, spec in enumerate(specs):
+        where = f"{toml_path}: clock #{k + 1} ({spec.get('name', '?')})"
+        if set(spec) != CLOCK_KEYS:
+            raise SpecError(f"{where}: needs exactly the keys {sorted(CLOCK_KEYS)}, has {sorted(spec)}")
+        name, period, priority = spec["name"], spec["period"], spec["priority"]
+        if not str(name).isidentifier() or name in arrays or name in [c.name for c in clocks]:
+            raise SpecError(f"{where}: name {name!r} is not an identifier of its own")
+        parameter = by_name.get(period)
+        if (
+            parameter is None
+            or (parameter.type, parameter.causality, parameter.variability) != ("Real", "parameter", "fixed")
+            or not (parameter.start > 0.0)
+        ):
+            raise SpecError(f"{where}: period {period!r} is not a fixed Real parameter with a positive start")
+        if not isinstance(priority, int) or priority < 0 or priority in [c.priority for c in clocks]:
+            raise SpecError(f"{where}: priority {priority!r} is not a non-negative integer of its own")
+        for v in spec["variables"]:
+            if v not in arrays or by_name[_known_scalars(v, arrays, by_name, where)[0]].causality not in (
+                "input",
+                "output",
+            ):
+                raise SpecError(f"{where}: variables: {v!r} is not an input or output of the model")
+        clocks.append(
+            Clock(
+                name=name,
+                period=period,
+                interval=parameter.start,
+                priority=priority,
+                description=spec["description"],
+                variables=list(spec["variables"]),
+            )
+        )
+    return clocks
+
+
+def _interfaces(head: dict, toml_path: Path) -> tuple[str, ...]:
+    interfaces = tuple(head.get("interfaces", ["CoSimulation"]))
+    if not interfaces or any(i not in INTERFACES for i in interfaces) or len(set(interfaces)) != len(interfaces):
+        raise SpecError(f"{toml_path}: [model] interfaces {list(interfaces)} must be distinct entries of {INTERFACES}")
+    return interfaces
+
+
+def _append_derivatives(
+    declared: list, scalars: list[Scalar], arrays: dict, names: set, next_vr: dict, interfaces: tuple[str, ...]
+) -> list:
+    """A local ``der(x[i])`` for every element of every variable with a ``derivative`` table, after all
+    declared variables; marks the states. Returns the (where, spec, first index) of each new variable."""
+    added = []
+    for where, var, first in list(declared):
+        if "derivative" not in var:
+            continue
+        spec = dict(var["derivative"])
+        here = f"{where}: derivative"
+        if "ModelExchange" not in interfaces:
+            raise SpecError(f'{here}: a continuous state needs interfaces = [..., "ModelExchange"] in [model]')
+        if (var["type"], var["variability"]) != ("Real", "continuous"):
+            raise SpecError(f"{here}: a continuous state is a continuous Real")
+        unknown = set(spec) - {"description", "unit", "depends_on", "initial_depends_on"}
+        if unknown or "unit" not in spec or not spec.get("description"):
+            raise SpecError(
+                f"{here}: needs description and unit (and may have depends_on, initial_depends_on);"
+                f" unknown keys {sorted(unknown)}"
+            )
+        if spec["unit"] not in UNITS:
+            raise SpecError(f"{here}: unit {spec['unit']!r} is not in fmugen.spec.UNITS")
+        states = scalars[first : first + int(var.get("size", 1))]
+        base = f"der({var['name']})"
+        names.add(base)
+        arrays[base] = ("Real", next_vr["Real"], len(states))
+        for state in states:
+            state.is_state = True
+            scalars.append(
+                Scalar(
+                    name=f"der({state.name})",
+                    base=base,
+                    index=state.index,
+                    type="Real",
+                    vr=next_vr["Real"],
+                    causality="local",
+                    variability="continuous",
+                    description=spec["description"] + (f" (joint/axis {state.index + 1})" if len(states) > 1 else ""),
+                    unit=spec["unit"],
+                    start=None,
+                    min=None,
+                    max=None,
+                    positive=False,
+                    derivative_of=state.name,
+                    base_description=spec["description"],
+                )
+            )
+            next_vr["Real"] += 1
+        spec["causality"], spec["size"] = "local", len(states)
+        added.append((here, spec, len(scalars) - len(states)))
+    if "ModelExchange" in interfaces and not added:
+        raise SpecError("a Model Exchange model declares its continuous states (a [variable.derivative] table)")
+    return added
+
+
+# ------------------------------------------------------------------------- start values, for analysis
+def model_defaults(model_dir: Path) -> dict[str, object]:
+    """The start value of every scalar of a model that has one, by name, exactly as its FMU gets it."""
+    return {s.name: s.start for s in load_model(model_dir).scalars if s.start is not None}
+
+
+def group_defaults(include: str) -> dict[str, object]:
+    """The start values of a variable group (a file under models_src/ that a ``[[variable]] include``
+    names, such as ``mrobot/arm_parameters.toml``) by scalar name, in declaration order, which is
+    the layout of the group in C, as the FMUs that include it get them."""
+    params = load_params()
+    out = {}
+    for source, var in expand_includes(MODELS_SRC / include, [{"include": include}]):
+        size, vtype = int(var.get("size", 1)), var.get("type", "Real")
+        out.update(zip(scalar_names(var), start_values(var, size, vtype, params, str(source))))
+    return out
+
+
+# ---------------------------------------------------------------------------------------- sources
+def source_files(model: Model) -> list[Path]:
+    """C sources of the FMU: the shared FMI layer, the model's folder and the libraries it uses."""
+    dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
+    return [p for d in dirs for p in sorted(d.glob("*.c")) if p.name not in FMI3_ONLY]
+
+
+def header_files(model: Model) -> list[Path]:
+    dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
+    return [p for d in dirs for p in sorted(d.glob("*.h")) if p.name not in FMI3_ONLY]
+
+
+def fmi3_source_files(model: Model) -> list[Path]:
+    """C sources compiled into the FMI 3.0 FMU: fmi3_layer.c in place of fmi2_layer.c (which it includes)."""
+    return [FMI3_LAYER] + [p for p in source_files(model) if p != FMI2_LAYER]
+
+
+def fmi3_header_files(model: Model, scheduled: bool = False) -> list[Path]:
+    """Everything else the FMI 3.0 sources include, fmi2_layer.c among it (and fmi3_scheduled.c in the
+    Scheduled Execution build)."""
+    files = header_files(model) + [COMMON_DIR / name for name in FMI3_ONLY if name.endswith(".h")] + [FMI2_LAYER]
+    return files + [FMI3_SCHEDULED] if scheduled else files
+
+
+def load_scheduled_model(model_dir: Path) -> Model:
+    """load_model, for the Scheduled Execution FMU: refused without [[clock]] tables."""
+    model = load_model(model_dir)
+    if not model.clocks:
+        raise SpecError(f"{model_dir / 'variables.toml'}: a Scheduled Execution FMU needs [[clock]] tables")
+    return model
