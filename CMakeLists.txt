@@ -12,13 +12,10 @@ option(MROBOT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 # OFF for the product alone (the wheel's build in setup.py): the FMUs and the compiled loop.
 option(MROBOT_BUILD_ANALYSIS "Also build the programs that measure the product" ON)
 
-# The FMI 2.0 headers come from the installed fmpy package (it ships them in fmpy/c-code).
-execute_process(
-  COMMAND ${Python3_EXECUTABLE} -c "import fmpy, os; print(os.path.join(os.path.dirname(fmpy.__file__), 'c-code'), end='')"
-  OUTPUT_VARIABLE FMI_HEADERS RESULT_VARIABLE FMPY_RC)
-if(NOT FMPY_RC EQUAL 0 OR NOT EXISTS ${FMI_HEADERS}/fmi2Functions.h)
-  message(FATAL_ERROR "fmpy is not installed for ${Python3_EXECUTABLE}: its FMI headers are needed (pip install fmpy)")
-endif()
+# The standard's FMI 2.0 headers, vendored in models_src/common/include/fmi2 (FMI 3.0's beside them):
+# the FMUs find theirs through the files fmugen.py lists; FMI_HEADERS is for the other FMI 2.0 code
+# (the crash-isolation proxy and worker, the bare C master).
+set(FMI_HEADERS ${CMAKE_CURRENT_SOURCE_DIR}/models_src/common/include/fmi2)
 
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)

@@ -2,7 +2,7 @@
 plain C importer (tests/c/fmi3_run.c) and by the master, and equal to the FMI 2.0 FMUs.
 
 Equality is asserted BITWISE (np.array_equal on the doubles), stronger than the 1e-12 asked of
-them: both FMUs run the same model code on the same layer (fmi3_layer.c includes fmi2_layer.c),
+them: both FMUs run the same model code on the same core (fmu_core.c under fmi2_layer.c or fmi3_layer.c),
 built by the same compiler with the same flags, so any difference at all is a translation bug in
 the FMI 3.0 layer or its importer-side mapping, not rounding.
 
@@ -240,7 +240,8 @@ def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
     assert f"binaries/{PLATFORM}/{model}.so" in names
     for f in build.iter("SourceFile"):
         assert f"sources/{f.get('name')}" in names
-    assert "sources/fmi2_layer.c" in names and "sources/fmi3_variable_table.inc" in names
+    assert {"sources/fmu_core.c", "sources/fmi3_layer.c", "sources/fmi3_variable_table.inc"} <= names
+    assert "sources/fmi2_layer.c" not in names, "the FMI 3.0 FMU builds without the FMI 2.0 layer"
 
 
 def test_the_fmi3_binary_exports_every_fmi3_function_and_no_fmi2_one():
@@ -473,14 +474,14 @@ def test_the_layers_state_table_is_the_standards():
 
 
 def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused():
-    source = (LAYER / "fmi3_layer.c").read_text()
+    source = (LAYER / "fmi3_layer.c").read_text() + (LAYER / "fmi3_scheduled.c").read_text()
     defined = set(re.findall(r"^fmi3Status (fmi3\w+)\(fmi3Instance", source, re.M))
     defined |= {
         f"fmi3{k}{t}"
         for k in ("Get", "Set")
         for t in re.findall(r"^(?:NO_VARIABLES_OF_TYPE|FORWARDED_TYPE)\((\w+),", source, re.M)
     }
-    defined |= set(re.findall(r"^\s*REFUSED_CLOCK_FUNCTION\((fmi3\w+),", source, re.M))
+    defined |= set(re.findall(r"^FMU_REFUSED_FUNCTION\(fmi3Status, (fmi3\w+),", source, re.M))
     tabled = set(CS_ALLOWED) | set(ME_ALLOWED)
     refused = set(REFUSED)
     assert defined == tabled | refused, sorted(defined ^ (tabled | refused))

@@ -878,7 +878,7 @@ def test_every_entry_point_checks_its_own_row():
     first = {f: bodies[f].strip().splitlines()[0] for f in table}
     wrong = {f: line for f, line in first.items() if line != f"BEGIN_FUNCTION({f});"}
     assert not wrong, f"entry points that do not begin with their own BEGIN_FUNCTION: {wrong}"
-    checks = re.findall(r"\ballowed\(m, ([^,]+),", source)
+    checks = re.findall(r"\bfmu_begin\(m, ([^,]+),", source)
     assert checks == ["MASK_##function"], f"state checks outside BEGIN_FUNCTION, with masks {checks}"
 
 

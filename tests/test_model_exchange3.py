@@ -2,8 +2,8 @@
 their FMI 2.0 Model Exchange: the same states in the same order, bit for bit the same derivatives,
 and the same trajectories when fmpy's CVODE integrates them.
 
-Equality is asserted BITWISE, stronger than the 1e-12 the FMI 3.0 FMUs are held to: fmi3_layer.c
-includes fmi2_layer.c, so both binaries compute the derivatives with the same C code built with the
+Equality is asserted BITWISE, stronger than the 1e-12 the FMI 3.0 FMUs are held to: both layers
+run on one core (fmu_core.c), so both binaries compute the derivatives with the same C code built with the
 same flags, and CVODE is deterministic. A difference at all would be a translation bug (a state
 order, a value reference, an array mapped onto the wrong elements), not rounding. The largest
 difference is printed either way. How close CVODE at rtol 1e-14 comes to Pinocchio and to the

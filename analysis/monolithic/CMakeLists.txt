@@ -1,7 +1,7 @@
 # The monolithic reference (build/bin/mrobot_monolithic): each model's own C sources compiled
 # once more, with model_part.c and -D renames of the symbols every model defines (model_* and the
 # fmu_* helpers of the shared layer), and linked into one program with the arm math, without
-# fmi2_layer.c. Included from the root CMakeLists.txt after models_src/ (whose FMU targets generate
+# the FMU core and its FMI layers. Included from the root CMakeLists.txt after models_src/ (whose FMU targets generate
 # the headers used here).
 set(MONO_MODELS MRobotArm Motor8526Drive MRobotSupervisor Pendulum TestSignal)
 # model_outputs (optional, MODEL_HAS_OUTPUTS) is renamed too so two models with it still link; the
@@ -22,7 +22,7 @@ foreach(M ${MONO_MODELS})
     message(FATAL_ERROR "monolithic: fmugen sources ${M} failed")
   endif()
   set(SOURCES "")
-  set(INCLUDES ${CMAKE_BINARY_DIR}/generated/${M} ${CMAKE_CURRENT_SOURCE_DIR} ${FMI_HEADERS})
+  set(INCLUDES ${CMAKE_BINARY_DIR}/generated/${M} ${CMAKE_CURRENT_SOURCE_DIR})
   foreach(F ${FILES})
     get_filename_component(D ${F} DIRECTORY)
     get_filename_component(D ${D} ABSOLUTE BASE_DIR ${CMAKE_SOURCE_DIR})

@@ -1,7 +1,8 @@
 /* The monolithic program's view of one model (see monolithic.h), compiled once per model with
  *   -DPART=<Model>  -Dmodel_step=<Model>_model_step ... -Dfmu_log=<Model>_fmu_log ...
  * It supplies what the model's code calls besides its own functions (logging, fmu_require,
- * memory) the way fmi2_layer.c does, minus everything FMI: no state machine, no checks on set. */
+ * memory) the way the FMU core (fmu_core.c) does, minus everything FMI: no state machine, no checks
+ * on set. */
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -18,7 +19,7 @@ static const size_t n_strings = NUM_STRING;
 #define STR2(a)    #a
 #define STR(a)     STR2(a)
 
-void fmu_log(const ModelInstance *m, fmi2Status status, unsigned category, const char *fmt, ...) {
+void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...) {
     va_list args;
     if (!(m->log_mask & category)) return;
     fprintf(stderr, "[%s %s] status %d: ", STR(PART), m->name, (int)status);
@@ -30,15 +31,15 @@ void fmu_log(const ModelInstance *m, fmi2Status status, unsigned category, const
 
 /* Value references are the indices of the model's Real array; the names live in the FMU's
  * modelDescription.xml, which the Python side of the monolithic run reads. */
-const char *fmu_real_name(fmi2ValueReference vr) {
+const char *fmu_real_name(unsigned vr) {
     (void)vr;
     return "Real variable";
 }
 
-fmi2Status fmu_require(const ModelInstance *m, int condition, fmi2ValueReference vr, const char *why) {
-    if (condition) return fmi2OK;
+FmuStatus fmu_require(const ModelInstance *m, int condition, unsigned vr, const char *why) {
+    if (condition) return FMU_OK;
     fmu_error(m, "Real variable with value reference %u = %.17g: %s", vr, m->data.r[vr], why);
-    return fmi2Error;
+    return FMU_ERROR;
 }
 
 void *fmu_calloc(const ModelInstance *m, size_t count, size_t size) {
@@ -67,6 +68,7 @@ static void *create(const char *instance_name) {
     m->resource_location = NULL;
     m->log_mask = LOG_ERROR | LOG_WARNING;
     m->data.state = STATE_STEP_COMPLETE;
+    m->function = "model_step"; /* what the model's log lines name as the call */
     return m;
 }
 
@@ -96,8 +98,8 @@ static int initialize(void *m) { return model_initialize(m); }
 
 static int step(void *instance, double t, double h) {
     ModelInstance *m = instance;
-    const fmi2Status status = model_step(m, t, h);
-    if (status == fmi2OK || status == fmi2Warning) m->data.time = t + h;
+    const FmuStatus status = model_step(m, t, h);
+    if (status == FMU_OK || status == FMU_WARNING) m->data.time = t + h;
     return status;
 }
 

@@ -18,7 +18,7 @@ typedef struct {
     int *(*integers)(void *instance);
     int *(*booleans)(void *instance);
     int (*set_string)(void *instance, unsigned vr, const char *value); /* 0 ok */
-    int (*apply_parameters)(void *instance);                           /* the model's own functions: fmi2Status */
+    int (*apply_parameters)(void *instance);                           /* the model's own functions: FmuStatus */
     int (*initialize)(void *instance);
     int (*step)(void *instance, double t, double h); /* also advances the instance's time on success */
 } MonoModel;

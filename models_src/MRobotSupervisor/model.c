@@ -12,8 +12,8 @@
  *
  * Workspace policy: a target outside the workspace, or an IK that does not converge below ik_tol
  * within ik_max_iter, is logged with its time and position and sets the status output. With
- * stop_on_ik_failure (default) it is fmi2Error: the run stops instead of producing a wrong motion.
- * Otherwise the step returns fmi2Warning and the reference is the damped least-squares best
+ * stop_on_ik_failure (default) it is FMU_ERROR: the run stops instead of producing a wrong motion.
+ * Otherwise the step returns FMU_WARNING and the reference is the damped least-squares best
  * solution (the reachable pose closest to the target). The whole path is checked at
  * initialization, so a bad path is refused before the first step. */
 #include <math.h>
@@ -41,7 +41,7 @@ static double clamp(double x, double lo, double hi) { return x < lo ? lo : (x > 
 /* ------------------------------------------------------------------------------------- parameters */
 
 /* Orthonormal letter axes from letter_u, letter_v (v's part along u removed). */
-static fmi2Status letter_axes(ModelInstance *m, double u[3], double v[3]) {
+static FmuStatus letter_axes(ModelInstance *m, double u[3], double v[3]) {
     const double *ru = &m->data.r[VR_letter_u], *rv = &m->data.r[VR_letter_v];
     const double nu = norm3(ru);
     double uv, nv;
@@ -53,10 +53,10 @@ static fmi2Status letter_axes(ModelInstance *m, double u[3], double v[3]) {
     if (!(nv > 1e-6 * norm3(rv)) || !(nv > 1e-9))
         return fmu_require(m, 0, VR_letter_v, "the letter's height direction must not be zero or parallel to letter_u");
     for (int i = 0; i < 3; i++) v[i] /= nv;
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     ModelData *d = &m->data.model;
     MRobotParams p;
     double u[3], v[3];
@@ -64,8 +64,8 @@ fmi2Status model_apply_parameters(ModelInstance *m) {
     const char *why;
     mrobot_params_from_array(&p, &m->data.r[VR_L1]);
     why = mrobot_check_params(&p, &bad);
-    if (why) return fmu_require(m, 0, (fmi2ValueReference)(VR_L1 + bad), why);
-    if (letter_axes(m, u, v) != fmi2OK) return fmi2Error;
+    if (why) return fmu_require(m, 0, (unsigned)(VR_L1 + bad), why);
+    if (letter_axes(m, u, v) != FMU_OK) return FMU_ERROR;
     d->arm = p;
     memcpy(d->u, u, sizeof u);
     memcpy(d->v, v, sizeof v);
@@ -73,7 +73,7 @@ fmi2Status model_apply_parameters(ModelInstance *m) {
     d->ik.max_iter = m->data.i[VR_ik_max_iter];
     d->ik.damping = m->data.r[VR_ik_damping];
     d->ik.sigma_threshold = m->data.r[VR_ik_sigma_min];
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* ---------------------------------------------------------------------------------------- logging */
@@ -89,13 +89,13 @@ static void describe_target(const ModelInstance *m, double t, const double p[3],
              fabs(a->L2 - a->L3), a->L2 + a->L3, r->residual, r->iterations, m->data.model.ik.tol, r->sigma_min);
 }
 
-/* Log a change of the status bits. fmi2Error for a failure with stop_on_ik_failure; fmi2Warning
+/* Log a change of the status bits. FMU_ERROR for a failure with stop_on_ik_failure; FMU_WARNING
  * while a failure (without it) or a near-singular pose lasts. */
 /* The log follows the worst class of the status (failure, near-singular, regular), so a status
  * flickering between two failure codes is logged once. */
 static int status_class(int status) { return (status & IK_FAILED) ? 2 : (status ? 1 : 0); }
 
-static fmi2Status report(ModelInstance *m, double t, const double p[3], const IkResult *r) {
+static FmuStatus report(ModelInstance *m, double t, const double p[3], const IkResult *r) {
     ModelData *d = &m->data.model;
     const int changed = status_class(r->status) != status_class(d->reported);
     char text[640];
@@ -103,7 +103,7 @@ static fmi2Status report(ModelInstance *m, double t, const double p[3], const Ik
         describe_target(m, t, p, r, text, sizeof text);
         if (m->data.b[VR_stop_on_ik_failure]) {
             fmu_error(m, "%s; stop_on_ik_failure is true: stopping", text);
-            return fmi2Error;
+            return FMU_ERROR;
         }
         if (changed) fmu_warning(m, "%s; continuing with the closest reachable pose (status %d)", text, r->status);
     } else if ((r->status & IK_NEAR_SINGULAR) && changed) {
@@ -115,7 +115,7 @@ static fmi2Status report(ModelInstance *m, double t, const double p[3], const Ik
         fmu_event(m, "t = %.6f s: the reference is regular again (status 0)", t);
     }
     d->reported = r->status;
-    return r->status ? fmi2Warning : fmi2OK;
+    return r->status ? FMU_WARNING : FMU_OK;
 }
 
 /* -------------------------------------------------------------------------------------------- IK */
@@ -154,26 +154,26 @@ static void solve_start(ModelData *d, const double q_home[3], IkResult *r) {
 
 /* --------------------------------------------------------------------------------------- the plan */
 
-static fmi2Status build_path(ModelInstance *m, Path *path) {
+static FmuStatus build_path(ModelInstance *m, Path *path) {
     ModelData *d = &m->data.model;
     const char *file = m->s[VR_path_file];
     char msg[768];
     if (!file || !*file) {
         path_letter_m(path, &m->data.r[VR_letter_centre], d->u, d->v, m->data.r[VR_letter_width],
                       m->data.r[VR_letter_height], m->data.r[VR_draw_speed]);
-        return fmi2OK;
+        return FMU_OK;
     }
     if (!waypoints_read_csv(file, path, msg, sizeof msg)) {
         fmu_error(m, "%s", msg);
-        return fmi2Error;
+        return FMU_ERROR;
     }
     fmu_event(m, "path_file '%s': %d waypoints over %g s", file, path->n, path->t[path->n - 1]);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* Join the waypoints as path_shape asks. The smooth path's fit goes to the log: a stretching of
  * its times shows nowhere else but in the timing. */
-static fmi2Status shape_path(ModelInstance *m, Path *path) {
+static FmuStatus shape_path(ModelInstance *m, Path *path) {
     const Spline *s = &path->smooth;
     if (!path_set_shape(path, m->data.i[VR_path_shape], m->data.r[VR_v_max], m->data.r[VR_a_max])) {
         fmu_error(m,
@@ -181,32 +181,32 @@ static fmi2Status shape_path(ModelInstance *m, Path *path) {
                   "m/s2, has no finite times or positions (peak speed %g m/s, peak acceleration %g m/s2): are the "
                   "waypoints' positions in metres?",
                   m->data.r[VR_v_max], m->data.r[VR_a_max], s->peak_speed, s->peak_acceleration);
-        return fmi2Error;
+        return FMU_ERROR;
     }
-    if (path->shape != PATH_SMOOTH) return fmi2OK;
+    if (path->shape != PATH_SMOOTH) return FMU_OK;
     fmu_event(m,
               "path_shape 1: C2 spline through %d waypoints over %.9g s (waypoint times x %.9g); peak speed "
               "%.6g m/s (v_max %g m/s), peak acceleration %.6g m/s2 (a_max %g m/s2)",
               path->n, path_duration(path), s->time_scale, s->peak_speed, m->data.r[VR_v_max], s->peak_acceleration,
               m->data.r[VR_a_max]);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* Check the whole path at initialization: IK from the home pose to the first waypoint, then along
  * the path in TRACK_DT steps, reporting the first failing target. Leaves q_start, q_end and the
  * warm start at the first waypoint. */
-static fmi2Status check_plan(ModelInstance *m) {
+static FmuStatus check_plan(ModelInstance *m) {
     ModelData *d = &m->data.model;
     Reference ref;
     IkResult r;
-    fmi2Status status;
+    FmuStatus status;
     int failed;
     solve_start(d, &m->data.r[VR_q_home], &r);
     status = report(m, d->tl.t_draw, d->path.p[0], &r);
     failed = r.status & IK_FAILED;
     memcpy(d->q_start, d->q_ik, sizeof d->q_start);
     d->t_ik = d->tl.t_path;
-    for (double t = d->tl.t_path; status != fmi2Error && t < d->tl.t_path_end + TRACK_DT; t += TRACK_DT) {
+    for (double t = d->tl.t_path; status != FMU_ERROR && t < d->tl.t_path_end + TRACK_DT; t += TRACK_DT) {
         track(d, t, &ref, &r);
         if ((r.status & IK_FAILED) && !failed) status = report(m, t, ref.p, &r); /* the first failure */
         failed |= r.status & IK_FAILED;
@@ -271,17 +271,17 @@ static void write_outputs(ModelInstance *m, int phase, const Reference *ref, con
     m->data.i[VR_ik_iterations] = r->iterations;
     m->data.i[VR_phase] = phase;
     m->data.i[VR_status] = r->status;
-    m->data.b[VR_done] = phase == PHASE_DONE ? fmi2True : fmi2False;
+    m->data.b[VR_done] = phase == PHASE_DONE ? 1 : 0;
 }
 
 /* The reference at time t: every output. */
-static fmi2Status reference_at(ModelInstance *m, double t) {
+static FmuStatus reference_at(ModelInstance *m, double t) {
     ModelData *d = &m->data.model;
     const double *q_home = &m->data.r[VR_q_home];
     const int phase = timeline_phase(&d->tl, t);
     Reference ref;
     IkResult r;
-    fmi2Status status = fmi2OK;
+    FmuStatus status = FMU_OK;
     if (phase == PHASE_DRAW) {
         cartesian(d, t, &ref, &r);
         status = report(m, t, ref.p, &r);
@@ -300,19 +300,19 @@ static fmi2Status reference_at(ModelInstance *m, double t) {
 
 /* --------------------------------------------------------------------------------- FMI callbacks */
 
-fmi2Status model_initialize(ModelInstance *m) {
+FmuStatus model_initialize(ModelInstance *m) {
     ModelData *d = &m->data.model;
-    fmi2Status status = build_path(m, &d->path);
-    if (status == fmi2OK) status = shape_path(m, &d->path);
-    if (status != fmi2OK) return status;
+    FmuStatus status = build_path(m, &d->path);
+    if (status == FMU_OK) status = shape_path(m, &d->path);
+    if (status != FMU_OK) return status;
     timeline_make(&d->tl, m->data.time, m->data.r[VR_T_approach], m->data.r[VR_dwell], path_duration(&d->path),
                   m->data.r[VR_T_return]);
     d->reported = 0;
     status = check_plan(m);
-    if (status == fmi2Error) return status;
+    if (status == FMU_ERROR) return status;
     status = reference_at(m, m->data.time);
-    /* a warning was logged; initialization itself succeeded (the layer needs fmi2OK to go on) */
-    return status == fmi2Warning ? fmi2OK : status;
+    /* a warning was logged; initialization itself succeeded (the layer needs FMU_OK to go on) */
+    return status == FMU_WARNING ? FMU_OK : status;
 }
 
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) { return reference_at(m, t + h); }
+FmuStatus model_step(ModelInstance *m, double t, double h) { return reference_at(m, t + h); }

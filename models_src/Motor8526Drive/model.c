@@ -89,7 +89,7 @@ static ElectricalStep electrical_step(double T, double R, double L) {
     return s;
 }
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     ModelData *d = &m->data.model;
     const double *r = m->data.r;
     const double Tc = r[VR_T_current];
@@ -99,17 +99,17 @@ fmi2Status model_apply_parameters(ModelInstance *m) {
     if (!np) return fmu_require(m, 0, VR_T_position, "it must be a whole multiple of T_current");
     if (mode < MODE_TORQUE || mode > MODE_POSITION) {
         fmu_error(m, "mode = %d is not allowed: 0 torque, 1 velocity, 2 position", mode);
-        return fmi2Error;
+        return FMU_ERROR;
     }
     if (interpolation < INTERPOLATION_HOLD || interpolation > INTERPOLATION_CUBIC) {
         fmu_error(m, "interpolation = %d is not allowed: 0 hold, 1 linear, 2 cubic", interpolation);
-        return fmi2Error;
+        return FMU_ERROR;
     }
     d->ticks_velocity = nv;
     d->ticks_position = np;
     d->per_tick = electrical_step(Tc, r[VR_R], r[VR_L]);
     d->k_tau = r[VR_N] * r[VR_eta] * r[VR_Kt];
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* The back-EMF Ke*N*dq_meas, held over a step or until the next current-loop activation [V]. */
@@ -252,7 +252,7 @@ static void advance_feedforward(ModelData *d, double applied_next) {
  * holds it (R*i_ff plus the back-EMF) is applied and about to be applied again; the velocity and
  * position loops' outputs and integrators are zero. With the voltage feedforward the feedforward
  * model carries R*i_ff, otherwise the current loop's integrator. */
-fmi2Status model_initialize(ModelInstance *m) {
+FmuStatus model_initialize(ModelInstance *m) {
     ModelData *d = &m->data.model;
     const double *r = m->data.r;
     const LoopState rest = {0.0, 0.0, 0.0};
@@ -271,7 +271,7 @@ fmi2Status model_initialize(ModelInstance *m) {
     d->feedforward.voltage = m->data.b[VR_voltage_feedforward] ? holding : 0.0;
     d->current.integral = m->data.b[VR_voltage_feedforward] ? 0.0 : holding;
     write_outputs(m, d->i);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* One PI tick: the previous output takes effect, the new one is computed from error e. `ff` is the
@@ -393,14 +393,14 @@ static void advance_part(ModelInstance *m, double seconds, double emf, Covered *
  * the tick that ran last to the next tick inside the step or to the end; then that tick runs.
  * Points within the tick window of a tick are moved onto it, so a piece between two ticks is
  * exactly one period. */
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+FmuStatus model_step(ModelInstance *m, double t, double h) {
     ModelData *d = &m->data.model;
     const double end = t + h;
     const double emf = back_emf(m);
     Covered covered = {0, 0.0, 0.0};
     double from = m->data.time, periods, seconds;
     int from_tick = 0; /* `from` is the tick that ran last */
-    if (fmu_step_count(m, t, h, VR_T_current, &periods) != fmi2OK) return fmi2Discard;
+    if (fmu_step_count(m, t, h, VR_T_current, &periods) != FMU_OK) return FMU_DISCARD;
     take_sample_if_new(m, t);
     if (is_at_tick(m, from, tick_time(m, d->tick))) from = tick_time(m, d->tick);
     for (;;) {
@@ -417,7 +417,7 @@ fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
     seconds = covered_seconds(m, &covered);
     /* a step that lies inside one tick window covers no time: its mean current is the current */
     write_outputs(m, seconds > 0.0 ? covered.charge / seconds : d->i);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* ------------------------------------------------------------ Scheduled Execution: the partitions */
@@ -461,8 +461,8 @@ static LoopClock earliest_loop(const ModelData *d) {
 }
 
 /* The tick k an activation of `loop` at t runs: its next tick, and no tick of another loop before it
- * still to run. fmi2Discard with a log line otherwise (nothing changed). */
-static fmi2Status activation_tick(const ModelInstance *m, LoopClock loop, double t, long long *k) {
+ * still to run. FMU_DISCARD with a log line otherwise (nothing changed). */
+static FmuStatus activation_tick(const ModelInstance *m, LoopClock loop, double t, long long *k) {
     const ModelData *d = &m->data.model;
     const double Tc = m->data.r[VR_T_current];
     const double nearest = floor((t - d->t_start) / Tc + 0.5);
@@ -471,20 +471,20 @@ static fmi2Status activation_tick(const ModelInstance *m, LoopClock loop, double
         (long long)nearest % loop.every != 0) {
         fmu_error(m, "fmi3ActivateModelPartition: t = %.17g s is no tick of the %s loop (every %.17g s from %.17g s)",
                   t, loop.name, (double)loop.every * Tc, d->t_start);
-        return fmi2Discard;
+        return FMU_DISCARD;
     }
     *k = (long long)nearest;
     if (*k != loop.next) {
         fmu_error(m, "fmi3ActivateModelPartition: the %s loop's next tick is at t = %.17g s, not %.17g s (%s)",
                   loop.name, tick_time(m, loop.next), t, *k < loop.next ? "it ran already" : "ticks were left out");
-        return fmi2Discard;
+        return FMU_DISCARD;
     }
     if (earliest.next < *k) {
         fmu_error(m, "fmi3ActivateModelPartition: the %s loop at t = %.17g s before the %s loop's tick at t = %.17g s",
                   loop.name, t, earliest.name, tick_time(m, earliest.next));
-        return fmi2Discard;
+        return FMU_DISCARD;
     }
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* The inputs now set, taken at the first activation after they were set, at its time t. */
@@ -504,15 +504,15 @@ static void current_period(ModelInstance *m, long long k) {
     write_outputs(m, d->since_inputs.charge / covered_seconds(m, &d->since_inputs));
 }
 
-fmi2Status model_activate_partition(ModelInstance *m, int clock, fmi2Real t, int inputs_set) {
+FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int inputs_set) {
     const double *r = m->data.r;
     long long k;
-    if (activation_tick(m, loop_clock(&m->data.model, clock), t, &k) != fmi2OK) return fmi2Discard;
+    if (activation_tick(m, loop_clock(&m->data.model, clock), t, &k) != FMU_OK) return FMU_DISCARD;
     if (inputs_set) take_inputs(m, t);
     if (clock == CLOCK_position_clock)
         position_loop(m, k, r[VR_q_meas] + r[VR_dq_meas] * (t - m->data.model.inputs_time));
     else if (clock == CLOCK_velocity_clock) velocity_loop(m, k);
     else current_period(m, k);
-    return fmi2OK;
+    return FMU_OK;
 }
 #endif

@@ -4,13 +4,13 @@
 #include "fmu_instance.h"
 #include "substeps.h"
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     const double *r = m->data.r;
     const double J = r[VR_Jr] + r[VR_mass] * r[VR_length] * r[VR_length];
     if (!(J > 0.0)) return fmu_require(m, 0, VR_Jr, "the total inertia Jr + mass*length^2 must be positive");
     m->data.model.J = J;
     m->data.model.mgl = r[VR_mass] * r[VR_g] * r[VR_length];
-    return fmi2OK;
+    return FMU_OK;
 }
 
 static double acceleration(const ModelInstance *m, double q, double dq) {
@@ -27,11 +27,11 @@ static void update_outputs(ModelInstance *m) {
     m->data.r[VR_der_dq] = m->data.r[VR_ddq];
 }
 
-fmi2Status model_initialize(ModelInstance *m) {
+FmuStatus model_initialize(ModelInstance *m) {
     m->data.model.q = m->data.r[VR_q0];
     m->data.model.dq = m->data.r[VR_dq0];
     update_outputs(m);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 static void rk4_step(ModelInstance *m, double hs) {
@@ -45,26 +45,26 @@ static void rk4_step(ModelInstance *m, double hs) {
     d->dq = w + hs / 6.0 * (k1w + 2.0 * k2w + 2.0 * k3w + k4w);
 }
 
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+FmuStatus model_step(ModelInstance *m, double t, double h) {
     long n;
-    if (fmu_substeps(m, t, h, VR_h_int, &n) != fmi2OK) return fmi2Discard;
+    if (fmu_substeps(m, t, h, VR_h_int, &n) != FMU_OK) return FMU_DISCARD;
     for (long k = 0; k < n; k++) rk4_step(m, h / (double)n);
     update_outputs(m);
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* Model Exchange: the state vector is (q, dq), as variables.toml lists the states. */
-void model_get_states(const ModelInstance *m, fmi2Real x[]) {
+void model_get_states(const ModelInstance *m, double x[]) {
     x[0] = m->data.model.q;
     x[1] = m->data.model.dq;
 }
 
-void model_set_states(ModelInstance *m, const fmi2Real x[]) {
+void model_set_states(ModelInstance *m, const double x[]) {
     m->data.model.q = x[0];
     m->data.model.dq = x[1];
 }
 
-fmi2Status model_evaluate(ModelInstance *m) {
+FmuStatus model_evaluate(ModelInstance *m) {
     update_outputs(m);
-    return fmi2OK;
+    return FMU_OK;
 }

@@ -1,36 +1,36 @@
 /* TestCounter: an exact integrator with bookkeeping outputs, for the master's scheduling tests. */
 #include "fmu_instance.h"
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     (void)m; /* every parameter is valid; the layer already refused non-finite values */
-    return fmi2OK;
+    return FMU_OK;
 }
 
 static void update_outputs(ModelInstance *m) {
     double *r = m->data.r;
     r[VR_x] = m->data.model.x;
     r[VR_y] = r[VR_gain] * r[VR_u];
-    m->data.i[VR_n_steps] = (fmi2Integer)m->data.model.n_steps;
+    m->data.i[VR_n_steps] = (int)m->data.model.n_steps;
     m->data.i[VR_k_out] = m->data.i[VR_k_in];
     m->data.b[VR_b_out] = m->data.b[VR_b_in];
 }
 
-fmi2Status model_initialize(ModelInstance *m) {
+FmuStatus model_initialize(ModelInstance *m) {
     m->data.model.x = m->data.r[VR_x0];
     m->data.model.n_steps = 0;
     m->data.r[VR_t_end] = m->data.time;
     m->data.r[VR_h_last] = 0.0;
     m->data.r[VR_u_used] = m->data.r[VR_u];
     update_outputs(m);
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+FmuStatus model_step(ModelInstance *m, double t, double h) {
     double *r = m->data.r;
     if (r[VR_fail_at] >= 0.0 && t + h > r[VR_fail_at]) {
         fmu_error(m, "TestCounter: step from t = %.9g s to %.9g s passes fail_at = %g s: failing on purpose", t, t + h,
                   r[VR_fail_at]);
-        return fmi2Error;
+        return FMU_ERROR;
     }
     /* exact for an input held over the step */
     m->data.model.x += r[VR_gain] * r[VR_u] * h;
@@ -39,5 +39,5 @@ fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
     r[VR_h_last] = h;
     r[VR_u_used] = r[VR_u];
     update_outputs(m);
-    return fmi2OK;
+    return FMU_OK;
 }

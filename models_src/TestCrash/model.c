@@ -4,20 +4,20 @@
 
 #include "fmu_instance.h"
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     (void)m; /* no parameters */
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_initialize(ModelInstance *m) {
+FmuStatus model_initialize(ModelInstance *m) {
     const char *crash_at = getenv("MROBOT_TEST_CRASH_AT");
     m->data.model.x = 0.0;
     m->data.model.crash_at = crash_at ? atof(crash_at) : -1.0;
     m->data.r[VR_x] = 0.0;
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
+FmuStatus model_step(ModelInstance *m, double t, double h) {
     if (m->data.model.crash_at >= 0.0 && t + h > m->data.model.crash_at) {
         fmu_error(m, "TestCrash: step from t = %.9g s passes MROBOT_TEST_CRASH_AT = %g s: crashing on purpose", t,
                   m->data.model.crash_at);
@@ -25,5 +25,5 @@ fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
     }
     m->data.model.x += m->data.r[VR_u] * h; /* exact for an input held over the step */
     m->data.r[VR_x] = m->data.model.x;
-    return fmi2OK;
+    return FMU_OK;
 }

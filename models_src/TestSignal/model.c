@@ -3,9 +3,9 @@
 
 #include "fmu_instance.h"
 
-fmi2Status model_apply_parameters(ModelInstance *m) {
+FmuStatus model_apply_parameters(ModelInstance *m) {
     (void)m; /* ranges are checked by the layer (min/max/positive in variables.toml) */
-    return fmi2OK;
+    return FMU_OK;
 }
 
 /* s(t) and its derivatives for the chosen shape, tau = time since t_start. */
@@ -37,15 +37,15 @@ static void shape(const ModelInstance *m, double tau, double s[3]) {
     }
 }
 
-static fmi2Status update_outputs(ModelInstance *m, double t) {
+static FmuStatus update_outputs(ModelInstance *m, double t) {
     double *r = m->data.r, s[3];
     shape(m, t - r[VR_t_start], s);
     r[VR_y] = r[VR_offset] + r[VR_amplitude] * s[0];
     r[VR_dy] = r[VR_amplitude] * s[1];
     r[VR_ddy] = r[VR_amplitude] * s[2];
-    return fmi2OK;
+    return FMU_OK;
 }
 
-fmi2Status model_initialize(ModelInstance *m) { return update_outputs(m, m->data.time); }
+FmuStatus model_initialize(ModelInstance *m) { return update_outputs(m, m->data.time); }
 
-fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) { return update_outputs(m, t + h); }
+FmuStatus model_step(ModelInstance *m, double t, double h) { return update_outputs(m, t + h); }

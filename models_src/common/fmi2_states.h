@@ -19,19 +19,7 @@
 #ifndef FMI2_STATES_H
 #define FMI2_STATES_H
 
-typedef enum {
-    STATE_INSTANTIATED = 1 << 0,
-    STATE_INITIALIZATION = 1 << 1,
-    STATE_STEP_COMPLETE = 1 << 2,
-    STATE_TERMINATED = 1 << 3,
-    STATE_ERROR = 1 << 4,
-    STATE_EVENT_MODE = 1 << 5,
-    STATE_CONTINUOUS_TIME_MODE = 1 << 6
-} FmuState;
-
-/* the states of one interface only */
-#define CO_SIMULATION_STATES  STATE_STEP_COMPLETE
-#define MODEL_EXCHANGE_STATES (STATE_EVENT_MODE | STATE_CONTINUOUS_TIME_MODE)
+/* The states (STATE_*) are the core's (fmu_core.h), under FMI 2.0's names. */
 
 #define ANY_STATE                                                                                       \
     (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR | \
@@ -40,7 +28,7 @@ typedef enum {
 #define GET_STATES                                                                                    \
     (STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_TERMINATED | STATE_ERROR | STATE_EVENT_MODE | \
      STATE_CONTINUOUS_TIME_MODE)
-/* which variable may be set in which of these states: the tables' footnotes, in fmi2_layer.c */
+/* which variable may be set in which of these states: the tables' footnotes, in fmu_core.c (settable) */
 #define SET_STATES \
     (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP_COMPLETE | STATE_EVENT_MODE | STATE_CONTINUOUS_TIME_MODE)
 /* the state vector's getters: after initialization has begun (its nominals: from instantiation on) */

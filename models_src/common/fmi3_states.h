@@ -5,8 +5,8 @@
  * Exchange instances only; the functions of one interface whose rows hold a state both share (the
  * state-vector functions) also check the instance's interface.
  *
- * The states are the FMI 2.0 layer's (fmi2_states.h), under their FMI 3.0 names: the FMI 3.0 layer
- * runs on that layer, and an instance of these FMUs (no event mode in Co-Simulation, no
+ * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
+ * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
  * intermediate update, no clocks, no structural parameters) only ever is in one of them. fmi3_layer.c refuses a call
  * outside its row (BEGIN_FMI3_FUNCTION); tests/test_fmi3.py reads this file, checks every row against
  * the standard's table written out there, and calls every function in every state. Keep the plain
@@ -20,7 +20,7 @@
 #ifndef FMI3_STATES_H
 #define FMI3_STATES_H
 
-#include "fmi2_states.h"
+/* the core's states: fmu_core.h, included before this file */
 
 #define FMI3_INSTANTIATED        STATE_INSTANTIATED
 #define FMI3_INITIALIZATION_MODE STATE_INITIALIZATION
@@ -39,7 +39,7 @@
 #define FMI3_GET_STATES                                                                           \
     (FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
      FMI3_CONTINUOUS_TIME_MODE)
-/* which variable may be set in which of these states: causality and variability, see fmi2_layer.c */
+/* which variable may be set in which of these states: causality and variability, see fmu_core.c */
 #define FMI3_SET_STATES \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE)
 /* the super state Initialized of both interfaces: after initialization, before termination */

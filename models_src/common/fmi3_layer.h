@@ -1,0 +1,37 @@
+/* What the two files of the FMI 3.0 layer share: fmi3_layer.c (every fmi3 entry point but the
+ * clocks') and fmi3_scheduled.c (the clocks of Scheduled Execution). Both are thin translations over
+ * the core (fmu_core.h).
+ */
+#ifndef FMI3_LAYER_H
+#define FMI3_LAYER_H
+
+#include "fmi3Functions.h"
+#include "fmu_core.h"
+#include "fmi3_states.h"
+#include "fmi3_refusals.h"
+
+/* FMI 3.0's names of the core's states, for the line refusing a call. */
+extern const FmuStateMachine FMI3_STATE_MACHINE;
+
+/* The first line of every fmi3 entry point with a state table row: names the instance `m` and
+ * refuses the call (fmi3Error and a log line naming the function and the state) unless the
+ * function's row (MASK_<function> in fmi3_states.h) holds the instance's state. */
+#define BEGIN_FMI3_FUNCTION(function)                   \
+    ModelInstance *const m = (ModelInstance *)instance; \
+    if (!fmu_begin(m, MASK_##function, #function, &FMI3_STATE_MACHINE)) return fmi3Error
+
+/* As BEGIN_FMI3_FUNCTION, for the rows of Scheduled Execution's own functions (SE_MASK_<function>). */
+#define BEGIN_SE_FUNCTION(function)                     \
+    ModelInstance *const m = (ModelInstance *)instance; \
+    if (!fmu_begin(m, SE_MASK_##function, #function, &FMI3_STATE_MACHINE)) return fmi3Error
+
+/* The first line of a function this build may refuse in every state (fmi3_refusals.h): fmi3Error with
+ * the line "<function>: <why>" unless the build offers it. The instance parameter is `instance`. */
+#define REFUSE_UNLESS_OFFERED(function) \
+    if (!FMI3_OFFERS_##function) return (fmi3Status)fmu_refuse(instance, #function, FMI3_REFUSAL_##function)
+
+/* Does every clock's period parameter still equal the clock's interval (a line naming it if not)?
+ * Always, in a build without clocks. */
+int fmi3_clock_periods_are_intervals(const ModelInstance *m);
+
+#endif

@@ -1,0 +1,204 @@
+/* The version-neutral core of every MRobot FMU: one instance, its states, its values by type, the
+ * one step transaction with rollback, FMU snapshots and their serialization, and logging, in types
+ * of its own. The FMI layers (fmi2_layer.c, fmi3_layer.c, fmi3_scheduled.c) are thin translations:
+ * each entry point checks its row of its standard's state table (fmu_begin), converts its arguments
+ * and calls the core, so both FMI versions compute bit for bit the same numbers and log the same
+ * lines, each under the name of the function the importer called.
+ *
+ * The model's side of the contract is fmu_instance.h (which includes this file).
+ *
+ * Two kinds of error:
+ *  - a refused argument (unknown value reference, non-finite or out-of-range value, a call in the
+ *    wrong state, a bad step size): FMU_ERROR with a log line, and nothing changes, so the importer
+ *    can correct the call and go on;
+ *  - a failure of the model during a step (e.g. a non-finite result): FMU_ERROR and the instance
+ *    enters the error state, from which only a reset, setting an FMU state or freeing the instance
+ *    lead out. The values are rolled back to the last successful communication point, so what a get
+ *    reports there (allowed in the error state, for debugging) is finite and consistent with the
+ *    last successful time; the log line says what failed and where.
+ */
+#ifndef FMU_CORE_H
+#define FMU_CORE_H
+
+#include <stddef.h>
+
+#include "variables.h"
+#include "model.h"
+
+/* The status of a call, numbered as both FMI versions number theirs (fmi2Status, fmi3Status). */
+typedef enum { FMU_OK, FMU_WARNING, FMU_DISCARD, FMU_ERROR, FMU_FATAL } FmuStatus;
+
+/* The interface an instance was instantiated for, numbered as fmi2Type numbers them. */
+typedef enum { FMU_MODEL_EXCHANGE, FMU_CO_SIMULATION } FmuInterface;
+
+/* The states an instance can be in: the union of the FMI 2.0 Co-Simulation and Model Exchange
+ * state machines (FMI 3.0's are the same states under other names, fmi3_states.h). doStep is
+ * synchronous, so the standard's stepInProgress, stepFailed and stepCanceled never occur. */
+typedef enum {
+    STATE_INSTANTIATED = 1 << 0,
+    STATE_INITIALIZATION = 1 << 1,
+    STATE_STEP_COMPLETE = 1 << 2,
+    STATE_TERMINATED = 1 << 3,
+    STATE_ERROR = 1 << 4,
+    STATE_EVENT_MODE = 1 << 5,
+    STATE_CONTINUOUS_TIME_MODE = 1 << 6
+} FmuState;
+enum { NUM_FMU_STATES = 7 };
+
+/* the states of one interface only */
+#define CO_SIMULATION_STATES  STATE_STEP_COMPLETE
+#define MODEL_EXCHANGE_STATES (STATE_EVENT_MODE | STATE_CONTINUOUS_TIME_MODE)
+
+#define ARRAY_LEN(n) ((n) > 0 ? (n) : 1)
+
+/* Everything an FMU state must capture, as plain data (strings are kept beside it). */
+typedef struct {
+    double time;
+    FmuState state;
+    int parameters_dirty; /* a parameter changed since model_apply_parameters last ran */
+    int outputs_dirty;    /* a value changed in initialization mode since outputs were computed */
+    double r[ARRAY_LEN(NUM_REAL)];
+    int i[ARRAY_LEN(NUM_INTEGER)];
+    int b[ARRAY_LEN(NUM_BOOLEAN)];
+    ModelData model;
+} InstanceData;
+
+typedef struct FmuCallbacks FmuCallbacks;
+
+/* The layer's log function: hands one formatted line to the importer's logger. */
+typedef void FmuLogger(const FmuCallbacks *cb, const char *instance_name, FmuStatus status, const char *category,
+                       const char *message);
+
+/* What an FMI layer keeps of its importer, in the core's types. */
+struct FmuCallbacks {
+    FmuLogger *log;                    /* NULL: the importer gave no logger */
+    void (*importer_logger)(void);     /* the importer's own logger, in the layer's type (it casts back) */
+    void *environment;                 /* the importer's, handed back to its logger */
+    void *(*allocate)(size_t, size_t); /* NULL: calloc */
+    void (*free)(void *);              /* NULL: free */
+    void (*lock_preemption)(void);     /* Scheduled Execution: around an activation; NULL: none */
+    void (*unlock_preemption)(void);
+};
+
+typedef struct ModelInstance {
+    InstanceData data;
+    char *s[ARRAY_LEN(NUM_STRING)];
+    char *name;
+    char *resource_location;
+    FmuCallbacks cb;
+    unsigned log_mask;
+    const char *function;     /* the entry point being called, for the log lines of the call */
+    InstanceData before_step; /* the transaction's rollback point (core-private; models never touch it) */
+    FmuInterface type;        /* the interface it was instantiated for */
+} ModelInstance;
+
+/* Log categories, as listed in modelDescription.xml. Errors and warnings always reach the logger. */
+enum { LOG_ERROR = 1u, LOG_WARNING = 2u, LOG_EVENTS = 4u, LOG_CALLS = 8u };
+extern const char *const FMU_LOG_CATEGORY_NAMES[];
+
+void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...)
+#if defined(__GNUC__)
+    __attribute__((format(printf, 4, 5)))
+#endif
+    ;
+#define fmu_error(m, ...)   fmu_log((m), FMU_ERROR, LOG_ERROR, __VA_ARGS__)
+#define fmu_warning(m, ...) fmu_log((m), FMU_WARNING, LOG_WARNING, __VA_ARGS__)
+#define fmu_event(m, ...)   fmu_log((m), FMU_OK, LOG_EVENTS, __VA_ARGS__)
+
+/* The name of the entry point being called ("fmi2DoStep", "fmi3ActivateModelPartition", ...), for
+ * a log line of the model's that names the call. */
+static inline const char *fmu_function(const ModelInstance *m) { return m->function ? m->function : "?"; }
+
+/* Name of a Real variable by value reference, for messages. */
+const char *fmu_real_name(unsigned vr);
+
+/* Memory through the importer's callbacks (calloc/free when it gave none). */
+void *fmu_calloc(const ModelInstance *m, size_t count, size_t size);
+void fmu_free(const ModelInstance *m, void *p);
+/* FMU_ERROR with the line "<function>: out of memory". */
+FmuStatus fmu_out_of_memory(const ModelInstance *m);
+
+/* ------------------------------------------------------------------------- the layers' interface */
+
+/* How a layer names the states of its standard in the line refusing a call: "<function> may not be
+ * called in <prefix><name> (<reference>)". */
+typedef struct {
+    const char *prefix;                               /* before the state's name */
+    const char *const *names;                         /* by state bit; NULL: the core's (FMI 2.0's) names */
+    const char *(*reference)(const ModelInstance *m); /* the standard's section of that state machine */
+} FmuStateMachine;
+
+/* The first thing an entry point with an instance does: NULL or a state outside `states` (the
+ * function's row of the layer's state table) is refused (0, logged); otherwise the call is named
+ * `function` for its log lines (and logged under logCalls), and 1. */
+int fmu_begin(ModelInstance *m, unsigned states, const char *function, const FmuStateMachine *machine);
+
+/* FMU_ERROR with the line "<function>: <why>" for a call the build refuses (`instance` may be NULL). */
+FmuStatus fmu_refuse(void *instance, const char *function, const char *why);
+
+/* An entry point refused in every state: it returns the layer's error status (`Status`) with the
+ * line "<function>: <why>". Its first parameter must be named `instance`; it ignores the others. */
+#define FMU_REFUSED_FUNCTION(Status, function, why, ...) \
+    Status function(__VA_ARGS__) { return (Status)fmu_refuse(instance, #function, why); }
+
+/* An instantiation refused before there is an instance: the line goes straight to the importer. */
+void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, const char *why);
+
+/* A new instance in state instantiated with the start values; NULL (logged, `function` naming the
+ * call) for a missing name, an interface the model lacks, another build's token, or no memory. */
+ModelInstance *fmu_instantiate(const char *function, const FmuCallbacks *cb, FmuInterface type, const char *name,
+                               const char *token, const char *resource_location, int logging_on);
+void fmu_free_instance(ModelInstance *m);
+
+/* Is the instance one of `type`? 0 with a line naming the call when not (a function of one interface
+ * whose row holds a state both interfaces share). */
+int fmu_of_interface(const ModelInstance *m, FmuInterface type);
+
+FmuStatus fmu_set_debug_logging(ModelInstance *m, int logging_on, size_t n_categories, const char *const categories[]);
+const char *fmu_state_name(FmuState state);
+
+/* modes */
+FmuStatus fmu_setup_experiment(ModelInstance *m, double start_time, int stop_time_defined, double stop_time);
+FmuStatus fmu_enter_initialization(ModelInstance *m);
+FmuStatus fmu_exit_initialization(ModelInstance *m);
+FmuStatus fmu_terminate(ModelInstance *m);
+FmuStatus fmu_reset(ModelInstance *m);
+
+/* values, by the core's value references (one per element); every value is checked before any is stored */
+FmuStatus fmu_get_reals(ModelInstance *m, const unsigned vr[], size_t nvr, double values[]);
+FmuStatus fmu_get_integers(ModelInstance *m, const unsigned vr[], size_t nvr, int values[]);
+FmuStatus fmu_get_booleans(ModelInstance *m, const unsigned vr[], size_t nvr, int values[]);
+FmuStatus fmu_get_strings(ModelInstance *m, const unsigned vr[], size_t nvr, const char *values[]);
+FmuStatus fmu_set_reals(ModelInstance *m, const unsigned vr[], size_t nvr, const double values[]);
+FmuStatus fmu_set_integers(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
+FmuStatus fmu_set_booleans(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
+FmuStatus fmu_set_strings(ModelInstance *m, const unsigned vr[], size_t nvr, const char *const values[]);
+
+/* FMU snapshots (an FMI FMU state) and their serialization: `*state` NULL or a snapshot of this build */
+FmuStatus fmu_get_snapshot(ModelInstance *m, void **state);
+FmuStatus fmu_set_snapshot(ModelInstance *m, void *state);
+FmuStatus fmu_free_snapshot(ModelInstance *m, void **state);
+FmuStatus fmu_serialized_size(ModelInstance *m, void *state, size_t *size);
+FmuStatus fmu_serialize(ModelInstance *m, void *state, char bytes[], size_t size);
+FmuStatus fmu_deserialize(ModelInstance *m, const char bytes[], size_t size, void **state);
+
+/* The one transaction: a step of h from t (fmu_do_step) or the partition of clock `clock` at t
+ * (fmu_activate_partition, Scheduled Execution). A tunable parameter set since is applied first; the
+ * model then advances. FMU_OK or FMU_WARNING (the model's warning: the step is taken) on success;
+ * FMU_ERROR otherwise, with nothing changed when the model refused (or the arguments were bad), and
+ * the values rolled back and the instance in the error state when it failed. */
+FmuStatus fmu_do_step(ModelInstance *m, double t, double h);
+FmuStatus fmu_activate_partition(ModelInstance *m, int clock, double t);
+
+/* Model Exchange: the continuous states (NUM_STATES of them), checked against the declared length */
+int fmu_check_vector(const ModelInstance *m, const void *array, size_t n, size_t expected);
+FmuStatus fmu_set_time(ModelInstance *m, double time);
+FmuStatus fmu_set_continuous_states(ModelInstance *m, const double x[], size_t nx);
+FmuStatus fmu_get_continuous_states(ModelInstance *m, double x[], size_t nx);
+FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx);
+FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx);
+FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni);
+FmuStatus fmu_enter_event_mode(ModelInstance *m);
+FmuStatus fmu_enter_continuous_time_mode(ModelInstance *m);
+
+#endif
