@@ -1,4 +1,5 @@
-"""Source FMUs: delete binaries/, rebuild with `python -m fmpy compile X.fmu`, get the same results.
+"""Source FMUs: delete binaries/, rebuild with `python -m fmpy compile X.fmu` (the product FMUs) or with
+`cc -I<sources>` alone (every FMU, FMI 2.0 and 3.0, with the FMI headers it ships), get the same results.
 
 The rebuilt binary is compared with the shipped one BITWISE (np.array_equal on every output of a
 short simulate_fmu run), not to a tolerance: both are built by the same gcc at -O3 from the same
@@ -17,16 +18,21 @@ command: fmpy.build.build_platform_binary(dir, cmake_options={"CMAKE_C_STANDARD_
 
 from __future__ import annotations
 
+import ctypes
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.build import build_platform_binary
 
+from cosim.fmu import LoadedInstance
+from cosim.scheduled import instance_for
 from helpers import ROOT, fmu_path
 
 MODELS = sorted(
@@ -111,3 +117,86 @@ def test_source_build_linked_with_libm_loads_in_a_c_importer_without_libm(name, 
     so = unzipped / "binaries" / "linux64" / f"{name}.so"
     result = subprocess.run([str(c_loader), str(so.resolve())], capture_output=True, text=True)
     assert result.returncode == 0, f"{so.name} does not load without libm in the process: {result.stdout}"
+
+
+# ------------------------------------------------------------------ every FMU from its own sources/
+# Every FMU, FMI 2.0, FMI 3.0 and Scheduled Execution: its sources/ compiled on their own, with the
+# C compiler and the flags of the shipped build (CMake's Release: -O3 -DNDEBUG, C99 with GNU
+# extensions) and ONLY `-I<sources>`: the FMI headers are the standard's copies the FMU ships, never
+# fmpy's. A short run of that binary through the master's own FMU layer (cosim.fmu, cosim.fmu3,
+# cosim.scheduled) gives bitwise what the shipped binary gives, as above.
+FLAGS = ["-std=gnu99", "-O3", "-DNDEBUG", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
+EVERY_FMU = sorted(
+    str(p.relative_to(ROOT / "fmus"))
+    for p in [
+        *(ROOT / "fmus").glob("*.fmu"),
+        *(ROOT / "fmus" / "fmi3").glob("*.fmu"),
+        *(ROOT / "fmus").glob("fmi3/scheduled/*.fmu"),
+    ]
+)
+SOURCE_RUN_STEPS = 50
+
+
+def declared_sources(unzipped: Path, md) -> list[str]:
+    """The C files the FMU says to compile: <SourceFiles> (FMI 2.0) or sources/buildDescription.xml."""
+    if md.fmiVersion.startswith("2"):
+        description = ET.parse(unzipped / "modelDescription.xml")
+        return [f.get("name") for f in description.find("CoSimulation").iter("File")]
+    build = ET.parse(unzipped / "sources" / "buildDescription.xml")
+    return [f.get("name") for f in build.iter("SourceFile")]
+
+
+def compile_sources(unzipped: Path, md, library: Path) -> None:
+    sources = unzipped / "sources"
+    files = [str(sources / f) for f in declared_sources(unzipped, md)]
+    cmd = ["cc", *FLAGS, f"-I{sources}", *files, "-o", str(library), "-lm"]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{result.stderr[-3000:]}"
+
+
+def short_run(unzipped: Path, md) -> np.ndarray:
+    """SOURCE_RUN_STEPS steps of the default step size with every Real input held away from its start;
+    every Real output after each step."""
+    if md.fmiVersion.startswith("2"):
+        inst = LoadedInstance("source", str(unzipped), md)
+    else:
+        inst = instance_for("source", str(unzipped), md, 20, None)
+    try:
+        h = float(md.defaultExperiment.stepSize)
+        inst.setup_and_enter_initialization(SOURCE_RUN_STEPS * h)
+        reals = [v for v in inst.variables.values() if v.type == "Real"]
+        for v in (v for v in reals if v.causality == "input"):
+            start = float(v.start or 0.0)
+            inst.set_value(v.name, start + 0.05 * (1.0 + abs(start)))
+        inst.exit_initialization()
+        outputs = [v.valueReference for v in reals if v.causality == "output"]
+        vrs, values = (ctypes.c_uint * len(outputs))(*outputs), (ctypes.c_double * len(outputs))()
+        rows = []
+        for k in range(SOURCE_RUN_STEPS):
+            assert inst.raw.fmi2DoStep(inst.component, k * h, h, 1) in (0, 1), inst.log_text()
+            assert inst.raw.fmi2GetReal(inst.component, vrs, len(outputs), values) == 0, inst.log_text()
+            rows.append(list(values))
+        return np.array(rows)
+    finally:
+        inst.free()
+
+
+@pytest.mark.parametrize("fmu", EVERY_FMU)
+def test_every_fmu_builds_from_its_own_sources_with_the_headers_it_ships(fmu, tmp_path):
+    shipped = ROOT / "fmus" / fmu
+    unzipped = Path(extract(str(shipped), unzipdir=str(tmp_path / "fmu")))
+    md = read_model_description(str(shipped))
+    version = "fmi2" if md.fmiVersion.startswith("2") else "fmi3"
+    headers = {p.name for p in (unzipped / "sources").glob("fmi*.h") if p.name[4:5].isupper()}
+    assert f"{version}Functions.h" in headers, f"{fmu} ships no {version}Functions.h: {sorted(headers)}"
+    assert all(name.startswith(version) for name in headers), f"{fmu} ships the other version's headers: {headers}"
+    [library] = (unzipped / "binaries").glob("*/*.so")
+    rebuilt = tmp_path / "rebuilt"
+    shutil.copytree(unzipped, rebuilt)
+    rebuilt_library = rebuilt / library.relative_to(unzipped)
+    rebuilt_library.unlink()
+    compile_sources(rebuilt, md, rebuilt_library)
+    a, b = short_run(unzipped, md), short_run(rebuilt, md)
+    assert a.shape == b.shape and a.shape[0] == SOURCE_RUN_STEPS
+    assert np.array_equal(a, b), f"{fmu}: rebuilt differs, max |diff| {np.max(np.abs(a - b))}"
+    assert a.shape[1] == 0 or np.ptp(a, axis=0).max() > 0, f"{fmu}: the run moved no output"

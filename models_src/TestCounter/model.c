@@ -39,5 +39,22 @@ FmuStatus model_step(ModelInstance *m, double t, double h) {
     r[VR_h_last] = h;
     r[VR_u_used] = r[VR_u];
     update_outputs(m);
+    if (r[VR_warn_at] >= 0.0 && t + h > r[VR_warn_at]) {
+        fmu_warning(m, "TestCounter: step to t = %.9g s passes warn_at = %g s: taken, with a warning on purpose", t + h,
+                    r[VR_warn_at]);
+        return FMU_WARNING;
+    }
     return FMU_OK;
 }
+
+#ifdef FMI3_SCHEDULED_EXECUTION
+/* count_clock's partition: the step from the previous activation (the instance's time) to t. */
+FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int inputs_set) {
+    (void)clock, (void)inputs_set;
+    if (!(t >= m->data.time)) {
+        fmu_error(m, "%s: t = %.17g s is before the previous activation at %.17g s", fmu_function(m), t, m->data.time);
+        return FMU_DISCARD;
+    }
+    return model_step(m, m->data.time, t - m->data.time);
+}
+#endif
