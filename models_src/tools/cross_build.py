@@ -115,12 +115,6 @@ def require_zig() -> None:
         raise SystemExit(f"cross_build: zig is not available ({result.stderr.strip()}); pip install ziglang")
 
 
-def fmi_headers() -> Path:
-    import fmpy
-
-    return Path(fmpy.__file__).parent / "c-code"
-
-
 @dataclass
 class Job:
     model: fmugen.Model
@@ -134,7 +128,8 @@ class Job:
             sources, headers = fmugen.fmi3_source_files(self.model), fmugen.fmi3_header_files(self.model)
         else:
             sources, headers = fmugen.source_files(self.model), fmugen.header_files(self.model)
-        include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers), fmi_headers()]
+        # the FMI headers are among them (models_src/common/include/fmi2 or fmi3)
+        include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers)]
         return [
             *zig_cc(),
             "-target",
