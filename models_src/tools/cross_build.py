@@ -112,12 +112,6 @@ def require_zig() -> None:
         raise SystemExit(f"cross_build: zig is not available ({result.stderr.strip()}); pip install ziglang")
 
 
-def fmi_headers() -> Path:
-    import fmpy
-
-    return Path(fmpy.__file__).parent / "c-code"
-
-
 @dataclass
 class Job:
     model: spec.Model
@@ -131,7 +125,8 @@ class Job:
             sources, headers = spec.fmi3_source_files(self.model), spec.fmi3_header_files(self.model)
         else:
             sources, headers = spec.source_files(self.model), spec.header_files(self.model)
-        include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers), fmi_headers()]
+        # the FMI headers are among them (models_src/common/include/fmi2 or fmi3)
+        include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers)]
         return [
             *zig_cc(),
             "-target",

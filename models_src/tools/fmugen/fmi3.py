@@ -2,7 +2,7 @@
 Execution FMU, the FMI 3.0 numbering of the variables and clocks, and sources/buildDescription.xml.
 
 The FMI 3.0 FMU of the same model, with the same interfaces: the same variables.toml, model code
-and layer (common/fmi3_layer.c includes fmi2_layer.c), in its own build and .fmu. What differs:
+and core (common/fmu_core.c under common/fmi3_layer.c), in its own build and .fmu. What differs:
  - a variable declared with `size` is one array variable with one value reference and a
    <Dimension>; value references are unique over all types: 0 is the independent variable
    `time` (FMI 3.0 wants one), then 1, 2, ... in declaration order; the C side keeps one

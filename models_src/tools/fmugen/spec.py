@@ -54,11 +54,13 @@ from pathlib import Path
 from .params import MODELS_SRC, SpecError, load_params, start_values
 
 COMMON_DIR = MODELS_SRC / "common"
-# The FMI 3.0 layer's own files: not part of an FMI 2.0 build (see fmi3_source_files).
-FMI3_ONLY = ("fmi3_layer.c", "fmi3_states.h", "fmi3_scheduled.c")
-FMI3_LAYER = COMMON_DIR / "fmi3_layer.c"
-FMI2_LAYER = COMMON_DIR / "fmi2_layer.c"
-FMI3_SCHEDULED = COMMON_DIR / "fmi3_scheduled.c"
+# Each FMI layer's own files (the rest of common/ is the version-neutral core, fmu_core.[ch]): an
+# FMI 2.0 build holds no FMI 3.0 file and the reverse (see fmi3_source_files).
+FMI2_ONLY = ("fmi2_layer.c", "fmi2_states.h")
+FMI3_ONLY = ("fmi3_layer.c", "fmi3_layer.h", "fmi3_states.h", "fmi3_scheduled.c", "fmi3_refusals.h")
+# The standard's headers of each version, vendored (their BSD license is in each file): the FMUs
+# build against them and ship them in sources/.
+FMI_HEADER_DIRS = {2: COMMON_DIR / "include" / "fmi2", 3: COMMON_DIR / "include" / "fmi3"}
 TYPES = ("Real", "Integer", "Boolean", "String")
 
 # SI base-unit exponents of every unit a model may name; display units for angles.
@@ -518,27 +520,35 @@ def group_defaults(include: str) -> dict[str, object]:
 
 
 # ---------------------------------------------------------------------------------------- sources
-def source_files(model: Model) -> list[Path]:
-    """C sources of the FMU: the shared FMI layer, the model's folder and the libraries it uses."""
+def _model_files(model: Model, pattern: str, version: int) -> list[Path]:
+    """The files of common/ (the core and the layer of FMI ``version``), the model's folder and the
+    libraries it uses that match ``pattern``."""
+    other_layer = FMI3_ONLY if version == 2 else FMI2_ONLY
     dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
-    return [p for d in dirs for p in sorted(d.glob("*.c")) if p.name not in FMI3_ONLY]
+    return [p for d in dirs for p in sorted(d.glob(pattern)) if p.name not in other_layer]
+
+
+def source_files(model: Model) -> list[Path]:
+    """C sources of the FMI 2.0 FMU: the core and the FMI 2.0 layer, the model's folder and the
+    libraries it uses."""
+    return _model_files(model, "*.c", 2)
 
 
 def header_files(model: Model) -> list[Path]:
-    dirs = [COMMON_DIR, model.directory] + [MODELS_SRC / lib for lib in model.uses]
-    return [p for d in dirs for p in sorted(d.glob("*.h")) if p.name not in FMI3_ONLY]
+    """Everything the FMI 2.0 sources include: their headers and the standard's FMI 2.0 headers."""
+    return _model_files(model, "*.h", 2) + sorted(FMI_HEADER_DIRS[2].glob("*.h"))
 
 
 def fmi3_source_files(model: Model) -> list[Path]:
-    """C sources compiled into the FMI 3.0 FMU: fmi3_layer.c in place of fmi2_layer.c (which it includes)."""
-    return [FMI3_LAYER] + [p for p in source_files(model) if p != FMI2_LAYER]
+    """C sources compiled into the FMI 3.0 FMU: the core and the FMI 3.0 layer (fmi3_scheduled.c, the
+    clocks, among it in every build), the model's folder and the libraries it uses."""
+    return _model_files(model, "*.c", 3)
 
 
 def fmi3_header_files(model: Model, scheduled: bool = False) -> list[Path]:
-    """Everything else the FMI 3.0 sources include, fmi2_layer.c among it (and fmi3_scheduled.c in the
-    Scheduled Execution build)."""
-    files = header_files(model) + [COMMON_DIR / name for name in FMI3_ONLY if name.endswith(".h")] + [FMI2_LAYER]
-    return files + [FMI3_SCHEDULED] if scheduled else files
+    """Everything the FMI 3.0 sources include: their headers and the standard's FMI 3.0 headers (the
+    same for the Scheduled Execution build, ``scheduled``)."""
+    return _model_files(model, "*.h", 3) + sorted(FMI_HEADER_DIRS[3].glob("*.h"))
 
 
 def load_scheduled_model(model_dir: Path) -> Model:
