@@ -16,7 +16,17 @@ from helpers import ROOT
 PRODUCT = ("cosim", "models_src")
 ABOVE = ("analysis", "benchmarks")
 # the generator package, one module per job: the scan must see every one of them
-FMUGEN_MODULES = {"__init__.py", "params.py", "spec.py", "c_code.py", "fmi2.py", "fmi3.py", "pack.py", "__main__.py"}
+FMUGEN_MODULES = {
+    "__init__.py",
+    "params.py",
+    "value_types.py",
+    "spec.py",
+    "c_code.py",
+    "fmi2.py",
+    "fmi3.py",
+    "pack.py",
+    "__main__.py",
+}
 
 
 def product_files() -> list:
@@ -65,7 +75,7 @@ def test_no_product_module_imports_analysis_or_benchmarks():
 def test_the_generator_modules_import_one_way_and_leave_sys_path_alone():
     """fmugen's modules import only those before them (no circle, the parameter evaluator at the
     bottom), relatively, and run with -m from the checkout's root, not through sys.path."""
-    order = ["params", "spec", "fmi2", "fmi3", "c_code", "pack", "__main__"]
+    order = ["params", "value_types", "spec", "fmi2", "fmi3", "c_code", "pack", "__main__"]
     package = ROOT / "models_src" / "tools" / "fmugen"
     assert (
         {p.name for p in package.glob("*.py")} == {f"{name}.py" for name in order} | {"__init__.py"} == FMUGEN_MODULES

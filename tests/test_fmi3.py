@@ -32,7 +32,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
-from helpers import FMUS, ROOT
+from helpers import FMUS, ROOT, model_names
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
@@ -40,7 +40,10 @@ sys.path.insert(0, str(Path(__file__).parent / "c"))
 import fmi2_raw as R  # noqa: E402
 from cosim.fmu3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
 
-MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
+# every model has an FMI 3.0 FMU; those compared with their FMI 2.0 FMU have one of those too
+# (TestTypes, of FMI 3.0's own types, has not: tests/test_types_fmu.py)
+FMI3_MODELS = model_names(fmi_version=3)
+MODELS = model_names(fmi_version=2)
 FMI3_FMUS = FMUS / "fmi3"
 HEADERS = Path(__import__("fmpy").__file__).parent / "c-code"
 STEPS = 400  # per comparison run: every loop rate of the drive and the supervisor's 1 ms
@@ -51,6 +54,9 @@ EVENT, CT = "EventMode", "ContinuousTimeMode"
 STATES = (INST, INIT, STEP, TERM, ERR)  # of a Co-Simulation instance
 ME_STATES = (INST, INIT, EVENT, CT, TERM)  # of a Model Exchange instance (no step fails there)
 VALUE_TYPES = ("Float64", "Int32", "Boolean", "String")
+# FMI 3.0's own types: the same rows (TestCounter and Pendulum have none: empty calls)
+FMI3_OWN_TYPES = ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary")
+EVERY_VALUE_TYPE = VALUE_TYPES + FMI3_OWN_TYPES
 FMU_STATE_FUNCTIONS = (
     "fmi3GetFMUState",
     "fmi3SetFMUState",
@@ -69,8 +75,8 @@ CS_ALLOWED = {
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {STEP},
     "fmi3Reset": set(STATES),
-    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} for t in VALUE_TYPES},
-    **{f"fmi3Set{t}": {INST, INIT, STEP} for t in VALUE_TYPES},
+    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, STEP} for t in EVERY_VALUE_TYPE},
     **{f: set(STATES) for f in FMU_STATE_FUNCTIONS},
     "fmi3DoStep": {STEP},
 }
@@ -84,8 +90,8 @@ ME_ALLOWED = {
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {EVENT, CT},
     "fmi3Reset": set(ME_STATES),
-    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} for t in VALUE_TYPES},
-    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} for t in VALUE_TYPES},
+    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} for t in EVERY_VALUE_TYPE},
     **{f: set(ME_STATES) for f in FMU_STATE_FUNCTIONS},
     "fmi3GetNumberOfContinuousStates": {INST, EVENT},
     "fmi3GetNumberOfEventIndicators": {INST, EVENT},
@@ -231,10 +237,10 @@ def as_array(rows: list[bytes]) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ model descriptions
 def test_every_model_has_an_fmi3_fmu():
-    assert sorted(p.stem for p in FMI3_FMUS.glob("*.fmu")) == MODELS
+    assert sorted(p.stem for p in FMI3_FMUS.glob("*.fmu")) == FMI3_MODELS == model_names()
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMI3_MODELS)
 def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
     _, build, names = validated_fmi3_fmu(FMI3_FMUS / f"{model}.fmu", f"{model} ")
     assert f"binaries/{PLATFORM}/{model}.so" in names
@@ -246,10 +252,11 @@ def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
 
 def test_the_fmi3_binary_exports_every_fmi3_function_and_no_fmi2_one():
     declared = set(re.findall(r"FMI3_Export \w+TYPE\s+(fmi3\w+);", (HEADERS / "fmi3Functions.h").read_text()))
-    for model in MODELS:
-        b = Binary3(model)
+    for model in FMI3_MODELS:
+        path = FMI3_FMUS / f"{model}.fmu"
+        library = library_path(extract(str(path)), read_model_description(str(path)))
         exported = subprocess.run(
-            ["nm", "-D", "--defined-only", str(library_path(b.dir, b.md))], capture_output=True, text=True, check=True
+            ["nm", "-D", "--defined-only", str(library)], capture_output=True, text=True, check=True
         ).stdout.split()
         assert declared <= set(exported), f"{model}: missing {sorted(declared - set(exported))}"
         assert not [s for s in exported if "fmi2" in s], f"{model} exports FMI 2.0 symbols"
@@ -565,8 +572,33 @@ class CsDriver(StateDriver):
             "fmi3SetBoolean": lambda: d.fmi3SetBoolean(c, vrs3([vr["b_in"]]), 1, (C.c_bool * 1)(True), 1),
             "fmi3GetString": lambda: d.fmi3GetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
             "fmi3SetString": lambda: d.fmi3SetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
+            **{f"fmi3{k}{t}": empty_call(d, f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in FMI3_OWN_TYPES},
             "fmi3DoStep": lambda: self.do_step(c, time),
         }
+
+
+BUFFERS = {
+    "Int32": C.c_int32,
+    "Boolean": C.c_bool,
+    "String": C.c_char_p,
+    "Float32": C.c_float,
+    "Int8": C.c_int8,
+    "UInt8": C.c_uint8,
+    "Int16": C.c_int16,
+    "UInt16": C.c_uint16,
+    "UInt32": C.c_uint32,
+    "Int64": C.c_int64,
+    "UInt64": C.c_uint64,
+}
+
+
+def empty_call(dll, function: str, c):
+    """An fmi3Get/Set<T> of no values (a Binary's with its sizes); the instance a pointer, as some of
+    these functions are untyped here."""
+    instance = C.c_void_p(c)
+    if function.endswith("Binary"):
+        return lambda: getattr(dll, function)(instance, vrs3([]), 0, (C.c_size_t * 1)(), (C.c_void_p * 1)(), 0)
+    return lambda: getattr(dll, function)(instance, vrs3([]), 0, (BUFFERS[function[7:]] * 1)(), 0)
 
 
 def _serialized(state_p, size):
@@ -608,7 +640,7 @@ class MeDriver(StateDriver):
         d, nx = self.dll, self.nx
         flags, time = [C.c_bool() for _ in range(5)], C.c_double()
         return {
-            **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in VALUE_TYPES[1:]},
+            **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in EVERY_VALUE_TYPE[1:]},
             "fmi3GetNumberOfContinuousStates": lambda: d.fmi3GetNumberOfContinuousStates(c, C.byref(count)),
             "fmi3GetNumberOfEventIndicators": lambda: d.fmi3GetNumberOfEventIndicators(c, C.byref(count)),
             **{
@@ -626,8 +658,7 @@ class MeDriver(StateDriver):
 
     def _empty(self, function: str, c):
         """Get or Set of a type Pendulum has no variables of: an empty call."""
-        buffers = {"Int32": C.c_int32, "Boolean": C.c_bool, "String": C.c_char_p}
-        return lambda: getattr(self.dll, function)(c, vrs3([]), 0, (buffers[function[7:]] * 1)(), 0)
+        return empty_call(self.dll, function, c)
 
     def _vector(self, function: str, c, n: int):
         return lambda: getattr(self.dll, function)(c, floats([0.0] * n), n)
@@ -758,25 +789,28 @@ REFUSED = {
     **{f"fmi3{k}ShiftDecimal": [None, 0, None] for k in ("Get", "Set")},
     **{f"fmi3{k}ShiftFraction": [None, 0, None, None] for k in ("Get", "Set")},
     "fmi3ActivateModelPartition": [1, C.c_double(0.0)],
-    **{
-        f"fmi3{k}{t}": [None, 0, None, 0]
-        for k in ("Get", "Set")
-        for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64")
-    },
-    **{f"fmi3{k}Binary": [None, 0, None, None, 0] for k in ("Get", "Set")},
     **{f"fmi3{k}Clock": [None, 0, None] for k in ("Get", "Set")},
 }
-NO_VARIABLES = {f for f in REFUSED if re.match(r"fmi3(Get|Set)(Float32|U?Int(8|16|64)|UInt32|Binary|Clock)$", f)}
+# FMI 3.0's own types TestCounter has no variables of, in Step Mode (inside their rows): like a Clock,
+# an empty call is fine and any value reference is unknown
+NO_VARIABLES_OF = {
+    **{f"fmi3{k}{t}": [None, 0, None, 0] for k in ("Get", "Set") for t in FMI3_OWN_TYPES if t != "Binary"},
+    **{f"fmi3{k}Binary": [None, 0, None, None, 0] for k in ("Get", "Set")},
+}
+REFUSED_OR_EMPTY = REFUSED | NO_VARIABLES_OF
+NO_VARIABLES = {
+    f for f in REFUSED_OR_EMPTY if re.match(r"fmi3(Get|Set)(Float32|U?Int(8|16|64)|UInt32|Binary|Clock)$", f)
+}
 
 
-@pytest.mark.parametrize("function", sorted(REFUSED))
+@pytest.mark.parametrize("function", sorted(REFUSED_OR_EMPTY))
 def test_a_missing_capability_is_refused_with_a_line_naming_the_function(counter, function):
     c = CsDriver(counter).instance_in(STEP)
     try:
         f = getattr(counter.dll, function)
         f.restype = C.c_int
         counter.log.clear()
-        args = REFUSED[function]
+        args = REFUSED_OR_EMPTY[function]
         instance = C.c_void_p(c)  # untyped foreign function: a pointer, not a C int
         if function in NO_VARIABLES:  # an empty call is fine; any value reference is unknown
             assert f(instance, *args) == OK

@@ -10,13 +10,16 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from helpers import FMUS, ROOT
+from helpers import FMUS, ROOT, model_names
 from models_src.tools.fmugen import c_code, fmi2, fmi3, pack, spec
 
-MODEL_DIRS = sorted(p.parent for p in (ROOT / "models_src").glob("*/variables.toml"))
+# the models with an FMI 2.0 FMU, which these tests read (FMI 3.0 only: the FMI 3.0 tests below)
+MODEL_DIRS = [ROOT / "models_src" / name for name in model_names(fmi_version=2)]
+FMI3_MODEL_DIRS = [ROOT / "models_src" / name for name in model_names(fmi_version=3)]
 
 
 def built(model_dir: Path) -> Path:
@@ -401,3 +404,115 @@ def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
     inputs = [v for v in partition.variables if next(s for s in model.scalars if s.base == v).causality == "input"]
     want = {vr[n] for n in ["Kt", "N", "eta", *inputs]} | {clocks[partition.name]}
     assert tau.get("dependencies").split() == sorted(want, key=int)
+
+
+# ---------------------------------------------------------------------- FMI 3.0's own types
+GEAR_TYPE = (
+    '[[type]]\nname = "Gear"\ndescription = "g"\nitems = [{ name = "p", value = 1 }, { name = "d", value = 4 }]\n'
+)
+
+
+def _fmi3_model(tmp_path: Path, variable: str, head: str = "fmi_versions = [3]\n", types: str = GEAR_TYPE) -> Path:
+    (tmp_path / "variables.toml").write_text(
+        f'[model]\nname = "T"\ndescription = "t"\n{head}\n{types}\n[[variable]]\n{variable}\n'
+    )
+    return tmp_path
+
+
+INPUT = 'causality = "input"\ndescription = "d"\n'
+
+
+@pytest.mark.parametrize(
+    ("variable", "head", "message"),
+    [
+        (f'name = "x"\ntype = "Int8"\n{INPUT}start = 1', "", "fmi_versions = \\[3\\]"),
+        (f'name = "x"\ntype = "Int8"\n{INPUT}start = 128', None, "128 is not a Int8 \\(-128 .. 127\\)"),
+        (f'name = "x"\ntype = "UInt64"\n{INPUT}start = -1', None, "is not a UInt64"),
+        (f'name = "x"\ntype = "Float32"\n{INPUT}unit = "1"\nstart = 1e39', None, "not a finite Float32"),
+        (f'name = "x"\ntype = "Float32"\n{INPUT}start = 1.0', None, "unit"),
+        (f'name = "x"\ntype = "Int16"\n{INPUT}variability = "continuous"\nstart = 1', None, "discrete at most"),
+        (f'name = "x"\ntype = "Binary"\n{INPUT}start = "0g"', None, "hexadecimal"),
+        (f'name = "x"\ntype = "Enumeration"\n{INPUT}start = "p"', None, "declared_type"),
+        (f'name = "x"\ntype = "Enumeration"\ndeclared_type = "Nope"\n{INPUT}start = "p"', None, "Nope"),
+        (f'name = "x"\ntype = "Enumeration"\ndeclared_type = "Gear"\n{INPUT}start = 2', None, "no item of"),
+        (f'name = "x"\ntype = "Int8"\ndeclared_type = "Gear"\n{INPUT}start = 1', None, "declared_type"),
+        (f'name = "x"\ntype = "Real"\nunit = "1"\ndimensions = [2, 0]\n{INPUT}start = 1.0', None, "positive"),
+        (f'name = "x"\ntype = "Real"\nunit = "1"\nsize = 2\ndimensions = [2]\n{INPUT}start = 1.0', None, "both"),
+        (f'name = "x"\ntype = "Complex"\n{INPUT}start = 1', None, "'Complex' is not one of"),
+    ],
+)
+def test_a_bad_fmi3_type_declaration_is_refused_naming_what_is_wrong(tmp_path, variable, head, message):
+    model_dir = _fmi3_model(tmp_path, variable, *(() if head is None else (head,)))
+    with pytest.raises(spec.SpecError, match=message) as err:
+        spec.load_model(model_dir)
+    assert "variables.toml" in str(err.value) and ("(x)" in str(err.value) or "'x'" in str(err.value))
+
+
+@pytest.mark.parametrize(
+    "types",
+    [
+        '[[type]]\nname = "G"\ndescription = "g"\nitems = []\n',
+        '[[type]]\nname = "G"\ndescription = "g"\nitems = [{ name = "a", value = 1 }, { name = "a", value = 2 }]\n',
+        '[[type]]\nname = "G"\ndescription = "g"\nitems = [{ name = "a", value = 1 }, { name = "b", value = 1 }]\n',
+        '[[type]]\nname = "G"\nitems = [{ name = "a", value = 1 }]\n',
+        '[[type]]\nname = "G"\ndescription = "g"\nitems = [{ name = "a", value = 1.5 }]\n',
+    ],
+)
+def test_a_bad_enumeration_type_is_refused(tmp_path, types):
+    model_dir = _fmi3_model(tmp_path, f'name = "x"\ntype = "Int8"\n{INPUT}start = 1', types=types)
+    with pytest.raises(spec.SpecError, match="type #1 \\(G\\)"):
+        spec.load_model(model_dir)
+
+
+def test_an_fmi3_only_model_has_no_fmi2_build_and_the_command_line_says_why(tmp_path):
+    """fmugen refuses every FMI 2.0 command of an FMI 3.0-only model, naming the file and the
+    versions it is built for; `versions` tells CMake which builds there are."""
+    model_dir = _fmi3_model(tmp_path, f'name = "x"\ntype = "Int8"\n{INPUT}start = 1')
+    with pytest.raises(spec.SpecError, match="built for FMI 3.0 only .* no FMI 2.0 build"):
+        pack.generate(model_dir, tmp_path / "out", "")
+    run = [sys.executable, "-m", "models_src.tools.fmugen"]
+    for command in (["generate", str(model_dir), str(tmp_path / "out")], ["sources", str(model_dir)]):
+        result = subprocess.run(run + command, cwd=ROOT, capture_output=True, text=True)
+        assert result.returncode == 2 and "no FMI 2.0 build" in result.stderr and "Traceback" not in result.stderr
+    versions = subprocess.run(run + ["versions", str(model_dir)], cwd=ROOT, capture_output=True, text=True)
+    assert versions.stdout == "3"
+    assert spec.load_model(ROOT / "models_src" / "MRobotArm").fmi_versions == (2, 3)
+    # an array of more dimensions is FMI 2.0's scalars A[1,1], A[1,2], .. as well
+    matrix = _fmi3_model(tmp_path, f'name = "A"\nunit = "1"\ndimensions = [2, 2]\n{INPUT}start = 1.0', head="")
+    assert spec.load_model(matrix).fmi_versions == (2, 3)
+
+
+def test_fmi3_types_are_written_as_the_standard_names_them(tmp_path):
+    """Each type's element; a Float32 start rounded to single precision in the XML and the C table
+    alike; 64-bit bounds exact in C; a Binary's start in hexadecimal; an Enumeration's declaredType
+    and item value, its type under <TypeDefinitions>; a 2-D array's <Dimension>s, row-major names."""
+    variables = [
+        f'name = "f"\ntype = "Float32"\nunit = "1"\n{INPUT}start = 0.1',
+        f'name = "i"\ntype = "Int64"\n{INPUT}start = -9223372036854775808\nmin = -9223372036854775808',
+        f'name = "u"\ntype = "UInt64"\n{INPUT}start = 18446744073709551615',
+        f'name = "b"\ntype = "Binary"\n{INPUT}start = "00ff"',
+        f'name = "e"\ntype = "Enumeration"\ndeclared_type = "Gear"\n{INPUT}start = "d"',
+        f'name = "A"\ntype = "Float64"\nunit = "1"\ndimensions = [2, 3]\n{INPUT}start = 1.0',
+    ]
+    model_dir = _fmi3_model(tmp_path, "\n[[variable]]\n".join(variables))
+    model = spec.load_model(model_dir)
+    assert [s.name for s in model.scalars if s.base == "A"] == [f"A[{i},{j}]" for i in (1, 2) for j in (1, 2, 3)]
+    root = ET.fromstring(fmi3.model_description(model, "{token}"))
+    by_name = {e.get("name"): e for e in root.find("ModelVariables")}
+    single = float(np.float32(0.1))
+    assert (by_name["f"].tag, float(by_name["f"].get("start"))) == ("Float32", single)
+    assert (by_name["i"].tag, by_name["i"].get("start")) == ("Int64", "-9223372036854775808")
+    assert by_name["u"].get("start") == "18446744073709551615"
+    assert [s.get("value") for s in by_name["b"].iter("Start")] == ["00ff"]
+    assert (by_name["e"].get("declaredType"), by_name["e"].get("start")) == ("Gear", "4")
+    assert [d.get("start") for d in by_name["A"].iter("Dimension")] == ["2", "3"]
+    [gear] = root.find("TypeDefinitions")
+    assert [(i.get("name"), i.get("value")) for i in gear] == [("p", "1"), ("d", "4")]
+    c_code.write_header(model, "{token}", tmp_path)
+    c_code.write_table(model, tmp_path)
+    table = (tmp_path / "variable_table.inc").read_text()
+    assert f'{{"f", 0u, CAUSALITY_INPUT, VARIABILITY_CONTINUOUS, {single!r}, NULL' in table
+    assert "{(-9223372036854775807LL - 1), (-9223372036854775807LL - 1), 0LL, NULL, 0u}, /* i */" in table
+    assert "{18446744073709551615ULL, 0ULL, 0ULL}, /* u */" in table
+    assert '"00ff"' in table and "ITEMS_Gear[] = {1LL, 4LL}" in table
+    assert "#define FMU_FMI3_TYPES 1" in (tmp_path / "variables.h").read_text()

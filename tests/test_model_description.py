@@ -27,9 +27,13 @@ from cosim.fmu import extracted
 from cosim.fmu3 import _element_name, _size, scalar_view, start_values
 from cosim.system import load_system
 from fmu_harness import Slave
-from helpers import FMUS, ROOT, fmu_path
+from helpers import FMUS, ROOT, fmu_path, model_names
+from helpers.fmi3 import validated_fmi3_fmu
 
-ALL_MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
+# the models with an FMI 2.0 FMU (fmus/<Model>.fmu); every model has an FMI 3.0 one
+ALL_MODELS = model_names(fmi_version=2)
+# FMI 3.0 only (FMI 3.0's own types): held to FMI 3.0's rules below
+FMI3_ONLY_MODELS = sorted(set(model_names()) - set(ALL_MODELS))
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their
 # declared dependencies, not to the presentation rules of the MRobot FMUs
 MODELS = [m for m in ALL_MODELS if not m.startswith("Test")]
@@ -56,6 +60,15 @@ def any_model(request):
 def test_fmpy_validate_is_clean(any_model):
     name, path, _ = any_model
     assert validate_fmu(str(path)) == [], f"fmpy validate {path.name}"
+
+
+@pytest.mark.parametrize("name", FMI3_ONLY_MODELS)
+def test_an_fmi3_only_fmu_validates_against_the_schema_and_fmpy(name):
+    """A model with FMI 3.0's own types has no FMI 2.0 FMU; its FMI 3.0 one is valid XML of the
+    standard's schema and clean in fmpy's checks (its dependencies: tests/test_types_fmu.py, which
+    moves knowns of every type; cosim.fmu3's view of an FMU, used below, has FMI 2.0's four)."""
+    validated_fmi3_fmu(FMUS / "fmi3" / f"{name}.fmu", f"{name} ")
+    assert not (FMUS / f"{name}.fmu").exists()
 
 
 def test_every_variable_has_a_description_and_reals_a_defined_unit(model):

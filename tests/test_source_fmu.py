@@ -30,6 +30,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.build import build_platform_binary
+from fmpy.fmi3 import FMU3Slave
 
 from cosim.fmu import LoadedInstance
 from cosim.scheduled import instance_for
@@ -154,9 +155,61 @@ def compile_sources(unzipped: Path, md, library: Path) -> None:
     assert result.returncode == 0, f"{' '.join(cmd)} failed:\n{result.stderr[-3000:]}"
 
 
+# FMI 3.0's numeric types, read by fmpy's get<T> (cosim's FMU layer reads FMI 2.0's four kinds)
+NUMBERS3 = ("Float32", "Float64", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64")
+
+
+def array_size(fmu: FMU3Slave, md, variable) -> int:
+    """The number of elements: the product of the <Dimension>s, a structural one read from the FMU."""
+    size = 1
+    for d in variable.dimensions:
+        size *= int(d.start) if d.start is not None else fmu.getUInt64([d.valueReference])[0]
+    return size
+
+
+def fmpy_short_run(unzipped: Path, md) -> np.ndarray:
+    """short_run through fmpy's FMU3Slave for an FMU of FMI 3.0's own types: every Float64 input held
+    away from its start, every numeric output of every type (as a double) after each step."""
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=str(unzipped),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="source",
+    )
+    fmu.instantiate()
+    try:
+        h = float(md.defaultExperiment.stepSize)
+        fmu.enterInitializationMode(startTime=0.0)
+        for v in md.modelVariables:
+            if v.causality == "input" and v.type == "Float64":
+                n = array_size(fmu, md, v)
+                starts = [float(x) for x in str(v.start).split()] * n
+                fmu.setFloat64([v.valueReference], [x + 0.05 * (1.0 + abs(x)) for x in starts[:n]])
+        fmu.exitInitializationMode()
+        outputs = [v for v in md.modelVariables if v.causality == "output" and v.type in NUMBERS3]
+        rows = []
+        for k in range(SOURCE_RUN_STEPS):
+            fmu.doStep(k * h, h)
+            row = []
+            for v in outputs:
+                row += [float(x) for x in getattr(fmu, f"get{v.type}")([v.valueReference], array_size(fmu, md, v))]
+            rows.append(row)
+        fmu.terminate()
+        return np.array(rows)
+    finally:
+        fmu.freeInstance()
+
+
+def has_fmi3_own_types(md) -> bool:
+    own = {"Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary", "Enumeration"}
+    return any(v.type in own for v in md.modelVariables)
+
+
 def short_run(unzipped: Path, md) -> np.ndarray:
     """SOURCE_RUN_STEPS steps of the default step size with every Real input held away from its start;
-    every Real output after each step."""
+    every Real output after each step (for an FMU of FMI 3.0's own types: fmpy_short_run)."""
+    if has_fmi3_own_types(md):
+        return fmpy_short_run(unzipped, md)
     if md.fmiVersion.startswith("2"):
         inst = LoadedInstance("source", str(unzipped), md)
     else:

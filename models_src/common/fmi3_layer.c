@@ -31,7 +31,24 @@ typedef char status_numbers_are_fmi3s[(FMU_OK == (int)fmi3OK && FMU_WARNING == (
                                           ? 1
                                           : -1];
 
-typedef enum { FMI3_NO_TYPE, FMI3_FLOAT64, FMI3_INT32, FMI3_BOOLEAN, FMI3_STRING } Fmi3Type;
+/* FMI 2.0's four kinds first, then FMI 3.0's own types (an Enumeration is got and set as an Int64) */
+typedef enum {
+    FMI3_NO_TYPE,
+    FMI3_FLOAT64,
+    FMI3_INT32,
+    FMI3_BOOLEAN,
+    FMI3_STRING,
+    FMI3_FLOAT32,
+    FMI3_INT8,
+    FMI3_UINT8,
+    FMI3_INT16,
+    FMI3_UINT16,
+    FMI3_UINT32,
+    FMI3_INT64,
+    FMI3_UINT64,
+    FMI3_BINARY,
+    FMI3_ENUMERATION
+} Fmi3Type;
 
 /* One FMI 3.0 variable: its type and the value references of its elements in the core. */
 typedef struct {
@@ -42,7 +59,9 @@ typedef struct {
 
 #include "fmi3_variable_table.inc"
 
-static const char *const FMI3_TYPE_NAMES[] = {"?", "Float64", "Int32", "Boolean", "String"};
+static const char *const FMI3_TYPE_NAMES[] = {"?",       "Float64", "Int32",  "Boolean", "String",
+                                              "Float32", "Int8",    "UInt8",  "Int16",   "UInt16",
+                                              "UInt32",  "Int64",   "UInt64", "Binary",  "Enumeration"};
 
 /* The independent variable `time`: the core keeps it in m->data.time, not among its Reals. */
 enum { TIME_VR = 0 };
@@ -172,6 +191,12 @@ static void free_working_array(const ModelInstance *m, void *array, const void *
     if (array != stack) fmu_free(m, array);
 }
 
+/* Is the FMI 3.0 variable `vr` one fmi3Get/Set of `type` takes: of that type, or an Enumeration for Int64? */
+static int of_type(fmi3ValueReference vr, Fmi3Type type) {
+    if (vr >= NUM_FMI3_VARIABLES) return 0;
+    return FMI3_VARIABLES[vr].type == type || (type == FMI3_INT64 && FMI3_VARIABLES[vr].type == FMI3_ENUMERATION);
+}
+
 /* The value references, in the core, of the elements of the FMI 3.0 variables `vr` (all of
  * type `type`, nValues elements in all), in order, in `stack` (SMALL_ARRAY) or on the heap
  * (free_working_array); NULL with a log line for an unknown value reference, one of another type, a
@@ -191,7 +216,7 @@ static unsigned *element_references(const ModelInstance *m, const char *function
                       vr[k]);
             return NULL;
         }
-        if (vr[k] >= NUM_FMI3_VARIABLES || FMI3_VARIABLES[vr[k]].type != type) {
+        if (!of_type(vr[k], type)) {
             fmu_error(m, "%s: value reference %u is not a %s variable of %s", function, vr[k], FMI3_TYPE_NAMES[type],
                       MODEL_NAME);
             return NULL;
@@ -211,14 +236,14 @@ static unsigned *element_references(const ModelInstance *m, const char *function
 }
 
 /* The body of an fmi3Get/Set for a type the core stores as the FMI 3.0 type itself: the
- * state check, the element value references, and `call` on them. */
-#define FORWARD_VALUES(function, type, call, values)                                      \
+ * state check, the element value references, and `call` on them with the arguments that follow. */
+#define FORWARD_VALUES(function, type, call, ...)                                         \
     BEGIN_FMI3_FUNCTION(function);                                                        \
     unsigned stack[SMALL_ARRAY];                                                          \
     unsigned *elements = element_references(m, #function, type, vr, nvr, nValues, stack); \
     FmuStatus status;                                                                     \
     if (!elements) return fmi3Error;                                                      \
-    status = call(m, elements, nValues, values);                                          \
+    status = call(m, elements, nValues, __VA_ARGS__);                                     \
     free_working_array(m, elements, stack);                                               \
     return (fmi3Status)status
 
@@ -310,6 +335,27 @@ typedef const char *CoreString;
 FORWARDED_TYPE(Int32, FMI3_INT32, fmu_get_integers, fmu_set_integers, int)
 FORWARDED_TYPE(String, FMI3_STRING, fmu_get_strings, fmu_set_strings, CoreString)
 FORWARDED_TYPE(Boolean, FMI3_BOOLEAN, get_booleans, set_booleans, fmi3Boolean)
+/* FMI 3.0's own types: the core keeps each in the C type of its FMI 3.0 values (fmi3PlatformTypes.h) */
+typedef char fmi3_float32_is_float[sizeof(fmi3Float32) == sizeof(float) ? 1 : -1];
+FORWARDED_TYPE(Float32, FMI3_FLOAT32, fmu_get_float32s, fmu_set_float32s, float)
+FORWARDED_TYPE(Int8, FMI3_INT8, fmu_get_int8s, fmu_set_int8s, int8_t)
+FORWARDED_TYPE(UInt8, FMI3_UINT8, fmu_get_uint8s, fmu_set_uint8s, uint8_t)
+FORWARDED_TYPE(Int16, FMI3_INT16, fmu_get_int16s, fmu_set_int16s, int16_t)
+FORWARDED_TYPE(UInt16, FMI3_UINT16, fmu_get_uint16s, fmu_set_uint16s, uint16_t)
+FORWARDED_TYPE(UInt32, FMI3_UINT32, fmu_get_uint32s, fmu_set_uint32s, uint32_t)
+FORWARDED_TYPE(Int64, FMI3_INT64, fmu_get_int64s, fmu_set_int64s, int64_t)
+FORWARDED_TYPE(UInt64, FMI3_UINT64, fmu_get_uint64s, fmu_set_uint64s, uint64_t)
+
+/* A Binary is its bytes and their number: the sizes go along. */
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
+                         fmi3Binary values[], size_t nValues) {
+    FORWARD_VALUES(fmi3GetBinary, FMI3_BINARY, fmu_get_binaries, valueSizes, (const unsigned char **)values);
+}
+
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
+                         const fmi3Binary values[], size_t nValues) {
+    FORWARD_VALUES(fmi3SetBinary, FMI3_BINARY, fmu_set_binaries, valueSizes, (const unsigned char *const *)values);
+}
 
 /* ------------------------------------------------------------------------------------- FMU states */
 
@@ -496,8 +542,7 @@ fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
 
-/* Value types of FMI 3.0 that no variable of these FMUs has: an empty call is fine, any value
- * reference is unknown. */
+/* Clocks, which no variable of these FMUs is: an empty call is fine, any value reference is unknown. */
 static fmi3Status no_variables_of_type(fmi3Instance instance, const char *function, const char *type,
                                        const fmi3ValueReference vr[], size_t nvr) {
     ModelInstance *m = instance;
@@ -507,35 +552,6 @@ static fmi3Status no_variables_of_type(fmi3Instance instance, const char *functi
     fmu_error(m, "%s: value reference %u is not a %s variable of %s (it has none)", function, vr ? vr[0] : 0u, type,
               MODEL_NAME);
     return fmi3Error;
-}
-
-#define NO_VARIABLES_OF_TYPE(T, CType)                                                                            \
-    fmi3Status fmi3Get##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, CType values[],       \
-                          size_t nValues) {                                                                       \
-        return no_variables_of_type(instance, "fmi3Get" #T, #T, vr, nvr);                                         \
-    }                                                                                                             \
-    fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const CType values[], \
-                          size_t nValues) {                                                                       \
-        return no_variables_of_type(instance, "fmi3Set" #T, #T, vr, nvr);                                         \
-    }
-
-NO_VARIABLES_OF_TYPE(Float32, fmi3Float32)
-NO_VARIABLES_OF_TYPE(Int8, fmi3Int8)
-NO_VARIABLES_OF_TYPE(UInt8, fmi3UInt8)
-NO_VARIABLES_OF_TYPE(Int16, fmi3Int16)
-NO_VARIABLES_OF_TYPE(UInt16, fmi3UInt16)
-NO_VARIABLES_OF_TYPE(UInt32, fmi3UInt32)
-NO_VARIABLES_OF_TYPE(Int64, fmi3Int64)
-NO_VARIABLES_OF_TYPE(UInt64, fmi3UInt64)
-
-fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
-                         fmi3Binary values[], size_t nValues) {
-    return no_variables_of_type(instance, "fmi3GetBinary", "Binary", vr, nvr);
-}
-
-fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
-                         const fmi3Binary values[], size_t nValues) {
-    return no_variables_of_type(instance, "fmi3SetBinary", "Binary", vr, nvr);
 }
 
 /* Clocks: a build without them has no variables of that type; Scheduled Execution refuses both. */

@@ -14,8 +14,7 @@
  *
  * Not in the table: the fmi3Instantiate functions (there is no instance yet), fmi3FreeInstance
  * (every state, no status), and the functions these FMUs refuse in every state with a log line
- * saying which capability is absent (event mode in Co-Simulation, clocks, derivatives, value types
- * without variables, ...).
+ * saying which capability is absent (event mode in Co-Simulation, clocks, derivatives, ...).
  */
 #ifndef FMI3_STATES_H
 #define FMI3_STATES_H
@@ -58,13 +57,32 @@
 #define MASK_fmi3SetInt32                FMI3_SET_STATES
 #define MASK_fmi3SetBoolean              FMI3_SET_STATES
 #define MASK_fmi3SetString               FMI3_SET_STATES
-#define MASK_fmi3GetFMUState             FMI3_ANY_STATE
-#define MASK_fmi3SetFMUState             FMI3_ANY_STATE
-#define MASK_fmi3FreeFMUState            FMI3_ANY_STATE
-#define MASK_fmi3SerializedFMUStateSize  FMI3_ANY_STATE
-#define MASK_fmi3SerializeFMUState       FMI3_ANY_STATE
-#define MASK_fmi3DeserializeFMUState     FMI3_ANY_STATE
-#define MASK_fmi3DoStep                  FMI3_STEP_MODE
+/* FMI 3.0's own types: the rows of FMI 2.0's four (a build without variables of a type takes an empty call) */
+#define MASK_fmi3GetFloat32             FMI3_GET_STATES
+#define MASK_fmi3GetInt8                FMI3_GET_STATES
+#define MASK_fmi3GetUInt8               FMI3_GET_STATES
+#define MASK_fmi3GetInt16               FMI3_GET_STATES
+#define MASK_fmi3GetUInt16              FMI3_GET_STATES
+#define MASK_fmi3GetUInt32              FMI3_GET_STATES
+#define MASK_fmi3GetInt64               FMI3_GET_STATES
+#define MASK_fmi3GetUInt64              FMI3_GET_STATES
+#define MASK_fmi3GetBinary              FMI3_GET_STATES
+#define MASK_fmi3SetFloat32             FMI3_SET_STATES
+#define MASK_fmi3SetInt8                FMI3_SET_STATES
+#define MASK_fmi3SetUInt8               FMI3_SET_STATES
+#define MASK_fmi3SetInt16               FMI3_SET_STATES
+#define MASK_fmi3SetUInt16              FMI3_SET_STATES
+#define MASK_fmi3SetUInt32              FMI3_SET_STATES
+#define MASK_fmi3SetInt64               FMI3_SET_STATES
+#define MASK_fmi3SetUInt64              FMI3_SET_STATES
+#define MASK_fmi3SetBinary              FMI3_SET_STATES
+#define MASK_fmi3GetFMUState            FMI3_ANY_STATE
+#define MASK_fmi3SetFMUState            FMI3_ANY_STATE
+#define MASK_fmi3FreeFMUState           FMI3_ANY_STATE
+#define MASK_fmi3SerializedFMUStateSize FMI3_ANY_STATE
+#define MASK_fmi3SerializeFMUState      FMI3_ANY_STATE
+#define MASK_fmi3DeserializeFMUState    FMI3_ANY_STATE
+#define MASK_fmi3DoStep                 FMI3_STEP_MODE
 
 /* Model Exchange (FMI 3.0 sections 2.3 and 3.2.1) */
 /* the state vector: from initialization on (its nominals: in the super state Initialized too) */

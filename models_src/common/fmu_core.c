@@ -41,11 +41,40 @@ typedef struct {
     const char *unit;
 } VariableInfo;
 
+/* The exact start and bounds of a 64-bit integer (a double holds them to 2^53 only), and for an
+ * Enumeration its item values. */
+typedef struct {
+    int64_t start, min, max;
+    const int64_t *items;
+    unsigned n_items;
+} Int64Limits;
+typedef struct {
+    uint64_t start, min, max;
+} UInt64Limits;
+
 #include "variable_table.inc"
+
+#ifndef FMU_FMI3_TYPES
+/* a model of FMI 2.0's four kinds: empty tables for FMI 3.0's own types */
+#define NO_VARIABLES               \
+    {                              \
+        { .name = "", .unit = "" } \
+    }
+static const VariableInfo FLOAT32_VARIABLES[1] = NO_VARIABLES, INT8_VARIABLES[1] = NO_VARIABLES,
+                          UINT8_VARIABLES[1] = NO_VARIABLES, INT16_VARIABLES[1] = NO_VARIABLES,
+                          UINT16_VARIABLES[1] = NO_VARIABLES, UINT32_VARIABLES[1] = NO_VARIABLES,
+                          INT64_VARIABLES[1] = NO_VARIABLES, UINT64_VARIABLES[1] = NO_VARIABLES,
+                          BINARY_VARIABLES[1] = NO_VARIABLES;
+static const Int64Limits INT64_LIMITS[1] = {{.items = NULL}};
+static const UInt64Limits UINT64_LIMITS[1] = {{.start = 0}};
+#endif
 
 /* Counts as objects, not literals: a model without Strings must not make `k < 0` loops warn. */
 static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = NUM_BOOLEAN, n_strings = NUM_STRING,
                     n_states = NUM_STATES;
+static const size_t n_float32s = NUM_FLOAT32, n_int8s = NUM_INT8, n_uint8s = NUM_UINT8, n_int16s = NUM_INT16,
+                    n_uint16s = NUM_UINT16, n_uint32s = NUM_UINT32, n_int64s = NUM_INT64, n_uint64s = NUM_UINT64,
+                    n_binaries = NUM_BINARY;
 
 /* ------------------------------------------------------------------------------- logging, memory */
 
@@ -88,14 +117,63 @@ FmuStatus fmu_out_of_memory(const ModelInstance *m) {
     return FMU_ERROR;
 }
 
+/* `n` bytes and a NUL after them, or NULL when memory runs out. */
+static void *copy_bytes(const ModelInstance *m, const void *bytes, size_t n) {
+    char *c = fmu_calloc(m, n + 1, 1);
+    if (c && n > 0) memcpy(c, bytes, n);
+    return c;
+}
+
 /* NULL reads as "": a string lost to an out-of-memory in a reset must not crash a later copy. */
 static char *copy_string(const ModelInstance *m, const char *s) {
-    size_t n;
     if (!s) s = "";
-    n = strlen(s) + 1;
-    char *c = fmu_calloc(m, n, 1);
-    if (c) memcpy(c, s, n);
-    return c;
+    return copy_bytes(m, s, strlen(s));
+}
+
+/* A copy of a Binary (NULL data: none, after an out-of-memory) into *to; 0 when memory runs out. */
+static int copy_binary(const ModelInstance *m, FmuBytes *to, const FmuBytes *from) {
+    const size_t n = from->data ? from->size : 0;
+    unsigned char *data = copy_bytes(m, from->data, n);
+    if (!data) return 0;
+    fmu_free(m, to->data);
+    to->data = data;
+    to->size = n;
+    return 1;
+}
+
+FmuStatus fmu_store_string(ModelInstance *m, unsigned vr, const char *value) {
+    char *copy = copy_string(m, value);
+    if (!copy) return fmu_out_of_memory(m);
+    fmu_free(m, m->s[vr]);
+    m->s[vr] = copy;
+    return FMU_OK;
+}
+
+FmuStatus fmu_store_binary(ModelInstance *m, unsigned vr, const void *bytes, size_t size) {
+    const FmuBytes value = {(unsigned char *)bytes, size};
+    return copy_binary(m, &m->bin[vr], &value) ? FMU_OK : fmu_out_of_memory(m);
+}
+
+const int64_t *fmu_enumeration_items(unsigned vr, size_t *n) {
+    const Int64Limits *limits = vr < n_int64s ? &INT64_LIMITS[vr] : NULL;
+    *n = limits ? limits->n_items : 0;
+    return limits ? limits->items : NULL;
+}
+
+/* A Binary start (hexadecimal, two digits a byte, as fmugen writes it) into *to; 0 when memory runs out. */
+static int set_binary_start(const ModelInstance *m, FmuBytes *to, const char *hex) {
+    const size_t n = hex ? strlen(hex) / 2 : 0;
+    FmuBytes start = {fmu_calloc(m, n + 1, 1), n};
+    int ok;
+    if (!start.data) return 0;
+    for (size_t k = 0; k < n; k++) {
+        unsigned byte = 0;
+        sscanf(hex + 2 * k, "%2x", &byte);
+        start.data[k] = (unsigned char)byte;
+    }
+    ok = copy_binary(m, to, &start);
+    fmu_free(m, start.data);
+    return ok;
 }
 
 const char *fmu_real_name(unsigned vr) { return vr < n_reals ? REAL_VARIABLES[vr].name : "?"; }
@@ -194,6 +272,27 @@ FmuStatus fmu_set_debug_logging(ModelInstance *m, int logging_on, size_t n_categ
 
 /* ------------------------------------------------------------------------------ start, parameters */
 
+/* FMI 3.0's own types: the doubles of the table are exact up to 32 bits; 64 bits from their limits. A
+ * Binary whose start is lost to an out-of-memory is empty (no data; new_instance refuses that). */
+static void set_fmi3_start_values(ModelInstance *m) {
+#define SET_STARTS(storage, CType, table, count) \
+    for (size_t k = 0; k < count; k++) m->data.storage[k] = (CType)table[k].start
+    SET_STARTS(f32, float, FLOAT32_VARIABLES, n_float32s);
+    SET_STARTS(i8, int8_t, INT8_VARIABLES, n_int8s);
+    SET_STARTS(u8, uint8_t, UINT8_VARIABLES, n_uint8s);
+    SET_STARTS(i16, int16_t, INT16_VARIABLES, n_int16s);
+    SET_STARTS(u16, uint16_t, UINT16_VARIABLES, n_uint16s);
+    SET_STARTS(u32, uint32_t, UINT32_VARIABLES, n_uint32s);
+    SET_STARTS(i64, int64_t, INT64_LIMITS, n_int64s);
+    SET_STARTS(u64, uint64_t, UINT64_LIMITS, n_uint64s);
+#undef SET_STARTS
+    for (size_t k = 0; k < n_binaries; k++)
+        if (!set_binary_start(m, &m->bin[k], BINARY_VARIABLES[k].start_string)) {
+            fmu_free(m, m->bin[k].data);
+            m->bin[k].data = NULL, m->bin[k].size = 0;
+        }
+}
+
 static void set_start_values(ModelInstance *m) {
     for (size_t k = 0; k < n_reals; k++) m->data.r[k] = REAL_VARIABLES[k].start;
     for (size_t k = 0; k < n_integers; k++) m->data.i[k] = (int)INTEGER_VARIABLES[k].start;
@@ -202,6 +301,7 @@ static void set_start_values(ModelInstance *m) {
         fmu_free(m, m->s[k]);
         m->s[k] = copy_string(m, STRING_VARIABLES[k].start_string ? STRING_VARIABLES[k].start_string : "");
     }
+    set_fmi3_start_values(m);
     memset(&m->data.model, 0, sizeof m->data.model);
     m->data.parameters_dirty = 1;
     m->data.outputs_dirty = 1;
@@ -261,6 +361,63 @@ static FmuStatus check_string(const ModelInstance *m, const VariableInfo *v, con
     return FMU_ERROR;
 }
 
+/* FMI 3.0's own types up to 32 bits: a double holds each value and bound exactly. */
+#define CHECK_AS_NUMBER(name, CType)                                                                             \
+    static FmuStatus check_##name(const ModelInstance *m, const VariableInfo *v, const void *values, size_t k) { \
+        return check_number(m, v, (double)((const CType *)values)[k]);                                           \
+    }
+CHECK_AS_NUMBER(float32, float)
+CHECK_AS_NUMBER(int8, int8_t)
+CHECK_AS_NUMBER(uint8, uint8_t)
+CHECK_AS_NUMBER(int16, int16_t)
+CHECK_AS_NUMBER(uint16, uint16_t)
+CHECK_AS_NUMBER(uint32, uint32_t)
+
+/* The line refusing a 64-bit value out of its variable's range. */
+static FmuStatus out_of_range(const ModelInstance *m, const VariableInfo *v, const char *value, const char *range) {
+    fmu_error(m, "%s: %s = %s is out of range (%s); the value is refused", fmu_function(m), v->name, value, range);
+    return FMU_ERROR;
+}
+
+/* An Int64 within its bounds; an Enumeration's one of its items. */
+static FmuStatus check_int64(const ModelInstance *m, const VariableInfo *v, const void *values, size_t k) {
+    const Int64Limits *limits = &INT64_LIMITS[v->vr];
+    const int64_t x = ((const int64_t *)values)[k];
+    char value[32], range[64];
+    snprintf(value, sizeof value, "%lld", (long long)x);
+    if (limits->items) {
+        for (unsigned j = 0; j < limits->n_items; j++)
+            if (limits->items[j] == x) return FMU_OK;
+        return out_of_range(m, v, value, "not an item of its enumeration");
+    }
+    if (((v->checks & CHECK_MIN) && x < limits->min) || ((v->checks & CHECK_MAX) && x > limits->max)) {
+        snprintf(range, sizeof range, "%lld .. %lld",
+                 (v->checks & CHECK_MIN) ? (long long)limits->min : (long long)INT64_MIN,
+                 (v->checks & CHECK_MAX) ? (long long)limits->max : (long long)INT64_MAX);
+        return out_of_range(m, v, value, range);
+    }
+    return FMU_OK;
+}
+
+static FmuStatus check_uint64(const ModelInstance *m, const VariableInfo *v, const void *values, size_t k) {
+    const UInt64Limits *limits = &UINT64_LIMITS[v->vr];
+    const uint64_t x = ((const uint64_t *)values)[k];
+    char value[32], range[64];
+    if (((v->checks & CHECK_MIN) && x < limits->min) || ((v->checks & CHECK_MAX) && x > limits->max)) {
+        snprintf(value, sizeof value, "%llu", (unsigned long long)x);
+        snprintf(range, sizeof range, "%llu .. %llu", (v->checks & CHECK_MIN) ? (unsigned long long)limits->min : 0ull,
+                 (v->checks & CHECK_MAX) ? (unsigned long long)limits->max : (unsigned long long)UINT64_MAX);
+        return out_of_range(m, v, value, range);
+    }
+    return FMU_OK;
+}
+
+/* A Binary's bytes are checked by fmu_set_binaries, which has their sizes. */
+static FmuStatus check_binary(const ModelInstance *m, const VariableInfo *v, const void *values, size_t k) {
+    (void)m, (void)v, (void)values, (void)k;
+    return FMU_OK;
+}
+
 /* One value type: its variables and how one value of it is checked. */
 typedef struct {
     const VariableInfo *variables;
@@ -272,6 +429,15 @@ static const ValueType REAL_TYPE = {REAL_VARIABLES, NUM_REAL, check_real};
 static const ValueType INTEGER_TYPE = {INTEGER_VARIABLES, NUM_INTEGER, check_integer};
 static const ValueType BOOLEAN_TYPE = {BOOLEAN_VARIABLES, NUM_BOOLEAN, check_boolean};
 static const ValueType STRING_TYPE = {STRING_VARIABLES, NUM_STRING, check_string};
+static const ValueType FLOAT32_TYPE = {FLOAT32_VARIABLES, NUM_FLOAT32, check_float32};
+static const ValueType INT8_TYPE = {INT8_VARIABLES, NUM_INT8, check_int8};
+static const ValueType UINT8_TYPE = {UINT8_VARIABLES, NUM_UINT8, check_uint8};
+static const ValueType INT16_TYPE = {INT16_VARIABLES, NUM_INT16, check_int16};
+static const ValueType UINT16_TYPE = {UINT16_VARIABLES, NUM_UINT16, check_uint16};
+static const ValueType UINT32_TYPE = {UINT32_VARIABLES, NUM_UINT32, check_uint32};
+static const ValueType INT64_TYPE = {INT64_VARIABLES, NUM_INT64, check_int64};
+static const ValueType UINT64_TYPE = {UINT64_VARIABLES, NUM_UINT64, check_uint64};
+static const ValueType BINARY_TYPE = {BINARY_VARIABLES, NUM_BINARY, check_binary};
 
 static FmuStatus check_set(const ModelInstance *m, const ValueType *type, unsigned vr, const void *values, size_t k) {
     const VariableInfo *v;
@@ -306,6 +472,12 @@ static FmuStatus check_outputs_finite(ModelInstance *m) {
     for (size_t k = 0; k < n_reals; k++) {
         if (!isfinite(m->data.r[k])) {
             fmu_error(m, "%s became %g at t = %.17g s", REAL_VARIABLES[k].name, m->data.r[k], m->data.time);
+            return FMU_ERROR;
+        }
+    }
+    for (size_t k = 0; k < n_float32s; k++) {
+        if (!isfinite(m->data.f32[k])) {
+            fmu_error(m, "%s became %g at t = %.17g s", FLOAT32_VARIABLES[k].name, m->data.f32[k], m->data.time);
             return FMU_ERROR;
         }
     }
@@ -395,6 +567,7 @@ static ModelInstance *new_instance(const ModelInstance *boot, const char *name, 
     m->data.state = STATE_INSTANTIATED;
     complete = m->name && m->resource_location;
     for (size_t k = 0; k < n_strings; k++) complete = complete && m->s[k];
+    for (size_t k = 0; k < n_binaries; k++) complete = complete && m->bin[k].data;
     if (complete) return m;
     fmu_free_instance(m);
     return NULL;
@@ -435,6 +608,7 @@ ModelInstance *fmu_instantiate(const char *function, const FmuCallbacks *cb, Fmu
 void fmu_free_instance(ModelInstance *m) {
     if (!m) return;
     for (size_t k = 0; k < n_strings; k++) fmu_free(m, m->s[k]);
+    for (size_t k = 0; k < n_binaries; k++) fmu_free(m, m->bin[k].data);
     fmu_free(m, m->resource_location);
     fmu_free(m, m->name);
     fmu_free(m, m);
@@ -568,6 +742,51 @@ FmuStatus fmu_set_strings(ModelInstance *m, const unsigned vr[], size_t nvr, con
     return FMU_OK;
 }
 
+/* FMI 3.0's own numbers, each in the C type of its values. */
+#define NUMBER_ACCESS(name, CType, count, storage, type)                                                \
+    FmuStatus fmu_get_##name(ModelInstance *m, const unsigned vr[], size_t nvr, CType values[]) {       \
+        GET_VALUES(count, m->data.storage);                                                             \
+    }                                                                                                   \
+    FmuStatus fmu_set_##name(ModelInstance *m, const unsigned vr[], size_t nvr, const CType values[]) { \
+        SET_NUMBERS(type, m->data.storage, AS_IS);                                                      \
+    }
+NUMBER_ACCESS(float32s, float, NUM_FLOAT32, f32, FLOAT32_TYPE)
+NUMBER_ACCESS(int8s, int8_t, NUM_INT8, i8, INT8_TYPE)
+NUMBER_ACCESS(uint8s, uint8_t, NUM_UINT8, u8, UINT8_TYPE)
+NUMBER_ACCESS(int16s, int16_t, NUM_INT16, i16, INT16_TYPE)
+NUMBER_ACCESS(uint16s, uint16_t, NUM_UINT16, u16, UINT16_TYPE)
+NUMBER_ACCESS(uint32s, uint32_t, NUM_UINT32, u32, UINT32_TYPE)
+NUMBER_ACCESS(int64s, int64_t, NUM_INT64, i64, INT64_TYPE)
+NUMBER_ACCESS(uint64s, uint64_t, NUM_UINT64, u64, UINT64_TYPE)
+
+FmuStatus fmu_get_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, size_t sizes[],
+                           const unsigned char *values[]) {
+    FmuStatus status = check_get(m, vr, nvr, sizes ? (const void *)values : NULL, NUM_BINARY);
+    if (status != FMU_OK) return status;
+    for (size_t k = 0; k < nvr; k++) {
+        values[k] = m->bin[vr[k]].data;
+        sizes[k] = m->bin[vr[k]].size;
+    }
+    return FMU_OK;
+}
+
+FmuStatus fmu_set_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, const size_t sizes[],
+                           const unsigned char *const values[]) {
+    if (check_set_array(m, &BINARY_TYPE, vr, nvr, sizes ? (const void *)values : NULL) != FMU_OK) return FMU_ERROR;
+    for (size_t k = 0; k < nvr; k++) {
+        if (!values[k] && sizes[k] > 0) {
+            fmu_error(m, "%s: %s set to NULL with %zu bytes", fmu_function(m), BINARY_VARIABLES[vr[k]].name, sizes[k]);
+            return FMU_ERROR;
+        }
+    }
+    for (size_t k = 0; k < nvr; k++) {
+        const FmuBytes value = {(unsigned char *)values[k], sizes[k]};
+        if (!copy_binary(m, &m->bin[vr[k]], &value)) return fmu_out_of_memory(m);
+        mark_changed(m, &BINARY_VARIABLES[vr[k]]);
+    }
+    return FMU_OK;
+}
+
 /* ------------------------------------------------------------------------------------- snapshots */
 
 /* The tag marks a snapshot made by this binary: a state handed to another FMU (a master mixing up
@@ -579,6 +798,7 @@ typedef struct {
     const char *tag;
     InstanceData data;
     char *s[ARRAY_LEN(NUM_STRING)];
+    FmuBytes bin[ARRAY_LEN(NUM_BINARY)];
 } Snapshot;
 
 /* The states only an instance of the other interface can be in. */
@@ -597,7 +817,16 @@ static const Snapshot *as_snapshot(ModelInstance *m, const void *state) {
 
 static void free_snapshot(const ModelInstance *m, Snapshot *snap) {
     for (size_t k = 0; k < n_strings; k++) fmu_free(m, snap->s[k]);
+    for (size_t k = 0; k < n_binaries; k++) fmu_free(m, snap->bin[k].data);
     fmu_free(m, snap);
+}
+
+/* Copies of the Binaries `from` into `to` (each freed there first); 0 when memory runs out, with
+ * the copies made so far in place. */
+static int copy_binaries(const ModelInstance *m, FmuBytes to[], const FmuBytes from[]) {
+    for (size_t k = 0; k < n_binaries; k++)
+        if (!copy_binary(m, &to[k], &from[k])) return 0;
+    return 1;
 }
 
 FmuStatus fmu_get_snapshot(ModelInstance *m, void **state) {
@@ -622,6 +851,10 @@ FmuStatus fmu_get_snapshot(ModelInstance *m, void **state) {
         fmu_free(m, snap->s[k]);
         snap->s[k] = copy;
     }
+    if (!copy_binaries(m, snap->bin, m->bin)) {
+        if (fresh) free_snapshot(m, snap);
+        return fmu_out_of_memory(m);
+    }
     snap->data = m->data;
     *state = snap;
     return FMU_OK;
@@ -630,6 +863,7 @@ FmuStatus fmu_get_snapshot(ModelInstance *m, void **state) {
 FmuStatus fmu_set_snapshot(ModelInstance *m, void *state) {
     const Snapshot *snap;
     char *copies[ARRAY_LEN(NUM_STRING)] = {0};
+    FmuBytes binaries[ARRAY_LEN(NUM_BINARY)] = {{0}};
     if (!(snap = as_snapshot(m, state))) return FMU_ERROR;
     if (snap->data.state & foreign_states(m)) {
         fmu_error(m, "%s: a state in %s is one of an instance of the other interface", fmu_function(m),
@@ -643,10 +877,19 @@ FmuStatus fmu_set_snapshot(ModelInstance *m, void *state) {
             return fmu_out_of_memory(m);
         }
     }
+    if (!copy_binaries(m, binaries, snap->bin)) {
+        for (size_t k = 0; k < n_strings; k++) fmu_free(m, copies[k]);
+        for (size_t k = 0; k < n_binaries; k++) fmu_free(m, binaries[k].data);
+        return fmu_out_of_memory(m);
+    }
     m->data = snap->data;
     for (size_t k = 0; k < n_strings; k++) {
         fmu_free(m, m->s[k]);
         m->s[k] = copies[k];
+    }
+    for (size_t k = 0; k < n_binaries; k++) {
+        fmu_free(m, m->bin[k].data);
+        m->bin[k] = binaries[k];
     }
     return FMU_OK;
 }
@@ -659,8 +902,8 @@ FmuStatus fmu_free_snapshot(ModelInstance *m, void **state) {
     return FMU_OK;
 }
 
-/* Serialized layout: token, size of InstanceData, InstanceData, each string with its length, and
- * a 64-bit FNV-1a checksum of all that. The checksum makes a corrupted or foreign buffer (a flipped
+/* Serialized layout: token, size of InstanceData, InstanceData, each string with its length, each
+ * Binary with its length, and a 64-bit FNV-1a checksum of all that. The checksum makes a corrupted or foreign buffer (a flipped
  * bit, a file of the wrong FMU, garbage) an error instead of a state with nonsense values. */
 static uint64_t fnv1a(uint64_t hash, const void *data, size_t n) {
     const unsigned char *p = data;
@@ -672,7 +915,16 @@ static uint64_t fnv1a(uint64_t hash, const void *data, size_t n) {
 static size_t serialized_size(const Snapshot *snap) {
     size_t n = sizeof INSTANTIATION_TOKEN + sizeof(uint64_t) + sizeof(InstanceData) + sizeof(uint64_t);
     for (size_t k = 0; k < n_strings; k++) n += sizeof(uint64_t) + strlen(snap->s[k]);
+    for (size_t k = 0; k < n_binaries; k++) n += sizeof(uint64_t) + snap->bin[k].size;
     return n;
+}
+
+/* One string or Binary: its length, then its bytes; returns the end. */
+static char *write_chunk(char *p, const void *bytes, size_t n) {
+    uint64_t len = n;
+    memcpy(p, &len, sizeof len), p += sizeof len;
+    if (n > 0) memcpy(p, bytes, n);
+    return p + n;
 }
 
 FmuStatus fmu_serialized_size(ModelInstance *m, void *state, size_t *size) {
@@ -699,11 +951,8 @@ FmuStatus fmu_serialize(ModelInstance *m, void *state, char bytes[], size_t size
     memcpy(p, INSTANTIATION_TOKEN, sizeof INSTANTIATION_TOKEN), p += sizeof INSTANTIATION_TOKEN;
     memcpy(p, &n, sizeof n), p += sizeof n;
     memcpy(p, &snap->data, sizeof snap->data), p += sizeof snap->data;
-    for (size_t k = 0; k < n_strings; k++) {
-        uint64_t len = strlen(snap->s[k]);
-        memcpy(p, &len, sizeof len), p += sizeof len;
-        memcpy(p, snap->s[k], len), p += len;
-    }
+    for (size_t k = 0; k < n_strings; k++) p = write_chunk(p, snap->s[k], strlen(snap->s[k]));
+    for (size_t k = 0; k < n_binaries; k++) p = write_chunk(p, snap->bin[k].data, snap->bin[k].size);
     sum = fnv1a(FNV_OFFSET, bytes, (size_t)(p - bytes));
     memcpy(p, &sum, sizeof sum);
     return FMU_OK;
@@ -717,17 +966,26 @@ static int plausible(const InstanceData *data) {
            (data->outputs_dirty == 0 || data->outputs_dirty == 1);
 }
 
-/* Reads the strings after InstanceData into snap; 0 if the bytes end early. */
+/* A copy (NUL-terminated) of the string or Binary at *p, its length in *n; NULL if the bytes end
+ * early or memory runs out. */
+static void *read_chunk(const ModelInstance *m, const char **p, const char *end, size_t *n) {
+    uint64_t len;
+    void *bytes;
+    if ((size_t)(end - *p) < sizeof len) return NULL;
+    memcpy(&len, *p, sizeof len), *p += sizeof len;
+    if ((uint64_t)(end - *p) < len) return NULL;
+    bytes = copy_bytes(m, *p, (size_t)len), *p += len;
+    *n = (size_t)len;
+    return bytes;
+}
+
+/* Reads the strings and Binaries after InstanceData into snap; 0 if the bytes end early. */
 static int read_strings(const ModelInstance *m, Snapshot *snap, const char **p, const char *end) {
-    for (size_t k = 0; k < n_strings; k++) {
-        uint64_t len;
-        if ((size_t)(end - *p) < sizeof len) return 0;
-        memcpy(&len, *p, sizeof len), *p += sizeof len;
-        if ((uint64_t)(end - *p) < len) return 0;
-        snap->s[k] = fmu_calloc(m, (size_t)len + 1, 1);
-        if (!snap->s[k]) return 0;
-        memcpy(snap->s[k], *p, (size_t)len), *p += len;
-    }
+    size_t n;
+    for (size_t k = 0; k < n_strings; k++)
+        if (!(snap->s[k] = read_chunk(m, p, end, &n))) return 0;
+    for (size_t k = 0; k < n_binaries; k++)
+        if (!(snap->bin[k].data = read_chunk(m, p, end, &snap->bin[k].size))) return 0;
     return 1;
 }
 

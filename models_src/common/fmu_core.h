@@ -21,9 +21,25 @@
 #define FMU_CORE_H
 
 #include <stddef.h>
+#include <stdint.h>
 
 #include "variables.h"
 #include "model.h"
+
+/* FMI 3.0's own types (Float32, Int8 .. UInt64 but Int32, Binary; an Enumeration's values are
+ * Int64's): a model that has some says so in its variables.h (FMU_FMI3_TYPES and their counts); a
+ * model of FMI 2.0's four kinds has none of them. */
+#ifndef FMU_FMI3_TYPES
+#define NUM_FLOAT32 0
+#define NUM_INT8    0
+#define NUM_UINT8   0
+#define NUM_INT16   0
+#define NUM_UINT16  0
+#define NUM_UINT32  0
+#define NUM_INT64   0
+#define NUM_UINT64  0
+#define NUM_BINARY  0
+#endif
 
 /* The status of a call, numbered as both FMI versions number theirs (fmi2Status, fmi3Status). */
 typedef enum { FMU_OK, FMU_WARNING, FMU_DISCARD, FMU_ERROR, FMU_FATAL } FmuStatus;
@@ -60,8 +76,23 @@ typedef struct {
     double r[ARRAY_LEN(NUM_REAL)];
     int i[ARRAY_LEN(NUM_INTEGER)];
     int b[ARRAY_LEN(NUM_BOOLEAN)];
+    /* FMI 3.0's own types, each in the C type of its FMI 3.0 values */
+    float f32[ARRAY_LEN(NUM_FLOAT32)];
+    int8_t i8[ARRAY_LEN(NUM_INT8)];
+    uint8_t u8[ARRAY_LEN(NUM_UINT8)];
+    int16_t i16[ARRAY_LEN(NUM_INT16)];
+    uint16_t u16[ARRAY_LEN(NUM_UINT16)];
+    uint32_t u32[ARRAY_LEN(NUM_UINT32)];
+    int64_t i64[ARRAY_LEN(NUM_INT64)];
+    uint64_t u64[ARRAY_LEN(NUM_UINT64)];
     ModelData model;
 } InstanceData;
+
+/* A Binary value: its bytes (NUL-terminated beyond `size`, like a String) and their number. */
+typedef struct {
+    unsigned char *data;
+    size_t size;
+} FmuBytes;
 
 typedef struct FmuCallbacks FmuCallbacks;
 
@@ -83,6 +114,7 @@ struct FmuCallbacks {
 typedef struct ModelInstance {
     InstanceData data;
     char *s[ARRAY_LEN(NUM_STRING)];
+    FmuBytes bin[ARRAY_LEN(NUM_BINARY)];
     char *name;
     char *resource_location;
     FmuCallbacks cb;
@@ -173,6 +205,24 @@ FmuStatus fmu_set_reals(ModelInstance *m, const unsigned vr[], size_t nvr, const
 FmuStatus fmu_set_integers(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
 FmuStatus fmu_set_booleans(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
 FmuStatus fmu_set_strings(ModelInstance *m, const unsigned vr[], size_t nvr, const char *const values[]);
+/* FMI 3.0's own types: fmu_get_float32s, fmu_set_float32s, ... each in the C type of its values */
+#define FMU_NUMBER_ACCESS(name, CType)                                                           \
+    FmuStatus fmu_get_##name(ModelInstance *m, const unsigned vr[], size_t nvr, CType values[]); \
+    FmuStatus fmu_set_##name(ModelInstance *m, const unsigned vr[], size_t nvr, const CType values[]);
+FMU_NUMBER_ACCESS(float32s, float)
+FMU_NUMBER_ACCESS(int8s, int8_t)
+FMU_NUMBER_ACCESS(uint8s, uint8_t)
+FMU_NUMBER_ACCESS(int16s, int16_t)
+FMU_NUMBER_ACCESS(uint16s, uint16_t)
+FMU_NUMBER_ACCESS(uint32s, uint32_t)
+FMU_NUMBER_ACCESS(int64s, int64_t)
+FMU_NUMBER_ACCESS(uint64s, uint64_t)
+/* Binary values: the importer's get sees the instance's bytes until the next call that changes them;
+ * a set copies them */
+FmuStatus fmu_get_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, size_t sizes[],
+                           const unsigned char *values[]);
+FmuStatus fmu_set_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, const size_t sizes[],
+                           const unsigned char *const values[]);
 
 /* FMU snapshots (an FMI FMU state) and their serialization: `*state` NULL or a snapshot of this build */
 FmuStatus fmu_get_snapshot(ModelInstance *m, void **state);

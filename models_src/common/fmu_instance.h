@@ -2,6 +2,10 @@
  * equations, in the core's own types (fmu_core.h): the model knows no FMI version.
  *
  * The core owns the state machine, logging, value access, the step transaction and FMU states.
+ * Values: m->data.r (Float64, FMI 2.0's Real), .i (Int32, Integer), .b (Boolean), m->s (String), and
+ * FMI 3.0's own types m->data.f32, .i8, .u8, .i16, .u16, .u32, .i64 (Int64 and Enumeration), .u64 and
+ * m->bin (Binary), each indexed by the value references VR_<name> of variables.h.
+ *
  * A model supplies its internal data type `ModelData` (in its own model.h: plain data, no pointers,
  * so an FMU state is a copy) and three functions:
  *
@@ -57,6 +61,15 @@
 
 /* FMU_ERROR with a log line naming the Real `vr` and its value unless `condition` holds. */
 FmuStatus fmu_require(const ModelInstance *m, int condition, unsigned vr, const char *why);
+
+/* An output String (m->s[vr]) or Binary (m->bin[vr]) the model computed: a copy replaces the value;
+ * FMU_ERROR with a log line when memory runs out (the old value is kept). */
+FmuStatus fmu_store_string(ModelInstance *m, unsigned vr, const char *value);
+FmuStatus fmu_store_binary(ModelInstance *m, unsigned vr, const void *bytes, size_t size);
+
+/* The item values of the Enumeration whose values are the Int64 `vr`'s, in declaration order, and
+ * their number in *n; NULL (and 0) for a plain Int64. */
+const int64_t *fmu_enumeration_items(unsigned vr, size_t *n);
 
 FmuStatus model_apply_parameters(ModelInstance *m);
 FmuStatus model_initialize(ModelInstance *m);

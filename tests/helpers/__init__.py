@@ -38,6 +38,16 @@ def build_all() -> subprocess.CompletedProcess:
     return result
 
 
+def model_names(fmi_version: int | None = None) -> list[str]:
+    """The models under models_src/ (each folder with a variables.toml), sorted; with ``fmi_version``
+    only those built for that FMI version (``[model] fmi_versions``: TestTypes has FMI 3.0's own types
+    and no FMI 2.0 FMU)."""
+    from models_src.tools.fmugen import spec
+
+    dirs = sorted(p.parent for p in (ROOT / "models_src").glob("*/variables.toml"))
+    return [d.name for d in dirs if fmi_version is None or fmi_version in spec.load_model(d).fmi_versions]
+
+
 def fmu_path(name: str) -> Path:
     path = FMUS / f"{name}.fmu"
     assert path.exists(), f"{path} was not built"

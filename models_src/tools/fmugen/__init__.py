@@ -3,6 +3,7 @@ variable tables, modelDescription.xml (FMI 2.0 and 3.0) and the .fmu at build ti
 
 Modules, each importing only those listed before it:
     params    the parameter files (models_src/params/) and the start values they give variables
+    value_types  the value types (FMI 2.0's four, FMI 3.0's own), their ranges, enumeration types
     spec      variables.toml loaded and checked (load_model, the format), the C files of a model
     fmi2      FMI 2.0 modelDescription.xml, and the XML writing FMI 3.0 shares
     fmi3      FMI 3.0 and Scheduled Execution modelDescription.xml, buildDescription.xml

@@ -5,6 +5,7 @@ Run from the checkout's root as ``python -m models_src.tools.fmugen COMMAND ...`
     generate MODEL_DIR OUT_DIR [--salt TEXT]   write variables.h, variable_table.inc,
                                                modelDescription.xml into OUT_DIR
     sources MODEL_DIR                          print the C sources (';'-separated, for CMake)
+    versions MODEL_DIR                         print the FMI versions the model is built for ("2;3")
     pack MODEL_DIR OUT_DIR LIBRARY FMU_PATH [--extra-binary PLATFORM=PATH ...]
                                                zip modelDescription.xml, the linux64 binary,
                                                other platforms' binaries and sources/
@@ -76,7 +77,7 @@ def run_fmi3_command(args) -> bool:
     if args.cmd == "generate3":
         generate3(args.model_dir, args.out_dir, args.salt, args.scheduled)
     elif args.cmd == "sources3":
-        model = spec.load_scheduled_model(args.model_dir) if args.scheduled else spec.load_model(args.model_dir)
+        model = spec.load_scheduled_model(args.model_dir) if args.scheduled else spec.load_model_for(args.model_dir, 3)
         _print_files(spec.fmi3_source_files(model) + spec.fmi3_header_files(model, args.scheduled))
     elif args.cmd == "pack3":
         extra = dict(args.extra_binary)
@@ -101,6 +102,7 @@ def main(argv=None) -> int:
     g.add_argument("--salt", default="", help="build flags, so that another build kind gets another GUID")
     s = sub.add_parser("sources")
     s.add_argument("model_dir", type=Path)
+    sub.add_parser("versions").add_argument("model_dir", type=Path)
     p = sub.add_parser("pack")
     for name in ("model_dir", "gen_dir", "library", "fmu_path"):
         p.add_argument(name, type=Path)
@@ -120,8 +122,10 @@ def main(argv=None) -> int:
         elif args.cmd == "generate":
             generate(args.model_dir, args.out_dir, args.salt)
         elif args.cmd == "sources":
-            model = spec.load_model(args.model_dir)
+            model = spec.load_model_for(args.model_dir, 2)
             _print_files(spec.source_files(model) + spec.header_files(model))
+        elif args.cmd == "versions":
+            print(";".join(str(v) for v in spec.load_model(args.model_dir).fmi_versions), end="")
         else:
             pack(args.model_dir, args.gen_dir, args.library, args.fmu_path, dict(args.extra_binary))
     except spec.SpecError as exc:

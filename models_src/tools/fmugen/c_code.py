@@ -9,6 +9,11 @@ from pathlib import Path
 
 from .fmi3 import FMI3_TYPES, clock_value_references, fmi3_variables
 from .spec import TYPES, Model
+from .value_types import FMI3_ONLY_SPACES, FMI3_ONLY_TYPES, value_space
+
+# The value spaces whose starts and bounds a double cannot hold exactly: the C tables give them as
+# 64-bit integers beside the rows (INT64_LIMITS, UINT64_LIMITS)
+WIDE_SPACES = {"Int64": ("Int64Limits", "LL"), "UInt64": ("UInt64Limits", "ULL")}
 
 
 def c_ident(name: str) -> str:
@@ -38,6 +43,12 @@ def write_header(model: Model, token: str, out: Path) -> None:
     for t in TYPES:
         lines.append(f"#define NUM_{t.upper()} {counts[t]}")
     lines.append("")
+    if uses_fmi3_types(model):
+        lines.append("/* FMI 3.0's own types (an Enumeration's values are Int64's); fmu_core.h: none where absent */")
+        lines.append("#define FMU_FMI3_TYPES 1")
+        for t in FMI3_ONLY_SPACES:
+            lines.append(f"#define NUM_{t.upper()} {sum(1 for s in model.scalars if value_space(s.type) == t)}")
+        lines.append("")
     if "ModelExchange" in model.interfaces:
         lines += [
             "/* Model Exchange: the continuous states, numbered as the <Derivatives> list them: "
@@ -51,46 +62,116 @@ def write_header(model: Model, token: str, out: Path) -> None:
         lines += ["#define NUM_STATES 0", ""]
     lines.append("/* Value references (one space per type). An array's VR is that of its first element. */")
     for base, (vtype, vr, size) in model.arrays.items():
+        if vtype == "Enumeration":
+            declared = next(s.declared_type for s in model.scalars if s.base == base)
+            vtype = f"{value_space(vtype)} (Enumeration {declared})"
         suffix = f"  /* {vtype} {base}[1..{size}] */" if size > 1 else f"  /* {vtype} */"
         lines.append(f"#define VR_{c_ident(base)} {vr}{suffix}")
     lines += ["", "#endif", ""]
     (out / "variables.h").write_text("\n".join(lines))
 
 
+def uses_fmi3_types(model: Model) -> bool:
+    return any(s.type in FMI3_ONLY_TYPES for s in model.scalars)
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _variable_row(s, space: str) -> str:
+    """A VariableInfo row: the start and bounds as doubles (exact for every type up to 32 bits; 0.0
+    for a 64-bit one, whose limits row holds them), a String's start as text, a Binary's as hex."""
+    exact = space not in WIDE_SPACES and space not in ("String", "Binary")
+    start_real = c_number(float(s.start)) if (s.start is not None and exact) else "0.0"
+    start_str = "NULL"
+    if space == "String" and s.start is not None:
+        start_str = _c_string(str(s.start))
+    elif space == "Binary" and s.start is not None:
+        start_str = _c_string(s.start.hex())
+    flags = (
+        " | ".join(
+            f
+            for f, on in (
+                ("CHECK_MIN", s.min is not None),
+                ("CHECK_MAX", s.max is not None),
+                ("CHECK_POSITIVE", s.positive),
+            )
+            if on
+        )
+        or "0"
+    )
+    low, high = (c_number(x) if exact else "0.0" for x in (s.min, s.max))
+    return (
+        f'    {{"{s.name}", {s.vr}u, CAUSALITY_{s.causality.upper()}, '
+        f"VARIABILITY_{s.variability.upper()}, {start_real}, {start_str}, "
+        f'{low}, {high}, {flags}, "{s.unit or ""}"}},'
+    )
+
+
+def _variable_rows(model: Model, space: str) -> list[str]:
+    """The table of one value space, ``<SPACE>_VARIABLES``: a row per element (an empty row for none)."""
+    rows = [s for s in model.scalars if value_space(s.type) == space]
+    lines = [f"static const VariableInfo {space.upper()}_VARIABLES[] = {{"]
+    lines += [_variable_row(s, space) for s in rows]
+    if not rows:
+        lines.append('    {"", 0u, CAUSALITY_LOCAL, VARIABILITY_CONSTANT, 0.0, NULL, 0.0, 0.0, 0, ""},')
+    return lines + ["};"]
+
+
+def _c_integer(x: int | None, suffix: str) -> str:
+    if x is None:
+        return f"0{suffix}"
+    if x == -(2**63):  # no literal: 9223372036854775808 is beyond long long
+        return "(-9223372036854775807LL - 1)"
+    return f"{x}{suffix}"
+
+
+def _wide_rows(model: Model, space: str) -> list[str]:
+    """The exact starts and bounds of a 64-bit space; an Enumeration's row names its items."""
+    struct, suffix = WIDE_SPACES[space]
+    rows = [s for s in model.scalars if value_space(s.type) == space]
+    lines = [f"static const {struct} {space.upper()}_LIMITS[] = {{"]
+    for s in rows:
+        values = ", ".join(_c_integer(x, suffix) for x in (s.start, s.min, s.max))
+        if space == "Int64":  # an enumeration's items, NULL for a plain Int64
+            items = (
+                f", ITEMS_{s.declared_type}, {len(model.types[s.declared_type].items)}u"
+                if s.declared_type
+                else ", NULL, 0u"
+            )
+        else:
+            items = ""
+        lines.append(f"    {{{values}{items}}}, /* {s.name} */")
+    if not rows:
+        lines.append(f"    {{0{suffix}, 0{suffix}, 0{suffix}{', NULL, 0u' if space == 'Int64' else ''}}},")
+    return lines + ["};"]
+
+
+def _fmi3_type_tables(model: Model) -> list[str]:
+    """The tables of FMI 3.0's own types: each enumeration's item values, a table per value space and
+    the limits of the 64-bit ones."""
+    lines = ["/* FMI 3.0's own types */"]
+    for name, enumeration in model.types.items():
+        values = ", ".join(_c_integer(v, "LL") for _, v, _ in enumeration.items)
+        lines.append(f"static const int64_t ITEMS_{name}[] = {{{values}}}; /* enumeration {name} */")
+    for space in FMI3_ONLY_SPACES:
+        lines += _variable_rows(model, space)
+        if space in WIDE_SPACES:
+            lines += _wide_rows(model, space)
+    return lines
+
+
 def write_table(model: Model, out: Path) -> None:
     """Per-type tables the FMI layer uses to check access and to reset start values."""
     lines = [f"/* Generated by fmugen.py from {model.name}/variables.toml. Included by fmu_core.c only. */"]
     for t in TYPES:
-        rows = [s for s in model.scalars if s.type == t]
-        lines.append(f"static const VariableInfo {t.upper()}_VARIABLES[] = {{")
-        for s in rows:
-            start_real = c_number(float(s.start)) if (s.start is not None and t != "String") else "0.0"
-            start_str = "NULL"
-            if t == "String" and s.start is not None:
-                start_str = '"' + str(s.start).replace("\\", "\\\\").replace('"', '\\"') + '"'
-            flags = (
-                " | ".join(
-                    f
-                    for f, on in (
-                        ("CHECK_MIN", s.min is not None),
-                        ("CHECK_MAX", s.max is not None),
-                        ("CHECK_POSITIVE", s.positive),
-                    )
-                    if on
-                )
-                or "0"
-            )
-            lines.append(
-                f'    {{"{s.name}", {s.vr}u, CAUSALITY_{s.causality.upper()}, '
-                f"VARIABILITY_{s.variability.upper()}, {start_real}, {start_str}, "
-                f'{c_number(s.min)}, {c_number(s.max)}, {flags}, "{s.unit or ""}"}},'
-            )
-        if not rows:
-            lines.append('    {"", 0u, CAUSALITY_LOCAL, VARIABILITY_CONSTANT, 0.0, NULL, 0.0, 0.0, 0, ""},')
-        lines.append("};")
+        lines += _variable_rows(model, t)
     vrs = ", ".join(f"{d.vr}u" for d in model.derivatives) or "0u"
     lines.append("/* The Real value reference of the derivative of each continuous state, in state order. */")
     lines.append(f"static const unsigned DERIVATIVE_VRS[] = {{{vrs}}};")
+    if uses_fmi3_types(model):
+        lines += _fmi3_type_tables(model)
     (out / "variable_table.inc").write_text("\n".join(lines) + "\n")
 
 

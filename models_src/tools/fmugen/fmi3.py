@@ -32,8 +32,14 @@ from .fmi2 import (
     xml_value,
 )
 from .spec import DISPLAY_UNITS, INDEPENDENT, Model, Scalar, fmi3_source_files
+from .value_types import FLOAT_TYPES, FMI3_ONLY_TYPES, INTEGER_RANGES
 
-FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+# The FMI 3.0 element of each type: FMI 2.0's kinds under their FMI 3.0 names, FMI 3.0's own as they are
+FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"} | {
+    t: t for t in FMI3_ONLY_TYPES
+}
+# the types whose start values are child elements <Start value="..."/>, not an attribute
+START_ELEMENT_TYPES = ("String", "Binary")
 
 
 @dataclass
@@ -41,6 +47,7 @@ class Fmi3Variable:
     vr: int
     elements: list[Scalar]  # one for a scalar; in index order for an array
     is_array: bool
+    dimensions: list[int] | None = None  # an array's, one <Dimension> each (None: a scalar)
 
     @property
     def first(self) -> Scalar:
@@ -54,10 +61,12 @@ def fmi3_variables(model: Model) -> list[Fmi3Variable]:
     grouped: dict[str, list[Scalar]] = {}
     for s in model.scalars:
         grouped.setdefault(s.base, []).append(s)
-    return [
-        Fmi3Variable(vr=k + 1, elements=elements, is_array=elements[0].name != elements[0].base)
-        for k, elements in enumerate(grouped.values())
-    ]
+    variables = []
+    for k, elements in enumerate(grouped.values()):
+        is_array = elements[0].name != elements[0].base
+        dims = model.dimensions.get(elements[0].base, [len(elements)]) if is_array else None
+        variables.append(Fmi3Variable(vr=k + 1, elements=elements, is_array=is_array, dimensions=dims))
+    return variables
 
 
 # FMI 3.0: those and no derivatives or per-element dependencies, in every interface element (the
@@ -92,7 +101,21 @@ def _fmi3_start(var: Fmi3Variable) -> str | None:
     starts = [s.start for s in var.elements]
     if starts[0] is None:
         return None
-    return " ".join(xml_value(bound(var.first, x) if var.first.type == "Integer" else x) for x in starts)
+    return " ".join(xml_value(int(x) if var.first.type in INTEGER_RANGES else x) for x in starts)
+
+
+def _start_elements(element: ET.Element, var: Fmi3Variable) -> None:
+    """<Start value="..."/> of a String (the first element's, for every element) or of a Binary (in
+    hexadecimal: one for every element when all are alike, else one each)."""
+    s = var.first
+    if s.start is None:
+        return
+    if s.type == "String":
+        xml_element(element, "Start", value=str(s.start))
+        return
+    starts = [e.start.hex() for e in var.elements]
+    for start in starts[:1] if len(set(starts)) == 1 else starts:
+        xml_element(element, "Start", value=start)
 
 
 def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: list[int] | None = None) -> None:
@@ -100,7 +123,7 @@ def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: l
     derivative's `derivative`); `clocks`: the value references of the clocks whose partitions it
     belongs to (a clocked variable is discrete)."""
     s = var.first
-    has_unit = s.type == "Real" and bool(s.unit)
+    has_unit = s.type in FLOAT_TYPES and bool(s.unit)
     display = DISPLAY_UNITS.get(s.unit or "") if has_unit else None
     low = bound(s, s.min) if s.min is not None else (0.0 if s.positive else None)
     start = _fmi3_start(var)
@@ -110,6 +133,7 @@ def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: l
         name=s.base,
         valueReference=var.vr,
         description=s.base_description,
+        declaredType=s.declared_type,
         causality=s.causality,
         variability="discrete" if clocks else s.variability,
         clocks=" ".join(str(vr) for vr in clocks) if clocks else None,
@@ -118,13 +142,13 @@ def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: l
         displayUnit=display[0][0] if display else None,
         min=low,
         max=bound(s, s.max) if s.max is not None else None,
-        start=start if s.type != "String" else None,
+        start=start if s.type not in START_ELEMENT_TYPES else None,
         derivative=vr_of[s.derivative_of] if s.derivative_of else None,
     )
-    if var.is_array:
-        xml_element(element, "Dimension", start=len(var.elements))
-    if s.type == "String" and start is not None:
-        xml_element(element, "Start", value=str(s.start))
+    for size in var.dimensions or []:
+        xml_element(element, "Dimension", start=size)
+    if s.type in START_ELEMENT_TYPES:
+        _start_elements(element, var)
 
 
 def _fmi3_dependencies(var: Fmi3Variable, key: str, vr_of: dict) -> list[tuple[int, str]] | None:
@@ -248,6 +272,7 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
     else:
         interface_elements(root, model, FMI3_INTERFACE_CAPABILITIES, FMI3_INTERFACES)
     unit_definitions(root, model, extra_units=("s",))
+    type_definitions(root, model)
     log_categories(root, "fmi3")
     default_experiment(root, model)
     variables = fmi3_variables(model)
@@ -270,6 +295,19 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
         _clock_variables(model_variables, model)
     model_structure(root, model, variables, clocks_of)
     return xml_document(root)
+
+
+def type_definitions(root: ET.Element, model: Model) -> None:
+    """<TypeDefinitions>: an <EnumerationType> with its <Item>s per [[type]] table (none: no element)."""
+    if not model.types:
+        return
+    definitions = xml_element(root, "TypeDefinitions")
+    for enumeration in model.types.values():
+        declared = xml_element(
+            definitions, "EnumerationType", name=enumeration.name, description=enumeration.description
+        )
+        for name, value, description in enumeration.items:
+            xml_element(declared, "Item", name=name, value=value, description=description or None)
 
 
 def partition_clocks(model: Model, variables: list[Fmi3Variable]) -> dict[int, list[int]]:

@@ -17,7 +17,7 @@ from .spec import (
     fmi3_header_files,
     fmi3_source_files,
     header_files,
-    load_model,
+    load_model_for,
     load_scheduled_model,
     source_files,
 )
@@ -64,7 +64,7 @@ def fmi3_instantiation_token(model: Model, salt: str) -> str:
 
 def generate(model_dir: Path, out_dir: Path, salt: str) -> None:
     """The FMI 2.0 build's generated files into out_dir: variables.h, variable_table.inc, modelDescription.xml."""
-    model = load_model(model_dir)
+    model = load_model_for(model_dir, 2)
     out_dir.mkdir(parents=True, exist_ok=True)
     token = instantiation_token(model, salt)
     c_code.write_header(model, token, out_dir)
@@ -75,7 +75,7 @@ def generate(model_dir: Path, out_dir: Path, salt: str) -> None:
 def generate3(model_dir: Path, out_dir: Path, salt: str, scheduled: bool = False) -> None:
     """The FMI 3.0 build's generated files (FMI3_GENERATED_SOURCES, modelDescription.xml) into out_dir;
     ``scheduled``: the Scheduled Execution build's (SCHEDULED_GENERATED_SOURCES)."""
-    model = load_scheduled_model(model_dir) if scheduled else load_model(model_dir)
+    model = load_scheduled_model(model_dir) if scheduled else load_model_for(model_dir, 3)
     out_dir.mkdir(parents=True, exist_ok=True)
     token = fmi3_instantiation_token(model, salt + (" ScheduledExecution" if scheduled else ""))
     c_code.write_header(model, token, out_dir)
@@ -110,7 +110,7 @@ def pack(
     """Write the FMI 2.0 .fmu: modelDescription.xml, binaries/linux64/, sources/. ``extra_binaries``
     maps a platform folder (``win64``, ``aarch64-linux``, ..) to that platform's library, packed as
     ``binaries/<folder>/<model identifier><the library's suffix>``."""
-    model = load_model(model_dir)
+    model = load_model_for(model_dir, 2)
     binaries = [(Path(library), f"binaries/linux64/{model.name}.so")] + [
         (Path(path), f"binaries/{folder}/{model.name}{Path(path).suffix}")
         for folder, path in (extra_binaries or {}).items()
@@ -132,7 +132,7 @@ def pack3(
     ``extra_binaries`` maps further FMI 3.0 platform tuples (``x86_64-windows``, ``aarch64-darwin``,
     ..) to that platform's build of the same sources, packed beside it; ``scheduled``: the
     Scheduled Execution FMU."""
-    model = load_model(model_dir)
+    model = load_model_for(model_dir, 3)
     binaries = [
         (Path(path), f"binaries/{folder}/{model.name}{Path(path).suffix}")
         for folder, path in {platform: Path(library), **(extra_binaries or {})}.items()

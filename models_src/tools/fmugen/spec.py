@@ -46,12 +46,14 @@ partition). A model with clocks gets a Scheduled Execution FMU beside its Co-Sim
 
 from __future__ import annotations
 
+import itertools
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .params import MODELS_SRC, SpecError, load_params, start_values
+from .value_types import ALIASES, FLOAT_TYPES, FMI2_TYPES, FMI3_ONLY_TYPES, checked_value, load_types, value_space
 
 COMMON_DIR = MODELS_SRC / "common"
 # Each FMI layer's own files (the rest of common/ is the version-neutral core, fmu_core.[ch]): an
@@ -61,7 +63,9 @@ FMI3_ONLY = ("fmi3_layer.c", "fmi3_layer.h", "fmi3_states.h", "fmi3_scheduled.c"
 # The standard's headers of each version, vendored (their BSD license is in each file): the FMUs
 # build against them and ship them in sources/.
 FMI_HEADER_DIRS = {2: COMMON_DIR / "include" / "fmi2", 3: COMMON_DIR / "include" / "fmi3"}
-TYPES = ("Real", "Integer", "Boolean", "String")
+TYPES = FMI2_TYPES
+# The FMI versions a model is built for, unless its [model] fmi_versions says otherwise
+FMI_VERSIONS = (2, 3)
 
 # SI base-unit exponents of every unit a model may name; display units for angles.
 UNITS = {
@@ -149,6 +153,7 @@ class Scalar:
     initial_depends_on: list[tuple[str, str]] | None = None
     is_state: bool = False
     derivative_of: str | None = None  # a state derivative: the name of its state
+    declared_type: str | None = None  # an Enumeration's type (a [[type]] table)
 
 
 @dataclass
@@ -174,6 +179,9 @@ class Model:
     arrays: dict  # base name -> (type, first vr, size)
     interfaces: tuple[str, ...] = ("CoSimulation",)
     clocks: list[Clock] = field(default_factory=list)
+    fmi_versions: tuple[int, ...] = FMI_VERSIONS
+    types: dict = field(default_factory=dict)  # name -> value_types.EnumerationType
+    dimensions: dict = field(default_factory=dict)  # array base name -> its dimensions (FMI 3.0 <Dimension>s)
 
     @property
     def derivatives(self) -> list[Scalar]:
@@ -194,8 +202,10 @@ def _check_rules(spec: dict, where: str) -> None:
         raise SpecError(f"{where}: a {causality} is calculated and takes no start value")
     if causality == "parameter" and variability not in ("fixed", "tunable"):
         raise SpecError(f"{where}: a parameter is fixed or tunable, not {variability}")
-    if spec.get("type", "Real") == "Real" and "unit" not in spec:
+    if spec.get("type", "Real") in FLOAT_TYPES and "unit" not in spec:
         raise SpecError(f'{where}: every Real names its unit (use "1" for dimensionless)')
+    if spec.get("type", "Real") not in FLOAT_TYPES and variability == "continuous":
+        raise SpecError(f"{where}: only a Real or Float32 is continuous; a {spec['type']} is discrete at most")
     unit = spec.get("unit")
     if unit is not None and unit not in UNITS:
         raise SpecError(f"{where}: unit {unit!r} is not in fmugen.spec.UNITS")
@@ -204,10 +214,12 @@ def _check_rules(spec: dict, where: str) -> None:
 
 
 def scalar_names(var: dict) -> list[str]:
-    """The structured names of a ``[[variable]]``'s elements: ``x[1]`` .. ``x[n]`` for one with ``size = n``."""
-    if "size" not in var:
+    """The structured names of a ``[[variable]]``'s elements: ``x[1]`` .. ``x[n]`` for one with ``size = n``,
+    ``A[1,1]``, ``A[1,2]`` .. (row-major, as FMI 3.0 orders an array's elements) for ``dimensions = [2, 3]``."""
+    dims = array_dimensions(var, var["name"])
+    if dims is None:
         return [var["name"]]
-    return [f"{var['name']}[{k + 1}]" for k in range(int(var["size"]))]
+    return [f"{var['name']}[{','.join(str(i + 1) for i in index)}]" for index in itertools.product(*map(range, dims))]
 
 
 def expand_includes(toml_path: Path, variables: list) -> list[tuple[Path, dict]]:
@@ -335,65 +347,117 @@ def load_model(model_dir: Path) -> Model:
     toml_path = model_dir / "variables.toml"
     with open(toml_path, "rb") as f:
         spec = tomllib.load(f)
-    params = load_params()
     head = spec["model"]
     groups = _knowns_groups(spec, toml_path)
-    scalars, arrays, names, declared = [], {}, set(), []
-    next_vr = {t: 0 for t in TYPES}
-    for k, (source, var) in enumerate(expand_includes(toml_path, spec.get("variable", []))):
-        where = f"{source}: variable #{k + 1} ({var.get('name', '?')})"
-        var.setdefault("type", "Real")
-        if var["type"] not in TYPES:
-            raise SpecError(f"{where}: type {var['type']!r} is not one of {TYPES}")
-        var.setdefault("variability", "continuous" if var["type"] == "Real" else "discrete")
-        _check_rules(var, where)
-        size = int(var.get("size", 1))
-        is_array = "size" in var
-        starts = start_values(var, size, var["type"], params, where)
-        base, vtype = var["name"], var["type"]
-        if base in names:
-            raise SpecError(f"{where}: name {base!r} is used twice")
-        if base == INDEPENDENT:
-            raise SpecError(f"{where}: name {base!r} is the independent variable's (FMI 3.0 value reference 0)")
-        names.add(base)
-        arrays[base] = (vtype, next_vr[vtype], size)
-        for i, name in enumerate(scalar_names(var)):
-            scalars.append(
-                Scalar(
-                    name=name,
-                    base=base,
-                    index=i,
-                    type=vtype,
-                    vr=next_vr[vtype],
-                    causality=var["causality"],
-                    variability=var["variability"],
-                    description=var["description"] + (f" (joint/axis {i + 1})" if is_array and size > 1 else ""),
-                    unit=var.get("unit"),
-                    start=starts[i],
-                    min=var.get("min"),
-                    max=var.get("max"),
-                    positive=bool(var.get("positive", False)),
-                    base_description=var["description"],
-                )
-            )
-            next_vr[vtype] += 1
-        declared.append((where, var, len(scalars) - size))
-    interfaces = _interfaces(head, toml_path)
-    declared += _append_derivatives(declared, scalars, arrays, names, next_vr, interfaces)
-    by_name = {s.name: s for s in scalars}
-    for where, var, first in declared:
-        _resolve_dependencies(where, var, scalars[first : first + int(var.get("size", 1))], arrays, by_name, groups)
-    return Model(
+    model = Model(
         name=head["name"],
         description=head["description"],
         directory=model_dir,
         uses=list(head.get("uses", [])),
         default_experiment=head.get("default_experiment", {}),
-        scalars=scalars,
-        arrays=arrays,
-        interfaces=interfaces,
-        clocks=_load_clocks(toml_path, spec.get("clock", []), by_name, arrays),
+        scalars=[],
+        arrays={},
+        interfaces=_interfaces(head, toml_path),
+        types=load_types(spec.get("type", []), str(toml_path)),
     )
+    params, names, declared = load_params(), set(), []
+    next_vr = {t: 0 for t in TYPES}
+    for k, (source, var) in enumerate(expand_includes(toml_path, spec.get("variable", []))):
+        where = f"{source}: variable #{k + 1} ({var.get('name', '?')})"
+        declared.append(_declare_variable(model, var, where, params, names, next_vr))
+    declared += _append_derivatives(declared, model.scalars, model.arrays, names, next_vr, model.interfaces)
+    by_name = {s.name: s for s in model.scalars}
+    for where, var, first, count in declared:
+        _resolve_dependencies(where, var, model.scalars[first : first + count], model.arrays, by_name, groups)
+    model.clocks = _load_clocks(toml_path, spec.get("clock", []), by_name, model.arrays)
+    model.fmi_versions = _fmi_versions(head, model, toml_path)
+    return model
+
+
+def _variable_type(var: dict, types: dict, where: str) -> tuple[str, object]:
+    """(the variable's type, FMI 2.0's name for FMI 3.0's Float64 and Int32; its enumeration type or None)."""
+    vtype = ALIASES.get(var.setdefault("type", "Real"), var["type"])
+    if vtype not in TYPES + FMI3_ONLY_TYPES:
+        raise SpecError(f"{where}: type {var['type']!r} is not one of {TYPES + FMI3_ONLY_TYPES + tuple(ALIASES)}")
+    if (vtype == "Enumeration") != ("declared_type" in var):
+        raise SpecError(f"{where}: an Enumeration, and only it, names its declared_type (a [[type]] table)")
+    if vtype == "Enumeration" and var["declared_type"] not in types:
+        raise SpecError(f"{where}: declared_type {var['declared_type']!r} is none of the [[type]] tables {list(types)}")
+    var["type"] = vtype
+    return vtype, types.get(var.get("declared_type"))
+
+
+def array_dimensions(var: dict, where: str) -> list[int] | None:
+    """A variable's dimensions: ``[n]`` for ``size = n``, ``dimensions`` as given; None for a scalar."""
+    if "size" in var and "dimensions" in var:
+        raise SpecError(f"{where}: size and dimensions both given; an array has one or the other")
+    dims = [var["size"]] if "size" in var else var.get("dimensions")
+    if dims is None:
+        return None
+    if not isinstance(dims, list) or not dims or not all(isinstance(d, int) and d > 0 for d in dims):
+        raise SpecError(f"{where}: dimensions {dims!r} must be a list of positive integers")
+    return dims
+
+
+def _declare_variable(model: Model, var: dict, where: str, params, names: set, next_vr: dict) -> tuple:
+    """Append the variable's elements to the model's scalars; (where, var, its first index, its count)."""
+    vtype, enumeration = _variable_type(var, model.types, where)
+    var.setdefault("variability", "continuous" if vtype in FLOAT_TYPES else "discrete")
+    _check_rules(var, where)
+    dims = array_dimensions(var, where)
+    size = math.prod(dims) if dims else 1
+    is_array = dims is not None
+    starts = start_values(var, size, "Real" if vtype in FLOAT_TYPES else vtype, params, where)
+    starts = [checked_value(vtype, x, enumeration, where) for x in starts]
+    low, high = (checked_value(vtype, var.get(key), enumeration, where, key) for key in ("min", "max"))
+    base, space = var["name"], value_space(vtype)
+    if base in names:
+        raise SpecError(f"{where}: name {base!r} is used twice")
+    if base == INDEPENDENT:
+        raise SpecError(f"{where}: name {base!r} is the independent variable's (FMI 3.0 value reference 0)")
+    names.add(base)
+    first_vr = next_vr.setdefault(space, 0)
+    model.arrays[base] = (vtype, first_vr, size)
+    if dims is not None and "dimensions" in var:
+        model.dimensions[base] = dims
+    for i, name in enumerate(scalar_names(var)):
+        model.scalars.append(
+            Scalar(
+                name=name,
+                base=base,
+                index=i,
+                type=vtype,
+                vr=first_vr + i,
+                causality=var["causality"],
+                variability=var["variability"],
+                description=var["description"] + (f" (joint/axis {i + 1})" if is_array and size > 1 else ""),
+                unit=var.get("unit"),
+                start=starts[i],
+                min=low,
+                max=high,
+                positive=bool(var.get("positive", False)),
+                base_description=var["description"],
+                declared_type=var.get("declared_type"),
+            )
+        )
+    next_vr[space] += size
+    return where, var, len(model.scalars) - size, size
+
+
+def _fmi_versions(head: dict, model: Model, toml_path: Path) -> tuple[int, ...]:
+    """[model] fmi_versions (default both); a model with a variable of an FMI 3.0 type is FMI 3.0 only."""
+    versions = tuple(head.get("fmi_versions", FMI_VERSIONS))
+    if not versions or not set(versions) <= set(FMI_VERSIONS) or len(set(versions)) != len(versions):
+        raise SpecError(
+            f"{toml_path}: [model] fmi_versions {list(versions)} must be distinct entries of {FMI_VERSIONS}"
+        )
+    fmi3_only = [s.base for s in model.scalars if s.type in FMI3_ONLY_TYPES]
+    if 2 in versions and fmi3_only:
+        raise SpecError(
+            f"{toml_path}: {fmi3_only[0]!r} has an FMI 3.0 type, which FMI 2.0 has not: "
+            "declare [model] fmi_versions = [3]"
+        )
+    return versions
 
 
 CLOCK_KEYS = {"name", "period", "priority", "description", "variables"}
@@ -449,9 +513,9 @@ def _append_derivatives(
     declared: list, scalars: list[Scalar], arrays: dict, names: set, next_vr: dict, interfaces: tuple[str, ...]
 ) -> list:
     """A local ``der(x[i])`` for every element of every variable with a ``derivative`` table, after all
-    declared variables; marks the states. Returns the (where, spec, first index) of each new variable."""
+    declared variables; marks the states. Returns the (where, spec, first index, count) of each new variable."""
     added = []
-    for where, var, first in list(declared):
+    for where, var, first, count in list(declared):
         if "derivative" not in var:
             continue
         spec = dict(var["derivative"])
@@ -468,7 +532,7 @@ def _append_derivatives(
             )
         if spec["unit"] not in UNITS:
             raise SpecError(f"{here}: unit {spec['unit']!r} is not in fmugen.spec.UNITS")
-        states = scalars[first : first + int(var.get("size", 1))]
+        states = scalars[first : first + count]
         base = f"der({var['name']})"
         names.add(base)
         arrays[base] = ("Real", next_vr["Real"], len(states))
@@ -495,7 +559,7 @@ def _append_derivatives(
             )
             next_vr["Real"] += 1
         spec["causality"], spec["size"] = "local", len(states)
-        added.append((here, spec, len(scalars) - len(states)))
+        added.append((here, spec, len(scalars) - len(states), len(states)))
     if "ModelExchange" in interfaces and not added:
         raise SpecError("a Model Exchange model declares its continuous states (a [variable.derivative] table)")
     return added
@@ -551,9 +615,21 @@ def fmi3_header_files(model: Model, scheduled: bool = False) -> list[Path]:
     return _model_files(model, "*.h", 3) + sorted(FMI_HEADER_DIRS[3].glob("*.h"))
 
 
+def load_model_for(model_dir: Path, version: int) -> Model:
+    """load_model, for a build of FMI ``version``: refused when the model is not built for it."""
+    model = load_model(model_dir)
+    if version not in model.fmi_versions:
+        raise SpecError(
+            f"{model_dir / 'variables.toml'}: {model.name} is built for FMI "
+            f"{' and '.join(f'{v}.0' for v in model.fmi_versions)} only ([model] fmi_versions): "
+            f"there is no FMI {version}.0 build of it"
+        )
+    return model
+
+
 def load_scheduled_model(model_dir: Path) -> Model:
     """load_model, for the Scheduled Execution FMU: refused without [[clock]] tables."""
-    model = load_model(model_dir)
+    model = load_model_for(model_dir, 3)
     if not model.clocks:
         raise SpecError(f"{model_dir / 'variables.toml'}: a Scheduled Execution FMU needs [[clock]] tables")
     return model

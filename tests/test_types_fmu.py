@@ -1,0 +1,272 @@
+"""TestTypes (fmus/fmi3/TestTypes.fmu): every FMI 3.0 variable type through fmpy's FMU3Slave, each
+output derived here on its own from the rule variables.toml states for its type.
+
+For every type T the FMU has an input u_T, a tunable parameter k_T and an output y_T. The rules,
+written out below independently of the C: an integer sum wraps modulo 2^bits (two's complement for
+the signed types), a Float32 product is rounded to single precision (NumPy's float32), a Boolean is
+u xor k, a String k followed by u, a Binary u's bytes xored with k's (cyclically), an Enumeration
+the item after u (after the last, k). Every value is compared exactly: each rule is exact in its
+type, so any difference is a translation bug in the core or the FMI 3.0 layer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave
+
+from helpers import FMUS, require_built
+from helpers.fmi3 import validated_fmi3_fmu
+
+PATH = FMUS / "fmi3" / "TestTypes.fmu"
+INTEGERS = {  # type: (bits, signed)
+    "Int8": (8, True),
+    "UInt8": (8, False),
+    "Int16": (16, True),
+    "UInt16": (16, False),
+    "Int32": (32, True),
+    "UInt32": (32, False),
+    "Int64": (64, True),
+    "UInt64": (64, False),
+}
+TYPES = ("Float32", "Float64", *INTEGERS, "Boolean", "String", "Binary", "Enumeration")
+GEAR = [("park", 1), ("reverse", 2), ("neutral", 3), ("drive", 5)]  # the declaration order of variables.toml
+
+
+def limits(t: str) -> tuple[int, int]:
+    bits, signed = INTEGERS[t]
+    return (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2**bits - 1)
+
+
+def wrapped(x: int, t: str) -> int:
+    bits, signed = INTEGERS[t]
+    x %= 2**bits
+    return x - 2**bits if signed and x >= 2 ** (bits - 1) else x
+
+
+def expected(t: str, u, k):
+    """y_T from u_T and k_T, by the rule of variables.toml."""
+    if t in INTEGERS:
+        return wrapped(u + k, t)
+    if t == "Float32":
+        return float(np.float32(u) * np.float32(k))
+    if t == "Float64":
+        return u * k
+    if t == "Boolean":
+        return u != k
+    if t == "String":
+        return k + u
+    if t == "Binary":
+        return bytes(b ^ k[j % len(k)] for j, b in enumerate(u)) if k else u
+    values = [v for _, v in GEAR]
+    j = values.index(u)
+    return values[j + 1] if j + 1 < len(values) else k
+
+
+def cases(t: str) -> list[tuple]:
+    """(u, k) pairs of type t: its extremes (where a sum wraps), zero and everyday values."""
+    if t in INTEGERS:
+        low, high = limits(t)
+        return [(high, 1), (low, -1 if low else high), (high, high), (low, low), (0, 0), (high // 3, -(low // 5))]
+    return {
+        "Float32": [(1.1, 3.3), (1e-30, 1e-10), (-2.5, 0.1), (3.0e38, 1.1), (0.0, -7.0)],
+        "Float64": [(1.1, 3.3), (1e-300, 1e-20), (-2.5, 0.1), (1.7e308, 0.5), (0.0, -7.0)],
+        "Boolean": [(False, False), (True, False), (False, True), (True, True), (True, True)],
+        "String": [("world", "hello, "), ("", "k"), ("u", ""), ("äö", "€ "), ("", "")],
+        "Binary": [(b"\x01\x02\xa0", b"\xff\x0f"), (b"", b"\x01"), (b"\x00\xff", b""), (bytes(range(256)), b"\x5a")],
+        "Enumeration": [(1, 3), (3, 1), (5, 2), (5, 5), (2, 1)],
+    }[t]
+
+
+class Instance:
+    """One FMU3Slave of TestTypes; get and set by variable name, in the type of the variable."""
+
+    def __init__(self, name: str = "types"):
+        require_built(PATH)
+        self.log: list[str] = []
+        self.md = read_model_description(str(PATH))
+        self.var = {v.name: v for v in self.md.modelVariables}
+        self.fmu = FMU3Slave(
+            guid=self.md.instantiationToken,
+            unzipDirectory=extract(str(PATH)),
+            modelIdentifier=self.md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        self.fmu.instantiate(logMessage=lambda env, status, category, message: self.log.append(message.decode()))
+
+    def _accessor(self, kind: str, name: str):
+        vtype = self.var[name].type
+        return getattr(self.fmu, f"{kind}{'Int64' if vtype == 'Enumeration' else vtype}")
+
+    def get(self, name: str):
+        [value] = self._accessor("get", name)([self.var[name].valueReference])
+        return value
+
+    def set(self, name: str, value) -> None:
+        self._accessor("set", name)([self.var[name].valueReference], [value])
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+@pytest.fixture
+def instance():
+    inst = Instance()
+    yield inst
+    inst.close()
+
+
+def test_the_fmu_validates_and_declares_every_type():
+    """The FMI 3.0 schema and fmpy's checks; u_T, k_T, y_T of every type, the enumeration's items."""
+    require_built(PATH)
+    validated_fmi3_fmu(PATH, "TestTypes ")
+    md = read_model_description(str(PATH))
+    types = {v.name: v.type for v in md.modelVariables}
+    for t in TYPES:
+        assert [types[f"{p}_{t}"] for p in "uky"] == [t] * 3, t
+    [gear] = md.typeDefinitions
+    assert [(item.name, int(item.value)) for item in gear.items] == GEAR
+    assert {v.declaredType.name for v in md.modelVariables if v.type == "Enumeration"} == {"Gear"}
+    assert not (FMUS / "TestTypes.fmu").exists(), "FMI 2.0 has not these types: no FMI 2.0 build"
+
+
+def test_start_values_give_the_rules_results(instance):
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    md_start = {v.name: v.start for v in instance.md.modelVariables}
+    for t in TYPES:
+        u, k = instance.get(f"u_{t}"), instance.get(f"k_{t}")
+        assert instance.get(f"y_{t}") == expected(t, u, k), t
+        if t not in ("Binary", "String", "Boolean"):
+            assert u == type(u)(md_start[f"u_{t}"]), t
+    assert instance.get("u_Binary") == bytes.fromhex("0102a0")
+    assert instance.get("n_steps") == 0
+
+
+def test_every_type_at_its_extremes_through_steps(instance):
+    """Each case set (the first in Initialization Mode, the others in Step Mode, k_T tunable), a
+    step, then every y_T read and derived here; n_steps counts the steps."""
+    n = max(len(cases(t)) for t in TYPES)
+    instance.fmu.enterInitializationMode()
+    for case in range(n):
+        for t in TYPES:
+            u, k = cases(t)[case % len(cases(t))]
+            instance.set(f"u_{t}", u)
+            instance.set(f"k_{t}", k)
+        if case == 0:
+            instance.fmu.exitInitializationMode()
+        instance.fmu.doStep(case * 1e-3, 1e-3)
+        for t in TYPES:
+            u, k = cases(t)[case % len(cases(t))]
+            want = expected(t, u, k)
+            got = instance.get(f"y_{t}")
+            assert got == want and type(got) is type(want), f"{t}: u={u!r} k={k!r}: {got!r}, not {want!r}"
+        assert instance.get("n_steps") == case + 1
+
+
+def test_outputs_follow_inputs_at_once(instance):
+    """Direct feedthrough, as declared: a set moves the output before the next step."""
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    instance.set("u_Int16", -32768)
+    instance.set("k_Int16", -1)
+    assert instance.get("y_Int16") == 32767
+    instance.set("u_String", "!")
+    assert instance.get("y_String") == "hello, !"
+    instance.set("u_Enumeration", 5)
+    assert instance.get("y_Enumeration") == instance.get("k_Enumeration") == 3
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "why"),
+    [
+        ("u_Enumeration", 4, "not an item of its enumeration"),
+        ("k_Enumeration", 0, "not an item of its enumeration"),
+        ("u_Float32", float("nan"), "is not finite"),
+        ("k_Float32", float("inf"), "is not finite"),
+    ],
+)
+def test_a_value_outside_its_type_is_refused_and_changes_nothing(instance, name, value, why):
+    """fmi3Error (fmpy raises) with a line naming the call, the variable and why; the value kept."""
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    before = instance.get(name)
+    with pytest.raises(Exception, match="failed with status 3"):
+        instance.set(name, value)
+    assert instance.log[-1].startswith(f"fmi3Set{instance.var[name].type.replace('Enumeration', 'Int64')}: {name} = ")
+    assert why in instance.log[-1]
+    assert instance.get(name) == before
+
+
+def test_a_float32_product_beyond_its_range_is_refused_not_handed_out(instance):
+    """3e38 * 10 is beyond Float32: the output would be inf, so the get is refused (the instance
+    stays usable: a smaller input gives a finite output again)."""
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    instance.set("u_Float32", 3.0e38)
+    instance.set("k_Float32", 10.0)
+    with pytest.raises(Exception, match="failed with status 3"):
+        instance.get("y_Float32")
+    instance.set("k_Float32", 0.5)
+    assert instance.get("y_Float32") == expected("Float32", 3.0e38, 0.5)
+
+
+def test_fmu_state_round_trip_keeps_every_type(instance):
+    """A state taken with values of every type, serialized and set in a fresh instance: every
+    input, parameter and output as it was, the Binary's and String's bytes too."""
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    for t in TYPES:
+        u, k = cases(t)[1]
+        instance.set(f"u_{t}", u)
+        instance.set(f"k_{t}", k)
+    instance.fmu.doStep(0.0, 1e-3)
+    names = [f"{p}_{t}" for t in TYPES for p in "uky"] + ["n_steps"]
+    before = {n: instance.get(n) for n in names}
+    data = instance.fmu.serializeFMUState(instance.fmu.getFMUState())
+    other = Instance("restored")
+    try:
+        other.fmu.enterInitializationMode()
+        other.fmu.exitInitializationMode()
+        other.fmu.setFMUState(other.fmu.deserializeFMUState(data))
+        assert {n: other.get(n) for n in names} == before
+    finally:
+        other.close()
+
+
+def moved(t: str, value):
+    """Another value of type t."""
+    if t == "Boolean":
+        return not value
+    if t in ("String", "Binary"):
+        return value + (b"\x07" if t == "Binary" else "x")
+    if t == "Enumeration":
+        return 2 if value != 2 else 3
+    if t in INTEGERS:
+        return value - 1 if value == limits(t)[1] else value + 1
+    return value * 1.5 + 1.0
+
+
+def test_outputs_declare_exactly_what_moves_them(instance):
+    """<Output> dependencies of every y_T against a measurement: each input and parameter of every
+    type moved (and put back) at two points (the starts, and u_Enumeration at its last item, where
+    y follows k), the outputs that change seen; declared and measured agree both ways."""
+    instance.fmu.enterInitializationMode()
+    instance.fmu.exitInitializationMode()
+    knowns = [f"{p}_{t}" for t in TYPES for p in "uk"]
+    outputs = [v.name for v in instance.md.modelVariables if v.causality == "output"]
+    seen: dict[str, set[str]] = {y: set() for y in outputs}
+    for point in ({}, {"u_Enumeration": 5}):
+        for name, value in point.items():
+            instance.set(name, value)
+        base = {y: instance.get(y) for y in outputs}
+        for known in knowns:
+            value = instance.get(known)
+            instance.set(known, moved(known.split("_", 1)[1], value))
+            seen.update({y: seen[y] | {known} for y in outputs if instance.get(y) != base[y]})
+            instance.set(known, value)
+    declared = {u.variable.name: {d.name for d in u.dependencies} for u in instance.md.outputs}
+    assert declared == seen
+    assert declared["n_steps"] == set() and declared["y_Enumeration"] == {"u_Enumeration", "k_Enumeration"}
