@@ -11,6 +11,8 @@ type, so any difference is a translation bug in the core or the FMI 3.0 layer.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
@@ -99,12 +101,23 @@ class Instance:
         vtype = self.var[name].type
         return getattr(self.fmu, f"{kind}{'Int64' if vtype == 'Enumeration' else vtype}")
 
+    def size(self, name: str) -> int | None:
+        """The number of elements of an array (a structural dimension read from the FMU); None: a scalar."""
+        dims = self.var[name].dimensions
+        if not dims:
+            return None
+        return math.prod(
+            int(d.start) if d.start is not None else self.fmu.getUInt64([d.valueReference])[0] for d in dims
+        )
+
     def get(self, name: str):
-        [value] = self._accessor("get", name)([self.var[name].valueReference])
-        return value
+        """A scalar's value, an array's elements as a list."""
+        size = self.size(name)
+        values = self._accessor("get", name)([self.var[name].valueReference], size or 1)
+        return values if size else values[0]
 
     def set(self, name: str, value) -> None:
-        self._accessor("set", name)([self.var[name].valueReference], [value])
+        self._accessor("set", name)([self.var[name].valueReference], value if self.size(name) else [value])
 
     def close(self) -> None:
         self.fmu.terminate()
@@ -236,12 +249,35 @@ def test_fmu_state_round_trip_keeps_every_type(instance):
         other.close()
 
 
+def test_a_matrix_input_gives_its_transpose():
+    """u_matrix (2 x 3) and y_matrix (3 x 2): <Dimension>s of their shapes, elements row-major, y the
+    transpose of u, set whole and read whole (fmpy's flat lists), at the start and after a step."""
+    inst = Instance()
+    try:
+        u, y = inst.var["u_matrix"], inst.var["y_matrix"]
+        assert [int(d.start) for d in u.dimensions] == [2, 3] and [int(d.start) for d in y.dimensions] == [3, 2]
+        inst.fmu.enterInitializationMode()
+        inst.fmu.exitInitializationMode()
+        start = np.array([float(x) for x in u.start.split()]).reshape(2, 3)
+        got = np.array(inst.fmu.getFloat64([y.valueReference], 6)).reshape(3, 2)
+        assert np.array_equal(got, start.T)
+        value = np.array([[0.5, -1.0, 2.0], [1e-300, 7.0, -3.25]])
+        inst.fmu.setFloat64([u.valueReference], list(value.ravel()))
+        inst.fmu.doStep(0.0, 1e-3)
+        assert np.array_equal(np.array(inst.fmu.getFloat64([y.valueReference], 6)).reshape(3, 2), value.T)
+        assert inst.fmu.getFloat64([u.valueReference], 6) == list(value.ravel())
+    finally:
+        inst.close()
+
+
 def moved(t: str, value):
     """Another value of type t."""
     if t == "Boolean":
         return not value
     if t in ("String", "Binary"):
         return value + (b"\x07" if t == "Binary" else "x")
+    if isinstance(value, list):
+        return [x + 1.0 for x in value]
     if t == "Enumeration":
         return 2 if value != 2 else 3
     if t in INTEGERS:
@@ -255,7 +291,7 @@ def test_outputs_declare_exactly_what_moves_them(instance):
     y follows k), the outputs that change seen; declared and measured agree both ways."""
     instance.fmu.enterInitializationMode()
     instance.fmu.exitInitializationMode()
-    knowns = [f"{p}_{t}" for t in TYPES for p in "uk"]
+    knowns = [f"{p}_{t}" for t in TYPES for p in "uk"] + ["u_matrix"]
     outputs = [v.name for v in instance.md.modelVariables if v.causality == "output"]
     seen: dict[str, set[str]] = {y: set() for y in outputs}
     for point in ({}, {"u_Enumeration": 5}):
@@ -264,7 +300,9 @@ def test_outputs_declare_exactly_what_moves_them(instance):
         base = {y: instance.get(y) for y in outputs}
         for known in knowns:
             value = instance.get(known)
-            instance.set(known, moved(known.split("_", 1)[1], value))
+            instance.set(
+                known, moved(instance.var[known].type if known == "u_matrix" else known.split("_", 1)[1], value)
+            )
             seen.update({y: seen[y] | {known} for y in outputs if instance.get(y) != base[y]})
             instance.set(known, value)
     declared = {u.variable.name: {d.name for d in u.dependencies} for u in instance.md.outputs}

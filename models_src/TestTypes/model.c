@@ -37,6 +37,12 @@ static void numbers(InstanceData *d) {
     d->b[VR_y_Boolean] = d->b[VR_u_Boolean] != d->b[VR_k_Boolean];
 }
 
+/* y_matrix (3 x 2) = the transpose of u_matrix (2 x 3), both row-major. */
+static void transpose(InstanceData *d) {
+    for (int i = 0; i < 2; i++)
+        for (int j = 0; j < 3; j++) d->r[VR_y_matrix + 2 * j + i] = d->r[VR_u_matrix + 3 * i + j];
+}
+
 /* The item after u in Gear's declaration order; after the last, k. */
 static void next_item(InstanceData *d) {
     size_t n, j = 0;
@@ -73,6 +79,7 @@ static FmuStatus masked_bytes(ModelInstance *m) {
 FmuStatus model_outputs(ModelInstance *m) {
     FmuStatus status;
     numbers(&m->data);
+    transpose(&m->data);
     next_item(&m->data);
     m->data.u64[VR_n_steps] = m->data.model.n_steps;
     status = concatenation(m);

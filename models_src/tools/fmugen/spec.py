@@ -249,8 +249,7 @@ def _known_scalars(name: str, arrays: dict, by_name: dict, where: str) -> list[s
     if name in by_name and name not in arrays:
         return [name]
     if name in arrays:
-        _, _, size = arrays[name]
-        return [name] if name in by_name else [f"{name}[{i + 1}]" for i in range(size)]
+        return [name] if name in by_name else [n for n, s in by_name.items() if s.base == name]
     raise SpecError(f"{where}: names unknown variable {name!r}")
 
 
