@@ -51,6 +51,8 @@ LAYER = ROOT / "models_src" / "common"
 
 INST, INIT, STEP, TERM, ERR = "Instantiated", "InitializationMode", "StepMode", "Terminated", "Error"
 EVENT, CT = "EventMode", "ContinuousTimeMode"
+CONFIG, RECONFIG = "ConfigurationMode", "ReconfigurationMode"  # a model with structural parameters
+CONFIGURATION = {CONFIG, RECONFIG}
 STATES = (INST, INIT, STEP, TERM, ERR)  # of a Co-Simulation instance
 ME_STATES = (INST, INIT, EVENT, CT, TERM)  # of a Model Exchange instance (no step fails there)
 VALUE_TYPES = ("Float64", "Int32", "Boolean", "String")
@@ -66,33 +68,40 @@ FMU_STATE_FUNCTIONS = (
     "fmi3DeserializeFMUState",
 )
 # FMI 3.0 section 4.2.5 (Co-Simulation state machine), for the states these FMUs can be in (no
-# event mode, no intermediate update, no configuration mode, no clocks). The standard lets values
-# be read in Instantiated and set in Terminated; these FMUs compute nothing before initialization
-# and take no inputs after the end, so both are refused, as in FMI 2.0.
+# event mode, no intermediate update, no clocks; (Re)Configuration Mode only with structural
+# parameters, TestTypes: tests/test_types_fmu.py). The standard lets values be read in Instantiated
+# and set in Terminated; these FMUs compute nothing before initialization and take no inputs after
+# the end, so both are refused, as in FMI 2.0.
 CS_ALLOWED = {
-    "fmi3SetDebugLogging": set(STATES),
+    "fmi3SetDebugLogging": set(STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {STEP},
-    "fmi3Reset": set(STATES),
-    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} for t in EVERY_VALUE_TYPE},
-    **{f"fmi3Set{t}": {INST, INIT, STEP} for t in EVERY_VALUE_TYPE},
-    **{f: set(STATES) for f in FMU_STATE_FUNCTIONS},
+    "fmi3Reset": set(STATES) | CONFIGURATION,
+    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, STEP} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f: set(STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
     "fmi3DoStep": {STEP},
+    "fmi3EnterConfigurationMode": {INST, STEP},
+    "fmi3ExitConfigurationMode": CONFIGURATION,
 }
+# refused in every state by an FMU without structural parameters (REFUSED below), so not called here
+CONFIGURATION_FUNCTIONS = ("fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode")
 # FMI 3.0 (v3.0.2) sections 2.3 (common states: Instantiated, Initialization Mode, the super state
 # Initialized, Event Mode, Terminated) and 3.2.1 (Continuous-Time Mode), for a Model Exchange
 # instance without event indicators, clocks or configuration mode; values as in Co-Simulation.
 STATE_VECTOR = {INIT, EVENT, CT, TERM}
 ME_ALLOWED = {
-    "fmi3SetDebugLogging": set(ME_STATES),
+    "fmi3SetDebugLogging": set(ME_STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {EVENT, CT},
-    "fmi3Reset": set(ME_STATES),
-    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} for t in EVERY_VALUE_TYPE},
-    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} for t in EVERY_VALUE_TYPE},
-    **{f: set(ME_STATES) for f in FMU_STATE_FUNCTIONS},
+    "fmi3Reset": set(ME_STATES) | CONFIGURATION,
+    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f: set(ME_STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
+    "fmi3EnterConfigurationMode": {INST, EVENT},
+    "fmi3ExitConfigurationMode": CONFIGURATION,
     "fmi3GetNumberOfContinuousStates": {INST, EVENT},
     "fmi3GetNumberOfEventIndicators": {INST, EVENT},
     **{
@@ -115,6 +124,8 @@ C_STATES = {
     "FMI3_ERROR": ERR,
     "FMI3_EVENT_MODE": EVENT,
     "FMI3_CONTINUOUS_TIME_MODE": CT,
+    "FMI3_CONFIGURATION_MODE": CONFIG,
+    "FMI3_RECONFIGURATION_MODE": RECONFIG,
 }
 
 
@@ -677,7 +688,7 @@ def pendulum3():
 EVERY_FUNCTION_IN_EVERY_STATE = [
     pytest.param(driver_type, function, state, id=f"{driver_type.interface}-{state}-{function}")
     for driver_type in (CsDriver, MeDriver)
-    for function in sorted(driver_type.allowed)
+    for function in sorted(set(driver_type.allowed) - set(CONFIGURATION_FUNCTIONS))
     for state in driver_type.states
 ]
 

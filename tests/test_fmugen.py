@@ -516,3 +516,49 @@ def test_fmi3_types_are_written_as_the_standard_names_them(tmp_path):
     assert "{18446744073709551615ULL, 0ULL, 0ULL}, /* u */" in table
     assert '"00ff"' in table and "ITEMS_Gear[] = {1LL, 4LL}" in table
     assert "#define FMU_FMI3_TYPES 1" in (tmp_path / "variables.h").read_text()
+
+
+N = (
+    'name = "n"\ntype = "UInt64"\ncausality = "structuralParameter"\nvariability = "fixed"\nstart = 3\nmax = 8\n'
+    'description = "d"'
+)
+RAMP = 'name = "x"\nunit = "1"\ncausality = "output"\ndescription = "d"\n'
+
+
+@pytest.mark.parametrize(
+    ("variables", "message"),
+    [
+        ([N.replace('"UInt64"', '"Int32"')], "fixed or tunable UInt64"),
+        ([N.replace("max = 8\n", "")], "declares its max"),
+        ([N.replace('"fixed"', '"discrete"')], "fixed or tunable UInt64"),
+        ([N, f'{RAMP}dimensions = ["m"]'], "names a structural parameter declared before"),
+        ([N, f'{RAMP}dimensions = ["n", "n"]'], "at most one dimension"),
+        ([f'{RAMP}dimensions = ["n"]', N], "declared before"),
+        ([N, f'{RAMP.replace("output", "input")}dimensions = ["n"]\nstart = [1.0, 2.0, 3.0]'], "one start"),
+    ],
+)
+def test_a_bad_structural_declaration_is_refused(tmp_path, variables, message):
+    model_dir = _fmi3_model(tmp_path, "\n[[variable]]\n".join(variables), types="")
+    with pytest.raises(spec.SpecError, match=message):
+        spec.load_model(model_dir)
+
+
+def test_an_array_sized_by_a_structural_parameter_has_room_for_its_max(tmp_path):
+    """Storage for max elements (x[1] .. x[8] of n's max 8, times the other dimension), a <Dimension>
+    naming n's value reference, FMI 3.0 only, and the Configuration Mode switched on in C."""
+    model_dir = _fmi3_model(tmp_path, f'{N}\n\n[[variable]]\n{RAMP}dimensions = [2, "n"]', types="")
+    model = spec.load_model(model_dir)
+    assert len([s for s in model.scalars if s.base == "x"]) == 16 and model.structural_arrays == {"x": ("n", 2)}
+    root = ET.fromstring(fmi3.model_description(model, "{token}"))
+    by_name = {e.get("name"): e for e in root.find("ModelVariables")}
+    assert [d.attrib for d in by_name["x"].iter("Dimension")] == [
+        {"start": "2"},
+        {"valueReference": by_name["n"].get("valueReference")},
+    ]
+    assert by_name["n"].get("causality") == "structuralParameter"
+    c_code.write_header(model, "{token}", tmp_path)
+    c_code.write_fmi3_table(model, tmp_path)
+    assert "#define FMU_STRUCTURAL_PARAMETERS 1" in (tmp_path / "variables.h").read_text()
+    assert f"{{{by_name['x'].get('valueReference')}u, VR_n, 2u}}" in (tmp_path / "fmi3_variable_table.inc").read_text()
+    with pytest.raises(spec.SpecError, match="structural parameter"):
+        spec.load_model(_fmi3_model(tmp_path, N, head="", types=""))

@@ -285,10 +285,27 @@ def moved(t: str, value):
     return value * 1.5 + 1.0
 
 
+def time_dependent(outputs: list[str]) -> list[str]:
+    """The outputs that move with the start time moved, at the same step (the counter does not: it
+    counts steps, a hidden state)."""
+    rows = []
+    for start in (0.0, 0.25):
+        inst = Instance(f"start {start}")
+        try:
+            inst.fmu.enterInitializationMode(startTime=start)
+            inst.fmu.exitInitializationMode()
+            inst.fmu.doStep(start, 1e-3)
+            rows.append({y: inst.get(y) for y in outputs})
+        finally:
+            inst.close()
+    return [y for y in outputs if rows[0][y] != rows[1][y]]
+
+
 def test_outputs_declare_exactly_what_moves_them(instance):
     """<Output> dependencies of every y_T against a measurement: each input and parameter of every
     type moved (and put back) at two points (the starts, and u_Enumeration at its last item, where
-    y follows k), the outputs that change seen; declared and measured agree both ways."""
+    y follows k), the outputs that change seen, and time (the start time moved); declared and
+    measured agree both ways."""
     instance.fmu.enterInitializationMode()
     instance.fmu.exitInitializationMode()
     knowns = [f"{p}_{t}" for t in TYPES for p in "uk"] + ["u_matrix"]
@@ -305,6 +322,109 @@ def test_outputs_declare_exactly_what_moves_them(instance):
             )
             seen.update({y: seen[y] | {known} for y in outputs if instance.get(y) != base[y]})
             instance.set(known, value)
+    for y in time_dependent(outputs):
+        seen[y].add("time")
     declared = {u.variable.name: {d.name for d in u.dependencies} for u in instance.md.outputs}
     assert declared == seen
     assert declared["n_steps"] == set() and declared["y_Enumeration"] == {"u_Enumeration", "k_Enumeration"}
+
+
+# ------------------------------------------------------------------------ structural parameters
+@pytest.mark.parametrize("n", [None, 5, 16])
+def test_the_structural_parameter_sizes_ramp(n):
+    """n (default 3; 5; its max, 16) set in Configuration Mode sizes ramp: ramp[i] = i * t at the
+    start time and after each step, n elements exactly (fewer or more are refused)."""
+    inst = Instance()
+    try:
+        ramp = inst.var["ramp"]
+        assert [d.valueReference for d in ramp.dimensions] == [inst.var["n"].valueReference]
+        if n is not None:
+            inst.fmu.enterConfigurationMode()
+            inst.set("n", n)
+            assert inst.get("n") == n
+            inst.fmu.exitConfigurationMode()
+        size = n or 3
+        t, h = 0.5, 0.125
+        inst.fmu.enterInitializationMode(startTime=t)
+        inst.fmu.exitInitializationMode()
+        for _ in range(3):
+            assert inst.get("ramp") == [(i + 1) * t for i in range(size)]
+            inst.fmu.doStep(t, h)
+            t += h
+        for wrong in (size - 1, size + 1):
+            with pytest.raises(Exception, match="failed with status 3"):
+                inst.fmu.getFloat64([ramp.valueReference], wrong)
+            assert f"not nValues = {wrong}" in inst.log[-1]
+    finally:
+        inst.close()
+
+
+def test_the_structural_parameter_is_set_in_configuration_mode_only():
+    """n is refused before Configuration Mode, in Initialization Mode, in Step Mode and (being fixed)
+    in Reconfiguration Mode, each with a line naming it; beyond its max too. Reconfiguration Mode
+    leads back to Step Mode, where steps go on."""
+    inst = Instance()
+    try:
+        refused = []
+
+        def set_n(value):
+            with pytest.raises(Exception, match="failed with status 3"):
+                inst.set("n", value)
+            refused.append(inst.log[-1])
+
+        set_n(4)  # Instantiated
+        inst.fmu.enterConfigurationMode()
+        set_n(17)  # beyond max
+        inst.fmu.exitConfigurationMode()
+        inst.fmu.enterInitializationMode()
+        set_n(4)
+        inst.fmu.exitInitializationMode()
+        set_n(4)  # Step Mode
+        inst.fmu.enterConfigurationMode()  # Reconfiguration Mode
+        set_n(4)
+        inst.fmu.exitConfigurationMode()
+        inst.fmu.doStep(0.0, 1e-3)
+        assert inst.get("n") == 3 and inst.get("n_steps") == 1
+        assert all(line.startswith("fmi3SetUInt64: n ") for line in refused), refused
+        assert "out of range (1 .. 16)" in refused[1] and "in state reconfigurationMode" in refused[4]
+    finally:
+        inst.close()
+
+
+def test_configuration_mode_functions_in_every_state():
+    """fmi3EnterConfigurationMode in Instantiated and Step Mode, fmi3ExitConfigurationMode in
+    (Re)Configuration Mode: fmi3OK there, fmi3Error with a line naming the function elsewhere."""
+    import ctypes
+
+    rows = {"enter": {"Instantiated", "StepMode"}, "exit": {"ConfigurationMode", "ReconfigurationMode"}}
+    paths = {  # how to reach each state from a fresh instance
+        "Instantiated": [],
+        "ConfigurationMode": ["enter"],
+        "InitializationMode": ["init"],
+        "StepMode": ["init", "exit_init"],
+        "ReconfigurationMode": ["init", "exit_init", "enter"],
+        "Terminated": ["init", "exit_init", "terminate"],
+    }
+    for state, path in paths.items():
+        for call in ("enter", "exit"):
+            inst = Instance(state)
+            fmu, c = inst.fmu, ctypes.c_void_p(inst.fmu.component)
+            steps = {
+                "enter": fmu.enterConfigurationMode,
+                "init": fmu.enterInitializationMode,
+                "exit_init": fmu.exitInitializationMode,
+                "terminate": fmu.terminate,
+            }
+            for step in path:
+                steps[step]()
+            function = getattr(fmu.dll, f"fmi3{call.capitalize()}ConfigurationMode")
+            status = function(c)
+            if state in rows[call]:
+                assert status == 0, (call, state, inst.log[-1:])
+            else:
+                assert status == 3 and inst.log[-1].startswith(f"{function.__name__} may not be called in "), (
+                    call,
+                    state,
+                    inst.log[-1:],
+                )
+            fmu.freeInstance()

@@ -43,6 +43,12 @@ static void transpose(InstanceData *d) {
         for (int j = 0; j < 3; j++) d->r[VR_y_matrix + 2 * j + i] = d->r[VR_u_matrix + 3 * i + j];
 }
 
+/* ramp[i] = i * t for the first n elements (n, the structural parameter, is at most its max, for which
+ * the array has room; the core checked it). */
+static void ramp(InstanceData *d, double t) {
+    for (uint64_t i = 0; i < d->u64[VR_n]; i++) d->r[VR_ramp + i] = (double)(i + 1) * t;
+}
+
 /* The item after u in Gear's declaration order; after the last, k. */
 static void next_item(InstanceData *d) {
     size_t n, j = 0;
@@ -76,8 +82,10 @@ static FmuStatus masked_bytes(ModelInstance *m) {
     return status;
 }
 
-FmuStatus model_outputs(ModelInstance *m) {
+/* Every output at time t from the values now set. */
+static FmuStatus outputs_at(ModelInstance *m, double t) {
     FmuStatus status;
+    ramp(&m->data, t);
     numbers(&m->data);
     transpose(&m->data);
     next_item(&m->data);
@@ -86,13 +94,14 @@ FmuStatus model_outputs(ModelInstance *m) {
     return status == FMU_OK ? masked_bytes(m) : status;
 }
 
+FmuStatus model_outputs(ModelInstance *m) { return outputs_at(m, m->data.time); }
+
 FmuStatus model_initialize(ModelInstance *m) {
     m->data.model.n_steps = 0;
-    return model_outputs(m);
+    return outputs_at(m, m->data.time);
 }
 
 FmuStatus model_step(ModelInstance *m, double t, double h) {
-    (void)t, (void)h;
     m->data.model.n_steps++;
-    return model_outputs(m);
+    return outputs_at(m, t + h); /* the core moves the time to t + h after the step */
 }

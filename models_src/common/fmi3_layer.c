@@ -13,11 +13,14 @@
  *  - value references are unique over all types; a call naming one of another type is refused.
  *  - fmi3Boolean is a C bool, the core keeps an int per Boolean.
  *  - the log callback has another signature.
+ *  - FMI 3.0's own types (Float32, Int8 .. UInt64, Binary; an Enumeration is got and set as an
+ *    Int64) forward to the core's arrays of them; an array sized by a structural parameter has as
+ *    many elements as the parameter says now (Configuration Mode sets it).
  * What a build offers is fmi3_refusals.h: a function of a capability these FMUs do not have (event
  * mode in Co-Simulation, clocks outside Scheduled Execution, Co-Simulation in it, intermediate
- * update, directional derivatives, configuration mode) returns fmi3Error with a log line naming the
- * function and the capability's flag in modelDescription.xml; a value type without variables takes an
- * empty call and refuses any value reference.
+ * update, directional derivatives, configuration mode without structural parameters) returns
+ * fmi3Error with a log line naming the function and the capability's flag in modelDescription.xml; a
+ * value type without variables takes an empty call and refuses any value reference.
  */
 #include <stdbool.h>
 #include <string.h>
@@ -57,7 +60,28 @@ typedef struct {
     size_t count;
 } Fmi3Variable;
 
+/* An array sized by a structural parameter: the FMI 3.0 variable, the core's UInt64 of its parameter
+ * and the product of its other dimensions (fmi3_variable_table.inc; Fmi3Variable.count is the most
+ * elements it has room for). */
+typedef struct {
+    unsigned vr;
+    unsigned parameter;
+    size_t factor;
+} Fmi3StructuralArray;
+
 #include "fmi3_variable_table.inc"
+
+/* The number of elements of the FMI 3.0 variable `vr` (known, not time) now. */
+static size_t element_count(const ModelInstance *m, fmi3ValueReference vr) {
+#ifdef FMU_STRUCTURAL_PARAMETERS
+    for (size_t k = 0; k < NUM_FMI3_STRUCTURAL_ARRAYS; k++)
+        if (FMI3_STRUCTURAL_ARRAYS[k].vr == vr)
+            return (size_t)m->data.u64[FMI3_STRUCTURAL_ARRAYS[k].parameter] * FMI3_STRUCTURAL_ARRAYS[k].factor;
+#else
+    (void)m;
+#endif
+    return FMI3_VARIABLES[vr].count;
+}
 
 static const char *const FMI3_TYPE_NAMES[] = {"?",       "Float64", "Int32",  "Boolean", "String",
                                               "Float32", "Int8",    "UInt8",  "Int16",   "UInt16",
@@ -78,8 +102,8 @@ static void log_to_importer(const FmuCallbacks *cb, const char *instance_name, F
 
 /* by state bit, as the core numbers them */
 static const char *const FMI3_STATE_NAMES[NUM_FMU_STATES] = {
-    "Instantiated",   "Initialization Mode", FMI3_STEP_MODE_NAME,   "Terminated",
-    "an error state", "Event Mode",          "Continuous-Time Mode"};
+    "Instantiated", "Initialization Mode",  FMI3_STEP_MODE_NAME,  "Terminated",          "an error state",
+    "Event Mode",   "Continuous-Time Mode", "Configuration Mode", "Reconfiguration Mode"};
 
 static const char *fmi3_reference(const ModelInstance *m) {
     return m->type == FMU_MODEL_EXCHANGE ? "FMI 3.0, sections 2.3 and 3.2.1" : FMI3_STATE_MACHINE_NAME;
@@ -170,6 +194,19 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
     return (fmi3Status)fmu_reset(m);
 }
 
+/* Configuration Mode, for a model with structural parameters (refused in every state otherwise). */
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) {
+    REFUSE_UNLESS_OFFERED(fmi3EnterConfigurationMode);
+    BEGIN_FMI3_FUNCTION(fmi3EnterConfigurationMode);
+    return (fmi3Status)fmu_enter_configuration(m);
+}
+
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
+    REFUSE_UNLESS_OFFERED(fmi3ExitConfigurationMode);
+    BEGIN_FMI3_FUNCTION(fmi3ExitConfigurationMode);
+    return (fmi3Status)fmu_exit_configuration(m);
+}
+
 /* ----------------------------------------------------------------------------------- get and set */
 
 /* The arrays a get or set works on (its element value references, a Boolean copy) have up to
@@ -221,7 +258,7 @@ static unsigned *element_references(const ModelInstance *m, const char *function
                       MODEL_NAME);
             return NULL;
         }
-        n += FMI3_VARIABLES[vr[k]].count;
+        n += element_count(m, vr[k]);
     }
     if (n != nValues) {
         fmu_error(m, "%s: the %zu value references have %zu elements, not nValues = %zu", function, nvr, n, nValues);
@@ -231,7 +268,8 @@ static unsigned *element_references(const ModelInstance *m, const char *function
     if (!elements) return NULL;
     n = 0;
     for (size_t k = 0; k < nvr; k++)
-        for (size_t j = 0; j < FMI3_VARIABLES[vr[k]].count; j++) elements[n++] = FMI3_VARIABLES[vr[k]].first + j;
+        for (size_t j = 0, count = element_count(m, vr[k]); j < count; j++)
+            elements[n++] = FMI3_VARIABLES[vr[k]].first + (unsigned)j;
     return elements;
 }
 
@@ -273,7 +311,7 @@ static fmi3Status get_float64_with_time(ModelInstance *m, const fmi3ValueReferen
     if (!fmu_begin(m, MASK_fmi3GetFloat64, "fmi3GetFloat64", &FMI3_STATE_MACHINE)) return fmi3Error;
     if (!values) return (fmi3Status)fmu_refuse(m, "fmi3GetFloat64", "NULL value array");
     for (size_t k = 0; k < nvr; k++) {
-        size_t n = vr[k] < NUM_FMI3_VARIABLES ? FMI3_VARIABLES[vr[k]].count : 0;
+        size_t n = vr[k] < NUM_FMI3_VARIABLES ? element_count(m, vr[k]) : 0;
         fmi3Status status = fmi3OK;
         if (offset + n > nValues) break;
         if (vr[k] == TIME_VR) values[offset] = m->data.time;
@@ -580,10 +618,6 @@ FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, FMI3_REFUSAL_fmi3
                      DERIVATIVE_ARGUMENTS)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, FMI3_REFUSAL_fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterConfigurationMode, FMI3_REFUSAL_fmi3EnterConfigurationMode,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3ExitConfigurationMode, FMI3_REFUSAL_fmi3ExitConfigurationMode,
-                     fmi3Instance instance)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, FMI3_REFUSAL_fmi3EnterStepMode, fmi3Instance instance)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, FMI3_REFUSAL_fmi3EvaluateDiscreteStates,
                      fmi3Instance instance)

@@ -22,13 +22,21 @@
 #define FMI3_REFUSAL_fmi3GetNumberOfVariableDependencies \
     "providesPerElementDependencies is false: the dependencies are in modelDescription.xml"
 #define FMI3_REFUSAL_fmi3GetVariableDependencies FMI3_REFUSAL_fmi3GetNumberOfVariableDependencies
-#define FMI3_REFUSAL_fmi3EnterConfigurationMode  "the FMU has no structural parameters, so no configuration mode"
-#define FMI3_REFUSAL_fmi3ExitConfigurationMode   FMI3_REFUSAL_fmi3EnterConfigurationMode
 /* arguments of fmi3InstantiateCoSimulation refused by every build */
 #define FMI3_REFUSAL_EVENT_MODE_USED        "hasEventMode is false"
 #define FMI3_REFUSAL_INTERMEDIATE_VARIABLES "providesIntermediateUpdate is false"
 /* Co-Simulation instances only */
 #define FMI3_REFUSAL_fmi3EnterEventMode_CO_SIMULATION FMI3_NO_EVENT_MODE
+
+#ifdef FMU_STRUCTURAL_PARAMETERS
+#define FMI3_OFFERS_fmi3EnterConfigurationMode  1
+#define FMI3_REFUSAL_fmi3EnterConfigurationMode ""
+#else
+#define FMI3_OFFERS_fmi3EnterConfigurationMode  0
+#define FMI3_REFUSAL_fmi3EnterConfigurationMode "the FMU has no structural parameters, so no configuration mode"
+#endif
+#define FMI3_OFFERS_fmi3ExitConfigurationMode  FMI3_OFFERS_fmi3EnterConfigurationMode
+#define FMI3_REFUSAL_fmi3ExitConfigurationMode FMI3_REFUSAL_fmi3EnterConfigurationMode
 
 #ifdef MODEL_EXCHANGE
 #define FMI3_OFFERS_fmi3InstantiateModelExchange  1

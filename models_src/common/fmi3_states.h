@@ -7,7 +7,8 @@
  *
  * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
  * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
- * intermediate update, no clocks, no structural parameters) only ever is in one of them. fmi3_layer.c refuses a call
+ * intermediate update, no clocks; (Re)Configuration Mode for a model with structural parameters) only
+ * ever is in one of them. fmi3_layer.c refuses a call
  * outside its row (BEGIN_FMI3_FUNCTION); tests/test_fmi3.py reads this file, checks every row against
  * the standard's table written out there, and calls every function in every state. Keep the plain
  * form: one `#define MASK_<function> <states>` per row, states joined with `|`.
@@ -30,17 +31,23 @@
 /* Model Exchange, after initialization: events are handled, or the importer's solver integrates */
 #define FMI3_EVENT_MODE           STATE_EVENT_MODE
 #define FMI3_CONTINUOUS_TIME_MODE STATE_CONTINUOUS_TIME_MODE
+/* a model with structural parameters: from Instantiated, and from Step Mode or Event Mode */
+#define FMI3_CONFIGURATION_MODE   STATE_CONFIGURATION
+#define FMI3_RECONFIGURATION_MODE STATE_RECONFIGURATION
+#define FMI3_CONFIGURATION_MODES  (FMI3_CONFIGURATION_MODE | FMI3_RECONFIGURATION_MODE)
 
 #define FMI3_ANY_STATE                                                                                                \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE)
-/* values are computed once initialization has begun; also readable after a failure (for debugging) */
+     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
+/* values are computed once initialization has begun; also readable after a failure (for debugging),
+ * and in (Re)Configuration Mode, where the structural parameters are set */
 #define FMI3_GET_STATES                                                                           \
     (FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE)
+     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
 /* which variable may be set in which of these states: causality and variability, see fmu_core.c */
-#define FMI3_SET_STATES \
-    (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE)
+#define FMI3_SET_STATES                                                                                            \
+    (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | \
+     FMI3_CONFIGURATION_MODES)
 /* the super state Initialized of both interfaces: after initialization, before termination */
 #define FMI3_INITIALIZED_STATES (FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE)
 
@@ -83,6 +90,9 @@
 #define MASK_fmi3SerializeFMUState      FMI3_ANY_STATE
 #define MASK_fmi3DeserializeFMUState    FMI3_ANY_STATE
 #define MASK_fmi3DoStep                 FMI3_STEP_MODE
+/* a model with structural parameters (fmi3_refusals.h: refused in every state otherwise) */
+#define MASK_fmi3EnterConfigurationMode (FMI3_INSTANTIATED | FMI3_STEP_MODE | FMI3_EVENT_MODE)
+#define MASK_fmi3ExitConfigurationMode  FMI3_CONFIGURATION_MODES
 
 /* Model Exchange (FMI 3.0 sections 2.3 and 3.2.1) */
 /* the state vector: from initialization on (its nominals: in the super state Initialized too) */

@@ -18,7 +18,8 @@ typedef enum {
     CAUSALITY_CALCULATEDPARAMETER,
     CAUSALITY_INPUT,
     CAUSALITY_OUTPUT,
-    CAUSALITY_LOCAL
+    CAUSALITY_LOCAL,
+    CAUSALITY_STRUCTURALPARAMETER /* FMI 3.0: set in (Re)Configuration Mode only */
 } Causality;
 typedef enum {
     VARIABILITY_CONSTANT,
@@ -189,7 +190,8 @@ FmuStatus fmu_require(const ModelInstance *m, int condition, unsigned vr, const 
 
 /* by state bit, FMI 2.0's names */
 static const char *const STATE_NAMES[NUM_FMU_STATES] = {
-    "instantiated", "initializationMode", "stepComplete", "terminated", "error", "eventMode", "continuousTimeMode"};
+    "instantiated", "initializationMode", "stepComplete",      "terminated",         "error",
+    "eventMode",    "continuousTimeMode", "configurationMode", "reconfigurationMode"};
 
 static int state_bit(FmuState state) {
     for (int k = 0; k < NUM_FMU_STATES; k++)
@@ -308,10 +310,14 @@ static void set_start_values(ModelInstance *m) {
     m->data.time = 0.0;
 }
 
-/* May a variable of this kind be set in the instance's current state? (FMI 2.0, tables 4.2.4, 3.2.3) */
+/* May a variable of this kind be set in the instance's current state? (FMI 2.0, tables 4.2.4, 3.2.3;
+ * FMI 3.0 section 2.3.3 for structural parameters, which are set in (Re)Configuration Mode only) */
 static int settable(const ModelInstance *m, const VariableInfo *v) {
     int exact = v->causality == CAUSALITY_PARAMETER; /* the only initial="exact" variables */
     switch (m->data.state) {
+    case STATE_CONFIGURATION: return v->causality == CAUSALITY_STRUCTURALPARAMETER;
+    case STATE_RECONFIGURATION:
+        return v->causality == CAUSALITY_STRUCTURALPARAMETER && v->variability == VARIABILITY_TUNABLE;
     case STATE_INSTANTIATED: return exact || v->causality == CAUSALITY_INPUT;
     case STATE_INITIALIZATION: return exact || v->causality == CAUSALITY_INPUT;
     case STATE_STEP_COMPLETE:
@@ -455,7 +461,8 @@ static FmuStatus check_set(const ModelInstance *m, const ValueType *type, unsign
 }
 
 static void mark_changed(ModelInstance *m, const VariableInfo *v) {
-    if (v->causality == CAUSALITY_PARAMETER) m->data.parameters_dirty = 1;
+    if (v->causality == CAUSALITY_PARAMETER || v->causality == CAUSALITY_STRUCTURALPARAMETER)
+        m->data.parameters_dirty = 1;
     m->data.outputs_dirty = 1;
 }
 
@@ -652,6 +659,20 @@ FmuStatus fmu_terminate(ModelInstance *m) {
 FmuStatus fmu_reset(ModelInstance *m) {
     set_start_values(m);
     m->data.state = STATE_INSTANTIATED;
+    return FMU_OK;
+}
+
+FmuStatus fmu_enter_configuration(ModelInstance *m) {
+    m->data.state = m->data.state == STATE_INSTANTIATED ? STATE_CONFIGURATION : STATE_RECONFIGURATION;
+    return FMU_OK;
+}
+
+/* The storage of an array has room for its structural parameter's max (fmugen), so nothing is
+ * allocated: the model applies the new values before it next computes, and the outputs follow. */
+FmuStatus fmu_exit_configuration(ModelInstance *m) {
+    if (m->data.state == STATE_CONFIGURATION) m->data.state = STATE_INSTANTIATED;
+    else m->data.state = m->type == FMU_MODEL_EXCHANGE ? STATE_EVENT_MODE : STATE_STEP_COMPLETE;
+    m->data.outputs_dirty = 1;
     return FMU_OK;
 }
 

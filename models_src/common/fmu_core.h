@@ -57,9 +57,13 @@ typedef enum {
     STATE_TERMINATED = 1 << 3,
     STATE_ERROR = 1 << 4,
     STATE_EVENT_MODE = 1 << 5,
-    STATE_CONTINUOUS_TIME_MODE = 1 << 6
+    STATE_CONTINUOUS_TIME_MODE = 1 << 6,
+    /* FMI 3.0, a model with structural parameters: entered from Instantiated (Configuration Mode) or
+     * from Step Mode or Event Mode (Reconfiguration Mode); exited back to where it was entered from */
+    STATE_CONFIGURATION = 1 << 7,
+    STATE_RECONFIGURATION = 1 << 8
 } FmuState;
-enum { NUM_FMU_STATES = 7 };
+enum { NUM_FMU_STATES = 9 };
 
 /* the states of one interface only */
 #define CO_SIMULATION_STATES  STATE_STEP_COMPLETE
@@ -195,6 +199,10 @@ FmuStatus fmu_enter_initialization(ModelInstance *m);
 FmuStatus fmu_exit_initialization(ModelInstance *m);
 FmuStatus fmu_terminate(ModelInstance *m);
 FmuStatus fmu_reset(ModelInstance *m);
+/* FMI 3.0 Configuration Mode (from Instantiated) and Reconfiguration Mode (from Step Mode or Event
+ * Mode), where structural parameters are set; leaving it, the arrays they size take their new size. */
+FmuStatus fmu_enter_configuration(ModelInstance *m);
+FmuStatus fmu_exit_configuration(ModelInstance *m);
 
 /* values, by the core's value references (one per element); every value is checked before any is stored */
 FmuStatus fmu_get_reals(ModelInstance *m, const unsigned vr[], size_t nvr, double values[]);

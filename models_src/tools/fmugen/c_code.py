@@ -43,6 +43,12 @@ def write_header(model: Model, token: str, out: Path) -> None:
     for t in TYPES:
         lines.append(f"#define NUM_{t.upper()} {counts[t]}")
     lines.append("")
+    if model.structural_arrays or any(s.causality == "structuralParameter" for s in model.scalars):
+        lines += [
+            "/* structural parameters: an FMI 3.0 Configuration Mode */",
+            "#define FMU_STRUCTURAL_PARAMETERS 1",
+            "",
+        ]
     if uses_fmi3_types(model):
         lines.append("/* FMI 3.0's own types (an Enumeration's values are Int64's); fmu_core.h: none where absent */")
         lines.append("#define FMU_FMI3_TYPES 1")
@@ -188,7 +194,26 @@ def write_fmi3_table(model: Model, out: Path) -> None:
             f"/* {var.vr}: {var.first.base} */"
         )
     lines += ["};", "enum { NUM_FMI3_VARIABLES = sizeof FMI3_VARIABLES / sizeof FMI3_VARIABLES[0] };", ""]
+    if model.structural_arrays:
+        lines += _structural_table(model, {var.first.base: var.vr for var in fmi3_variables(model)})
     (out / "fmi3_variable_table.inc").write_text("\n".join(lines))
+
+
+def _structural_table(model: Model, vr_of: dict[str, int]) -> list[str]:
+    """The arrays sized by a structural parameter: elements = the parameter's value (a UInt64 of the
+    core) times the product of the other dimensions; the table's count above is their maximum."""
+    lines = [
+        "/* arrays sized by a structural parameter: {FMI 3.0 value reference, the parameter's UInt64, factor} */",
+        "static const Fmi3StructuralArray FMI3_STRUCTURAL_ARRAYS[] = {",
+    ]
+    for base, (parameter, factor) in model.structural_arrays.items():
+        lines.append(f"    {{{vr_of[base]}u, VR_{c_ident(parameter)}, {factor}u}}, /* {base} */")
+    lines += [
+        "};",
+        "enum { NUM_FMI3_STRUCTURAL_ARRAYS = sizeof FMI3_STRUCTURAL_ARRAYS / sizeof FMI3_STRUCTURAL_ARRAYS[0] };",
+        "",
+    ]
+    return lines
 
 
 def write_scheduled_header(model: Model, out: Path) -> None:

@@ -145,8 +145,10 @@ def _fmi3_variable(parent: ET.Element, var: Fmi3Variable, vr_of: dict, clocks: l
         start=start if s.type not in START_ELEMENT_TYPES else None,
         derivative=vr_of[s.derivative_of] if s.derivative_of else None,
     )
-    for size in var.dimensions or []:
-        xml_element(element, "Dimension", start=size)
+    for size in var.dimensions or []:  # a structural parameter's name: its value reference
+        xml_element(
+            element, "Dimension", **({"valueReference": vr_of[size]} if isinstance(size, str) else {"start": size})
+        )
     if s.type in START_ELEMENT_TYPES:
         _start_elements(element, var)
 

@@ -3,7 +3,15 @@
 A ``variables.toml`` has a ``[model]`` table and a list of ``[[variable]]`` tables. A Real start
 given as a string is an expression over the parameter files in ``models_src/params`` (for
 example ``"arm.L1"`` or ``"motor.N**2 * motor.Jm"``; params.py evaluates it), so FMU defaults and
-design scripts read the same numbers. A variable with ``size = n`` expands to the structured names ``x[1]`` .. ``x[n]``.
+design scripts read the same numbers. A variable with ``size = n`` expands to the structured names ``x[1]`` .. ``x[n]``,
+one with ``dimensions = [2, 3]`` to ``A[1,1]``, ``A[1,2]`` .. (row-major).
+
+Types: FMI 2.0's Real, Integer, Boolean, String (FMI 3.0's Float64, Int32 are the same two), and FMI
+3.0's own Float32, Int8 .. UInt64, Binary and Enumeration (value_types.py: ``[[type]]`` tables, ranges,
+starts); a model with one of those, or with a structural parameter, declares ``[model] fmi_versions =
+[3]``. A structural parameter (``causality = "structuralParameter"``, a fixed or tunable UInt64 with a
+``max``) sizes arrays that name it, ``dimensions = ["n"]``: the FMU keeps room for ``max`` elements and
+has an FMI 3.0 Configuration Mode in which ``n`` is set.
 
 An output states what it is computed from, for ``<ModelStructure>``:
 
@@ -107,7 +115,10 @@ DISPLAY_UNITS = {
     "m": [("mm", 1000.0)],
 }
 
-CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local")
+CAUSALITIES = ("parameter", "calculatedParameter", "input", "output", "local", "structuralParameter")
+# A structural parameter (FMI 3.0 only) sizes arrays: a UInt64 with a declared maximum, for which the
+# FMU keeps room; set in Configuration Mode (a tunable one in Reconfiguration Mode too).
+STRUCTURAL = "structuralParameter"
 INTERFACES = ("CoSimulation", "ModelExchange")
 # The independent variable: FMI 3.0 declares it (value reference 0), FMI 2.0 FMUs here do not.
 INDEPENDENT = "time"
@@ -188,6 +199,15 @@ class Model:
         """The state derivatives in the order of <Derivatives>, which numbers the continuous states."""
         return [s for s in self.scalars if s.derivative_of is not None]
 
+    @property
+    def structural_arrays(self) -> dict[str, tuple[str, int]]:
+        """Array sized by a structural parameter -> (the parameter, the product of its other dimensions)."""
+        return {
+            base: (next(d for d in dims if isinstance(d, str)), math.prod(d for d in dims if not isinstance(d, str)))
+            for base, dims in self.dimensions.items()
+            if any(isinstance(d, str) for d in dims)
+        }
+
 
 def _check_rules(spec: dict, where: str) -> None:
     causality, variability = spec["causality"], spec["variability"]
@@ -196,8 +216,12 @@ def _check_rules(spec: dict, where: str) -> None:
     if variability not in VARIABILITIES:
         raise SpecError(f"{where}: variability {variability!r} is not one of {VARIABILITIES}")
     has_start = "start" in spec
-    if causality in ("parameter", "input") and not has_start:
+    if causality in ("parameter", "input", STRUCTURAL) and not has_start:
         raise SpecError(f"{where}: a {causality} needs a start value")
+    if causality == STRUCTURAL and (spec.get("type") != "UInt64" or variability not in ("fixed", "tunable")):
+        raise SpecError(f"{where}: a structural parameter here is a fixed or tunable UInt64 (it sizes arrays)")
+    if causality == STRUCTURAL and not isinstance(spec.get("max"), int):
+        raise SpecError(f"{where}: a structural parameter declares its max, the room its arrays are given")
     if causality in ("output", "local", "calculatedParameter") and has_start:
         raise SpecError(f"{where}: a {causality} is calculated and takes no start value")
     if causality == "parameter" and variability not in ("fixed", "tunable"):
@@ -213,10 +237,11 @@ def _check_rules(spec: dict, where: str) -> None:
         raise SpecError(f"{where}: every variable has a description")
 
 
-def scalar_names(var: dict) -> list[str]:
+def scalar_names(var: dict, maxima: dict | None = None) -> list[str]:
     """The structured names of a ``[[variable]]``'s elements: ``x[1]`` .. ``x[n]`` for one with ``size = n``,
-    ``A[1,1]``, ``A[1,2]`` .. (row-major, as FMI 3.0 orders an array's elements) for ``dimensions = [2, 3]``."""
-    dims = array_dimensions(var, var["name"])
+    ``A[1,1]``, ``A[1,2]`` .. (row-major, as FMI 3.0 orders an array's elements) for ``dimensions = [2, 3]``;
+    a structural dimension counts to its parameter's max (``maxima``)."""
+    dims = array_dimensions(var, var["name"], maxima)
     if dims is None:
         return [var["name"]]
     return [f"{var['name']}[{','.join(str(i + 1) for i in index)}]" for index in itertools.product(*map(range, dims))]
@@ -386,15 +411,26 @@ def _variable_type(var: dict, types: dict, where: str) -> tuple[str, object]:
     return vtype, types.get(var.get("declared_type"))
 
 
-def array_dimensions(var: dict, where: str) -> list[int] | None:
-    """A variable's dimensions: ``[n]`` for ``size = n``, ``dimensions`` as given; None for a scalar."""
+def array_dimensions(var: dict, where: str, maxima: dict | None = None) -> list[int] | None:
+    """A variable's dimensions: ``[n]`` for ``size = n``, ``dimensions`` as given; None for a scalar. A
+    dimension may name a structural parameter (``dimensions = ["n"]``): ``maxima`` gives its max, the
+    room the FMU keeps, which stands for it here."""
     if "size" in var and "dimensions" in var:
         raise SpecError(f"{where}: size and dimensions both given; an array has one or the other")
     dims = [var["size"]] if "size" in var else var.get("dimensions")
     if dims is None:
         return None
-    if not isinstance(dims, list) or not dims or not all(isinstance(d, int) and d > 0 for d in dims):
+    if not isinstance(dims, list) or not dims:
         raise SpecError(f"{where}: dimensions {dims!r} must be a list of positive integers")
+    structural = [d for d in dims if isinstance(d, str)]
+    if len(structural) > 1 or any(d not in (maxima or {}) for d in structural):
+        raise SpecError(
+            f"{where}: dimensions {dims!r}: at most one dimension names a structural parameter declared before"
+            f" ({sorted(maxima or {})})"
+        )
+    dims = [maxima[d] if isinstance(d, str) else d for d in dims]
+    if not all(isinstance(d, int) and not isinstance(d, bool) and d > 0 for d in dims):
+        raise SpecError(f"{where}: dimensions {dims!r} must be positive integers (or a structural parameter)")
     return dims
 
 
@@ -403,9 +439,12 @@ def _declare_variable(model: Model, var: dict, where: str, params, names: set, n
     vtype, enumeration = _variable_type(var, model.types, where)
     var.setdefault("variability", "continuous" if vtype in FLOAT_TYPES else "discrete")
     _check_rules(var, where)
-    dims = array_dimensions(var, where)
+    maxima = {s.name: s.max for s in model.scalars if s.causality == STRUCTURAL}
+    dims = array_dimensions(var, where, maxima)
     size = math.prod(dims) if dims else 1
     is_array = dims is not None
+    if is_array and any(isinstance(d, str) for d in var.get("dimensions", [])) and isinstance(var.get("start"), list):
+        raise SpecError(f"{where}: an array sized by a structural parameter takes one start for every element")
     starts = start_values(var, size, "Real" if vtype in FLOAT_TYPES else vtype, params, where)
     starts = [checked_value(vtype, x, enumeration, where) for x in starts]
     low, high = (checked_value(vtype, var.get(key), enumeration, where, key) for key in ("min", "max"))
@@ -418,8 +457,8 @@ def _declare_variable(model: Model, var: dict, where: str, params, names: set, n
     first_vr = next_vr.setdefault(space, 0)
     model.arrays[base] = (vtype, first_vr, size)
     if dims is not None and "dimensions" in var:
-        model.dimensions[base] = dims
-    for i, name in enumerate(scalar_names(var)):
+        model.dimensions[base] = list(var["dimensions"])  # a structural dimension by its parameter's name
+    for i, name in enumerate(scalar_names(var, maxima)):
         model.scalars.append(
             Scalar(
                 name=name,
@@ -450,11 +489,11 @@ def _fmi_versions(head: dict, model: Model, toml_path: Path) -> tuple[int, ...]:
         raise SpecError(
             f"{toml_path}: [model] fmi_versions {list(versions)} must be distinct entries of {FMI_VERSIONS}"
         )
-    fmi3_only = [s.base for s in model.scalars if s.type in FMI3_ONLY_TYPES]
+    fmi3_only = [s.base for s in model.scalars if s.type in FMI3_ONLY_TYPES or s.causality == STRUCTURAL]
     if 2 in versions and fmi3_only:
         raise SpecError(
-            f"{toml_path}: {fmi3_only[0]!r} has an FMI 3.0 type, which FMI 2.0 has not: "
-            "declare [model] fmi_versions = [3]"
+            f"{toml_path}: {fmi3_only[0]!r} has an FMI 3.0 type or is a structural parameter, which FMI 2.0 has"
+            " not: declare [model] fmi_versions = [3]"
         )
     return versions
 
