@@ -143,9 +143,9 @@ def drive_inputs(mode: int, j: int) -> dict[str, float]:
 
 def distance_to_a_tick(t: float) -> float:
     """How far the drive moves a communication point: to the nearest tick if it lies within the
-    documented tick window (1e-9 T_current + 1e-12 |t|), else not at all."""
+    documented tick window (1e-5 T_current + 1e-12 |t|), else not at all."""
     gap = abs(t - round(t / T_CURRENT) * T_CURRENT)
-    return gap if gap <= 1e-9 * T_CURRENT + 1e-12 * abs(t) else 0.0
+    return gap if gap <= 1e-5 * T_CURRENT + 1e-12 * abs(t) else 0.0
 
 
 def drive_trace(mode: int, importer_seed: int | None, checkpoints):

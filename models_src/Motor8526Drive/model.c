@@ -49,11 +49,17 @@
 #include "fmu_instance.h"
 #include "substeps.h"
 
-/* The tick window: wide enough for the rounding an importer's time arithmetic accumulates (t += h
- * drifts 1e-13 s in 1 s of 50 us steps, 1e-12 s in 10 s of 1 ms steps), narrow enough to be no
- * time for the loops (1e-12 |t| is 4500 ulp of t, 2e-8 of a period at 1 s). It never exceeds a
- * quarter period, so that even at huge times no two ticks share a window. */
-#define TICK_WINDOW_PERIODS     1e-9
+/* The tick window: wide enough for the slivers importers leave beside a tick (a step of 1e-13 s
+ * to land on an event or a stop time, the rounding of t += h: 1e-13 s in 1 s of 50 us steps,
+ * 1e-12 s in 10 s of 1 ms steps) and for what such slivers add up to when the importer then goes
+ * on from where it landed (1e-13 s every 97 steps of 0.2 ms for 12 s: 6e-11 s); narrow enough to be
+ * no time for the loops. A point within it is the tick, not yet run: a communication point 1e-13 s
+ * past a tick must not see that tick (its outputs would be one tick ahead of the same point
+ * without the sliver), and a reference sample set there is the tick's. 1e-5 of a period (5e-10 s
+ * at 50 us, 1e-6 of L/R) is far below any step an importer means (a step of 1e-9 s is a step);
+ * 1e-12 |t| is 4500 ulp of t, 2e-8 of a period at 1 s. It never exceeds a quarter period, so that
+ * even at huge times no two ticks share a window. */
+#define TICK_WINDOW_PERIODS     1e-5
 #define TICK_WINDOW_OF_TIME     1e-12
 #define TICK_WINDOW_MAX_PERIODS 0.25
 
@@ -138,6 +144,9 @@ static double tick_window(const ModelInstance *m, double t) {
 }
 
 static int is_at_tick(const ModelInstance *m, double t, double tick) { return fabs(t - tick) <= tick_window(m, t); }
+
+/* t, or the tick if t lies within its window. */
+static double onto_tick(const ModelInstance *m, double t, double tick) { return is_at_tick(m, t, tick) ? tick : t; }
 
 /* ------------------------------------------------------------------------ the reference samples */
 
@@ -401,8 +410,9 @@ fmi2Status model_step(ModelInstance *m, fmi2Real t, fmi2Real h) {
     double from = m->data.time, periods, seconds;
     int from_tick = 0; /* `from` is the tick that ran last */
     if (fmu_step_count(m, t, h, VR_T_current, &periods) != fmi2OK) return fmi2Discard;
-    take_sample_if_new(m, t);
-    if (is_at_tick(m, from, tick_time(m, d->tick))) from = tick_time(m, d->tick);
+    /* a sample set within the window of the next tick is the reference at that tick */
+    take_sample_if_new(m, onto_tick(m, t, tick_time(m, d->tick)));
+    from = onto_tick(m, from, tick_time(m, d->tick));
     for (;;) {
         const double next = tick_time(m, d->tick);
         const int runs = next < end - tick_window(m, end);
