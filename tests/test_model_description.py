@@ -161,7 +161,14 @@ POINTS = {
             }
         ),
     ],
-    "MRobotSupervisor": [Point(), Point(values={"q_home[1]": 0.3, "q_home[2]": 0.9, "q_home[3]": -0.4})],
+    # the third home pose is near a singular one (sigma_min 3e-4 m/rad): there rounding that moves
+    # with q_home[1] would show in sigma_min (7e-14 relative elsewhere, 1e-10 there), which its
+    # symmetry about the base axis keeps from depending on q_home[1]
+    "MRobotSupervisor": [
+        Point(),
+        Point(values={"q_home[1]": 0.3, "q_home[2]": 0.9, "q_home[3]": -0.4}),
+        Point(values={"q_home[1]": 0.3, "q_home[2]": 0.0028, "q_home[3]": -0.95}),
+    ],
     "Motor8526Drive": [
         Point(),
         Point(values={"q_ref": 0.2, "dq_ref": 0.1, "tau_ff": 0.3, "q_meas": 0.1, "dq_meas": 0.5}),

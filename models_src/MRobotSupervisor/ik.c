@@ -29,8 +29,14 @@ static void jjt(const double J[9], double lambda2, double A[9]) {
                            (i == j ? lambda2 : 0.0);
 }
 
-double ik_sigma_min(const double J[9]) {
-    double A[9], lam;
+/* The base joint turns the whole arm about the vertical: J(q1, q2, q3) = Rz(q1) J(0, q2, q3), whose
+ * singular values are those of J(0, q2, q3). Taken there, they do not move with q1 even by rounding
+ * (J J^T's closed-form eigenvalue at q1 moved by up to 7e-14 relative), as the model description
+ * declares: sigma_min at initialization depends on q_home[2] and q_home[3], not q_home[1]. */
+double ik_sigma_min(const MRobotParams *p, const double q[3]) {
+    const double base_frame[3] = {0.0, q[1], q[2]};
+    double J[9], A[9], lam;
+    mrobot_jacobian(p, base_frame, J);
     jjt(J, 0.0, A);
     lam = sym3_min_eigenvalue(A);
     return lam > 0.0 ? sqrt(lam) : 0.0;
@@ -73,7 +79,7 @@ static int newton_step(const MRobotParams *p, const IkSettings *s, const double 
     double J[9], dq[3], q_try[3], e_try[3], step = 1.0;
     mrobot_jacobian(p, q, J);
     /* damping > 0 below the threshold keeps the system regular even at a singular pose */
-    if (!ik_dls_solve(J, ik_lambda2(s, ik_sigma_min(J)), e, dq)) return 0;
+    if (!ik_dls_solve(J, ik_lambda2(s, ik_sigma_min(p, q)), e, dq)) return 0;
     for (int halving = 0; halving < 10; halving++, step *= 0.5) {
         double err_try;
         for (int j = 0; j < 3; j++) q_try[j] = q[j] + step * dq[j];
@@ -91,14 +97,13 @@ static int newton_step(const MRobotParams *p, const IkSettings *s, const double 
 }
 
 void ik_solve(const MRobotParams *p, const IkSettings *s, const double target[3], double q[3], IkResult *r) {
-    double e[3], J[9];
+    double e[3];
     double err = position_error(p, target, q, e);
     int it = 0;
     while (!(err < s->tol) && it < s->max_iter && newton_step(p, s, target, q, e, &err)) it++;
-    mrobot_jacobian(p, q, J);
     r->residual = err;
     r->iterations = it;
-    r->sigma_min = ik_sigma_min(J);
+    r->sigma_min = ik_sigma_min(p, q);
     r->status = ik_workspace_check(p, target) | (err < s->tol ? 0 : IK_NOT_CONVERGED) |
                 (r->sigma_min < s->sigma_threshold ? IK_NEAR_SINGULAR : 0);
 }

@@ -23,8 +23,8 @@ typedef struct {
     int status;       /* IK_* bits */
 } IkResult;
 
-/* Smallest singular value of a 3x3 matrix (row-major), from the eigenvalues of J J^T. */
-double ik_sigma_min(const double J[9]);
+/* Smallest singular value of the end-point Jacobian at q [m/rad]. */
+double ik_sigma_min(const MRobotParams *p, const double q[3]);
 
 /* lambda^2 of damped least squares for the smallest singular value sigma: zero above the threshold,
  * rising smoothly to damping^2 at sigma = 0. */

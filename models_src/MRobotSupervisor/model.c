@@ -232,7 +232,7 @@ static void joint_space(const ModelData *d, Reference *ref, IkResult *r) {
     }
     r->residual = 0.0;
     r->iterations = 0;
-    r->sigma_min = ik_sigma_min(J);
+    r->sigma_min = ik_sigma_min(&d->arm, ref->q);
     r->status = 0;
 }
 
