@@ -4,8 +4,9 @@
     python analysis/drive_design.py            design, write the gains file, plot to results/drive/
     python analysis/drive_design.py --verify   also measure the loops through the FMUs (fmus/ built)
                                                and plot measured over predicted, and the pendulum
-    python analysis/drive_design.py --check    exit 1 if the committed gains file is not what the
-                                               design gives (nothing is written)
+    python analysis/drive_design.py --check    exit 1 if the committed gains file or closed loops are
+                                               not what the design gives, within REL_TOL (nothing
+                                               is written)
 
 Design targets (each loop on its sampled-data plant at its own period, one-sample computation
 delay included, inner loops closed; see analysis/drive/model.py and design.py):
@@ -147,6 +148,34 @@ def closed_loops_text(gains: Gains) -> str:
     return "\n".join(lines)
 
 
+# How close a committed number must be to a fresh design's: the last digits of the products behind
+# the gains and the matrices differ between machines' BLAS and CPUs (137.23380091341664 against
+# ...667), well inside this.
+REL_TOL = 1e-9
+
+
+def stale_closed_loops(committed: str, fresh: str) -> list[str]:
+    """What of the closed-loops file ``committed`` is not ``fresh`` (both closed_loops_text): the
+    comment lines as text; the same loops, keys and shapes; each dt within REL_TOL, each matrix
+    within REL_TOL of each entry or of the matrix's largest entry (a small entry of a product
+    carries the rounding of the large ones)."""
+    import numpy as np
+
+    def comments(text: str) -> list[str]:
+        return [line for line in text.splitlines() if line.startswith("#")]
+
+    stale = [] if comments(committed) == comments(fresh) else ["the comment lines"]
+    old, new = tomllib.loads(committed), tomllib.loads(fresh)
+    for loop in old.keys() | new.keys():
+        a, b = old.get(loop, {}), new.get(loop, {})
+        for key in a.keys() | b.keys():
+            x, y = np.asarray(a.get(key, np.nan), dtype=float), np.asarray(b.get(key, np.nan), dtype=float)
+            scale = REL_TOL * np.abs(y).max(initial=0.0)
+            if x.shape != y.shape or not np.allclose(x, y, rtol=REL_TOL, atol=scale):
+                stale.append(f"{loop}.{key}")
+    return sorted(stale)
+
+
 def write_atomically(path: Path, text: str) -> None:
     tomllib.loads(text)  # a broken params file would break every FMU build: never write one
     tmp = path.with_suffix(".toml.part")
@@ -191,13 +220,17 @@ def main(argv=None) -> int:
         bad = {
             k: (v, getattr(current, k))
             for k, v in gains.as_dict().items()
-            if not math.isclose(v, getattr(current, k), rel_tol=1e-9)
+            if not math.isclose(v, getattr(current, k), rel_tol=REL_TOL)
         }
         if bad:
             print(f"{args.out} is stale: {bad}; rerun python analysis/drive_design.py", file=sys.stderr)
             return 1
-        if CLOSED_LOOPS_FILE.read_text() != closed_loops_text(gains):
-            print(f"{CLOSED_LOOPS_FILE} is stale; rerun python analysis/drive_design.py", file=sys.stderr)
+        stale = stale_closed_loops(CLOSED_LOOPS_FILE.read_text(), closed_loops_text(gains))
+        if stale:
+            print(
+                f"{CLOSED_LOOPS_FILE} is stale ({', '.join(stale)}); rerun python analysis/drive_design.py",
+                file=sys.stderr,
+            )
             return 1
         print(f"{args.out} and {CLOSED_LOOPS_FILE.name} match the design")
         return 0
