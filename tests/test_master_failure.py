@@ -8,7 +8,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ import pytest
 from cosim.master import CosimError, run_system
 from cosim.recorder import read_csv
 from cosim.system import load_system
-from helpers import ROOT
+from helpers import ROOT, runs
 from helpers.systems import connection, counter_instance, write_system
 
 MS = 1e-3
@@ -91,9 +90,11 @@ def test_ctrl_c_writes_everything_recorded_so_far(tmp_path):
     path = write_system(tmp_path, body, stop_time=1e6, base_tick=MS, interval=1.0, record=["a.x", "b.x"])
     out = tmp_path / "out"
     script = SIGINT_SCRIPT.format(root=str(ROOT), path=str(path), out=str(out))
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    command = runs.with_ctrl_c([sys.executable, "-c", script])
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "started"
-    time.sleep(1.5)  # well into the stepping (the whole run would take minutes)
+    # well into the stepping (the whole run would take hours): rows in the file
+    assert runs.wait_for(runs.rows_written(out, 11), proc, "the first rows"), proc.communicate()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err, err

@@ -15,7 +15,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -26,7 +25,7 @@ import cosim.native as native
 from analysis.benchmarks.plan import FLOOR, run_floor
 from cosim.master import CosimError, Master
 from cosim.system import load_system
-from helpers import ROOT, fmu_path, require_built
+from helpers import ROOT, fmu_path, require_built, runs
 from helpers.systems import (
     connection,
     counter_instance,
@@ -276,25 +275,17 @@ def test_ctrl_c_reaches_python_during_a_long_native_run(tmp_path):
     """SIGINT while the C loop runs: the run stops within a chunk, writes what it recorded, exits 130."""
     out = tmp_path / "out"
     env = dict(os.environ, MROBOT_ENGINE="native")
+    args = ["energy", "--stop-time", "5000", "--out", str(out), "--no-figures", "--no-progress"]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "cosim" / "run.py"),
-            "energy",
-            "--stop-time",
-            "5000",
-            "--out",
-            str(out),
-            "--no-figures",
-            "--no-progress",
-        ],
+        runs.with_ctrl_c(runs.command(*args)),
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.5)  # loading done, the C loop running
+    # loading done, the C loop running: its first rows are in the file
+    assert runs.wait_for(runs.rows_written(out, 11), proc, "the first rows"), proc.communicate()
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numpy.lib import format as npy
 
 from . import ROOT
 
@@ -49,6 +50,34 @@ def wait_for(condition, proc: subprocess.Popen, what: str, timeout: float = 120.
         time.sleep(0.002)
     proc.kill()
     raise AssertionError(f"timed out waiting for {what}")
+
+
+def with_ctrl_c(cmd: list[str]) -> list[str]:
+    """``cmd`` (a Python command line) with SIGINT at its default when it starts, as from a terminal,
+    whatever the test runner inherited: a runner started with SIGINT ignored (a background job of a
+    non-interactive shell) would pass the ignore on, and Python installs its KeyboardInterrupt
+    handler only over the default. A small exec wrapper rather than preexec_fn, which is unsafe in
+    a process with threads."""
+    reset = "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); os.execv(sys.argv[1], sys.argv[1:])"
+    return [sys.executable, "-c", reset, *cmd]
+
+
+def rows_written(folder: Path, rows: int):
+    """A condition: signals.npy holds at least ``rows`` rows (written by the running loop, whether or
+    not its header counts them yet)."""
+    path = Path(folder) / "signals.npy"
+
+    def holds() -> bool:
+        try:
+            with open(path, "rb") as f:
+                version = npy.read_magic(f)
+                read_header = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+                _, _, dtype = read_header(f)
+                return path.stat().st_size - f.tell() >= rows * dtype.itemsize
+        except (OSError, ValueError):  # not there yet, or its header being written
+            return False
+
+    return holds
 
 
 def signals_written(folder: Path, header_bytes: int = 4096):
