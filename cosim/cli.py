@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import os
 import sys
@@ -34,6 +35,17 @@ PROG = "mrobot-cosim"
 
 # Commands other parts of the project provide as cosim/<module>.py with main(argv) -> int.
 TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
+# What a command or option imports beyond the dependencies (a top-level module, so that looking
+# for it imports nothing), and the extra of pyproject.toml that installs it.
+EXTRAS = {"sweep": ("distributed", "sweep"), "--export-ssp": ("lxml", "ssp")}
+
+
+def missing_extra(what: str) -> str | None:
+    """Why ``what`` (a key of EXTRAS) cannot run here and how to install what it needs; None if it can."""
+    module, extra = EXTRAS[what]
+    if importlib.util.find_spec(module) is not None:
+        return None
+    return f"`{what}` needs the '{extra}' extra ({module} is not installed): pip install 'mrobot-cosim[{extra}]'"
 
 
 # The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
@@ -77,7 +89,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         prog=prog,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Co-simulate the MRobot FMUs (fmpy master, multi-rate, integer ticks).",
-        epilog=f"scenarios:\n{lines}\n\nother commands (if installed): {tools} ({prog} sweep --help)",
+        epilog=f"scenarios:\n{lines}\n\nother commands: {tools} ({prog} sweep --help; sweep needs the "
+        "'sweep' extra, --export-ssp the 'ssp' one: pip install 'mrobot-cosim[sweep,ssp]')",
     )
     p.add_argument(
         "scenario",
@@ -160,6 +173,9 @@ def overrides_from(args) -> dict:
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
+    if reason := missing_extra("--export-ssp"):
+        print(f"error: {reason}", file=sys.stderr)
+        return 2
     from . import ssp  # the SSP exporter (lxml); imported only when asked for
     from .system import load_system
 
@@ -197,6 +213,9 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TOOLS:
+        if argv[0] in EXTRAS and (reason := missing_extra(argv[0])):
+            print(f"error: {reason}", file=sys.stderr)
+            return 2
         try:
             module = importlib.import_module(TOOLS[argv[0]])
         except ModuleNotFoundError:
