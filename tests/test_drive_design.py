@@ -110,6 +110,7 @@ def test_step_response_matches_prediction(ctx, loop):
     plots.plot_step(loop, t, pred, t, y, verify.SETUPS[loop].label)
 
 
+@pytest.mark.slow
 def test_design_plots_are_written(tmp_path):
     paths = drive_design.plot_design(drive_design.Gains.from_toml(), tmp_path)
     assert len(paths) == 7 and all(p.stat().st_size > 10_000 for p in paths)

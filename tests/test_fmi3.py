@@ -374,6 +374,7 @@ def test_fmi3_run_through_the_masters_translation_equals_fmi2(pair):
     assert rows3 == fmi2_run(fmu2, STEPS)
 
 
+@pytest.mark.slow
 def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     """The whole main job (12 s, supervisor + 3 drives + arm) with the FMI 3.0 FMUs through the
     master; every recorded signal bitwise equal (reported: the largest difference)."""
@@ -937,6 +938,7 @@ def test_two_instances_on_two_threads_are_bitwise_serial_runs(pair):
     "MROBOT_FMU_DIR" in __import__("os").environ,
     reason="compares with the default build's binary (fmpy compiles with its own flags)",
 )
+@pytest.mark.slow
 def test_the_source_fmu_rebuilt_by_fmpy_gives_bitwise_the_shipped_results(tmp_path):
     """sources/ with buildDescription.xml is enough: `python -m fmpy compile` on the FMU without
     binaries/ builds a binary that simulates bit for bit like the shipped one (see

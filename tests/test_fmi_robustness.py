@@ -909,6 +909,7 @@ def test_every_function_in_every_state_follows_the_table(fmu):
     check_table(fmu, [START, INST, INIT, STEP, TERM])
 
 
+@pytest.mark.slow
 def test_random_call_sequences_follow_the_standard(fmu):
     """>= 10,000 raw FMI calls per FMU, each with the status FMI 2.0 prescribes."""
     counter = run_sequences(fmu)
@@ -934,6 +935,7 @@ def test_every_function_in_the_error_state_follows_the_table(failing_fmu):
     check_table(fmu, [ERR], poison)
 
 
+@pytest.mark.slow
 def test_random_call_sequences_in_the_error_state(failing_fmu):
     fmu, poison = failing_fmu
     counter = run_sequences(fmu, poison)

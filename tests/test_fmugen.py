@@ -83,6 +83,7 @@ def test_sources_in_the_fmu_are_the_ones_listed(model_dir):
     assert f"binaries/linux64/{model_dir.name}.so" in names
 
 
+@pytest.mark.slow
 def test_generated_dynamics_are_reproducible_from_the_derivation():
     script = ROOT / "models_src" / "mrobot" / "derive_dynamics.py"
     result = subprocess.run([sys.executable, str(script), "--check"], capture_output=True, text=True)

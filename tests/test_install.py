@@ -18,7 +18,7 @@ import pytest
 
 from helpers import ROOT
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.external]  # a wheel built and installed in a fresh venv
 
 
 def _run(cmd: list, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess:

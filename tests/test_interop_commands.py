@@ -14,6 +14,8 @@ import pytest
 
 from helpers import ROOT
 
+pytestmark = pytest.mark.external  # libcosim, Ecos and fmpy's SSP runner
+
 SECTION = "## Using the FMUs in other tools"
 COMMANDS = [
     "python -m fmpy validate fmus/MRobotArm.fmu",

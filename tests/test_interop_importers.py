@@ -26,6 +26,8 @@ from cosim import ssp
 from cosim.master import run_system
 from cosim.system import load_named_system
 
+pytestmark = pytest.mark.external  # Ecos and fmpy's SSP runner
+
 IMPORTERS = {"ecos": ecos_runner.IMPORTER, "fmpy.ssp": fmpy_ssp_runner.IMPORTER}
 SYSTEMS = ["pendulum", "draw_m"]
 TOL = 1e-9

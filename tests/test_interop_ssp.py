@@ -133,6 +133,7 @@ def test_a_step_that_is_not_whole_nanoseconds_is_refused(tmp_path):
 
 
 @pytest.mark.parametrize("name", COMPARED)
+@pytest.mark.external
 def test_libcosim_runs_the_exported_ssp_like_the_master(name, exported):
     system, path = exported(name)
     ours = run_system(system)
@@ -146,6 +147,7 @@ def test_libcosim_runs_the_exported_ssp_like_the_master(name, exported):
 
 
 @pytest.mark.parametrize("name", COMPARED)
+@pytest.mark.external
 def test_libcosim_fmu_by_fmu_through_its_api_matches_the_master(name):
     """No SSP: the FMUs are added and connected one by one with libcosimpy's API. Its C API has no
     per-instance step size, so both masters run every instance at the base tick here."""
@@ -157,6 +159,7 @@ def test_libcosim_fmu_by_fmu_through_its_api_matches_the_master(name):
     assert diffs[worst] <= TOL, f"{name} (all at {system.base_tick} s): {worst} differs by {diffs[worst]:.3g}"
 
 
+@pytest.mark.external
 def test_chaotic_free_fall_agrees_until_ulps_grow_and_its_energy_always(tmp_path):
     """The free-falling arm (energy) is chaotic: the last-bit differences in libcosim's step sizes
     grow (measured 1e-12 at 2 s, 1e-6 at 10 s), so only its first 2 s are compared to 1e-9, while
@@ -171,6 +174,7 @@ def test_chaotic_free_fall_agrees_until_ulps_grow_and_its_energy_always(tmp_path
     assert np.ptp(ours["arm.E_kin"]) > 1.0, "the arm should swing"
 
 
+@pytest.mark.external
 def test_multirate_steps_reach_libcosim_through_the_osp_annotation(tmp_path):
     """Two TestCounters at 1e-4 s and 3e-4 s in a feedback loop: libcosim steps each at its own
     rate (step counts and sizes as declared) and the values equal the master's Jacobi run."""
@@ -210,6 +214,7 @@ variables = ["fast.x", "slow.x", "fast.n_steps", "slow.n_steps", "slow.h_last", 
     assert max(diffs.values()) <= 1e-15, diffs
 
 
+@pytest.mark.external
 def test_initial_states_set_in_the_ssp_reach_the_fmu(tmp_path):
     """Initial states are parameters, so an SSP sets them: the arm starts where the SSP says."""
     q0 = [0.25, 1.1, -0.7]

@@ -177,6 +177,7 @@ def test_instantiate_on_one_thread_and_step_on_another(model):
     assert np.array_equal(other_thread, reference)
 
 
+@pytest.mark.external
 def test_each_fmu_alone_in_libcosim_equals_fmpy_simulate_fmu(model):
     name, path, _ = model
     md = read_model_description(str(path))
@@ -205,6 +206,7 @@ lc.run_fmus([lc.Component("x", {fmu!r})], [], {h!r}, {stop!r}, {{}})
 """
 
 
+@pytest.mark.external
 def test_libcosim_instantiates_on_one_thread_steps_on_another_and_logs(tmp_path):
     """libcosim itself, with its own log at trace: the FMU's messages reach it (logging is on), the
     instantiation happens on one thread and initialization and stepping on a worker thread, and
@@ -228,6 +230,7 @@ def test_libcosim_instantiates_on_one_thread_steps_on_another_and_logs(tmp_path)
     assert thread["instantiate"] != thread["initialize"]
 
 
+@pytest.mark.external
 def test_an_fmu_failing_in_libcosim_is_reported_with_its_own_message():
     """The FMU's log line reaches the user through libcosim's error (instance name and reason)."""
     comp = lc.Component("counter", fmu_path("TestCounter"), {"fail_at": 0.005})

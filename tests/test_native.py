@@ -128,7 +128,7 @@ def _fmi_versions(name: str, tmp_path, **overrides):
     return fmi2, fmi3
 
 
-@pytest.mark.parametrize("name", ["pendulum", "draw_m"])
+@pytest.mark.parametrize("name", ["pendulum", pytest.param("draw_m", marks=pytest.mark.slow)])
 def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, tmp_path):
     """The whole run: FMI 2.0 in the compiled loop, FMI 3.0 in the compiled loop and in the Python
     loop, every recorded signal the same; "auto" takes the compiled loop for FMI 3.0 too."""

@@ -5,9 +5,13 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from analysis.benchmarks import bench
 from analysis.benchmarks.plan import FLOOR
 from helpers import require_built
+
+pytestmark = [pytest.mark.slow, pytest.mark.external]  # libcosim and the bare C master, end to end
 
 
 def test_bench_writes_every_measurement_and_verdict(tmp_path, built_fmus):

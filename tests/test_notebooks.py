@@ -7,6 +7,8 @@ import pytest
 
 from helpers import ROOT
 
+pytestmark = pytest.mark.slow
+
 NOTEBOOKS = sorted(p for p in (ROOT / "analysis").rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts)
 
 

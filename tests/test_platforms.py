@@ -47,6 +47,8 @@ import fmi2_raw as R
 import helpers
 from models_src.tools import cross_build
 
+pytestmark = pytest.mark.external  # the cross-built platforms under Wine and qemu
+
 MODELS = [d.name for d in cross_build.model_dirs()]
 STOP_TIME = 1.0
 TOLERANCE = 1e-12

@@ -60,6 +60,7 @@ def _kill_after_a_checkpoint(args, env, out, rng, wall: float) -> float:
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("scenario", ["draw_m", "pendulum"])
+@pytest.mark.slow
 def test_a_run_resumed_after_kill_9_is_bitwise_the_uninterrupted_run(scenario, engine, tmp_path):
     stop, env = STOP[(scenario, engine)], {"MROBOT_ENGINE": engine}
     reference = tmp_path / "reference"
@@ -113,6 +114,7 @@ def _same_tables(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
+@pytest.mark.slow
 def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
     """The extrapolation's history (the older publications, when each instance last published) and
     the coupling estimate's sums are part of the state: results and estimate resume bitwise."""
@@ -126,6 +128,7 @@ def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
 
 
 @pytest.mark.skipif(len(ENGINES) < 2, reason="the compiled loop is not built")
+@pytest.mark.slow
 def test_a_run_resumes_bitwise_on_the_other_engine_and_isolated(tmp_path):
     system = load_named_system("draw_m", {"stop_time": 3.0, "checkpoint_interval": 0.5})
     reference = Master(system, progress=False).run()

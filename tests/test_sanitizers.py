@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.sanitizer
+
 ROOT = Path(__file__).resolve().parents[1]
 ASAN_BUILD = ROOT / "build" / "asan"
 ASAN_FMUS = ASAN_BUILD / "fmus"

@@ -49,6 +49,7 @@ def test_energy_run_writes_signals_figure_and_summary(tmp_path):
     assert len(table["time"]) == 2001
 
 
+@pytest.mark.slow
 def test_draw_m_short_run_writes_the_seed_figures_and_the_video(tmp_path):
     out = tmp_path / "draw_m"
     r = cli("draw_m", "--stop-time", "2", "--out", str(out))
@@ -151,6 +152,7 @@ print(len(os.listdir("/proc/self/task")))
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2 or not os.path.isdir("/proc/self/task"), reason="needs 2 cores, Linux")
+@pytest.mark.slow
 def test_the_command_runs_blas_on_one_thread():
     """run_from_command_line sets the BLAS thread count before numpy is first imported (the command
     line module imports none): the process keeps one thread after a BLAS call, where numpy's

@@ -29,6 +29,8 @@ from fmpy.build import build_platform_binary
 
 from helpers import ROOT, fmu_path
 
+pytestmark = pytest.mark.slow  # rebuilds every FMU with fmpy compile
+
 MODELS = sorted(
     p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml") if not p.parent.name.startswith("Test")
 )

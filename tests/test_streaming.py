@@ -49,6 +49,7 @@ def test_the_stream_csv_and_an_in_memory_run_agree_bit_for_bit(reference):
     assert summary["status"] == "complete" and summary["rows"] == rows
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_wall_times_keeps_every_row_written(reference, tmp_path):
     """Killed at a random time (up to 60 % of the uninterrupted run's wall time) after the first rows
     reached the file: sometimes while stepping, sometimes while writing signals.csv at the end."""

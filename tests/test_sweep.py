@@ -33,6 +33,7 @@ def test_grid_random_and_keys():
     assert len(sweep.default_spec(64).points) == 64
 
 
+@pytest.mark.slow
 def test_a_sweep_on_two_local_workers_gives_a_complete_table_and_keeps_a_failed_run(tmp_path):
     out = tmp_path / "sweep"
     argv = [
@@ -88,6 +89,7 @@ def test_a_reused_fmu_set_gives_the_results_of_fresh_instances():
     sweep._free_fmu_sets()
 
 
+@pytest.mark.slow
 def test_runs_on_an_existing_scheduler(tmp_path):
     from dask.distributed import LocalCluster
 

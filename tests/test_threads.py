@@ -52,6 +52,7 @@ def test_three_threads_in_c_match_serial_runs_bitwise(harness, fmu):
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
 @pytest.mark.skipif("libasan" in os.environ.get("LD_PRELOAD", ""), reason="valgrind cannot run a sanitizer build")
+@pytest.mark.sanitizer
 def test_no_data_race_under_helgrind(harness, fmu):
     cmd = ["valgrind", "--tool=helgrind", "--error-exitcode=4"] + threads_command(harness, fmu, HELGRIND_STEPS)
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)

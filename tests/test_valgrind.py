@@ -27,6 +27,8 @@ import pytest
 
 import fmi2_raw as R
 
+pytestmark = pytest.mark.sanitizer
+
 CYCLES = 10_000
 STEPS = 5  # doSteps per cycle, besides the state round trip and the reset cycle's step
 CALIBRATION = 60  # cycles timed under valgrind to predict the full run
