@@ -14,12 +14,18 @@ $(BUILD)/.setup-done: pyproject.toml
 	$(PYTHON) -m pip install -q -e ".[test]"
 	mkdir -p $(BUILD) && touch $@
 
+# The interpreter by one name, whichever it was started by (python or python3 beside it): cmake
+# rebuilds everything when Python3_EXECUTABLE changes, as it did between `python -m pytest` (the
+# tests' fixtures build with sys.executable) and `make` (python3).
+PYTHON_EXE = import os, sys; p = os.path.join(os.path.dirname(sys.executable), "python3"); \
+    print(p if os.path.exists(p) and os.path.samefile(p, sys.executable) else sys.executable)
+
 # The one build command (the tests' fixtures call it too). flock: builds started at once (a test
 # run and a shell) wait for each other.
 build:
 	mkdir -p $(BUILD)
 	flock $(BUILD)/.lock cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=$(BUILD_TYPE) \
-	    -DPython3_EXECUTABLE=$$($(PYTHON) -c "import sys; print(sys.executable)") $(CMAKE_ARGS) > /dev/null
+	    -DPython3_EXECUTABLE=$$($(PYTHON) -c '$(PYTHON_EXE)') $(CMAKE_ARGS) > /dev/null
 	flock $(BUILD)/.lock cmake --build $(BUILD) -j 2 $(if $(KEEP_GOING),-- -k)
 
 fmus: setup
