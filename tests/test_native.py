@@ -147,6 +147,7 @@ def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, 
     assert m.run().status == "complete" and m.engine_used == "native"
 
 
+@pytest.mark.slow
 def test_fmi3_extrapolation_and_coupling_estimate_in_the_compiled_loop(tmp_path):
     fmi2, fmi3 = _fmi_versions("draw_m", tmp_path, stop_time=0.5, extrapolation="quadratic")
     runs = [_run_estimating(fmi2, "native"), _run_estimating(fmi3, "native"), _run_estimating(fmi3, "python")]
@@ -224,6 +225,7 @@ def test_a_failure_is_reported_exactly_as_the_python_loop_reports_it(fmi, tmp_pa
 
 @pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("draw_m", 1.0)])
+@pytest.mark.slow
 def test_extrapolation_in_the_compiled_loop_is_the_python_loop_bit_for_bit(name, stop, extrapolation):
     """Results, coupling defects and energy residuals alike; "auto" now takes the compiled loop."""
     path = ROOT / "cosim" / "systems" / f"{name}.toml"
@@ -248,6 +250,7 @@ def _run_estimating(system, engine: str):
     return result
 
 
+@pytest.mark.slow
 def test_the_coupling_estimate_is_the_same_in_both_loops_with_zero_order_hold():
     system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml", {"stop_time": 1.0})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
