@@ -15,7 +15,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -26,7 +25,7 @@ import cosim.native as native
 from analysis.benchmarks.plan import FLOOR, run_floor
 from cosim.master import CosimError, Master
 from cosim.system import load_system
-from helpers import ROOT, fmu_path, require_built
+from helpers import ROOT, fmu_path, require_built, runs
 from helpers.systems import (
     connection,
     counter_instance,
@@ -129,7 +128,7 @@ def _fmi_versions(name: str, tmp_path, **overrides):
     return fmi2, fmi3
 
 
-@pytest.mark.parametrize("name", ["pendulum", "draw_m"])
+@pytest.mark.parametrize("name", ["pendulum", pytest.param("draw_m", marks=pytest.mark.slow)])
 def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, tmp_path):
     """The whole run: FMI 2.0 in the compiled loop, FMI 3.0 in the compiled loop and in the Python
     loop, every recorded signal the same; "auto" takes the compiled loop for FMI 3.0 too."""
@@ -148,6 +147,7 @@ def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, 
     assert m.run().status == "complete" and m.engine_used == "native"
 
 
+@pytest.mark.slow
 def test_fmi3_extrapolation_and_coupling_estimate_in_the_compiled_loop(tmp_path):
     fmi2, fmi3 = _fmi_versions("draw_m", tmp_path, stop_time=0.5, extrapolation="quadratic")
     runs = [_run_estimating(fmi2, "native"), _run_estimating(fmi3, "native"), _run_estimating(fmi3, "python")]
@@ -225,6 +225,7 @@ def test_a_failure_is_reported_exactly_as_the_python_loop_reports_it(fmi, tmp_pa
 
 @pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("draw_m", 1.0)])
+@pytest.mark.slow
 def test_extrapolation_in_the_compiled_loop_is_the_python_loop_bit_for_bit(name, stop, extrapolation):
     """Results, coupling defects and energy residuals alike; "auto" now takes the compiled loop."""
     path = ROOT / "cosim" / "systems" / f"{name}.toml"
@@ -249,6 +250,7 @@ def _run_estimating(system, engine: str):
     return result
 
 
+@pytest.mark.slow
 def test_the_coupling_estimate_is_the_same_in_both_loops_with_zero_order_hold():
     system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml", {"stop_time": 1.0})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
@@ -276,25 +278,17 @@ def test_ctrl_c_reaches_python_during_a_long_native_run(tmp_path):
     """SIGINT while the C loop runs: the run stops within a chunk, writes what it recorded, exits 130."""
     out = tmp_path / "out"
     env = dict(os.environ, MROBOT_ENGINE="native")
+    args = ["energy", "--stop-time", "5000", "--out", str(out), "--no-figures", "--no-progress"]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "cosim" / "run.py"),
-            "energy",
-            "--stop-time",
-            "5000",
-            "--out",
-            str(out),
-            "--no-figures",
-            "--no-progress",
-        ],
+        runs.with_ctrl_c(runs.command(*args)),
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.5)  # loading done, the C loop running
+    # loading done, the C loop running: its first rows are in the file
+    assert runs.wait_for(runs.rows_written(out, 11), proc, "the first rows"), proc.communicate()
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)

@@ -35,6 +35,8 @@ from cosim.fmu import LoadedInstance
 from cosim.scheduled import instance_for
 from helpers import ROOT, fmu_path
 
+pytestmark = pytest.mark.slow  # rebuilds every FMU with fmpy compile
+
 MODELS = sorted(
     p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml") if not p.parent.name.startswith("Test")
 )
