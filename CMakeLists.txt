@@ -40,6 +40,7 @@ file(GLOB MROBOT_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/models_src/mrobot/*.c)
 
 add_subdirectory(models_src)
 add_subdirectory(cosim/native)
+add_subdirectory(cosim/fmi/isolation)
 if(MROBOT_BUILD_ANALYSIS)
   add_subdirectory(analysis/benchmarks)
   add_subdirectory(analysis/monolithic)

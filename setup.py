@@ -49,8 +49,9 @@ class BuildPyWithNative(build_py):
         (package / "fmus").mkdir(exist_ok=True)
         for fmu in sorted(fmus.glob("*.fmu")):
             shutil.copy2(fmu, package / "fmus")
-        for built in ("lib/libcosimloop.so", "lib/libfmi2proxy.so", "bin/fmi2_worker"):
-            shutil.copy2(NATIVE_BUILD / built, package / "native")
+        shutil.copy2(NATIVE_BUILD / "lib" / "libcosimloop.so", package / "native")
+        for built in ("lib/libfmi2proxy.so", "bin/fmi2_worker"):  # crash isolation (cosim/fmi/isolation.py)
+            shutil.copy2(NATIVE_BUILD / built, package / "fmi" / "isolation")
         (package / "params").mkdir(exist_ok=True)
         shutil.copy2(HERE / "models_src" / "params" / "drive_closed_loops.toml", package / "params")
 

@@ -29,9 +29,11 @@ FMU_DIR = Path(os.environ.get("MROBOT_FMU_DIR", _built("fmus", "fmus"))).resolve
 NATIVE_LIBRARY = Path(
     os.environ.get("MROBOT_NATIVE_LIB", _built("build/lib/libcosimloop.so", "native/libcosimloop.so"))
 )
-# Crash isolation (cosim/isolation.py): the proxy binary and the worker program.
-FMI2_PROXY = Path(os.environ.get("MROBOT_FMI2_PROXY", _built("build/lib/libfmi2proxy.so", "native/libfmi2proxy.so")))
-FMI2_WORKER = Path(os.environ.get("MROBOT_FMI2_WORKER", _built("build/bin/fmi2_worker", "native/fmi2_worker")))
+# Crash isolation (cosim/fmi/isolation.py): the proxy binary and the worker program.
+FMI2_PROXY = Path(
+    os.environ.get("MROBOT_FMI2_PROXY", _built("build/lib/libfmi2proxy.so", "fmi/isolation/libfmi2proxy.so"))
+)
+FMI2_WORKER = Path(os.environ.get("MROBOT_FMI2_WORKER", _built("build/bin/fmi2_worker", "fmi/isolation/fmi2_worker")))
 # The drive's closed loops as designed (written by analysis/drive_design.py), for the loops scenario.
 CLOSED_LOOPS = _built("models_src/params/drive_closed_loops.toml", "params/drive_closed_loops.toml")
 

@@ -40,7 +40,7 @@ import numpy as np
 
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
-from .fmu import FmuError, LoadedInstance, LoadedSystem
+from .fmi.fmi2 import FmuError, LoadedInstance, LoadedSystem
 from .observers import Observer, SamplingPlan, check_observer
 from .recorder import Recorder, atomic_write_json
 from .schedule import SET, STEP, schedule_for

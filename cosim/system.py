@@ -49,9 +49,9 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from .fmu3 import is_fmi3, scalar_variables
+from .fmi.fmi3 import is_fmi3, scalar_variables
+from .fmi.fmi3_scheduled import is_scheduled
 from .locations import FMU_DIR, PACKAGE_PARENT
-from .scheduled import is_scheduled
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str  # a parameter value, typed as its variable

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fmu import C_TYPES, NP_TYPES, LoadedInstance
+from .fmi.fmi2 import C_TYPES, NP_TYPES, LoadedInstance
 
 
 @dataclass(frozen=True, eq=False)

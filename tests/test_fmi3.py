@@ -38,7 +38,7 @@ from helpers.systems import with_fmi3_fmus
 
 sys.path.insert(0, str(Path(__file__).parent / "c"))
 import fmi2_raw as R  # noqa: E402
-from cosim.fmu3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
+from cosim.fmi.fmi3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
 
 MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 FMI3_FMUS = FMUS / "fmi3"

@@ -12,7 +12,7 @@ import os
 import numpy as np
 import pytest
 
-from cosim.isolation import PROXY, WORKER
+from cosim.fmi.isolation import PROXY, WORKER
 from cosim.master import CosimError, run_system
 from cosim.recorder import read_csv
 from cosim.system import SystemFileError, load_named_system, load_system
@@ -134,7 +134,7 @@ def test_status_inquiries_of_an_isolated_fmu_are_its_own(tmp_path):
     through the worker gives the status and value the FMU gives in process."""
     from fmpy import extract, read_model_description
 
-    from cosim.isolation import isolated_copy
+    from cosim.fmi.isolation import isolated_copy
 
     path = FMUS / "TestCounter.fmu"
     md = read_model_description(path)

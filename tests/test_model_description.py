@@ -23,8 +23,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.fmu import extracted
-from cosim.fmu3 import _element_name, _size, scalar_view, start_values
+from cosim.fmi.fmi2 import extracted
+from cosim.fmi.fmi3 import _element_name, _size, scalar_view, start_values
 from cosim.system import load_system
 from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path

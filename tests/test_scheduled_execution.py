@@ -26,10 +26,10 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
 
-from cosim.fmu import FmuError, LoadedSystem
-from cosim.fmu3 import ERROR, OK, open_library3, scalar_view
+from cosim.fmi.fmi2 import FmuError, LoadedSystem
+from cosim.fmi.fmi3 import ERROR, OK, open_library3, scalar_view
+from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.master import Master
-from cosim.scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.system import load_system
 from helpers import FMUS, ROOT
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description
 
-from cosim.fmu import Slave, extracted
+from cosim.fmi.fmi2 import Slave, extracted
 
 ROOT = Path(__file__).resolve().parents[2]
 FMUS = ROOT / "fmus"

@@ -20,7 +20,7 @@ from pathlib import Path
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import fmi2CallbackFunctions  # noqa: F401 - the tests build an empty one
 
-from cosim.fmu import (  # noqa: F401
+from cosim.fmi.fmi2 import (  # noqa: F401
     DISCARD,
     ERROR,
     FATAL,
@@ -349,7 +349,7 @@ def fmi3_run_arguments(md, binary: str, steps: int) -> list[str]:
     """<binary> <token> <step size> <steps> <vr:n,...> [vr:start,... ...], as tests/c/fmi3_run.c takes
     them from an FMI 3.0 model description: every Float64 printed (arrays whole), every Float64 input
     driven around its start values."""
-    from cosim.fmu3 import start_values
+    from cosim.fmi.fmi3 import start_values
 
     floats = [v for v in md.modelVariables if v.type == "Float64" and v.causality != "independent"]
     size = {v.valueReference: int(v.dimensions[0].start) if v.dimensions else 1 for v in floats}

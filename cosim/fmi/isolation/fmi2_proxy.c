@@ -5,7 +5,7 @@
  * later call returns fmi2Fatal, so the importer stops cleanly and keeps what it recorded.
  *
  * The proxy finds the real binary and the worker from a file beside itself, <this binary>.target:
- * the real binary's path on the first line, the worker's on the second (cosim/isolation.py
+ * the real binary's path on the first line, the worker's on the second (cosim/fmi/isolation.py
  * writes it). */
 #define _GNU_SOURCE
 #include <dlfcn.h>

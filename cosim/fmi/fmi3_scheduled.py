@@ -30,7 +30,7 @@ from pathlib import Path
 
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .fmu3 import WARNING, Instance3
+from .fmi3 import WARNING, Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
 START_TIME = 0.0  # the master's runs start at 0 (Instance3.setup_and_enter_initialization)

@@ -362,8 +362,8 @@ class LoadedSystem:
     def _instance(self, inst, unzip_dir: str):
         """An FMI 2.0 instance, or for an FMI 3.0 FMU its translation to the same interface (fmu3.py;
         a Scheduled Execution FMU's with its scheduler, scheduled.py)."""
-        from .fmu3 import is_fmi3
-        from .scheduled import instance_for
+        from .fmi3 import is_fmi3
+        from .fmi3_scheduled import instance_for
 
         if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
             return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES, FmuError)

@@ -32,7 +32,7 @@ import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 from fmpy.model_description import ScalarVariable
 
-from .fmu import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, restore_fmu_state, serialized_fmu_state
+from .fmi2 import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, restore_fmu_state, serialized_fmu_state
 
 FMI3_STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 OK, WARNING, DISCARD, ERROR, FATAL = range(len(FMI3_STATUS_NAMES))

@@ -14,8 +14,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from .locations import FMI2_PROXY as PROXY
-from .locations import FMI2_WORKER as WORKER
+from ..locations import FMI2_PROXY as PROXY
+from ..locations import FMI2_WORKER as WORKER
 
 
 class IsolationUnavailable(RuntimeError):
