@@ -40,7 +40,8 @@ import numpy as np
 
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
-from .fmi.fmi2 import FmuError, LoadedInstance, LoadedSystem
+from .fmi.base import FmuError, Instance
+from .fmi.loading import LoadedSystem
 from .observers import Observer, SamplingPlan, check_observer
 from .recorder import Recorder, atomic_write_json
 from .schedule import SET, STEP, schedule_for
@@ -319,7 +320,7 @@ class Master:
         self.recorder = self._recorder() if record else None
         self.observers: list[Observer] = [self.recorder] if self.recorder is not None else []
         self.engine_used: str | None = None  # "python" or "native" once a run has chosen
-        self.li: list[LoadedInstance] = []
+        self.li: list[Instance] = []
         self.transfers: Transfers | None = None
         self.sampling: SamplingPlan | None = None
         self.init_passes, self.init_converged = 0, False

@@ -34,7 +34,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .fmi.fmi2 import C_TYPES, NP_TYPES, LoadedInstance
+from .fmi.base import C_TYPES, NP_TYPES, Instance
 from .transfers import value_array
 
 CHUNK_ROWS = 8192  # rows of a chunk buffer (more when one period of the schedule needs more)
@@ -91,7 +91,7 @@ class Sampler:
         self,
         interval_ticks: int,
         observers: list,
-        li: list[LoadedInstance],
+        li: list[Instance],
         names: list[str],
         stop_ticks: int,
         base_tick: float,
@@ -146,7 +146,7 @@ class Sampler:
         self.filled = 0
 
 
-def _sample_groups(variables: list[tuple[str, str]], li: list[LoadedInstance], names: list[str]) -> list[SampleGroup]:
+def _sample_groups(variables: list[tuple[str, str]], li: list[Instance], names: list[str]) -> list[SampleGroup]:
     """One group per (instance, type), in the order of first appearance."""
     index = {n: k for k, n in enumerate(names)}
     by_key: dict[tuple[str, str], list[tuple[int, str]]] = {}
@@ -188,7 +188,7 @@ def check_observer(observer, system) -> None:
 class SamplingPlan:
     """Every sampler of a run, and the next tick any of them samples at."""
 
-    def __init__(self, observers: list, li: list[LoadedInstance], names: list[str], system, period: int):
+    def __init__(self, observers: list, li: list[Instance], names: list[str], system, period: int):
         by_interval: dict[int, list] = {}
         for obs in observers:
             if obs.variables:

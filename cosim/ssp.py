@@ -32,7 +32,7 @@ the same model gives its elements and that the system files use, and a connector
 SSP 1.0 one of the scalar (``ssc:Real`` for Float64, ``ssc:Integer`` for Int32, which SSP 2.0
 defines as the same types). So one SSD describes the system with either FMI version of its FMUs,
 and parameter values name elements (``arm.q0[2]``) alike; the connectors are those of
-``cosim.fmu3.scalar_view``.
+``cosim.fmi.description.scalar_view``.
 
 Annotations come beside the standard content, never instead of it: a tool that knows none of
 them still finds the components, wiring and values. SSP has no notion of a master algorithm: what

@@ -157,7 +157,7 @@ def reused_fmu_set(system):
     """The worker's FMU set for ``system``: loaded once, then fmi2Reset and this run's parameters
     applied (fmi2Reset returns every value to its start value, so only the run's own parameters
     differ from a fresh instance). A set that cannot be reset is freed and loaded anew."""
-    from cosim.fmi.fmi2 import LoadedSystem
+    from cosim.fmi.loading import LoadedSystem
 
     key = _set_key(system)
     loaded = _FMU_SETS.get(key)

@@ -49,8 +49,7 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from .fmi.fmi3 import is_fmi3, scalar_variables
-from .fmi.fmi3_scheduled import is_scheduled
+from .fmi.description import is_fmi3, is_scheduled, scalar_variables
 from .locations import FMU_DIR, PACKAGE_PARENT
 
 PathLike = str | os.PathLike
@@ -128,7 +127,7 @@ class Instance:
     fmu: Fmu
     step_ticks: int
     parameters: dict[str, Value]  # scalar name -> value (already type-checked)
-    isolate: bool = False  # run in a worker process of its own (cosim/isolation.py)
+    isolate: bool = False  # run in a worker process of its own (cosim/fmi/isolation.py)
 
 
 @dataclass(frozen=True)
@@ -345,7 +344,7 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
         isolate = spec.get("isolate", False)
         if not isinstance(isolate, bool):
             chk.error(f"{where} field 'isolate'", f"{isolate!r} is not true or false")
-        elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/isolation.py) speaks FMI 2.0
+        elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/fmi/isolation.py) speaks FMI 2.0
             chk.error(f"{where} field 'isolate'", f"true: {fmu.path.name} is an FMI 3.0 FMU; isolation is for FMI 2.0")
         instances[name] = Instance(
             name=name, fmu=fmu, step_ticks=step_ticks, parameters=params, isolate=isolate is True

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fmi.fmi2 import C_TYPES, NP_TYPES, LoadedInstance
+from .fmi.base import C_TYPES, NP_TYPES, Instance
 
 
 @dataclass(frozen=True, eq=False)
@@ -62,7 +62,7 @@ def value_array(vrs: list[int]) -> ctypes.Array:
 class Transfers:
     """Value buffers of every connected output and the get/set groups of each instance."""
 
-    def __init__(self, system, instances: dict[str, LoadedInstance], names: list[str]):
+    def __init__(self, system, instances: dict[str, Instance], names: list[str]):
         index = {n: k for k, n in enumerate(names)}
         self.values: dict[str, np.ndarray] = {}
         self.gets: list[list[GetGroup]] = [[] for _ in names]
@@ -81,7 +81,7 @@ class Transfers:
                 if ins:
                     self.sets[k].append(self._set_group(k, li, t, ins, position, index))
 
-    def _get_group(self, k: int, li: LoadedInstance, t: str, variables: list[str], start: int) -> GetGroup:
+    def _get_group(self, k: int, li: Instance, t: str, variables: list[str], start: int) -> GetGroup:
         buf = self.values[t]
         target = ctypes.cast(buf.ctypes.data + start * buf.itemsize, POINTER(C_TYPES[t]))
         return GetGroup(
@@ -95,7 +95,7 @@ class Transfers:
         )
 
     @staticmethod
-    def _set_group(k: int, li: LoadedInstance, t: str, conns: list, position: dict, index: dict) -> SetGroup:
+    def _set_group(k: int, li: Instance, t: str, conns: list, position: dict, index: dict) -> SetGroup:
         inputs = np.zeros(len(conns), dtype=NP_TYPES[t])
         return SetGroup(
             instance=k,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-from cosim.fmi.fmi2 import STATUS_NAMES, extracted, short_status
+from cosim.fmi.base import STATUS_NAMES, extracted, short_status
 from cosim.fmi.fmi2 import Slave as _Slave
 
 STATUS = [short_status(s) for s in range(len(STATUS_NAMES))]  # "OK" .. "Pending", as the log has them

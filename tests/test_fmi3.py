@@ -38,7 +38,9 @@ from helpers.systems import with_fmi3_fmus
 
 sys.path.insert(0, str(Path(__file__).parent / "c"))
 import fmi2_raw as R  # noqa: E402
-from cosim.fmi.fmi3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
+from cosim.fmi.base import ERROR, OK  # noqa: E402
+from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
+from cosim.fmi.fmi3 import ScalarFunctions, library_path, open_library3  # noqa: E402
 
 MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 FMI3_FMUS = FMUS / "fmi3"
@@ -171,7 +173,7 @@ def vrs3(values) -> C.Array:
 
 class Run3:
     """An FMI 3.0 instance driven like fmi2_raw.Instance: the FMI 2.0 FMU's scalar value references
-    (the scalar view gives the same ones), through cosim.fmu3's translation to whole arrays."""
+    (the scalar view gives the same ones), through cosim.fmi.fmi3's translation to whole arrays."""
 
     def __init__(self, fmu2: R.FmuBinary, b: Binary3, name: str = "instance"):
         self.fmu2, self.b = fmu2, b
@@ -384,7 +386,7 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     tables = []
     for path in (ROOT / "cosim" / "systems" / "draw_m.toml", fmi3_path):
         master = Master(load_system(path))
-        master.engine = "python"  # the translation of cosim/fmu3.py (the compiled loop: tests/test_native.py)
+        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
         result = master.run()
         assert result.status == "complete"
         tables.append(result.table)

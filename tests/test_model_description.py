@@ -23,8 +23,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.fmi.fmi2 import extracted
-from cosim.fmi.fmi3 import _element_name, _size, scalar_view, start_values
+from cosim.fmi.base import extracted
+from cosim.fmi.description import _element_name, _size, scalar_view, start_values
 from cosim.system import load_system
 from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path
@@ -243,7 +243,7 @@ class StateProbe(Probe):
 def _perturbed(var, base) -> list:
     """Two values unlike ``base`` that the variable's min/max still allow; small relative moves keep
     physical parameters physical (a link's inertias stay those of a rigid body). ``var``: an FMI 2.0
-    scalar (cosim.fmu3.scalar_view gives an FMI 3.0 element as one)."""
+    scalar (cosim.fmi.description.scalar_view gives an FMI 3.0 element as one)."""
     if var.type == "Boolean":
         return [not base]
     if var.name in SCALED_PERTURBATION:

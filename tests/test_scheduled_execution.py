@@ -1,5 +1,5 @@
 """The drive's loops as FMI 3.0 clocks: the Scheduled Execution drive (fmus/fmi3/scheduled/
-Motor8526Drive.fmu) run by the master's scheduled-execution mode (cosim/scheduled.py).
+Motor8526Drive.fmu) run by the master's scheduled-execution mode (cosim/fmi/fmi3_scheduled.py).
 
 - It validates against the FMI 3.0 schema and fmpy's checks: three constant periodic input clocks
   with the intervals T_current, T_velocity, T_position and rate-monotonic priorities, each loop's
@@ -26,9 +26,11 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
 
-from cosim.fmi.fmi2 import FmuError, LoadedSystem
-from cosim.fmi.fmi3 import ERROR, OK, open_library3, scalar_view
+from cosim.fmi.base import ERROR, OK, FmuError
+from cosim.fmi.description import scalar_view
+from cosim.fmi.fmi3 import open_library3
 from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
+from cosim.fmi.loading import LoadedSystem
 from cosim.master import Master
 from cosim.system import load_system
 from helpers import FMUS, ROOT
@@ -424,7 +426,11 @@ def test_a_period_parameter_away_from_its_clocks_interval_is_refused(se):
 
 def test_a_failed_activation_in_the_master_names_the_function(tmp_path):
     system = pendulum_system(tmp_path, SE_FMU)
-    inst = ScheduledInstance("drive", extract(str(SE_FMU)), system.fmus["Motor8526Drive"].md, error_type=FmuError)
+    inst = ScheduledInstance(
+        "drive",
+        extract(str(SE_FMU)),
+        system.fmus["Motor8526Drive"].md,
+    )
     try:
         inst.setup_and_enter_initialization(1.0)
         inst.exit_initialization()

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract
 
-from cosim.fmi.fmi2 import LoadedSystem
-from cosim.fmi.fmi3 import is_fmi3
+from cosim.fmi.description import is_fmi3
+from cosim.fmi.loading import LoadedSystem
 from cosim.master import INIT_PASSES
 from cosim.observers import SamplingPlan
 from cosim.recorder import Recorder

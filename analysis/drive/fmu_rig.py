@@ -1,4 +1,4 @@
-"""A small co-simulation test rig for one Motor8526Drive on one Pendulum, on the FMU layer (cosim/fmu.py).
+"""A small co-simulation test rig for one Motor8526Drive on one Pendulum, on the FMU layer (cosim/fmi/).
 
 One loop in Python, fixed communication step h, Gauss-Seidel order (the order analysis.drive.model
 predicts): at t_n the drive reads the load's q, dq as its encoder and steps; then the load steps
@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description
 
-from cosim.fmi.fmi2 import Slave, extracted
+from cosim.fmi.base import extracted
+from cosim.fmi.fmi2 import Slave
 
 ROOT = Path(__file__).resolve().parents[2]
 FMUS = ROOT / "fmus"

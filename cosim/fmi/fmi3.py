@@ -1,13 +1,11 @@
-"""FMI 3.0 Co-Simulation FMUs for the master, behind the same instance interface as FMI 2.0's.
+"""FMI 3.0 Co-Simulation FMUs for the master, behind the same instance interface as FMI 2.0's
+(cosim/fmi/base.py's Instance).
 
 The master and its system files think in scalars of four types: ``arm.q[2]`` is a Real with a
 value reference of its own. An FMI 3.0 FMU has array variables (``q``, one value reference, a
-<Dimension>) and other type names (Float64, Int32). This module gives an FMI 3.0 FMU that scalar
-view:
+<Dimension>) and other type names (Float64, Int32). cosim/fmi/description.py gives an FMI 3.0 FMU
+that scalar view (``scalar_view``, ``scalar_variables``); this module runs it:
 
-* ``scalar_variables(md)``: every element of every variable as a scalar in FMI 2.0 terms (``q[2]``,
-  type Real, a value reference counted per type over the elements in declaration order), for
-  cosim/system.py's checks and the master's value-reference arrays;
 * ``Instance3``: one instantiated FMI 3.0 FMU with the FMI 2.0 instance's methods and raw
   functions (``fn["GetReal"]``, ``fn["DoStep"]``, ... and the same under ``raw.fmi2GetReal``),
   taking scalar value references and translating each call into FMI 3.0 calls on whole arrays
@@ -15,7 +13,7 @@ view:
   values: parameters and inputs change only when the importer sets them, and FMI 3.0 reads no
   values in Instantiated, where parameters are set).
 
-The raw functions are Python callables; the master's compiled loop (cosim/native) calls the fmi3
+The raw functions are Python callables; the master's compiled loop (cosim/engine/native_loop.py) calls the fmi3
 functions themselves instead, on the same element buffers (``Instance3.native_call``).
 """
 
@@ -30,22 +28,17 @@ from types import SimpleNamespace
 
 import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
-from fmpy.model_description import ScalarVariable
 
-from .fmi2 import FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, restore_fmu_state, serialized_fmu_state
+from .base import ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
+from .description import FMI3_TYPE_OF, PLATFORM, SCALAR_TYPE_OF, Element, scalar_view, start_values
 
-FMI3_STATUS_NAMES = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
-OK, WARNING, DISCARD, ERROR, FATAL = range(len(FMI3_STATUS_NAMES))
-# FMI 3.0 type of each scalar type the master knows, and the C element type of its value arrays
-FMI3_TYPE_OF = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
-SCALAR_TYPE_OF = {v: k for k, v in FMI3_TYPE_OF.items()}
 # the FMI 3.0 call behind each raw function the master calls by its FMI 2.0 name (for error reports)
 FMI3_CALL_OF = {
     "fmi2DoStep": "fmi3DoStep",
     **{f"fmi2{d}{s}": f"fmi3{d}{t}" for d in ("Get", "Set") for s, t in FMI3_TYPE_OF.items()},
 }
+# the C element type of each FMI 3.0 type's value arrays
 C_TYPES3 = {"Float64": c_double, "Int32": c_int32, "Boolean": c_bool, "String": c_char_p}
-PLATFORM = "x86_64-linux"
 
 _vr, _inst = POINTER(c_uint32), c_void_p
 
@@ -109,14 +102,6 @@ PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the fun
 }
 
 
-def fmi3_status_name(status: int) -> str:
-    return FMI3_STATUS_NAMES[status] if 0 <= status < len(FMI3_STATUS_NAMES) else str(status)
-
-
-def is_fmi3(md) -> bool:
-    return str(md.fmiVersion).startswith("3")
-
-
 def open_library3(path: Path | str) -> ctypes.CDLL:
     """An FMI 3.0 FMU's shared library on its own, its fmi3 functions typed from PROTOTYPES3."""
     dll = ctypes.CDLL(str(path), mode=ctypes.RTLD_LOCAL)
@@ -130,99 +115,6 @@ def open_library3(path: Path | str) -> ctypes.CDLL:
 def library_path(unzip_dir: str | Path, md) -> Path:
     interface = md.coSimulation or md.scheduledExecution
     return Path(unzip_dir) / "binaries" / PLATFORM / f"{interface.modelIdentifier}.so"
-
-
-# ----------------------------------------------------------------------------------- scalar view
-@dataclass(frozen=True)
-class Element:
-    """Where a scalar of the view lives in the FMU: a variable's value reference and element index."""
-
-    vr: int
-    index: int
-    size: int  # the variable's number of elements
-    type: str  # FMI 3.0 type name
-
-
-def _size(variable) -> int:
-    size = 1
-    for d in variable.dimensions:
-        if d.start is None:
-            raise ValueError(f"{variable.name}: an array whose size is a structural parameter is not supported")
-        size *= int(d.start)
-    return size
-
-
-def _starts(variable, size: int) -> list:
-    start = variable.start
-    if start is None:
-        return [None] * size
-    values = start.split() if isinstance(start, str) and variable.type != "String" else [start]
-    return values * size if len(values) == 1 else values
-
-
-def scalar_view(md) -> tuple[dict[str, ScalarVariable], dict[tuple[str, int], Element]]:
-    """(scalar name -> fmpy ScalarVariable in FMI 2.0 terms, (scalar type, scalar vr) -> Element).
-
-    Names: ``q[1]`` .. ``q[n]`` for an array (row-major for more dimensions: ``A[1,2]``; ``der(q[1])``
-    .. for a state derivative ``der(q)``), the name itself for a scalar. Value references: per scalar
-    type, 0, 1, ... over the elements in the order of the FMI 3.0 value references. Variables of
-    other FMI 3.0 types (and the independent variable)
-    are left out."""
-    scalars, where = {}, {}
-    counters = {t: 0 for t in FMI3_TYPE_OF}
-    for v in sorted(md.modelVariables, key=lambda v: v.valueReference):
-        if v.type not in SCALAR_TYPE_OF or v.causality == "independent":
-            continue
-        stype, size = SCALAR_TYPE_OF[v.type], _size(v)
-        dims = [int(d.start) for d in v.dimensions]
-        for k, start in enumerate(_starts(v, size)):
-            name = v.name if not dims else _element_name(v.name, ",".join(str(i + 1) for i in _unravel(k, dims)))
-            s = ScalarVariable(name=name, valueReference=counters[stype])
-            s.type, s.causality, s.variability, s.initial = stype, v.causality, v.variability, v.initial
-            s.description, s.unit, s.min, s.max, s.start = v.description, v.unit, v.min, v.max, start
-            scalars[name] = s
-            where[(stype, counters[stype])] = Element(v.valueReference, k, size, v.type)
-            counters[stype] += 1
-    return scalars, where
-
-
-def _element_name(array: str, index: str) -> str:
-    """``q[2]``; the element of a state derivative array ``der(q)`` is ``der(q[2])``, the name FMI 2.0
-    gives it."""
-    if array.startswith("der(") and array.endswith(")"):
-        return f"der({array[4:-1]}[{index}])"
-    return f"{array}[{index}]"
-
-
-def _unravel(k: int, dims: list[int]) -> list[int]:
-    out = []
-    for d in reversed(dims):
-        out.append(k % d)
-        k //= d
-    return out[::-1]
-
-
-def scalar_variables(md) -> dict[str, ScalarVariable]:
-    return scalar_view(md)[0]
-
-
-def _parse(ftype: str, text):
-    if ftype == "Float64":
-        return float(text)
-    if ftype == "Int32":
-        return int(text)
-    if ftype == "Boolean":
-        return text in (True, "true", "1", 1)
-    return str(text).encode()
-
-
-def start_values(md) -> dict[int, list]:
-    """Per value reference of a parameter or input: its elements' start values."""
-    return {
-        v.valueReference: [_parse(v.type, x) for x in _starts(v, _size(v))]
-        for v in md.modelVariables
-        if v.type in SCALAR_TYPE_OF and v.causality in ("parameter", "input") and v.start is not None
-    }
 
 
 # --------------------------------------------------------------------------------- raw functions
@@ -248,7 +140,7 @@ class ScalarFunctions:
     """FMI 2.0-style raw functions over an FMI 3.0 library: ``GetReal(instance, vrs, n, values)``,
     ``SetReal(...)``, ... and ``DoStep(instance, t, h, noSetFMUStatePriorToCurrentPoint)``, each
     returning the FMI status. A plan is made once per direction and distinct list of value
-    references: a set's elements stay in its buffer, which cosim/native hands to C."""
+    references: a set's elements stay in its buffer, which cosim/engine/native_loop.py hands to C."""
 
     def __init__(self, dll: ctypes.CDLL, where: dict[tuple[str, int], Element], starts: dict[int, list]):
         self.dll, self.where, self.starts = dll, where, starts
@@ -332,25 +224,18 @@ class NativeCall:
 
 
 # -------------------------------------------------------------------------------------- instance
-class FmuError3(RuntimeError):
-    pass
-
-
-class Instance3:
+class Instance3(Instance):
     """One FMI 3.0 Co-Simulation instance with the FMI 2.0 instance's interface (see the module doc).
 
-    ``log`` keeps the last ``log_lines`` lines "[fmi3Error] [category] message"; ``fail`` raises
-    ``error_type(instance, function, time, status, log, what)`` (the master passes its FmuError)."""
+    ``log`` keeps the last ``log_lines`` lines, "[fmi3Error] [category] message" as text; a failed
+    call raises FmuError naming the FMI 3.0 function it made."""
 
     fmi_version = "3.0"
 
-    def __init__(
-        self, name: str, unzip_dir: str, md, log_lines: int | None = 20, error_type=None, logging_on: bool = False
-    ):
+    def __init__(self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False):
         self.name, self.md = name, md
         self.variables, where = scalar_view(md)
-        self.error_type = error_type
-        self.log: deque[str] = deque(maxlen=log_lines)
+        self.log: deque[LogLine3] = deque(maxlen=log_lines)
         self.log_count = 0
         self.dll = open_library3(library_path(unzip_dir, md))
         self._logger = fmi3LogMessageCallback(self._on_log)
@@ -379,59 +264,18 @@ class Instance3:
 
     def _on_log(self, environment, status, category, message) -> None:
         self.log.append(
-            f"[{fmi3_status_name(status)}] [{(category or b'').decode()}] {(message or b'').decode('utf-8', 'replace')}"
+            LogLine3(short_status(status), (category or b"").decode(), (message or b"").decode("utf-8", "replace"))
         )
         self.log_count += 1
 
-    def log_text(self) -> list[str]:
-        return list(self.log)
-
-    # ------------------------------------------------------------------------- names and types
-    def vr(self, name: str) -> int:
-        return self.variables[name].valueReference
-
-    value_reference = vr
-
-    def vrs(self, names) -> list[int]:
-        return [self.vr(n) for n in names]
-
-    def type_of(self, name: str) -> str:
-        return self.variables[name].type
+    vr = Instance.value_reference
 
     # ------------------------------------------------------------------------------------ calls
     def fail(self, function: str, time: float, status: int, what: str = "") -> None:
         """Raise the error of a failed call; a call the master names in FMI 2.0 terms ("fmi2GetReal
         (sampling)") is reported by the FMI 3.0 function it made ("fmi3GetFloat64 (sampling)")."""
         call, space, rest = function.partition(" ")
-        function = FMI3_CALL_OF.get(call, call) + space + rest
-        if self.error_type is not None:
-            raise self.error_type(self.name, function, time, status, self.log_text(), what)
-        raise FmuError3(
-            f"instance {self.name!r}: {function} ({what}) returned {fmi3_status_name(status)} at "
-            f"t = {time:.9g} s; the FMU's last log lines:\n" + "\n".join(self.log)
-        )
-
-    def check(self, status: int, function: str, time: float, what: str = "") -> None:
-        if status > WARNING:
-            self.fail(function, time, status, what)
-
-    def set_value(self, name: str, value, time: float = 0.0) -> None:
-        """Set one scalar (an element of an array alike) by its type; failure quotes the FMU's log."""
-        t = self.type_of(name)
-        vrs = (ctypes.c_uint * 1)(self.vr(name))
-        if t == "String":
-            values = (c_char_p * 1)(str(value).encode())
-        elif t == "Real":
-            values = (c_double * 1)(float(value))
-        else:
-            values = (c_int * 1)(int(value))
-        self.check(
-            self.fn[f"Set{t}"](self.component, vrs, 1, values), f"fmi3Set{FMI3_TYPE_OF[t]}", time, f"{name} = {value!r}"
-        )
-
-    def apply_parameters(self, parameters: dict) -> None:
-        for name, value in parameters.items():
-            self.set_value(name, value)
+        super().fail(FMI3_CALL_OF.get(call, call) + space + rest, time, status, what)
 
     def setup_and_enter_initialization(self, stop_time: float) -> None:
         self.check(
@@ -448,24 +292,17 @@ class Instance3:
         self.functions.reset()
 
     # ---------------------------------------------------------------------------- FMU state
-    # The FMU's state alone: the element values the translation last set (``ScalarFunctions``)
-    # need no saving, as a resumed run's new instance has its parameters applied again and the
-    # master sets every connected element from its restored buffers before the next step.
-    def serialized_state(self, time: float) -> bytes:
-        """The FMU's state as bytes (fmi3GetFMUState, fmi3SerializeFMUState), e.g. for a checkpoint."""
-        return serialized_fmu_state(self, self._state_call, time)
-
-    def restore_serialized_state(self, data: bytes, time: float) -> None:
-        """Put the FMU into a state ``serialized_state`` gave (fmi3DeserializeFMUState, fmi3SetFMUState)."""
-        restore_fmu_state(self, self._state_call, data, time)
-
+    # The FMU's state alone (Instance.serialized_state): the element values the translation last
+    # set (``ScalarFunctions``) need no saving, as a resumed run's new instance has its parameters
+    # applied again and the master sets every connected element from its restored buffers before
+    # the next step.
     def _state_call(self, name: str):
         call = fmi3_state_call(name)
         return getattr(self.dll, call), call
 
     # ------------------------------------------------------------------- for the compiled loop
     def native_call(self, direction: str, stype: str, vrs, n: int) -> NativeCall:
-        """The raw fmi3 call behind ``fn[direction + stype](component, vrs, n, ...)`` (cosim/native)."""
+        """The raw fmi3 call behind ``fn[direction + stype](component, vrs, n, ...)`` (cosim/engine/native_loop.py)."""
         plan = self.functions.plan(direction, stype, vrs, n)
         function = getattr(self.dll, f"fmi3{direction}{FMI3_TYPE_OF[stype]}")
         return NativeCall(plan, ctypes.cast(function, c_void_p).value, np.array(plan.positions, dtype=np.int64))
@@ -474,10 +311,6 @@ class Instance3:
         """The address of the library's fmi3DoStep."""
         return ctypes.cast(self.dll.fmi3DoStep, c_void_p).value
 
-    def free(self) -> None:
-        """Terminate (when the state allows) and free; never raises."""
-        if self.freed or not self.component:
-            return
-        self.freed = True
+    def _release(self) -> None:
         self.dll.fmi3Terminate(self.component)  # refused before initialization: fine
         self.dll.fmi3FreeInstance(self.component)

@@ -4,7 +4,7 @@ A Scheduled Execution FMU (an FMI 3.0 FMU with ``<ScheduledExecution>`` and no `
 e.g. fmus/fmi3/scheduled/Motor8526Drive.fmu) has no doStep: its importer runs each of its model
 partitions with fmi3ActivateModelPartition at the activations of the partition's input clock, in
 priority order where clocks activate at the same time. ``ScheduledInstance`` is such an instance
-behind the interface of the master's other instances (cosim/fmu3.py ``Instance3``), so the master's
+behind the interface of the master's other instances (cosim/fmi/fmi3.py ``Instance3``), so the master's
 loop, transfers and observers run it unchanged: its ``DoStep`` from t to t + h is the scheduler,
 activating every clock activation in [t, t + h) in time order, those of one instant in priority
 order (smallest value first, as the standard has it). Values are exchanged with the other instances
@@ -30,7 +30,9 @@ from pathlib import Path
 
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .fmi3 import WARNING, Instance3
+from .base import WARNING
+from .description import is_scheduled
+from .fmi3 import Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
 START_TIME = 0.0  # the master's runs start at 0 (Instance3.setup_and_enter_initialization)
@@ -42,11 +44,6 @@ PROTOTYPES_SE = {
     ),
     "fmi3ActivateModelPartition": (c_int, [c_void_p, c_uint32, c_double]),
 }
-
-
-def is_scheduled(md) -> bool:
-    """A Scheduled Execution FMU: the master runs it through ScheduledInstance."""
-    return getattr(md, "scheduledExecution", None) is not None and md.coSimulation is None
 
 
 @dataclass(frozen=True)
@@ -127,11 +124,9 @@ class ScheduledInstance(Instance3):
 
     instantiate_function = "fmi3InstantiateScheduledExecution"
 
-    def __init__(
-        self, name: str, unzip_dir: str, md, log_lines: int | None = 20, error_type=None, logging_on: bool = False
-    ):
+    def __init__(self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False):
         clocks = input_clocks(unzip_dir)
-        super().__init__(name, unzip_dir, md, log_lines, error_type, logging_on)
+        super().__init__(name, unzip_dir, md, log_lines, logging_on)
         self.scheduler = Scheduler(self, clocks)
         self.fn["DoStep"] = self.raw.fmi2DoStep = self.scheduler.step
 
@@ -159,7 +154,7 @@ class ScheduledInstance(Instance3):
         super().fail(function, time, status, what)
 
 
-def instance_for(name: str, unzip_dir: str, md, log_lines: int | None, error_type) -> Instance3:
+def instance_for(name: str, unzip_dir: str, md, log_lines: int | None) -> Instance3:
     """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU."""
     cls = ScheduledInstance if is_scheduled(md) else Instance3
-    return cls(name, unzip_dir, md, log_lines, error_type)
+    return cls(name, unzip_dir, md, log_lines)

@@ -1,7 +1,7 @@
 """Crash isolation: an FMU instance run in a worker process of its own.
 
 An isolated instance is loaded like any other, from a copy of its unzipped FMU in which the binary
-is the proxy (``cosim/native/isolation/fmi2_proxy.c``): the same FMI 2.0 functions, each forwarded
+is the proxy (``cosim/fmi/isolation/fmi2_proxy.c``): the same FMI 2.0 functions, each forwarded
 to a worker process (``fmi2_worker``) that runs the real binary. The master, the compiled loop and
 fmpy see an ordinary FMU. When the FMU crashes, only the worker dies: the call returns fmi2Fatal
 with a log line naming the call, the time and the signal, and the master stops with its usual

@@ -9,7 +9,7 @@ instance and its component handle, to ``cosim_run_periods``, which walks the sam
 Because it is the same calls on the same memory in the same order, the results are
 bit-identical to the Python loop (tests/test_native.py checks it).
 
-An FMI 3.0 instance (cosim/fmu3.py's Instance3) gives the Python loop FMI 2.0-shaped callables
+An FMI 3.0 instance (cosim/fmi/fmi3.py's Instance3) gives the Python loop FMI 2.0-shaped callables
 that translate each call into fmi3 calls on whole array variables; here the loop gets those fmi3
 functions themselves with the translation's own element buffers and element positions
 (``Instance3.native_call``), so both loops hand the FMU the same elements. The elements of a set
@@ -205,7 +205,7 @@ def address(obj) -> int:
 
 
 def _is_fmi3(li) -> bool:
-    """Whether a loaded instance calls FMI 3.0 functions (cosim/fmu3.py's Instance3)."""
+    """Whether a loaded instance calls FMI 3.0 functions (cosim/fmi/fmi3.py's Instance3)."""
     return li.fmi_version.startswith("3")
 
 

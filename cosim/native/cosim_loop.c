@@ -23,7 +23,7 @@ static int fail(CosimState *s, int status, int op, int instance, int64_t group, 
 }
 
 /* An FMI 3.0 get: the whole variables into the elements, then scalar j from element pick[j]
- * (only when the call succeeded, as cosim/fmu3.py's translation does). */
+ * (only when the call succeeded, as cosim/fmi/fmi3.py's translation does). */
 static int get_elements(const CosimTransfer *g) {
     const size_t n_vr = (size_t)g->n_vr, n_el = (size_t)g->n_elements;
     const int64_t *pick = g->pick;

@@ -3,7 +3,7 @@
 fmpy's FMU2Slave raises on every non-OK status and never calls a function out of order; the
 robustness tests need the bare status, calls in any order (also with a NULL instance) and every
 log line the FMU emits. This module loads binaries/linux64/<id>.so of an extracted FMU with the
-project's FMU layer (cosim/fmu.py: every fmi2 prototype of fmi2Functions.h, the status table, the
+project's FMU layer (cosim/fmi/fmi2.py: every fmi2 prototype of fmi2Functions.h, the status table, the
 callbacks with libc's own calloc/free) and captures log lines per instance.
 """
 
@@ -20,19 +20,8 @@ from pathlib import Path
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import fmi2CallbackFunctions  # noqa: F401 - the tests build an empty one
 
-from cosim.fmi.fmi2 import (  # noqa: F401
-    DISCARD,
-    ERROR,
-    FATAL,
-    OK,
-    PENDING,
-    PROTOTYPES,
-    STATUS_NAMES,
-    WARNING,
-    callbacks,
-    open_library,
-    short_status,
-)
+from cosim.fmi.base import DISCARD, ERROR, FATAL, OK, PENDING, STATUS_NAMES, WARNING, short_status  # noqa: F401
+from cosim.fmi.fmi2 import PROTOTYPES, callbacks, open_library  # noqa: F401
 
 ROOT = Path(__file__).resolve().parents[2]
 STATUS = [short_status(s) for s in range(len(STATUS_NAMES))]  # "OK" .. "Pending", for messages
@@ -349,7 +338,7 @@ def fmi3_run_arguments(md, binary: str, steps: int) -> list[str]:
     """<binary> <token> <step size> <steps> <vr:n,...> [vr:start,... ...], as tests/c/fmi3_run.c takes
     them from an FMI 3.0 model description: every Float64 printed (arrays whole), every Float64 input
     driven around its start values."""
-    from cosim.fmi.fmi3 import start_values
+    from cosim.fmi.description import start_values
 
     floats = [v for v in md.modelVariables if v.type == "Float64" and v.causality != "independent"]
     size = {v.valueReference: int(v.dimensions[0].start) if v.dimensions else 1 for v in floats}

@@ -11,7 +11,7 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 from lxml import etree
 
-from cosim.fmi.fmi3 import OK
+from cosim.fmi.base import OK
 
 SCHEMA = Path(fmpy.__file__).parent / "schema" / "fmi3"
 

@@ -1,0 +1,3 @@
+"""The FMU bindings, the lowest layer: base.py (status, FmuError, the Instance interface),
+description.py (model descriptions, ctypes-free), fmi2.py, fmi3.py, fmi3_scheduled.py,
+isolation.py and loading.py (the instances of a system) on top. Nothing is imported here."""

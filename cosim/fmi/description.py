@@ -1,0 +1,128 @@
+"""What the model description of an FMU says, without loading its binary (no ctypes here): the
+FMI version, the FMI 2.0 scalar view of an FMI 3.0 FMU, whether it runs by Scheduled Execution,
+and the platform whose binaries this process loads.
+
+The master and its system files think in scalars of four types: ``arm.q[2]`` is a Real with a
+value reference of its own. An FMI 3.0 FMU has array variables (``q``, one value reference, a
+<Dimension>) and other type names (Float64, Int32). ``scalar_variables(md)`` gives every element of
+every variable as a scalar in FMI 2.0 terms (``q[2]``, type Real, a value reference counted per
+type over the elements in declaration order), for cosim/model/system.py's checks and the master's
+value-reference arrays; cosim/fmi/fmi3.py translates calls on those scalars into FMI 3.0 calls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fmpy
+from fmpy.model_description import ScalarVariable
+
+# The platform tuple of FMI 3.0 binaries this process can load (binaries/<PLATFORM>/), as fmpy
+# names it: "x86_64-linux", "aarch64-linux", ...
+PLATFORM = fmpy.platform_tuple
+
+# FMI 3.0 type of each scalar type the master knows
+FMI3_TYPE_OF = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
+SCALAR_TYPE_OF = {v: k for k, v in FMI3_TYPE_OF.items()}
+
+
+def is_fmi3(md) -> bool:
+    return str(md.fmiVersion).startswith("3")
+
+
+def is_scheduled(md) -> bool:
+    """A Scheduled Execution FMU: the master runs it through cosim/fmi/fmi3_scheduled.py."""
+    return getattr(md, "scheduledExecution", None) is not None and md.coSimulation is None
+
+
+# ----------------------------------------------------------------------------------- scalar view
+@dataclass(frozen=True)
+class Element:
+    """Where a scalar of the view lives in the FMU: a variable's value reference and element index."""
+
+    vr: int
+    index: int
+    size: int  # the variable's number of elements
+    type: str  # FMI 3.0 type name
+
+
+def _size(variable) -> int:
+    size = 1
+    for d in variable.dimensions:
+        if d.start is None:
+            raise ValueError(f"{variable.name}: an array whose size is a structural parameter is not supported")
+        size *= int(d.start)
+    return size
+
+
+def _starts(variable, size: int) -> list:
+    start = variable.start
+    if start is None:
+        return [None] * size
+    values = start.split() if isinstance(start, str) and variable.type != "String" else [start]
+    return values * size if len(values) == 1 else values
+
+
+def scalar_view(md) -> tuple[dict[str, ScalarVariable], dict[tuple[str, int], Element]]:
+    """(scalar name -> fmpy ScalarVariable in FMI 2.0 terms, (scalar type, scalar vr) -> Element).
+
+    Names: ``q[1]`` .. ``q[n]`` for an array (row-major for more dimensions: ``A[1,2]``; ``der(q[1])``
+    .. for a state derivative ``der(q)``), the name itself for a scalar. Value references: per scalar
+    type, 0, 1, ... over the elements in the order of the FMI 3.0 value references. Variables of
+    other FMI 3.0 types (and the independent variable)
+    are left out."""
+    scalars, where = {}, {}
+    counters = {t: 0 for t in FMI3_TYPE_OF}
+    for v in sorted(md.modelVariables, key=lambda v: v.valueReference):
+        if v.type not in SCALAR_TYPE_OF or v.causality == "independent":
+            continue
+        stype, size = SCALAR_TYPE_OF[v.type], _size(v)
+        dims = [int(d.start) for d in v.dimensions]
+        for k, start in enumerate(_starts(v, size)):
+            name = v.name if not dims else _element_name(v.name, ",".join(str(i + 1) for i in _unravel(k, dims)))
+            s = ScalarVariable(name=name, valueReference=counters[stype])
+            s.type, s.causality, s.variability, s.initial = stype, v.causality, v.variability, v.initial
+            s.description, s.unit, s.min, s.max, s.start = v.description, v.unit, v.min, v.max, start
+            scalars[name] = s
+            where[(stype, counters[stype])] = Element(v.valueReference, k, size, v.type)
+            counters[stype] += 1
+    return scalars, where
+
+
+def _element_name(array: str, index: str) -> str:
+    """``q[2]``; the element of a state derivative array ``der(q)`` is ``der(q[2])``, the name FMI 2.0
+    gives it."""
+    if array.startswith("der(") and array.endswith(")"):
+        return f"der({array[4:-1]}[{index}])"
+    return f"{array}[{index}]"
+
+
+def _unravel(k: int, dims: list[int]) -> list[int]:
+    out = []
+    for d in reversed(dims):
+        out.append(k % d)
+        k //= d
+    return out[::-1]
+
+
+def scalar_variables(md) -> dict[str, ScalarVariable]:
+    return scalar_view(md)[0]
+
+
+def _parse(ftype: str, text):
+    if ftype == "Float64":
+        return float(text)
+    if ftype == "Int32":
+        return int(text)
+    if ftype == "Boolean":
+        return text in (True, "true", "1", 1)
+    return str(text).encode()
+
+
+def start_values(md) -> dict[int, list]:
+    """Per value reference of a parameter or input: its elements' start values."""
+    return {
+        v.valueReference: [_parse(v.type, x) for x in _starts(v, _size(v))]
+        for v in md.modelVariables
+        if v.type in SCALAR_TYPE_OF and v.causality in ("parameter", "input") and v.start is not None
+    }
