@@ -49,7 +49,7 @@ if str(ROOT) not in sys.path:
 
 from analysis.monolithic.reference import compare, run_monolithic  # noqa: E402
 from cosim.master import Master  # noqa: E402
-from cosim.system import SYSTEMS_DIR, load_system  # noqa: E402
+from cosim.model.system import SYSTEMS_DIR, load_system  # noqa: E402
 
 STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)  # drive and arm communication steps [s]
 REFERENCE_STEP = 5e-5  # the monolithic reference: the drive's current-loop period

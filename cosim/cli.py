@@ -161,7 +161,7 @@ def overrides_from(args) -> dict:
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
     from . import ssp  # the SSP exporter (lxml); imported only when asked for
-    from .system import load_system
+    from .model.system import load_system
 
     system = load_system(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
@@ -184,8 +184,8 @@ def _failure_status(exc: Exception) -> int | None:
     the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
     from .checkpoint import ResumeError
     from .master import CosimError
+    from .model.system import SystemFileError
     from .stream import ResultsFolderError
-    from .system import SystemFileError
 
     if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
         return 2

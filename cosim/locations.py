@@ -34,6 +34,8 @@ FMI2_PROXY = Path(
     os.environ.get("MROBOT_FMI2_PROXY", _built("build/lib/libfmi2proxy.so", "fmi/isolation/libfmi2proxy.so"))
 )
 FMI2_WORKER = Path(os.environ.get("MROBOT_FMI2_WORKER", _built("build/bin/fmi2_worker", "fmi/isolation/fmi2_worker")))
+# The system files that commands and load_named_system know by name ("draw_m").
+SYSTEMS_DIR = PACKAGE_DIR / "systems"
 # The drive's closed loops as designed (written by analysis/drive_design.py), for the loops scenario.
 CLOSED_LOOPS = _built("models_src/params/drive_closed_loops.toml", "params/drive_closed_loops.toml")
 

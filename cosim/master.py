@@ -42,11 +42,11 @@ from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
 from .fmi.base import FmuError, Instance
 from .fmi.loading import LoadedSystem
+from .model.schedule import SET, STEP, schedule_for
+from .model.system import PathLike, System, check_recording_fits_in_memory
 from .observers import Observer, SamplingPlan, check_observer
 from .recorder import Recorder, atomic_write_json
-from .schedule import SET, STEP, schedule_for
 from .stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
-from .system import PathLike, System, check_recording_fits_in_memory
 from .transfers import Transfers
 
 INIT_PASSES = 20  # output -> input propagation passes in initialization mode, at most

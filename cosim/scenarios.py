@@ -31,7 +31,7 @@ from .stream import SIGNALS, check_results_folder, results_bytes, signals_table,
 
 if TYPE_CHECKING:
     from .master import RunResult
-    from .system import PathLike
+    from .model.system import PathLike
 
 # The master and the system loader (fmpy) are imported where a run needs them: the command line
 # reads its options and starts the render pool first, which then imports matplotlib meanwhile.
@@ -51,7 +51,7 @@ class Scenario:
 
     @property
     def path(self) -> Path:
-        from .system import SYSTEMS_DIR
+        from .model.system import SYSTEMS_DIR
 
         return SYSTEMS_DIR / self.system
 
@@ -276,7 +276,7 @@ def scenario_for(name_or_path: str) -> Scenario:
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
     from .master import run_system
-    from .system import load_system
+    from .model.system import load_system
 
     scenario = scenario_for(name)
     system = load_system(scenario.path, overrides)
@@ -302,7 +302,7 @@ def run_scenario(
     ``mat``: also write signals.mat (MATLAB) from the recording."""
     scenario = scenario_for(name)
     with _renderer(scenario, figures) as render:
-        from .system import load_system
+        from .model.system import load_system
 
         system = load_system(scenario.path, overrides)
         out = (
@@ -333,7 +333,7 @@ def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[Ru
         raise ResumeError(f"the run in {out} is complete: there is nothing to resume")
     scenario = scenario_for(started["scenario"])
     with _renderer(scenario, started["figures"]) as render:
-        from .system import load_system
+        from .model.system import load_system
 
         system = load_system(scenario.path, started["overrides"])
         return _run_and_post(scenario, system, out, started, progress, render, Checkpoint.load(out))

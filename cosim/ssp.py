@@ -2,7 +2,7 @@
 """Export a co-simulated system as an SSP 1.0 package, from the same description the master runs.
 
     python cosim/ssp.py draw_m results/draw_m.ssp        (a name in cosim/systems/ or a .toml path)
-    cosim.ssp.export_ssp(system, path)                   (a cosim.system.System)
+    cosim.ssp.export_ssp(system, path)                   (a cosim.model.system.System)
 
 The ``.ssp`` is a zip with ``SystemStructure.ssd`` and every FMU under ``resources/``. The SSD holds:
 
@@ -287,7 +287,7 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
 
 
 def export_ssp(system, path) -> Path:
-    """Write ``system`` (a cosim.system.System) as an .ssp archive at ``path``; returns the path.
+    """Write ``system`` (a cosim.model.system.System) as an .ssp archive at ``path``; returns the path.
     Written to a temporary name first, so a reader never sees a half-written archive."""
     path = Path(path)
     ssd, resources = build_ssd(system)
@@ -427,7 +427,7 @@ def main(argv=None) -> int:
     ap.add_argument("system", help="system name in cosim/systems/ or path to a system .toml")
     ap.add_argument("out", type=Path, help="the .ssp file to write")
     args = ap.parse_args(argv)
-    from cosim.system import SystemFileError, load_named_system
+    from cosim.model.system import SystemFileError, load_named_system
 
     try:
         system = load_named_system(args.system)

@@ -213,7 +213,7 @@ _SYSTEM_NAMES: dict = {}  # per process: system name -> (file, instance names), 
 
 
 def _system_names(system_name: str) -> tuple:
-    from cosim.system import load_named_system
+    from cosim.model.system import load_named_system
 
     if system_name not in _SYSTEM_NAMES:
         system = load_named_system(system_name)
@@ -225,7 +225,7 @@ def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool
     """One run on this worker: a row {run, status, error, wall_s, worker, <point>, <metrics>}.
     Never raises: a failure is the row's status and error."""
     from cosim.master import CosimError, Master
-    from cosim.system import load_system
+    from cosim.model.system import load_system
 
     row = {"run": index, **point, "status": "failed", "error": "", "worker": f"{os.uname().nodename}:{os.getpid()}"}
     t0 = time.perf_counter()
@@ -418,7 +418,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     spec = spec_from_args(args)
-    from cosim.system import load_named_system
+    from cosim.model.system import load_named_system
 
     system = load_named_system(spec.system)  # fails early on a bad system or sweep key
     try:

@@ -13,10 +13,10 @@ import pytest
 from analysis import coupling_check
 from analysis.monolithic.reference import PROGRAM
 from cosim.coupling import power_bonds
-from cosim.extrapolation import mean_weights, newest_first_weights, point_weights
 from cosim.master import Master
+from cosim.model.extrapolation import mean_weights, newest_first_weights, point_weights
+from cosim.model.system import load_system
 from cosim.scenarios import run_scenario
-from cosim.system import load_system
 from helpers import ROOT, require_built
 from helpers.systems import connection, counter_instance, write_system
 

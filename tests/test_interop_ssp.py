@@ -25,7 +25,7 @@ from lxml import etree
 from analysis.interop import libcosim_runner as lc
 from cosim import ssp
 from cosim.master import run_system
-from cosim.system import SystemFileError, load_named_system, load_system
+from cosim.model.system import SystemFileError, load_named_system, load_system
 from helpers import ROOT
 
 SYSTEMS = sorted(p.stem for p in (ROOT / "cosim" / "systems").glob("*.toml"))

@@ -14,8 +14,8 @@ import pytest
 
 from cosim.fmi.isolation import PROXY, WORKER
 from cosim.master import CosimError, run_system
+from cosim.model.system import SystemFileError, load_named_system, load_system
 from cosim.recorder import read_csv
-from cosim.system import SystemFileError, load_named_system, load_system
 from helpers import FMUS, require_built
 
 

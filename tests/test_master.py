@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from cosim.master import run_system
-from cosim.schedule import build_schedule, dependency_order, schedule_for
-from cosim.system import SystemFileError, load_system
+from cosim.model.schedule import build_schedule, dependency_order, schedule_for
+from cosim.model.system import SystemFileError, load_system
 from helpers.systems import connection, counter_instance, discrete_transfer_system, write_system
 
 MS = 1e-3

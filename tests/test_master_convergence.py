@@ -21,8 +21,8 @@ import pytest
 from scipy.optimize import brentq
 
 from cosim.master import run_system
+from cosim.model.system import load_system
 from cosim.scenarios import SCENARIOS
-from cosim.system import load_system
 from helpers import fmu_path
 from helpers import fmu_path as _fmu_path
 from helpers.systems import connection, counter_instance, oscillator, write_system

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from cosim.master import CosimError, run_system
+from cosim.model.system import load_system
 from cosim.recorder import read_csv
-from cosim.system import load_system
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
 
@@ -73,7 +73,7 @@ SIGINT_SCRIPT = """
 import sys
 sys.path.insert(0, {root!r})
 from cosim.master import run_system
-from cosim.system import load_system
+from cosim.model.system import load_system
 print("started", flush=True)
 run_system(load_system({path!r}), {out!r}, progress=False)
 """

@@ -25,7 +25,7 @@ from fmpy.validation import validate_fmu
 
 from cosim.fmi.base import extracted
 from cosim.fmi.description import _element_name, _size, scalar_view, start_values
-from cosim.system import load_system
+from cosim.model.system import load_system
 from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path
 

@@ -14,7 +14,7 @@ import pytest
 
 from analysis.monolithic.reference import PROGRAM, compare, fastest_rate, run_monolithic
 from cosim.master import run_system
-from cosim.system import load_system
+from cosim.model.system import load_system
 from helpers import ROOT, require_built
 
 

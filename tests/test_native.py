@@ -25,7 +25,7 @@ import cosim.master
 import cosim.native as native
 from analysis.benchmarks.plan import FLOOR, run_floor
 from cosim.master import CosimError, Master
-from cosim.system import load_system
+from cosim.model.system import load_system
 from helpers import ROOT, fmu_path, require_built
 from helpers.systems import (
     connection,

@@ -14,7 +14,7 @@ import pytest
 import cosim.master
 import cosim.native as native
 from cosim.master import CosimError, Master
-from cosim.system import load_system
+from cosim.model.system import load_system
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
 

@@ -15,7 +15,7 @@ import pytest
 import cosim.native as native
 from cosim.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from cosim.master import Master
-from cosim.system import SYSTEMS_DIR, load_named_system, load_system
+from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
 from helpers.systems import with_fmi3_fmus
 
@@ -175,7 +175,7 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
 
 
 def test_a_checkpoint_interval_that_is_no_whole_number_of_ticks_is_named(tmp_path):
-    from cosim.system import SystemFileError
+    from cosim.model.system import SystemFileError
 
     with pytest.raises(SystemFileError) as info:
         load_named_system("pendulum", {"checkpoint_interval": 1.00001e-4})

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import SINGLE_THREADED_BLAS
+from cosim.model.system import SystemFileError, load_system
 from cosim.recorder import read_csv
 from cosim.scenarios import SCENARIOS
-from cosim.system import SystemFileError, load_system
 from helpers import ROOT
 
 RUN = [sys.executable, str(ROOT / "cosim" / "run.py")]

@@ -32,7 +32,7 @@ from cosim.fmi.fmi3 import open_library3
 from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.fmi.loading import LoadedSystem
 from cosim.master import Master
-from cosim.system import load_system
+from cosim.model.system import load_system
 from helpers import FMUS, ROOT
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from cosim.master import run_system
+from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from cosim.recorder import read_csv
 from cosim.results import status as folder_status
 from cosim.stream import ResultsFolderError, check_results_folder, header_bytes, read_signals, signals_table, write_mat
-from cosim.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import ROOT, runs
 
 DRAW_M_30 = ("draw_m", "--stop-time", "30", "--no-video", "--no-figures", "--no-progress")
@@ -186,7 +186,7 @@ PEAK_RSS_SCRIPT = """
 import json, resource, sys
 sys.path.insert(0, {root!r})
 from cosim.master import Master
-from cosim.system import load_named_system
+from cosim.model.system import load_named_system
 system = load_named_system("draw_m", {{"stop_time": {stop!r}}})
 result = Master(system, {out!r}, progress=False).run()
 status = open("/proc/self/status").read()

@@ -10,7 +10,7 @@ import pytest
 
 from cosim import sweep
 from cosim.master import CosimError, Master
-from cosim.system import load_system
+from cosim.model.system import load_system
 from helpers import ROOT
 
 DRAW_M = ROOT / "cosim" / "systems" / "draw_m.toml"

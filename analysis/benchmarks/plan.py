@@ -23,9 +23,9 @@ from fmpy import extract
 from cosim.fmi.description import is_fmi3
 from cosim.fmi.loading import LoadedSystem
 from cosim.master import INIT_PASSES
+from cosim.model.schedule import schedule_for
 from cosim.observers import SamplingPlan
 from cosim.recorder import Recorder
-from cosim.schedule import schedule_for
 from cosim.transfers import Transfers
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -148,7 +148,7 @@ def parse_record(items: list[str]) -> dict[str, list[str]]:
 def load_for(importer: Importer, name_or_path: str, overrides: dict | None = None):
     """The system as ``importer`` and the master both run it: the master in the importer's
     algorithm, with the importer's own restrictions (e.g. one step for all)."""
-    from cosim.system import load_named_system
+    from cosim.model.system import load_named_system
 
     settings = dict(importer.master, **(overrides or {}))
     system = load_named_system(name_or_path, settings)

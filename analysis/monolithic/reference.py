@@ -33,7 +33,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from cosim.master import INIT_PASSES  # noqa: E402
-from cosim.schedule import dependency_order, late_publishers  # noqa: E402
+from cosim.model.schedule import dependency_order, late_publishers  # noqa: E402
 
 PROGRAM = ROOT / "build" / "bin" / "mrobot_monolithic"
 ARM_FMU = "MRobotArm"
@@ -191,7 +191,7 @@ def compare(cosim: dict, mono: dict, system) -> dict:
 
 def main(argv=None) -> int:
     from cosim.master import run_system
-    from cosim.system import load_named_system
+    from cosim.model.system import load_named_system
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("system", help="a system name in cosim/systems/ or a .toml path")

@@ -35,7 +35,7 @@ from ctypes import POINTER, Structure, c_double, c_int32, c_int64, c_void_p
 import numpy as np
 
 from ..locations import NATIVE_LIBRARY as LIBRARY
-from ..schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
 
 KINDS = {"Real": 0, "Integer": 1, "Boolean": 2}  # COSIM_REAL, COSIM_INT, COSIM_BOOL
 SAMPLE = 4  # COSIM_SAMPLE: a failure while sampling

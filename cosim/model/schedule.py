@@ -195,7 +195,7 @@ def late_publishers(step_ticks: dict[str, int], edges: set[tuple[str, str]]) -> 
 
 
 def schedule_for(system) -> Schedule:
-    """The schedule of a validated cosim.system.System."""
+    """The schedule of a validated cosim.model.system.System."""
     names = list(system.instances)
     edges = {(c.src, c.dst) for c in system.connections}
     steps = {n: system.instances[n].step_ticks for n in names}

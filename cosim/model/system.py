@@ -49,8 +49,8 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from .fmi.description import is_fmi3, is_scheduled, scalar_variables
-from .locations import FMU_DIR, PACKAGE_PARENT
+from ..fmi.description import is_fmi3, is_scheduled, scalar_variables
+from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str  # a parameter value, typed as its variable
@@ -571,9 +571,6 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         order=order,
         checkpoint_ticks=checkpoint_ticks,
     )
-
-
-SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 
 
 def load_named_system(name_or_path: str, overrides: dict | None = None) -> System:
