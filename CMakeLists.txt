@@ -1,5 +1,5 @@
 # The one build of all C code: the FMUs (models_src/), the master's compiled inner loop
-# (cosim/native/), and the programs above the product that measure it: the bare C master
+# (cosim/engine/native/), and the programs above the product that measure it: the bare C master
 # (analysis/benchmarks/) and the monolithic reference (analysis/monolithic/).
 #
 #     cmake -S . -B build -DCMAKE_BUILD_TYPE=Release && cmake --build build -j 2
@@ -39,7 +39,7 @@ set(FMUGEN ${CMAKE_CURRENT_SOURCE_DIR}/models_src/tools/fmugen.py)
 file(GLOB MROBOT_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/models_src/mrobot/*.c)
 
 add_subdirectory(models_src)
-add_subdirectory(cosim/native)
+add_subdirectory(cosim/engine/native)
 add_subdirectory(cosim/fmi/isolation)
 if(MROBOT_BUILD_ANALYSIS)
   add_subdirectory(analysis/benchmarks)

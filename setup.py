@@ -1,6 +1,6 @@
 """The wheel carries what the co-simulation runs on, built from this source tree with the
 project's one build command (``make build``, see the Makefile): the FMUs (cosim/fmus/), the
-compiled inner loop (cosim/native/libcosimloop.so) and the designed closed loops the loops
+compiled inner loop (cosim/engine/native/libcosimloop.so) and the designed closed loops the loops
 scenario compares against (cosim/params/). Everything else is declared in pyproject.toml.
 
 An editable install (``pip install -e .``) builds nothing here: from a checkout the package uses
@@ -49,7 +49,7 @@ class BuildPyWithNative(build_py):
         (package / "fmus").mkdir(exist_ok=True)
         for fmu in sorted(fmus.glob("*.fmu")):
             shutil.copy2(fmu, package / "fmus")
-        shutil.copy2(NATIVE_BUILD / "lib" / "libcosimloop.so", package / "native")
+        shutil.copy2(NATIVE_BUILD / "lib" / "libcosimloop.so", package / "engine" / "native")
         for built in ("lib/libfmi2proxy.so", "bin/fmi2_worker"):  # crash isolation (cosim/fmi/isolation.py)
             shutil.copy2(NATIVE_BUILD / built, package / "fmi" / "isolation")
         (package / "params").mkdir(exist_ok=True)

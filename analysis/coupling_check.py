@@ -48,7 +48,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.monolithic.reference import compare, run_monolithic  # noqa: E402
-from cosim.master import Master  # noqa: E402
+from cosim.engine.master import Master  # noqa: E402
 from cosim.model.system import SYSTEMS_DIR, load_system  # noqa: E402
 
 STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)  # drive and arm communication steps [s]

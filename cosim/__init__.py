@@ -16,14 +16,14 @@ installed).
 # Exported lazily (PEP 562): ``python cosim/run.py`` imports cosim.cli, which starts the render pool
 # before the master and fmpy are imported, so that matplotlib's import in the pool overlaps theirs.
 _EXPORTS = {
-    "CosimError": "master",
-    "Master": "master",
-    "RunResult": "master",
-    "run_system": "master",
-    "System": "system",
-    "SystemFileError": "system",
-    "load_named_system": "system",
-    "load_system": "system",
+    "CosimError": "engine.master",
+    "Master": "engine.master",
+    "RunResult": "engine.master",
+    "run_system": "api",
+    "System": "model.system",
+    "SystemFileError": "model.system",
+    "load_named_system": "model.system",
+    "load_system": "model.system",
 }
 
 

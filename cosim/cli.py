@@ -182,8 +182,8 @@ def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> No
 def _failure_status(exc: Exception) -> int | None:
     """The exit status for a run that failed with ``exc``: 2 the system, the results folder or
     the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
-    from .checkpoint import ResumeError
-    from .master import CosimError
+    from .engine.checkpoint import ResumeError
+    from .engine.master import CosimError
     from .model.system import SystemFileError
     from .stream import ResultsFolderError
 

@@ -3,7 +3,7 @@
 From a checkout (``python cosim/run.py``, the tests) the FMUs and the compiled loop are the ones
 ``make build`` writes (``fmus/``, ``build/lib/``) and results go to the checkout's ``results/``.
 An installed package (``pip install .``) carries its own, built when its wheel was made
-(``cosim/fmus/``, ``cosim/native/libcosimloop.so``, ``cosim/params/``), and writes results to
+(``cosim/fmus/``, ``cosim/engine/native/libcosimloop.so``, ``cosim/params/``), and writes results to
 ``./results`` in the working folder. ``MROBOT_FMU_DIR`` and ``MROBOT_NATIVE_LIB`` select another
 build of the same sources (e.g. with sanitizers) in both cases.
 """
@@ -27,7 +27,7 @@ def _built(checkout_path: str, package_path: str) -> Path:
 
 FMU_DIR = Path(os.environ.get("MROBOT_FMU_DIR", _built("fmus", "fmus"))).resolve()
 NATIVE_LIBRARY = Path(
-    os.environ.get("MROBOT_NATIVE_LIB", _built("build/lib/libcosimloop.so", "native/libcosimloop.so"))
+    os.environ.get("MROBOT_NATIVE_LIB", _built("build/lib/libcosimloop.so", "engine/native/libcosimloop.so"))
 )
 # Crash isolation (cosim/fmi/isolation.py): the proxy binary and the worker program.
 FMI2_PROXY = Path(

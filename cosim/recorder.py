@@ -65,7 +65,7 @@ def write_csv_blocks(csv: Path | str, names, blocks) -> None:
     """A CSV file, atomically: the header line of ``names``, then the rows of each float64 block
     (rows, len(names)), every value as "%.17g" (np.savetxt's text), by the compiled formatter when
     it is built (cosim/native/csv_text.c, some six times faster), else by Python's '%'."""
-    from .native import csv_rows  # the compiled library's binding: imported when a CSV is written
+    from .engine.native_loop import csv_rows  # the compiled library's binding: imported when a CSV is written
 
     row = ",".join(["%.17g"] * len(names)) + "\n"
     with atomic_open(Path(csv), "wb") as f:

@@ -23,14 +23,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .checkpoint import Checkpoint, ResumeError
+from .engine.checkpoint import Checkpoint, ResumeError
 from .locations import CLOSED_LOOPS, results_dir
 from .recorder import atomic_write_json
 from .render import RenderPool, collect, inline
 from .stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
 
 if TYPE_CHECKING:
-    from .master import RunResult
+    from .engine.master import RunResult
     from .model.system import PathLike
 
 # The master and the system loader (fmpy) are imported where a run needs them: the command line
@@ -275,7 +275,7 @@ def scenario_for(name_or_path: str) -> Scenario:
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
-    from .master import run_system
+    from .api import run_system
     from .model.system import load_system
 
     scenario = scenario_for(name)
@@ -348,7 +348,7 @@ def _run_and_post(
     render,
     resume: Checkpoint | None = None,
 ) -> tuple[RunResult, dict]:
-    from .master import run_system
+    from .api import run_system
 
     post = _PostWhenRecorded(scenario, system, out, started, render)
     return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))

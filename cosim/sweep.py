@@ -224,7 +224,7 @@ def _system_names(system_name: str) -> tuple:
 def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool = True) -> dict:
     """One run on this worker: a row {run, status, error, wall_s, worker, <point>, <metrics>}.
     Never raises: a failure is the row's status and error."""
-    from cosim.master import CosimError, Master
+    from cosim.engine.master import CosimError, Master
     from cosim.model.system import load_system
 
     row = {"run": index, **point, "status": "failed", "error": "", "worker": f"{os.uname().nodename}:{os.getpid()}"}

@@ -12,8 +12,8 @@ import pytest
 
 from analysis import coupling_check
 from analysis.monolithic.reference import PROGRAM
-from cosim.coupling import power_bonds
-from cosim.master import Master
+from cosim.engine.coupling import power_bonds
+from cosim.engine.master import Master
 from cosim.model.extrapolation import mean_weights, newest_first_weights, point_weights
 from cosim.model.system import load_system
 from cosim.scenarios import run_scenario

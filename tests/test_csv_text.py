@@ -10,7 +10,7 @@ from decimal import Decimal
 import numpy as np
 import pytest
 
-from cosim import native
+from cosim.engine import native_loop as native
 from cosim.locations import SOURCE_TREE
 from helpers import require_built
 
@@ -98,7 +98,7 @@ def test_rows_and_columns():
 def test_csv_without_the_library_is_the_same_file(tmp_path):
     """With the library absent (MROBOT_NATIVE_LIB naming no file), write_csv falls back to
     Python's '%' and writes the same bytes."""
-    from cosim.observers import SampleChunk
+    from cosim.engine.observers import SampleChunk
     from cosim.stream import StreamRecorder, write_csv
 
     values = np.random.default_rng(5).standard_normal((300, 3)) * 10.0 ** np.arange(-20, 10, 10)

@@ -47,7 +47,7 @@ def installed(tmp_path_factory):
 def test_the_package_comes_from_the_wheel_with_its_binaries(installed):
     bin_dir, work = installed
     probe = (
-        "import cosim, cosim.native as n, cosim.locations as l; "
+        "import cosim, cosim.engine.native_loop as n, cosim.locations as l; "
         "print(cosim.__file__); print(l.SOURCE_TREE); print(n.library() is not None); print(l.FMU_DIR)"
     )
     lines = _run([bin_dir / "python", "-c", probe], cwd=work).stdout.split("\n")

@@ -23,7 +23,7 @@ from lxml import etree
 
 from analysis.interop import compare, ecos_runner, fmpy_ssp_runner
 from cosim import ssp
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import load_named_system
 
 IMPORTERS = {"ecos": ecos_runner.IMPORTER, "fmpy.ssp": fmpy_ssp_runner.IMPORTER}

@@ -24,7 +24,7 @@ from lxml import etree
 
 from analysis.interop import libcosim_runner as lc
 from cosim import ssp
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import SystemFileError, load_named_system, load_system
 from helpers import ROOT
 

@@ -12,8 +12,9 @@ import os
 import numpy as np
 import pytest
 
+from cosim.api import run_system
+from cosim.engine.master import CosimError
 from cosim.fmi.isolation import PROXY, WORKER
-from cosim.master import CosimError, run_system
 from cosim.model.system import SystemFileError, load_named_system, load_system
 from cosim.recorder import read_csv
 from helpers import FMUS, require_built

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.schedule import build_schedule, dependency_order, schedule_for
 from cosim.model.system import SystemFileError, load_system
 from helpers.systems import connection, counter_instance, discrete_transfer_system, write_system

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import load_system
 from cosim.scenarios import SCENARIOS
 from helpers import fmu_path

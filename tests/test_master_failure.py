@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from cosim.master import CosimError, run_system
+from cosim.api import run_system
+from cosim.engine.master import CosimError
 from cosim.model.system import load_system
 from cosim.recorder import read_csv
 from helpers import ROOT
@@ -72,7 +73,7 @@ def test_a_refused_parameter_quotes_the_fmus_message(tmp_path):
 SIGINT_SCRIPT = """
 import sys
 sys.path.insert(0, {root!r})
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import load_system
 print("started", flush=True)
 run_system(load_system({path!r}), {out!r}, progress=False)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.master import Master
+from cosim.engine.master import Master
 from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.systems import connection, counter_instance, with_fmi3_fmus, write_system

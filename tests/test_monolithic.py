@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from analysis.monolithic.reference import PROGRAM, compare, fastest_rate, run_monolithic
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import load_system
 from helpers import ROOT, require_built
 

@@ -21,10 +21,10 @@ import time
 import numpy as np
 import pytest
 
-import cosim.master
-import cosim.native as native
+import cosim.engine.master
+import cosim.engine.native_loop as native
 from analysis.benchmarks.plan import FLOOR, run_floor
-from cosim.master import CosimError, Master
+from cosim.engine.master import CosimError, Master
 from cosim.model.system import load_system
 from helpers import ROOT, fmu_path, require_built
 from helpers.systems import (
@@ -195,7 +195,7 @@ parameters = {{ "tau[1]" = 0.75 }}
 def test_small_chunks_resume_where_they_stopped(monkeypatch):
     system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 1.0})
     ref = _run(system, "python")
-    monkeypatch.setattr(cosim.master, "CHUNK_WALL", 1e-6)  # return to Python after (almost) every period
+    monkeypatch.setattr(cosim.engine.master, "CHUNK_WALL", 1e-6)  # return to Python after (almost) every period
     _same(ref.table, _run(system, "native").table)
 
 

@@ -11,9 +11,9 @@ import io
 import numpy as np
 import pytest
 
-import cosim.master
-import cosim.native as native
-from cosim.master import CosimError, Master
+import cosim.engine.master
+import cosim.engine.native_loop as native
+from cosim.engine.master import CosimError, Master
 from cosim.model.system import load_system
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
@@ -96,7 +96,7 @@ def recorder_only(system):
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_second_observer_sees_the_recorders_samples_and_changes_nothing(engine, system, recorder_only, monkeypatch):
-    monkeypatch.setattr(cosim.master, "CHUNK_WALL", 1e-6)  # many chunks: their boundaries must not show
+    monkeypatch.setattr(cosim.engine.master, "CHUNK_WALL", 1e-6)  # many chunks: their boundaries must not show
     m = Master(system, engine=engine)
     second = RunningMax(system.record, system.record_ticks)
     m.add_observer(second)

@@ -12,9 +12,9 @@ import random
 import numpy as np
 import pytest
 
-import cosim.native as native
-from cosim.checkpoint import CHECKPOINT, Checkpoint, ResumeError
-from cosim.master import Master
+import cosim.engine.native_loop as native
+from cosim.engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
+from cosim.engine.master import Master
 from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
 from helpers.systems import with_fmi3_fmus

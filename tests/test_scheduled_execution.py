@@ -26,12 +26,12 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
 
+from cosim.engine.master import Master
 from cosim.fmi.base import ERROR, OK, FmuError
 from cosim.fmi.description import scalar_view
 from cosim.fmi.fmi3 import open_library3
 from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.fmi.loading import LoadedSystem
-from cosim.master import Master
 from cosim.model.system import load_system
 from helpers import FMUS, ROOT
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu

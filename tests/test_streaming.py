@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.master import run_system
+from cosim.api import run_system
 from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from cosim.recorder import read_csv
 from cosim.results import status as folder_status
@@ -185,7 +185,7 @@ def test_a_results_folder_without_room_for_the_results_is_refused(tmp_path):
 PEAK_RSS_SCRIPT = """
 import json, resource, sys
 sys.path.insert(0, {root!r})
-from cosim.master import Master
+from cosim.engine.master import Master
 from cosim.model.system import load_named_system
 system = load_named_system("draw_m", {{"stop_time": {stop!r}}})
 result = Master(system, {out!r}, progress=False).run()
@@ -225,7 +225,7 @@ def test_peak_memory_of_a_600_s_run_is_that_of_a_60_s_run(tmp_path):
 def test_a_chunk_handed_again_overwrites_itself(tmp_path):
     """A Ctrl-C inside observe() leaves the sampler's chunk to be handed again at the end of the run:
     its rows go to their own place in the file, never twice."""
-    from cosim.observers import SampleChunk
+    from cosim.engine.observers import SampleChunk
     from cosim.stream import StreamRecorder
 
     rec = StreamRecorder([("a", "x"), ("a", "y")], 1, tmp_path / "signals.npy")
@@ -247,7 +247,7 @@ def test_signals_csv_is_numpy_savetxt_text_byte_for_byte(tmp_path):
     """write_csv formats a block at a time: the text is np.savetxt's ("%.17g"), special values too."""
     import io
 
-    from cosim.observers import SampleChunk
+    from cosim.engine.observers import SampleChunk
     from cosim.stream import StreamRecorder, write_csv
 
     values = np.array([[0.1, -0.0, np.nan], [np.inf, -np.inf, 5e-324], [1e300, -123456789.123456789, 1 / 3]])

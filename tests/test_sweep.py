@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from cosim import sweep
-from cosim.master import CosimError, Master
+from cosim.engine.master import CosimError, Master
 from cosim.model.system import load_system
 from helpers import ROOT
 

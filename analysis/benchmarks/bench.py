@@ -53,7 +53,7 @@ if str(ROOT) not in sys.path:
 import numpy as np  # noqa: E402
 
 from analysis.benchmarks import end_to_end  # noqa: E402
-from cosim.master import Master  # noqa: E402
+from cosim.engine.master import Master  # noqa: E402
 from cosim.model.system import load_named_system  # noqa: E402
 from cosim.recorder import Recorder  # noqa: E402
 
@@ -284,7 +284,7 @@ def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
     at the fastest rate (the literal reference), and with ``keep`` (the supervisor) at its own
     1 kHz, so that the reference differs from the co-simulation only in the coupling."""
     from analysis.monolithic.reference import compare, run_monolithic
-    from cosim.master import run_system
+    from cosim.api import run_system
 
     system = load_named_system(system_name)
     cosim = run_system(system).table

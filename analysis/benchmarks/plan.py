@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract
 
+from cosim.engine.master import INIT_PASSES
+from cosim.engine.observers import SamplingPlan
+from cosim.engine.transfers import Transfers
 from cosim.fmi.description import is_fmi3
 from cosim.fmi.loading import LoadedSystem
-from cosim.master import INIT_PASSES
 from cosim.model.schedule import schedule_for
-from cosim.observers import SamplingPlan
 from cosim.recorder import Recorder
-from cosim.transfers import Transfers
 
 ROOT = Path(__file__).resolve().parents[2]
 FLOOR = ROOT / "build" / "bin" / "bare_c_master"

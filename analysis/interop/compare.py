@@ -159,7 +159,7 @@ def load_for(importer: Importer, name_or_path: str, overrides: dict | None = Non
 def compare_with_master(importer: Importer, system, ssp_path: Path) -> tuple[dict, dict, object]:
     """Run the exported SSP in the importer and the system in the master: (differences, importer
     result, master run)."""
-    from cosim.master import run_system
+    from cosim.api import run_system
 
     theirs = importer.run_ssp(ssp_path, system.stop_time, record_of(system))
     ours = run_system(system)

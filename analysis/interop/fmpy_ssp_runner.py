@@ -48,7 +48,7 @@ from fmpy.ssp.simulation import (
     set_value,
 )
 
-from cosim.master import INIT_PASSES
+from cosim.engine.master import INIT_PASSES
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.master import INIT_PASSES  # noqa: E402
+from cosim.engine.master import INIT_PASSES  # noqa: E402
 from cosim.model.schedule import dependency_order, late_publishers  # noqa: E402
 
 PROGRAM = ROOT / "build" / "bin" / "mrobot_monolithic"
@@ -190,7 +190,7 @@ def compare(cosim: dict, mono: dict, system) -> dict:
 
 
 def main(argv=None) -> int:
-    from cosim.master import run_system
+    from cosim.api import run_system
     from cosim.model.system import load_named_system
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

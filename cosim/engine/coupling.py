@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .model.extrapolation import ORDERS, build_tables
+from ..model.extrapolation import ORDERS, build_tables
 
 EFFORT_UNITS = {"N.m": "rad/s", "N": "m/s"}  # effort unit -> the flow unit that makes it a power
 

@@ -34,7 +34,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .fmi.base import C_TYPES, NP_TYPES, Instance
+from ..fmi.base import C_TYPES, NP_TYPES, Instance
 from .transfers import value_array
 
 CHUNK_ROWS = 8192  # rows of a chunk buffer (more when one period of the schedule needs more)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .fmi.base import C_TYPES, NP_TYPES, Instance
+from ..fmi.base import C_TYPES, NP_TYPES, Instance
 
 
 @dataclass(frozen=True, eq=False)

@@ -1,5 +1,5 @@
 # The master's compiled inner loop and signals.csv's text: build/lib/libcosimloop.so, loaded by
-# cosim/native/__init__.py with ctypes.
+# cosim/engine/native_loop.py with ctypes.
 add_library(cosimloop SHARED ${CMAKE_CURRENT_SOURCE_DIR}/cosim_loop.c ${CMAKE_CURRENT_SOURCE_DIR}/csv_text.c)
 # no fused multiply-add: the extrapolation must round as numpy does in the Python loop
 target_compile_options(cosimloop PRIVATE -fvisibility=default -ffp-contract=off)

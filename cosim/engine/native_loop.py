@@ -23,7 +23,7 @@ FmuError with the FMU's log lines), and Ctrl-C: the C loop returns to Python at 
 
 The master uses this loop (``Master(engine=...)``) when build/lib/libcosimloop.so exists; see
 ``unusable_reason``. Extrapolation and the coupling defects work on the arrays of the run's
-cosim.coupling.History, which the Python loop would work on: the tables of cosim/extrapolation.py
+cosim.engine.coupling.History, which the Python loop would work on: the tables of cosim/extrapolation.py
 say what to compute, and both loops compute it with the same operations in the same order.
 """
 
@@ -227,7 +227,7 @@ def _table(rows: list[CosimTransfer]) -> ctypes.Array:
 
 class NativeLoop:
     """The C loop's view of one Master run; keeps every array it points to alive. Runs like
-    cosim.master.PythonLoop: ``run_periods(c0, c1, max_wall)``, ``tick``."""
+    cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, ``tick``."""
 
     def __init__(self, master):
         sch, sys_, tr = master.schedule, master.system, master.transfers
