@@ -32,8 +32,8 @@ from pathlib import Path
 
 PROG = "mrobot-cosim"
 
-# Commands other parts of the project provide as cosim/<module>.py with main(argv) -> int.
-TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
+# Commands other parts of the project provide as modules with main(argv) -> int.
+TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results.cli"}
 
 
 # The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
@@ -185,7 +185,7 @@ def _failure_status(exc: Exception) -> int | None:
     from .engine.checkpoint import ResumeError
     from .engine.master import CosimError
     from .model.system import SystemFileError
-    from .stream import ResultsFolderError
+    from .results.stream import ResultsFolderError
 
     if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
         return 2

@@ -25,9 +25,9 @@ import numpy as np
 
 from .engine.checkpoint import Checkpoint, ResumeError
 from .locations import CLOSED_LOOPS, results_dir
-from .recorder import atomic_write_json
 from .render import RenderPool, collect, inline
-from .stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
+from .results.atomic import atomic_write_json
+from .results.stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
 
 if TYPE_CHECKING:
     from .engine.master import RunResult

@@ -99,7 +99,7 @@ def test_csv_without_the_library_is_the_same_file(tmp_path):
     """With the library absent (MROBOT_NATIVE_LIB naming no file), write_csv falls back to
     Python's '%' and writes the same bytes."""
     from cosim.engine.observers import SampleChunk
-    from cosim.stream import StreamRecorder, write_csv
+    from cosim.results.stream import StreamRecorder, write_csv
 
     values = np.random.default_rng(5).standard_normal((300, 3)) * 10.0 ** np.arange(-20, 10, 10)
     values[0] = [np.nan, -0.0, np.inf]
@@ -108,7 +108,7 @@ def test_csv_without_the_library_is_the_same_file(tmp_path):
     rec.observe(SampleChunk(0, 0.5, tuple(rec.columns), values))
     rec.stop("complete")
     write_csv(tmp_path / "s.npy", tmp_path / "compiled.csv")
-    script = "import sys; from cosim.stream import write_csv; write_csv(sys.argv[1], sys.argv[2])"
+    script = "import sys; from cosim.results.stream import write_csv; write_csv(sys.argv[1], sys.argv[2])"
     env = {**os.environ, "MROBOT_NATIVE_LIB": str(tmp_path / "absent.so"), "PYTHONPATH": str(SOURCE_TREE)}
     subprocess.run(
         [sys.executable, "-c", script, str(tmp_path / "s.npy"), str(tmp_path / "python.csv")], env=env, check=True

@@ -16,7 +16,7 @@ from cosim.api import run_system
 from cosim.engine.master import CosimError
 from cosim.fmi.isolation import PROXY, WORKER
 from cosim.model.system import SystemFileError, load_named_system, load_system
-from cosim.recorder import read_csv
+from cosim.results.recorder import read_csv
 from helpers import FMUS, require_built
 
 

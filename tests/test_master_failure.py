@@ -16,7 +16,7 @@ import pytest
 from cosim.api import run_system
 from cosim.engine.master import CosimError
 from cosim.model.system import load_system
-from cosim.recorder import read_csv
+from cosim.results.recorder import read_csv
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
 
@@ -111,15 +111,15 @@ def test_ctrl_c_writes_everything_recorded_so_far(tmp_path):
 
 
 def test_atomic_write_leaves_the_old_file_when_writing_fails(tmp_path, monkeypatch):
-    from cosim import recorder
+    from cosim.results import atomic
 
     target = tmp_path / "summary.json"
-    recorder.atomic_write_json(target, {"version": 1})
+    atomic.atomic_write_json(target, {"version": 1})
 
     def boom(*a, **k):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
-        recorder.atomic_write_json(target, {"version": 2})
+        atomic.atomic_write_json(target, {"version": 2})
     assert json.loads(target.read_text()) == {"version": 1}

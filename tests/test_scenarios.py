@@ -13,7 +13,7 @@ import pytest
 
 from cosim.cli import SINGLE_THREADED_BLAS
 from cosim.model.system import SystemFileError, load_system
-from cosim.recorder import read_csv
+from cosim.results.recorder import read_csv
 from cosim.scenarios import SCENARIOS
 from helpers import ROOT
 

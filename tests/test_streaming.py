@@ -19,9 +19,16 @@ import pytest
 
 from cosim.api import run_system
 from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
-from cosim.recorder import read_csv
-from cosim.results import status as folder_status
-from cosim.stream import ResultsFolderError, check_results_folder, header_bytes, read_signals, signals_table, write_mat
+from cosim.results.cli import status as folder_status
+from cosim.results.recorder import read_csv
+from cosim.results.stream import (
+    ResultsFolderError,
+    check_results_folder,
+    header_bytes,
+    read_signals,
+    signals_table,
+    write_mat,
+)
 from helpers import ROOT, runs
 
 DRAW_M_30 = ("draw_m", "--stop-time", "30", "--no-video", "--no-figures", "--no-progress")
@@ -226,7 +233,7 @@ def test_a_chunk_handed_again_overwrites_itself(tmp_path):
     """A Ctrl-C inside observe() leaves the sampler's chunk to be handed again at the end of the run:
     its rows go to their own place in the file, never twice."""
     from cosim.engine.observers import SampleChunk
-    from cosim.stream import StreamRecorder
+    from cosim.results.stream import StreamRecorder
 
     rec = StreamRecorder([("a", "x"), ("a", "y")], 1, tmp_path / "signals.npy")
     rec.start(["a.x", "a.y"], 10, 0.5)
@@ -248,7 +255,7 @@ def test_signals_csv_is_numpy_savetxt_text_byte_for_byte(tmp_path):
     import io
 
     from cosim.engine.observers import SampleChunk
-    from cosim.stream import StreamRecorder, write_csv
+    from cosim.results.stream import StreamRecorder, write_csv
 
     values = np.array([[0.1, -0.0, np.nan], [np.inf, -np.inf, 5e-324], [1e300, -123456789.123456789, 1 / 3]])
     rec = StreamRecorder([("a", "x"), ("a", "y"), ("a", "z")], 1, tmp_path / "s.npy", row_time=0.5)

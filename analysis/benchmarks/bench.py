@@ -55,7 +55,7 @@ import numpy as np  # noqa: E402
 from analysis.benchmarks import end_to_end  # noqa: E402
 from cosim.engine.master import Master  # noqa: E402
 from cosim.model.system import load_named_system  # noqa: E402
-from cosim.recorder import Recorder  # noqa: E402
+from cosim.results.recorder import Recorder  # noqa: E402
 
 TARGETS = {
     "master_over_libcosim_max": 0.5,

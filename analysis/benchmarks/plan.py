@@ -26,7 +26,7 @@ from cosim.engine.transfers import Transfers
 from cosim.fmi.description import is_fmi3
 from cosim.fmi.loading import LoadedSystem
 from cosim.model.schedule import schedule_for
-from cosim.recorder import Recorder
+from cosim.results.recorder import Recorder
 
 ROOT = Path(__file__).resolve().parents[2]
 FLOOR = ROOT / "build" / "bin" / "bare_c_master"

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..recorder import atomic_open
+from ..results.atomic import atomic_open
 
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1

@@ -42,8 +42,9 @@ from ..fmi.base import FmuError, Instance
 from ..fmi.loading import LoadedSystem
 from ..model.schedule import schedule_for
 from ..model.system import PathLike, System, check_recording_fits_in_memory
-from ..recorder import Recorder, atomic_write_json
-from ..stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
+from ..results.atomic import atomic_write_json
+from ..results.recorder import Recorder
+from ..results.stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
 from .observers import Observer, SamplingPlan, check_observer

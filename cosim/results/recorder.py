@@ -1,58 +1,18 @@
-"""Recording: the in-memory observer of a run (cosim/observers.py), and writing results.
+"""Recording: the in-memory observer of a run (cosim/engine/observers.py), and writing CSV.
 
 The recorder keeps every sample of its variables in one numpy buffer allocated for the whole run
-(cosim/system.py refuses a recording too large for memory); the master uses it for a run without
-a results folder, and cosim/stream.py's StreamRecorder, which writes to disk as the run goes, for
-a run with one. Results are written atomically: to a
-temporary file in the same folder, then ``os.replace``, so a reader (or a run interrupted while
-writing) never sees a half-written CSV or JSON. SIGINT is held back while a file is written.
+(cosim/model/system.py refuses a recording too large for memory); the master uses it for a run
+without a results folder, and cosim/results/stream.py's StreamRecorder, which writes to disk as the
+run goes, for a run with one. Files are written atomically (cosim/results/atomic.py).
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
-import os
-import signal
-import threading
 from pathlib import Path
 
 import numpy as np
 
-
-@contextlib.contextmanager
-def sigint_deferred():
-    """Hold a Ctrl-C until the block is done (only possible in the main thread)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pending = []
-    old = signal.signal(signal.SIGINT, lambda *a: pending.append(a))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, old)
-        if pending and callable(old):
-            old(*pending[0])
-
-
-@contextlib.contextmanager
-def atomic_open(path: Path, mode: str = "w"):
-    """A file to write that appears at ``path`` whole or not at all: written to a temporary file in
-    the same folder, forced to the disk, then renamed over ``path``; removed if the block fails."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with sigint_deferred():
-        try:
-            with open(tmp, mode, **({} if "b" in mode else {"newline": ""})) as f:
-                yield f
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
+from .atomic import atomic_open
 
 
 # rows formatted at a time when writing CSV: the text of a block is held in memory once (25 bytes
@@ -65,7 +25,7 @@ def write_csv_blocks(csv: Path | str, names, blocks) -> None:
     """A CSV file, atomically: the header line of ``names``, then the rows of each float64 block
     (rows, len(names)), every value as "%.17g" (np.savetxt's text), by the compiled formatter when
     it is built (cosim/native/csv_text.c, some six times faster), else by Python's '%'."""
-    from .engine.native_loop import csv_rows  # the compiled library's binding: imported when a CSV is written
+    from ..engine.native_loop import csv_rows  # the compiled library's binding: imported when a CSV is written
 
     row = ",".join(["%.17g"] * len(names)) + "\n"
     with atomic_open(Path(csv), "wb") as f:
@@ -75,25 +35,6 @@ def write_csv_blocks(csv: Path | str, names, blocks) -> None:
                 rows = block[first : first + CSV_BLOCK_ROWS]
                 text = csv_rows(rows)
                 f.write(text if text is not None else ((row * len(rows)) % tuple(rows.ravel().tolist())).encode())
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    with atomic_open(path, "w") as f:
-        f.write(text)
-
-
-def atomic_write_json(path: Path, data: dict) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_json_default) + "\n")
-
-
-def _json_default(x):
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, Path):
-        return str(x)
-    raise TypeError(f"{type(x).__name__} is not JSON serializable")
 
 
 class Recorder:

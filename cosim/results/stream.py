@@ -2,7 +2,7 @@
 
 The file is a NumPy ``.npy`` file holding a record array, one float64 field per column, "time"
 first (the column names are in the file's own header), so ``numpy.load(path, mmap_mode="r")``
-and any other ``.npy`` reader open it, and ``cosim.stream.read_signals`` (or ``python -m
+and any other ``.npy`` reader open it, and ``cosim.results.stream.read_signals`` (or ``python -m
 cosim.results``) writes CSV and MATLAB ``.mat`` from it. ``signals.csv`` is written from it at
 the end of a run, as before.
 
@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
-from .recorder import CSV_BLOCK_ROWS, Recorder, atomic_open, write_csv_blocks
+from .recorder import CSV_BLOCK_ROWS, Recorder, write_csv_blocks
+from .atomic import atomic_open
 
 SIGNALS = "signals.npy"
 SYNC_WALL = 0.1  # s of wall time between fdatasyncs (and header updates) at least: ~1 ms each

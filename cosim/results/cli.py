@@ -15,7 +15,7 @@ import json
 import sys
 from pathlib import Path
 
-from .engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
+from ..engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from .stream import SIGNALS, read_signals, write_csv, write_mat
 
 
