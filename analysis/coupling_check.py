@@ -6,7 +6,7 @@ drive-arm communication step of draw_m against the monolithic reference.
 
 writes estimate_vs_true.png and estimate_vs_true.json.
 
-What is compared, and why. The estimate (cosim/extrapolation.py) is, per connection and step, the
+What is compared, and why. The estimate (cosim/model/extrapolation.py) is, per connection and step, the
 error of the value the master gave a target for the step, measured at the step's end against
 what the source then published: for zero-order hold, the held value minus the source's output at
 the step's end. It is computed from the co-simulation alone. The true error of the same coupled

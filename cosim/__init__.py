@@ -1,7 +1,7 @@
 """MRobot co-simulation on fmpy: system files, the multi-rate master, scenarios.
 
     from cosim import load_system, run_system
-    result = run_system(load_system("cosim/systems/draw_m.toml"), out_dir="results/draw_m")
+    result = run_system(load_system("cosim/mrobot/systems/draw_m.toml"), out_dir="results/draw_m")
     result["arm.q[1]"], result.summary["real_time_factor"]
 
 Modules: system (load and validate a system file), fmu (the FMU layer over fmpy: status table,

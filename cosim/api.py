@@ -2,7 +2,7 @@
 other observers (cosim/engine/observers.py) and writes its results folder.
 
     from cosim import load_system, run_system
-    result = run_system(load_system("cosim/systems/energy.toml"), out_dir="results/energy")
+    result = run_system(load_system("cosim/mrobot/systems/energy.toml"), out_dir="results/energy")
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def run_system(
     """Run a validated System; write signals.npy, signals.csv and summary.json to out_dir if given.
     ``engine`` (see Master) defaults to the MROBOT_ENGINE environment variable, else "auto";
     ``resume``: continue from this checkpoint of a run of the same system into out_dir;
-    ``observers``: more observers of the run, after its recorder (cosim/observers.py)."""
+    ``observers``: more observers of the run, after its recorder (cosim/engine/observers.py)."""
     master = Master(
         system,
         out_dir,

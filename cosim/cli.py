@@ -27,13 +27,13 @@ from pathlib import Path
 
 # Nothing here imports numpy at module level: run_from_command_line sets the BLAS thread count
 # first (single_threaded_blas). The master and the system loader (fmpy) are imported by the run
-# itself, once it has started the render pool (cosim/scenarios.py), so that matplotlib's import in
+# itself, once it has started the render pool (cosim/mrobot/scenarios.py), so that matplotlib's import in
 # the pool overlaps with theirs.
 
 PROG = "mrobot-cosim"
 
 # Commands other parts of the project provide as modules with main(argv) -> int.
-TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results.cli"}
+TOOLS = {"sweep": "cosim.mrobot.sweep", "results": "cosim.results.cli"}
 
 
 # The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
@@ -51,7 +51,7 @@ def single_threaded_blas() -> None:
 
 
 def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
-    from .scenarios import parse_value
+    from .mrobot.scenarios import parse_value
 
     out: dict = {}
     for item in items or []:
@@ -69,7 +69,7 @@ def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
-    from .scenarios import SCENARIOS
+    from .mrobot.scenarios import SCENARIOS
 
     lines = "\n".join(f"  {s.name:<10} {s.help}" for s in SCENARIOS.values())
     tools = ", ".join(TOOLS)
@@ -160,7 +160,7 @@ def overrides_from(args) -> dict:
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
-    from . import ssp  # the SSP exporter (lxml); imported only when asked for
+    from .interop import ssp  # the SSP exporter (lxml); imported only when asked for
     from .model.system import load_system
 
     system = load_system(scenario.path, overrides)
@@ -193,7 +193,7 @@ def _failure_status(exc: Exception) -> int | None:
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
-    from .scenarios import resume_scenario, run_scenario, scenario_for
+    from .mrobot.scenarios import resume_scenario, run_scenario, scenario_for
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TOOLS:

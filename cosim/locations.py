@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-# Names in system files and on the command line such as "cosim/paths/Z.csv" are relative to the
+# Names in system files and on the command line such as "cosim/mrobot/paths/Z.csv" are relative to the
 # folder that holds the package: the checkout, or site-packages for an installed package.
 PACKAGE_PARENT = PACKAGE_DIR.parent
 # The checkout this package runs from, or None when it is installed.
@@ -35,7 +35,7 @@ FMI2_PROXY = Path(
 )
 FMI2_WORKER = Path(os.environ.get("MROBOT_FMI2_WORKER", _built("build/bin/fmi2_worker", "fmi/isolation/fmi2_worker")))
 # The system files that commands and load_named_system know by name ("draw_m").
-SYSTEMS_DIR = PACKAGE_DIR / "systems"
+SYSTEMS_DIR = PACKAGE_DIR / "mrobot" / "systems"
 # The drive's closed loops as designed (written by analysis/drive_design.py), for the loops scenario.
 CLOSED_LOOPS = _built("models_src/params/drive_closed_loops.toml", "params/drive_closed_loops.toml")
 

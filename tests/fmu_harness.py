@@ -1,4 +1,4 @@
-"""Open an FMU on the project's FMU layer (cosim/fmu.py) and capture its log lines: the small
+"""Open an FMU on the project's FMU layer (cosim/fmi/fmi2.py) and capture its log lines: the small
 harness the FMU tests share."""
 
 from __future__ import annotations

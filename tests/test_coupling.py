@@ -1,4 +1,4 @@
-"""The coupling estimate (cosim/coupling.py, cosim/extrapolation.py): weights, defects, power
+"""The coupling estimate (cosim/engine/coupling.py, cosim/model/extrapolation.py): weights, defects, power
 bonds, and whether the estimate tracks the true coupling error against the monolithic reference.
 """
 
@@ -16,7 +16,7 @@ from cosim.engine.coupling import power_bonds
 from cosim.engine.master import Master
 from cosim.model.extrapolation import mean_weights, newest_first_weights, point_weights
 from cosim.model.system import load_system
-from cosim.scenarios import run_scenario
+from cosim.mrobot.scenarios import run_scenario
 from helpers import ROOT, require_built
 from helpers.systems import connection, counter_instance, write_system
 
@@ -78,7 +78,7 @@ def test_a_ramp_extrapolated_has_no_defect_once_two_values_are_known(tmp_path, e
 
 
 def test_what_gauss_seidel_passes_for_the_same_step_has_no_defect():
-    system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml", {"stop_time": 0.5})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", {"stop_time": 0.5})
     connections = Master(system, coupling_estimate=True).run().summary["coupling"]["connections"]
     for k in (1, 2, 3):
         assert connections[f"drive{k}.tau -> arm.tau[{k}]"]["defect_max"] == 0.0
@@ -86,12 +86,12 @@ def test_what_gauss_seidel_passes_for_the_same_step_has_no_defect():
 
 
 def test_power_bonds_are_found_by_their_units():
-    system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml")
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml")
     bonds = power_bonds(system)
     assert [b["name"] for b in bonds] == [f"drive{k}.tau <-> arm.tau[{k}]" for k in (1, 2, 3)]
     assert bonds[0]["flow"] == (("arm", "dq[1]"), ("drive1", "dq_meas"))
     # the supervisor's torque feedforward (N.m) has no flow coming back: no bond
-    assert not power_bonds(load_system(ROOT / "cosim" / "systems" / "energy.toml"))
+    assert not power_bonds(load_system(ROOT / "cosim" / "mrobot" / "systems" / "energy.toml"))
 
 
 def test_the_energy_residual_shrinks_with_the_step():
@@ -101,7 +101,7 @@ def test_the_energy_residual_shrinks_with_the_step():
     residual = []
     for h in (2e-4, 1e-4):
         system = load_system(
-            ROOT / "cosim" / "systems" / "pendulum.toml",
+            ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml",
             {"stop_time": 2.0, "base_tick": 1e-4, "steps": {"drive": h, "pendulum": h}, "record_interval": 2e-3},
         )
         bonds = Master(system, coupling_estimate=True).run().summary["coupling"]["power_bonds"]
@@ -113,7 +113,7 @@ def test_the_energy_residual_shrinks_with_the_step():
 
 
 def test_no_estimate_when_switched_off_and_by_default_only_in_the_compiled_loop():
-    system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 0.2})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml", {"stop_time": 0.2})
     m = Master(system, coupling_estimate=False)
     result = m.run()
     assert result.summary["coupling"] == {"estimated": False} and m.history is None and result.coupling is None

@@ -1,4 +1,4 @@
-"""signals.csv's compiled formatter (cosim/native/csv_text.c): the same bytes as Python's "%.17g"
+"""signals.csv's compiled formatter (cosim/engine/native/csv_text.c): the same bytes as Python's "%.17g"
 for every double, in its fast range (exact 192-bit arithmetic) and outside it (snprintf), and the
 same file from the Python formatter when the library is not built."""
 

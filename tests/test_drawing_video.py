@@ -1,4 +1,4 @@
-"""The drawing video (cosim/plots.py): the letter fills the panel that shows it square-on, the ink
+"""The drawing video (cosim/mrobot/plots/): the letter fills the panel that shows it square-on, the ink
 is laid only while the pen is down, frames go to the drawing, and the file is a small 1280x720 MP4."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
 
-from cosim import plots
-from cosim.scenarios import evaluate
+from cosim.mrobot import plots
+from cosim.mrobot.scenarios import evaluate
 
 
 @pytest.fixture(scope="module")

@@ -382,9 +382,9 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     from cosim.engine.master import Master
     from cosim.model.system import load_system
 
-    fmi3_path = with_fmi3_fmus(ROOT / "cosim" / "systems" / "draw_m.toml", tmp_path)
+    fmi3_path = with_fmi3_fmus(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", tmp_path)
     tables = []
-    for path in (ROOT / "cosim" / "systems" / "draw_m.toml", fmi3_path):
+    for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
         master = Master(load_system(path))
         master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
         result = master.run()

@@ -27,7 +27,7 @@ COMMANDS = [
     "cp fmus/MRobotArm.fmu results/MRobotArm_src.fmu && zip -qd results/MRobotArm_src.fmu 'binaries/*'",
     "python -m fmpy compile results/MRobotArm_src.fmu",
     "python cosim/run.py draw_m --export-ssp results/draw_m.ssp",
-    "python cosim/ssp.py pendulum results/pendulum.ssp",
+    "python -m cosim.interop.ssp pendulum results/pendulum.ssp",
     "python analysis/interop/libcosim_runner.py results/draw_m.ssp --record arm.q sup.q_ref --out results/draw_m_libcosim.csv",  # noqa: E501 (as in the README)
     "python analysis/interop/libcosim_runner.py draw_m --compare",
     "taskset -c 0 python analysis/interop/libcosim_runner.py results/pendulum.ssp",

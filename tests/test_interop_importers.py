@@ -22,8 +22,8 @@ import pytest
 from lxml import etree
 
 from analysis.interop import compare, ecos_runner, fmpy_ssp_runner
-from cosim import ssp
 from cosim.api import run_system
+from cosim.interop import ssp
 from cosim.model.system import load_named_system
 
 IMPORTERS = {"ecos": ecos_runner.IMPORTER, "fmpy.ssp": fmpy_ssp_runner.IMPORTER}

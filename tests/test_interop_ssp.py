@@ -23,12 +23,12 @@ from fmpy.ssp.ssd import read_ssd
 from lxml import etree
 
 from analysis.interop import libcosim_runner as lc
-from cosim import ssp
 from cosim.api import run_system
+from cosim.interop import ssp
 from cosim.model.system import SystemFileError, load_named_system, load_system
 from helpers import ROOT
 
-SYSTEMS = sorted(p.stem for p in (ROOT / "cosim" / "systems").glob("*.toml"))
+SYSTEMS = sorted(p.stem for p in (ROOT / "cosim" / "mrobot" / "systems").glob("*.toml"))
 COMPARED = ["pendulum", "draw_m"]  # the systems libcosim must reproduce
 TOL = 1e-9
 
@@ -118,7 +118,7 @@ def test_validation_finds_a_broken_ssp(exported, tmp_path):
 
 
 def test_a_step_that_is_not_whole_nanoseconds_is_refused(tmp_path):
-    text = (ROOT / "cosim" / "systems" / "energy.toml").read_text()
+    text = (ROOT / "cosim" / "mrobot" / "systems" / "energy.toml").read_text()
     text = text.replace("base_tick = 1e-3", "base_tick = 1.5e-10").replace("step = 1e-3", "step = 1.5e-10")
     path = tmp_path / "odd.toml"
     path.write_text(
@@ -224,7 +224,7 @@ def test_initial_states_set_in_the_ssp_reach_the_fmu(tmp_path):
 def _draw_m_variant(tmp_path, fmi3: bool):
     """draw_m with array elements of the arm bound too (q0[2], dq0[3], and h_int), from the FMI 2.0
     FMUs or, with paths into fmus/fmi3/, the FMI 3.0 ones."""
-    text = (ROOT / "cosim" / "systems" / "draw_m.toml").read_text()
+    text = (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml").read_text()
     text, n = re.subn(
         r'(name = "arm"\nfmu = "MRobotArm"\nstep = 2e-4\n)',
         r'\1parameters = { "q0[2]" = 0.3, "dq0[3]" = -0.1, h_int = 5e-5 }\n',
@@ -263,7 +263,7 @@ def _described(path) -> dict:
 
 def test_draw_m_with_fmi3_fmus_exports_the_ssp_of_draw_m_with_fmi2_fmus(tmp_path):
     """SSP 1.0 has no arrays: an FMI 3.0 array element is a scalar connector named like the FMI 2.0
-    FMU's element (``q[1]``, see cosim/ssp.py). The export with the FMI 3.0 FMUs is valid, carries
+    FMU's element (``q[1]``, see cosim/interop/ssp.py). The export with the FMI 3.0 FMUs is valid, carries
     the FMI 3.0 FMUs, and says about components, connectors, parameter values and connections
     exactly what the export with the FMI 2.0 FMUs says; fmpy's SSD reader reads it back so."""
     paths = {}

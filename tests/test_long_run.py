@@ -1,7 +1,7 @@
 """Long run: 600 s of draw_m motion (the letter M drawn over and over) without drift.
 
-The full system of cosim/systems/draw_m.toml (supervisor + 3 drives + arm, at its rates) runs
-through the master's API with a waypoint file that repeats the letter of cosim/paths/M.csv,
+The full system of cosim/mrobot/systems/draw_m.toml (supervisor + 3 drives + arm, at its rates) runs
+through the master's API with a waypoint file that repeats the letter of cosim/mrobot/paths/M.csv,
 closed by a straight stroke from its last point back to its first, for at least LONG_S seconds
 of drawing. Every recorded value must be finite, the run complete, the joint and end-point
 tracking errors within the draw_m targets at every recorded instant, and the worst error of the
@@ -55,13 +55,13 @@ def repeated_path(letter: np.ndarray, duration: float) -> np.ndarray:
 @pytest.mark.slow
 def test_600_s_of_repeated_drawing_without_drift(tmp_path):
     from cosim import load_system, run_system
-    from cosim.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET
+    from cosim.mrobot.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET
 
-    path = repeated_path(read_waypoints(ROOT / "cosim" / "paths" / "M.csv"), LONG_S)
+    path = repeated_path(read_waypoints(ROOT / "cosim" / "mrobot" / "paths" / "M.csv"), LONG_S)
     csv = tmp_path / "M_repeated.csv"
     csv.write_text("t,x,y,z\n" + "\n".join(",".join(repr(float(x)) for x in row) for row in path) + "\n")
     system = load_system(
-        ROOT / "cosim" / "systems" / "draw_m.toml",
+        ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml",
         {
             "stop_time": math.ceil(path[-1, 0]) + 30.0,
             "record_interval": 0.01,

@@ -22,7 +22,7 @@ from scipy.optimize import brentq
 
 from cosim.api import run_system
 from cosim.model.system import load_system
-from cosim.scenarios import SCENARIOS
+from cosim.mrobot.scenarios import SCENARIOS
 from helpers import fmu_path
 from helpers import fmu_path as _fmu_path
 from helpers.systems import connection, counter_instance, oscillator, write_system

@@ -113,7 +113,7 @@ def test_not_toml_and_missing_file(tmp_path):
 
 
 def test_shipped_system_files_are_valid_when_their_fmus_exist():
-    from cosim.scenarios import SCENARIOS
+    from cosim.mrobot.scenarios import SCENARIOS
 
     for s in SCENARIOS.values():
         try:

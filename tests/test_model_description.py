@@ -33,7 +33,7 @@ ALL_MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variabl
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their
 # declared dependencies, not to the presentation rules of the MRobot FMUs
 MODELS = [m for m in ALL_MODELS if not m.startswith("Test")]
-SYSTEMS = sorted((ROOT / "cosim" / "systems").glob("*.toml"))
+SYSTEMS = sorted((ROOT / "cosim" / "mrobot" / "systems").glob("*.toml"))
 DEG = 180.0 / math.pi
 ANGLE_DISPLAY = {"rad": "deg", "rad/s": "deg/s", "rad/s2": "deg/s2"}
 

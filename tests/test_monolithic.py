@@ -23,7 +23,7 @@ def _monolithic_program_built(built_fmus):
     require_built(PROGRAM)
 
 
-SYSTEMS = ROOT / "cosim" / "systems"
+SYSTEMS = ROOT / "cosim" / "mrobot" / "systems"
 
 
 def _exact(a: dict, b: dict) -> None:

@@ -1,4 +1,4 @@
-"""The compiled inner loop (cosim/native) and the floor program give the Python loop's results bit for bit.
+"""The compiled inner loop (cosim/engine/native) and the floor program give the Python loop's results bit for bit.
 
 Same op table, same calls, same memory: any difference (one transfer too early, a record taken
 at another point, a rounding of t) shows as a non-zero difference, so the comparisons are exact
@@ -61,7 +61,7 @@ def _same(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("loops", 0.05), ("energy", 1.0)])
 def test_native_loop_and_floor_match_the_python_loop_bit_for_bit(name, stop, tmp_path):
-    system = load_system(ROOT / "cosim" / "systems" / f"{name}.toml", {"stop_time": stop})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml", {"stop_time": stop})
     py, c = _run(system, "python"), _run(system, "native")
     assert py.status == c.status == "complete"
     _same(py.table, c.table)
@@ -122,8 +122,8 @@ def test_integer_and_boolean_transfers(algorithm, fmi, tmp_path):
 
 
 def _fmi_versions(name: str, tmp_path, **overrides):
-    """The system of cosim/systems/<name>.toml with its FMI 2.0 FMUs and with their FMI 3.0 builds."""
-    path = ROOT / "cosim" / "systems" / f"{name}.toml"
+    """The system of cosim/mrobot/systems/<name>.toml with its FMI 2.0 FMUs and with their FMI 3.0 builds."""
+    path = ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml"
     fmi2, fmi3 = load_system(path, overrides), load_system(with_fmi3_fmus(path, tmp_path), overrides)
     assert {f.md.fmiVersion for f in fmi3.fmus.values()} == {"3.0"}
     return fmi2, fmi3
@@ -193,7 +193,7 @@ parameters = {{ "tau[1]" = 0.75 }}
 
 
 def test_small_chunks_resume_where_they_stopped(monkeypatch):
-    system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 1.0})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml", {"stop_time": 1.0})
     ref = _run(system, "python")
     monkeypatch.setattr(cosim.engine.master, "CHUNK_WALL", 1e-6)  # return to Python after (almost) every period
     _same(ref.table, _run(system, "native").table)
@@ -227,7 +227,7 @@ def test_a_failure_is_reported_exactly_as_the_python_loop_reports_it(fmi, tmp_pa
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("draw_m", 1.0)])
 def test_extrapolation_in_the_compiled_loop_is_the_python_loop_bit_for_bit(name, stop, extrapolation):
     """Results, coupling defects and energy residuals alike; "auto" now takes the compiled loop."""
-    path = ROOT / "cosim" / "systems" / f"{name}.toml"
+    path = ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml"
     system = load_system(path, {"stop_time": stop, "extrapolation": extrapolation})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
     _same(py.table, c.table)
@@ -250,7 +250,7 @@ def _run_estimating(system, engine: str):
 
 
 def test_the_coupling_estimate_is_the_same_in_both_loops_with_zero_order_hold():
-    system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml", {"stop_time": 1.0})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", {"stop_time": 1.0})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
     _same(py.table, c.table)
     assert py.summary["coupling"]["connections"] == c.summary["coupling"]["connections"]

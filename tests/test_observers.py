@@ -1,4 +1,4 @@
-"""Observers of a run (cosim/observers.py): a second observer next to the recorder, or one in its
+"""Observers of a run (cosim/engine/observers.py): a second observer next to the recorder, or one in its
 place, sees exactly the recorder's samples, with either engine, and changes no result.
 
 Comparisons are exact (np.array_equal): the samples are the same fmi2Get calls at the same
@@ -18,7 +18,7 @@ from cosim.model.system import load_system
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
 
-DRAW_M = ROOT / "cosim" / "systems" / "draw_m.toml"
+DRAW_M = ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml"
 ENGINES = ["python"] + (["native"] if native.library() is not None else [])
 MS = 1e-3
 

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, SCENARIOS, evaluate
+from cosim.mrobot.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, SCENARIOS, evaluate
 
 REFERENCE = Path(__file__).resolve().parent / "reference"
 TRACE_RTOL = 1e-9

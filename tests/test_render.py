@@ -1,4 +1,4 @@
-"""cosim/render.py: the figures of a run drawn in processes forked from one warm process; the
+"""cosim/mrobot/render.py: the figures of a run drawn in processes forked from one warm process; the
 caller gets the paths, a drawing's failure as an error, and never imports matplotlib itself."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from cosim import plots
-from cosim.render import RenderPool, collect, inline
+from cosim.mrobot import plots
+from cosim.mrobot.render import RenderPool, collect, inline
 from helpers import ROOT
 
 

@@ -1,4 +1,4 @@
-"""Checkpoints and resume (cosim/checkpoint.py): a run killed with SIGKILL and resumed from its last
+"""Checkpoints and resume (cosim/engine/checkpoint.py): a run killed with SIGKILL and resumed from its last
 checkpoint gives bitwise the results of a run that was never interrupted, with either engine.
 
 Bitwise: signals.npy byte for byte, signals.csv character for character, the scenario's metrics

@@ -37,7 +37,7 @@ SANITIZED_TESTS = [
     "tests/test_native.py",  # the master's compiled loop, against the sanitized library below
     "tests/test_csv_text.py",
 ]
-# The compiled loop and the CSV formatter (cosim/native/) of the sanitizer build.
+# The compiled loop and the CSV formatter (cosim/engine/native/) of the sanitizer build.
 ASAN_NATIVE_LIB = ASAN_BUILD / "lib" / "libcosimloop.so"
 # UBSan's float-cast-overflow (a double too large for the integer it is converted to: undefined
 # behaviour) is not part of -fsanitize=undefined in gcc; the build adds it, in recover mode, so its

@@ -13,8 +13,8 @@ import pytest
 
 from cosim.cli import SINGLE_THREADED_BLAS
 from cosim.model.system import SystemFileError, load_system
+from cosim.mrobot.scenarios import SCENARIOS
 from cosim.results.recorder import read_csv
-from cosim.scenarios import SCENARIOS
 from helpers import ROOT
 
 RUN = [sys.executable, str(ROOT / "cosim" / "run.py")]
@@ -104,7 +104,11 @@ def test_unknown_scenario_and_unavailable_tool():
 
 
 def test_a_missing_fmu_is_named_with_how_to_build_it(tmp_path):
-    text = (ROOT / "cosim" / "systems" / "pendulum.toml").read_text().replace('"Pendulum.fmu"', '"Pendulum2.fmu"')
+    text = (
+        (ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml")
+        .read_text()
+        .replace('"Pendulum.fmu"', '"Pendulum2.fmu"')
+    )
     path = tmp_path / "pendulum.toml"
     path.write_text(text)
     with pytest.raises(SystemFileError) as info:
@@ -179,10 +183,19 @@ def test_a_path_file_given_relative_to_the_repository_works_from_any_folder(tmp_
     """The FMU opens path_file from the process's working folder; the system loader hands it an
     absolute path when the file exists relative to the repository (or the system file)."""
     out = tmp_path / "z"
-    r = cli("draw_m", "--set", "sup.path_file=cosim/paths/Z.csv", "--stop-time", "2", "--no-figures", "--out", str(out))
+    r = cli(
+        "draw_m",
+        "--set",
+        "sup.path_file=cosim/mrobot/paths/Z.csv",
+        "--stop-time",
+        "2",
+        "--no-figures",
+        "--out",
+        str(out),
+    )
     assert r.returncode == 0, r.stderr
-    system = load_system(SCENARIOS["draw_m"].path, {"parameters": {"sup": {"path_file": "cosim/paths/Z.csv"}}})
-    assert system.instances["sup"].parameters["path_file"] == str(ROOT / "cosim" / "paths" / "Z.csv")
+    system = load_system(SCENARIOS["draw_m"].path, {"parameters": {"sup": {"path_file": "cosim/mrobot/paths/Z.csv"}}})
+    assert system.instances["sup"].parameters["path_file"] == str(ROOT / "cosim" / "mrobot" / "paths" / "Z.csv")
 
 
 def test_any_system_file_runs_with_signals_and_summary(tmp_path):
@@ -205,7 +218,7 @@ def test_a_failing_post_processing_still_leaves_the_results_written(tmp_path, mo
     error there is raised once the results are written, not in their place."""
     from dataclasses import replace
 
-    from cosim import scenarios
+    from cosim.mrobot import scenarios
 
     def broken(table, system, out, opt):
         raise ZeroDivisionError("a metric that fails")

@@ -204,8 +204,8 @@ class Capturing(LoadedSystem):
 
 
 def pendulum_system(tmp_path: Path, drive_fmu: Path):
-    """cosim/systems/pendulum.toml with the given drive FMU, recording every communication point."""
-    text = (ROOT / "cosim" / "systems" / "pendulum.toml").read_text()
+    """cosim/mrobot/systems/pendulum.toml with the given drive FMU, recording every communication point."""
+    text = (ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml").read_text()
     text = text.replace('path = "Motor8526Drive.fmu"', f'path = "{drive_fmu}"')
     # every communication point of the drive and the pendulum (the reference's are at 1 ms)
     text = text.replace("interval = 1e-3", "interval = 2e-4").replace('"ref.y", "ref.dy", ', "")

@@ -1,4 +1,4 @@
-"""Streaming recording (cosim/stream.py): a run that dies keeps every row it wrote, readable, with a
+"""Streaming recording (cosim/results/stream.py): a run that dies keeps every row it wrote, readable, with a
 status that says it did not finish, and memory stays flat however long the run.
 
 The runs that die are processes of their own (``python cosim/run.py``), killed with SIGKILL or

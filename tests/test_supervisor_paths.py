@@ -10,13 +10,13 @@ import pytest
 from fmpy.fmi1 import FMICallException
 
 from analysis.mrobot_lib import default_parameters
-from cosim.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, evaluate
+from cosim.mrobot.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, evaluate
 from fmu_harness import STATUS, Slave
 from helpers import ROOT, fmu_path
 from helpers.supervisor import ARM, OUTPUTS, TRAJ, H, central, fk, jacobian, jdot_dq, letter_corners, simulate
 from pinocchio_arm import PinocchioArm
 
-PATHS = ROOT / "cosim" / "paths"
+PATHS = ROOT / "cosim" / "mrobot" / "paths"
 SHOULDER = np.array([0.0, 0.0, ARM["L1"]])
 REACH = ARM["L2"] + ARM["L3"]
 
@@ -526,7 +526,7 @@ def test_a_spline_that_overflows_is_an_error(tmp_path):
 @pytest.mark.parametrize("shape", ["stop", "smooth"])
 def test_the_arm_draws_z_within_the_draw_m_targets(shape):
     """The whole system through the master: the drives and the arm follow the supervisor's path."""
-    parameters = {"sup": {"path_file": "cosim/paths/Z.csv", "path_shape": {"stop": 0, "smooth": 1}[shape]}}
+    parameters = {"sup": {"path_file": "cosim/mrobot/paths/Z.csv", "path_shape": {"stop": 0, "smooth": 1}[shape]}}
     result, metrics = evaluate("draw_m", {"parameters": parameters})
     assert result.status == "complete" and metrics["motion_done_at"] is not None
     assert metrics["joint_error"]["max"] < JOINT_ERROR_TARGET, metrics

@@ -1,4 +1,4 @@
-"""Sweeps on Dask (cosim/sweep.py): a complete table, failures kept beside the other runs, and a
+"""Sweeps on Dask (cosim/mrobot/sweep.py): a complete table, failures kept beside the other runs, and a
 reused FMU set (fmi2Reset between runs) giving exactly what fresh instances give."""
 
 from __future__ import annotations
@@ -8,12 +8,12 @@ import csv
 import numpy as np
 import pytest
 
-from cosim import sweep
 from cosim.engine.master import CosimError, Master
 from cosim.model.system import load_system
+from cosim.mrobot import sweep
 from helpers import ROOT
 
-DRAW_M = ROOT / "cosim" / "systems" / "draw_m.toml"
+DRAW_M = ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml"
 STOP = 0.3  # s: short runs; the sweep machinery is what is tested
 
 

@@ -8,7 +8,7 @@ On the same system (draw_m by default, at its own rates), each timed in a fresh 
 one CPU with ``taskset`` (libcosim runs its FMUs on a thread pool and is several times slower
 unpinned on these VMs; everything is pinned alike so the ratios are fair):
 
-- master:   cosim/master.py with its default engine (the compiled inner loop of cosim/native),
+- master:   cosim/engine/master.py with its default engine (the compiled inner loop of cosim/engine/native),
             and, for reference, its Python loop (``--python-loop``);
 - libcosim: libcosimpy on the SSP exported from the same system file (same FMUs, parameters,
             step sizes, recorded variables), timed over ``simulate_until``;
@@ -22,11 +22,11 @@ Per-step cost is the loop time divided by the number of doStep calls (all instan
 
 Also: the co-simulation's error against the monolithic reference (analysis/monolithic), the cost
 at 5, 20 and 80 s simulated (linearity; past the end of the motion the supervisor holds the end
-pose), a 64-run parameter sweep on 2 Dask workers against 1 (cosim/sweep.py), and the main job
+pose), a 64-run parameter sweep on 2 Dask workers against 1 (cosim/mrobot/sweep.py), and the main job
 end to end, ``python cosim/run.py draw_m`` with every artefact, beside its co-simulation time
 (analysis/benchmarks/end_to_end.py, which also compares checkouts),
 and side by side
-the cost of recording to disk as the run goes (cosim/stream.py) over keeping the samples in memory
+the cost of recording to disk as the run goes (cosim/results/stream.py) over keeping the samples in memory
 (both writing signals.csv at the end) and of crash isolation (every instance in a worker process
 of its own, ``--isolate '*'``) over in-process FMUs.
 Results go to results/bench/bench.json. Targets are checked and printed, not asserted.
@@ -119,7 +119,7 @@ def child_master(system, engine: str, recording: str = "none", workdir: Path | N
 
 def child_libcosim(system, workdir: Path) -> dict:
     from analysis.interop.libcosim_runner import run_ssp, set_log_level
-    from cosim.ssp import export_ssp
+    from cosim.interop.ssp import export_ssp
 
     set_log_level("error")
     ssp = export_ssp(system, Path(workdir) / f"{system.name}.ssp")
@@ -338,7 +338,7 @@ def sweep_scaling(runs: int, repeat: int = 2, log=print) -> dict:
     started clusters (their start, under a second each, is not timed), the minimum of each used.
     The mean wall time of one run tells whether the two workers really had a core each: on a
     machine where something else keeps a core busy it grows, and the speed-up cannot show."""
-    from cosim import sweep
+    from cosim.mrobot import sweep
 
     spec = sweep.default_spec(runs)
     out: dict = {"load_average_before": os.getloadavg()[0], "machine": parallel_capacity(log)}
@@ -375,7 +375,7 @@ def sweep_scaling(runs: int, repeat: int = 2, log=print) -> dict:
 def tracking(system_name: str, system, table: dict) -> dict:
     """The scenario's own tracking metrics and targets (draw_m: joint and end-point error against the
     plan at every instant), from the same run; empty for a system without a scenario."""
-    from cosim.scenarios import SCENARIOS
+    from cosim.mrobot.scenarios import SCENARIOS
 
     scenario = SCENARIOS.get(system_name)
     if scenario is None or scenario.name != "draw_m":
@@ -489,7 +489,7 @@ def print_report(res: dict) -> None:
 
 def main(argv=None) -> int:
     ap = end_to_end.script_parser(__file__, __doc__)
-    ap.add_argument("--system", default="draw_m", help="system name in cosim/systems/ or .toml path")
+    ap.add_argument("--system", default="draw_m", help="system name in cosim/mrobot/systems/ or .toml path")
     ap.add_argument("--stop-time", type=float, help="simulated time of the main comparison (default: the file's)")
     ap.add_argument("--repeat", type=int, default=3, help="repetitions of each timing (min is used)")
     ap.add_argument("--cpu", type=int, default=0, help="CPU every timed process is pinned to (-1: no pinning)")

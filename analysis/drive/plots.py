@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.plots import agg_figure
+from cosim.mrobot.plots import agg_figure
 
 from .design import margins, response
 

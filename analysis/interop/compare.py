@@ -65,7 +65,7 @@ def ssp_variables(ssp: Path) -> dict[str, dict]:
     from fmpy import read_model_description
     from lxml import etree
 
-    from cosim import ssp as ssp_mod
+    from cosim.interop import ssp as ssp_mod
 
     out = {}
     with zipfile.ZipFile(ssp) as z:
@@ -167,7 +167,7 @@ def compare_with_master(importer: Importer, system, ssp_path: Path) -> tuple[dic
 
 
 def _run_file(importer: Importer, args) -> int:
-    from cosim import ssp as ssp_mod
+    from cosim.interop import ssp as ssp_mod
 
     exp = ssp_mod.read_experiment(args.target)
     stop = args.stop_time if args.stop_time is not None else exp["stop_time"]
@@ -184,7 +184,7 @@ def _run_file(importer: Importer, args) -> int:
 def _run_system(importer: Importer, args) -> int:
     """Export the system, run the SSP in the importer and, with --compare, the project master in the
     importer's algorithm; report the largest difference per variable."""
-    from cosim import ssp as ssp_mod
+    from cosim.interop import ssp as ssp_mod
 
     system = load_for(importer, args.target, {"stop_time": args.stop_time} if args.stop_time is not None else None)
     path = args.ssp or Path("results") / f"{system.name}.ssp"
@@ -216,7 +216,7 @@ def argument_parser(description: str) -> argparse.ArgumentParser:
     ap.add_argument(
         "target",
         help="an .ssp archive (or folder with SystemStructure.ssd), or a system name "
-        "in cosim/systems/ or a system .toml (exported to an .ssp first)",
+        "in cosim/mrobot/systems/ or a system .toml (exported to an .ssp first)",
     )
     ap.add_argument("--stop-time", type=float, help="simulated time [s] (default: the SSP's / system's)")
     ap.add_argument(

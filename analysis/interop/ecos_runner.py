@@ -4,7 +4,7 @@
 Ecos (Lars Ivar Hatledal, NTNU) reads the ``.ssp`` itself (``ecos_simulation_create_from_ssp``):
 components, connections, the OSP step-size hints and the parameter sets, which it applies by
 name at initialization. Our export binds every instance's values in sets of one name
-(cosim.ssp.PARAMETER_SET), so naming that set applies all of them.
+(cosim.interop.ssp.PARAMETER_SET), so naming that set applies all of them.
 
     python analysis/interop/ecos_runner.py results/pendulum.ssp --record pendulum.q --out q.csv
     python analysis/interop/ecos_runner.py pendulum --compare     (export, run in Ecos and in the master, compare)
@@ -79,7 +79,7 @@ def run_ssp(ssp: Path | str, stop_time: float, record: dict[str, list[str]]) -> 
     """Load an .ssp with Ecos's SSP loader, apply its parameter set by name and run it to stop_time
     at the OSP base step; returns {instance: {"time": t, variable: values}} sampled at each of the
     instance's communication points (and "_wall_time_s")."""
-    from cosim import ssp as ssp_mod
+    from cosim.interop import ssp as ssp_mod
 
     ssp = Path(ssp).resolve()
     ecospy = _ecos()

@@ -112,7 +112,7 @@ def _initialize(components: dict, connections) -> None:
 def run_ssp(ssp: Path | str, stop_time: float, record: dict[str, list[str]]) -> dict:
     """Read and instantiate the .ssp with fmpy.ssp and run it at its base step to stop_time;
     returns {instance: {"time": t, variable: values}} at every step (and "_wall_time_s")."""
-    from cosim import ssp as ssp_mod
+    from cosim.interop import ssp as ssp_mod
 
     ssp = Path(ssp).resolve()
     step = ssp_mod.read_base_step(ssp)

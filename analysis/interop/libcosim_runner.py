@@ -227,7 +227,7 @@ def run_ssp(ssp: Path | str, stop_time: float, record: dict[str, list[str]], bas
     """Load an SSP (``.ssp`` archive or a folder with SystemStructure.ssd) with libcosim's SSP loader
     and simulate it to ``stop_time``. The base step comes from the SSP's OSP FixedStepAlgorithm
     annotation unless ``base_step`` overrides it (it must then be given, to size the observer)."""
-    from cosim import ssp as ssp_mod  # reads the base step back from the file itself
+    from cosim.interop import ssp as ssp_mod  # reads the base step back from the file itself
 
     ssp = Path(ssp).resolve()
     declared = ssp_mod.read_base_step(ssp)

@@ -45,7 +45,7 @@ typedef struct {
     int64_t in_start, in_end; /* this part's inputs: conn[in_start .. in_end) */
     int64_t every;            /* steps of h per step of this part: 1, or a kept slower rate */
     int64_t late;             /* publishes its outputs when time reaches them (see below) */
-    /* A late publisher (the master's rule, cosim/schedule.py late_publishers: a part slower than
+    /* A late publisher (the master's rule, cosim/model/schedule.py late_publishers: a part slower than
      * one of its targets, or one without inputs) is read by its targets from these copies, taken
      * at its communication points before it steps (the master's GET before STEP). */
     double *pub_r;

@@ -194,7 +194,7 @@ def main(argv=None) -> int:
     from cosim.model.system import load_named_system
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("system", help="a system name in cosim/systems/ or a .toml path")
+    ap.add_argument("system", help="a system name in cosim/mrobot/systems/ or a .toml path")
     ap.add_argument("--h", type=float, help="the one step size of every part [s] (default: the fastest rate)")
     ap.add_argument("--stop-time", type=float, help="simulated time [s]")
     ap.add_argument(

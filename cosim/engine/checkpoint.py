@@ -10,10 +10,10 @@ the run depends on:
   continuous and discrete states, inputs last set, parameters, and String values such as the
   supervisor's path file;
 - the master's state outside the FMUs (``PythonLoop.state_arrays``): the value buffers that hold
-  each output last passed between instances until its next GET (cosim/transfers.py), and with
+  each output last passed between instances until its next GET (cosim/engine/transfers.py), and with
   linear extrapolation the previous publication and the times of the last two;
 - the period of the schedule reached, each sampler's next sample tick, and the rows of the
-  streamed recording (cosim/stream.py) that the checkpoint vouches for.
+  streamed recording (cosim/results/stream.py) that the checkpoint vouches for.
 
 What is not saved is rebuilt identically from the system: the schedule and its Gauss-Seidel order,
 the get/set groups, the initialization (run again, then overwritten by the saved states).

@@ -5,7 +5,7 @@ connection, and the energy residual across each power bond, reported in summary.
     result = master.run()
     result.summary["coupling"]               # {"connections": {...}, "power_bonds": {...}}
 
-``History`` holds the arrays both loops work on (cosim/extrapolation.py says what they mean): the
+``History`` holds the arrays both loops work on (cosim/model/extrapolation.py says what they mean): the
 older values of every Real source, each instance's newest publication tick, and per Real input
 of the run (one connection each) the maximum, sum of squares and count of its coupling defect.
 

@@ -1,16 +1,16 @@
 """The co-simulation master: runs a validated System on fmpy-loaded FMUs by its integer-tick schedule.
 
-    result = run_system(load_system("cosim/systems/energy.toml"), out_dir="results/energy")
+    result = run_system(load_system("cosim/mrobot/systems/energy.toml"), out_dir="results/energy")
 
 Per-step cost is kept low by design (the performance issue compares it with libcosim): every
 connected output of an instance lives in one master-side numpy buffer per type, and each instance
 has pre-built value-reference arrays, so one GET is one fmi2GetReal per source instance, one SET is
 a numpy gather into a pre-allocated array plus one fmi2SetReal per target, and nothing is allocated
-in the loop (with zero-order hold). The loop only walks the flat op table of cosim/schedule.py,
-taking the samples due at a tick before its operations for the run's observers (cosim/observers.py:
+in the loop (with zero-order hold). The loop only walks the flat op table of cosim/model/schedule.py,
+taking the samples due at a tick before its operations for the run's observers (cosim/engine/observers.py:
 the in-memory Recorder and any other), who receive them in chunks whenever the loop returns.
-The same loop runs in Python (PythonLoop) or compiled (cosim/native), chosen by ``engine``; with
-extrapolation (or the coupling estimate) both work on the value history of cosim/coupling.py.
+The same loop runs in Python (python_loop.py) or compiled (native_loop.py over native/), chosen by ``engine``; with
+extrapolation (or the coupling estimate) both work on the value history of cosim/engine/coupling.py.
 
 Initialization: every instance enters initialization mode with its parameters set; outputs are then
 passed to connected inputs in dependency order until nothing changes (the FMUs recompute their
@@ -22,9 +22,9 @@ log lines. Ctrl-C likewise writes what was recorded, then lets the KeyboardInter
 write of the results that fails mid-run (the disk full) ends the run "failed" alike, with every
 whole row kept in the stream and what could not be written named in the error.
 
-Death: with an out_dir the recorder streams to out_dir/signals.npy as the run goes (cosim/stream.py)
+Death: with an out_dir the recorder streams to out_dir/signals.npy as the run goes (cosim/results/stream.py)
 and summary.json says "running" until the run ends, so a killed process leaves every row written
-and a status that says it did not finish. Checkpoints (cosim/checkpoint.py) let a run resume.
+and a status that says it did not finish. Checkpoints (cosim/engine/checkpoint.py) let a run resume.
 """
 
 from __future__ import annotations
@@ -92,21 +92,21 @@ class RunResult:
 class Master:
     """One run of a System: load, initialize, step by the schedule, hand samples to the observers, write.
 
-    engine: "auto" = the compiled loop of cosim/native when it is built (bit-identical results,
+    engine: "auto" = the compiled loop of cosim/engine/native when it is built (bit-identical results,
     any extrapolation), else the Python loop; "python" forces the Python loop, "native" requires
     the compiled one (RuntimeError if it cannot be used).
     record: record the system's [record] variables (``recorder``: the RunResult's table and
     out_dir's signals.npy and signals.csv), streamed to out_dir when there is one, else in memory;
     False when other observers take its place. More observers join with ``add_observer``.
     coupling_estimate: the coupling defect of every Real connection and the energy residual of
-    every power bond (cosim/coupling.py), in the summary's "coupling" section. None (default):
+    every power bond (cosim/engine/coupling.py), in the summary's "coupling" section. None (default):
     with the compiled loop, where it costs about 7 % of the wall time of draw_m, not with the
     Python loop, where it costs several times the run (numpy calls per transfer); True or False
     to choose.
-    resume: a Checkpoint (cosim/checkpoint.py) of a run of this system into out_dir to continue."""
+    resume: a Checkpoint (cosim/engine/checkpoint.py) of a run of this system into out_dir to continue."""
 
     # What gives a run its instantiated FMUs (with the system's parameters applied); its close()
-    # ends the run's use of them. cosim/sweep.py substitutes one that reuses a worker's instances
+    # ends the run's use of them. cosim/mrobot/sweep.py substitutes one that reuses a worker's instances
     # across runs with fmi2Reset.
     loader = LoadedSystem
 
@@ -157,7 +157,7 @@ class Master:
         return StreamRecorder.for_system(self.system, self.out_dir / SIGNALS, resume_rows=rows)
 
     def add_observer(self, observer: Observer) -> None:
-        """Observe the runs of this master as well (see cosim/observers.py)."""
+        """Observe the runs of this master as well (see cosim/engine/observers.py)."""
         check_observer(observer, self.system)
         self.observers.append(observer)
 

@@ -1,9 +1,9 @@
 """The master's compiled inner loop (cosim_loop.c), handed the FMUs exactly as they were loaded, and
 the text of signals.csv (csv_text.c, ``csv_rows``).
 
-The Python master (cosim/master.py) builds, per run, a flat op table (cosim/schedule.py), value
-buffers and get/set groups (cosim/transfers.py) and samplers with their chunk buffers
-(cosim/observers.py), all allocated once. This module passes the *addresses* of those very
+The Python master (cosim/engine/master.py) builds, per run, a flat op table (cosim/model/schedule.py), value
+buffers and get/set groups (cosim/engine/transfers.py) and samplers with their chunk buffers
+(cosim/engine/observers.py), all allocated once. This module passes the *addresses* of those very
 objects, plus the raw ``fmi2DoStep`` / ``fmi2Get*`` / ``fmi2Set*`` function pointers of each
 instance and its component handle, to ``cosim_run_periods``, which walks the same table in C.
 Because it is the same calls on the same memory in the same order, the results are
@@ -23,7 +23,7 @@ FmuError with the FMU's log lines), and Ctrl-C: the C loop returns to Python at 
 
 The master uses this loop (``Master(engine=...)``) when build/lib/libcosimloop.so exists; see
 ``unusable_reason``. Extrapolation and the coupling defects work on the arrays of the run's
-cosim.engine.coupling.History, which the Python loop would work on: the tables of cosim/extrapolation.py
+cosim.engine.coupling.History, which the Python loop would work on: the tables of cosim/model/extrapolation.py
 say what to compute, and both loops compute it with the same operations in the same order.
 """
 
@@ -164,7 +164,7 @@ def library():
         if list(sizes) != mine:  # cosim_loop.h and the Structures above have drifted apart
             raise RuntimeError(
                 f"{LIBRARY}: struct sizes {list(sizes)} differ from the binding's {mine}; "
-                "rebuild (make build) or update cosim/native/__init__.py"
+                "rebuild (make build) or update cosim/engine/native_loop.py"
             )
         _lib_cache[key] = lib
     return _lib_cache[key]
@@ -423,7 +423,7 @@ class NativeLoop:
         if i < 0:
             raise RuntimeError(
                 f"the compiled loop refused its tables (op {st.op}, status {status}): a bug in "
-                "cosim/native or cosim/observers.py"
+                "cosim/engine/native or cosim/engine/observers.py"
             )
         li = self.li[i]
         if st.op == STEP:

@@ -14,13 +14,13 @@ many base ticks, from tick 0 to the last one at or before the stop), and three m
   order of ``variables``, ``rows`` the samples a complete run gives, ``row_time`` the seconds
   between samples;
 - ``observe(chunk)``: consecutive samples (a ``SampleChunk``), whenever the master regains control
-  from its loop: at most every ``CHUNK_WALL`` of wall time (cosim/master.py) and whenever a chunk
+  from its loop: at most every ``CHUNK_WALL`` of wall time (cosim/engine/master.py) and whenever a chunk
   buffer is full, so an observer that streams to disk writes at least that often;
 - ``stop(status)``: after the last chunk, with the run's status ("complete", "failed", "interrupted").
 
 The master groups the observers by interval into ``Sampler``s: one set of fmi2Get calls per
 instance and type for every variable any observer of that interval wants, into a chunk buffer
-of doubles the Python loop and the compiled loop (cosim/native) both write. A sample at tick k is
+of doubles the Python loop and the compiled loop (cosim/engine/native) both write. A sample at tick k is
 taken before anything runs at k, so every sampled instance is exactly at that communication point.
 """
 

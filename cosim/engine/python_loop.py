@@ -21,7 +21,7 @@ from ..model.schedule import SET, STEP
 class PythonLoop:
     """The op table walked in Python. It also makes the transfers of initialization (for every
     engine). With a History (extrapolation, coupling defects) it computes what the compiled loop
-    computes, operation by operation (cosim/extrapolation.py)."""
+    computes, operation by operation (cosim/model/extrapolation.py)."""
 
     def __init__(self, master):
         sch, sys_ = master.schedule, master.system
@@ -103,7 +103,7 @@ class PythonLoop:
                 self.li[k].fail(g.function_name, t, status)
 
     def _exchange_power(self, k: int, tick: int) -> None:
-        """The energy of instance k's last step across its power bonds (cosim/coupling.py), from
+        """The energy of instance k's last step across its power bonds (cosim/engine/coupling.py), from
         the inputs it was given for that step, before they are replaced."""
         hist, reals = self.history, self.tr.values["Real"]
         inputs = next(g.inputs for g in self.tr.sets[k] if g.type == "Real")

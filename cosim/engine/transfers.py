@@ -4,7 +4,7 @@ Every connected output of an instance lives in one master-side numpy buffer per 
 (``Transfers.values[type]``, the sources sorted by instance index, then variable name). A GET of
 instance k is one fmi2Get<type> per type straight into its slice of that buffer; a SET is, per
 type, a gather from the buffer into a pre-allocated array and one fmi2Set<type>. Everything is
-allocated once per run; the Python loop, the compiled loop (cosim/native) and the plan of the
+allocated once per run; the Python loop, the compiled loop (cosim/engine/native) and the plan of the
 bare C master (analysis/benchmarks/plan.py) all read these very groups.
 """
 

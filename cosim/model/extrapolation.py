@@ -1,6 +1,6 @@
 """Input extrapolation and the coupling-defect estimate as tables of weights: pure functions, no FMUs.
 
-Both loops (PythonLoop of cosim/master.py and the compiled one of cosim/native) extrapolate from
+Both loops (PythonLoop of cosim/engine/python_loop.py and the compiled one of cosim/engine/native) extrapolate from
 the same tables with the same floating-point operations in the same order, so their results are
 bit-identical. Everything that depends on time is worked out here once, from the integer ticks of
 the schedule, in exact rational arithmetic, and rounded once to a double.
@@ -129,7 +129,7 @@ def _point_weights(nodes: tuple) -> tuple[float, float]:
 
 
 def build_tables(schedule, algorithm: str, order: int, set_sources: list, publishers: set, defects: bool) -> Tables:
-    """The tables for a schedule (cosim/schedule.py). ``set_sources[i]``: the source instance of
+    """The tables for a schedule (cosim/model/schedule.py). ``set_sources[i]``: the source instance of
     each Real input of instance i (empty when it has none); ``publishers``: instances with
     connected Real outputs. Walks the op table in integer ticks, keeping each source's list of
     publication ticks as the loops keep its values, until the weights of a period repeat."""
@@ -171,7 +171,7 @@ def build_tables(schedule, algorithm: str, order: int, set_sources: list, publis
             levels.pop()
             break
     else:
-        raise RuntimeError("extrapolation weights did not become periodic (a bug in cosim/extrapolation.py)")
+        raise RuntimeError("extrapolation weights did not become periodic (a bug in cosim/model/extrapolation.py)")
     return Tables(
         order=order,
         depth=min(depth, MAX_DEPTH),

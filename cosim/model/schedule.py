@@ -32,7 +32,7 @@ source at or before the target's step start (what libcosim's fixed-step algorith
 Between communication points a value stays as it was last published (zero-order hold).
 
 Sampling for the recorder and other observers is no operation here: the loops take the samples
-due at a tick before its operations (cosim/observers.py).
+due at a tick before its operations (cosim/engine/observers.py).
 """
 
 from __future__ import annotations

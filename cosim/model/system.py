@@ -1,6 +1,6 @@
 """A co-simulated system described in a TOML file, loaded and validated before anything runs.
 
-The same description drives the master (cosim/master.py) and the SSP export, so it holds
+The same description drives the master (cosim/engine/master.py) and the SSP export, so it holds
 everything a run needs and nothing about how a particular tool runs it::
 
     name = "draw_m"
@@ -9,7 +9,7 @@ everything a run needs and nothing about how a particular tool runs it::
     base_tick = 2e-4          # s; every step and the record interval are whole multiples of it
     algorithm = "gauss-seidel"   # or "jacobi"
     extrapolation = "zoh"        # or "linear", "quadratic" (Real inputs: mean over the target's
-                                 # step, cosim/extrapolation.py)
+                                 # step, cosim/model/extrapolation.py)
     order = ["sup", "drive1"]    # optional Gauss-Seidel order; by default derived from the connections
 
     [[fmu]]
@@ -30,7 +30,7 @@ everything a run needs and nothing about how a particular tool runs it::
     interval = 1e-3           # s, a whole multiple of the step of every recorded instance
     variables = ["arm.q", "arm.E_total"]
 
-    [checkpoint]              # optional: save the run's state every interval (cosim/checkpoint.py)
+    [checkpoint]              # optional: save the run's state every interval (cosim/engine/checkpoint.py)
     interval = 1.0            # s of simulated time, a whole multiple of base_tick
 
 Every problem found is collected into one SystemFileError that lists them all, each naming the file,
@@ -72,8 +72,8 @@ TOP_KEYS = {
 }
 INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate"}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
-# What an in-memory recording may hold (cosim/recorder.py allocates it for the whole run at once);
-# a run streamed to a results folder is bounded by the folder's free space instead (cosim/stream.py).
+# What an in-memory recording may hold (cosim/results/recorder.py allocates it for the whole run at once);
+# a run streamed to a results folder is bounded by the folder's free space instead (cosim/results/stream.py).
 RECORD_LIMIT_BYTES = 2 * 2**30
 
 
@@ -288,7 +288,7 @@ def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, sys
 
 def _file_argument(value: str, system_dir: Path) -> str:
     """A String that names an existing file relative to the working folder, the system file or the
-    folder holding the package (e.g. the supervisor's path_file = "cosim/paths/Z.csv") becomes an
+    folder holding the package (e.g. the supervisor's path_file = "cosim/mrobot/paths/Z.csv") becomes an
     absolute path: the FMU opens it from the process's working folder, wherever the run is started."""
     if not value or Path(value).is_absolute():
         return value
@@ -574,7 +574,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
 
 
 def load_named_system(name_or_path: str, overrides: dict | None = None) -> System:
-    """A system by name (``cosim/systems/<name>.toml``) or by path to a system file."""
+    """A system by name (``cosim/mrobot/systems/<name>.toml``) or by path to a system file."""
     p = Path(name_or_path)
     if not p.suffix:
         p = SYSTEMS_DIR / f"{name_or_path}.toml"

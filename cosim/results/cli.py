@@ -4,7 +4,7 @@
     python -m cosim.results export results/draw_m --mat     signals.mat (MATLAB)
     python -m cosim.results export results/draw_m --csv     signals.csv again, from signals.npy
 
-Both read ``signals.npy`` (cosim/stream.py), which a run writes as it goes: they work on the folder
+Both read ``signals.npy`` (cosim/results/stream.py), which a run writes as it goes: they work on the folder
 of a run that died as well (every row up to its last flush).
 """
 

@@ -24,7 +24,7 @@ CSV_BLOCK_ROWS = 500
 def write_csv_blocks(csv: Path | str, names, blocks) -> None:
     """A CSV file, atomically: the header line of ``names``, then the rows of each float64 block
     (rows, len(names)), every value as "%.17g" (np.savetxt's text), by the compiled formatter when
-    it is built (cosim/native/csv_text.c, some six times faster), else by Python's '%'."""
+    it is built (cosim/engine/native/csv_text.c, some six times faster), else by Python's '%'."""
     from ..engine.native_loop import csv_rows  # the compiled library's binding: imported when a CSV is written
 
     row = ",".join(["%.17g"] * len(names)) + "\n"
@@ -38,7 +38,7 @@ def write_csv_blocks(csv: Path | str, names, blocks) -> None:
 
 
 class Recorder:
-    """The in-memory observer (see cosim/observers.py): every sample of ``variables`` [(instance,
+    """The in-memory observer (see cosim/engine/observers.py): every sample of ``variables`` [(instance,
     variable)] every ``interval_ticks``, in one buffer allocated for the whole run at ``start``."""
 
     def __init__(self, variables: list[tuple[str, str]], interval_ticks: int, row_time: float = 0.0):

@@ -7,7 +7,7 @@ cosim.results``) writes CSV and MATLAB ``.mat`` from it. ``signals.csv`` is writ
 the end of a run, as before.
 
 How it survives a death: each chunk of samples is appended as the observer receives it (at least
-every 0.1 s of wall time, cosim/master.py's CHUNK_WALL), straight to the operating system, so a
+every 0.1 s of wall time, cosim/engine/master.py's CHUNK_WALL), straight to the operating system, so a
 killed process (kill -9, SIGSEGV in an FMU, the kernel's OOM killer) leaves every row written.
 With the first chunk that arrives ``SYNC_WALL`` seconds or more after the last sync, the rows are
 forced to the disk (fdatasync) and then the header's row count is rewritten in place (numpy's
@@ -184,7 +184,7 @@ class StreamRecorder(Recorder):
     keeping the samples in memory; its ``table()`` reads them back from the file.
 
     ``resume_rows``: continue a file whose first ``resume_rows`` rows a checkpoint vouches for
-    (cosim/checkpoint.py); the rows after them are dropped and written again by the resumed run."""
+    (cosim/engine/checkpoint.py); the rows after them are dropped and written again by the resumed run."""
 
     def __init__(
         self, variables, interval_ticks: int, path: Path, row_time: float = 0.0, resume_rows: int | None = None

@@ -85,7 +85,7 @@ def oscillator(
 
 def with_fmi3_fmus(path: Path, into: Path) -> Path:
     """The system file ``path`` written into the folder ``into`` with every FMU replaced by its FMI
-    3.0 build (fmus/fmi3/<Model>.fmu): the FMU paths of cosim/systems' files ("Pendulum.fmu") and
+    3.0 build (fmus/fmi3/<Model>.fmu): the FMU paths of cosim/mrobot/systems' files ("Pendulum.fmu") and
     the absolute ones counter_instance writes alike."""
     text, n = re.subn(r'(["/])(\w+\.fmu")', r"\1fmi3/\2", Path(path).read_text())
     assert n > 0, f"{path} names no FMU"

@@ -20,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from cosim.scenarios import SCENARIOS, evaluate  # noqa: E402
+from cosim.mrobot.scenarios import SCENARIOS, evaluate  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 N_TRACE = 40

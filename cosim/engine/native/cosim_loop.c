@@ -117,7 +117,7 @@ static double slot_value(const CosimHistory *H, const double *values, int32_t sl
 }
 
 /* A GET of instance i: when its outputs are for a later time than its newest ones, its Real
- * values move one slot down the history first (cosim/extrapolation.py). */
+ * values move one slot down the history first (cosim/model/extrapolation.py). */
 static void shift_history(const CosimLoop *L, int32_t i, int64_t tick) {
     CosimHistory *H = L->history;
     const int64_t t_out = tick + H->publish_delay[i];
@@ -147,7 +147,7 @@ static void extrapolate(const CosimHistory *H, const CosimTransfer *g, const dou
     }
 }
 
-/* The coupling defect of each Real input of a SET group (cosim/extrapolation.py), accumulated. */
+/* The coupling defect of each Real input of a SET group (cosim/model/extrapolation.py), accumulated. */
 static void accumulate_defects(const CosimHistory *H, const CosimTransfer *g, const int32_t *slots, const double *e) {
     const double *src = (const double *)g->source;
     for (int64_t j = 0; j < g->n; j++) {

@@ -1,21 +1,21 @@
-/* The master's inner loop in C: walks the flat op table of cosim/schedule.py and calls the FMUs'
+/* The master's inner loop in C: walks the flat op table of cosim/model/schedule.py and calls the FMUs'
  * own fmi2DoStep / fmi2Get* / fmi2Set* (or fmi3DoStep / fmi3Get* / fmi3Set*) through function
  * pointers, and samples for the observers.
  *
- * Who fills it in: the Python master (cosim/native/__init__.py) from the very arrays its Python
+ * Who fills it in: the Python master (cosim/engine/native_loop.py) from the very arrays its Python
  * loop uses (the same value buffers, value-reference arrays and sample chunk buffers, by address),
  * and the bare C master (analysis/benchmarks/bare_c_master.c) from a plan file the Python side
  * writes. Nothing here allocates, owns or frees memory: every pointer belongs to the caller and
  * must outlive the run.
  *
- * Semantics (identical to PythonLoop.run_periods of cosim/master.py, so results are bit-identical): tick k, time t = (double)k * dt; first every sample due at or before
+ * Semantics (identical to PythonLoop.run_periods of cosim/engine/python_loop.py, so results are bit-identical): tick k, time t = (double)k * dt; first every sample due at or before
  * k (each sampler's next_tick, then every interval_ticks up to last_tick), one get per group into
  * the next row of the sampler's chunk buffer; then the ops at offset k % period, in table order:
  *     GET i    one fmi2Get<type> (fmi3Get<type>) per group of instance i into the master's value buffer (with a
  *              history, the Real values shifted into it first when they are for a later time)
  *     SET i    gather each group's inputs from the value buffer, one fmi2Set<type> per group;
  *              with extrapolation, the Real inputs from the value history and the weights of
- *              cosim/extrapolation.py (same formula, same order of operations), and the
+ *              cosim/model/extrapolation.py (same formula, same order of operations), and the
  *              coupling defect of each Real input accumulated when asked for
  *     STEP i   fmi2DoStep(t, step_ticks[i] * dt, fmi2True) (fmi3DoStep alike)
  *   At the stop, the samples due up to stop_ticks. The first status > fmi2Warning stops the run
@@ -28,7 +28,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* opcodes of cosim/schedule.py */
+/* opcodes of cosim/model/schedule.py */
 enum { COSIM_GET = 1, COSIM_SET = 2, COSIM_STEP = 3 };
 /* where a run failed when it was not an op of the table: taking a sample */
 enum { COSIM_SAMPLE = 4 };
@@ -78,7 +78,7 @@ typedef struct {
     const int64_t *pick; /* [n]: the element of each scalar */
 } CosimTransfer;
 
-/* Extrapolation and the coupling defect (cosim/extrapolation.py: what the tables mean). The
+/* Extrapolation and the coupling defect (cosim/model/extrapolation.py: what the tables mean). The
  * history holds slots 1 .. depth-1 of every Real source value (slot 0 is the value buffer). */
 typedef struct {
     int32_t order;                /* 0 zero-order hold, 1 linear, 2 quadratic */
@@ -93,7 +93,7 @@ typedef struct {
     const int32_t *defect_slots;
     double *defect_max, *defect_sum_sq; /* per Real input of the run */
     int64_t *defect_count;
-    /* power bonds (cosim/coupling.py): per bond A, B, buffer position of A's effort, input of A's
+    /* power bonds (cosim/engine/coupling.py): per bond A, B, buffer position of A's effort, input of A's
      * flow, input of B's effort, buffer position of B's flow; steps h_A, h_B; delivered,
      * received, B's previous flow, max |residual|; the residual's trace every trace_every ticks */
     int64_t n_bonds, trace_every;

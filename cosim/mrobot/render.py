@@ -2,7 +2,7 @@
 
 Matplotlib costs a few tenths of a second to import and each figure a few more to draw, all in
 Python. ``RenderPool`` forks one process before the co-simulation, which imports matplotlib
-while the master runs; every job handed to it (a function of ``cosim.plots`` by name, and its
+while the master runs; every job handed to it (a function of ``cosim.mrobot.plots`` by name, and its
 arguments) is then drawn in a child forked from that warm process, so all the jobs of a run draw
 at the same time and none imports anything; the first job handed over (the longest, by the
 callers' convention) at the caller's priority, the others a little lower. The jobs' arguments go
@@ -35,7 +35,7 @@ LATER_JOBS_NICE = 5
 
 
 def _draw(name: str, *args, **kwargs):
-    from cosim import plots
+    from cosim.mrobot import plots
 
     return getattr(plots, name)(*args, **kwargs)
 
@@ -51,7 +51,7 @@ class _Done:
 
 
 def inline(name: str, *args, **kwargs) -> _Done:
-    """Draw one artefact here and now: ``cosim.plots.<name>(*args, **kwargs)``."""
+    """Draw one artefact here and now: ``cosim.mrobot.plots.<name>(*args, **kwargs)``."""
     return _Done(_draw(name, *args, **kwargs))
 
 
@@ -78,7 +78,7 @@ def _serve(jobs) -> None:
     """The warm process: import matplotlib, then fork a child per job and pass its result back,
     until the caller sends None and every child has answered."""
     start = time.perf_counter()
-    import cosim.plots  # noqa: F401  (the import every job shares)
+    import cosim.mrobot.plots  # noqa: F401  (the import every job shares)
 
     jobs.send((READY, (True, {"import_s": time.perf_counter() - start, "ready": time.perf_counter()}, None)))
     children: dict = {}  # result connection -> (job key, pid)

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Export a co-simulated system as an SSP 1.0 package, from the same description the master runs.
 
-    python cosim/ssp.py draw_m results/draw_m.ssp        (a name in cosim/systems/ or a .toml path)
-    cosim.ssp.export_ssp(system, path)                   (a cosim.model.system.System)
+    python -m cosim.interop.ssp draw_m results/draw_m.ssp   (a name in cosim/mrobot/systems/ or a .toml path)
+    cosim.interop.ssp.export_ssp(system, path)              (a cosim.model.system.System)
 
 The ``.ssp`` is a zip with ``SystemStructure.ssd`` and every FMU under ``resources/``. The SSD holds:
 
@@ -237,7 +237,7 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=system.name)
     if system.description:
         root.set("description", system.description)
-    root.set("generationTool", "MRobot cosim/ssp.py")
+    root.set("generationTool", "MRobot cosim/interop/ssp.py")
     sys_el = _sub(root, "ssd", "System", name=system.name)
     _system_parameter_set(sys_el, system)
     elements = _sub(sys_el, "ssd", "Elements")
@@ -424,7 +424,7 @@ def validate(path) -> list[str]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("system", help="system name in cosim/systems/ or path to a system .toml")
+    ap.add_argument("system", help="system name in cosim/mrobot/systems/ or path to a system .toml")
     ap.add_argument("out", type=Path, help="the .ssp file to write")
     args = ap.parse_args(argv)
     from cosim.model.system import SystemFileError, load_named_system
@@ -448,5 +448,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     sys.exit(main())

@@ -777,7 +777,7 @@ def animation(t, q, p, p_ref, L1, L2, path, phase=None, fps=16.0, speed=2.0, idl
 
 
 # ------------------------------------------------------------------------------- coupling estimate
-# The figure of a run's coupling estimate (cosim/coupling.py), results/<scenario>/coupling_error.png.
+# The figure of a run's coupling estimate (cosim/engine/coupling.py), results/<scenario>/coupling_error.png.
 # Left: per Real connection, the RMS and the maximum of its coupling defect (zero for a connection
 # whose source had published for the target's step before the target took it: nothing was
 # extrapolated). Right: the energy residual of each power bond along the run.

@@ -1,11 +1,11 @@
 """The scenarios of ``python cosim/run.py``: a system file each, plus its metrics and figures.
 
 A scenario writes ``results/<scenario>/``: ``signals.npy`` (every recorded signal, streamed during
-the run, cosim/stream.py) and ``signals.csv`` written from it, the figures as PNG (and the drawing
+the run, cosim/results/stream.py) and ``signals.csv`` written from it, the figures as PNG (and the drawing
 video for ``draw_m``), ``summary.json``: the run (status, rates, wall time, real-time factor) and the
 scenario's metrics, and ``run.json``: how the run was started, so that ``resume_scenario`` can
 continue it from its last checkpoint. Post-processing reads only the recorded table, so it can be
-re-run on a CSV. The figures are handed to the render pool (cosim/render.py) as soon as the
+re-run on a CSV. The figures are handed to the render pool (cosim/mrobot/render.py) as soon as the
 recording is complete, so they draw while the master writes signals.csv; summary.json's
 "rendering" says what each cost.
 """
@@ -23,15 +23,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .engine.checkpoint import Checkpoint, ResumeError
-from .locations import CLOSED_LOOPS, results_dir
+from ..engine.checkpoint import Checkpoint, ResumeError
+from ..locations import CLOSED_LOOPS, results_dir
+from ..results.atomic import atomic_write_json
+from ..results.stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
 from .render import RenderPool, collect, inline
-from .results.atomic import atomic_write_json
-from .results.stream import SIGNALS, check_results_folder, results_bytes, signals_table, write_mat
 
 if TYPE_CHECKING:
-    from .engine.master import RunResult
-    from .model.system import PathLike
+    from ..engine.master import RunResult
+    from ..model.system import PathLike
 
 # The master and the system loader (fmpy) are imported where a run needs them: the command line
 # reads its options and starts the render pool first, which then imports matplotlib meanwhile.
@@ -44,14 +44,14 @@ PATH_ERROR_TARGET = 4e-7  # m, at every instant
 @dataclass(frozen=True)
 class Scenario:
     name: str
-    system: str  # file in cosim/systems/
+    system: str  # file in cosim/mrobot/systems/
     help: str
     post: Callable  # (table, system, out_dir, options) -> (metrics, [figure jobs, see render.collect])
     renders: bool = True  # draws figures (a RenderPool is started for them before the run)
 
     @property
     def path(self) -> Path:
-        from .model.system import SYSTEMS_DIR
+        from ..model.system import SYSTEMS_DIR
 
         return SYSTEMS_DIR / self.system
 
@@ -275,8 +275,8 @@ def scenario_for(name_or_path: str) -> Scenario:
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
-    from .api import run_system
-    from .model.system import load_system
+    from ..api import run_system
+    from ..model.system import load_system
 
     scenario = scenario_for(name)
     system = load_system(scenario.path, overrides)
@@ -302,7 +302,7 @@ def run_scenario(
     ``mat``: also write signals.mat (MATLAB) from the recording."""
     scenario = scenario_for(name)
     with _renderer(scenario, figures) as render:
-        from .model.system import load_system
+        from ..model.system import load_system
 
         system = load_system(scenario.path, overrides)
         out = (
@@ -333,7 +333,7 @@ def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[Ru
         raise ResumeError(f"the run in {out} is complete: there is nothing to resume")
     scenario = scenario_for(started["scenario"])
     with _renderer(scenario, started["figures"]) as render:
-        from .model.system import load_system
+        from ..model.system import load_system
 
         system = load_system(scenario.path, started["overrides"])
         return _run_and_post(scenario, system, out, started, progress, render, Checkpoint.load(out))
@@ -348,7 +348,7 @@ def _run_and_post(
     render,
     resume: Checkpoint | None = None,
 ) -> tuple[RunResult, dict]:
-    from .api import run_system
+    from ..api import run_system
 
     post = _PostWhenRecorded(scenario, system, out, started, render)
     return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))
@@ -356,7 +356,7 @@ def _run_and_post(
 
 def _renderer(scenario: Scenario, figures: bool):
     """The figures' processes, started before the system is loaded so that they import matplotlib
-    while the master is imported and runs (cosim/render.py); drawing in this process when the
+    while the master is imported and runs (cosim/mrobot/render.py); drawing in this process when the
     scenario has no figures to draw."""
     return RenderPool() if figures and scenario.renders else contextlib.nullcontext(inline)
 

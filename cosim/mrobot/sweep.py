@@ -2,9 +2,9 @@
 """Parameter sweeps and Monte-Carlo runs of a co-simulated system on Dask distributed.
 
     python cosim/run.py sweep                                  (the default: draw_m, 8 x 8 grid)
-    python cosim/sweep.py --grid 'drive*.Kp_q=60,120,240' --grid arm.m3=0.2,0.5
-    python cosim/sweep.py --random 32 --range arm.m3=0.2:0.8 --range 'drive*.Kp_v=20:60:log' --seed 1
-    python cosim/sweep.py --grid step:sup=1e-3,2e-3 --scheduler tcp://10.0.0.5:8786
+    python -m cosim.mrobot.sweep --grid 'drive*.Kp_q=60,120,240' --grid arm.m3=0.2,0.5
+    python -m cosim.mrobot.sweep --random 32 --range arm.m3=0.2:0.8 --range 'drive*.Kp_v=20:60:log' --seed 1
+    python -m cosim.mrobot.sweep --grid step:sup=1e-3,2e-3 --scheduler tcp://10.0.0.5:8786
 
 A key is ``instance.parameter`` (the instance may be a glob, or globs joined by ``|``:
 ``drive*.Kp_q`` sets every drive),
@@ -40,10 +40,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-if __package__ in (None, ""):  # `python cosim/sweep.py` from a checkout: make its `cosim` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import numpy as np  # noqa: E402  (after the path above)
+import numpy as np
 
 FIXED_COLUMNS = ["run", "status", "error", "wall_s", "worker"]
 
@@ -51,7 +48,7 @@ FIXED_COLUMNS = ["run", "status", "error", "wall_s", "worker"]
 # ------------------------------------------------------------------------------ the sweep spec
 @dataclass
 class SweepSpec:
-    """What to run: a system (name in cosim/systems/ or path) and one dict of values per run."""
+    """What to run: a system (name in cosim/mrobot/systems/ or path) and one dict of values per run."""
 
     system: str
     points: list  # [{key: value}]
@@ -186,7 +183,7 @@ def _free_fmu_sets() -> None:
 def _metrics(table: dict, system) -> dict:
     """The scenario's own metrics when the system is a scenario, flattened to numbers; else the
     final value of every recorded variable."""
-    from cosim.scenarios import SCENARIOS
+    from cosim.mrobot.scenarios import SCENARIOS
 
     scenario = SCENARIOS.get(system.name)
     if scenario is None:
@@ -325,7 +322,7 @@ def write_table(rows: list[dict], path: Path, keys: list[str]) -> Path:
 
 def plot(rows: list[dict], keys: list[str], metric: str, path: Path) -> Path | None:
     """``metric`` against the first swept key, one line or colour per value of the second."""
-    from cosim.plots import agg_figure
+    from cosim.mrobot.plots import agg_figure
 
     if not keys:
         return None
@@ -363,7 +360,7 @@ def plot(rows: list[dict], keys: list[str], metric: str, path: Path) -> Path | N
 
 # --------------------------------------------------------------------------------------- CLI
 def _values(text: str) -> list:
-    from cosim.scenarios import parse_value
+    from cosim.mrobot.scenarios import parse_value
 
     return [parse_value(v) for v in text.split(",") if v.strip()]
 
@@ -403,7 +400,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(
         prog="python cosim/run.py sweep", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--system", default="draw_m", help="system name in cosim/systems/ or a .toml path")
+    ap.add_argument("--system", default="draw_m", help="system name in cosim/mrobot/systems/ or a .toml path")
     ap.add_argument("--grid", action="append", metavar="KEY=V1,V2,..", help="a grid axis; repeatable")
     ap.add_argument("--random", type=int, metavar="N", help="N random points from the --range bounds")
     ap.add_argument("--range", action="append", metavar="KEY=LO:HI[:log]", help="a sampled key; repeatable")

@@ -1,0 +1,1 @@
+"""Other tools' formats: SSP 1.0 export (ssp.py). Nothing is imported here."""
