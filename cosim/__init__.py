@@ -4,13 +4,12 @@
     result = run_system(load_system("cosim/mrobot/systems/draw_m.toml"), out_dir="results/draw_m")
     result["arm.q[1]"], result.summary["real_time_factor"]
 
-Modules: system (load and validate a system file), fmu (the FMU layer over fmpy: status table,
-raw FMI calls, instances), schedule (the integer-tick op table), transfers (value buffers, get/set
-groups), master (the run), observers (sampling for the observers of a run), recorder (the
-in-memory observer, atomic CSV/JSON), scenarios and plots (the ``mrobot-cosim`` command, cli),
-render (the figures and the video drawn in forked processes), ssp (SSP export), native (compiled
-inner loop), locations (where the FMUs, the compiled loop and the results are, checked out or
-installed).
+Packages, each importing only those below it (tests/test_dependency_direction.py): mrobot (the
+MRobot application: scenarios, figures and video, the render pool, sweeps, system files, paths),
+api (run_system), interop (SSP export), results (atomic IO, recorders, the results command),
+engine (the master, transfers, observers, coupling, checkpoints, the Python and compiled loops),
+model (system files, the schedule, extrapolation), fmi (the FMU bindings over fmpy); cli and
+locations (where the FMUs, the compiled loop and the results are, checked out or installed).
 """
 
 # Exported lazily (PEP 562): ``python cosim/run.py`` imports cosim.cli, which starts the render pool
