@@ -28,13 +28,13 @@ from pathlib import Path
 
 # Nothing here imports numpy at module level: run_from_command_line sets the BLAS thread count
 # first (single_threaded_blas). The master and the system loader (fmpy) are imported by the run
-# itself, once it has started the render pool (cosim/scenarios.py), so that matplotlib's import in
+# itself, once it has started the render pool (cosim/mrobot/scenarios.py), so that matplotlib's import in
 # the pool overlaps with theirs.
 
 PROG = "mrobot-cosim"
 
-# Commands other parts of the project provide as cosim/<module>.py with main(argv) -> int.
-TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
+# Commands other parts of the project provide as modules with main(argv) -> int.
+TOOLS = {"sweep": "cosim.mrobot.sweep", "results": "cosim.results.cli"}
 # What a command or option imports beyond the dependencies (a top-level module, so that looking
 # for it imports nothing), and the extra of pyproject.toml that installs it.
 EXTRAS = {"sweep": ("distributed", "sweep"), "--export-ssp": ("lxml", "ssp")}
@@ -63,7 +63,7 @@ def single_threaded_blas() -> None:
 
 
 def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
-    from .scenarios import parse_value
+    from .mrobot.scenarios import parse_value
 
     out: dict = {}
     for item in items or []:
@@ -81,7 +81,7 @@ def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
-    from .scenarios import SCENARIOS
+    from .mrobot.scenarios import SCENARIOS
 
     lines = "\n".join(f"  {s.name:<10} {s.help}" for s in SCENARIOS.values())
     tools = ", ".join(TOOLS)
@@ -176,8 +176,8 @@ def _export_ssp(scenario, overrides: dict, path: Path) -> int:
     if reason := missing_extra("--export-ssp"):
         print(f"error: {reason}", file=sys.stderr)
         return 2
-    from . import ssp  # the SSP exporter (lxml); imported only when asked for
-    from .system import load_system
+    from .interop import ssp  # the SSP exporter (lxml); imported only when asked for
+    from .model.system import load_system
 
     system = load_system(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
@@ -198,10 +198,10 @@ def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> No
 def _failure_status(exc: Exception) -> int | None:
     """The exit status for a run that failed with ``exc``: 2 the system, the results folder or
     the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
-    from .checkpoint import ResumeError
-    from .master import CosimError
-    from .stream import ResultsFolderError
-    from .system import SystemFileError
+    from .engine.checkpoint import ResumeError
+    from .engine.master import CosimError
+    from .model.system import SystemFileError
+    from .results.stream import ResultsFolderError
 
     if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
         return 2
@@ -209,7 +209,7 @@ def _failure_status(exc: Exception) -> int | None:
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
-    from .scenarios import resume_scenario, run_scenario, scenario_for
+    from .mrobot.scenarios import resume_scenario, run_scenario, scenario_for
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TOOLS:

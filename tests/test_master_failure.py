@@ -12,9 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.master import CosimError, run_system
-from cosim.recorder import read_csv
-from cosim.system import load_system
+from cosim.api import run_system
+from cosim.engine.master import CosimError
+from cosim.model.system import load_system
+from cosim.results.recorder import read_csv
 from helpers import ROOT, runs
 from helpers.systems import connection, counter_instance, write_system
 
@@ -71,8 +72,8 @@ def test_a_refused_parameter_quotes_the_fmus_message(tmp_path):
 SIGINT_SCRIPT = """
 import sys
 sys.path.insert(0, {root!r})
-from cosim.master import run_system
-from cosim.system import load_system
+from cosim.api import run_system
+from cosim.model.system import load_system
 print("started", flush=True)
 run_system(load_system({path!r}), {out!r}, progress=False)
 """
@@ -111,15 +112,15 @@ def test_ctrl_c_writes_everything_recorded_so_far(tmp_path):
 
 
 def test_atomic_write_leaves_the_old_file_when_writing_fails(tmp_path, monkeypatch):
-    from cosim import recorder
+    from cosim.results import atomic
 
     target = tmp_path / "summary.json"
-    recorder.atomic_write_json(target, {"version": 1})
+    atomic.atomic_write_json(target, {"version": 1})
 
     def boom(*a, **k):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
-        recorder.atomic_write_json(target, {"version": 2})
+        atomic.atomic_write_json(target, {"version": 2})
     assert json.loads(target.read_text()) == {"version": 1}

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.master import Master
-from cosim.system import SYSTEMS_DIR, SystemFileError, load_system
+from cosim.engine.master import Master
+from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.systems import connection, counter_instance, with_fmi3_fmus, write_system
 
@@ -113,7 +113,7 @@ def test_not_toml_and_missing_file(tmp_path):
 
 
 def test_shipped_system_files_are_valid_when_their_fmus_exist():
-    from cosim.scenarios import SCENARIOS
+    from cosim.mrobot.scenarios import SCENARIOS
 
     for s in SCENARIOS.values():
         try:

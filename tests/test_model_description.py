@@ -23,9 +23,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.fmu import extracted
-from cosim.fmu3 import _element_name, _size, scalar_view, start_values
-from cosim.system import load_system
+from cosim.fmi.base import extracted
+from cosim.fmi.description import _element_name, _size, scalar_view, start_values
+from cosim.model.system import load_system
 from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path
 
@@ -33,7 +33,7 @@ ALL_MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variabl
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their
 # declared dependencies, not to the presentation rules of the MRobot FMUs
 MODELS = [m for m in ALL_MODELS if not m.startswith("Test")]
-SYSTEMS = sorted((ROOT / "cosim" / "systems").glob("*.toml"))
+SYSTEMS = sorted((ROOT / "cosim" / "mrobot" / "systems").glob("*.toml"))
 DEG = 180.0 / math.pi
 ANGLE_DISPLAY = {"rad": "deg", "rad/s": "deg/s", "rad/s2": "deg/s2"}
 
@@ -250,7 +250,7 @@ class StateProbe(Probe):
 def _perturbed(var, base) -> list:
     """Two values unlike ``base`` that the variable's min/max still allow; small relative moves keep
     physical parameters physical (a link's inertias stay those of a rigid body). ``var``: an FMI 2.0
-    scalar (cosim.fmu3.scalar_view gives an FMI 3.0 element as one)."""
+    scalar (cosim.fmi.description.scalar_view gives an FMI 3.0 element as one)."""
     if var.type == "Boolean":
         return [not base]
     if var.name in SCALED_PERTURBATION:

@@ -15,7 +15,7 @@ import pytest
 
 from cosim import cli
 from helpers import ROOT
-from test_dependency_direction import imported_modules, product_files
+from helpers.imports import imported_modules, product_files
 
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 PROJECT = PYPROJECT["project"]["name"]

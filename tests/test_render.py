@@ -1,4 +1,4 @@
-"""cosim/render.py: the figures of a run drawn in processes forked from one warm process; the
+"""cosim/mrobot/render.py: the figures of a run drawn in processes forked from one warm process; the
 caller gets the paths, a drawing's failure as an error, and never imports matplotlib itself."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from cosim import plots
-from cosim.render import RenderPool, collect, inline
+from cosim.mrobot import plots
+from cosim.mrobot.render import RenderPool, collect, inline
 from helpers import ROOT
 
 
@@ -37,7 +37,7 @@ def test_a_failing_drawing_is_raised_with_its_traceback(tmp_path):
 
 def test_the_main_process_never_imports_matplotlib(tmp_path):
     code = (
-        "import sys; from cosim.scenarios import run_scenario; "
+        "import sys; from cosim.mrobot.scenarios import run_scenario; "
         f"run_scenario('energy', {str(tmp_path)!r}, {{'stop_time': 0.5}}, False); "
         "print('matplotlib' in sys.modules)"
     )

@@ -1,4 +1,4 @@
-"""Checkpoints and resume (cosim/checkpoint.py): a run killed with SIGKILL and resumed from its last
+"""Checkpoints and resume (cosim/engine/checkpoint.py): a run killed with SIGKILL and resumed from its last
 checkpoint gives bitwise the results of a run that was never interrupted, with either engine.
 
 Bitwise: signals.npy byte for byte, signals.csv character for character, the scenario's metrics
@@ -12,10 +12,10 @@ import random
 import numpy as np
 import pytest
 
-import cosim.native as native
-from cosim.checkpoint import CHECKPOINT, Checkpoint, ResumeError
-from cosim.master import Master
-from cosim.system import SYSTEMS_DIR, load_named_system, load_system
+import cosim.engine.native_loop as native
+from cosim.engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
+from cosim.engine.master import Master
+from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
 from helpers.systems import with_fmi3_fmus
 
@@ -178,7 +178,7 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
 
 
 def test_a_checkpoint_interval_that_is_no_whole_number_of_ticks_is_named(tmp_path):
-    from cosim.system import SystemFileError
+    from cosim.model.system import SystemFileError
 
     with pytest.raises(SystemFileError) as info:
         load_named_system("pendulum", {"checkpoint_interval": 1.00001e-4})

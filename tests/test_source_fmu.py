@@ -31,8 +31,8 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.build import build_platform_binary
 
-from cosim.fmu import LoadedInstance
-from cosim.scheduled import instance_for
+from cosim.fmi.fmi2 import LoadedInstance
+from cosim.fmi.fmi3_scheduled import instance_for
 from helpers import ROOT, fmu_path
 
 pytestmark = pytest.mark.slow  # rebuilds every FMU with fmpy compile
@@ -125,8 +125,8 @@ def test_source_build_linked_with_libm_loads_in_a_c_importer_without_libm(name, 
 # Every FMU, FMI 2.0, FMI 3.0 and Scheduled Execution: its sources/ compiled on their own, with the
 # C compiler and the flags of the shipped build (CMake's Release: -O3 -DNDEBUG, C99 with GNU
 # extensions) and ONLY `-I<sources>`: the FMI headers are the standard's copies the FMU ships, never
-# fmpy's. A short run of that binary through the master's own FMU layer (cosim.fmu, cosim.fmu3,
-# cosim.scheduled) gives bitwise what the shipped binary gives, as above.
+# fmpy's. A short run of that binary through the master's own FMU layer (cosim.fmi.fmi2, cosim.fmi.fmi3,
+# cosim.fmi.fmi3_scheduled) gives bitwise what the shipped binary gives, as above.
 FLAGS = ["-std=gnu99", "-O3", "-DNDEBUG", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror"]
 EVERY_FMU = sorted(
     str(p.relative_to(ROOT / "fmus"))
@@ -162,7 +162,7 @@ def short_run(unzipped: Path, md) -> np.ndarray:
     if md.fmiVersion.startswith("2"):
         inst = LoadedInstance("source", str(unzipped), md)
     else:
-        inst = instance_for("source", str(unzipped), md, 20, None)
+        inst = instance_for("source", str(unzipped), md, 20)
     try:
         h = float(md.defaultExperiment.stepSize)
         inst.setup_and_enter_initialization(SOURCE_RUN_STEPS * h)

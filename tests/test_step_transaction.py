@@ -20,9 +20,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from cosim.fmu import callbacks, open_library
-from cosim.fmu3 import open_library3
-from cosim.scheduled import PROTOTYPES_SE, input_clocks
+from cosim.fmi.fmi2 import callbacks, open_library
+from cosim.fmi.fmi3 import open_library3
+from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, input_clocks
 from helpers import FMUS
 
 OK, WARNING, ERROR = 0, 1, 3

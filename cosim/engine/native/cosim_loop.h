@@ -1,0 +1,164 @@
+/* The master's inner loop in C: walks the flat op table of cosim/model/schedule.py and calls the FMUs'
+ * own fmi2DoStep / fmi2Get* / fmi2Set* (or fmi3DoStep / fmi3Get* / fmi3Set*) through function
+ * pointers, and samples for the observers.
+ *
+ * Who fills it in: the Python master (cosim/engine/native_loop.py) from the very arrays its Python
+ * loop uses (the same value buffers, value-reference arrays and sample chunk buffers, by address),
+ * and the bare C master (analysis/benchmarks/bare_c_master.c) from a plan file the Python side
+ * writes. Nothing here allocates, owns or frees memory: every pointer belongs to the caller and
+ * must outlive the run.
+ *
+ * Semantics (identical to PythonLoop.run_periods of cosim/engine/python_loop.py, so results are bit-identical): tick k, time t = (double)k * dt; first every sample due at or before
+ * k (each sampler's next_tick, then every interval_ticks up to last_tick), one get per group into
+ * the next row of the sampler's chunk buffer; then the ops at offset k % period, in table order:
+ *     GET i    one fmi2Get<type> (fmi3Get<type>) per group of instance i into the master's value buffer (with a
+ *              history, the Real values shifted into it first when they are for a later time)
+ *     SET i    gather each group's inputs from the value buffer, one fmi2Set<type> per group;
+ *              with extrapolation, the Real inputs from the value history and the weights of
+ *              cosim/model/extrapolation.py (same formula, same order of operations), and the
+ *              coupling defect of each Real input accumulated when asked for
+ *     STEP i   fmi2DoStep(t, step_ticks[i] * dt, fmi2True) (fmi3DoStep alike)
+ *   At the stop, the samples due up to stop_ticks. The first status > fmi2Warning stops the run
+ *   and is reported with the op, instance and tick.
+ */
+#ifndef COSIM_LOOP_H
+#define COSIM_LOOP_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+/* opcodes of cosim/model/schedule.py */
+enum { COSIM_GET = 1, COSIM_SET = 2, COSIM_STEP = 3 };
+/* where a run failed when it was not an op of the table: taking a sample */
+enum { COSIM_SAMPLE = 4 };
+/* Element kinds of a transfer, as the master holds them: Real (double), Integer or Boolean (int,
+ * as fmi2Integer and fmi2Boolean are). An FMI 2.0 FMU takes Boolean as int too; an FMI 3.0 FMU
+ * takes Int32 as int32_t and Boolean as bool (one byte), converted in the loop. */
+enum { COSIM_REAL = 0, COSIM_INT = 1, COSIM_BOOL = 2 };
+/* Calling conventions of an instance's functions (zero, the default, is FMI 2.0). */
+enum { COSIM_FMI2 = 0, COSIM_FMI3 = 1 };
+
+typedef int (*cosim_do_step_fn)(void *c, double t, double h, int no_set_state_prior);
+typedef int (*cosim_real_fn)(void *c, const unsigned *vr, size_t n, double *value);
+typedef int (*cosim_int_fn)(void *c, const unsigned *vr, size_t n, int *value);
+/* fmi3DoStep: its four outputs are read by no one here (these Co-Simulation FMUs have no events
+ * and never end a run early; the Python loop ignores them alike) */
+typedef int (*cosim_do_step3_fn)(void *instance, double t, double h, bool no_set_state_prior,
+                                 bool *event_handling_needed, bool *terminate, bool *early_return,
+                                 double *last_successful_time);
+typedef int (*cosim_float64_fn)(void *instance, const unsigned *vr, size_t n_vr, double *values, size_t n_values);
+typedef int (*cosim_int32_fn)(void *instance, const unsigned *vr, size_t n_vr, int32_t *values, size_t n_values);
+typedef int (*cosim_bool_fn)(void *instance, const unsigned *vr, size_t n_vr, bool *values, size_t n_values);
+
+/* One Get/Set call of one instance for one value type, over n scalars.
+ *
+ * FMI 2.0: fn(component, vr, n, values). FMI 3.0: an array variable has one value reference, so
+ * the call is on whole variables: fn(component, vr, n_vr, elements, n_elements) with elements[]
+ * holding every element of the n_vr variables and pick[j] the element of scalar j. A get picks
+ * the scalars out of elements into values; a set puts them in and hands every element, the ones
+ * not named being what was set before (the caller keeps elements between calls). */
+typedef struct {
+    void *fn; /* fmi2GetReal .. fmi2SetBoolean, fmi3GetFloat64 .. fmi3SetBoolean */
+    void *component;
+    const unsigned *vr; /* FMI 2.0: n scalar value references; FMI 3.0: n_vr variables' */
+    int64_t n;
+    int32_t kind;         /* COSIM_REAL, COSIM_INT or COSIM_BOOL */
+    int32_t instance;     /* index in the op table, for error reports */
+    void *values;         /* GET: where the values go; SET: the array handed to fmi2Set; sample: scratch */
+    const void *source;   /* SET: the master's value buffer of this type; otherwise unused */
+    const int64_t *index; /* SET: gather index into source; sample: the column of each value */
+    int64_t offset;       /* GET: position of the first value in the buffer; SET: the run's index
+                             of its first input (defect statistics); sample: unused */
+    int32_t convention;   /* COSIM_FMI2 or COSIM_FMI3; the fields below are FMI 3.0's only */
+    int32_t unused;
+    int64_t n_vr;        /* variables named by vr */
+    int64_t n_elements;  /* their elements */
+    void *elements;      /* double, int32_t or bool [n_elements], kept by the caller between calls */
+    const int64_t *pick; /* [n]: the element of each scalar */
+} CosimTransfer;
+
+/* Extrapolation and the coupling defect (cosim/model/extrapolation.py: what the tables mean). The
+ * history holds slots 1 .. depth-1 of every Real source value (slot 0 is the value buffer). */
+typedef struct {
+    int32_t order;                /* 0 zero-order hold, 1 linear, 2 quadratic */
+    int32_t defects;              /* accumulate the coupling defect */
+    int64_t depth, n_real;        /* history slots (with slot 0), Real values in the buffer */
+    double *history;              /* (depth - 1) x n_real */
+    int64_t *last_publication;    /* per instance: tick of its newest publication */
+    const int64_t *publish_delay; /* per instance: ticks from a GET to its outputs' time */
+    int64_t levels, slots;        /* weight tables: levels x slots x 2 */
+    const int64_t *op_slot;       /* per op of the period: first slot of its inputs, or -1 */
+    const double *weights, *defect_weights;
+    const int32_t *defect_slots;
+    double *defect_max, *defect_sum_sq; /* per Real input of the run */
+    int64_t *defect_count;
+    /* power bonds (cosim/engine/coupling.py): per bond A, B, buffer position of A's effort, input of A's
+     * flow, input of B's effort, buffer position of B's flow; steps h_A, h_B; delivered,
+     * received, B's previous flow, max |residual|; the residual's trace every trace_every ticks */
+    int64_t n_bonds, trace_every;
+    const int64_t *bond_index;
+    const double *bond_step;
+    double *bond_state, *trace;
+    int64_t trace_len;
+} CosimHistory;
+
+/* The samples of one interval (for every observer of that interval), into a chunk buffer that the
+ * caller empties between calls. A call returns at a period boundary before the chunk could
+ * overflow, so it must hold the samples of one period and those left before it:
+ * 2 * (period / interval_ticks) + 2 rows, or all rows of the run. */
+typedef struct {
+    int64_t interval_ticks;
+    int64_t next_tick; /* the next sample's tick; advanced by the loop */
+    int64_t last_tick; /* the last sample's tick (at or before stop_ticks) */
+    const CosimTransfer *groups;
+    int64_t n_groups;
+    double *rows; /* capacity x columns doubles, C order */
+    int64_t capacity, columns;
+    int64_t filled; /* rows of the chunk taken; advanced by the loop, emptied by the caller */
+} CosimSampler;
+
+typedef struct {
+    /* schedule */
+    double dt; /* base tick [s] */
+    int64_t stop_ticks, period, n_offsets;
+    const int64_t *offsets, *op_start; /* CSR table over the offsets inside one period */
+    const int32_t *ops;                /* (opcode, instance) pairs */
+    /* instances */
+    int64_t n_instances;
+    void *const *components;
+    const cosim_do_step_fn *do_step; /* fmi2DoStep, or fmi3DoStep cast to this type */
+    const int32_t *convention;       /* per instance COSIM_FMI2 / COSIM_FMI3; NULL: all FMI 2.0 */
+    const int64_t *step_ticks;
+    /* transfers: GET / SET groups of instance i are gets[get_start[i] .. get_start[i+1]) etc. */
+    const CosimTransfer *gets, *sets;
+    const int64_t *get_start, *set_start;
+    /* sampling for the observers */
+    CosimSampler *samplers;
+    int64_t n_samplers;
+    /* NULL: zero-order hold, no defect estimate (the plain gather) */
+    CosimHistory *history;
+} CosimLoop;
+
+/* Where a run stopped. */
+typedef struct {
+    int64_t tick;     /* next tick to run (== stop when done), or the failing tick */
+    int32_t status;   /* 0 running/done; else the failing fmi2Status / fmi3Status */
+    int32_t op;       /* the failing opcode, or COSIM_SAMPLE */
+    int32_t instance; /* the failing instance (-1 for none) */
+    int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
+    int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
+    int32_t unused;
+} CosimState;
+
+/* Run the periods [c0, c1) (period = ticks of one repetition of the op table), stopping early at
+ * stop_ticks, at the first failure, or at a period boundary once max_wall seconds of wall time
+ * have passed (<= 0: no limit) or a sampler's chunk could not hold the next period's samples, so
+ * the caller regains control regularly (Ctrl-C, observers). Returns the period reached: c1 when
+ * done, less when stopped early (resume from there) or by a failure (state->status). */
+int64_t cosim_run_periods(const CosimLoop *loop, int64_t c0, int64_t c1, double max_wall, CosimState *state);
+
+/* sizeof CosimTransfer, CosimSampler, CosimLoop, CosimState, CosimHistory: the Python binding checks its mirror of them. */
+void cosim_struct_sizes(int64_t sizes[5]);
+
+#endif
