@@ -32,11 +32,11 @@ function(add_fmu MODEL_DIR)
   set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${TOMLS})
   set(GEN ${CMAKE_BINARY_DIR}/generated/${MODEL})
   add_custom_command(
-    OUTPUT ${GEN}/variables.h ${GEN}/variable_table.inc ${GEN}/modelDescription.xml
+    OUTPUT ${GEN}/variables.h ${GEN}/variable_table.inc ${GEN}/capabilities.h ${GEN}/modelDescription.xml
     COMMAND ${FMUGEN} generate ${MODEL_DIR} ${GEN} --salt "${BUILD_SALT}"
     DEPENDS ${FMUGEN_SOURCES} ${TOMLS} ${PARAM_FILES} ${FILES}
     COMMENT "fmugen: ${MODEL} variables.h, modelDescription.xml")
-  add_library(${MODEL} SHARED ${FILES} ${GEN}/variables.h ${GEN}/variable_table.inc)
+  add_library(${MODEL} SHARED ${FILES} ${GEN}/variables.h ${GEN}/variable_table.inc ${GEN}/capabilities.h)
   target_include_directories(${MODEL} PRIVATE ${GEN} ${INCLUDE_DIRS})
   target_link_libraries(${MODEL} PRIVATE m)
   set_target_properties(${MODEL} PROPERTIES PREFIX "" LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
@@ -67,7 +67,7 @@ function(add_fmu3 MODEL_DIR)
   endif()
   model_sources(${MODEL_DIR} "sources3;${FLAG}" "${MODEL} (${KIND})")
   set(GEN ${CMAKE_BINARY_DIR}/generated/${KIND}/${MODEL})
-  set(GENERATED ${GEN}/variables.h ${GEN}/variable_table.inc ${GEN}/fmi3_variable_table.inc)
+  set(GENERATED ${GEN}/variables.h ${GEN}/variable_table.inc ${GEN}/capabilities.h ${GEN}/fmi3_variable_table.inc)
   if(FMU3_SCHEDULED)
     list(APPEND GENERATED ${GEN}/fmi3_clock_table.inc)
   endif()

@@ -33,12 +33,14 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
 from helpers import FMUS, ROOT
+from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
 sys.path.insert(0, str(Path(__file__).parent / "c"))
 import fmi2_raw as R  # noqa: E402
 from cosim.fmu3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
+from models_src.tools.fmugen.capabilities import refused  # noqa: E402
 
 MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 FMI3_FMUS = FMUS / "fmi3"
@@ -782,9 +784,19 @@ def test_a_missing_capability_is_refused_with_a_line_naming_the_function(counter
             assert f(instance, *args) == OK
             args = [vrs3([1]), 1] + args[2:]
         assert f(instance, *args) == ERROR
-        assert any(m.startswith(f"{function}: ") for m in counter.messages()), counter.messages()
+        if function in NO_VARIABLES:
+            assert any(m.startswith(f"{function}: ") for m in counter.messages()), counter.messages()
+        else:  # the line of fmugen's capability table, from which the XML's flags come too
+            assert refusal_line(build_of_fmu(counter.path), function) in counter.messages(), counter.messages()
     finally:
         counter.dll.fmi3FreeInstance(c)
+
+
+def test_the_functions_refused_are_those_the_capability_table_refuses(counter):
+    """The table's refusals of the Co-Simulation build, but the instantiations (and their arguments),
+    which the test below calls: every one is among those called above."""
+    table = {k for k in refused(build_of_fmu(counter.path)) if "Instantiate" not in k and "_" not in k}
+    assert table == set(REFUSED) - NO_VARIABLES
 
 
 def test_instantiation_refuses_a_wrong_token_event_mode_and_model_exchange(counter):
@@ -805,7 +817,9 @@ def test_instantiation_refuses_a_wrong_token_event_mode_and_model_exchange(count
         counter.logger,
         None,
     )
-    assert "hasEventMode is false" in counter.messages()[-1]
+    assert counter.messages()[-1] == refusal_line(
+        build_of_fmu(counter.path), "fmi3InstantiateCoSimulation_eventModeUsed"
+    )
     assert not counter.dll.fmi3InstantiateModelExchange(
         b"m", counter.md.instantiationToken.encode(), b"", False, False, None, counter.logger
     )

@@ -39,6 +39,8 @@ from hypothesis import strategies as st
 
 import fmi2_raw as R
 from fmi2_raw import DISCARD, ERROR, OK, STATUS
+from helpers.capabilities import build_of_fmu, refusal_line
+from models_src.tools.fmugen.capabilities import refused
 
 START, INST, INIT, STEP, TERM, ERR = (
     "start",
@@ -116,6 +118,15 @@ INT32 = st.integers(-(2**31), 2**31 - 1)
 NASTY_STRINGS = ["/dev/zero", "/dev/urandom", "/", "/proc/self/mem", "/dev/null", "%s%n%x%s", "x" * 5000, ""]
 
 FMUS = R.model_fmus()
+_ONE = R.vrs([0])
+# the functions refused in every state (fmugen's capability table), with arguments that would be
+# fine otherwise
+UNSUPPORTED_ARGUMENTS = {
+    "fmi2CancelStep": (),
+    "fmi2GetDirectionalDerivative": (_ONE, 1, _ONE, 1, R.reals([1.0]), R.reals([0.0])),
+    "fmi2SetRealInputDerivatives": (_ONE, 1, R.ints([1]), R.reals([1.0])),
+    "fmi2GetRealOutputDerivatives": (_ONE, 1, R.ints([1]), R.reals([0.0])),
+}
 COVERAGE: dict[tuple[str, str, str], int] = {}  # (FMU, function, state) -> calls
 
 
@@ -465,14 +476,7 @@ class Reference:
 
     def unsupported(self, name):
         """Functions whose capability flag is false, and fmi2CancelStep (no step is ever pending)."""
-        one = R.vrs([0])
-        args = {
-            "fmi2CancelStep": (),
-            "fmi2GetDirectionalDerivative": (one, 1, one, 1, R.reals([1.0]), R.reals([0.0])),
-            "fmi2SetRealInputDerivatives": (one, 1, R.ints([1]), R.reals([1.0])),
-            "fmi2GetRealOutputDerivatives": (one, 1, R.ints([1]), R.reals([0.0])),
-        }[name]
-        self.check(name, self.call(name, self.comp, *args), ERROR)
+        self.check(name, self.call(name, self.comp, *UNSUPPORTED_ARGUMENTS[name]), ERROR)
 
     def debug_logging(self, on, categories):
         if categories == "null":
@@ -1035,3 +1039,21 @@ def test_every_model_exchange_function_in_every_state_follows_the_table(name):
         fmu.close()
     assert not failures, f"{name}:\n" + "\n".join(failures)
     assert cells == len(ME_PATH_TO) * len(me_calls(fmu))
+
+
+@pytest.mark.parametrize("name", ["Pendulum", "TestCounter"])
+def test_the_refused_functions_are_the_capability_tables_with_its_lines(name):
+    """Model Exchange and Co-Simulation (Pendulum) and Co-Simulation only (TestCounter): every function
+    fmugen's table refuses is refused in every state with the table's line, and no other."""
+    fmu = R.FmuBinary(R.fmu_dir() / f"{name}.fmu")
+    build = build_of_fmu(fmu.path)
+    assert set(refused(build)) == set(UNSUPPORTED_ARGUMENTS)
+    try:
+        for function, arguments in UNSUPPORTED_ARGUMENTS.items():
+            comp = fmu.instantiate(function)
+            getattr(fmu.lib, function).restype = C.c_int
+            assert getattr(fmu.lib, function)(C.c_void_p(comp), *arguments) == ERROR
+            assert fmu.log[-1][3] == refusal_line(build, function), fmu.log[-1]
+            fmu.lib.fmi2FreeInstance(C.c_void_p(comp))
+    finally:
+        fmu.close()

@@ -14,6 +14,7 @@ import pytest
 from fmpy import read_model_description
 
 from helpers import FMUS, ROOT
+from helpers.capabilities import INTERFACE_TAGS, build_of_fmu, description_root
 from models_src.tools.fmugen import c_code, fmi2, fmi3, pack, spec
 
 MODEL_DIRS = sorted(p.parent for p in (ROOT / "models_src").glob("*/variables.toml"))
@@ -401,3 +402,23 @@ def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
     inputs = [v for v in partition.variables if next(s for s in model.scalars if s.base == v).causality == "input"]
     want = {vr[n] for n in ["Kt", "N", "eta", *inputs]} | {clocks[partition.name]}
     assert tau.get("dependencies").split() == sorted(want, key=int)
+
+
+def every_built_fmu() -> list[Path]:
+    return sorted([*FMUS.glob("*.fmu"), *(FMUS / "fmi3").glob("*.fmu"), *(FMUS / "fmi3" / "scheduled").glob("*.fmu")])
+
+
+def test_every_interface_element_carries_exactly_the_capability_tables_flags():
+    """The XML's flags are capabilities.FLAGS for the build (version and interface): the table the
+    C stubs and the refusal lines come from."""
+    fmus = every_built_fmu()
+    assert len(fmus) >= 3 * len(MODEL_DIRS) // 2, fmus
+    for fmu in fmus:
+        build, root = build_of_fmu(fmu), description_root(fmu)
+        assert build.interfaces, fmu
+        for tag in INTERFACE_TAGS:
+            element = root.find(tag)
+            if element is None:
+                continue
+            declared = {k: v for k, v in element.attrib.items() if k != "modelIdentifier"}
+            assert declared == {k: fmi2.xml_value(v) for k, v in build.flags(tag).items()}, f"{fmu} <{tag}>"

@@ -32,6 +32,7 @@ from cosim.master import Master
 from cosim.scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
 from cosim.system import load_system
 from helpers import FMUS, ROOT
+from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 
 SE_FMU = FMUS / "fmi3" / "scheduled" / "Motor8526Drive.fmu"
@@ -356,7 +357,8 @@ def test_what_the_scheduled_execution_build_does_not_offer_is_refused_with_a_lin
         f.restype = C.c_int
         n = len(se.log)
         assert f(C.c_void_p(c), *REFUSED_SE[function]) == ERROR
-        assert any(m.startswith(f"{function}: ") for m in se.messages_since(n)), se.log[-3:]
+        # the line of fmugen's capability table for this build, from which its XML's flags come too
+        assert refusal_line(build_of_fmu(SE_FMU), function) in se.messages_since(n), se.log[-3:]
     finally:
         se.dll.fmi3FreeInstance(c)
 
@@ -366,7 +368,7 @@ def test_co_simulation_instantiation_is_refused(se):
     assert not se.dll.fmi3InstantiateCoSimulation(
         b"cs", se.md.instantiationToken.encode(), b"", False, False, False, False, None, 0, None, se.logger, None
     )
-    assert "Scheduled Execution only" in se.messages_since(n)[-1]
+    assert se.messages_since(n)[-1] == refusal_line(build_of_fmu(SE_FMU), "fmi3InstantiateCoSimulation")
 
 
 # ------------------------------------------------------------------------------ bad activations

@@ -198,21 +198,20 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2R
     return (fmi2Status)fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
 }
 
-/* The functions of capabilities these FMUs do not have: refused in every state, with a line saying
- * which capability flag of modelDescription.xml is false. */
+/* The functions of capabilities these FMUs do not have: refused in every state, with the line of
+ * the capability table (capabilities.h) saying which capability flag of modelDescription.xml is false. */
 #if defined(__GNUC__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2CancelStep, "doStep never runs asynchronously here, there is nothing to cancel",
-                     fmi2Component instance)
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2SetRealInputDerivatives, "canInterpolateInputs is false", fmi2Component instance,
-                     const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], const fmi2Real value[])
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetRealOutputDerivatives, "maxOutputDerivativeOrder is 0", fmi2Component instance,
-                     const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], fmi2Real value[])
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetDirectionalDerivative, "providesDirectionalDerivative is false",
-                     fmi2Component instance, const fmi2ValueReference vUnknown[], size_t nUnknown,
-                     const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2CancelStep, fmi2Component instance)
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2SetRealInputDerivatives, fmi2Component instance, const fmi2ValueReference vr[],
+                     size_t nvr, const fmi2Integer order[], const fmi2Real value[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetRealOutputDerivatives, fmi2Component instance, const fmi2ValueReference vr[],
+                     size_t nvr, const fmi2Integer order[], fmi2Real value[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetDirectionalDerivative, fmi2Component instance,
+                     const fmi2ValueReference vUnknown[], size_t nUnknown, const fmi2ValueReference vKnown[],
+                     size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 #if defined(__GNUC__)
 #pragma GCC diagnostic pop
 #endif

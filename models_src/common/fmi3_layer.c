@@ -13,7 +13,7 @@
  *  - value references are unique over all types; a call naming one of another type is refused.
  *  - fmi3Boolean is a C bool, the core keeps an int per Boolean.
  *  - the log callback has another signature.
- * What a build offers is fmi3_refusals.h: a function of a capability these FMUs do not have (event
+ * What a build offers is capabilities.h, generated from fmugen's capabilities.py: a function of a capability these FMUs do not have (event
  * mode in Co-Simulation, clocks outside Scheduled Execution, Co-Simulation in it, intermediate
  * update, directional derivatives, configuration mode) returns fmi3Error with a log line naming the
  * function and the capability's flag in modelDescription.xml; a value type without variables takes an
@@ -90,7 +90,7 @@ static FmuCallbacks callbacks_of(fmi3InstanceEnvironment environment, fmi3LogMes
 
 /* `function` refused before there is an instance when the build does not offer it. */
 #define REFUSE_INSTANTIATION_UNLESS_OFFERED(function, cb) \
-    if (!FMI3_OFFERS_##function) return fmu_refuse_instantiation(&cb, #function, FMI3_REFUSAL_##function)
+    if (!FMU_OFFERS_##function) return fmu_refuse_instantiation(&cb, #function, FMU_REFUSAL_##function)
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
@@ -103,9 +103,11 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     const char *const function = "fmi3InstantiateCoSimulation";
     (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)intermediateUpdate;
     REFUSE_INSTANTIATION_UNLESS_OFFERED(fmi3InstantiateCoSimulation, cb);
-    if (eventModeUsed) return fmu_refuse_instantiation(&cb, function, FMI3_REFUSAL_EVENT_MODE_USED);
-    if (nRequiredIntermediateVariables > 0)
-        return fmu_refuse_instantiation(&cb, function, FMI3_REFUSAL_INTERMEDIATE_VARIABLES);
+    if (eventModeUsed && !FMU_OFFERS_fmi3InstantiateCoSimulation_eventModeUsed)
+        return fmu_refuse_instantiation(&cb, function, FMU_REFUSAL_fmi3InstantiateCoSimulation_eventModeUsed);
+    if (nRequiredIntermediateVariables > 0 && !FMU_OFFERS_fmi3InstantiateCoSimulation_requiredIntermediateVariables)
+        return fmu_refuse_instantiation(&cb, function,
+                                        FMU_REFUSAL_fmi3InstantiateCoSimulation_requiredIntermediateVariables);
     return fmu_instantiate(function, &cb, FMU_CO_SIMULATION, instanceName, instantiationToken, resourcePath, loggingOn);
 }
 
@@ -458,8 +460,9 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 /* A Co-Simulation instance has no event mode (hasEventMode is false); a Model Exchange one enters
  * it from Continuous-Time Mode. */
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    if (instance && ((ModelInstance *)instance)->type == FMU_CO_SIMULATION)
-        return (fmi3Status)fmu_refuse(instance, "fmi3EnterEventMode", FMI3_REFUSAL_fmi3EnterEventMode_CO_SIMULATION);
+    if (instance && ((ModelInstance *)instance)->type == FMU_CO_SIMULATION &&
+        !FMU_OFFERS_fmi3EnterEventMode_CoSimulation)
+        return (fmi3Status)fmu_refuse(instance, "fmi3EnterEventMode", FMU_REFUSAL_fmi3EnterEventMode_CoSimulation);
     BEGIN_FMI3_FUNCTION(fmi3EnterEventMode);
     return (fmi3Status)fmu_enter_event_mode(m);
 }
@@ -549,28 +552,22 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_variables_of_type(instance, "fmi3SetClock", "Clock", vr, nvr);
 }
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetNumberOfVariableDependencies, FMI3_REFUSAL_fmi3GetNumberOfVariableDependencies,
-                     fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetVariableDependencies, FMI3_REFUSAL_fmi3GetVariableDependencies,
-                     fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[],
-                     fmi3ValueReference independents[], size_t elementIndicesOfIndependents[],
-                     fmi3DependencyKind dependencyKinds[], size_t nDependencies)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetNumberOfVariableDependencies, fmi3Instance instance,
+                     fmi3ValueReference valueReference, size_t *nDependencies)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetVariableDependencies, fmi3Instance instance, fmi3ValueReference dependent,
+                     size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                     size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[], size_t nDependencies)
 
 /* The directional and the adjoint derivative take the same arguments. */
 #define DERIVATIVE_ARGUMENTS                                                                                         \
     fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], \
         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, FMI3_REFUSAL_fmi3GetDirectionalDerivative,
-                     DERIVATIVE_ARGUMENTS)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, FMI3_REFUSAL_fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, DERIVATIVE_ARGUMENTS)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterConfigurationMode, FMI3_REFUSAL_fmi3EnterConfigurationMode,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3ExitConfigurationMode, FMI3_REFUSAL_fmi3ExitConfigurationMode,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, FMI3_REFUSAL_fmi3EnterStepMode, fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, FMI3_REFUSAL_fmi3EvaluateDiscreteStates,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetOutputDerivatives, FMI3_REFUSAL_fmi3GetOutputDerivatives, fmi3Instance instance,
-                     const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[],
-                     size_t nValues)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterConfigurationMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3ExitConfigurationMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetOutputDerivatives, fmi3Instance instance, const fmi3ValueReference vr[],
+                     size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues)

@@ -8,7 +8,6 @@
 #include "fmi3Functions.h"
 #include "fmu_core.h"
 #include "fmi3_states.h"
-#include "fmi3_refusals.h"
 
 /* FMI 3.0's names of the core's states, for the line refusing a call. */
 extern const FmuStateMachine FMI3_STATE_MACHINE;
@@ -25,10 +24,9 @@ extern const FmuStateMachine FMI3_STATE_MACHINE;
     ModelInstance *const m = (ModelInstance *)instance; \
     if (!fmu_begin(m, SE_MASK_##function, #function, &FMI3_STATE_MACHINE)) return fmi3Error
 
-/* The first line of a function this build may refuse in every state (fmi3_refusals.h): fmi3Error with
+/* The first line of a function this build may refuse in every state (capabilities.h): fmi3Error with
  * the line "<function>: <why>" unless the build offers it. The instance parameter is `instance`. */
-#define REFUSE_UNLESS_OFFERED(function) \
-    if (!FMI3_OFFERS_##function) return (fmi3Status)fmu_refuse(instance, #function, FMI3_REFUSAL_##function)
+#define REFUSE_UNLESS_OFFERED(function) FMU_REFUSE_UNLESS_OFFERED(fmi3Status, function)
 
 /* Does every clock's period parameter still equal the clock's interval (a line naming it if not)?
  * Always, in a build without clocks. */

@@ -3,7 +3,7 @@
  * A model with clocks (the generated variables.h defines FMI3_SCHEDULED_EXECUTION: fmugen.py generate3
  * --scheduled) has constant periodic input clocks (fmi3_clock_table.inc, from the [[clock]] tables of
  * its variables.toml); an activation runs the clock's model partition, model_activate_partition. The
- * other builds have no clocks and refuse these functions (fmi3_refusals.h).
+ * other builds have no clocks and refuse these functions (capabilities.h, generated from fmugen's capabilities.py).
  *
  * What this adds to the core:
  *  - fmi3ActivateModelPartition: the state check and the clock, then the core's one transaction
@@ -15,7 +15,7 @@
  *  - preemption: an activation runs between the importer's lock and unlock callbacks (the core's);
  *  - the clocks' intervals and shifts from the table; fmi3ExitInitializationMode refuses a period
  *    parameter that no longer equals its clock's interval (they are one quantity here);
- *  - refused in every state, with a log line (fmi3_refusals.h): fmi3DoStep and
+ *  - refused in every state, with a log line (capabilities.h, generated from fmugen's capabilities.py): fmi3DoStep and
  *    fmi3InstantiateCoSimulation (this build is Scheduled Execution only), fmi3SetClock (not for
  *    Scheduled Execution), fmi3GetClock (no output clocks), setting intervals or shifts (constant
  *    clocks) and fractions (supportsFraction is false).
@@ -115,15 +115,12 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
 #define CLOCK_ARGUMENTS fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetIntervalFraction, FMI3_REFUSAL_fmi3GetIntervalFraction, CLOCK_ARGUMENTS,
-                     fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetShiftFraction, FMI3_REFUSAL_fmi3GetShiftFraction, CLOCK_ARGUMENTS,
-                     fmi3UInt64 counters[], fmi3UInt64 resolutions[])
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetIntervalDecimal, FMI3_REFUSAL_fmi3SetIntervalDecimal, CLOCK_ARGUMENTS,
-                     const fmi3Float64 intervals[])
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetIntervalFraction, FMI3_REFUSAL_fmi3SetIntervalFraction, CLOCK_ARGUMENTS,
-                     const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetShiftDecimal, FMI3_REFUSAL_fmi3SetShiftDecimal, CLOCK_ARGUMENTS,
-                     const fmi3Float64 shifts[])
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetShiftFraction, FMI3_REFUSAL_fmi3SetShiftFraction, CLOCK_ARGUMENTS,
-                     const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetIntervalFraction, CLOCK_ARGUMENTS, fmi3UInt64 counters[],
+                     fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetShiftFraction, CLOCK_ARGUMENTS, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetIntervalDecimal, CLOCK_ARGUMENTS, const fmi3Float64 intervals[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetIntervalFraction, CLOCK_ARGUMENTS, const fmi3UInt64 counters[],
+                     const fmi3UInt64 resolutions[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetShiftDecimal, CLOCK_ARGUMENTS, const fmi3Float64 shifts[])
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3SetShiftFraction, CLOCK_ARGUMENTS, const fmi3UInt64 counters[],
+                     const fmi3UInt64 resolutions[])

@@ -51,8 +51,8 @@ static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = N
 
 /* Entry k names the log category of bit k of a log mask (LOG_ERROR is bit 0, ...), as
  * modelDescription.xml lists them. */
-const char *const FMU_LOG_CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
-enum { NUM_LOG_CATEGORIES = 4 };
+#define FMU_LOG_CATEGORY_NAME(mask, name) name,
+const char *const FMU_LOG_CATEGORY_NAMES[NUM_LOG_CATEGORIES] = {FMU_LOG_CATEGORIES(FMU_LOG_CATEGORY_NAME)};
 #define ALWAYS_LOGGED (LOG_ERROR | LOG_WARNING)
 
 static unsigned log_mask_for(int logging_on) { return logging_on ? (ALWAYS_LOGGED | LOG_EVENTS) : ALWAYS_LOGGED; }

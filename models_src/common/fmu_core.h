@@ -23,6 +23,7 @@
 #include <stddef.h>
 
 #include "variables.h"
+#include "capabilities.h"
 #include "model.h"
 
 /* The status of a call, numbered as both FMI versions number theirs (fmi2Status, fmi3Status). */
@@ -92,9 +93,14 @@ typedef struct ModelInstance {
     FmuInterface type;        /* the interface it was instantiated for */
 } ModelInstance;
 
-/* Log categories, as listed in modelDescription.xml. Errors and warnings always reach the logger. */
-enum { LOG_ERROR = 1u, LOG_WARNING = 2u, LOG_EVENTS = 4u, LOG_CALLS = 8u };
-extern const char *const FMU_LOG_CATEGORY_NAMES[];
+/* Log categories, as modelDescription.xml lists them (FMU_LOG_CATEGORIES of the generated
+ * capabilities.h, from fmugen's capabilities.py): LOG_ERROR, LOG_WARNING, LOG_EVENTS, LOG_CALLS, the
+ * mask bit of each in the table's order. Errors and warnings always reach the logger. */
+#define FMU_LOG_BIT_INDEX(mask, name) mask##_INDEX,
+enum { FMU_LOG_CATEGORIES(FMU_LOG_BIT_INDEX) NUM_LOG_CATEGORIES };
+#define FMU_LOG_MASK_BIT(mask, name) mask = 1 << mask##_INDEX,
+enum { FMU_LOG_CATEGORIES(FMU_LOG_MASK_BIT) };
+extern const char *const FMU_LOG_CATEGORY_NAMES[NUM_LOG_CATEGORIES];
 
 void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...)
 #if defined(__GNUC__)
@@ -137,9 +143,18 @@ int fmu_begin(ModelInstance *m, unsigned states, const char *function, const Fmu
 FmuStatus fmu_refuse(void *instance, const char *function, const char *why);
 
 /* An entry point refused in every state: it returns the layer's error status (`Status`) with the
- * line "<function>: <why>". Its first parameter must be named `instance`; it ignores the others. */
-#define FMU_REFUSED_FUNCTION(Status, function, why, ...) \
-    Status function(__VA_ARGS__) { return (Status)fmu_refuse(instance, #function, why); }
+ * line "<function>: <FMU_REFUSAL_function>" (capabilities.h). Its first parameter must be named
+ * `instance`; it ignores the others. A build whose capability table offers the function does not
+ * compile: the stub and the table cannot disagree. */
+#define FMU_REFUSED_FUNCTION(Status, function, ...)                                   \
+    typedef char function##_is_refused_by_this_build[FMU_OFFERS_##function ? -1 : 1]; \
+    Status function(__VA_ARGS__) { return (Status)fmu_refuse(instance, #function, FMU_REFUSAL_##function); }
+
+/* The first line of an entry point a build may refuse in every state (capabilities.h): the layer's
+ * error status with the line "<function>: <why>" unless the build offers it. The instance parameter
+ * is `instance`. */
+#define FMU_REFUSE_UNLESS_OFFERED(Status, function) \
+    if (!FMU_OFFERS_##function) return (Status)fmu_refuse(instance, #function, FMU_REFUSAL_##function)
 
 /* An instantiation refused before there is an instance: the line goes straight to the importer. */
 void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, const char *why);

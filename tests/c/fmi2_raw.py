@@ -33,12 +33,14 @@ from cosim.fmu import (  # noqa: F401
     open_library,
     short_status,
 )
+from models_src.tools.fmugen.capabilities import LOG_CATEGORY_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 STATUS = [short_status(s) for s in range(len(STATUS_NAMES))]  # "OK" .. "Pending", for messages
 ME, CS = 0, 1
 DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
-LOG_CATEGORIES = ["logStatusError", "logStatusWarning", "logEvents", "logCalls"]
+# the log categories of fmugen's capability table, from which the FMUs' XML and C take theirs
+LOG_CATEGORIES = list(LOG_CATEGORY_NAMES)
 
 _libc = C.CDLL(None)
 _libc.malloc.restype, _libc.malloc.argtypes = C.c_void_p, [C.c_size_t]

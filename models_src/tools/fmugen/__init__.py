@@ -4,6 +4,8 @@ variable tables, modelDescription.xml (FMI 2.0 and 3.0) and the .fmu at build ti
 Modules, each importing only those listed before it:
     params    the parameter files (models_src/params/) and the start values they give variables
     spec      variables.toml loaded and checked (load_model, the format), the C files of a model
+    capabilities  what each build offers: its XML's capability flags, the functions it refuses
+              and why, the log categories (one table for the XML, the C and the tests)
     fmi2      FMI 2.0 modelDescription.xml, and the XML writing FMI 3.0 shares
     fmi3      FMI 3.0 and Scheduled Execution modelDescription.xml, buildDescription.xml
     c_code    variables.h and the variable (and clock) tables

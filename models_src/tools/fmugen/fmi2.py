@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
+from .capabilities import LOG_CATEGORIES, Build, build_of
 from .spec import DISPLAY_UNITS, INDEPENDENT, UNITS, Model, Scalar, source_files
 
 # FMI 2.0 section 2.2.8: the knowns of <Outputs> and <Derivatives> (the independent variable too, but
@@ -12,12 +13,6 @@ FMI2_OUTPUT_KNOWNS = ("input", "state")
 # Both versions' generationTool: the name the generator had as one file, kept so that the files it
 # writes stayed byte for byte what they were when it became a package.
 GENERATION_TOOL = "MRobot models_src/tools/fmugen.py"
-LOG_CATEGORIES = [
-    ("logStatusError", "Errors: a call that returned fmi2Error or fmi2Discard, and why"),
-    ("logStatusWarning", "Warnings: a call that returned fmi2Warning"),
-    ("logEvents", "Mode changes and notable model events"),
-    ("logCalls", "Every FMI call with its arguments (verbose)"),
-]
 
 
 def xml_value(x) -> str:
@@ -48,10 +43,12 @@ def xml_document(root: ET.Element) -> str:
 
 
 def log_categories(root: ET.Element, prefix: str) -> None:
-    """<LogCategories>: LOG_CATEGORIES, the status names spelt with the FMI version's ``prefix``."""
+    """<LogCategories>: capabilities.LOG_CATEGORIES, the status names spelt with the FMI version's ``prefix``."""
     categories = xml_element(root, "LogCategories")
-    for name, description in LOG_CATEGORIES:
-        xml_element(categories, "Category", name=name, description=description.replace("fmi2", prefix))
+    for category in LOG_CATEGORIES:
+        xml_element(
+            categories, "Category", name=category.name, description=category.description.replace("fmi2", prefix)
+        )
 
 
 def default_experiment(root: ET.Element, model: Model) -> None:
@@ -69,32 +66,9 @@ def _source_files(parent: ET.Element, model: Model) -> None:
         xml_element(files, "File", name=path.name)
 
 
-# What the interface elements of these FMUs say alike in both FMI versions (FMI 3.0 spells it
-# FMUState): no tool needed beside the binary, any number of instances in a process, states got,
-# set and serialized.
-INTERFACE_CAPABILITIES = dict(
-    needsExecutionTool=False,
-    canBeInstantiatedOnlyOncePerProcess=False,
-    canGetAndSetFMUstate=True,
-    canSerializeFMUstate=True,
-)
-# FMI 2.0: those and the importer's memory functions used; what each interface element says beyond
-# them (Model Exchange: no events and nothing to do after an integrator step, so any importer's
-# solver integrates it).
-FMI2_INTERFACE_CAPABILITIES = dict(INTERFACE_CAPABILITIES, canNotUseMemoryManagementFunctions=False)
-FMI2_INTERFACES = {
-    "ModelExchange": dict(completedIntegratorStepNotNeeded=True, providesDirectionalDerivative=False),
-    "CoSimulation": dict(canHandleVariableCommunicationStepSize=True, canInterpolateInputs=False),
-}
-
-
-def interface_elements(root: ET.Element, model: Model, common: dict, interfaces: dict) -> list[ET.Element]:
-    """The interface elements of those in ``interfaces`` (tag: its own attributes) that the model offers."""
-    return [
-        xml_element(root, tag, modelIdentifier=model.name, **common, **own)
-        for tag, own in interfaces.items()
-        if tag in model.interfaces
-    ]
+def interface_elements(root: ET.Element, build: Build) -> list[ET.Element]:
+    """The build's interface elements, each with its capability flags (capabilities.FLAGS)."""
+    return [xml_element(root, tag, modelIdentifier=build.model, **build.flags(tag)) for tag in build.interfaces]
 
 
 def unit_definitions(root: ET.Element, model: Model, extra_units: tuple[str, ...] = ()) -> None:
@@ -150,7 +124,7 @@ def model_description(model: Model, token: str) -> str:
             "numberOfEventIndicators": "0",
         },
     )
-    for interface in interface_elements(root, model, FMI2_INTERFACE_CAPABILITIES, FMI2_INTERFACES):
+    for interface in interface_elements(root, build_of(model.name, model.interfaces, 2)):
         _source_files(interface, model)
     unit_definitions(root, model)
     log_categories(root, "fmi2")

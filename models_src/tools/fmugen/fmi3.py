@@ -17,9 +17,9 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from .capabilities import build_of
 from .fmi2 import (
     GENERATION_TOOL,
-    INTERFACE_CAPABILITIES,
     bound,
     default_experiment,
     initial,
@@ -58,34 +58,6 @@ def fmi3_variables(model: Model) -> list[Fmi3Variable]:
         Fmi3Variable(vr=k + 1, elements=elements, is_array=elements[0].name != elements[0].base)
         for k, elements in enumerate(grouped.values())
     ]
-
-
-# FMI 3.0: those and no derivatives or per-element dependencies, in every interface element (the
-# Scheduled Execution one too); what Model Exchange and Co-Simulation each say beyond them.
-FMI3_INTERFACE_CAPABILITIES = {
-    **{name.replace("FMUstate", "FMUState"): value for name, value in INTERFACE_CAPABILITIES.items()},
-    **dict.fromkeys(
-        ("providesDirectionalDerivatives", "providesAdjointDerivatives", "providesPerElementDependencies"), False
-    ),
-}
-FMI3_INTERFACES = {
-    "ModelExchange": dict(needsCompletedIntegratorStep=False, providesEvaluateDiscreteStates=False),
-    "CoSimulation": dict(
-        canHandleVariableCommunicationStepSize=True,
-        maxOutputDerivativeOrder=0,
-        providesEvaluateDiscreteStates=False,
-        # none of FMI 3.0 Co-Simulation's intermediate update, early return and event mode
-        **dict.fromkeys(
-            (
-                "providesIntermediateUpdate",
-                "mightReturnEarlyFromDoStep",
-                "canReturnEarlyAfterIntermediateUpdate",
-                "hasEventMode",
-            ),
-            False,
-        ),
-    ),
-}
 
 
 def _fmi3_start(var: Fmi3Variable) -> str | None:
@@ -204,15 +176,6 @@ def clock_value_references(model: Model) -> dict[str, int]:
     return {c.name: first + k for k, c in enumerate(model.clocks)}
 
 
-def _fmi3_scheduled_execution(root: ET.Element, model: Model) -> None:
-    xml_element(
-        root,
-        "ScheduledExecution",
-        modelIdentifier=model.name,
-        **FMI3_INTERFACE_CAPABILITIES,
-    )
-
-
 def _clock_variables(parent: ET.Element, model: Model) -> None:
     for clock, vr in zip(model.clocks, clock_value_references(model).values()):
         xml_element(
@@ -243,10 +206,7 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
             "variableNamingConvention": "structured",
         },
     )
-    if scheduled:
-        _fmi3_scheduled_execution(root, model)
-    else:
-        interface_elements(root, model, FMI3_INTERFACE_CAPABILITIES, FMI3_INTERFACES)
+    interface_elements(root, build_of(model.name, model.interfaces, 3, scheduled))
     unit_definitions(root, model, extra_units=("s",))
     log_categories(root, "fmi3")
     default_experiment(root, model)

@@ -9,6 +9,7 @@ import zipfile
 from pathlib import Path
 
 from . import c_code, fmi2, fmi3
+from .capabilities import build_of
 from .params import MODELS_SRC, PARAMS_DIR
 from .spec import (
     COMMON_DIR,
@@ -28,7 +29,8 @@ GENERATOR_FILES = sorted(Path(__file__).resolve().parent.glob("*.py"))
 # ...) is another `pack3 --platform` with that platform's build of the same sources.
 FMI3_PLATFORM = "x86_64-linux"
 # generated files of the FMI 3.0 build that go into sources/ (modelDescription.xml goes to the top)
-FMI3_GENERATED_SOURCES = ("variables.h", "variable_table.inc", "fmi3_variable_table.inc", "buildDescription.xml")
+FMI2_GENERATED_SOURCES = ("variables.h", "variable_table.inc", "capabilities.h")
+FMI3_GENERATED_SOURCES = (*FMI2_GENERATED_SOURCES, "fmi3_variable_table.inc", "buildDescription.xml")
 SCHEDULED_GENERATED_SOURCES = FMI3_GENERATED_SOURCES + ("fmi3_clock_table.inc",)
 
 
@@ -63,12 +65,13 @@ def fmi3_instantiation_token(model: Model, salt: str) -> str:
 
 
 def generate(model_dir: Path, out_dir: Path, salt: str) -> None:
-    """The FMI 2.0 build's generated files into out_dir: variables.h, variable_table.inc, modelDescription.xml."""
+    """The FMI 2.0 build's generated files (FMI2_GENERATED_SOURCES, modelDescription.xml) into out_dir."""
     model = load_model(model_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     token = instantiation_token(model, salt)
     c_code.write_header(model, token, out_dir)
     c_code.write_table(model, out_dir)
+    c_code.write_capabilities(build_of(model.name, model.interfaces, 2), out_dir)
     (out_dir / "modelDescription.xml").write_text(fmi2.model_description(model, token))
 
 
@@ -81,6 +84,7 @@ def generate3(model_dir: Path, out_dir: Path, salt: str, scheduled: bool = False
     c_code.write_header(model, token, out_dir)
     c_code.write_table(model, out_dir)
     c_code.write_fmi3_table(model, out_dir)
+    c_code.write_capabilities(build_of(model.name, model.interfaces, 3, scheduled), out_dir)
     if scheduled:
         c_code.write_scheduled_header(model, out_dir)
         c_code.write_fmi3_clock_table(model, out_dir)
@@ -115,7 +119,7 @@ def pack(
         (Path(path), f"binaries/{folder}/{model.name}{Path(path).suffix}")
         for folder, path in (extra_binaries or {}).items()
     ]
-    sources = _sources(source_files(model) + header_files(model), gen_dir, ("variables.h", "variable_table.inc"))
+    sources = _sources(source_files(model) + header_files(model), gen_dir, FMI2_GENERATED_SOURCES)
     _write_fmu(fmu_path, [(gen_dir / "modelDescription.xml", "modelDescription.xml"), *binaries, *sources])
 
 

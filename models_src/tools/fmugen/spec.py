@@ -57,7 +57,7 @@ COMMON_DIR = MODELS_SRC / "common"
 # Each FMI layer's own files (the rest of common/ is the version-neutral core, fmu_core.[ch]): an
 # FMI 2.0 build holds no FMI 3.0 file and the reverse (see fmi3_source_files).
 FMI2_ONLY = ("fmi2_layer.c", "fmi2_states.h")
-FMI3_ONLY = ("fmi3_layer.c", "fmi3_layer.h", "fmi3_states.h", "fmi3_scheduled.c", "fmi3_refusals.h")
+FMI3_ONLY = ("fmi3_layer.c", "fmi3_layer.h", "fmi3_states.h", "fmi3_scheduled.c")
 # The standard's headers of each version, vendored (their BSD license is in each file): the FMUs
 # build against them and ship them in sources/.
 FMI_HEADER_DIRS = {2: COMMON_DIR / "include" / "fmi2", 3: COMMON_DIR / "include" / "fmi3"}
