@@ -176,6 +176,8 @@ POINTS = {
     ],
     "TestCounter": [Point(), Point(start_time=0.5, values={"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True})],
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
+    # before its t_end_request (1.25 s)
+    "TestTerminate": [Point(), Point(start_time=0.5, values={"rate": 2.0})],
 }
 # Loop periods must stay whole multiples of each other: they double and quadruple instead. So do the
 # IK's tolerance, damping and damping threshold: a small move of theirs hides in a converged solution.
@@ -524,6 +526,7 @@ CS3_RUNS = {
         ({"kind": 2}, 0.0, [0.3, 0.4]),
         ({"kind": 0}, 0.0, [0.1, 0.5]),
     ],
+    "TestTerminate": [({}, 0.0, [0.5, 0.25]), ({"rate": 2.0}, 0.0, [0.3, 0.4])],  # before t_end_request
 }
 # The start time moved by this much at the same steps: an output that moves with it depends on time.
 START_SHIFT = 0.25
@@ -531,7 +534,7 @@ START_SHIFT = 0.25
 # input, no hidden state: measured below, the same values reached in other steps); an output of
 # theirs that changes from one communication point to the next depends on time even where the
 # start time moves nothing (the supervisor's plan is laid from the start time).
-PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0}
+PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0, "TestTerminate": 0.0}
 # A discrete output of a plan that switches at instants the parameters set (the supervisor's phase:
 # T_approach, dwell, the letter's duration, T_return): the runs also stop just before and just after
 # each switch, found by bisection, where a parameter that moves the switch flips the output.

@@ -194,8 +194,13 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     BEGIN_FUNCTION(fmi2DoStep);
+    FmuStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
-    return (fmi2Status)fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
+    status = fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
+    /* the model ended the simulation in this step: fmi2Discard, with fmi2Terminated true and the time
+     * reached as fmi2LastSuccessfulTime (FMI 2.0, section 4.2.3) */
+    if ((status == FMU_OK || status == FMU_WARNING) && fmu_termination_requested(m)) return fmi2Discard;
+    return (fmi2Status)status;
 }
 
 /* The functions of capabilities these FMUs do not have: refused in every state, with the line of
@@ -217,7 +222,7 @@ FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetDirectionalDerivative, fmi2Component ins
 #endif
 
 /* The status inquiries, after their state check. doStep is synchronous, so the only status there
- * is to report is fmi2LastSuccessfulTime and fmi2Terminated (always false); any other kind is
+ * is to report is fmi2LastSuccessfulTime and fmi2Terminated (has the model ended the simulation?); any other kind is
  * fmi2Discard, "the slave cannot give this status" (FMI 2.0, 4.2.3), with a log line. */
 static fmi2Status status_inquiry(const ModelInstance *m, fmi2StatusKind s, int available, const void *value) {
     if (!fmu_of_interface(m, FMU_CO_SIMULATION)) return fmi2Error;
@@ -253,7 +258,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     BEGIN_FUNCTION(fmi2GetBooleanStatus);
     fmi2Status status = status_inquiry(m, s, s == fmi2Terminated, value);
-    if (status == fmi2OK) *value = fmi2False; /* the FMU never asks to end the simulation */
+    if (status == fmi2OK) *value = fmu_termination_requested(m) ? fmi2True : fmi2False;
     return status;
 }
 

@@ -362,9 +362,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fmi3Error;
     }
     status = fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
-    *eventHandlingNeeded = false; /* no event mode */
-    *terminateSimulation = false; /* the FMU never asks to end the simulation */
-    *earlyReturn = false;         /* every step is taken whole or not at all */
+    *eventHandlingNeeded = false;                             /* no event mode */
+    *terminateSimulation = fmu_termination_requested(m) != 0; /* then lastSuccessfulTime is when it ended */
+    *earlyReturn = false;                                     /* every step is taken whole or not at all */
     *lastSuccessfulTime = m->data.time;
     return (fmi3Status)status;
 }

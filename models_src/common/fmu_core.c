@@ -205,6 +205,8 @@ static void set_start_values(ModelInstance *m) {
     memset(&m->data.model, 0, sizeof m->data.model);
     m->data.parameters_dirty = 1;
     m->data.outputs_dirty = 1;
+    m->data.terminate_requested = 0;
+    m->data.termination_time = 0.0;
     m->data.time = 0.0;
 }
 
@@ -714,7 +716,8 @@ FmuStatus fmu_serialize(ModelInstance *m, void *state, char bytes[], size_t size
 static int plausible(const InstanceData *data) {
     return state_bit(data->state) >= 0 && isfinite(data->time) &&
            (data->parameters_dirty == 0 || data->parameters_dirty == 1) &&
-           (data->outputs_dirty == 0 || data->outputs_dirty == 1);
+           (data->outputs_dirty == 0 || data->outputs_dirty == 1) &&
+           (data->terminate_requested == 0 || data->terminate_requested == 1);
 }
 
 /* Reads the strings after InstanceData into snap; 0 if the bytes end early. */
@@ -778,6 +781,21 @@ typedef struct {
 
 static double end_time(const Advance *a) { return a->clock < 0 ? a->t + a->h : a->t; }
 
+void fmu_request_termination(ModelInstance *m, double time, const char *why) {
+    m->data.terminate_requested = 1;
+    m->data.termination_time = time;
+    fmu_event(m, "%s: the model ends the simulation at t = %.17g s: %s", fmu_function(m), time, why ? why : "");
+}
+
+/* A step the model ended (fmu_request_termination) ends within it: t <= time <= t + h. */
+static int termination_within(const ModelInstance *m, const Advance *a) {
+    const double time = m->data.termination_time;
+    if (!m->data.terminate_requested || (time >= a->t && time <= end_time(a))) return 1;
+    fmu_error(m, "%s: the model asked to end the simulation at t = %.17g s, outside the step from %.17g s to %.17g s",
+              fmu_function(m), time, a->t, end_time(a));
+    return 0;
+}
+
 /* A tunable parameter set since is applied first (one the model refuses is a refused value); then
  * the model advances. A success (FMU_OK, or FMU_WARNING: done, with a log line) moves the time and
  * the outputs are those it computed; anything else leaves no trace: the values are those of the
@@ -793,9 +811,9 @@ static FmuStatus transaction(ModelInstance *m, const Advance *a) {
     status =
         a->clock < 0 ? model_step(m, a->t, a->h) : model_activate_partition(m, a->clock, a->t, m->data.outputs_dirty);
     if (status == FMU_OK || status == FMU_WARNING) {
-        m->data.time = end_time(a);
+        m->data.time = m->data.terminate_requested ? m->data.termination_time : end_time(a);
         m->data.outputs_dirty = 0; /* computed with the inputs held over the step (the partition's inputs) */
-        if (check_outputs_finite(m) == FMU_OK) return status;
+        if (termination_within(m, a) && check_outputs_finite(m) == FMU_OK) return status;
         status = FMU_ERROR;
     }
     m->data = m->before_step;
@@ -822,6 +840,11 @@ static int check_step_arguments(ModelInstance *m, double t, double h) {
 
 FmuStatus fmu_do_step(ModelInstance *m, double t, double h) {
     const Advance step = {-1, t, h};
+    if (m->data.terminate_requested) {
+        fmu_error(m, "%s: the model ended the simulation at t = %.17g s; no step follows (terminate the instance)",
+                  fmu_function(m), m->data.time);
+        return FMU_ERROR;
+    }
     if (!check_step_arguments(m, t, h)) return FMU_ERROR;
     return transaction(m, &step);
 }

@@ -56,8 +56,10 @@ enum { NUM_FMU_STATES = 7 };
 typedef struct {
     double time;
     FmuState state;
-    int parameters_dirty; /* a parameter changed since model_apply_parameters last ran */
-    int outputs_dirty;    /* a value changed in initialization mode since outputs were computed */
+    int parameters_dirty;    /* a parameter changed since model_apply_parameters last ran */
+    int outputs_dirty;       /* a value changed in initialization mode since outputs were computed */
+    int terminate_requested; /* the model ended the simulation (fmu_request_termination), at `time` */
+    double termination_time; /* [s] the time it asked to end at, while the step that asked is taken */
     double r[ARRAY_LEN(NUM_REAL)];
     int i[ARRAY_LEN(NUM_INTEGER)];
     int b[ARRAY_LEN(NUM_BOOLEAN)];
@@ -203,6 +205,9 @@ FmuStatus fmu_deserialize(ModelInstance *m, const char bytes[], size_t size, voi
  * FMU_ERROR otherwise, with nothing changed when the model refused (or the arguments were bad), and
  * the values rolled back and the instance in the error state when it failed. */
 FmuStatus fmu_do_step(ModelInstance *m, double t, double h);
+/* Has the model ended the simulation (fmu_request_termination)? Then the instance's time is the time
+ * it ended at, and a further step is refused. */
+static inline int fmu_termination_requested(const ModelInstance *m) { return m->data.terminate_requested; }
 FmuStatus fmu_activate_partition(ModelInstance *m, int clock, double t);
 
 /* Model Exchange: the continuous states (NUM_STATES of them), checked against the declared length */

@@ -58,6 +58,14 @@
 /* FMU_ERROR with a log line naming the Real `vr` and its value unless `condition` holds. */
 FmuStatus fmu_require(const ModelInstance *m, int condition, unsigned vr, const char *why);
 
+/* The model ends the simulation at `time` [s] (logged under logEvents with `why`): called from
+ * model_step, with t <= time <= t + h and the outputs computed at `time` (the step is then taken up
+ * to `time` only), or from model_update_discrete_states at the event's time. FMI 2.0 Co-Simulation
+ * answers fmi2Discard with fmi2Terminated true and fmi2LastSuccessfulTime `time`; FMI 3.0
+ * Co-Simulation sets fmi3DoStep's terminateSimulation; Model Exchange sets the event update's
+ * terminateSimulation. A later step is refused; fmi2Terminate / fmi3Terminate end the instance. */
+void fmu_request_termination(ModelInstance *m, double time, const char *why);
+
 FmuStatus model_apply_parameters(ModelInstance *m);
 FmuStatus model_initialize(ModelInstance *m);
 FmuStatus model_step(ModelInstance *m, double t, double h);
