@@ -422,3 +422,53 @@ def test_every_interface_element_carries_exactly_the_capability_tables_flags():
                 continue
             declared = {k: v for k, v in element.attrib.items() if k != "modelIdentifier"}
             assert declared == {k: fmi2.xml_value(v) for k, v in build.flags(tag).items()}, f"{fmu} <{tag}>"
+
+
+def _with_indicator(tmp_path: Path, indicator: str, interfaces: str = '["CoSimulation", "ModelExchange"]') -> Path:
+    """The state model with one more variable, z, declared by ``indicator``."""
+    path = _write_state_model(tmp_path, interfaces) / "variables.toml"
+    path.write_text(
+        path.read_text().replace(
+            '[[variable]]\nname = "x"',
+            f'[[variable]]\nname = "z"\n{indicator}\ndescription = "indicator"\n\n[[variable]]\nname = "x"',
+        )
+    )
+    return tmp_path
+
+
+def test_an_event_indicator_is_counted_in_both_descriptions_and_the_c_tables(tmp_path):
+    model = spec.load_model(_with_indicator(tmp_path, 'causality = "output"\nunit = "m"\nevent_indicator = true'))
+    assert [s.name for s in model.event_indicators] == ["z"]
+    assert ET.fromstring(fmi2.model_description(model, "{g}")).get("numberOfEventIndicators") == "1"
+    structure = ET.fromstring(fmi3.model_description(model, "{g}")).find("ModelStructure")
+    assert [e.attrib for e in structure.findall("EventIndicator")] == [{"valueReference": "2"}]  # u 1, z 2
+    c_code.write_header(model, "{g}", tmp_path)
+    c_code.write_table(model, tmp_path)
+    assert "#define NUM_EVENT_INDICATORS 1" in (tmp_path / "variables.h").read_text()
+    assert "EVENT_INDICATOR_VRS[] = {1u};" in (tmp_path / "variable_table.inc").read_text()
+
+
+@pytest.mark.parametrize(
+    "indicator, interfaces, message",
+    [
+        ('causality = "output"\nunit = "m"\nevent_indicator = true', '["CoSimulation"]', "needs interfaces"),
+        ('causality = "output"\nunit = "m"\nevent_indicator = "yes"', None, "is not true or false"),
+        ('causality = "output"\ntype = "Integer"\nevent_indicator = true', None, "scalar continuous Real"),
+        (
+            'causality = "parameter"\nvariability = "fixed"\nunit = "m"\nstart = 0.0\nevent_indicator = true',
+            None,
+            "output or local",
+        ),
+        ('causality = "output"\nunit = "m"\nsize = 2\nevent_indicator = true', None, "scalar continuous Real"),
+    ],
+)
+def test_a_bad_event_indicator_is_refused_naming_file_and_variable(tmp_path, indicator, interfaces, message):
+    if interfaces == '["CoSimulation"]':  # no Model Exchange: the state needs it first, so no state here
+        (tmp_path / "variables.toml").write_text(
+            f'[model]\nname = "T"\ndescription = "t"\n\n[[variable]]\nname = "z"\n{indicator}\ndescription = "d"\n'
+        )
+    else:
+        _with_indicator(tmp_path, indicator)
+    with pytest.raises(spec.SpecError, match=message) as refused:
+        spec.load_model(tmp_path)
+    assert "variables.toml" in str(refused.value)

@@ -178,6 +178,7 @@ POINTS = {
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
     # before its t_end_request (1.25 s)
     "TestTerminate": [Point(), Point(start_time=0.5, values={"rate": 2.0})],
+    "TestBouncingBall": [Point(), Point(start_time=0.2, values={"h0": 2.0, "g": 3.7, "e": 0.5})],
 }
 # Loop periods must stay whole multiples of each other: they double and quadruple instead. So do the
 # IK's tolerance, damping and damping threshold: a small move of theirs hides in a converged solution.
@@ -501,6 +502,8 @@ ME3_POINTS = {
         (2.5, [-0.6, 1.1, 0.5, -0.4, 0.9, -0.3], {"tau[1]": -0.5, "tau[2]": 1.0, "tau[3]": -1.2}),
     ],
     "Pendulum": [(0.7, [0.4, 0.5], {"tau": 0.2}), (2.5, [-1.2, -0.8], {"tau": -0.1})],
+    # in flight, away from the ground and the kick (no event between the probes)
+    "TestBouncingBall": [(0.3, [0.6, -1.5], {}), (2.5, [1.2, 2.0], {})],
 }
 # Co-Simulation runs: start values set before initialization (FMI 2.0 scalar names), start time and
 # the communication steps after it; the outputs are compared at every communication point. The

@@ -2,7 +2,8 @@
  * translation over the version-neutral core (fmu_core.h), which holds the instance, value access
  * checked against the generated variable table, the step transaction with its rollback, FMU states
  * with serialization, and logging. Model Exchange is offered by the models whose variables.toml
- * declares it (MODEL_EXCHANGE in variables.h); there are no events.
+ * declares it (MODEL_EXCHANGE in variables.h), with the events of a model that has them (event
+ * indicators, time events, the event update: fmu_instance.h).
  *
  * Which call is allowed in which state is the table of FMI 2.0 sections 4.2.4 and 3.2.3, kept in
  * fmi2_states.h: every entry point begins with BEGIN_FUNCTION, which checks the function's row and
@@ -304,19 +305,24 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) {
     return (fmi2Status)fmu_enter_event_mode(m);
 }
 
-/* No discrete states, no time events: one call ends the event iteration, with nothing changed. */
+/* The model's event update (fmu_update_discrete_states): one call ends the event iteration. */
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     BEGIN_FUNCTION(fmi2NewDiscreteStates);
+    FmuEventUpdate update;
+    FmuStatus status;
     if (!eventInfo) {
         fmu_error(m, "fmi2NewDiscreteStates: NULL eventInfo");
         return fmi2Error;
     }
+    status = fmu_update_discrete_states(m, &update);
+    if (status != FMU_OK) return (fmi2Status)status;
     memset(eventInfo, 0, sizeof *eventInfo);
     eventInfo->newDiscreteStatesNeeded = fmi2False;
-    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->terminateSimulation = fmu_termination_requested(m) ? fmi2True : fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
-    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
-    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = update.states_changed ? fmi2True : fmi2False;
+    eventInfo->nextEventTimeDefined = update.next_event_time_defined ? fmi2True : fmi2False;
+    eventInfo->nextEventTime = update.next_event_time_defined ? update.next_event_time : 0.0;
     return fmi2OK;
 }
 

@@ -373,8 +373,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 /* FMI 3.0 Model Exchange, for the models whose variables.toml offers it (MODEL_EXCHANGE): the core's
  * Model Exchange instance under FMI 3.0 calls. The continuous states are the FMI 2.0 FMU's, in the
- * order of <ContinuousStateDerivative>; no event indicators, no time events, no step events, so an
- * event iteration ends at the first fmi3UpdateDiscreteStates. */
+ * order of <ContinuousStateDerivative>; the event indicators and time events of a model that has
+ * them (fmu_instance.h), no step events; an event iteration ends at the first
+ * fmi3UpdateDiscreteStates. */
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
@@ -405,7 +406,7 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     BEGIN_FMI3_FUNCTION(fmi3GetNumberOfEventIndicators);
-    return vector_length(m, nEventIndicators, 0);
+    return vector_length(m, nEventIndicators, NUM_EVENT_INDICATORS);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
@@ -467,23 +468,27 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     return (fmi3Status)fmu_enter_event_mode(m);
 }
 
-/* No discrete states, no time events: one call ends the event iteration, with nothing changed. */
+/* The model's event update (fmu_update_discrete_states): one call ends the event iteration. */
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
     BEGIN_FMI3_FUNCTION(fmi3UpdateDiscreteStates);
+    FmuEventUpdate update;
+    FmuStatus status;
     if (!discreteStatesNeedUpdate || !terminateSimulation || !nominalsOfContinuousStatesChanged ||
         !valuesOfContinuousStatesChanged || !nextEventTimeDefined || !nextEventTime) {
         fmu_error(m, "fmi3UpdateDiscreteStates: NULL pointer among its six results");
         return fmi3Error;
     }
+    status = fmu_update_discrete_states(m, &update);
+    if (status != FMU_OK) return (fmi3Status)status;
     *discreteStatesNeedUpdate = false;
-    *terminateSimulation = false;
+    *terminateSimulation = fmu_termination_requested(m) != 0;
     *nominalsOfContinuousStatesChanged = false;
-    *valuesOfContinuousStatesChanged = false;
-    *nextEventTimeDefined = false;
-    *nextEventTime = 0.0;
+    *valuesOfContinuousStatesChanged = update.states_changed != 0;
+    *nextEventTimeDefined = update.next_event_time_defined != 0;
+    *nextEventTime = update.next_event_time_defined ? update.next_event_time : 0.0;
     return fmi3OK;
 }
 

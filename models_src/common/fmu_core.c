@@ -45,7 +45,7 @@ typedef struct {
 
 /* Counts as objects, not literals: a model without Strings must not make `k < 0` loops warn. */
 static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = NUM_BOOLEAN, n_strings = NUM_STRING,
-                    n_states = NUM_STATES;
+                    n_states = NUM_STATES, n_event_indicators = NUM_EVENT_INDICATORS;
 
 /* ------------------------------------------------------------------------------- logging, memory */
 
@@ -337,6 +337,17 @@ static void model_get_states(const ModelInstance *m, double x[]) { (void)m, (voi
 static void model_set_states(ModelInstance *m, const double x[]) { (void)m, (void)x; }
 static FmuStatus model_evaluate(ModelInstance *m) {
     (void)m;
+    return FMU_ERROR;
+}
+#endif
+
+#ifdef MODEL_HAS_EVENTS
+static const int model_has_events = 1;
+#else
+/* Never called: an event of a model without events changes nothing (fmu_update_discrete_states). */
+static const int model_has_events = 0;
+static FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
+    (void)m, (void)update;
     return FMU_ERROR;
 }
 #endif
@@ -928,8 +939,27 @@ FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx) {
     return FMU_OK;
 }
 
+/* The event indicators are Reals of the model, read as the derivatives are. */
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni) {
-    return fmu_check_vector(m, indicators, ni, 0) ? FMU_OK : FMU_ERROR;
+    FmuStatus status;
+    if (!fmu_check_vector(m, indicators, ni, n_event_indicators)) return FMU_ERROR;
+    status = update_outputs(m);
+    for (size_t k = 0; status == FMU_OK && k < ni; k++) indicators[k] = m->data.r[EVENT_INDICATOR_VRS[k]];
+    return status;
+}
+
+FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
+    FmuStatus status;
+    memset(update, 0, sizeof *update);
+    if (!model_has_events) return FMU_OK;
+    status = evaluate_if_dirty(m); /* the model sees the values at the event */
+    if (status == FMU_OK) status = model_update_discrete_states(m, update);
+    m->data.outputs_dirty = 1; /* the outputs follow the new discrete (and continuous) states */
+    if (status == FMU_OK && update->next_event_time_defined && !isfinite(update->next_event_time)) {
+        fmu_error(m, "%s: the model announced a next event time %g s", fmu_function(m), update->next_event_time);
+        status = FMU_ERROR;
+    }
+    return status;
 }
 
 FmuStatus fmu_enter_event_mode(ModelInstance *m) {

@@ -218,6 +218,18 @@ FmuStatus fmu_get_continuous_states(ModelInstance *m, double x[], size_t nx);
 FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx);
 FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx);
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni);
+
+/* What an event update (fmi2NewDiscreteStates, fmi3UpdateDiscreteStates) reports besides the
+ * termination request (fmu_termination_requested): the update ends the event iteration at once. */
+typedef struct {
+    int states_changed;          /* the continuous states jumped (valuesOfContinuousStatesChanged) */
+    int next_event_time_defined; /* a time event is due at next_event_time */
+    double next_event_time;      /* [s] */
+} FmuEventUpdate;
+
+/* The model's event update at the current time, in event mode (model_update_discrete_states): the
+ * outputs follow it; FMU_ERROR (logged) when the model fails it. */
+FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update);
 FmuStatus fmu_enter_event_mode(ModelInstance *m);
 FmuStatus fmu_enter_continuous_time_mode(ModelInstance *m);
 

@@ -37,6 +37,21 @@
  *                           The core reads the derivatives from the der(...) variables.
  * model_initialize sets the states as well, so Model Exchange starts where Co-Simulation does.
  *
+ * A Model Exchange model with events: its event indicators are Real variables (event_indicator =
+ * true in variables.toml; the generated variables.h defines NUM_EVENT_INDICATORS) that
+ * model_evaluate computes; a state event is where one changes sign. Such a model (or one with time
+ * events) defines MODEL_HAS_EVENTS in its model.h and supplies
+ *
+ *   model_update_discrete_states  at an event at the current time (a state event, a time event it
+ *                           announced, or the event iteration that ends initialization), handle
+ *                           whatever is due: change discrete states, make the continuous states
+ *                           jump (update->states_changed), announce the next time event
+ *                           (update->next_event_time_defined, next_event_time), and it may end the
+ *                           simulation (fmu_request_termination at the current time). One call
+ *                           handles it all: the event iteration ends after it. The core zeroes
+ *                           *update before the call. Without it, an event changes nothing.
+ * A Co-Simulation step of such a model handles its events inside model_step.
+ *
  * A model whose variables.toml declares input clocks ([[clock]] tables) has an FMI 3.0 Scheduled
  * Execution build (the generated variables.h then defines FMI3_SCHEDULED_EXECUTION and a CLOCK_<name>
  * per clock, numbered from 0 in declaration order); for it the model also supplies:
@@ -79,6 +94,9 @@ FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int in
 void model_get_states(const ModelInstance *m, double x[]);
 void model_set_states(ModelInstance *m, const double x[]);
 FmuStatus model_evaluate(ModelInstance *m);
+#endif
+#ifdef MODEL_HAS_EVENTS
+FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update);
 #endif
 
 #endif

@@ -52,10 +52,11 @@ def write_header(model: Model, token: str, out: Path) -> None:
             + " */",
             "#define MODEL_EXCHANGE 1",
             f"#define NUM_STATES {len(model.derivatives)}",
+            f"#define NUM_EVENT_INDICATORS {len(model.event_indicators)}",
             "",
         ]
     else:
-        lines += ["#define NUM_STATES 0", ""]
+        lines += ["#define NUM_STATES 0", "#define NUM_EVENT_INDICATORS 0", ""]
     lines.append("/* Value references (one space per type). An array's VR is that of its first element. */")
     for base, (vtype, vr, size) in model.arrays.items():
         suffix = f"  /* {vtype} {base}[1..{size}] */" if size > 1 else f"  /* {vtype} */"
@@ -98,6 +99,9 @@ def write_table(model: Model, out: Path) -> None:
     vrs = ", ".join(f"{d.vr}u" for d in model.derivatives) or "0u"
     lines.append("/* The Real value reference of the derivative of each continuous state, in state order. */")
     lines.append(f"static const unsigned DERIVATIVE_VRS[] = {{{vrs}}};")
+    indicators = ", ".join(f"{s.vr}u" for s in model.event_indicators) or "0u"
+    lines.append("/* The Real value reference of each event indicator, in their order. */")
+    lines.append(f"static const unsigned EVENT_INDICATOR_VRS[] = {{{indicators}}};")
     (out / "variable_table.inc").write_text("\n".join(lines) + "\n")
 
 

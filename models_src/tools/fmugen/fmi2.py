@@ -121,7 +121,7 @@ def model_description(model: Model, token: str) -> str:
             "description": model.description,
             "generationTool": GENERATION_TOOL,
             "variableNamingConvention": "structured",
-            "numberOfEventIndicators": "0",
+            "numberOfEventIndicators": str(len(model.event_indicators)),
         },
     )
     for interface in interface_elements(root, build_of(model.name, model.interfaces, 2)):

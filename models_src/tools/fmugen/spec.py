@@ -38,6 +38,12 @@ declared variables (so the value references of the declared ones do not depend o
 interfaces); the states are numbered in that order. An output of such a model may name states in
 its ``depends_on`` too: in Model Exchange the continuous states are knowns of <Outputs>.
 
+Events (Model Exchange): ``event_indicator = true`` on a scalar continuous Real (an output or a
+local) makes it an event indicator: the importer locates a state event where it changes sign
+(FMI 2.0 numberOfEventIndicators, fmi2GetEventIndicators; FMI 3.0 <EventIndicator>). The model
+computes it in model_evaluate and handles the event (and its time events) in
+model_update_discrete_states (MODEL_HAS_EVENTS in its model.h; common/fmu_instance.h).
+
 Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per constant periodic input clock, with
 ``name``, ``period`` (a fixed Real parameter whose start value is the interval), ``priority``
 (distinct, smallest first), ``description`` and ``variables`` (the inputs and outputs of its model
@@ -149,6 +155,7 @@ class Scalar:
     initial_depends_on: list[tuple[str, str]] | None = None
     is_state: bool = False
     derivative_of: str | None = None  # a state derivative: the name of its state
+    event_indicator: bool = False  # Model Exchange: a state event where it changes sign
 
 
 @dataclass
@@ -179,6 +186,11 @@ class Model:
     def derivatives(self) -> list[Scalar]:
         """The state derivatives in the order of <Derivatives>, which numbers the continuous states."""
         return [s for s in self.scalars if s.derivative_of is not None]
+
+    @property
+    def event_indicators(self) -> list[Scalar]:
+        """The event indicators in declaration order, which numbers them (fmi2GetEventIndicators)."""
+        return [s for s in self.scalars if s.event_indicator]
 
 
 def _check_rules(spec: dict, where: str) -> None:
@@ -374,11 +386,14 @@ def load_model(model_dir: Path) -> Model:
                     max=var.get("max"),
                     positive=bool(var.get("positive", False)),
                     base_description=var["description"],
+                    event_indicator=_event_indicator(var, is_array, where),
                 )
             )
             next_vr[vtype] += 1
         declared.append((where, var, len(scalars) - size))
     interfaces = _interfaces(head, toml_path)
+    if any(s.event_indicator for s in scalars) and "ModelExchange" not in interfaces:
+        raise SpecError(f'{toml_path}: an event indicator needs interfaces = [..., "ModelExchange"] in [model]')
     declared += _append_derivatives(declared, scalars, arrays, names, next_vr, interfaces)
     by_name = {s.name: s for s in scalars}
     for where, var, first in declared:
@@ -394,6 +409,20 @@ def load_model(model_dir: Path) -> Model:
         interfaces=interfaces,
         clocks=_load_clocks(toml_path, spec.get("clock", []), by_name, arrays),
     )
+
+
+def _event_indicator(var: dict, is_array: bool, where: str) -> bool:
+    """``event_indicator = true``: allowed on a scalar continuous Real output or local."""
+    flag = var.get("event_indicator", False)
+    if not isinstance(flag, bool):
+        raise SpecError(f"{where}: event_indicator {flag!r} is not true or false")
+    if flag and (
+        is_array
+        or (var["type"], var["variability"]) != ("Real", "continuous")
+        or var["causality"] not in ("output", "local")
+    ):
+        raise SpecError(f"{where}: an event indicator is a scalar continuous Real output or local")
+    return flag
 
 
 CLOCK_KEYS = {"name", "period", "priority", "description", "variables"}
