@@ -183,6 +183,9 @@ POINTS = {
     ],
     "TestCounter": [Point(), Point(start_time=0.5, values={"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True})],
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
+    # before its t_end_request (1.25 s)
+    "TestTerminate": [Point(), Point(start_time=0.5, values={"rate": 2.0})],
+    "TestBouncingBall": [Point(), Point(start_time=0.2, values={"h0": 2.0, "g": 3.7, "e": 0.5})],
 }
 # Loop periods must stay whole multiples of each other: they double and quadruple instead. So do the
 # IK's tolerance, damping and damping threshold: a small move of theirs hides in a converged solution.
@@ -506,6 +509,8 @@ ME3_POINTS = {
         (2.5, [-0.6, 1.1, 0.5, -0.4, 0.9, -0.3], {"tau[1]": -0.5, "tau[2]": 1.0, "tau[3]": -1.2}),
     ],
     "Pendulum": [(0.7, [0.4, 0.5], {"tau": 0.2}), (2.5, [-1.2, -0.8], {"tau": -0.1})],
+    # in flight, away from the ground and the kick (no event between the probes)
+    "TestBouncingBall": [(0.3, [0.6, -1.5], {}), (2.5, [1.2, 2.0], {})],
 }
 # Co-Simulation runs: start values set before initialization (FMI 2.0 scalar names), start time and
 # the communication steps after it; the outputs are compared at every communication point. The
@@ -531,6 +536,7 @@ CS3_RUNS = {
         ({"kind": 2}, 0.0, [0.3, 0.4]),
         ({"kind": 0}, 0.0, [0.1, 0.5]),
     ],
+    "TestTerminate": [({}, 0.0, [0.5, 0.25]), ({"rate": 2.0}, 0.0, [0.3, 0.4])],  # before t_end_request
 }
 # The start time moved by this much at the same steps: an output that moves with it depends on time.
 START_SHIFT = 0.25
@@ -538,7 +544,7 @@ START_SHIFT = 0.25
 # input, no hidden state: measured below, the same values reached in other steps); an output of
 # theirs that changes from one communication point to the next depends on time even where the
 # start time moves nothing (the supervisor's plan is laid from the start time).
-PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0}
+PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0, "TestTerminate": 0.0}
 # A discrete output of a plan that switches at instants the parameters set (the supervisor's phase:
 # T_approach, dwell, the letter's duration, T_return): the runs also stop just before and just after
 # each switch, found by bisection, where a parameter that moves the switch flips the output.

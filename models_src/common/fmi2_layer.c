@@ -2,7 +2,8 @@
  * translation over the version-neutral core (fmu_core.h), which holds the instance, value access
  * checked against the generated variable table, the step transaction with its rollback, FMU states
  * with serialization, and logging. Model Exchange is offered by the models whose variables.toml
- * declares it (MODEL_EXCHANGE in variables.h); there are no events.
+ * declares it (MODEL_EXCHANGE in variables.h), with the events of a model that has them (event
+ * indicators, time events, the event update: fmu_instance.h).
  *
  * Which call is allowed in which state is the table of FMI 2.0 sections 4.2.4 and 3.2.3, kept in
  * fmi2_states.h: every entry point begins with BEGIN_FUNCTION, which checks the function's row and
@@ -194,31 +195,35 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     BEGIN_FUNCTION(fmi2DoStep);
+    FmuStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
-    return (fmi2Status)fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
+    status = fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
+    /* the model ended the simulation in this step: fmi2Discard, with fmi2Terminated true and the time
+     * reached as fmi2LastSuccessfulTime (FMI 2.0, section 4.2.3) */
+    if ((status == FMU_OK || status == FMU_WARNING) && fmu_termination_requested(m)) return fmi2Discard;
+    return (fmi2Status)status;
 }
 
-/* The functions of capabilities these FMUs do not have: refused in every state, with a line saying
- * which capability flag of modelDescription.xml is false. */
+/* The functions of capabilities these FMUs do not have: refused in every state, with the line of
+ * the capability table (capabilities.h) saying which capability flag of modelDescription.xml is false. */
 #if defined(__GNUC__)
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wunused-parameter"
 #endif
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2CancelStep, "doStep never runs asynchronously here, there is nothing to cancel",
-                     fmi2Component instance)
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2SetRealInputDerivatives, "canInterpolateInputs is false", fmi2Component instance,
-                     const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], const fmi2Real value[])
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetRealOutputDerivatives, "maxOutputDerivativeOrder is 0", fmi2Component instance,
-                     const fmi2ValueReference vr[], size_t nvr, const fmi2Integer order[], fmi2Real value[])
-FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetDirectionalDerivative, "providesDirectionalDerivative is false",
-                     fmi2Component instance, const fmi2ValueReference vUnknown[], size_t nUnknown,
-                     const fmi2ValueReference vKnown[], size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2CancelStep, fmi2Component instance)
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2SetRealInputDerivatives, fmi2Component instance, const fmi2ValueReference vr[],
+                     size_t nvr, const fmi2Integer order[], const fmi2Real value[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetRealOutputDerivatives, fmi2Component instance, const fmi2ValueReference vr[],
+                     size_t nvr, const fmi2Integer order[], fmi2Real value[])
+FMU_REFUSED_FUNCTION(fmi2Status, fmi2GetDirectionalDerivative, fmi2Component instance,
+                     const fmi2ValueReference vUnknown[], size_t nUnknown, const fmi2ValueReference vKnown[],
+                     size_t nKnown, const fmi2Real dvKnown[], fmi2Real dvUnknown[])
 #if defined(__GNUC__)
 #pragma GCC diagnostic pop
 #endif
 
 /* The status inquiries, after their state check. doStep is synchronous, so the only status there
- * is to report is fmi2LastSuccessfulTime and fmi2Terminated (always false); any other kind is
+ * is to report is fmi2LastSuccessfulTime and fmi2Terminated (has the model ended the simulation?); any other kind is
  * fmi2Discard, "the slave cannot give this status" (FMI 2.0, 4.2.3), with a log line. */
 static fmi2Status status_inquiry(const ModelInstance *m, fmi2StatusKind s, int available, const void *value) {
     if (!fmu_of_interface(m, FMU_CO_SIMULATION)) return fmi2Error;
@@ -254,7 +259,7 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
     BEGIN_FUNCTION(fmi2GetBooleanStatus);
     fmi2Status status = status_inquiry(m, s, s == fmi2Terminated, value);
-    if (status == fmi2OK) *value = fmi2False; /* the FMU never asks to end the simulation */
+    if (status == fmi2OK) *value = fmu_termination_requested(m) ? fmi2True : fmi2False;
     return status;
 }
 
@@ -300,19 +305,24 @@ fmi2Status fmi2EnterEventMode(fmi2Component c) {
     return (fmi2Status)fmu_enter_event_mode(m);
 }
 
-/* No discrete states, no time events: one call ends the event iteration, with nothing changed. */
+/* The model's event update (fmu_update_discrete_states): one call ends the event iteration. */
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
     BEGIN_FUNCTION(fmi2NewDiscreteStates);
+    FmuEventUpdate update;
+    FmuStatus status;
     if (!eventInfo) {
         fmu_error(m, "fmi2NewDiscreteStates: NULL eventInfo");
         return fmi2Error;
     }
+    status = fmu_update_discrete_states(m, &update);
+    if (status != FMU_OK) return (fmi2Status)status;
     memset(eventInfo, 0, sizeof *eventInfo);
     eventInfo->newDiscreteStatesNeeded = fmi2False;
-    eventInfo->terminateSimulation = fmi2False;
+    eventInfo->terminateSimulation = fmu_termination_requested(m) ? fmi2True : fmi2False;
     eventInfo->nominalsOfContinuousStatesChanged = fmi2False;
-    eventInfo->valuesOfContinuousStatesChanged = fmi2False;
-    eventInfo->nextEventTimeDefined = fmi2False;
+    eventInfo->valuesOfContinuousStatesChanged = update.states_changed ? fmi2True : fmi2False;
+    eventInfo->nextEventTimeDefined = update.next_event_time_defined ? fmi2True : fmi2False;
+    eventInfo->nextEventTime = update.next_event_time_defined ? update.next_event_time : 0.0;
     return fmi2OK;
 }
 

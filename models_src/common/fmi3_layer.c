@@ -13,7 +13,7 @@
  *  - value references are unique over all types; a call naming one of another type is refused.
  *  - fmi3Boolean is a C bool, the core keeps an int per Boolean.
  *  - the log callback has another signature.
- * What a build offers is fmi3_refusals.h: a function of a capability these FMUs do not have (event
+ * What a build offers is capabilities.h, generated from fmugen's capabilities.py: a function of a capability these FMUs do not have (event
  * mode in Co-Simulation, clocks outside Scheduled Execution, Co-Simulation in it, intermediate
  * update, directional derivatives, configuration mode) returns fmi3Error with a log line naming the
  * function and the capability's flag in modelDescription.xml; a value type without variables takes an
@@ -90,7 +90,7 @@ static FmuCallbacks callbacks_of(fmi3InstanceEnvironment environment, fmi3LogMes
 
 /* `function` refused before there is an instance when the build does not offer it. */
 #define REFUSE_INSTANTIATION_UNLESS_OFFERED(function, cb) \
-    if (!FMI3_OFFERS_##function) return fmu_refuse_instantiation(&cb, #function, FMI3_REFUSAL_##function)
+    if (!FMU_OFFERS_##function) return fmu_refuse_instantiation(&cb, #function, FMU_REFUSAL_##function)
 
 fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
                                          fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
@@ -103,9 +103,11 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     const char *const function = "fmi3InstantiateCoSimulation";
     (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)intermediateUpdate;
     REFUSE_INSTANTIATION_UNLESS_OFFERED(fmi3InstantiateCoSimulation, cb);
-    if (eventModeUsed) return fmu_refuse_instantiation(&cb, function, FMI3_REFUSAL_EVENT_MODE_USED);
-    if (nRequiredIntermediateVariables > 0)
-        return fmu_refuse_instantiation(&cb, function, FMI3_REFUSAL_INTERMEDIATE_VARIABLES);
+    if (eventModeUsed && !FMU_OFFERS_fmi3InstantiateCoSimulation_eventModeUsed)
+        return fmu_refuse_instantiation(&cb, function, FMU_REFUSAL_fmi3InstantiateCoSimulation_eventModeUsed);
+    if (nRequiredIntermediateVariables > 0 && !FMU_OFFERS_fmi3InstantiateCoSimulation_requiredIntermediateVariables)
+        return fmu_refuse_instantiation(&cb, function,
+                                        FMU_REFUSAL_fmi3InstantiateCoSimulation_requiredIntermediateVariables);
     return fmu_instantiate(function, &cb, FMU_CO_SIMULATION, instanceName, instantiationToken, resourcePath, loggingOn);
 }
 
@@ -360,9 +362,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fmi3Error;
     }
     status = fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
-    *eventHandlingNeeded = false; /* no event mode */
-    *terminateSimulation = false; /* the FMU never asks to end the simulation */
-    *earlyReturn = false;         /* every step is taken whole or not at all */
+    *eventHandlingNeeded = false;                             /* no event mode */
+    *terminateSimulation = fmu_termination_requested(m) != 0; /* then lastSuccessfulTime is when it ended */
+    *earlyReturn = false;                                     /* every step is taken whole or not at all */
     *lastSuccessfulTime = m->data.time;
     return (fmi3Status)status;
 }
@@ -371,8 +373,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 
 /* FMI 3.0 Model Exchange, for the models whose variables.toml offers it (MODEL_EXCHANGE): the core's
  * Model Exchange instance under FMI 3.0 calls. The continuous states are the FMI 2.0 FMU's, in the
- * order of <ContinuousStateDerivative>; no event indicators, no time events, no step events, so an
- * event iteration ends at the first fmi3UpdateDiscreteStates. */
+ * order of <ContinuousStateDerivative>; the event indicators and time events of a model that has
+ * them (fmu_instance.h), no step events; an event iteration ends at the first
+ * fmi3UpdateDiscreteStates. */
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
                                           fmi3String resourcePath, fmi3Boolean visible, fmi3Boolean loggingOn,
@@ -403,7 +406,7 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
     BEGIN_FMI3_FUNCTION(fmi3GetNumberOfEventIndicators);
-    return vector_length(m, nEventIndicators, 0);
+    return vector_length(m, nEventIndicators, NUM_EVENT_INDICATORS);
 }
 
 fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
@@ -458,29 +461,34 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
 /* A Co-Simulation instance has no event mode (hasEventMode is false); a Model Exchange one enters
  * it from Continuous-Time Mode. */
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    if (instance && ((ModelInstance *)instance)->type == FMU_CO_SIMULATION)
-        return (fmi3Status)fmu_refuse(instance, "fmi3EnterEventMode", FMI3_REFUSAL_fmi3EnterEventMode_CO_SIMULATION);
+    if (instance && ((ModelInstance *)instance)->type == FMU_CO_SIMULATION &&
+        !FMU_OFFERS_fmi3EnterEventMode_CoSimulation)
+        return (fmi3Status)fmu_refuse(instance, "fmi3EnterEventMode", FMU_REFUSAL_fmi3EnterEventMode_CoSimulation);
     BEGIN_FMI3_FUNCTION(fmi3EnterEventMode);
     return (fmi3Status)fmu_enter_event_mode(m);
 }
 
-/* No discrete states, no time events: one call ends the event iteration, with nothing changed. */
+/* The model's event update (fmu_update_discrete_states): one call ends the event iteration. */
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
                                     fmi3Boolean *terminateSimulation, fmi3Boolean *nominalsOfContinuousStatesChanged,
                                     fmi3Boolean *valuesOfContinuousStatesChanged, fmi3Boolean *nextEventTimeDefined,
                                     fmi3Float64 *nextEventTime) {
     BEGIN_FMI3_FUNCTION(fmi3UpdateDiscreteStates);
+    FmuEventUpdate update;
+    FmuStatus status;
     if (!discreteStatesNeedUpdate || !terminateSimulation || !nominalsOfContinuousStatesChanged ||
         !valuesOfContinuousStatesChanged || !nextEventTimeDefined || !nextEventTime) {
         fmu_error(m, "fmi3UpdateDiscreteStates: NULL pointer among its six results");
         return fmi3Error;
     }
+    status = fmu_update_discrete_states(m, &update);
+    if (status != FMU_OK) return (fmi3Status)status;
     *discreteStatesNeedUpdate = false;
-    *terminateSimulation = false;
+    *terminateSimulation = fmu_termination_requested(m) != 0;
     *nominalsOfContinuousStatesChanged = false;
-    *valuesOfContinuousStatesChanged = false;
-    *nextEventTimeDefined = false;
-    *nextEventTime = 0.0;
+    *valuesOfContinuousStatesChanged = update.states_changed != 0;
+    *nextEventTimeDefined = update.next_event_time_defined != 0;
+    *nextEventTime = update.next_event_time_defined ? update.next_event_time : 0.0;
     return fmi3OK;
 }
 
@@ -549,28 +557,22 @@ fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference vr[], si
     return no_variables_of_type(instance, "fmi3SetClock", "Clock", vr, nvr);
 }
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetNumberOfVariableDependencies, FMI3_REFUSAL_fmi3GetNumberOfVariableDependencies,
-                     fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetVariableDependencies, FMI3_REFUSAL_fmi3GetVariableDependencies,
-                     fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[],
-                     fmi3ValueReference independents[], size_t elementIndicesOfIndependents[],
-                     fmi3DependencyKind dependencyKinds[], size_t nDependencies)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetNumberOfVariableDependencies, fmi3Instance instance,
+                     fmi3ValueReference valueReference, size_t *nDependencies)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetVariableDependencies, fmi3Instance instance, fmi3ValueReference dependent,
+                     size_t elementIndicesOfDependent[], fmi3ValueReference independents[],
+                     size_t elementIndicesOfIndependents[], fmi3DependencyKind dependencyKinds[], size_t nDependencies)
 
 /* The directional and the adjoint derivative take the same arguments. */
 #define DERIVATIVE_ARGUMENTS                                                                                         \
     fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns, const fmi3ValueReference knowns[], \
         size_t nKnowns, const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, FMI3_REFUSAL_fmi3GetDirectionalDerivative,
-                     DERIVATIVE_ARGUMENTS)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, FMI3_REFUSAL_fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, DERIVATIVE_ARGUMENTS)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterConfigurationMode, FMI3_REFUSAL_fmi3EnterConfigurationMode,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3ExitConfigurationMode, FMI3_REFUSAL_fmi3ExitConfigurationMode,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, FMI3_REFUSAL_fmi3EnterStepMode, fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, FMI3_REFUSAL_fmi3EvaluateDiscreteStates,
-                     fmi3Instance instance)
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetOutputDerivatives, FMI3_REFUSAL_fmi3GetOutputDerivatives, fmi3Instance instance,
-                     const fmi3ValueReference vr[], size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[],
-                     size_t nValues)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterConfigurationMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3ExitConfigurationMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, fmi3Instance instance)
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetOutputDerivatives, fmi3Instance instance, const fmi3ValueReference vr[],
+                     size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues)

@@ -23,6 +23,7 @@
 #include <stddef.h>
 
 #include "variables.h"
+#include "capabilities.h"
 #include "model.h"
 
 /* The status of a call, numbered as both FMI versions number theirs (fmi2Status, fmi3Status). */
@@ -55,8 +56,10 @@ enum { NUM_FMU_STATES = 7 };
 typedef struct {
     double time;
     FmuState state;
-    int parameters_dirty; /* a parameter changed since model_apply_parameters last ran */
-    int outputs_dirty;    /* a value changed in initialization mode since outputs were computed */
+    int parameters_dirty;    /* a parameter changed since model_apply_parameters last ran */
+    int outputs_dirty;       /* a value changed in initialization mode since outputs were computed */
+    int terminate_requested; /* the model ended the simulation (fmu_request_termination), at `time` */
+    double termination_time; /* [s] the time it asked to end at, while the step that asked is taken */
     double r[ARRAY_LEN(NUM_REAL)];
     int i[ARRAY_LEN(NUM_INTEGER)];
     int b[ARRAY_LEN(NUM_BOOLEAN)];
@@ -92,9 +95,14 @@ typedef struct ModelInstance {
     FmuInterface type;        /* the interface it was instantiated for */
 } ModelInstance;
 
-/* Log categories, as listed in modelDescription.xml. Errors and warnings always reach the logger. */
-enum { LOG_ERROR = 1u, LOG_WARNING = 2u, LOG_EVENTS = 4u, LOG_CALLS = 8u };
-extern const char *const FMU_LOG_CATEGORY_NAMES[];
+/* Log categories, as modelDescription.xml lists them (FMU_LOG_CATEGORIES of the generated
+ * capabilities.h, from fmugen's capabilities.py): LOG_ERROR, LOG_WARNING, LOG_EVENTS, LOG_CALLS, the
+ * mask bit of each in the table's order. Errors and warnings always reach the logger. */
+#define FMU_LOG_BIT_INDEX(mask, name) mask##_INDEX,
+enum { FMU_LOG_CATEGORIES(FMU_LOG_BIT_INDEX) NUM_LOG_CATEGORIES };
+#define FMU_LOG_MASK_BIT(mask, name) mask = 1 << mask##_INDEX,
+enum { FMU_LOG_CATEGORIES(FMU_LOG_MASK_BIT) };
+extern const char *const FMU_LOG_CATEGORY_NAMES[NUM_LOG_CATEGORIES];
 
 void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...)
 #if defined(__GNUC__)
@@ -137,9 +145,18 @@ int fmu_begin(ModelInstance *m, unsigned states, const char *function, const Fmu
 FmuStatus fmu_refuse(void *instance, const char *function, const char *why);
 
 /* An entry point refused in every state: it returns the layer's error status (`Status`) with the
- * line "<function>: <why>". Its first parameter must be named `instance`; it ignores the others. */
-#define FMU_REFUSED_FUNCTION(Status, function, why, ...) \
-    Status function(__VA_ARGS__) { return (Status)fmu_refuse(instance, #function, why); }
+ * line "<function>: <FMU_REFUSAL_function>" (capabilities.h). Its first parameter must be named
+ * `instance`; it ignores the others. A build whose capability table offers the function does not
+ * compile: the stub and the table cannot disagree. */
+#define FMU_REFUSED_FUNCTION(Status, function, ...)                                   \
+    typedef char function##_is_refused_by_this_build[FMU_OFFERS_##function ? -1 : 1]; \
+    Status function(__VA_ARGS__) { return (Status)fmu_refuse(instance, #function, FMU_REFUSAL_##function); }
+
+/* The first line of an entry point a build may refuse in every state (capabilities.h): the layer's
+ * error status with the line "<function>: <why>" unless the build offers it. The instance parameter
+ * is `instance`. */
+#define FMU_REFUSE_UNLESS_OFFERED(Status, function) \
+    if (!FMU_OFFERS_##function) return (Status)fmu_refuse(instance, #function, FMU_REFUSAL_##function)
 
 /* An instantiation refused before there is an instance: the line goes straight to the importer. */
 void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, const char *why);
@@ -188,6 +205,9 @@ FmuStatus fmu_deserialize(ModelInstance *m, const char bytes[], size_t size, voi
  * FMU_ERROR otherwise, with nothing changed when the model refused (or the arguments were bad), and
  * the values rolled back and the instance in the error state when it failed. */
 FmuStatus fmu_do_step(ModelInstance *m, double t, double h);
+/* Has the model ended the simulation (fmu_request_termination)? Then the instance's time is the time
+ * it ended at, and a further step is refused. */
+static inline int fmu_termination_requested(const ModelInstance *m) { return m->data.terminate_requested; }
 FmuStatus fmu_activate_partition(ModelInstance *m, int clock, double t);
 
 /* Model Exchange: the continuous states (NUM_STATES of them), checked against the declared length */
@@ -198,6 +218,18 @@ FmuStatus fmu_get_continuous_states(ModelInstance *m, double x[], size_t nx);
 FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx);
 FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx);
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni);
+
+/* What an event update (fmi2NewDiscreteStates, fmi3UpdateDiscreteStates) reports besides the
+ * termination request (fmu_termination_requested): the update ends the event iteration at once. */
+typedef struct {
+    int states_changed;          /* the continuous states jumped (valuesOfContinuousStatesChanged) */
+    int next_event_time_defined; /* a time event is due at next_event_time */
+    double next_event_time;      /* [s] */
+} FmuEventUpdate;
+
+/* The model's event update at the current time, in event mode (model_update_discrete_states): the
+ * outputs follow it; FMU_ERROR (logged) when the model fails it. */
+FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update);
 FmuStatus fmu_enter_event_mode(ModelInstance *m);
 FmuStatus fmu_enter_continuous_time_mode(ModelInstance *m);
 

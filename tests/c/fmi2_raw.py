@@ -22,12 +22,14 @@ from fmpy.fmi2 import fmi2CallbackFunctions  # noqa: F401 - the tests build an e
 
 from cosim.fmi.base import DISCARD, ERROR, FATAL, OK, PENDING, STATUS_NAMES, WARNING, short_status  # noqa: F401
 from cosim.fmi.fmi2 import PROTOTYPES, callbacks, open_library  # noqa: F401
+from models_src.tools.fmugen.capabilities import LOG_CATEGORY_NAMES
 
 ROOT = Path(__file__).resolve().parents[2]
 STATUS = [short_status(s) for s in range(len(STATUS_NAMES))]  # "OK" .. "Pending", for messages
 ME, CS = 0, 1
 DO_STEP_STATUS, PENDING_STATUS, LAST_SUCCESSFUL_TIME, TERMINATED = range(4)
-LOG_CATEGORIES = ["logStatusError", "logStatusWarning", "logEvents", "logCalls"]
+# the log categories of fmugen's capability table, from which the FMUs' XML and C take theirs
+LOG_CATEGORIES = list(LOG_CATEGORY_NAMES)
 
 _libc = C.CDLL(None)
 _libc.malloc.restype, _libc.malloc.argtypes = C.c_void_p, [C.c_size_t]
