@@ -6,7 +6,7 @@ drive-arm communication step of draw_m against the monolithic reference.
 
 writes estimate_vs_true.png and estimate_vs_true.json.
 
-What is compared, and why. The estimate (cosim/extrapolation.py) is, per connection and step, the
+What is compared, and why. The estimate (cosim/model/extrapolation.py) is, per connection and step, the
 error of the value the master gave a target for the step, measured at the step's end against
 what the source then published: for zero-order hold, the held value minus the source's output at
 the step's end. It is computed from the co-simulation alone. The true error of the same coupled
@@ -48,8 +48,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.monolithic.reference import compare, run_monolithic  # noqa: E402
-from cosim.master import Master  # noqa: E402
-from cosim.system import SYSTEMS_DIR, load_system  # noqa: E402
+from cosim.engine.master import Master  # noqa: E402
+from cosim.model.system import SYSTEMS_DIR, load_system  # noqa: E402
 
 STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)  # drive and arm communication steps [s]
 REFERENCE_STEP = 5e-5  # the monolithic reference: the drive's current-loop period

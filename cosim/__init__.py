@@ -1,29 +1,28 @@
 """MRobot co-simulation on fmpy: system files, the multi-rate master, scenarios.
 
     from cosim import load_system, run_system
-    result = run_system(load_system("cosim/systems/draw_m.toml"), out_dir="results/draw_m")
+    result = run_system(load_system("cosim/mrobot/systems/draw_m.toml"), out_dir="results/draw_m")
     result["arm.q[1]"], result.summary["real_time_factor"]
 
-Modules: system (load and validate a system file), fmu (the FMU layer over fmpy: status table,
-raw FMI calls, instances), schedule (the integer-tick op table), transfers (value buffers, get/set
-groups), master (the run), observers (sampling for the observers of a run), recorder (the
-in-memory observer, atomic CSV/JSON), scenarios and plots (the ``mrobot-cosim`` command, cli),
-render (the figures and the video drawn in forked processes), ssp (SSP export), native (compiled
-inner loop), locations (where the FMUs, the compiled loop and the results are, checked out or
-installed).
+Packages, each importing only those below it (tests/test_dependency_direction.py): mrobot (the
+MRobot application: scenarios, figures and video, the render pool, sweeps, system files, paths),
+api (run_system), interop (SSP export), results (atomic IO, recorders, the results command),
+engine (the master, transfers, observers, coupling, checkpoints, the Python and compiled loops),
+model (system files, the schedule, extrapolation), fmi (the FMU bindings over fmpy); cli and
+locations (where the FMUs, the compiled loop and the results are, checked out or installed).
 """
 
 # Exported lazily (PEP 562): ``python cosim/run.py`` imports cosim.cli, which starts the render pool
 # before the master and fmpy are imported, so that matplotlib's import in the pool overlaps theirs.
 _EXPORTS = {
-    "CosimError": "master",
-    "Master": "master",
-    "RunResult": "master",
-    "run_system": "master",
-    "System": "system",
-    "SystemFileError": "system",
-    "load_named_system": "system",
-    "load_system": "system",
+    "CosimError": "engine.master",
+    "Master": "engine.master",
+    "RunResult": "engine.master",
+    "run_system": "api",
+    "System": "model.system",
+    "SystemFileError": "model.system",
+    "load_named_system": "model.system",
+    "load_system": "model.system",
 }
 
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import json
 import os
 import sys
@@ -27,13 +28,24 @@ from pathlib import Path
 
 # Nothing here imports numpy at module level: run_from_command_line sets the BLAS thread count
 # first (single_threaded_blas). The master and the system loader (fmpy) are imported by the run
-# itself, once it has started the render pool (cosim/scenarios.py), so that matplotlib's import in
+# itself, once it has started the render pool (cosim/mrobot/scenarios.py), so that matplotlib's import in
 # the pool overlaps with theirs.
 
 PROG = "mrobot-cosim"
 
-# Commands other parts of the project provide as cosim/<module>.py with main(argv) -> int.
-TOOLS = {"sweep": "cosim.sweep", "results": "cosim.results"}
+# Commands other parts of the project provide as modules with main(argv) -> int.
+TOOLS = {"sweep": "cosim.mrobot.sweep", "results": "cosim.results.cli"}
+# What a command or option imports beyond the dependencies (a top-level module, so that looking
+# for it imports nothing), and the extra of pyproject.toml that installs it.
+EXTRAS = {"sweep": ("distributed", "sweep"), "--export-ssp": ("lxml", "ssp")}
+
+
+def missing_extra(what: str) -> str | None:
+    """Why ``what`` (a key of EXTRAS) cannot run here and how to install what it needs; None if it can."""
+    module, extra = EXTRAS[what]
+    if importlib.util.find_spec(module) is not None:
+        return None
+    return f"`{what}` needs the '{extra}' extra ({module} is not installed): pip install 'mrobot-cosim[{extra}]'"
 
 
 # The command's linear algebra is on small matrices (a letter's best-fit plane, 3 x 3 products),
@@ -51,7 +63,7 @@ def single_threaded_blas() -> None:
 
 
 def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
-    from .scenarios import parse_value
+    from .mrobot.scenarios import parse_value
 
     out: dict = {}
     for item in items or []:
@@ -69,7 +81,7 @@ def _pairs(items: list[str], what: str, split_dot: bool) -> dict:
 
 
 def parser(prog: str = PROG) -> argparse.ArgumentParser:
-    from .scenarios import SCENARIOS
+    from .mrobot.scenarios import SCENARIOS
 
     lines = "\n".join(f"  {s.name:<10} {s.help}" for s in SCENARIOS.values())
     tools = ", ".join(TOOLS)
@@ -77,7 +89,8 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         prog=prog,
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Co-simulate the MRobot FMUs (fmpy master, multi-rate, integer ticks).",
-        epilog=f"scenarios:\n{lines}\n\nother commands (if installed): {tools} ({prog} sweep --help)",
+        epilog=f"scenarios:\n{lines}\n\nother commands: {tools} ({prog} sweep --help; sweep needs the "
+        "'sweep' extra, --export-ssp the 'ssp' one: pip install 'mrobot-cosim[sweep,ssp]')",
     )
     p.add_argument(
         "scenario",
@@ -160,8 +173,11 @@ def overrides_from(args) -> dict:
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
-    from . import ssp  # the SSP exporter (lxml); imported only when asked for
-    from .system import load_system
+    if reason := missing_extra("--export-ssp"):
+        print(f"error: {reason}", file=sys.stderr)
+        return 2
+    from .interop import ssp  # the SSP exporter (lxml); imported only when asked for
+    from .model.system import load_system
 
     system = load_system(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
@@ -182,10 +198,10 @@ def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> No
 def _failure_status(exc: Exception) -> int | None:
     """The exit status for a run that failed with ``exc``: 2 the system, the results folder or
     the checkpoint is invalid (nothing ran), 1 the co-simulation failed; None for anything else."""
-    from .checkpoint import ResumeError
-    from .master import CosimError
-    from .stream import ResultsFolderError
-    from .system import SystemFileError
+    from .engine.checkpoint import ResumeError
+    from .engine.master import CosimError
+    from .model.system import SystemFileError
+    from .results.stream import ResultsFolderError
 
     if isinstance(exc, (SystemFileError, ResultsFolderError, ResumeError)):
         return 2
@@ -193,10 +209,13 @@ def _failure_status(exc: Exception) -> int | None:
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
-    from .scenarios import resume_scenario, run_scenario, scenario_for
+    from .mrobot.scenarios import resume_scenario, run_scenario, scenario_for
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in TOOLS:
+        if argv[0] in EXTRAS and (reason := missing_extra(argv[0])):
+            print(f"error: {reason}", file=sys.stderr)
+            return 2
         try:
             module = importlib.import_module(TOOLS[argv[0]])
         except ModuleNotFoundError:

@@ -1,4 +1,4 @@
-"""Open an FMU on the project's FMU layer (cosim/fmu.py) and capture its log lines: the small
+"""Open an FMU on the project's FMU layer (cosim/fmi/fmi2.py) and capture its log lines: the small
 harness the FMU tests share."""
 
 from __future__ import annotations
@@ -7,8 +7,8 @@ from pathlib import Path
 
 from fmpy.fmi1 import FMICallException
 
-from cosim.fmu import STATUS_NAMES, extracted, short_status
-from cosim.fmu import Slave as _Slave
+from cosim.fmi.base import STATUS_NAMES, extracted, short_status
+from cosim.fmi.fmi2 import Slave as _Slave
 
 STATUS = [short_status(s) for s in range(len(STATUS_NAMES))]  # "OK" .. "Pending", as the log has them
 

@@ -33,12 +33,16 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
 from helpers import FMUS, ROOT, model_names
+from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
 sys.path.insert(0, str(Path(__file__).parent / "c"))
 import fmi2_raw as R  # noqa: E402
-from cosim.fmu3 import ERROR, OK, PLATFORM, ScalarFunctions, library_path, open_library3, scalar_view, start_values  # noqa: E402
+from cosim.fmi.base import ERROR, OK  # noqa: E402
+from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
+from cosim.fmi.fmi3 import ScalarFunctions, library_path, open_library3  # noqa: E402
+from models_src.tools.fmugen.capabilities import refused  # noqa: E402
 
 # every model has an FMI 3.0 FMU; those compared with their FMI 2.0 FMU have one of those too
 # (TestTypes, of FMI 3.0's own types, has not: tests/test_types_fmu.py)
@@ -188,7 +192,7 @@ def vrs3(values) -> C.Array:
 
 class Run3:
     """An FMI 3.0 instance driven like fmi2_raw.Instance: the FMI 2.0 FMU's scalar value references
-    (the scalar view gives the same ones), through cosim.fmu3's translation to whole arrays."""
+    (the scalar view gives the same ones), through cosim.fmi.fmi3's translation to whole arrays."""
 
     def __init__(self, fmu2: R.FmuBinary, b: Binary3, name: str = "instance"):
         self.fmu2, self.b = fmu2, b
@@ -393,17 +397,18 @@ def test_fmi3_run_through_the_masters_translation_equals_fmi2(pair):
     assert rows3 == fmi2_run(fmu2, STEPS)
 
 
+@pytest.mark.slow
 def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     """The whole main job (12 s, supervisor + 3 drives + arm) with the FMI 3.0 FMUs through the
     master; every recorded signal bitwise equal (reported: the largest difference)."""
-    from cosim.master import Master
-    from cosim.system import load_system
+    from cosim.engine.master import Master
+    from cosim.model.system import load_system
 
-    fmi3_path = with_fmi3_fmus(ROOT / "cosim" / "systems" / "draw_m.toml", tmp_path)
+    fmi3_path = with_fmi3_fmus(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", tmp_path)
     tables = []
-    for path in (ROOT / "cosim" / "systems" / "draw_m.toml", fmi3_path):
+    for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
         master = Master(load_system(path))
-        master.engine = "python"  # the translation of cosim/fmu3.py (the compiled loop: tests/test_native.py)
+        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
         result = master.run()
         assert result.status == "complete"
         tables.append(result.table)
@@ -827,9 +832,19 @@ def test_a_missing_capability_is_refused_with_a_line_naming_the_function(counter
             assert f(instance, *args) == OK
             args = [vrs3([1]), 1] + args[2:]
         assert f(instance, *args) == ERROR
-        assert any(m.startswith(f"{function}: ") for m in counter.messages()), counter.messages()
+        if function in NO_VARIABLES:
+            assert any(m.startswith(f"{function}: ") for m in counter.messages()), counter.messages()
+        else:  # the line of fmugen's capability table, from which the XML's flags come too
+            assert refusal_line(build_of_fmu(counter.path), function) in counter.messages(), counter.messages()
     finally:
         counter.dll.fmi3FreeInstance(c)
+
+
+def test_the_functions_refused_are_those_the_capability_table_refuses(counter):
+    """The table's refusals of the Co-Simulation build, but the instantiations (and their arguments),
+    which the test below calls: every one is among those called above."""
+    table = {k for k in refused(build_of_fmu(counter.path)) if "Instantiate" not in k and "_" not in k}
+    assert table == set(REFUSED) - NO_VARIABLES
 
 
 def test_instantiation_refuses_a_wrong_token_event_mode_and_model_exchange(counter):
@@ -850,7 +865,9 @@ def test_instantiation_refuses_a_wrong_token_event_mode_and_model_exchange(count
         counter.logger,
         None,
     )
-    assert "hasEventMode is false" in counter.messages()[-1]
+    assert counter.messages()[-1] == refusal_line(
+        build_of_fmu(counter.path), "fmi3InstantiateCoSimulation_eventModeUsed"
+    )
     assert not counter.dll.fmi3InstantiateModelExchange(
         b"m", counter.md.instantiationToken.encode(), b"", False, False, None, counter.logger
     )
@@ -983,6 +1000,7 @@ def test_two_instances_on_two_threads_are_bitwise_serial_runs(pair):
     "MROBOT_FMU_DIR" in __import__("os").environ,
     reason="compares with the default build's binary (fmpy compiles with its own flags)",
 )
+@pytest.mark.slow
 def test_the_source_fmu_rebuilt_by_fmpy_gives_bitwise_the_shipped_results(tmp_path):
     """sources/ with buildDescription.xml is enough: `python -m fmpy compile` on the FMU without
     binaries/ builds a binary that simulates bit for bit like the shipped one (see

@@ -22,9 +22,11 @@ import pytest
 from lxml import etree
 
 from analysis.interop import compare, ecos_runner, fmpy_ssp_runner
-from cosim import ssp
-from cosim.master import run_system
-from cosim.system import load_named_system
+from cosim.api import run_system
+from cosim.interop import ssp
+from cosim.model.system import load_named_system
+
+pytestmark = pytest.mark.external  # Ecos and fmpy's SSP runner
 
 IMPORTERS = {"ecos": ecos_runner.IMPORTER, "fmpy.ssp": fmpy_ssp_runner.IMPORTER}
 SYSTEMS = ["pendulum", "draw_m"]

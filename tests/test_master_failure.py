@@ -8,15 +8,15 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
 
-from cosim.master import CosimError, run_system
-from cosim.recorder import read_csv
-from cosim.system import load_system
-from helpers import ROOT
+from cosim.api import run_system
+from cosim.engine.master import CosimError
+from cosim.model.system import load_system
+from cosim.results.recorder import read_csv
+from helpers import ROOT, runs
 from helpers.systems import connection, counter_instance, write_system
 
 MS = 1e-3
@@ -72,8 +72,8 @@ def test_a_refused_parameter_quotes_the_fmus_message(tmp_path):
 SIGINT_SCRIPT = """
 import sys
 sys.path.insert(0, {root!r})
-from cosim.master import run_system
-from cosim.system import load_system
+from cosim.api import run_system
+from cosim.model.system import load_system
 print("started", flush=True)
 run_system(load_system({path!r}), {out!r}, progress=False)
 """
@@ -91,9 +91,11 @@ def test_ctrl_c_writes_everything_recorded_so_far(tmp_path):
     path = write_system(tmp_path, body, stop_time=1e6, base_tick=MS, interval=1.0, record=["a.x", "b.x"])
     out = tmp_path / "out"
     script = SIGINT_SCRIPT.format(root=str(ROOT), path=str(path), out=str(out))
-    proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    command = runs.with_ctrl_c([sys.executable, "-c", script])
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().strip() == "started"
-    time.sleep(1.5)  # well into the stepping (the whole run would take minutes)
+    # well into the stepping (the whole run would take hours): rows in the file
+    assert runs.wait_for(runs.rows_written(out, 11), proc, "the first rows"), proc.communicate()
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode != 0 and "KeyboardInterrupt" in err, err
@@ -110,15 +112,15 @@ def test_ctrl_c_writes_everything_recorded_so_far(tmp_path):
 
 
 def test_atomic_write_leaves_the_old_file_when_writing_fails(tmp_path, monkeypatch):
-    from cosim import recorder
+    from cosim.results import atomic
 
     target = tmp_path / "summary.json"
-    recorder.atomic_write_json(target, {"version": 1})
+    atomic.atomic_write_json(target, {"version": 1})
 
     def boom(*a, **k):
         raise OSError("disk full")
 
     monkeypatch.setattr(os, "replace", boom)
     with pytest.raises(OSError):
-        recorder.atomic_write_json(target, {"version": 2})
+        atomic.atomic_write_json(target, {"version": 2})
     assert json.loads(target.read_text()) == {"version": 1}

@@ -23,9 +23,9 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
 
-from cosim.fmu import extracted
-from cosim.fmu3 import _element_name, _size, scalar_view, start_values
-from cosim.system import load_system
+from cosim.fmi.base import extracted
+from cosim.fmi.description import _element_name, _size, scalar_view, start_values
+from cosim.model.system import load_system
 from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path, model_names
 from helpers.fmi3 import validated_fmi3_fmu
@@ -37,7 +37,7 @@ FMI3_ONLY_MODELS = sorted(set(model_names()) - set(ALL_MODELS))
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their
 # declared dependencies, not to the presentation rules of the MRobot FMUs
 MODELS = [m for m in ALL_MODELS if not m.startswith("Test")]
-SYSTEMS = sorted((ROOT / "cosim" / "systems").glob("*.toml"))
+SYSTEMS = sorted((ROOT / "cosim" / "mrobot" / "systems").glob("*.toml"))
 DEG = 180.0 / math.pi
 ANGLE_DISPLAY = {"rad": "deg", "rad/s": "deg/s", "rad/s2": "deg/s2"}
 
@@ -174,7 +174,14 @@ POINTS = {
             }
         ),
     ],
-    "MRobotSupervisor": [Point(), Point(values={"q_home[1]": 0.3, "q_home[2]": 0.9, "q_home[3]": -0.4})],
+    # the third home pose is near a singular one (sigma_min 3e-4 m/rad): there rounding that moves
+    # with q_home[1] would show in sigma_min (7e-14 relative elsewhere, 1e-10 there), which its
+    # symmetry about the base axis keeps from depending on q_home[1]
+    "MRobotSupervisor": [
+        Point(),
+        Point(values={"q_home[1]": 0.3, "q_home[2]": 0.9, "q_home[3]": -0.4}),
+        Point(values={"q_home[1]": 0.3, "q_home[2]": 0.0028, "q_home[3]": -0.95}),
+    ],
     "Motor8526Drive": [
         Point(),
         Point(values={"q_ref": 0.2, "dq_ref": 0.1, "tau_ff": 0.3, "q_meas": 0.1, "dq_meas": 0.5}),
@@ -189,6 +196,9 @@ POINTS = {
     ],
     "TestCounter": [Point(), Point(start_time=0.5, values={"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True})],
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
+    # before its t_end_request (1.25 s)
+    "TestTerminate": [Point(), Point(start_time=0.5, values={"rate": 2.0})],
+    "TestBouncingBall": [Point(), Point(start_time=0.2, values={"h0": 2.0, "g": 3.7, "e": 0.5})],
 }
 # Loop periods must stay whole multiples of each other: they double and quadruple instead. So do the
 # IK's tolerance, damping and damping threshold: a small move of theirs hides in a converged solution.
@@ -256,7 +266,7 @@ class StateProbe(Probe):
 def _perturbed(var, base) -> list:
     """Two values unlike ``base`` that the variable's min/max still allow; small relative moves keep
     physical parameters physical (a link's inertias stay those of a rigid body). ``var``: an FMI 2.0
-    scalar (cosim.fmu3.scalar_view gives an FMI 3.0 element as one)."""
+    scalar (cosim.fmi.description.scalar_view gives an FMI 3.0 element as one)."""
     if var.type == "Boolean":
         return [not base]
     if var.name in SCALED_PERTURBATION:
@@ -512,6 +522,8 @@ ME3_POINTS = {
         (2.5, [-0.6, 1.1, 0.5, -0.4, 0.9, -0.3], {"tau[1]": -0.5, "tau[2]": 1.0, "tau[3]": -1.2}),
     ],
     "Pendulum": [(0.7, [0.4, 0.5], {"tau": 0.2}), (2.5, [-1.2, -0.8], {"tau": -0.1})],
+    # in flight, away from the ground and the kick (no event between the probes)
+    "TestBouncingBall": [(0.3, [0.6, -1.5], {}), (2.5, [1.2, 2.0], {})],
 }
 # Co-Simulation runs: start values set before initialization (FMI 2.0 scalar names), start time and
 # the communication steps after it; the outputs are compared at every communication point. The
@@ -537,6 +549,7 @@ CS3_RUNS = {
         ({"kind": 2}, 0.0, [0.3, 0.4]),
         ({"kind": 0}, 0.0, [0.1, 0.5]),
     ],
+    "TestTerminate": [({}, 0.0, [0.5, 0.25]), ({"rate": 2.0}, 0.0, [0.3, 0.4])],  # before t_end_request
 }
 # The start time moved by this much at the same steps: an output that moves with it depends on time.
 START_SHIFT = 0.25
@@ -544,7 +557,7 @@ START_SHIFT = 0.25
 # input, no hidden state: measured below, the same values reached in other steps); an output of
 # theirs that changes from one communication point to the next depends on time even where the
 # start time moves nothing (the supervisor's plan is laid from the start time).
-PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0}
+PLANS_OF_TIME = {"MRobotSupervisor": 1e-8, "TestSignal": 0.0, "TestTerminate": 0.0}
 # A discrete output of a plan that switches at instants the parameters set (the supervisor's phase:
 # T_approach, dwell, the letter's duration, T_return): the runs also stop just before and just after
 # each switch, found by bisection, where a parameter that moves the switch flips the output.

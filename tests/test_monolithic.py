@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from analysis.monolithic.reference import PROGRAM, compare, fastest_rate, run_monolithic
-from cosim.master import run_system
-from cosim.system import load_system
+from cosim.api import run_system
+from cosim.model.system import load_system
 from helpers import ROOT, require_built
 
 
@@ -23,7 +23,7 @@ def _monolithic_program_built(built_fmus):
     require_built(PROGRAM)
 
 
-SYSTEMS = ROOT / "cosim" / "systems"
+SYSTEMS = ROOT / "cosim" / "mrobot" / "systems"
 
 
 def _exact(a: dict, b: dict) -> None:

@@ -1,4 +1,4 @@
-"""The compiled inner loop (cosim/native) and the floor program give the Python loop's results bit for bit.
+"""The compiled inner loop (cosim/engine/native) and the floor program give the Python loop's results bit for bit.
 
 Same op table, same calls, same memory: any difference (one transfer too early, a record taken
 at another point, a rounding of t) shows as a non-zero difference, so the comparisons are exact
@@ -15,18 +15,17 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 import pytest
 
-import cosim.master
-import cosim.native as native
+import cosim.engine.master
+import cosim.engine.native_loop as native
 from analysis.benchmarks.plan import FLOOR, run_floor
-from cosim.master import CosimError, Master
-from cosim.system import load_system
-from helpers import ROOT, fmu_path, require_built
+from cosim.engine.master import CosimError, Master
+from cosim.model.system import load_system
+from helpers import ROOT, fmu_path, require_built, runs
 from helpers.systems import (
     connection,
     counter_instance,
@@ -61,7 +60,7 @@ def _same(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("loops", 0.05), ("energy", 1.0)])
 def test_native_loop_and_floor_match_the_python_loop_bit_for_bit(name, stop, tmp_path):
-    system = load_system(ROOT / "cosim" / "systems" / f"{name}.toml", {"stop_time": stop})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml", {"stop_time": stop})
     py, c = _run(system, "python"), _run(system, "native")
     assert py.status == c.status == "complete"
     _same(py.table, c.table)
@@ -122,14 +121,14 @@ def test_integer_and_boolean_transfers(algorithm, fmi, tmp_path):
 
 
 def _fmi_versions(name: str, tmp_path, **overrides):
-    """The system of cosim/systems/<name>.toml with its FMI 2.0 FMUs and with their FMI 3.0 builds."""
-    path = ROOT / "cosim" / "systems" / f"{name}.toml"
+    """The system of cosim/mrobot/systems/<name>.toml with its FMI 2.0 FMUs and with their FMI 3.0 builds."""
+    path = ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml"
     fmi2, fmi3 = load_system(path, overrides), load_system(with_fmi3_fmus(path, tmp_path), overrides)
     assert {f.md.fmiVersion for f in fmi3.fmus.values()} == {"3.0"}
     return fmi2, fmi3
 
 
-@pytest.mark.parametrize("name", ["pendulum", "draw_m"])
+@pytest.mark.parametrize("name", ["pendulum", pytest.param("draw_m", marks=pytest.mark.slow)])
 def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, tmp_path):
     """The whole run: FMI 2.0 in the compiled loop, FMI 3.0 in the compiled loop and in the Python
     loop, every recorded signal the same; "auto" takes the compiled loop for FMI 3.0 too."""
@@ -148,6 +147,7 @@ def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, 
     assert m.run().status == "complete" and m.engine_used == "native"
 
 
+@pytest.mark.slow
 def test_fmi3_extrapolation_and_coupling_estimate_in_the_compiled_loop(tmp_path):
     fmi2, fmi3 = _fmi_versions("draw_m", tmp_path, stop_time=0.5, extrapolation="quadratic")
     runs = [_run_estimating(fmi2, "native"), _run_estimating(fmi3, "native"), _run_estimating(fmi3, "python")]
@@ -193,9 +193,9 @@ parameters = {{ "tau[1]" = 0.75 }}
 
 
 def test_small_chunks_resume_where_they_stopped(monkeypatch):
-    system = load_system(ROOT / "cosim" / "systems" / "pendulum.toml", {"stop_time": 1.0})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml", {"stop_time": 1.0})
     ref = _run(system, "python")
-    monkeypatch.setattr(cosim.master, "CHUNK_WALL", 1e-6)  # return to Python after (almost) every period
+    monkeypatch.setattr(cosim.engine.master, "CHUNK_WALL", 1e-6)  # return to Python after (almost) every period
     _same(ref.table, _run(system, "native").table)
 
 
@@ -225,9 +225,10 @@ def test_a_failure_is_reported_exactly_as_the_python_loop_reports_it(fmi, tmp_pa
 
 @pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
 @pytest.mark.parametrize("name, stop", [("pendulum", 1.5), ("draw_m", 1.0)])
+@pytest.mark.slow
 def test_extrapolation_in_the_compiled_loop_is_the_python_loop_bit_for_bit(name, stop, extrapolation):
     """Results, coupling defects and energy residuals alike; "auto" now takes the compiled loop."""
-    path = ROOT / "cosim" / "systems" / f"{name}.toml"
+    path = ROOT / "cosim" / "mrobot" / "systems" / f"{name}.toml"
     system = load_system(path, {"stop_time": stop, "extrapolation": extrapolation})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
     _same(py.table, c.table)
@@ -249,8 +250,9 @@ def _run_estimating(system, engine: str):
     return result
 
 
+@pytest.mark.slow
 def test_the_coupling_estimate_is_the_same_in_both_loops_with_zero_order_hold():
-    system = load_system(ROOT / "cosim" / "systems" / "draw_m.toml", {"stop_time": 1.0})
+    system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", {"stop_time": 1.0})
     py, c = _run_estimating(system, "python"), _run_estimating(system, "native")
     _same(py.table, c.table)
     assert py.summary["coupling"]["connections"] == c.summary["coupling"]["connections"]
@@ -276,25 +278,17 @@ def test_ctrl_c_reaches_python_during_a_long_native_run(tmp_path):
     """SIGINT while the C loop runs: the run stops within a chunk, writes what it recorded, exits 130."""
     out = tmp_path / "out"
     env = dict(os.environ, MROBOT_ENGINE="native")
+    args = ["energy", "--stop-time", "5000", "--out", str(out), "--no-figures", "--no-progress"]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            str(ROOT / "cosim" / "run.py"),
-            "energy",
-            "--stop-time",
-            "5000",
-            "--out",
-            str(out),
-            "--no-figures",
-            "--no-progress",
-        ],
+        runs.with_ctrl_c(runs.command(*args)),
         cwd=ROOT,
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.5)  # loading done, the C loop running
+    # loading done, the C loop running: its first rows are in the file
+    assert runs.wait_for(runs.rows_written(out, 11), proc, "the first rows"), proc.communicate()
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=60)

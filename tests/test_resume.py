@@ -1,4 +1,4 @@
-"""Checkpoints and resume (cosim/checkpoint.py): a run killed with SIGKILL and resumed from its last
+"""Checkpoints and resume (cosim/engine/checkpoint.py): a run killed with SIGKILL and resumed from its last
 checkpoint gives bitwise the results of a run that was never interrupted, with either engine.
 
 Bitwise: signals.npy byte for byte, signals.csv character for character, the scenario's metrics
@@ -12,10 +12,10 @@ import random
 import numpy as np
 import pytest
 
-import cosim.native as native
-from cosim.checkpoint import CHECKPOINT, Checkpoint, ResumeError
-from cosim.master import Master
-from cosim.system import SYSTEMS_DIR, load_named_system, load_system
+import cosim.engine.native_loop as native
+from cosim.engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
+from cosim.engine.master import Master
+from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
 from helpers.systems import with_fmi3_fmus
 
@@ -60,6 +60,7 @@ def _kill_after_a_checkpoint(args, env, out, rng, wall: float) -> float:
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("scenario", ["draw_m", "pendulum"])
+@pytest.mark.slow
 def test_a_run_resumed_after_kill_9_is_bitwise_the_uninterrupted_run(scenario, engine, tmp_path):
     stop, env = STOP[(scenario, engine)], {"MROBOT_ENGINE": engine}
     reference = tmp_path / "reference"
@@ -113,6 +114,7 @@ def _same_tables(a: dict, b: dict) -> None:
 
 @pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("extrapolation", ["linear", "quadratic"])
+@pytest.mark.slow
 def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
     """The extrapolation's history (the older publications, when each instance last published) and
     the coupling estimate's sums are part of the state: results and estimate resume bitwise."""
@@ -126,6 +128,7 @@ def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
 
 
 @pytest.mark.skipif(len(ENGINES) < 2, reason="the compiled loop is not built")
+@pytest.mark.slow
 def test_a_run_resumes_bitwise_on_the_other_engine_and_isolated(tmp_path):
     system = load_named_system("draw_m", {"stop_time": 3.0, "checkpoint_interval": 0.5})
     reference = Master(system, progress=False).run()
@@ -175,7 +178,7 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
 
 
 def test_a_checkpoint_interval_that_is_no_whole_number_of_ticks_is_named(tmp_path):
-    from cosim.system import SystemFileError
+    from cosim.model.system import SystemFileError
 
     with pytest.raises(SystemFileError) as info:
         load_named_system("pendulum", {"checkpoint_interval": 1.00001e-4})

@@ -1,5 +1,5 @@
 """The drive's loops as FMI 3.0 clocks: the Scheduled Execution drive (fmus/fmi3/scheduled/
-Motor8526Drive.fmu) run by the master's scheduled-execution mode (cosim/scheduled.py).
+Motor8526Drive.fmu) run by the master's scheduled-execution mode (cosim/fmi/fmi3_scheduled.py).
 
 - It validates against the FMI 3.0 schema and fmpy's checks: three constant periodic input clocks
   with the intervals T_current, T_velocity, T_position and rate-monotonic priorities, each loop's
@@ -26,12 +26,15 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
 
-from cosim.fmu import FmuError, LoadedSystem
-from cosim.fmu3 import ERROR, OK, open_library3, scalar_view
-from cosim.master import Master
-from cosim.scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
-from cosim.system import load_system
+from cosim.engine.master import Master
+from cosim.fmi.base import ERROR, OK, FmuError
+from cosim.fmi.description import scalar_view
+from cosim.fmi.fmi3 import open_library3
+from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE, ScheduledInstance, Scheduler, input_clocks
+from cosim.fmi.loading import LoadedSystem
+from cosim.model.system import load_system
 from helpers import FMUS, ROOT
+from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 
 SE_FMU = FMUS / "fmi3" / "scheduled" / "Motor8526Drive.fmu"
@@ -202,8 +205,8 @@ class Capturing(LoadedSystem):
 
 
 def pendulum_system(tmp_path: Path, drive_fmu: Path):
-    """cosim/systems/pendulum.toml with the given drive FMU, recording every communication point."""
-    text = (ROOT / "cosim" / "systems" / "pendulum.toml").read_text()
+    """cosim/mrobot/systems/pendulum.toml with the given drive FMU, recording every communication point."""
+    text = (ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml").read_text()
     text = text.replace('path = "Motor8526Drive.fmu"', f'path = "{drive_fmu}"')
     # every communication point of the drive and the pendulum (the reference's are at 1 ms)
     text = text.replace("interval = 1e-3", "interval = 2e-4").replace('"ref.y", "ref.dy", ', "")
@@ -356,7 +359,8 @@ def test_what_the_scheduled_execution_build_does_not_offer_is_refused_with_a_lin
         f.restype = C.c_int
         n = len(se.log)
         assert f(C.c_void_p(c), *REFUSED_SE[function]) == ERROR
-        assert any(m.startswith(f"{function}: ") for m in se.messages_since(n)), se.log[-3:]
+        # the line of fmugen's capability table for this build, from which its XML's flags come too
+        assert refusal_line(build_of_fmu(SE_FMU), function) in se.messages_since(n), se.log[-3:]
     finally:
         se.dll.fmi3FreeInstance(c)
 
@@ -366,7 +370,7 @@ def test_co_simulation_instantiation_is_refused(se):
     assert not se.dll.fmi3InstantiateCoSimulation(
         b"cs", se.md.instantiationToken.encode(), b"", False, False, False, False, None, 0, None, se.logger, None
     )
-    assert "Scheduled Execution only" in se.messages_since(n)[-1]
+    assert se.messages_since(n)[-1] == refusal_line(build_of_fmu(SE_FMU), "fmi3InstantiateCoSimulation")
 
 
 # ------------------------------------------------------------------------------ bad activations
@@ -424,7 +428,11 @@ def test_a_period_parameter_away_from_its_clocks_interval_is_refused(se):
 
 def test_a_failed_activation_in_the_master_names_the_function(tmp_path):
     system = pendulum_system(tmp_path, SE_FMU)
-    inst = ScheduledInstance("drive", extract(str(SE_FMU)), system.fmus["Motor8526Drive"].md, error_type=FmuError)
+    inst = ScheduledInstance(
+        "drive",
+        extract(str(SE_FMU)),
+        system.fmus["Motor8526Drive"].md,
+    )
     try:
         inst.setup_and_enter_initialization(1.0)
         inst.exit_initialization()

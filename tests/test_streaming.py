@@ -1,4 +1,4 @@
-"""Streaming recording (cosim/stream.py): a run that dies keeps every row it wrote, readable, with a
+"""Streaming recording (cosim/results/stream.py): a run that dies keeps every row it wrote, readable, with a
 status that says it did not finish, and memory stays flat however long the run.
 
 The runs that die are processes of their own (``python cosim/run.py``), killed with SIGKILL or
@@ -17,11 +17,18 @@ import sys
 import numpy as np
 import pytest
 
-from cosim.master import run_system
-from cosim.recorder import read_csv
-from cosim.results import status as folder_status
-from cosim.stream import ResultsFolderError, check_results_folder, header_bytes, read_signals, signals_table, write_mat
-from cosim.system import SYSTEMS_DIR, load_named_system, load_system
+from cosim.api import run_system
+from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
+from cosim.results.cli import status as folder_status
+from cosim.results.recorder import read_csv
+from cosim.results.stream import (
+    ResultsFolderError,
+    check_results_folder,
+    header_bytes,
+    read_signals,
+    signals_table,
+    write_mat,
+)
 from helpers import ROOT, runs
 
 DRAW_M_30 = ("draw_m", "--stop-time", "30", "--no-video", "--no-figures", "--no-progress")
@@ -49,6 +56,7 @@ def test_the_stream_csv_and_an_in_memory_run_agree_bit_for_bit(reference):
     assert summary["status"] == "complete" and summary["rows"] == rows
 
 
+@pytest.mark.slow
 def test_kill_9_at_random_wall_times_keeps_every_row_written(reference, tmp_path):
     """Killed at a random time (up to 60 % of the uninterrupted run's wall time) after the first rows
     reached the file: sometimes while stepping, sometimes while writing signals.csv at the end."""
@@ -185,8 +193,8 @@ def test_a_results_folder_without_room_for_the_results_is_refused(tmp_path):
 PEAK_RSS_SCRIPT = """
 import json, resource, sys
 sys.path.insert(0, {root!r})
-from cosim.master import Master
-from cosim.system import load_named_system
+from cosim.engine.master import Master
+from cosim.model.system import load_named_system
 system = load_named_system("draw_m", {{"stop_time": {stop!r}}})
 result = Master(system, {out!r}, progress=False).run()
 status = open("/proc/self/status").read()
@@ -225,8 +233,8 @@ def test_peak_memory_of_a_600_s_run_is_that_of_a_60_s_run(tmp_path):
 def test_a_chunk_handed_again_overwrites_itself(tmp_path):
     """A Ctrl-C inside observe() leaves the sampler's chunk to be handed again at the end of the run:
     its rows go to their own place in the file, never twice."""
-    from cosim.observers import SampleChunk
-    from cosim.stream import StreamRecorder
+    from cosim.engine.observers import SampleChunk
+    from cosim.results.stream import StreamRecorder
 
     rec = StreamRecorder([("a", "x"), ("a", "y")], 1, tmp_path / "signals.npy")
     rec.start(["a.x", "a.y"], 10, 0.5)
@@ -247,8 +255,8 @@ def test_signals_csv_is_numpy_savetxt_text_byte_for_byte(tmp_path):
     """write_csv formats a block at a time: the text is np.savetxt's ("%.17g"), special values too."""
     import io
 
-    from cosim.observers import SampleChunk
-    from cosim.stream import StreamRecorder, write_csv
+    from cosim.engine.observers import SampleChunk
+    from cosim.results.stream import StreamRecorder, write_csv
 
     values = np.array([[0.1, -0.0, np.nan], [np.inf, -np.inf, 5e-324], [1e300, -123456789.123456789, 1 / 3]])
     rec = StreamRecorder([("a", "x"), ("a", "y"), ("a", "z")], 1, tmp_path / "s.npy", row_time=0.5)

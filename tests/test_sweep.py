@@ -1,4 +1,4 @@
-"""Sweeps on Dask (cosim/sweep.py): a complete table, failures kept beside the other runs, and a
+"""Sweeps on Dask (cosim/mrobot/sweep.py): a complete table, failures kept beside the other runs, and a
 reused FMU set (fmi2Reset between runs) giving exactly what fresh instances give."""
 
 from __future__ import annotations
@@ -8,12 +8,12 @@ import csv
 import numpy as np
 import pytest
 
-from cosim import sweep
-from cosim.master import CosimError, Master
-from cosim.system import load_system
+from cosim.engine.master import CosimError, Master
+from cosim.model.system import load_system
+from cosim.mrobot import sweep
 from helpers import ROOT
 
-DRAW_M = ROOT / "cosim" / "systems" / "draw_m.toml"
+DRAW_M = ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml"
 STOP = 0.3  # s: short runs; the sweep machinery is what is tested
 
 
@@ -33,6 +33,7 @@ def test_grid_random_and_keys():
     assert len(sweep.default_spec(64).points) == 64
 
 
+@pytest.mark.slow
 def test_a_sweep_on_two_local_workers_gives_a_complete_table_and_keeps_a_failed_run(tmp_path):
     out = tmp_path / "sweep"
     argv = [
@@ -88,6 +89,7 @@ def test_a_reused_fmu_set_gives_the_results_of_fresh_instances():
     sweep._free_fmu_sets()
 
 
+@pytest.mark.slow
 def test_runs_on_an_existing_scheduler(tmp_path):
     from dask.distributed import LocalCluster
 

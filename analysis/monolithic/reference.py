@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parents[2]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from cosim.master import INIT_PASSES  # noqa: E402
-from cosim.schedule import dependency_order, late_publishers  # noqa: E402
+from cosim.engine.master import INIT_PASSES  # noqa: E402
+from cosim.model.schedule import dependency_order, late_publishers  # noqa: E402
 
 PROGRAM = ROOT / "build" / "bin" / "mrobot_monolithic"
 ARM_FMU = "MRobotArm"
@@ -190,11 +190,11 @@ def compare(cosim: dict, mono: dict, system) -> dict:
 
 
 def main(argv=None) -> int:
-    from cosim.master import run_system
-    from cosim.system import load_named_system
+    from cosim.api import run_system
+    from cosim.model.system import load_named_system
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("system", help="a system name in cosim/systems/ or a .toml path")
+    ap.add_argument("system", help="a system name in cosim/mrobot/systems/ or a .toml path")
     ap.add_argument("--h", type=float, help="the one step size of every part [s] (default: the fastest rate)")
     ap.add_argument("--stop-time", type=float, help="simulated time [s]")
     ap.add_argument(

@@ -90,7 +90,7 @@
 #define MASK_fmi3SerializeFMUState      FMI3_ANY_STATE
 #define MASK_fmi3DeserializeFMUState    FMI3_ANY_STATE
 #define MASK_fmi3DoStep                 FMI3_STEP_MODE
-/* a model with structural parameters (fmi3_refusals.h: refused in every state otherwise) */
+/* a model with structural parameters (capabilities.h: refused in every state otherwise) */
 #define MASK_fmi3EnterConfigurationMode (FMI3_INSTANTIATED | FMI3_STEP_MODE | FMI3_EVENT_MODE)
 #define MASK_fmi3ExitConfigurationMode  FMI3_CONFIGURATION_MODES
 

@@ -72,7 +72,7 @@ static const UInt64Limits UINT64_LIMITS[1] = {{.start = 0}};
 
 /* Counts as objects, not literals: a model without Strings must not make `k < 0` loops warn. */
 static const size_t n_reals = NUM_REAL, n_integers = NUM_INTEGER, n_booleans = NUM_BOOLEAN, n_strings = NUM_STRING,
-                    n_states = NUM_STATES;
+                    n_states = NUM_STATES, n_event_indicators = NUM_EVENT_INDICATORS;
 static const size_t n_float32s = NUM_FLOAT32, n_int8s = NUM_INT8, n_uint8s = NUM_UINT8, n_int16s = NUM_INT16,
                     n_uint16s = NUM_UINT16, n_uint32s = NUM_UINT32, n_int64s = NUM_INT64, n_uint64s = NUM_UINT64,
                     n_binaries = NUM_BINARY;
@@ -81,8 +81,8 @@ static const size_t n_float32s = NUM_FLOAT32, n_int8s = NUM_INT8, n_uint8s = NUM
 
 /* Entry k names the log category of bit k of a log mask (LOG_ERROR is bit 0, ...), as
  * modelDescription.xml lists them. */
-const char *const FMU_LOG_CATEGORY_NAMES[] = {"logStatusError", "logStatusWarning", "logEvents", "logCalls"};
-enum { NUM_LOG_CATEGORIES = 4 };
+#define FMU_LOG_CATEGORY_NAME(mask, name) name,
+const char *const FMU_LOG_CATEGORY_NAMES[NUM_LOG_CATEGORIES] = {FMU_LOG_CATEGORIES(FMU_LOG_CATEGORY_NAME)};
 #define ALWAYS_LOGGED (LOG_ERROR | LOG_WARNING)
 
 static unsigned log_mask_for(int logging_on) { return logging_on ? (ALWAYS_LOGGED | LOG_EVENTS) : ALWAYS_LOGGED; }
@@ -307,6 +307,8 @@ static void set_start_values(ModelInstance *m) {
     memset(&m->data.model, 0, sizeof m->data.model);
     m->data.parameters_dirty = 1;
     m->data.outputs_dirty = 1;
+    m->data.terminate_requested = 0;
+    m->data.termination_time = 0.0;
     m->data.time = 0.0;
 }
 
@@ -514,6 +516,17 @@ static void model_get_states(const ModelInstance *m, double x[]) { (void)m, (voi
 static void model_set_states(ModelInstance *m, const double x[]) { (void)m, (void)x; }
 static FmuStatus model_evaluate(ModelInstance *m) {
     (void)m;
+    return FMU_ERROR;
+}
+#endif
+
+#ifdef MODEL_HAS_EVENTS
+static const int model_has_events = 1;
+#else
+/* Never called: an event of a model without events changes nothing (fmu_update_discrete_states). */
+static const int model_has_events = 0;
+static FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
+    (void)m, (void)update;
     return FMU_ERROR;
 }
 #endif
@@ -984,7 +997,8 @@ FmuStatus fmu_serialize(ModelInstance *m, void *state, char bytes[], size_t size
 static int plausible(const InstanceData *data) {
     return state_bit(data->state) >= 0 && isfinite(data->time) &&
            (data->parameters_dirty == 0 || data->parameters_dirty == 1) &&
-           (data->outputs_dirty == 0 || data->outputs_dirty == 1);
+           (data->outputs_dirty == 0 || data->outputs_dirty == 1) &&
+           (data->terminate_requested == 0 || data->terminate_requested == 1);
 }
 
 /* A copy (NUL-terminated) of the string or Binary at *p, its length in *n; NULL if the bytes end
@@ -1057,6 +1071,21 @@ typedef struct {
 
 static double end_time(const Advance *a) { return a->clock < 0 ? a->t + a->h : a->t; }
 
+void fmu_request_termination(ModelInstance *m, double time, const char *why) {
+    m->data.terminate_requested = 1;
+    m->data.termination_time = time;
+    fmu_event(m, "%s: the model ends the simulation at t = %.17g s: %s", fmu_function(m), time, why ? why : "");
+}
+
+/* A step the model ended (fmu_request_termination) ends within it: t <= time <= t + h. */
+static int termination_within(const ModelInstance *m, const Advance *a) {
+    const double time = m->data.termination_time;
+    if (!m->data.terminate_requested || (time >= a->t && time <= end_time(a))) return 1;
+    fmu_error(m, "%s: the model asked to end the simulation at t = %.17g s, outside the step from %.17g s to %.17g s",
+              fmu_function(m), time, a->t, end_time(a));
+    return 0;
+}
+
 /* A tunable parameter set since is applied first (one the model refuses is a refused value); then
  * the model advances. A success (FMU_OK, or FMU_WARNING: done, with a log line) moves the time and
  * the outputs are those it computed; anything else leaves no trace: the values are those of the
@@ -1072,9 +1101,9 @@ static FmuStatus transaction(ModelInstance *m, const Advance *a) {
     status =
         a->clock < 0 ? model_step(m, a->t, a->h) : model_activate_partition(m, a->clock, a->t, m->data.outputs_dirty);
     if (status == FMU_OK || status == FMU_WARNING) {
-        m->data.time = end_time(a);
+        m->data.time = m->data.terminate_requested ? m->data.termination_time : end_time(a);
         m->data.outputs_dirty = 0; /* computed with the inputs held over the step (the partition's inputs) */
-        if (check_outputs_finite(m) == FMU_OK) return status;
+        if (termination_within(m, a) && check_outputs_finite(m) == FMU_OK) return status;
         status = FMU_ERROR;
     }
     m->data = m->before_step;
@@ -1101,6 +1130,11 @@ static int check_step_arguments(ModelInstance *m, double t, double h) {
 
 FmuStatus fmu_do_step(ModelInstance *m, double t, double h) {
     const Advance step = {-1, t, h};
+    if (m->data.terminate_requested) {
+        fmu_error(m, "%s: the model ended the simulation at t = %.17g s; no step follows (terminate the instance)",
+                  fmu_function(m), m->data.time);
+        return FMU_ERROR;
+    }
     if (!check_step_arguments(m, t, h)) return FMU_ERROR;
     return transaction(m, &step);
 }
@@ -1184,8 +1218,27 @@ FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx) {
     return FMU_OK;
 }
 
+/* The event indicators are Reals of the model, read as the derivatives are. */
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni) {
-    return fmu_check_vector(m, indicators, ni, 0) ? FMU_OK : FMU_ERROR;
+    FmuStatus status;
+    if (!fmu_check_vector(m, indicators, ni, n_event_indicators)) return FMU_ERROR;
+    status = update_outputs(m);
+    for (size_t k = 0; status == FMU_OK && k < ni; k++) indicators[k] = m->data.r[EVENT_INDICATOR_VRS[k]];
+    return status;
+}
+
+FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
+    FmuStatus status;
+    memset(update, 0, sizeof *update);
+    if (!model_has_events) return FMU_OK;
+    status = evaluate_if_dirty(m); /* the model sees the values at the event */
+    if (status == FMU_OK) status = model_update_discrete_states(m, update);
+    m->data.outputs_dirty = 1; /* the outputs follow the new discrete (and continuous) states */
+    if (status == FMU_OK && update->next_event_time_defined && !isfinite(update->next_event_time)) {
+        fmu_error(m, "%s: the model announced a next event time %g s", fmu_function(m), update->next_event_time);
+        status = FMU_ERROR;
+    }
+    return status;
 }
 
 FmuStatus fmu_enter_event_mode(ModelInstance *m) {

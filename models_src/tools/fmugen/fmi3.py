@@ -17,9 +17,9 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from .capabilities import build_of
 from .fmi2 import (
     GENERATION_TOOL,
-    INTERFACE_CAPABILITIES,
     bound,
     default_experiment,
     initial,
@@ -67,34 +67,6 @@ def fmi3_variables(model: Model) -> list[Fmi3Variable]:
         dims = model.dimensions.get(elements[0].base, [len(elements)]) if is_array else None
         variables.append(Fmi3Variable(vr=k + 1, elements=elements, is_array=is_array, dimensions=dims))
     return variables
-
-
-# FMI 3.0: those and no derivatives or per-element dependencies, in every interface element (the
-# Scheduled Execution one too); what Model Exchange and Co-Simulation each say beyond them.
-FMI3_INTERFACE_CAPABILITIES = {
-    **{name.replace("FMUstate", "FMUState"): value for name, value in INTERFACE_CAPABILITIES.items()},
-    **dict.fromkeys(
-        ("providesDirectionalDerivatives", "providesAdjointDerivatives", "providesPerElementDependencies"), False
-    ),
-}
-FMI3_INTERFACES = {
-    "ModelExchange": dict(needsCompletedIntegratorStep=False, providesEvaluateDiscreteStates=False),
-    "CoSimulation": dict(
-        canHandleVariableCommunicationStepSize=True,
-        maxOutputDerivativeOrder=0,
-        providesEvaluateDiscreteStates=False,
-        # none of FMI 3.0 Co-Simulation's intermediate update, early return and event mode
-        **dict.fromkeys(
-            (
-                "providesIntermediateUpdate",
-                "mightReturnEarlyFromDoStep",
-                "canReturnEarlyAfterIntermediateUpdate",
-                "hasEventMode",
-            ),
-            False,
-        ),
-    ),
-}
 
 
 def _fmi3_start(var: Fmi3Variable) -> str | None:
@@ -208,6 +180,8 @@ def model_structure(
         # expects none), though these FMUs compute it in initialization mode as the others
         if is_initial_unknown(var.first) and var.vr not in (clocks_of or {}):
             _fmi3_unknown(structure, "InitialUnknown", var, "initial_depends_on", vr_of)
+    for s in model.event_indicators:
+        xml_element(structure, "EventIndicator", valueReference=vr_of[s.name])
 
 
 def _partition_output(
@@ -228,15 +202,6 @@ def clock_value_references(model: Model) -> dict[str, int]:
     """Clock name -> FMI 3.0 value reference: after every variable, in declaration order."""
     first = len(fmi3_variables(model)) + 1
     return {c.name: first + k for k, c in enumerate(model.clocks)}
-
-
-def _fmi3_scheduled_execution(root: ET.Element, model: Model) -> None:
-    xml_element(
-        root,
-        "ScheduledExecution",
-        modelIdentifier=model.name,
-        **FMI3_INTERFACE_CAPABILITIES,
-    )
 
 
 def _clock_variables(parent: ET.Element, model: Model) -> None:
@@ -269,10 +234,7 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
             "variableNamingConvention": "structured",
         },
     )
-    if scheduled:
-        _fmi3_scheduled_execution(root, model)
-    else:
-        interface_elements(root, model, FMI3_INTERFACE_CAPABILITIES, FMI3_INTERFACES)
+    interface_elements(root, build_of(model.name, model.interfaces, 3, scheduled, model.structural))
     unit_definitions(root, model, extra_units=("s",))
     type_definitions(root, model)
     log_categories(root, "fmi3")
