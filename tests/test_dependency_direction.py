@@ -21,6 +21,7 @@ ABOVE = ("analysis", "benchmarks")
 FMUGEN_MODULES = {
     "__init__.py",
     "params.py",
+    "value_types.py",
     "spec.py",
     "capabilities.py",
     "c_code.py",
@@ -55,7 +56,7 @@ def test_no_product_module_imports_analysis_or_benchmarks():
 def test_the_generator_modules_import_one_way_and_leave_sys_path_alone():
     """fmugen's modules import only those before them (no circle, the parameter evaluator at the
     bottom), relatively, and run with -m from the checkout's root, not through sys.path."""
-    order = ["params", "spec", "capabilities", "fmi2", "fmi3", "c_code", "pack", "__main__"]
+    order = ["params", "value_types", "spec", "capabilities", "fmi2", "fmi3", "c_code", "pack", "__main__"]
     package = ROOT / "models_src" / "tools" / "fmugen"
     assert (
         {p.name for p in package.glob("*.py")} == {f"{name}.py" for name in order} | {"__init__.py"} == FMUGEN_MODULES
