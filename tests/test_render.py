@@ -37,7 +37,7 @@ def test_a_failing_drawing_is_raised_with_its_traceback(tmp_path):
 
 def test_the_main_process_never_imports_matplotlib(tmp_path):
     code = (
-        "import sys; from cosim.scenarios import run_scenario; "
+        "import sys; from cosim.mrobot.scenarios import run_scenario; "
         f"run_scenario('energy', {str(tmp_path)!r}, {{'stop_time': 0.5}}, False); "
         "print('matplotlib' in sys.modules)"
     )
