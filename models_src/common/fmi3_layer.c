@@ -183,6 +183,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     BEGIN_FMI3_FUNCTION(fmi3ExitInitializationMode);
     if (!fmi3_clock_periods_are_intervals(m)) return fmi3Error;
+    fmi3_start_clocks(m);
     return (fmi3Status)fmu_exit_initialization(m);
 }
 

@@ -32,4 +32,7 @@ extern const FmuStateMachine FMI3_STATE_MACHINE;
  * Always, in a build without clocks. */
 int fmi3_clock_periods_are_intervals(const ModelInstance *m);
 
+/* At the end of initialization: every clock's first interval, from its period parameter. */
+void fmi3_start_clocks(ModelInstance *m);
+
 #endif

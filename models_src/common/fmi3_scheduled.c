@@ -1,9 +1,10 @@
 /* FMI 3.0 Scheduled Execution: the clock functions of every FMI 3.0 build, over the core.
  *
- * A model with clocks (the generated variables.h defines FMI3_SCHEDULED_EXECUTION: fmugen.py generate3
- * --scheduled) has constant periodic input clocks (fmi3_clock_table.inc, from the [[clock]] tables of
- * its variables.toml); an activation runs the clock's model partition, model_activate_partition. The
- * other builds have no clocks and refuse these functions (capabilities.h, generated from fmugen's capabilities.py).
+ * A model with clocks (the generated variables.h defines FMI3_SCHEDULED_EXECUTION: fmugen generate3
+ * --scheduled) has input clocks of every kind FMI 3.0 gives them (intervalVariability; the table
+ * fmi3_clock_table.inc, from the [[clock]] tables of its variables.toml); an activation runs the
+ * clock's model partition, model_activate_partition. The other builds have no clocks and refuse
+ * these functions (capabilities.h, generated from fmugen's capabilities.py).
  *
  * What this adds to the core:
  *  - fmi3ActivateModelPartition: the state check and the clock, then the core's one transaction
@@ -13,32 +14,52 @@
  *    (a non-finite output) rolls the values back and enters the error state. The values set since the
  *    previous activation are the partition's inputs at its time (the core's outputs_dirty flag);
  *  - preemption: an activation runs between the importer's lock and unlock callbacks (the core's);
- *  - the clocks' intervals and shifts from the table; fmi3ExitInitializationMode refuses a period
- *    parameter that no longer equals its clock's interval (they are one quantity here);
+ *  - the clocks' intervals per kind (FMI 3.0, section 2.2.9), fmi3GetIntervalDecimal's qualifiers:
+ *      constant   the interval of modelDescription.xml, always fmi3IntervalUnchanged; its period
+ *                 parameter must still equal it at fmi3ExitInitializationMode;
+ *      fixed      its period parameter's value at fmi3ExitInitializationMode: fmi3IntervalChanged
+ *                 once, then fmi3IntervalUnchanged;
+ *      tunable    the same, and again fmi3IntervalChanged after an activation that applied a new
+ *                 value of its (tunable) period parameter: the ticks from the clock's latest on are
+ *                 that far apart;
+ *      changing   its period parameter is the first interval, from the start time; its partition
+ *                 sets each next one (fmu_clock_start), relative to the activation;
+ *      countdown  none until a partition starts one (fmu_clock_start): fmi3IntervalNotYetKnown, then
+ *                 fmi3IntervalChanged once, fmi3IntervalUnchanged until it ticks;
+ *      triggered  no interval (fmi3GetIntervalDecimal is an error): the importer triggers it;
+ *    fmi3GetShiftDecimal: the periodic clocks' shift (an error for the other kinds);
  *  - refused in every state, with a log line (capabilities.h, generated from fmugen's capabilities.py): fmi3DoStep and
  *    fmi3InstantiateCoSimulation (this build is Scheduled Execution only), fmi3SetClock (not for
- *    Scheduled Execution), fmi3GetClock (no output clocks), setting intervals or shifts (constant
- *    clocks) and fractions (supportsFraction is false).
+ *    Scheduled Execution), fmi3GetClock (no output clocks), setting intervals or shifts (they are
+ *    the FMU's, from its parameters) and fractions (supportsFraction is false).
  */
 
 #include "fmi3_layer.h"
 
-/* One input clock: its FMI 3.0 value reference, name, interval, the Real parameter that is its
- * period in the model, and its priority (smallest first). */
+/* One input clock: its FMI 3.0 value reference, name, kind, interval and shift of
+ * modelDescription.xml, the Real parameter that is its (first) interval (-1: none), and its
+ * priority (smallest first). */
 typedef struct {
     fmi3ValueReference vr;
     const char *name;
+    FmuClockKind kind;
     double interval; /* [s] */
-    unsigned period;
+    double shift;    /* [s] */
+    int period;
     unsigned priority;
 } Fmi3Clock;
 
 #ifdef FMI3_SCHEDULED_EXECUTION
 #include "fmi3_clock_table.inc"
 #else
-enum { NUM_CLOCKS = 0 };
-static const Fmi3Clock FMI3_CLOCKS[1] = {{0u, "", 0.0, 0u, 0u}};
+static const Fmi3Clock FMI3_CLOCKS[1] = {{0u, "", FMU_CLOCK_CONSTANT, 0.0, 0.0, -1, 0u}};
 #endif
+
+static const char *const CLOCK_KIND_NAMES[] = {"constant", "fixed", "tunable", "changing", "countdown", "triggered"};
+
+static int is_periodic(FmuClockKind kind) {
+    return kind == FMU_CLOCK_CONSTANT || kind == FMU_CLOCK_FIXED || kind == FMU_CLOCK_TUNABLE;
+}
 
 /* The index in FMI3_CLOCKS (the model's CLOCK_<name>) of the clock `vr`; -1 with a log line. */
 static int clock_index(const ModelInstance *m, fmi3ValueReference vr) {
@@ -52,11 +73,49 @@ static int clock_index(const ModelInstance *m, fmi3ValueReference vr) {
 int fmi3_clock_periods_are_intervals(const ModelInstance *m) {
     for (int k = 0; k < NUM_CLOCKS; k++) {
         const Fmi3Clock *c = &FMI3_CLOCKS[k];
-        if (m->data.r[c->period] == c->interval) continue;
+        if (c->kind != FMU_CLOCK_CONSTANT || m->data.r[c->period] == c->interval) continue;
         fmu_error(m,
                   "%s: %s = %.17g s is not allowed: it is the interval of the constant "
                   "clock %s, %.17g s",
                   fmu_function(m), fmu_real_name(c->period), m->data.r[c->period], c->name, c->interval);
+        return 0;
+    }
+    return 1;
+}
+
+void fmi3_start_clocks(ModelInstance *m) {
+    for (int k = 0; k < NUM_CLOCKS; k++) {
+        const Fmi3Clock *c = &FMI3_CLOCKS[k];
+        FmuClockState *state = &m->data.clocks[k];
+        state->interval = c->period >= 0 ? m->data.r[c->period] : 0.0;
+        if (c->kind == FMU_CLOCK_CONSTANT)
+            state->qualifier = FMU_INTERVAL_UNCHANGED; /* the importer has it from modelDescription.xml */
+        else
+            state->qualifier = c->period >= 0 ? FMU_INTERVAL_CHANGED : FMU_INTERVAL_NOT_YET_KNOWN;
+    }
+}
+
+void fmu_clock_start(ModelInstance *m, int clock, double interval) {
+    m->data.clocks[clock].interval = interval;
+    m->data.clocks[clock].qualifier = FMU_INTERVAL_CHANGED;
+}
+
+/* After an activation: a tunable clock whose period parameter now differs ticks that far apart. */
+static void follow_tunable_periods(ModelInstance *m) {
+    for (int k = 0; k < NUM_CLOCKS; k++) {
+        const Fmi3Clock *c = &FMI3_CLOCKS[k];
+        if (c->kind == FMU_CLOCK_TUNABLE && m->data.r[c->period] != m->data.clocks[k].interval)
+            fmu_clock_start(m, k, m->data.r[c->period]);
+    }
+}
+
+/* Is every clock of `clocks` of a kind that has (periodic: `periodic_only`) an interval? A line if not. */
+static int have_intervals(const ModelInstance *m, const int clocks[], size_t n, int periodic_only) {
+    for (size_t k = 0; k < n; k++) {
+        const Fmi3Clock *c = &FMI3_CLOCKS[clocks[k]];
+        if (periodic_only ? is_periodic(c->kind) : c->kind != FMU_CLOCK_TRIGGERED) continue;
+        fmu_error(m, "%s: clock %s is a %s clock: it has no %s", fmu_function(m), c->name, CLOCK_KIND_NAMES[c->kind],
+                  periodic_only ? "shift (only periodic clocks have one)" : "interval (the importer triggers it)");
         return 0;
     }
     return 1;
@@ -85,9 +144,12 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
     BEGIN_SE_FUNCTION(fmi3GetIntervalDecimal);
     int clocks[ARRAY_LEN(NUM_CLOCKS)];
     if (!clock_indices(m, vr, nvr, qualifiers ? (void *)intervals : NULL, clocks)) return fmi3Error;
+    if (!have_intervals(m, clocks, nvr, 0)) return fmi3Error;
     for (size_t k = 0; k < nvr; k++) {
-        intervals[k] = FMI3_CLOCKS[clocks[k]].interval;
-        qualifiers[k] = fmi3IntervalUnchanged; /* constant: the importer knows it from modelDescription.xml */
+        FmuClockState *state = &m->data.clocks[clocks[k]];
+        intervals[k] = state->interval;
+        qualifiers[k] = (fmi3IntervalQualifier)state->qualifier;
+        if (state->qualifier == FMU_INTERVAL_CHANGED) state->qualifier = FMU_INTERVAL_UNCHANGED; /* told */
     }
     return fmi3OK;
 }
@@ -97,7 +159,8 @@ fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference v
     BEGIN_SE_FUNCTION(fmi3GetShiftDecimal);
     int clocks[ARRAY_LEN(NUM_CLOCKS)];
     if (!clock_indices(m, vr, nvr, shifts, clocks)) return fmi3Error;
-    for (size_t k = 0; k < nvr; k++) shifts[k] = 0.0; /* every clock ticks first at the start time */
+    if (!have_intervals(m, clocks, nvr, 1)) return fmi3Error;
+    for (size_t k = 0; k < nvr; k++) shifts[k] = FMI3_CLOCKS[clocks[k]].shift;
     return fmi3OK;
 }
 
@@ -107,7 +170,15 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
     BEGIN_SE_FUNCTION(fmi3ActivateModelPartition);
     const int clock = clock_index(m, clockReference);
     if (clock < 0) return fmi3Error;
-    return (fmi3Status)fmu_activate_partition(m, clock, activationTime);
+    /* an aperiodic clock's interval is used up by its tick: unknown unless the partition sets one */
+    const FmuClockState before = m->data.clocks[clock];
+    if (!is_periodic(FMI3_CLOCKS[clock].kind)) m->data.clocks[clock].qualifier = FMU_INTERVAL_NOT_YET_KNOWN;
+    const FmuStatus status = fmu_activate_partition(m, clock, activationTime);
+    if (status > FMU_WARNING)
+        m->data.clocks[clock] = before; /* the transaction rolled back to after the change above */
+    else
+        follow_tunable_periods(m);
+    return (fmi3Status)status;
 }
 
 /* The clock functions every build refuses (their arguments are ignored). */

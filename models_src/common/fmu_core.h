@@ -72,6 +72,30 @@ enum { NUM_FMU_STATES = 9 };
 
 #define ARRAY_LEN(n) ((n) > 0 ? (n) : 1)
 
+#ifndef NUM_CLOCKS
+#define NUM_CLOCKS 0 /* a build without clocks (variables.h of Scheduled Execution defines it) */
+#endif
+
+/* An input clock's kind: FMI 3.0 intervalVariability (fmugen's CLOCK_KINDS). */
+typedef enum {
+    FMU_CLOCK_CONSTANT,
+    FMU_CLOCK_FIXED,
+    FMU_CLOCK_TUNABLE,
+    FMU_CLOCK_CHANGING,
+    FMU_CLOCK_COUNTDOWN,
+    FMU_CLOCK_TRIGGERED
+} FmuClockKind;
+
+/* What the next fmi3GetIntervalDecimal says of a clock (the numbers of fmi3IntervalQualifier). */
+enum { FMU_INTERVAL_NOT_YET_KNOWN = 0, FMU_INTERVAL_UNCHANGED = 1, FMU_INTERVAL_CHANGED = 2 };
+
+/* A clock at run time: its interval [s] (periodic: between ticks; changing and countdown: from the
+ * activation that set it to the next tick) and the qualifier the importer is told next. */
+typedef struct {
+    double interval;
+    int qualifier;
+} FmuClockState;
+
 /* Everything an FMU state must capture, as plain data (strings are kept beside it). */
 typedef struct {
     double time;
@@ -92,6 +116,7 @@ typedef struct {
     uint32_t u32[ARRAY_LEN(NUM_UINT32)];
     int64_t i64[ARRAY_LEN(NUM_INT64)];
     uint64_t u64[ARRAY_LEN(NUM_UINT64)];
+    FmuClockState clocks[ARRAY_LEN(NUM_CLOCKS)]; /* Scheduled Execution (fmi3_scheduled.c) */
     ModelData model;
 } InstanceData;
 

@@ -66,6 +66,10 @@
  *                           its clock cannot have at t; FMU_ERROR is a failure (the error state);
  *                           FMU_WARNING an activation done, as for model_step (one transaction).
  *
+ *   and may call, in a partition, fmu_clock_start(m, CLOCK_<name>, interval): the next tick of a
+ *   changing or countdown clock is `interval` seconds after the activation (the importer learns it
+ *   from fmi3GetIntervalDecimal, qualifier fmi3IntervalChanged).
+ *
  * All instance data lives in ModelInstance: no global or static mutable state, so instances in one
  * process, on different threads, are independent.
  */
@@ -102,6 +106,7 @@ FmuStatus model_outputs(ModelInstance *m);
 #endif
 #ifdef FMI3_SCHEDULED_EXECUTION
 FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int inputs_set);
+void fmu_clock_start(ModelInstance *m, int clock, double interval);
 #endif
 #ifdef MODEL_EXCHANGE
 void model_get_states(const ModelInstance *m, double x[]);

@@ -214,8 +214,10 @@ def _clock_variables(parent: ET.Element, model: Model) -> None:
             description=clock.description,
             causality="input",
             variability="discrete",
-            intervalVariability="constant",
-            intervalDecimal=clock.interval,
+            intervalVariability=clock.kind,
+            # periodic: the (start) interval and shift; the other kinds' intervals are the FMU's or none
+            intervalDecimal=clock.interval if clock.periodic else None,
+            shiftDecimal=clock.shift if clock.periodic and clock.shift else None,
             priority=clock.priority,
         )
 

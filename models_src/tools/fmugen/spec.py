@@ -52,10 +52,15 @@ local) makes it an event indicator: the importer locates a state event where it 
 computes it in model_evaluate and handles the event (and its time events) in
 model_update_discrete_states (MODEL_HAS_EVENTS in its model.h; common/fmu_instance.h).
 
-Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per constant periodic input clock, with
-``name``, ``period`` (a fixed Real parameter whose start value is the interval), ``priority``
-(distinct, smallest first), ``description`` and ``variables`` (the inputs and outputs of its model
-partition). A model with clocks gets a Scheduled Execution FMU beside its Co-Simulation ones.
+Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per input clock, with ``name``,
+``priority`` (distinct, smallest first), ``description``, ``variables`` (the inputs and outputs of
+its model partition) and optionally ``interval_variability`` (FMI 3.0 intervalVariability, default
+"constant"; CLOCK_KINDS) and ``shift`` [s] (periodic clocks: the first tick after the start time).
+``period`` names the Real parameter that is the interval: a fixed one for constant and fixed
+clocks, a tunable one for tunable clocks, a fixed one holding the first interval (from the start
+time) for changing clocks; countdown clocks (the model starts each countdown, fmu_clock_start) and
+triggered clocks (the importer triggers them) have none. A model with clocks gets a Scheduled
+Execution FMU beside its Co-Simulation ones.
 """
 
 from __future__ import annotations
@@ -176,14 +181,20 @@ class Scalar:
 
 @dataclass
 class Clock:
-    """A constant periodic input clock of the Scheduled Execution FMU and its model partition."""
+    """An input clock of the Scheduled Execution FMU and its model partition."""
 
     name: str
-    period: str  # the fixed Real parameter whose start value is the interval
-    interval: float  # [s]
+    period: str | None  # the Real parameter that is the (first) interval; None: countdown, triggered
+    interval: float  # [s] the period's start value (0: no period)
     priority: int
     description: str
     variables: list[str]  # base names of the partition's inputs and outputs
+    kind: str = "constant"  # FMI 3.0 intervalVariability
+    shift: float = 0.0  # [s] periodic clocks: first tick after the start time
+
+    @property
+    def periodic(self) -> bool:
+        return self.kind in PERIODIC_CLOCKS
 
 
 @dataclass
@@ -532,7 +543,30 @@ def _event_indicator(var: dict, is_array: bool, where: str) -> bool:
     return flag
 
 
-CLOCK_KEYS = {"name", "period", "priority", "description", "variables"}
+CLOCK_KEYS = {"name", "priority", "description", "variables"}
+CLOCK_OPTIONAL_KEYS = {"period", "interval_variability", "shift"}
+PERIODIC_CLOCKS = ("constant", "fixed", "tunable")
+# intervalVariability -> the variability its period parameter has (None: the clock has no period)
+CLOCK_KINDS = {"constant": "fixed", "fixed": "fixed", "tunable": "tunable", "changing": "fixed"}
+CLOCK_KINDS.update(countdown=None, triggered=None)
+
+
+def _clock_period(spec: dict, kind: str, by_name: dict, where: str):
+    """The clock's period parameter (None for a kind without one), checked against its kind."""
+    variability = CLOCK_KINDS[kind]
+    period = spec.get("period")
+    if variability is None:
+        if period is not None:
+            raise SpecError(f"{where}: a {kind} clock has no period (found period = {period!r})")
+        return None
+    parameter = by_name.get(period)
+    if (
+        parameter is None
+        or (parameter.type, parameter.causality, parameter.variability) != ("Real", "parameter", variability)
+        or not (parameter.start > 0.0)
+    ):
+        raise SpecError(f"{where}: period {period!r} is not a {variability} Real parameter with a positive start")
+    return parameter
 
 
 def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> list[Clock]:
@@ -541,18 +575,21 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
     clocks = []
     for k, spec in enumerate(specs):
         where = f"{toml_path}: clock #{k + 1} ({spec.get('name', '?')})"
-        if set(spec) != CLOCK_KEYS:
-            raise SpecError(f"{where}: needs exactly the keys {sorted(CLOCK_KEYS)}, has {sorted(spec)}")
-        name, period, priority = spec["name"], spec["period"], spec["priority"]
+        if not CLOCK_KEYS <= set(spec) <= CLOCK_KEYS | CLOCK_OPTIONAL_KEYS:
+            raise SpecError(
+                f"{where}: needs the keys {sorted(CLOCK_KEYS)} and may have {sorted(CLOCK_OPTIONAL_KEYS)}, "
+                f"has {sorted(spec)}"
+            )
+        name, priority = spec["name"], spec["priority"]
+        kind = spec.get("interval_variability", "constant")
+        if kind not in CLOCK_KINDS:
+            raise SpecError(f"{where}: interval_variability {kind!r} is not one of {sorted(CLOCK_KINDS)}")
         if not str(name).isidentifier() or name in arrays or name in [c.name for c in clocks]:
             raise SpecError(f"{where}: name {name!r} is not an identifier of its own")
-        parameter = by_name.get(period)
-        if (
-            parameter is None
-            or (parameter.type, parameter.causality, parameter.variability) != ("Real", "parameter", "fixed")
-            or not (parameter.start > 0.0)
-        ):
-            raise SpecError(f"{where}: period {period!r} is not a fixed Real parameter with a positive start")
+        parameter = _clock_period(spec, kind, by_name, where)
+        shift = spec.get("shift", 0.0)
+        if "shift" in spec and (kind not in PERIODIC_CLOCKS or not isinstance(shift, float) or not shift >= 0.0):
+            raise SpecError(f"{where}: shift {shift!r} is not a non-negative float of a periodic clock")
         if not isinstance(priority, int) or priority < 0 or priority in [c.priority for c in clocks]:
             raise SpecError(f"{where}: priority {priority!r} is not a non-negative integer of its own")
         for v in spec["variables"]:
@@ -564,11 +601,13 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
         clocks.append(
             Clock(
                 name=name,
-                period=period,
-                interval=parameter.start,
+                period=parameter.name if parameter else None,
+                interval=parameter.start if parameter else 0.0,
                 priority=priority,
                 description=spec["description"],
                 variables=list(spec["variables"]),
+                kind=kind,
+                shift=shift,
             )
         )
     return clocks
