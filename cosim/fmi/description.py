@@ -12,7 +12,10 @@ value-reference arrays; cosim/fmi/fmi3.py translates calls on those scalars into
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import fmpy
 from fmpy.model_description import ScalarVariable
@@ -126,3 +129,75 @@ def start_values(md) -> dict[int, list]:
         for v in md.modelVariables
         if v.type in SCALAR_TYPE_OF and v.causality in ("parameter", "input") and v.start is not None
     }
+
+
+# ------------------------------------------------------------------------------ input clocks (SE)
+# The clock kinds (FMI 3.0 intervalVariability) the master schedules, and which the FMU tells the
+# importer the intervals of with fmi3GetIntervalDecimal (the others: modelDescription.xml, or none)
+PERIODIC_CLOCKS = ("constant", "fixed", "tunable")
+CLOCK_KINDS = PERIODIC_CLOCKS + ("changing", "countdown", "triggered")
+ASKED_CLOCKS = ("fixed", "tunable", "changing", "countdown")
+
+
+@dataclass(frozen=True)
+class InputClock:
+    """An input clock of a Scheduled Execution FMU, as its modelDescription.xml declares it."""
+
+    name: str
+    vr: int
+    kind: str  # intervalVariability
+    interval: float  # [s] of modelDescription.xml (constant clocks; 0 where not given)
+    shift: float  # [s] after the start time (periodic clocks)
+    priority: int
+
+    @property
+    def periodic(self) -> bool:
+        return self.kind in PERIODIC_CLOCKS
+
+
+def _model_description_root(fmu_path):
+    path = Path(fmu_path)
+    if path.is_dir():
+        return ET.parse(path / "modelDescription.xml").getroot()
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def _input_clock(a: dict) -> InputClock:
+    """One <Clock>'s attributes as a clock the master schedules; ValueError saying why not."""
+    name, kind = a.get("name"), a.get("intervalVariability")
+    if a.get("causality") != "input":
+        raise ValueError(
+            f"clock {name}: a clock of causality {a.get('causality')!r} is not scheduled (input clocks only)"
+        )
+    if kind not in CLOCK_KINDS:
+        raise ValueError(f"clock {name}: intervalVariability {kind!r} is not one of {', '.join(CLOCK_KINDS)}")
+    if "priority" not in a:
+        raise ValueError(f"clock {name}: no priority, which Scheduled Execution needs to order activations")
+    if kind == "constant" and "intervalDecimal" not in a:
+        raise ValueError(f"clock {name}: a constant clock without intervalDecimal (fractions are not read)")
+    return InputClock(
+        name,
+        int(a["valueReference"]),
+        kind,
+        float(a.get("intervalDecimal", 0.0)),
+        float(a.get("shiftDecimal", 0.0)),
+        int(a["priority"]),
+    )
+
+
+def input_clocks(fmu_path) -> list[InputClock]:
+    """The input clocks of the Scheduled Execution FMU at ``fmu_path`` (its .fmu or unzipped folder),
+    in priority order (fmpy reads no interval or priority, so from the XML). ValueError naming every
+    clock the master cannot schedule, and why."""
+    clocks, problems = [], []
+    for c in _model_description_root(fmu_path).iter("Clock"):
+        try:
+            clocks.append(_input_clock(c.attrib))
+        except ValueError as exc:
+            problems.append(str(exc))
+    if not clocks and not problems:
+        problems.append("a Scheduled Execution FMU without input clocks has nothing to schedule")
+    if problems:
+        raise ValueError("; ".join(problems))
+    return sorted(clocks, key=lambda c: c.priority)

@@ -11,27 +11,37 @@ order (smallest value first, as the standard has it). Values are exchanged with 
 at the communication points as before: the inputs set there are the partitions' inputs from their
 next activation on, the outputs read there are those of the last activation before.
 
-Clocks: constant periodic input clocks (intervalVariability "constant"), their intervals, shifts
-and priorities read from modelDescription.xml; activation i of a clock is at startTime + shift +
-i*interval, computed from i, never accumulated. An activation within ``TIME_WINDOW`` intervals of
-the communication point t is at t itself, so the partitions see the master's own time there.
-Another kind of clock is refused when the FMU is loaded.
+Clocks: input clocks of every kind (FMI 3.0 intervalVariability, cosim/fmi/description.py
+input_clocks), in the FMU's priorities; the activations of each:
+  constant         startTime + shift + i*interval, from modelDescription.xml;
+  fixed, tunable   the same, their interval (fmi3GetIntervalDecimal) and shift (fmi3GetShiftDecimal)
+                   the FMU's after initialization; when a tunable clock's interval changes
+                   (qualifier fmi3IntervalChanged after an activation), its ticks go on that far apart
+                   from its latest tick (the first of them after the current time);
+  changing,        the FMU announces each next tick (fmi3IntervalChanged) after initialization or
+  countdown        an activation, the interval counted from then; none while it says
+                   fmi3IntervalNotYetKnown (a countdown not started, or used up by its tick);
+  triggered        the importer's own trigger: the times of the instance's ``clock_triggers`` in
+                   the system file (cosim/model/system.py), e.g. clock_triggers = { trig = [0.3] }.
+A periodic tick is computed from its index, never accumulated. The FMU is asked for the intervals
+of its fixed, tunable, changing and countdown clocks after initialization and after every
+activation. A clock the master cannot schedule (an output clock, no priority, ...) is refused when
+the system file is loaded, in its one-pass list of problems.
 
 ``activations``: per clock name, the times of its activations so far (an ``array('d')``).
 """
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
+import math
 from array import array
-from ctypes import c_bool, c_char_p, c_double, c_int, c_uint32, c_void_p
-from dataclasses import dataclass
-from pathlib import Path
+from collections.abc import Sequence
+from ctypes import POINTER, byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint32, c_void_p
 
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .base import WARNING
-from .description import is_scheduled
+from .base import ERROR, WARNING, LogLine3
+from .description import ASKED_CLOCKS, InputClock, input_clocks, is_scheduled
 from .fmi3 import Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
@@ -43,79 +53,123 @@ PROTOTYPES_SE = {
         [c_char_p, c_char_p, c_char_p, c_bool, c_bool, c_void_p, fmi3LogMessageCallback, c_void_p, c_void_p, c_void_p],
     ),
     "fmi3ActivateModelPartition": (c_int, [c_void_p, c_uint32, c_double]),
+    "fmi3GetIntervalDecimal": (c_int, [c_void_p, POINTER(c_uint32), c_size_t, POINTER(c_double), POINTER(c_int)]),
+    "fmi3GetShiftDecimal": (c_int, [c_void_p, POINTER(c_uint32), c_size_t, POINTER(c_double)]),
 }
 
 
-@dataclass(frozen=True)
-class InputClock:
-    name: str
-    vr: int
-    interval: float  # [s]
-    shift: float  # [s] after the start time
-    priority: int
-
-    def time(self, i: int) -> float:
-        return START_TIME + self.shift + i * self.interval
+INTERVAL_NOT_YET_KNOWN, INTERVAL_UNCHANGED, INTERVAL_CHANGED = 0, 1, 2  # fmi3IntervalQualifier
 
 
-def input_clocks(unzip_dir: str | Path) -> list[InputClock]:
-    """The FMU's input clocks in priority order (fmpy reads no interval or priority, so from the XML)."""
-    root = ET.parse(Path(unzip_dir) / "modelDescription.xml").getroot()
-    clocks = []
-    for c in root.iter("Clock"):
-        a = c.attrib
-        if a.get("causality") != "input":
-            continue
-        if a.get("intervalVariability") != "constant" or "intervalDecimal" not in a or "priority" not in a:
-            raise ValueError(
-                f"clock {a.get('name')}: only constant periodic input clocks with intervalDecimal and "
-                f"priority are scheduled, not intervalVariability = {a.get('intervalVariability')!r}"
-            )
-        clocks.append(
-            InputClock(
-                a["name"],
-                int(a["valueReference"]),
-                float(a["intervalDecimal"]),
-                float(a.get("shiftDecimal", 0.0)),
-                int(a["priority"]),
-            )
-        )
-    if not clocks:
-        raise ValueError("a Scheduled Execution FMU without input clocks has nothing to schedule")
-    return sorted(clocks, key=lambda c: c.priority)
+class ClockTicks:
+    """When one clock ticks next (``time``), and what it is told after a tick or an interval."""
+
+    def __init__(self, clock: InputClock, triggers: Sequence[float] = ()):
+        self.clock = clock
+        self.base, self.interval, self.index = START_TIME + clock.shift, clock.interval, 0  # periodic
+        self.next = math.inf  # aperiodic: the announced tick
+        self.triggers = sorted(triggers)
+        self.last: float | None = None
+
+    @property
+    def time(self) -> float:
+        kind = self.clock.kind
+        if kind == "triggered":
+            return self.triggers[self.index] if self.index < len(self.triggers) else math.inf
+        if self.clock.periodic:
+            return self.base + self.index * self.interval if self.interval > 0 else math.inf
+        return self.next
+
+    def ticked(self, at: float) -> None:
+        self.last = at
+        if self.clock.periodic or self.clock.kind == "triggered":
+            self.index += 1
+        else:
+            self.next = math.inf  # used up: the FMU announces the next
+
+    def announced(self, interval: float, now: float) -> None:
+        """fmi3IntervalChanged: a periodic clock's new spacing from its latest tick (the first after
+        ``now``), an aperiodic clock's next tick ``interval`` after now."""
+        if not self.clock.periodic:
+            self.next = now + interval
+            return
+        if self.last is not None:
+            self.base = self.last
+            self.index = max(1, math.ceil((now - self.last) / interval - TIME_WINDOW))
+        self.interval = interval
 
 
 class Scheduler:
     """The activations of one instance's clocks, step by step (see the module doc)."""
 
-    def __init__(self, instance: ScheduledInstance, clocks: list[InputClock]):
-        self.instance, self.clocks = instance, clocks
-        self.activate = instance.dll.fmi3ActivateModelPartition
-        self.window = TIME_WINDOW * min(c.interval for c in clocks)
+    def __init__(self, instance: ScheduledInstance, clocks: list[InputClock], triggers: dict[str, Sequence[float]]):
+        self.instance, self.clocks, self.triggers = instance, clocks, triggers
+        dll = instance.dll
+        self.activate = dll.fmi3ActivateModelPartition
+        self.get_intervals, self.get_shifts = dll.fmi3GetIntervalDecimal, dll.fmi3GetShiftDecimal
+        self.asked = [k for k, c in enumerate(clocks) if c.kind in ASKED_CLOCKS]
+        n = len(self.asked)
+        self.asked_vrs = (c_uint32 * n)(*[clocks[k].vr for k in self.asked])
+        self.intervals, self.qualifiers = (c_double * n)(), (c_int * n)()
+        constant = [c.interval for c in clocks if c.kind == "constant"]
+        self.window = TIME_WINDOW * min(constant) if constant else None
         self.reset()
 
     def reset(self) -> None:
-        self.next = [0] * len(self.clocks)
+        self.ticks = [ClockTicks(c, self.triggers.get(c.name, ())) for c in self.clocks]
+        self.started = False
         self.activations = {c.name: array("d") for c in self.clocks}
 
+    def _start(self, component) -> int:
+        """After initialization: the shifts of the fixed and tunable clocks, every asked interval."""
+        for k in self.asked:
+            if self.clocks[k].kind in ("fixed", "tunable"):
+                shift = c_double()
+                status = self.get_shifts(component, byref(c_uint32(self.clocks[k].vr)), 1, byref(shift))
+                if status > WARNING:
+                    return status
+                self.ticks[k].base = START_TIME + shift.value
+        self.started = True
+        return self._ask(component, START_TIME)
+
+    def _ask(self, component, now: float) -> int:
+        """The FMU's intervals of its fixed, tunable, changing and countdown clocks, at ``now``."""
+        if not self.asked:
+            return 0
+        status = self.get_intervals(component, self.asked_vrs, len(self.asked), self.intervals, self.qualifiers)
+        if status > WARNING:
+            return status
+        for j, k in enumerate(self.asked):
+            q, ticks = self.qualifiers[j], self.ticks[k]
+            if q == INTERVAL_CHANGED:
+                ticks.announced(self.intervals[j], now)
+            elif q == INTERVAL_NOT_YET_KNOWN and ticks.clock.periodic:
+                message = f"the periodic clock {ticks.clock.name}'s interval is not yet known at t = {now} s"
+                self.instance.log.append(LogLine3("Error", "master", message))
+                return ERROR
+        return status
+
     def step(self, component, t: float, h: float, no_set_prior: int = 1) -> int:
-        """Every activation in [t, t + h): the earliest instant first, its clocks by priority."""
-        end = t + h - self.window
-        clocks, nxt = self.clocks, self.next
+        """Every activation in [t, t + h): the earliest instant first, its clocks by priority, the
+        FMU asked for its intervals after each."""
+        if not self.started and (status := self._start(component)) > WARNING:
+            return status
+        window = self.window or TIME_WINDOW * h
+        end = t + h - window
         while True:
-            times = [c.time(i) for c, i in zip(clocks, nxt)]
+            times = [ticks.time for ticks in self.ticks]
             first = min(times)
             if first >= end:
                 return 0
-            for k, c in enumerate(clocks):
-                if times[k] > first + self.window:
-                    continue
-                at = t if abs(times[k] - t) <= self.window else times[k]
-                status = self.activate(component, c.vr, at)
-                if status > WARNING:
-                    return status
-                self.activations[c.name].append(at)
-                nxt[k] += 1
+            k = next(k for k, at in enumerate(times) if at <= first + window)  # clocks in priority order
+            at = t if abs(times[k] - t) <= window else times[k]
+            status = self.activate(component, self.clocks[k].vr, at)
+            if status > WARNING:
+                return status
+            self.activations[self.clocks[k].name].append(at)
+            self.ticks[k].ticked(at)
+            if (status := self._ask(component, at)) > WARNING:
+                return status
 
 
 class ScheduledInstance(Instance3):
@@ -124,10 +178,18 @@ class ScheduledInstance(Instance3):
 
     instantiate_function = "fmi3InstantiateScheduledExecution"
 
-    def __init__(self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False):
+    def __init__(
+        self,
+        name: str,
+        unzip_dir: str,
+        md,
+        log_lines: int | None = 20,
+        logging_on: bool = False,
+        clock_triggers: dict[str, Sequence[float]] | None = None,
+    ):
         clocks = input_clocks(unzip_dir)
         super().__init__(name, unzip_dir, md, log_lines, logging_on)
-        self.scheduler = Scheduler(self, clocks)
+        self.scheduler = Scheduler(self, clocks, clock_triggers or {})
         self.fn["DoStep"] = self.raw.fmi2DoStep = self.scheduler.step
 
     def _instantiate(self, resources: bytes, logging_on: bool):
@@ -154,7 +216,9 @@ class ScheduledInstance(Instance3):
         super().fail(function, time, status, what)
 
 
-def instance_for(name: str, unzip_dir: str, md, log_lines: int | None) -> Instance3:
-    """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU."""
-    cls = ScheduledInstance if is_scheduled(md) else Instance3
-    return cls(name, unzip_dir, md, log_lines)
+def instance_for(name: str, unzip_dir: str, md, log_lines: int | None, clock_triggers: dict | None = None) -> Instance3:
+    """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU (its
+    triggered clocks fired at ``clock_triggers``' times)."""
+    if is_scheduled(md):
+        return ScheduledInstance(name, unzip_dir, md, log_lines, clock_triggers=clock_triggers)
+    return Instance3(name, unzip_dir, md, log_lines)
