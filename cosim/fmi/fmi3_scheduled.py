@@ -102,8 +102,8 @@ class ClockTicks:
 class Scheduler:
     """The activations of one instance's clocks, step by step (see the module doc)."""
 
-    def __init__(self, instance: ScheduledInstance, clocks: list[InputClock], triggers: dict[str, Sequence[float]]):
-        self.instance, self.clocks, self.triggers = instance, clocks, triggers
+    def __init__(self, instance: ScheduledInstance, clocks: list[InputClock], triggers: dict | None = None):
+        self.instance, self.clocks, self.triggers = instance, clocks, triggers or {}
         dll = instance.dll
         self.activate = dll.fmi3ActivateModelPartition
         self.get_intervals, self.get_shifts = dll.fmi3GetIntervalDecimal, dll.fmi3GetShiftDecimal

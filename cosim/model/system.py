@@ -42,14 +42,14 @@ from __future__ import annotations
 import math
 import os
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from ..fmi.description import is_fmi3, is_scheduled, scalar_variables
+from ..fmi.description import input_clocks, is_fmi3, is_scheduled, scalar_variables
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
 
 PathLike = str | os.PathLike
@@ -70,7 +70,7 @@ TOP_KEYS = {
     "record",
     "checkpoint",
 }
-INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate"}
+INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate", "clock_triggers"}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
 # What an in-memory recording may hold (cosim/results/recorder.py allocates it for the whole run at once);
 # a run streamed to a results folder is bounded by the folder's free space instead (cosim/results/stream.py).
@@ -128,6 +128,8 @@ class Instance:
     step_ticks: int
     parameters: dict[str, Value]  # scalar name -> value (already type-checked)
     isolate: bool = False  # run in a worker process of its own (cosim/fmi/isolation.py)
+    # Scheduled Execution: triggered clock name -> the times [s] the master's trigger fires it
+    clock_triggers: dict[str, tuple[float, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -247,6 +249,12 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     if md.coSimulation is None and not is_scheduled(md):
         chk.error(where, f"{path} has no Co-Simulation (or FMI 3.0 Scheduled Execution) interface")
         return None
+    if is_scheduled(md):
+        try:
+            input_clocks(path)
+        except ValueError as exc:
+            chk.error(where, f"{path}: the master cannot schedule it: {exc}")
+            return None
     # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
     variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
@@ -346,10 +354,40 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             chk.error(f"{where} field 'isolate'", f"{isolate!r} is not true or false")
         elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/fmi/isolation.py) speaks FMI 2.0
             chk.error(f"{where} field 'isolate'", f"true: {fmu.path.name} is an FMI 3.0 FMU; isolation is for FMI 2.0")
+        triggers = _clock_triggers(
+            spec.get("clock_triggers", {}), fmu, f"{where} field 'clock_triggers'", base_tick, chk
+        )
         instances[name] = Instance(
-            name=name, fmu=fmu, step_ticks=step_ticks, parameters=params, isolate=isolate is True
+            name=name,
+            fmu=fmu,
+            step_ticks=step_ticks,
+            parameters=params,
+            isolate=isolate is True,
+            clock_triggers=triggers,
         )
     return instances
+
+
+def _clock_triggers(given, fmu: Fmu, where: str, base_tick, chk: _Checker) -> dict:
+    """clock_triggers = { clock = [t, ...] }: the times, on the base tick, the master's trigger fires
+    each triggered input clock of a Scheduled Execution FMU (cosim/fmi/fmi3_scheduled.py)."""
+    if not given:
+        return {}
+    triggered = [c.name for c in input_clocks(fmu.path) if c.kind == "triggered"] if is_scheduled(fmu.md) else []
+    if not isinstance(given, dict):
+        chk.error(where, f"{given!r} is not a table of clock name = [times]")
+        return {}
+    out = {}
+    for clock, times in given.items():
+        if clock not in triggered:
+            chk.error(f"{where} {clock!r}", f"not a triggered input clock of {fmu.path.name} ({triggered or 'none'})")
+        elif not isinstance(times, list):
+            chk.error(f"{where} {clock!r}", f"{times!r} is not a list of times (s)")
+        else:
+            ticks = [chk.ticks(f"{where} {clock!r}", t, base_tick) for t in times]
+            if None not in ticks:
+                out[clock] = tuple(sorted(k * base_tick for k in ticks))
+    return out
 
 
 def _endpoint(text, where: str, instances: dict, chk: _Checker):
