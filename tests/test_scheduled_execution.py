@@ -437,7 +437,8 @@ def test_a_failed_activation_in_the_master_names_the_function(tmp_path):
         inst.setup_and_enter_initialization(1.0)
         inst.exit_initialization()
         assert inst.scheduler.step(inst.component, 0.0, 2e-4) == OK
-        inst.scheduler.next = [0, 0, 0]  # a scheduler that would run the same ticks again
+        for ticks in inst.scheduler.ticks:  # a scheduler that would run the same ticks again
+            ticks.index = 0
         status = inst.scheduler.step(inst.component, 0.0, 2e-4)
         assert status == ERROR and "it ran already" in inst.log_text()[-1]
         with pytest.raises(FmuError, match="fmi3ActivateModelPartition"):
@@ -513,7 +514,7 @@ CLOCK = {"name": "c", "period": "T", "priority": 0, "description": "a clock", "v
         ({"variables": ["T"]}, "'T' is not an input or output"),
         ({"name": "u"}, "is not an identifier of its own"),
         ({"priority": -1}, "is not a non-negative integer"),
-        ({"extra": 1}, "needs exactly the keys"),
+        ({"extra": 1}, "needs the keys .* and may have"),
     ],
 )
 def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path, change, why):

@@ -49,7 +49,8 @@ FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int in
     case CLOCK_tunable_clock: return count(m, VR_n_tunable, VR_t_tunable, t);
     case CLOCK_changing_clock:
         status = count(m, VR_n_changing, VR_t_changing, t);
-        if (status == FMU_OK) fmu_clock_start(m, CLOCK_changing_clock, (i[VR_n_changing] + 1) * m->data.r[VR_T_changing]);
+        if (status == FMU_OK)
+            fmu_clock_start(m, CLOCK_changing_clock, (i[VR_n_changing] + 1) * m->data.r[VR_T_changing]);
         return status;
     case CLOCK_countdown_clock: return count(m, VR_n_countdown, VR_t_countdown, t);
     default:

@@ -90,8 +90,7 @@ void fmi3_start_clocks(ModelInstance *m) {
         state->interval = c->period >= 0 ? m->data.r[c->period] : 0.0;
         if (c->kind == FMU_CLOCK_CONSTANT)
             state->qualifier = FMU_INTERVAL_UNCHANGED; /* the importer has it from modelDescription.xml */
-        else
-            state->qualifier = c->period >= 0 ? FMU_INTERVAL_CHANGED : FMU_INTERVAL_NOT_YET_KNOWN;
+        else state->qualifier = c->period >= 0 ? FMU_INTERVAL_CHANGED : FMU_INTERVAL_NOT_YET_KNOWN;
     }
 }
 
@@ -176,8 +175,7 @@ fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference 
     const FmuStatus status = fmu_activate_partition(m, clock, activationTime);
     if (status > FMU_WARNING)
         m->data.clocks[clock] = before; /* the transaction rolled back to after the change above */
-    else
-        follow_tunable_periods(m);
+    else follow_tunable_periods(m);
     return (fmi3Status)status;
 }
 
