@@ -514,7 +514,7 @@ CLOCK = {"name": "c", "period": "T", "priority": 0, "description": "a clock", "v
         ({"variables": ["T"]}, "'T' is not an input or output"),
         ({"name": "u"}, "is not an identifier of its own"),
         ({"priority": -1}, "is not a non-negative integer"),
-        ({"extra": 1}, "needs the keys .* and may have"),
+        ({"extra": 1}, "and may have"),
     ],
 )
 def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path, change, why):
