@@ -4,7 +4,7 @@
     result = run_system(load_system("cosim/mrobot/systems/draw_m.toml"), out_dir="results/draw_m")
     result["arm.q[1]"], result.summary["real_time_factor"]
 
-Packages, each importing only those below it (tests/test_dependency_direction.py): mrobot (the
+Packages, each importing only those below it (tests/tooling/test_dependency_direction.py): mrobot (the
 MRobot application: scenarios, figures and video, the render pool, sweeps, system files, paths),
 api (run_system), interop (SSP export), results (atomic IO, recorders, the results command),
 engine (the master, transfers, observers, coupling, checkpoints, the Python and compiled loops),

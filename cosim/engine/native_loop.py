@@ -7,7 +7,7 @@ buffers and get/set groups (cosim/engine/transfers.py) and samplers with their c
 objects, plus the raw ``fmi2DoStep`` / ``fmi2Get*`` / ``fmi2Set*`` function pointers of each
 instance and its component handle, to ``cosim_run_periods``, which walks the same table in C.
 Because it is the same calls on the same memory in the same order, the results are
-bit-identical to the Python loop (tests/test_native.py checks it).
+bit-identical to the Python loop (tests/engine/test_native.py checks it).
 
 An FMI 3.0 instance (cosim/fmi/fmi3.py's Instance3) gives the Python loop FMI 2.0-shaped callables
 that translate each call into fmi3 calls on whole array variables; here the loop gets those fmi3

@@ -1,5 +1,5 @@
 """The op table walked in Python: the readable reference loop the compiled one (native_loop.py,
-native/cosim_loop.c) is held to bit for bit (tests/test_native.py), and the transfers of
+native/cosim_loop.c) is held to bit for bit (tests/engine/test_native.py), and the transfers of
 initialization for either engine (cosim/engine/master.py).
 
 It walks the flat op table of cosim/model/schedule.py: per tick offset of a period its GETs, SETs

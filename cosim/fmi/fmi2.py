@@ -2,7 +2,7 @@
 master's FMI 2.0 instances (on cosim/fmi/base.py's Instance).
 
 Everything that talks to an FMI 2.0 binary goes through here: the master (cosim/fmi/loading.py), the
-drive's test rig (analysis/drive/fmu_rig.py), the test harnesses (tests/fmu_harness.py,
+drive's test rig (analysis/drive/fmu_rig.py), the test harnesses (tests/helpers/fmu_harness.py,
 tests/c/fmi2_raw.py). fmpy extracts the FMU, reads its model description, loads its library and
 offers checked calls (``Slave.fmu``: fmpy's FMU2Slave, raising on a failed call); the raw
 functions of the same library, typed once from ``PROTOTYPES``, are ``Slave.raw`` (the bare status,

@@ -7,7 +7,7 @@
  *
  * Which call is allowed in which state is the table of FMI 2.0 sections 4.2.4 and 3.2.3, kept in
  * fmi2_states.h: every entry point begins with BEGIN_FUNCTION, which checks the function's row and
- * names the call for the core's log lines. tests/test_fmi_robustness.py checks that table against the
+ * names the call for the core's log lines. tests/fmu/test_fmi_robustness.py checks that table against the
  * standard's and every entry point against it. The errors are the core's (fmu_core.h): a refused
  * argument changes nothing; a failure of the model in a step rolls the values back to the last
  * successful communication point and enters the error state, from which only fmi2Reset,

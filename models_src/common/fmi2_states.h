@@ -6,7 +6,7 @@
  * states both share; the few functions of one interface whose rows hold shared states (the status
  * inquiries, the state-vector getters) also check the instance's interface.
  *
- * fmi2_layer.c refuses a call outside its row (BEGIN_FUNCTION), and tests/test_fmi_robustness.py
+ * fmi2_layer.c refuses a call outside its row (BEGIN_FUNCTION), and tests/fmu/test_fmi_robustness.py
  * reads this file and checks every row against the standard's table written out there, so keep the
  * plain form: one `#define MASK_<function> <states>` per row, states joined with `|`.
  *

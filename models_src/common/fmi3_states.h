@@ -8,7 +8,7 @@
  * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
  * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
  * intermediate update, no clocks, no structural parameters) only ever is in one of them. fmi3_layer.c refuses a call
- * outside its row (BEGIN_FMI3_FUNCTION); tests/test_fmi3.py reads this file, checks every row against
+ * outside its row (BEGIN_FMI3_FUNCTION); tests/fmu/test_fmi3.py reads this file, checks every row against
  * the standard's table written out there, and calls every function in every state. Keep the plain
  * form: one `#define MASK_<function> <states>` per row, states joined with `|`.
  *
@@ -91,7 +91,7 @@
  * refuses the other clock functions in every state: it has no output clocks (fmi3GetClock), its
  * clocks are constant (fmi3SetInterval*, fmi3SetShift*) and do not support fractions
  * (fmi3GetIntervalFraction, fmi3GetShiftFraction), and fmi3SetClock is not for Scheduled Execution.
- * tests/test_scheduled_execution.py checks these rows against the standard's and calls every
+ * tests/engine/test_scheduled_execution.py checks these rows against the standard's and calls every
  * function of both tables in every state. Clock Update Mode is never entered (no output or
  * countdown clocks), nor an Error state of its own: a failed activation is the Error state above. */
 #define FMI3_CLOCK_ACTIVATION_MODE FMI3_STEP_MODE

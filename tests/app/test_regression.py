@@ -29,7 +29,7 @@ import pytest
 
 from cosim.mrobot.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, SCENARIOS, evaluate
 
-REFERENCE = Path(__file__).resolve().parent / "reference"
+REFERENCE = Path(__file__).resolve().parents[1] / "reference"
 TRACE_RTOL = 1e-9
 METRIC_RTOL, METRIC_ATOL = 1e-6, 1e-12
 NOISE_ATOL = {"max_gain_error_db": 1e-9, "max_phase_error_deg": 1e-9}
@@ -111,7 +111,7 @@ def test_drive_loops_settle_on_their_targets_as_predicted(runs):
         assert abs(m[loop]["rise_time_ratio_fmu_to_predicted"] - 1) < 0.10, (loop, fmu, pred)
         assert abs(fmu["overshoot"] - pred["overshoot"]) < 0.02, (loop, fmu, pred)
     # the closed-loop Bode check through the FMU (1 dB, 5 deg, 0.1 .. 1 bandwidth) is a control-design
-    # verification: tests/test_drive_design.py::test_measured_frequency_response_matches_prediction
+    # verification: tests/app/test_drive_design.py::test_measured_frequency_response_matches_prediction
     # each loop is faster than the one it serves: the cascade's premise
     assert m["current"]["fmu"]["rise_time"] < m["velocity"]["fmu"]["rise_time"] < m["position"]["fmu"]["rise_time"]
 

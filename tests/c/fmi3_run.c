@@ -1,7 +1,7 @@
 /* A plain FMI 3.0 Co-Simulation importer: load the binary (dlopen, or LoadLibrary on Windows),
  * instantiate, initialize, and step with a deterministic input signal, printing every requested
  * Float64 after every step (%.17g, so the numbers read back are the doubles computed). The same
- * source is built for every platform the FMI 3.0 FMUs ship for (tests/test_platforms.py).
+ * source is built for every platform the FMI 3.0 FMUs ship for (tests/interop/test_platforms.py).
  *
  * usage: fmi3_run <binary.so> <instantiationToken> <step size> <steps> <vr:n,vr:n,...> [vr:start,start,... ...]
  *   the comma list: the Float64 variables to print, in order, each with its number of elements n;

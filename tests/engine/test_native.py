@@ -6,7 +6,7 @@ at another point, a rounding of t) shows as a non-zero difference, so the compar
 
 With the FMI 3.0 builds of the FMUs (fmus/fmi3/) the compiled loop calls the fmi3 functions on
 whole array variables: its results must be the FMI 2.0 FMUs' and the Python loop's with the same
-FMI 3.0 FMUs, bit for bit (the FMUs run the same model code; tests/test_fmi3.py).
+FMI 3.0 FMUs, bit for bit (the FMUs run the same model code; tests/fmu/test_fmi3.py).
 """
 
 from __future__ import annotations

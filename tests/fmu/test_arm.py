@@ -15,9 +15,9 @@ from numpy import cos, sin
 from scipy.integrate import solve_ivp
 
 from analysis.mrobot_lib import MRobotLib, default_parameters
-from fmu_harness import Slave
 from helpers import fmu_path
-from pinocchio_arm import PinocchioArm
+from helpers.fmu_harness import Slave
+from helpers.pinocchio_arm import PinocchioArm
 
 RNG = np.random.default_rng(20261212)
 STATES = [(RNG.uniform(-np.pi, np.pi, 3), RNG.uniform(-4, 4, 3)) for _ in range(50)]

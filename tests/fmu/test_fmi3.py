@@ -37,7 +37,7 @@ from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
-sys.path.insert(0, str(Path(__file__).parent / "c"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "c"))
 import fmi2_raw as R  # noqa: E402
 from cosim.fmi.base import ERROR, OK  # noqa: E402
 from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
@@ -390,7 +390,9 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     tables = []
     for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
         master = Master(load_system(path))
-        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
+        master.engine = (
+            "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/engine/test_native.py)
+        )
         result = master.run()
         assert result.status == "complete"
         tables.append(result.table)
@@ -959,7 +961,7 @@ def test_two_instances_on_two_threads_are_bitwise_serial_runs(pair):
 def test_the_source_fmu_rebuilt_by_fmpy_gives_bitwise_the_shipped_results(tmp_path):
     """sources/ with buildDescription.xml is enough: `python -m fmpy compile` on the FMU without
     binaries/ builds a binary that simulates bit for bit like the shipped one (see
-    tests/test_source_fmu.py for why bitwise holds on x86-64)."""
+    tests/fmu/test_source_fmu.py for why bitwise holds on x86-64)."""
     from fmpy import simulate_fmu
 
     shipped = FMI3_FMUS / "MRobotArm.fmu"

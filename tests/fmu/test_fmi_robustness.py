@@ -100,7 +100,7 @@ ALLOWED_ME = {
     "fmi2GetContinuousStates": {INIT, EVENT, CONT, TERM, ERR},
     "fmi2GetNominalsOfContinuousStates": {INST, EVENT, CONT, TERM, ERR},
 }
-LAYER = Path(__file__).resolve().parents[1] / "models_src" / "common"
+LAYER = Path(__file__).resolve().parents[2] / "models_src" / "common"
 C_STATES = {
     "STATE_INSTANTIATED": INST,
     "STATE_INITIALIZATION": INIT,

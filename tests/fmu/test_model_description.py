@@ -26,8 +26,8 @@ from fmpy.validation import validate_fmu
 from cosim.fmi.base import extracted
 from cosim.fmi.description import _element_name, _size, scalar_view, start_values
 from cosim.model.system import load_system
-from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path
+from helpers.fmu_harness import Slave
 
 ALL_MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
 # Test* FMUs exist only for the master's tests: they are held to the FMI rules and to their

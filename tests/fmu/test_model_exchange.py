@@ -3,7 +3,7 @@ integrates the states q, dq from the derivatives the FMU computes with the same 
 Co-Simulation RK4 steps use.
 
 References: the same FMU in Co-Simulation, Pinocchio (an independent rigid-body library, see
-pinocchio_arm.py) integrated by scipy's DOP853, and for the pendulum its one-line equation.
+tests/helpers/pinocchio_arm.py) integrated by scipy's DOP853, and for the pendulum its one-line equation.
 
 Tolerances. fmpy's CVODE is BDF with absolute tolerance = nominal (1.0) * rtol. Its global error
 on the arm over 2 s, measured against Pinocchio: 3.7e-8 rad at rtol 1e-12, 8.6e-9 at 1e-13,
@@ -23,9 +23,9 @@ from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 
 from analysis.mrobot_lib import MRobotLib, default_parameters
-from fmu_harness import Slave
 from helpers import fmu_path
-from pinocchio_arm import PinocchioArm
+from helpers.fmu_harness import Slave
+from helpers.pinocchio_arm import PinocchioArm
 
 PLANTS = ["MRobotArm", "Pendulum"]
 RTOL = 1e-14

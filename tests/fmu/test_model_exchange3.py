@@ -7,7 +7,7 @@ run on one core (fmu_core.c), so both binaries compute the derivatives with the 
 same flags, and CVODE is deterministic. A difference at all would be a translation bug (a state
 order, a value reference, an array mapped onto the wrong elements), not rounding. The largest
 difference is printed either way. How close CVODE at rtol 1e-14 comes to Pinocchio and to the
-Co-Simulation FMU is measured in tests/test_model_exchange.py for the FMI 2.0 FMU, so it holds for
+Co-Simulation FMU is measured in tests/fmu/test_model_exchange.py for the FMI 2.0 FMU, so it holds for
 this one too.
 """
 

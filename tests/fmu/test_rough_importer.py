@@ -25,8 +25,8 @@ import math
 import numpy as np
 import pytest
 
-from fmu_harness import Slave
 from helpers import fmu_path
+from helpers.fmu_harness import Slave
 
 EPS = np.finfo(float).eps
 SEEDS = (1, 2, 3)

@@ -2,7 +2,7 @@
 
 References: the seed's forward kinematics typed in with numpy (and its Jacobian by central
 differences of it), finite differences of the FMU's own sampled outputs, and Pinocchio's recursive
-Newton-Euler built from the same parameters (tests/pinocchio_arm.py). Nothing here reuses the C
+Newton-Euler built from the same parameters (tests/helpers/pinocchio_arm.py). Nothing here reuses the C
 code under test.
 """
 
@@ -15,6 +15,7 @@ from fmpy.validation import validate_fmu
 
 from analysis.mrobot_lib import default_parameters
 from helpers import fmu_path
+from helpers.pinocchio_arm import PinocchioArm
 from helpers.supervisor import (
     ARM,
     IK_TOL,
@@ -28,7 +29,6 @@ from helpers.supervisor import (
     letter_corners,
     simulate,
 )
-from pinocchio_arm import PinocchioArm
 
 
 @pytest.fixture(scope="module")

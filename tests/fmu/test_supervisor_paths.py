@@ -11,10 +11,10 @@ from fmpy.fmi1 import FMICallException
 
 from analysis.mrobot_lib import default_parameters
 from cosim.mrobot.scenarios import JOINT_ERROR_TARGET, PATH_ERROR_TARGET, evaluate
-from fmu_harness import STATUS, Slave
 from helpers import ROOT, fmu_path
+from helpers.fmu_harness import STATUS, Slave
+from helpers.pinocchio_arm import PinocchioArm
 from helpers.supervisor import ARM, OUTPUTS, TRAJ, H, central, fk, jacobian, jdot_dq, letter_corners, simulate
-from pinocchio_arm import PinocchioArm
 
 PATHS = ROOT / "cosim" / "mrobot" / "paths"
 SHOULDER = np.array([0.0, 0.0, ARM["L1"]])

@@ -24,7 +24,7 @@ def build_all() -> subprocess.CompletedProcess:
     """Build every FMU and C program with the Makefile's one build command (quick when up to date).
 
     The build keeps going past a target that fails, so one broken model fails its own tests (its
-    .fmu is missing, or stale: an older build's) rather than the whole session; tests/test_build.py
+    .fmu is missing, or stale: an older build's) rather than the whole session; tests/tooling/test_build.py
     fails the session for it, so that no green run rests on a stale FMU."""
     result = subprocess.run(
         ["make", "-s", "build", f"BUILD={BUILD}", f"PYTHON={sys.executable}", "KEEP_GOING=1"],

@@ -25,8 +25,8 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 
 from analysis.interop import libcosim_runner as lc
-from fmu_harness import Slave
 from helpers import ROOT, fmu_path
+from helpers.fmu_harness import Slave
 
 MODELS = sorted(
     p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml") if not p.parent.name.startswith("Test")

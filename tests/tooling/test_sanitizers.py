@@ -6,7 +6,7 @@ build/asan/fmus; both git-ignored under build/), serialized with other sanitizer
 flock build/asan/.lock. Then the FMU-level tests (SANITIZED_TESTS) run in a subprocess pytest
 against those FMUs (tests/conftest.py honours MROBOT_FMU_DIR and then skips its own build).
 Python itself is not instrumented, so the ASan and UBSan runtimes are preloaded; leaks are
-valgrind's job (tests/test_valgrind.py), so ASan's leak checker is off. Any sanitizer report
+valgrind's job (tests/tooling/test_valgrind.py), so ASan's leak checker is off. Any sanitizer report
 fails: UBSan is built with -fno-sanitize-recover, ASan halts on the first error, and the output
 is searched for reports besides.
 """
@@ -22,22 +22,22 @@ import pytest
 
 pytestmark = pytest.mark.sanitizer
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ASAN_BUILD = ROOT / "build" / "asan"
 ASAN_FMUS = ASAN_BUILD / "fmus"
 # The FMU-level test files run against the sanitizer build (every FMU each of them covers).
 SANITIZED_TESTS = [
-    "tests/test_fmi_robustness.py",
-    "tests/test_fmi_states.py",
-    "tests/test_threads.py",
-    "tests/test_arm*.py",
-    "tests/test_drive_fmu.py",
-    "tests/test_pendulum.py",
-    "tests/test_model_exchange.py",
-    "tests/test_supervisor.py",
-    "tests/test_fmi3.py",
-    "tests/test_native.py",  # the master's compiled loop, against the sanitized library below
-    "tests/test_csv_text.py",
+    "tests/fmu/test_fmi_robustness.py",
+    "tests/fmu/test_fmi_states.py",
+    "tests/tooling/test_threads.py",
+    "tests/fmu/test_arm*.py",
+    "tests/fmu/test_drive_fmu.py",
+    "tests/fmu/test_pendulum.py",
+    "tests/fmu/test_model_exchange.py",
+    "tests/fmu/test_supervisor.py",
+    "tests/fmu/test_fmi3.py",
+    "tests/engine/test_native.py",  # the master's compiled loop, against the sanitized library below
+    "tests/engine/test_csv_text.py",
 ]
 # The compiled loop and the CSV formatter (cosim/engine/native/) of the sanitizer build.
 ASAN_NATIVE_LIB = ASAN_BUILD / "lib" / "libcosimloop.so"

@@ -6,7 +6,7 @@
  * exact product m * 2^e * 10^s (x = m * 2^e, scaled to 17 digits) fits in 192 bits, so the digits
  * come from two 64 x 128-bit multiplications and a shift, tens of nanoseconds. Outside that range
  * (subnormals, huge values) snprintf formats the value; nan and inf are spelt as Python spells
- * them ("nan" whatever its sign bit, "inf", "-inf"). tests/test_csv_text.py compares against
+ * them ("nan" whatever its sign bit, "inf", "-inf"). tests/engine/test_csv_text.py compares against
  * Python's '%.17g' on random bit patterns.
  */
 
