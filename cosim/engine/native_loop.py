@@ -30,7 +30,7 @@ say what to compute, and both loops compute it with the same operations in the s
 from __future__ import annotations
 
 import ctypes
-from ctypes import POINTER, Structure, c_double, c_int32, c_int64, c_void_p
+from ctypes import POINTER, Structure, c_char_p, c_double, c_int32, c_int64, c_void_p
 
 import numpy as np
 
@@ -141,6 +141,69 @@ class CosimState(Structure):
     ]
 
 
+# The structs cosim_loop.h shares with this module, checked field by field against the library's
+# cosim_struct_layout table when it is loaded (a field added to a struct is checked with no more than its
+# line in _fields_ here and its row in cosim_loop.c's table).
+MIRRORS = (CosimTransfer, CosimHistory, CosimSampler, CosimLoop, CosimState)
+
+
+class CosimFieldLayout(Structure):
+    _fields_ = [("structure", c_char_p), ("field", c_char_p), ("offset", c_int64), ("size", c_int64)]
+
+
+Layout = dict[str, dict[str | None, tuple[int, int]]]  # struct -> field (None: the struct) -> (offset, size)
+
+
+def library_layout(lib) -> Layout:
+    """The layout the library was compiled with (cosim_struct_layout)."""
+    count = c_int64()
+    rows = lib.cosim_struct_layout(ctypes.byref(count))
+    layout: Layout = {}
+    for row in rows[: count.value]:
+        field = row.field.decode() if row.field is not None else None
+        layout.setdefault(row.structure.decode(), {})[field] = (row.offset, row.size)
+    return layout
+
+
+def mirror_layout(mirror: type[Structure]) -> dict[str | None, tuple[int, int]]:
+    """The layout of a ctypes mirror, as ctypes lays out its _fields_."""
+    fields = {name: (getattr(mirror, name).offset, getattr(mirror, name).size) for name, *_ in mirror._fields_}
+    return {None: (0, ctypes.sizeof(mirror)), **fields}
+
+
+def layout_mismatches(layout: Layout, mirrors=MIRRORS) -> list[str]:
+    """Every struct and field where the mirrors and the library's layout differ, one line each."""
+
+    def where(entry):
+        return "none" if entry is None else f"offset {entry[0]}, {entry[1]} bytes"
+
+    found = []
+    for mirror in mirrors:
+        name = mirror.__name__
+        theirs, ours = layout.get(name, {}), mirror_layout(mirror)
+        for field in [*ours, *(f for f in theirs if f not in ours)]:
+            compiled, mirrored = theirs.get(field), ours.get(field)
+            if compiled != mirrored:
+                label = f"sizeof({name})" if field is None else f"{name}.{field}"
+                found.append(f"{label}: {where(compiled)} in the library, {where(mirrored)} in native_loop.py")
+    return found
+
+
+def check_layout(lib, mirrors=MIRRORS) -> None:
+    """Refuse a library whose structs are not laid out as this module's mirrors of them."""
+    if not hasattr(lib, "cosim_struct_layout"):  # built before the layout table was part of it
+        raise RuntimeError(f"{LIBRARY} has no cosim_struct_layout: rebuild it (make build)")
+    lib.cosim_struct_layout.argtypes = [POINTER(c_int64)]
+    lib.cosim_struct_layout.restype = POINTER(CosimFieldLayout)
+    found = layout_mismatches(library_layout(lib), mirrors)
+    if found:
+        raise RuntimeError(
+            f"{LIBRARY} was compiled with other structs than cosim/engine/native_loop.py mirrors "
+            f"({'; '.join(found)}): rebuild it (make build); if it is up to date, make the _fields_ "
+            "in native_loop.py match cosim_loop.h"
+        )
+
+
 _lib_cache: dict = {}
 
 
@@ -158,14 +221,7 @@ def library():
             raise RuntimeError(f"{LIBRARY} has no cosim_csv_rows: rebuild it (make build)")
         lib.cosim_csv_rows.argtypes = [c_void_p, c_int64, c_int64, c_void_p, c_int64]
         lib.cosim_csv_rows.restype = c_int64
-        sizes = (c_int64 * 5)()
-        lib.cosim_struct_sizes(sizes)
-        mine = [ctypes.sizeof(t) for t in (CosimTransfer, CosimSampler, CosimLoop, CosimState, CosimHistory)]
-        if list(sizes) != mine:  # cosim_loop.h and the Structures above have drifted apart
-            raise RuntimeError(
-                f"{LIBRARY}: struct sizes {list(sizes)} differ from the binding's {mine}; "
-                "rebuild (make build) or update cosim/engine/native_loop.py"
-            )
+        check_layout(lib)  # once per process: a run's speed does not see it
         _lib_cache[key] = lib
     return _lib_cache[key]
 

@@ -278,12 +278,102 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
     return 0;
 }
 
-void cosim_struct_sizes(int64_t sizes[5]) {
-    sizes[0] = (int64_t)sizeof(CosimTransfer);
-    sizes[1] = (int64_t)sizeof(CosimSampler);
-    sizes[2] = (int64_t)sizeof(CosimLoop);
-    sizes[3] = (int64_t)sizeof(CosimState);
-    sizes[4] = (int64_t)sizeof(CosimHistory);
+/* cosim_struct_layout's table (cosim_loop.h): one row per struct, then one per field in declaration order. */
+#define LAYOUT_STRUCT(s) \
+    { #s, NULL, 0, (int64_t)sizeof(s) }
+#define LAYOUT_FIELD(s, f) \
+    { #s, #f, (int64_t)offsetof(s, f), (int64_t)sizeof(((s *)0)->f) }
+#define TRANSFER(f) LAYOUT_FIELD(CosimTransfer, f)
+#define HISTORY(f)  LAYOUT_FIELD(CosimHistory, f)
+#define SAMPLER(f)  LAYOUT_FIELD(CosimSampler, f)
+#define LOOP(f)     LAYOUT_FIELD(CosimLoop, f)
+#define STATE(f)    LAYOUT_FIELD(CosimState, f)
+
+static const CosimFieldLayout LAYOUT[] = {
+    LAYOUT_STRUCT(CosimTransfer),
+    TRANSFER(fn),
+    TRANSFER(component),
+    TRANSFER(vr),
+    TRANSFER(n),
+    TRANSFER(kind),
+    TRANSFER(instance),
+    TRANSFER(values),
+    TRANSFER(source),
+    TRANSFER(index),
+    TRANSFER(offset),
+    TRANSFER(convention),
+    TRANSFER(unused),
+    TRANSFER(n_vr),
+    TRANSFER(n_elements),
+    TRANSFER(elements),
+    TRANSFER(pick),
+    LAYOUT_STRUCT(CosimHistory),
+    HISTORY(order),
+    HISTORY(defects),
+    HISTORY(depth),
+    HISTORY(n_real),
+    HISTORY(history),
+    HISTORY(last_publication),
+    HISTORY(publish_delay),
+    HISTORY(levels),
+    HISTORY(slots),
+    HISTORY(op_slot),
+    HISTORY(weights),
+    HISTORY(defect_weights),
+    HISTORY(defect_slots),
+    HISTORY(defect_max),
+    HISTORY(defect_sum_sq),
+    HISTORY(defect_count),
+    HISTORY(n_bonds),
+    HISTORY(trace_every),
+    HISTORY(bond_index),
+    HISTORY(bond_step),
+    HISTORY(bond_state),
+    HISTORY(trace),
+    HISTORY(trace_len),
+    LAYOUT_STRUCT(CosimSampler),
+    SAMPLER(interval_ticks),
+    SAMPLER(next_tick),
+    SAMPLER(last_tick),
+    SAMPLER(groups),
+    SAMPLER(n_groups),
+    SAMPLER(rows),
+    SAMPLER(capacity),
+    SAMPLER(columns),
+    SAMPLER(filled),
+    LAYOUT_STRUCT(CosimLoop),
+    LOOP(dt),
+    LOOP(stop_ticks),
+    LOOP(period),
+    LOOP(n_offsets),
+    LOOP(offsets),
+    LOOP(op_start),
+    LOOP(ops),
+    LOOP(n_instances),
+    LOOP(components),
+    LOOP(do_step),
+    LOOP(convention),
+    LOOP(step_ticks),
+    LOOP(gets),
+    LOOP(sets),
+    LOOP(get_start),
+    LOOP(set_start),
+    LOOP(samplers),
+    LOOP(n_samplers),
+    LOOP(history),
+    LAYOUT_STRUCT(CosimState),
+    STATE(tick),
+    STATE(status),
+    STATE(op),
+    STATE(instance),
+    STATE(group),
+    STATE(sampler),
+    STATE(unused),
+};
+
+const CosimFieldLayout *cosim_struct_layout(int64_t *count) {
+    *count = (int64_t)(sizeof LAYOUT / sizeof LAYOUT[0]);
+    return LAYOUT;
 }
 
 /* At the stop: the samples due up to it (the last at the stop time itself). */

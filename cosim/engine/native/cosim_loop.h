@@ -158,7 +158,17 @@ typedef struct {
  * done, less when stopped early (resume from there) or by a failure (state->status). */
 int64_t cosim_run_periods(const CosimLoop *loop, int64_t c0, int64_t c1, double max_wall, CosimState *state);
 
-/* sizeof CosimTransfer, CosimSampler, CosimLoop, CosimState, CosimHistory: the Python binding checks its mirror of them. */
-void cosim_struct_sizes(int64_t sizes[5]);
+/* One row of the layout table: a field's offsetof and sizeof, or (field NULL) the struct's sizeof. */
+typedef struct {
+    const char *structure;
+    const char *field;
+    int64_t offset, size;
+} CosimFieldLayout;
+
+/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimLoop and CosimState
+ * as this library was compiled, *count rows: the Python binding compares its ctypes mirror with it
+ * field by field when it loads the library. A field added to one of those structs gets its row in
+ * cosim_loop.c's table (tests/engine/test_native_layout.py checks that every field above has one). */
+const CosimFieldLayout *cosim_struct_layout(int64_t *count);
 
 #endif
