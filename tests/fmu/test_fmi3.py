@@ -390,9 +390,7 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     tables = []
     for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
         master = Master(load_system(path))
-        master.engine = (
-            "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/engine/test_native.py)
-        )
+        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (compiled loop: tests/engine/test_native.py)
         result = master.run()
         assert result.status == "complete"
         tables.append(result.table)
