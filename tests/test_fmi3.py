@@ -395,7 +395,8 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
         assert result.status == "complete"
         tables.append(result.table)
     assert [f.md.fmiVersion for f in load_system(fmi3_path).fmus.values()] == ["3.0"] * 3
-    worst = max(float(np.max(np.abs(tables[0][k] - tables[1][k]))) for k in tables[0])
+    # (as float64: a Boolean column is a bool array, an Integer's int32)
+    worst = max(float(np.max(np.abs(np.subtract(tables[0][k], tables[1][k], dtype=float)))) for k in tables[0])
     assert worst <= 1e-12
     assert all(np.array_equal(tables[0][k], tables[1][k]) for k in tables[0]), worst
 

@@ -313,8 +313,9 @@ def test_results_that_outgrow_the_disk_mid_run_keep_every_whole_row_and_say_why(
     assert not (out / "signals.csv").exists()
     table = signals_table(out / "signals.npy")
     n = len(table["time"])
-    header = len(header_bytes(np.dtype([(c, "<f8") for c in table]), 0))
-    assert n == (limit - header) // (8 * len(table)), (n, limit, header)  # every whole row that fitted
+    record = read_signals(out / "signals.npy").dtype  # each column in its type (Integers 4 bytes, ...)
+    header = len(header_bytes(record, 0))
+    assert n == (limit - header) // record.itemsize, (n, limit, header)  # every whole row that fitted
     # the loop hands the rows over in chunks: it may have stepped past the last row that fitted
     assert summary["rows"] == n and 0 < table["time"][-1] <= summary["time_reached"]
     print(f"\nfiles limited to {limit} bytes: {n} rows kept, up to t = {table['time'][-1]:.3f} s")

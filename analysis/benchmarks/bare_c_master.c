@@ -160,9 +160,13 @@ static void set_group(Plan *p, CosimTransfer *g) {
     g->source = p->buffer[type];
 }
 
-/* sample INST TYPE N VR... COLUMNS... : into its own scratch array, then into the columns */
+/* sample INST TYPE N VR... COLUMNS... : into its own scratch array, then into the columns (every
+ * value a double in the row: cosim_loop.h's byte offsets and field kind) */
 static void sample_group(Plan *p, CosimTransfer *g) {
     const int type = group_head(p, g);
+    int64_t *offsets = (int64_t *)g->index;
+    for (int64_t j = 0; j < g->n; j++) offsets[j] *= (int64_t)sizeof(double);
+    g->offset = COSIM_REAL;
     g->fn = p->inst[g->instance].get[type];
     g->values = plan_alloc(&p->in, g->n, elem_size(type));
 }
@@ -170,14 +174,16 @@ static void sample_group(Plan *p, CosimTransfer *g) {
 /* sampler INTERVAL LAST_TICK COLUMNS GROUPS, then its groups; its chunk holds every row of the run */
 static void read_sampler(Plan *p, CosimSampler *S) {
     CosimTransfer *groups;
+    int64_t columns;
     plan_expect(&p->in, "sampler");
     S->interval_ticks = plan_integer(&p->in);
     S->last_tick = plan_integer(&p->in);
-    S->columns = plan_integer(&p->in);
+    columns = plan_integer(&p->in);
+    S->row_bytes = columns * (int64_t)sizeof(double);
     S->n_groups = plan_integer(&p->in);
     if (S->interval_ticks < 1) plan_die(&p->in, "sampler interval %lld is not positive", (long long)S->interval_ticks);
     S->capacity = S->last_tick / S->interval_ticks + 1;
-    S->rows = plan_alloc(&p->in, S->capacity * S->columns, sizeof(double));
+    S->rows = plan_alloc(&p->in, S->capacity * columns, sizeof(double));
     groups = plan_alloc(&p->in, S->n_groups, sizeof *groups);
     for (int64_t k = 0; k < S->n_groups; k++) plan_expect(&p->in, "sample"), sample_group(p, &groups[k]);
     S->groups = groups;
@@ -356,7 +362,7 @@ static int64_t write_samples(const Plan *p, const char *path) {
     if (!out) plan_die(&p->in, "cannot write %s", path);
     for (int64_t k = 0; k < p->n_samplers; k++) {
         const CosimSampler *S = &p->samplers[k];
-        const size_t n = (size_t)(S->filled * S->columns);
+        const size_t n = (size_t)(S->filled * S->row_bytes) / sizeof(double);
         if (fwrite(S->rows, sizeof(double), n, out) != n) plan_die(&p->in, "cannot write %s", path);
         rows += S->filled;
     }

@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from ..results.atomic import atomic_open
+from .transfers import pack_objects, unpack_objects
 
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
@@ -163,7 +164,7 @@ class Checkpointing:
             "saved_at": _time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         content = {"meta": np.array(json.dumps(meta))}
-        content.update({f"loop.{k}": v for k, v in m.loop_state().items()})
+        content.update({f"loop.{k}": _storable(v) for k, v in m.loop_state().items()})
         content.update({f"fmu.{li.name}": np.frombuffer(li.serialized_state(t), np.uint8) for li in m.li})
         with atomic_open(self.path, "wb") as f:
             np.savez(f, **content)
@@ -180,6 +181,12 @@ class Checkpointing:
         }
 
 
+def _storable(array: np.ndarray) -> np.ndarray:
+    """A loop array as the checkpoint stores it: String and Binary values (bytes in an object
+    array) packed into uint8 (cosim/engine/transfers.py), since a checkpoint is read without pickle."""
+    return pack_objects(array) if array.dtype == object else array
+
+
 def restore(master, ckpt: Checkpoint) -> None:
     """Put an initialized master's run into the checkpoint's state (see the module's docstring);
     the checkpoint is one of this system (``Checkpoint.check_system``, done by the Master)."""
@@ -190,6 +197,11 @@ def restore(master, ckpt: Checkpoint) -> None:
         li.restore_serialized_state(ckpt.fmu_states[li.name], t)
     for name, array in master.loop_state().items():
         saved = ckpt.arrays.get(name)
+        if saved is not None and array.dtype == object:  # String, Binary values (see _storable)
+            try:
+                saved = unpack_objects(saved, len(array))
+            except ValueError:
+                saved = None
         if saved is None or saved.shape != array.shape or saved.dtype != array.dtype:
             raise ResumeError(f"{ckpt.path}: the master's {name} is missing or of another shape")
         array[...] = saved

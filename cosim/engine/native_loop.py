@@ -34,11 +34,35 @@ from ctypes import POINTER, Structure, c_double, c_int32, c_int64, c_void_p
 
 import numpy as np
 
+from ..fmi.description import FMI3_TYPE_OF, OBJECT_TYPES
 from ..locations import NATIVE_LIBRARY as LIBRARY
 from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
 
-KINDS = {"Real": 0, "Integer": 1, "Boolean": 2}  # COSIM_REAL, COSIM_INT, COSIM_BOOL
+# cosim_loop.h's kinds: the master's types as it holds them (KINDS), FMI 3.0's types as an FMU
+# takes them (ELEMENT_KINDS: a Boolean is a one-byte bool there, an Enumeration an Int64)
+KINDS = {
+    "Real": 0,
+    "Integer": 1,
+    "Boolean": 2,
+    "Float32": 3,
+    "Int8": 4,
+    "UInt8": 5,
+    "Int16": 6,
+    "UInt16": 7,
+    "UInt32": 8,
+    "Int64": 9,
+    "UInt64": 10,
+    "Enumeration": 9,
+}
+BOOL8, CALLBACK = 11, 12  # COSIM_BOOL8, COSIM_CALLBACK
+ELEMENT_KINDS = {
+    "Float64": KINDS["Real"],
+    "Int32": KINDS["Integer"],
+    "Boolean": BOOL8,
+    **{t: KINDS[t] for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64")},
+}
 SAMPLE = 4  # COSIM_SAMPLE: a failure while sampling
+PYTHON_CALL = ctypes.CFUNCTYPE(ctypes.c_int, c_int64)  # cosim_callback_fn
 FMI2, FMI3 = 0, 1  # COSIM_FMI2, COSIM_FMI3: the calling conventions
 
 
@@ -55,7 +79,7 @@ class CosimTransfer(Structure):
         ("index", c_void_p),
         ("offset", c_int64),
         ("convention", c_int32),
-        ("unused", c_int32),
+        ("element_kind", c_int32),
         ("n_vr", c_int64),
         ("n_elements", c_int64),
         ("elements", c_void_p),
@@ -100,7 +124,7 @@ class CosimSampler(Structure):
         ("n_groups", c_int64),
         ("rows", c_void_p),
         ("capacity", c_int64),
-        ("columns", c_int64),
+        ("row_bytes", c_int64),
         ("filled", c_int64),
     ]
 
@@ -214,6 +238,11 @@ def _do_step(li) -> int:
     return li.native_do_step() if _is_fmi3(li) else address(li.raw.fmi2DoStep)
 
 
+def _at(array: np.ndarray, start: int) -> int | None:
+    """The address of ``array[start]`` (None for an object array: Python moves those)."""
+    return None if array.dtype == object else array.ctypes.data + start * array.itemsize
+
+
 def _i64(values) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(values, dtype=np.int64))
 
@@ -238,16 +267,29 @@ class NativeLoop:
         self._inputs3 = []  # (translation, plan) of every FMI 3.0 set: loaded and kept around each call
         hist = master.history
         first_input = hist.first_input if hist is not None else np.zeros(len(master.li), dtype=np.int64)
-        self._gets = _table([self._transfer("Get", g, address(g.target), offset=g.values.start) for g in self.gets])
+        self._python_error: BaseException | None = None
+        self._gets = _table(
+            [
+                self._transfer(
+                    "Get",
+                    g,
+                    _at(tr.values[g.type], g.values.start),
+                    offset=g.values.start,
+                    python=self._python_get(g),
+                )
+                for g in self.gets
+            ]
+        )
         self._sets = _table(
             [
                 self._transfer(
                     "Set",
                     g,
-                    address(g.target),
-                    tr.values[g.type].ctypes.data,
+                    _at(g.inputs, 0),
+                    _at(tr.values[g.type], 0),
                     self._hold(_i64(g.gather)).ctypes.data,
                     int(first_input[g.instance]),
+                    python=self._python_set(g),
                 )
                 for g in self.sets
             ]
@@ -298,29 +340,89 @@ class NativeLoop:
         return a
 
     def _transfer(
-        self, direction: str, g, values: int, source: int | None = None, index: int | None = None, offset: int = 0
+        self,
+        direction: str,
+        g,
+        values: int,
+        source: int | None = None,
+        index: int | None = None,
+        offset: int = 0,
+        python=None,
     ) -> CosimTransfer:
         """One get, set or sample group in C terms: the instance's raw FMI 2.0 function, or for an
-        FMI 3.0 instance the fmi3 call on the whole variables (``Instance3.native_call``)."""
+        FMI 3.0 instance the fmi3 call on the whole variables (``Instance3.native_call``); a
+        String's or Binary's group the Python function ``python(row)`` (see ``_callback``)."""
         li = self.master.li[g.instance]
+        if g.type in OBJECT_TYPES:
+            return CosimTransfer(self._callback(python), li.component, None, g.n, CALLBACK, g.instance, None)
+        own = getattr(g, "source_type", "") or g.type  # a converting get reads the outputs' own type
         if _is_fmi3(li):
-            call = self._hold(li.native_call(direction, g.type, g.vrs, g.n))
+            call = self._hold(li.native_call(direction, own, g.vrs, g.n))
             if direction == "Set":
                 self._inputs3.append((li.functions, call.plan))
             plan = call.plan
             fn, vr = call.function, ctypes.addressof(plan.vrs)
-            fmi3 = dict(
+            elements = dict(
                 convention=FMI3,
+                element_kind=ELEMENT_KINDS[FMI3_TYPE_OF[own]],
                 n_vr=plan.n_vrs,
                 n_elements=plan.n_values,
                 elements=ctypes.addressof(plan.buffer),
                 pick=call.pick.ctypes.data,
             )
+        elif own != g.type:  # FMI 2.0, converted: into the group's scratch, then cast
+            fn, vr = address(g.fn), address(g.vrs)
+            elements = dict(
+                element_kind=KINDS[own],
+                n_vr=g.n,
+                n_elements=g.n,
+                elements=g.scratch.ctypes.data,
+                pick=self._hold(np.arange(g.n, dtype=np.int64)).ctypes.data,
+            )
         else:
-            fn, vr, fmi3 = address(g.fn), address(g.vrs), {}
+            fn, vr, elements = address(g.fn), address(g.vrs), {}
         return CosimTransfer(
-            fn, li.component, vr, g.n, KINDS[g.type], g.instance, values, source, index, offset, **fmi3
+            fn, li.component, vr, g.n, KINDS[g.type], g.instance, values, source, index, offset, **elements
         )
+
+    def _callback(self, python) -> int:
+        """The address of a C function calling ``python(row)`` -> FMI status (with the GIL, which the
+        compiled loop's call released); an exception it raises is kept for ``run_periods`` to raise
+        once the loop has returned, the loop stopped by the status 3 (fmi2Error) the call returns."""
+
+        def call(row: int) -> int:
+            try:
+                return python(row)
+            except BaseException as exc:  # noqa: BLE001 - raised again when the C loop has returned
+                self._python_error = self._python_error or exc
+                return 3
+
+        return address(self._hold(PYTHON_CALL(call)))
+
+    def _python_get(self, g):
+        comp = self.master.li[g.instance].component
+        return lambda row: g.fn(comp, g.vrs, g.n, g.target)
+
+    def _python_set(self, g):
+        comp, buffer = self.master.li[g.instance].component, self.master.transfers.values[g.type]
+
+        def put(row: int) -> int:
+            np.take(buffer, g.gather, out=g.inputs)
+            return g.fn(comp, g.vrs, g.n, g.target)
+
+        return put
+
+    def _python_sample(self, sampler, k: int):
+        g = sampler.groups[k]
+        comp = self.master.li[g.instance].component
+
+        def sample(row: int) -> int:
+            status = g.fn(comp, g.vrs, g.n, g.target)
+            if status <= 1:
+                sampler.write(k, row)
+            return status
+
+        return sample
 
     def _history(self, hist) -> CosimHistory:
         """The C view of the run's History: its very arrays, written in place by the loop."""
@@ -375,15 +477,25 @@ class NativeLoop:
         )
 
     def _sampler(self, s) -> CosimSampler:
+        """A sampler in C terms: each value written at its field's byte offset in the chunk's typed
+        rows (a Boolean's as a one-byte bool), a String's or Binary's group by Python."""
         groups = self._hold(
             _table(
                 [
-                    self._transfer("Get", g, g.scratch.ctypes.data, None, self._hold(_i64(g.columns)).ctypes.data)
-                    for g in s.groups
+                    self._transfer(
+                        "Get",
+                        g,
+                        _at(g.scratch, 0),
+                        None,
+                        self._hold(_i64([s.dtype.fields[s.columns[c]][1] for c in g.columns])).ctypes.data,
+                        BOOL8 if g.type == "Boolean" else KINDS.get(g.type, CALLBACK),
+                        python=self._python_sample(s, k),
+                    )
+                    for k, g in enumerate(s.groups)
                 ]
             )
         )
-        assert s.chunk.flags.c_contiguous and s.chunk.dtype == np.float64
+        assert s.chunk.flags.c_contiguous
         return CosimSampler(
             interval_ticks=s.interval_ticks,
             next_tick=s.next_tick,
@@ -392,7 +504,7 @@ class NativeLoop:
             n_groups=len(s.groups),
             rows=s.chunk.ctypes.data,
             capacity=len(s.chunk),
-            columns=s.chunk.shape[1],
+            row_bytes=s.chunk.dtype.itemsize,
             filled=s.filled,
         )
 
@@ -412,6 +524,9 @@ class NativeLoop:
             if st.status <= 1:  # after a failure, what was set last is not known
                 for translation, plan in self._inputs3:
                     translation.keep(plan)
+        if self._python_error is not None:  # a String's or Binary's transfer raised (see _callback)
+            error, self._python_error = self._python_error, None
+            raise error
         if st.status > 1:
             self._raise(int(st.status))
         return int(c)

@@ -18,9 +18,10 @@ many base ticks, from tick 0 to the last one at or before the stop), and three m
   buffer is full, so an observer that streams to disk writes at least that often;
 - ``stop(status)``: after the last chunk, with the run's status ("complete", "failed", "interrupted").
 
-The master groups the observers by interval into ``Sampler``s: one set of fmi2Get calls per
+The master groups the observers by interval into ``Sampler``s: one set of Get calls per
 instance and type for every variable any observer of that interval wants, into a chunk buffer
-of doubles the Python loop and the compiled loop (cosim/engine/native) both write. A sample at tick k is
+of typed rows the Python loop and the compiled loop (cosim/engine/native) both write; a chunk
+gives them as float64 (``values``) and typed (``records``). A sample at tick k is
 taken before anything runs at k, so every sampled instance is exactly at that communication point.
 """
 
@@ -28,14 +29,15 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Sequence
-from ctypes import POINTER
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+from numpy.lib.recfunctions import structured_to_unstructured, unstructured_to_structured
 
-from ..fmi.base import C_TYPES, NP_TYPES, Instance
-from .transfers import value_array
+from ..fmi.base import TRANSFERABLE, Instance
+from ..fmi.description import OBJECT_TYPES, VALUE_TYPES
+from .transfers import buffer_dtype, pointer_to, value_array
 
 CHUNK_ROWS = 8192  # rows of a chunk buffer (more when one period of the schedule needs more)
 NEVER = np.iinfo(np.int64).max
@@ -49,6 +51,10 @@ class SampleChunk:
     row_time: float  # s between samples
     columns: tuple[str, ...]
     values: np.ndarray  # (rows, columns) float64; valid during observe() only: copy what you keep
+    # The same rows typed (a structured array, one field per column in its type's dtype: int64 for
+    # an Int64, bool for a Boolean, str for a String, bytes for a Binary; ``values`` holds them as
+    # float64, NaN for a String or Binary); None: ``values`` is all there is (every column Real).
+    typed: np.ndarray | None = None
 
     @property
     def rows(self) -> int:
@@ -57,6 +63,41 @@ class SampleChunk:
     @property
     def time(self) -> np.ndarray:
         return np.arange(self.first_row, self.first_row + self.rows) * self.row_time
+
+    @property
+    def records(self) -> np.ndarray:
+        """The rows typed, as a structured array (fields named by the columns)."""
+        if self.typed is not None:
+            return self.typed
+        return unstructured_to_structured(np.asarray(self.values, np.float64), record_dtype(self.columns))
+
+
+def record_dtype(columns, types=None) -> np.dtype:
+    """A sample row's dtype: per column the recorded dtype of its master type (cosim/fmi/description.py's
+    VALUE_TYPES; all Real when ``types`` is None), packed."""
+    types = types or ["Real"] * len(columns)
+    return np.dtype([(c, VALUE_TYPES[t].record) for c, t in zip(columns, types)])
+
+
+def as_floats(rows: np.ndarray) -> np.ndarray:
+    """Typed rows as (rows, columns) float64: a view when every column is a float64, else each
+    number converted (NaN for String and Binary)."""
+    names = rows.dtype.names
+    if all(rows.dtype.fields[n][0] == np.float64 for n in names):
+        return structured_to_unstructured(rows, dtype=np.float64, copy=False)
+    out = np.full((len(rows), len(names)), np.nan)
+    for k, n in enumerate(names):
+        if rows.dtype.fields[n][0].kind != "O":
+            out[:, k] = rows[n]
+    return out
+
+
+def blank(rows: np.ndarray, types) -> np.ndarray:
+    """Typed rows with their String and Binary fields empty ("" and b"", not numpy's 0)."""
+    for name, t in zip(rows.dtype.names, types):
+        if t in OBJECT_TYPES:
+            rows[name] = "" if t == "String" else b""
+    return rows
 
 
 class Observer(Protocol):
@@ -72,20 +113,25 @@ class Observer(Protocol):
 
 @dataclass(frozen=True, eq=False)
 class SampleGroup:
-    """One fmi2Get<type> of one instance's sampled variables, into columns of a sample row."""
+    """One Get<type> of one instance's sampled variables, into columns of a sample row."""
 
     instance: int  # index in the op table
     type: str
     vrs: ctypes.Array
     n: int
     columns: np.ndarray  # intp: the sampler column of each value
-    scratch: np.ndarray  # where fmi2Get<type> writes (NP_TYPES[type])
-    target: object  # ctypes pointer to scratch
-    fn: object  # the instance's raw fmi2Get<type>
+    scratch: np.ndarray  # where Get<type> writes (NP_TYPES[type], or bytes objects)
+    target: object  # ctypes pointer to scratch (String, Binary: scratch itself)
+    fn: object  # the instance's raw Get<type>
 
 
 class Sampler:
-    """The samples of one interval for every observer that asked for it."""
+    """The samples of one interval for every observer that asked for it.
+
+    ``chunk`` holds the rows typed (``record_dtype``: a float64 for a Real, an int8 for an Int8, a
+    bool for a Boolean, ..., str and bytes objects for a String and a Binary); both loops write it
+    (the compiled one each value at its field's byte offset, a String's and a Binary's through
+    Python, cosim/engine/native_loop.py)."""
 
     def __init__(
         self,
@@ -103,19 +149,23 @@ class Sampler:
         for obs in observers:
             self.variables += [v for v in map(tuple, obs.variables) if v not in self.variables]
         self.columns = [f"{i}.{v}" for i, v in self.variables]
+        index = {n: k for k, n in enumerate(names)}
+        self.types = [li[index[i]].type_of(v) for i, v in self.variables]
         self.groups = _sample_groups(self.variables, li, names)
         self.last_tick = stop_ticks // interval_ticks * interval_ticks
         total = stop_ticks // interval_ticks + 1
-        self.chunk = np.zeros((min(total, max(CHUNK_ROWS, min_capacity)), len(self.columns)))
+        self.dtype = record_dtype(self.columns, self.types)
+        self.chunk = blank(np.zeros(min(total, max(CHUNK_ROWS, min_capacity)), self.dtype), self.types)
+        # every column a Real: the rows as a (rows, columns) float64 array, the same memory
+        self.flat = as_floats(self.chunk) if all(t == "Real" for t in self.types) else None
+        self.fields = [[self.chunk[self.columns[c]] for c in g.columns] for g in self.groups]
         self.next_tick, self.filled = 0, 0
         self.li = li
         self.clients = []  # (observer, its columns in the chunk or None for all, their names)
         for obs in observers:
             cols = [self.variables.index(tuple(v)) for v in obs.variables]
             names = tuple(self.columns[c] for c in cols)
-            self.clients.append(
-                (obs, None if cols == list(range(len(self.columns))) else np.array(cols, np.intp), names)
-            )
+            self.clients.append((obs, None if cols == list(range(len(self.columns))) else list(names), names))
             obs.start(list(names), total, self.row_time)
 
     @property
@@ -125,24 +175,38 @@ class Sampler:
 
     def take(self) -> None:
         """The sample at next_tick (the Python loop's; the compiled loop does the same in C)."""
-        row = self.chunk[self.filled]
-        for g in self.groups:
+        for k, g in enumerate(self.groups):
             status = g.fn(self.li[g.instance].component, g.vrs, g.n, g.target)
             if status > 1:
                 self.li[g.instance].fail(f"fmi2Get{g.type} (sampling)", self.next_tick * self.base_tick, status)
-            row[g.columns] = g.scratch
+            self.write(k, self.filled)
         self.filled += 1
         self.next_tick += self.interval_ticks
         if self.filled == len(self.chunk):
             self.deliver()
 
+    def write(self, k: int, row: int) -> None:
+        """Group k's values (in its scratch) into row ``row`` of the chunk: numbers cast to their
+        field (a Boolean's int to bool), a String's UTF-8 decoded (undecodable bytes kept as
+        surrogate escapes)."""
+        g = self.groups[k]
+        if self.flat is not None:
+            self.flat[row, g.columns] = g.scratch
+        elif g.type == "String":
+            for field, value in zip(self.fields[k], g.scratch):
+                field[row] = value.decode("utf-8", "surrogateescape")
+        else:
+            for field, value in zip(self.fields[k], g.scratch):
+                field[row] = value
+
     def deliver(self) -> None:
         """Hand the chunk's rows to every observer and empty it."""
         if not self.filled:
             return
-        values, first = self.chunk[: self.filled], self.first_row
+        rows, first = self.chunk[: self.filled], self.first_row
         for obs, cols, names in self.clients:
-            obs.observe(SampleChunk(first, self.row_time, names, values if cols is None else values[:, cols]))
+            mine = rows if cols is None else rows[cols]
+            obs.observe(SampleChunk(first, self.row_time, names, as_floats(mine), mine))
         self.filled = 0
 
 
@@ -155,7 +219,7 @@ def _sample_groups(variables: list[tuple[str, str]], li: list[Instance], names: 
     groups = []
     for (inst, t), items in by_key.items():
         k = index[inst]
-        scratch = np.zeros(len(items), dtype=NP_TYPES[t])
+        scratch = np.zeros(len(items), dtype=buffer_dtype(t))
         groups.append(
             SampleGroup(
                 instance=k,
@@ -164,8 +228,8 @@ def _sample_groups(variables: list[tuple[str, str]], li: list[Instance], names: 
                 n=len(items),
                 columns=np.array([c for c, _ in items], dtype=np.intp),
                 scratch=scratch,
-                target=scratch.ctypes.data_as(POINTER(C_TYPES[t])),
-                fn=getattr(li[k].raw, f"fmi2Get{t}"),
+                target=pointer_to(scratch, 0, t),
+                fn=li[k].transfer_function("Get", t),
             )
         )
     return groups
@@ -181,8 +245,8 @@ def check_observer(observer, system) -> None:
             raise ValueError(f"observer {observer!r}: no instance {inst!r} in system {system.name!r}")
         if var not in system.instances[inst].fmu.variables:
             raise ValueError(f"observer {observer!r}: instance {inst!r} has no variable {var!r}")
-        if system.instances[inst].fmu.variables[var].type not in C_TYPES:
-            raise ValueError(f"observer {observer!r}: {inst}.{var} is not Real, Integer or Boolean")
+        if system.instances[inst].fmu.variables[var].type not in TRANSFERABLE:
+            raise ValueError(f"observer {observer!r}: {inst}.{var} is of a type the master does not sample")
 
 
 class SamplingPlan:

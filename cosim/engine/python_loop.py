@@ -52,6 +52,8 @@ class PythonLoop:
             status = g.fn(comp, g.vrs, g.n, g.target)
             if status > 1:
                 self.li[k].fail(g.function_name, t, status, what)
+            if g.into is not None:  # outputs of a narrower type: cast into the buffer (exact)
+                np.copyto(g.into, g.scratch)
 
     def set_held(self, k: int, t: float, what: str = "") -> None:
         comp, values = self.li[k].component, self.tr.values

@@ -12,12 +12,14 @@ from __future__ import annotations
 import atexit
 import ctypes
 import shutil
-from ctypes import POINTER, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
+from ctypes import POINTER, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from fmpy import extract, read_model_description
+
+from .description import OBJECT_TYPES, VALUE_TYPES
 
 # fmi2Status, in the order of its enum values (fmi3Status has the same values but Pending)
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
@@ -35,10 +37,25 @@ def short_status(status: int) -> str:
     return status_name(status).removeprefix("fmi2")
 
 
-# Per FMI value type: the C element type of value arrays (the get/set function suffix is the type)
-# and the numpy dtype of the same memory.
-C_TYPES = {"Real": c_double, "Integer": c_int, "Boolean": c_int}
-NP_TYPES = {"Real": np.float64, "Integer": np.int32, "Boolean": np.int32}
+# Per master value type (cosim/fmi/description.py's VALUE_TYPES): the C element type of its value
+# arrays (the get/set function suffix is the type) and the numpy dtype of the same memory. String
+# and Binary have none: their values are Python bytes in numpy object arrays.
+C_TYPES = {
+    "Real": c_double,
+    "Float32": ctypes.c_float,
+    "Int8": ctypes.c_int8,
+    "UInt8": ctypes.c_uint8,
+    "Int16": ctypes.c_int16,
+    "UInt16": ctypes.c_uint16,
+    "Integer": c_int,
+    "UInt32": ctypes.c_uint32,
+    "Int64": ctypes.c_int64,
+    "UInt64": ctypes.c_uint64,
+    "Enumeration": ctypes.c_int64,
+    "Boolean": c_int,
+}
+NP_TYPES = {t: np.dtype(VALUE_TYPES[t].dtype).type for t in C_TYPES}
+TRANSFERABLE = (*C_TYPES, *OBJECT_TYPES)  # what a connection or a recording may carry (not a Clock)
 
 # The functions of both FMI versions that take the instance alone (fmi2X and fmi3X).
 INSTANCE_ONLY_CALLS = ("ExitInitializationMode", "EnterEventMode", "EnterContinuousTimeMode", "Terminate", "Reset")
@@ -135,16 +152,22 @@ class Instance:
         if status > WARNING:  # Discard, Error, Fatal, Pending: the run cannot go on
             self.fail(function, time, status, what)
 
+    def transfer_function(self, direction: str, stype: str):
+        """The raw ``direction`` ("Get", "Set") function of a master type: ``fn(component, vrs, n,
+        values)`` -> status, ``values`` a ctypes pointer to C_TYPES[stype], or for String and Binary
+        a numpy object array of bytes (a get fills it, a set reads it)."""
+        return getattr(self.raw, f"fmi2{direction}{stype}")
+
     def set_value(self, name: str, value, time: float = 0.0) -> None:
         """Set one scalar by its type (parameters, start values); failure quotes the FMU's log."""
         t = self.type_of(name)
         vr = (c_uint * 1)(self.value_reference(name))
-        if t == "String":
-            values = (c_char_p * 1)(str(value).encode())
+        if t in OBJECT_TYPES:
+            values = np.array([value.encode() if isinstance(value, str) else bytes(value)], dtype=object)
         else:
             ct = C_TYPES[t]
             values = (ct * 1)(ct(value))
-        status = getattr(self.raw, f"fmi2Set{t}")(self.component, vr, 1, values)
+        status = self.transfer_function("Set", t)(self.component, vr, 1, values)
         self.check(status, f"fmi2Set{t}", time, f"{name} = {value!r}")
 
     def apply_parameters(self, parameters: dict) -> None:

@@ -12,6 +12,9 @@ value-reference arrays; cosim/fmi/fmi3.py translates calls on those scalars into
 
 from __future__ import annotations
 
+import copy
+import xml.etree.ElementTree as ET
+import zipfile
 from dataclasses import dataclass
 
 import fmpy
@@ -21,9 +24,108 @@ from fmpy.model_description import ScalarVariable
 # names it: "x86_64-linux", "aarch64-linux", ...
 PLATFORM = fmpy.platform_tuple
 
-# FMI 3.0 type of each scalar type the master knows
-FMI3_TYPE_OF = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "String": "String"}
-SCALAR_TYPE_OF = {v: k for k, v in FMI3_TYPE_OF.items()}
+
+# ------------------------------------------------------------------------------ the value types
+# The master's value types: FMI 2.0's four names where FMI 2.0 has the type (so FMI 2.0 and 3.0 FMUs
+# connect and system files read alike), FMI 3.0's own names for the others. Per type: the FMI 3.0
+# type whose fmi3Get/fmi3Set functions move it (an Enumeration moves as Int64) and the numpy dtype of
+# the master's buffers (a Boolean is an int32 there, as fmi2Boolean is: FMI 3.0's one-byte bool is
+# converted at the call; String and Binary are Python bytes in object arrays).
+@dataclass(frozen=True)
+class ValueType:
+    name: str
+    fmi3: str  # the FMI 3.0 type of the get/set functions
+    dtype: str  # numpy dtype of the master's value buffers
+    record: str  # numpy dtype of a recorded column (signals.npy, the recorder's table)
+
+
+def _value_types(*rows) -> dict[str, ValueType]:
+    return {name: ValueType(name, fmi3, dtype, record) for name, fmi3, dtype, record in rows}
+
+
+VALUE_TYPES = _value_types(
+    ("Real", "Float64", "<f8", "<f8"),
+    ("Float32", "Float32", "<f4", "<f4"),
+    ("Int8", "Int8", "i1", "i1"),
+    ("UInt8", "UInt8", "u1", "u1"),
+    ("Int16", "Int16", "<i2", "<i2"),
+    ("UInt16", "UInt16", "<u2", "<u2"),
+    ("Integer", "Int32", "<i4", "<i4"),
+    ("UInt32", "UInt32", "<u4", "<u4"),
+    ("Int64", "Int64", "<i8", "<i8"),
+    ("UInt64", "UInt64", "<u8", "<u8"),
+    ("Enumeration", "Int64", "<i8", "<i8"),
+    ("Boolean", "Boolean", "<i4", "?"),
+    ("String", "String", "O", "O"),  # recorded as str
+    ("Binary", "Binary", "O", "O"),  # recorded as bytes
+)
+# FMI 3.0's Clock is no value the master moves: a clock ticks in Event Mode (fmi3GetClock,
+# fmi3SetClock), which Co-Simulation without event mode never enters, so the scalar view leaves
+# clocks out and cosim/model/system.py names them as such when a system file uses one (Scheduled
+# Execution's input clocks are the scheduler's, cosim/fmi/fmi3_scheduled.py).
+OBJECT_TYPES = ("String", "Binary")  # held as Python objects: moved by Python in either engine
+# The master's type of each FMI 3.0 type (Float64 is Real, Int32 Integer, the others their own name).
+SCALAR_TYPE_OF = {"Float64": "Real", "Int32": "Integer"} | {
+    t.name: t.name for t in VALUE_TYPES.values() if t.name not in ("Real", "Integer")
+}
+# FMI 3.0 type of each master type (kept under its old name for the FMI 2.0 four)
+FMI3_TYPE_OF = {t.name: t.fmi3 for t in VALUE_TYPES.values()}
+
+# Integers: (signed, bits); floats: the bits of their significand.
+_INTEGERS = {
+    "Int8": (True, 8),
+    "UInt8": (False, 8),
+    "Int16": (True, 16),
+    "UInt16": (False, 16),
+    "Integer": (True, 32),
+    "UInt32": (False, 32),
+    "Int64": (True, 64),
+    "UInt64": (False, 64),
+}
+_FLOATS = {"Float32": 24, "Real": 53}
+
+
+def converts(source: str, target: str) -> bool:
+    """Whether a connection from a ``source`` output drives a ``target`` input, its value converted
+    without loss for every value of the source type: the same type; a float into a wider float
+    (Float32 -> Float64); an integer into an integer type holding all its values (Int8 -> Int32,
+    UInt16 -> Int32, UInt32 -> UInt64; never signed into unsigned); an Enumeration's Int64 into an
+    Int64 (an Enumeration into another is for the caller to check, item by item). An integer never
+    drives a float, though Int32 -> Float64 would be exact: a connection across kinds is more often
+    a wiring mistake than an intent (and Int64 -> Float64 would not be exact)."""
+    if source == target:
+        return True
+    if source in _FLOATS and target in _FLOATS:
+        return _FLOATS[source] < _FLOATS[target]
+    if source in _INTEGERS and target in _INTEGERS:
+        (signed_s, bits_s), (signed_t, bits_t) = _INTEGERS[source], _INTEGERS[target]
+        return bits_s < bits_t and (signed_t or not signed_s)
+    return source == "Enumeration" and target == "Int64"
+
+
+def integer_range(type_name: str) -> tuple[int, int] | None:
+    """(smallest, largest) value of an integer type (an Enumeration's Int64 too), None for others."""
+    signed, bits = _INTEGERS.get("Int64" if type_name == "Enumeration" else type_name, (None, 0))
+    if signed is None:
+        return None
+    return (-(2 ** (bits - 1)), 2 ** (bits - 1) - 1) if signed else (0, 2**bits - 1)
+
+
+def read_integer_limits(md, fmu_path) -> None:
+    """The min and max of the FMI 3.0 integer variables onto ``md``'s variables, which fmpy leaves
+    None (it reads them for floats only), from the FMU's modelDescription.xml: the system file's
+    checks of a structural parameter (cosim/model/system.py) read them."""
+    if not is_fmi3(md):
+        return
+    with zipfile.ZipFile(fmu_path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    by_name = {v.name: v for v in md.modelVariables}
+    for element in root.iter():
+        v = by_name.get(element.get("name"))
+        if v is not None and integer_range(SCALAR_TYPE_OF.get(element.tag, "")):
+            for bound in ("min", "max"):
+                if getattr(v, bound, None) is None and element.get(bound) is not None:
+                    setattr(v, bound, int(element.get(bound)))
 
 
 def is_fmi3(md) -> bool:
@@ -46,12 +148,42 @@ class Element:
     type: str  # FMI 3.0 type name
 
 
-def _size(variable) -> int:
-    size = 1
+def structural_parameters(md) -> dict[str, object]:
+    """The structural parameters that size some array (by name), as fmpy describes them."""
+    by_vr = {v.valueReference: v for v in md.modelVariables}
+    out = {}
+    for v in md.modelVariables:
+        for d in v.dimensions:
+            if d.start is None and d.valueReference in by_vr:
+                out[by_vr[d.valueReference].name] = by_vr[d.valueReference]
+    return out
+
+
+def dimensions(md, variable, structural: dict[str, int] | None = None) -> list[int]:
+    """The sizes of an array's dimensions (none for a scalar): fixed ones, or the value of the
+    structural parameter that sizes it, as given in ``structural`` (name -> value) or its start."""
+    by_vr = (
+        {v.valueReference: v for v in md.modelVariables} if any(d.start is None for d in variable.dimensions) else {}
+    )
+    sizes = []
     for d in variable.dimensions:
-        if d.start is None:
-            raise ValueError(f"{variable.name}: an array whose size is a structural parameter is not supported")
-        size *= int(d.start)
+        if d.start is not None:
+            sizes.append(int(d.start))
+            continue
+        parameter = by_vr.get(d.valueReference)
+        if parameter is None:
+            raise ValueError(f"{variable.name}: a dimension names value reference {d.valueReference}, no variable")
+        value = (structural or {}).get(parameter.name, parameter.start)
+        if value is None:
+            raise ValueError(f"{variable.name}: its size {parameter.name} has no value (no start, none given)")
+        sizes.append(int(value))
+    return sizes
+
+
+def _size(variable, dims: list[int] | None = None) -> int:
+    size = 1
+    for d in dims if dims is not None else [int(d.start) for d in variable.dimensions]:
+        size *= d
     return size
 
 
@@ -60,29 +192,35 @@ def _starts(variable, size: int) -> list:
     if start is None:
         return [None] * size
     values = start.split() if isinstance(start, str) and variable.type != "String" else [start]
-    return values * size if len(values) == 1 else values
+    values = values * size if len(values) == 1 else values
+    return (values + [values[-1]] * size)[:size]  # an array sized by a structural parameter: as many as it has
 
 
-def scalar_view(md) -> tuple[dict[str, ScalarVariable], dict[tuple[str, int], Element]]:
-    """(scalar name -> fmpy ScalarVariable in FMI 2.0 terms, (scalar type, scalar vr) -> Element).
+def scalar_view(
+    md, structural: dict[str, int] | None = None
+) -> tuple[dict[str, ScalarVariable], dict[tuple[str, int], Element]]:
+    """(scalar name -> fmpy ScalarVariable in the master's terms, (scalar type, scalar vr) -> Element).
 
-    Names: ``q[1]`` .. ``q[n]`` for an array (row-major for more dimensions: ``A[1,2]``; ``der(q[1])``
-    .. for a state derivative ``der(q)``), the name itself for a scalar. Value references: per scalar
-    type, 0, 1, ... over the elements in the order of the FMI 3.0 value references. Variables of
-    other FMI 3.0 types (and the independent variable)
-    are left out."""
+    Names: ``q[1]`` .. ``q[n]`` for an array, ``A[1,1]``, ``A[1,2]`` .. for more dimensions, in the
+    standard's row-major element order (the last index fastest; ``der(q[1])`` .. for a state
+    derivative ``der(q)``), the name itself for a scalar. Types: the master's (``VALUE_TYPES``:
+    Float64 is Real, Int32 Integer, the others their FMI 3.0 names). Value references: per type,
+    0, 1, ... over the elements in the order of the FMI 3.0 value references. An array sized by a
+    structural parameter has the size ``structural`` gives it (name -> value), else its start's.
+    The independent variable is left out."""
     scalars, where = {}, {}
-    counters = {t: 0 for t in FMI3_TYPE_OF}
+    counters = {t: 0 for t in VALUE_TYPES}
     for v in sorted(md.modelVariables, key=lambda v: v.valueReference):
         if v.type not in SCALAR_TYPE_OF or v.causality == "independent":
             continue
-        stype, size = SCALAR_TYPE_OF[v.type], _size(v)
-        dims = [int(d.start) for d in v.dimensions]
+        stype, dims = SCALAR_TYPE_OF[v.type], dimensions(md, v, structural)
+        size = _size(v, dims)
         for k, start in enumerate(_starts(v, size)):
             name = v.name if not dims else _element_name(v.name, ",".join(str(i + 1) for i in _unravel(k, dims)))
             s = ScalarVariable(name=name, valueReference=counters[stype])
             s.type, s.causality, s.variability, s.initial = stype, v.causality, v.variability, v.initial
             s.description, s.unit, s.min, s.max, s.start = v.description, v.unit, v.min, v.max, start
+            s.declaredType = v.declaredType
             scalars[name] = s
             where[(stype, counters[stype])] = Element(v.valueReference, k, size, v.type)
             counters[stype] += 1
@@ -105,24 +243,43 @@ def _unravel(k: int, dims: list[int]) -> list[int]:
     return out[::-1]
 
 
-def scalar_variables(md) -> dict[str, ScalarVariable]:
-    return scalar_view(md)[0]
+def scalar_variables(md, structural: dict[str, int] | None = None) -> dict[str, ScalarVariable]:
+    return scalar_view(md, structural)[0]
 
 
-def _parse(ftype: str, text):
-    if ftype == "Float64":
+def fmi2_variables(md) -> dict[str, ScalarVariable]:
+    """An FMI 2.0 FMU's variables in the master's terms: an Enumeration is an Integer (FMI 2.0
+    gets and sets it with fmi2GetInteger and fmi2SetInteger)."""
+    out = {}
+    for v in md.modelVariables:
+        if v.type == "Enumeration":
+            v = copy.copy(v)
+            v.type = "Integer"
+        out[v.name] = v
+    return out
+
+
+def parse_start(ftype: str, text):
+    """A start value of the model description as the master holds a value of the FMI 3.0 type
+    ``ftype``: a float, an int (an Enumeration's item value too), a bool, bytes (a String's UTF-8,
+    a Binary's bytes from their hexadecimal text)."""
+    if ftype in ("Float64", "Float32"):
         return float(text)
-    if ftype == "Int32":
-        return int(text)
     if ftype == "Boolean":
         return text in (True, "true", "1", 1)
-    return str(text).encode()
+    if ftype == "String":
+        return str(text).encode()
+    if ftype == "Binary":
+        return bytes.fromhex(str(text).removeprefix("0x"))
+    return int(text)
 
 
-def start_values(md) -> dict[int, list]:
+def start_values(md, structural: dict[str, int] | None = None) -> dict[int, list]:
     """Per value reference of a parameter or input: its elements' start values."""
     return {
-        v.valueReference: [_parse(v.type, x) for x in _starts(v, _size(v))]
+        v.valueReference: [parse_start(v.type, x) for x in _starts(v, _size(v, dimensions(md, v, structural)))]
         for v in md.modelVariables
-        if v.type in SCALAR_TYPE_OF and v.causality in ("parameter", "input") and v.start is not None
+        if v.type in SCALAR_TYPE_OF
+        and v.causality in ("parameter", "structuralParameter", "input")
+        and v.start is not None
     }

@@ -31,12 +31,14 @@ from .base import (
     FMU_STATE_ARGUMENTS,
     INSTANCE_ONLY_CALLS,
     LOG_LINES,
+    WARNING,
     FmuError,
     Instance,
     LogLine,
     extracted,
     short_status,
 )
+from .description import fmi2_variables
 
 _vr, _real, _int, _str, _comp = POINTER(c_uint), POINTER(c_double), POINTER(c_int), POINTER(c_char_p), c_void_p
 PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
@@ -137,7 +139,7 @@ class Slave(Instance):
         model_exchange: bool = False,
     ):
         self.md, self.name = md, name
-        self.variables = {v.name: v for v in md.modelVariables}
+        self.variables = fmi2_variables(md)
         self.log: deque[LogLine] = deque(maxlen=log_lines)
         self.log_count = 0
         self._callbacks = callbacks(self._on_log)
@@ -170,6 +172,28 @@ class Slave(Instance):
 
     def _state_call(self, name: str):
         return getattr(self.raw, f"fmi2{name}"), f"fmi2{name}"
+
+    def transfer_function(self, direction: str, stype: str):
+        """As Instance's; String's on numpy object arrays of bytes (fmi2GetString's pointers are
+        copied at once: they are valid until the instance's next call only)."""
+        if stype != "String":
+            return super().transfer_function(direction, stype)
+        raw = getattr(self.raw, f"fmi2{direction}String")
+        if direction == "Get":
+
+            def get_strings(component, vrs, n, values) -> int:
+                texts = (c_char_p * max(n, 1))()
+                status = raw(component, vrs, n, texts)
+                if status <= WARNING:
+                    values[:n] = [t or b"" for t in texts[:n]]
+                return status
+
+            return get_strings
+
+        def set_strings(component, vrs, n, values) -> int:
+            return raw(component, vrs, n, (c_char_p * max(n, 1))(*values[:n]))
+
+        return set_strings
 
 
 # ------------------------------------------------------------------------ the master's instances

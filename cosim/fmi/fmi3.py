@@ -29,16 +29,30 @@ from types import SimpleNamespace
 import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .base import ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
-from .description import FMI3_TYPE_OF, PLATFORM, SCALAR_TYPE_OF, Element, scalar_view, start_values
+from .base import C_TYPES, ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
+from .description import FMI3_TYPE_OF, PLATFORM, Element, scalar_view, start_values
 
 # the FMI 3.0 call behind each raw function the master calls by its FMI 2.0 name (for error reports)
 FMI3_CALL_OF = {
     "fmi2DoStep": "fmi3DoStep",
     **{f"fmi2{d}{s}": f"fmi3{d}{t}" for d in ("Get", "Set") for s, t in FMI3_TYPE_OF.items()},
 }
-# the C element type of each FMI 3.0 type's value arrays
-C_TYPES3 = {"Float64": c_double, "Int32": c_int32, "Boolean": c_bool, "String": c_char_p}
+# the C element type of each FMI 3.0 type's value arrays (Binary: pointers, with their sizes beside)
+C_TYPES3 = {
+    "Float64": c_double,
+    "Float32": ctypes.c_float,
+    "Int8": ctypes.c_int8,
+    "UInt8": ctypes.c_uint8,
+    "Int16": ctypes.c_int16,
+    "UInt16": ctypes.c_uint16,
+    "Int32": c_int32,
+    "UInt32": c_uint32,
+    "Int64": ctypes.c_int64,
+    "UInt64": ctypes.c_uint64,
+    "Boolean": c_bool,
+    "String": c_char_p,
+    "Binary": c_void_p,
+}
 
 _vr, _inst = POINTER(c_uint32), c_void_p
 
@@ -75,9 +89,18 @@ PROTOTYPES3 = {  # name: (restype, argtypes), as in fmi3FunctionTypes.h (the fun
     "fmi3FreeInstance": (None, [_inst]),
     "fmi3EnterInitializationMode": (c_int, [_inst, c_bool, c_double, c_double, c_bool, c_double]),
     **{f"fmi3{name}": (c_int, [_inst]) for name in (*INSTANCE_ONLY_CALLS, "EnterStepMode")},
-    **{f"fmi3Get{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
-    **{f"fmi3Set{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t]) for t, ct in C_TYPES3.items()},
-    "fmi3GetInt8": (c_int, [_inst, _vr, c_size_t, POINTER(ctypes.c_int8), c_size_t]),
+    **{
+        f"fmi3{d}{t}": (c_int, [_inst, _vr, c_size_t, POINTER(ct), c_size_t])
+        for t, ct in C_TYPES3.items()
+        if t != "Binary"
+        for d in ("Get", "Set")
+    },
+    **{
+        f"fmi3{d}Binary": (c_int, [_inst, _vr, c_size_t, POINTER(c_size_t), POINTER(c_void_p), c_size_t])
+        for d in ("Get", "Set")
+    },
+    "fmi3EnterConfigurationMode": (c_int, [_inst]),
+    "fmi3ExitConfigurationMode": (c_int, [_inst]),
     **{fmi3_state_call(name): (c_int, [_inst, *arguments]) for name, arguments in FMU_STATE_ARGUMENTS.items()},
     "fmi3DoStep": (
         c_int,
@@ -120,7 +143,8 @@ def library_path(unzip_dir: str | Path, md) -> Path:
 # --------------------------------------------------------------------------------- raw functions
 class _Plan:
     """The FMI 3.0 calls for one list of scalar value references of one type: the variables
-    touched (in order), the element buffer, and for each scalar its position in the buffer."""
+    touched (in order), the element buffer, and for each scalar its position in the buffer. A
+    String's or Binary's elements are Python bytes (``objects``), put into the buffer at the call."""
 
     def __init__(self, elements: list[Element], ctype):
         order: dict[int, int] = {}  # variable vr -> offset in the buffer
@@ -134,13 +158,27 @@ class _Plan:
         self.buffer = (ctype * max(self.n_values, 1))()
         self.positions = [order[e.vr] + e.index for e in elements]
         self.offsets = order
+        self.objects: list[bytes] | None = [b""] * self.n_values if ctype in (c_char_p, c_void_p) else None
+        self.value_sizes = (c_size_t * max(self.n_values, 1))()  # a Binary's
+
+    def elements(self) -> list:
+        """Every element's value: numbers from the buffer, bytes for String and Binary."""
+        return list(self.objects) if self.objects is not None else self.buffer[: self.n_values]
+
+    def put(self, position: int, value) -> None:
+        if self.objects is not None:
+            self.objects[position] = value
+        else:
+            self.buffer[position] = value
 
 
 class ScalarFunctions:
     """FMI 2.0-style raw functions over an FMI 3.0 library: ``GetReal(instance, vrs, n, values)``,
-    ``SetReal(...)``, ... and ``DoStep(instance, t, h, noSetFMUStatePriorToCurrentPoint)``, each
-    returning the FMI status. A plan is made once per direction and distinct list of value
-    references: a set's elements stay in its buffer, which cosim/engine/native_loop.py hands to C."""
+    ``SetReal(...)``, ... for every master type (``GetFloat32``, ``GetEnumeration`` on fmi3GetInt64,
+    ``GetString`` and ``GetBinary`` on numpy object arrays of bytes) and ``DoStep(instance, t, h,
+    noSetFMUStatePriorToCurrentPoint)``, each returning the FMI status. A plan is made once per
+    direction and distinct list of value references: a set's elements stay in its buffer, which
+    cosim/engine/native_loop.py hands to C."""
 
     def __init__(self, dll: ctypes.CDLL, where: dict[tuple[str, int], Element], starts: dict[int, list]):
         self.dll, self.where, self.starts = dll, where, starts
@@ -149,8 +187,8 @@ class ScalarFunctions:
         self._flags = (c_bool(), c_bool(), c_bool(), c_double())
         self.functions = {"DoStep": self.do_step}
         for stype, t in FMI3_TYPE_OF.items():
-            self.functions[f"Get{stype}"] = self._getter(t)
-            self.functions[f"Set{stype}"] = self._setter(t)
+            self.functions[f"Get{stype}"] = self._getter(stype, t)
+            self.functions[f"Set{stype}"] = self._setter(stype, t)
 
     def reset(self) -> None:
         """Back to the start values (after fmi3Reset)."""
@@ -161,7 +199,9 @@ class ScalarFunctions:
         key = (direction, stype, tuple(vrs[:n]))
         plan = self._plans.get(key)
         if plan is None:
-            plan = _Plan([self.where[(stype, vr)] for vr in key[2]], C_TYPES3[FMI3_TYPE_OF[stype]])
+            ftype = FMI3_TYPE_OF[stype]
+            ctype = c_char_p if ftype == "Binary" and direction == "Set" else C_TYPES3[ftype]
+            plan = _Plan([self.where[(stype, vr)] for vr in key[2]], ctype)
             self._plans[key] = plan
         return plan
 
@@ -169,15 +209,16 @@ class ScalarFunctions:
         """The plan's elements as last set (or their start values), before some of them are set."""
         for vr, offset in plan.offsets.items():
             for k, x in enumerate(self.last_set.get(vr, ())):
-                plan.buffer[offset + k] = x
+                plan.put(offset + k, x)
 
     def keep(self, plan: _Plan) -> None:
         """The plan's elements taken as last set, after the FMU accepted them."""
+        values = plan.elements()
         for vr, offset in plan.offsets.items():
-            self.last_set[vr] = plan.buffer[offset : offset + plan.sizes[vr]]
+            self.last_set[vr] = values[offset : offset + plan.sizes[vr]]
 
-    def _getter(self, ftype: str):
-        get, stype = getattr(self.dll, f"fmi3Get{ftype}"), SCALAR_TYPE_OF[ftype]
+    def _getter(self, stype: str, ftype: str):
+        get = getattr(self.dll, f"fmi3Get{ftype}")
 
         def get_scalars(instance, vrs, n, values) -> int:
             p = self.plan("Get", stype, vrs, n)
@@ -187,17 +228,42 @@ class ScalarFunctions:
                     values[k] = p.buffer[pos]
             return status
 
-        return get_scalars
+        def get_strings(instance, vrs, n, values) -> int:
+            p = self.plan("Get", stype, vrs, n)
+            status = get(instance, p.vrs, p.n_vrs, p.buffer, p.n_values)
+            if status <= WARNING:  # copied at once: the FMU's memory is valid until its next call only
+                for k, pos in enumerate(p.positions):
+                    values[k] = p.buffer[pos] or b""
+            return status
 
-    def _setter(self, ftype: str):
-        set_, stype = getattr(self.dll, f"fmi3Set{ftype}"), SCALAR_TYPE_OF[ftype]
+        def get_binaries(instance, vrs, n, values) -> int:
+            p = self.plan("Get", stype, vrs, n)
+            status = get(instance, p.vrs, p.n_vrs, p.value_sizes, p.buffer, p.n_values)
+            if status <= WARNING:
+                for k, pos in enumerate(p.positions):
+                    values[k] = ctypes.string_at(p.buffer[pos], p.value_sizes[pos]) if p.value_sizes[pos] else b""
+            return status
+
+        return {"String": get_strings, "Binary": get_binaries}.get(ftype, get_scalars)
+
+    def _setter(self, stype: str, ftype: str):
+        set_ = getattr(self.dll, f"fmi3Set{ftype}")
 
         def set_scalars(instance, vrs, n, values) -> int:
             p = self.plan("Set", stype, vrs, n)
             self.load(p)  # the elements not named keep their values
             for k, pos in enumerate(p.positions):
-                p.buffer[pos] = values[k]
-            status = set_(instance, p.vrs, p.n_vrs, p.buffer, p.n_values)
+                p.put(pos, values[k])
+            if p.objects is not None:  # String, Binary: the bytes into the buffer (which keeps them alive)
+                for pos, value in enumerate(p.objects):
+                    p.buffer[pos] = value
+                    p.value_sizes[pos] = len(value)
+            if ftype == "Binary":
+                status = set_(
+                    instance, p.vrs, p.n_vrs, p.value_sizes, ctypes.cast(p.buffer, POINTER(c_void_p)), p.n_values
+                )
+            else:
+                status = set_(instance, p.vrs, p.n_vrs, p.buffer, p.n_values)
             if status <= WARNING:
                 self.keep(p)
             return status
@@ -232,9 +298,20 @@ class Instance3(Instance):
 
     fmi_version = "3.0"
 
-    def __init__(self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False):
+    def __init__(
+        self,
+        name: str,
+        unzip_dir: str,
+        md,
+        log_lines: int | None = 20,
+        logging_on: bool = False,
+        structural: dict[str, int] | None = None,
+    ):
+        """``structural``: the values of structural parameters the instance will be given (name ->
+        value), which size its arrays (cosim/fmi/description.py's scalar_view); the others keep
+        their start values."""
         self.name, self.md = name, md
-        self.variables, where = scalar_view(md)
+        self.variables, where = scalar_view(md, structural)
         self.log: deque[LogLine3] = deque(maxlen=log_lines)
         self.log_count = 0
         self.dll = open_library3(library_path(unzip_dir, md))
@@ -243,7 +320,7 @@ class Instance3(Instance):
         self.component = self._instantiate(resources.encode(), logging_on)
         if not self.component:
             self.fail(self.instantiate_function, 0.0, ERROR)
-        self.functions = ScalarFunctions(self.dll, where, start_values(md))
+        self.functions = ScalarFunctions(self.dll, where, start_values(md, structural))
         self.fn = self.functions.functions
         self.raw = SimpleNamespace(**{f"fmi2{k}": f for k, f in self.fn.items()})
         self.freed = False
@@ -276,6 +353,33 @@ class Instance3(Instance):
         (sampling)") is reported by the FMI 3.0 function it made ("fmi3GetFloat64 (sampling)")."""
         call, space, rest = function.partition(" ")
         super().fail(FMI3_CALL_OF.get(call, call) + space + rest, time, status, what)
+
+    def apply_parameters(self, parameters: dict) -> None:
+        """The structural parameters in Configuration Mode (fmi3EnterConfigurationMode, each set and
+        read back, since the scalar view was sized by it, then fmi3ExitConfigurationMode, after which
+        the FMU's arrays have their new sizes), then the others in Instantiated."""
+        structural = {n: v for n, v in parameters.items() if self.variables[n].causality == "structuralParameter"}
+        if structural:
+            self.check(self.dll.fmi3EnterConfigurationMode(self.component), "fmi3EnterConfigurationMode", 0.0)
+            for name, value in structural.items():
+                self.set_value(name, value)
+                self._check_structural(name, value)
+            self.check(self.dll.fmi3ExitConfigurationMode(self.component), "fmi3ExitConfigurationMode", 0.0)
+        super().apply_parameters({n: v for n, v in parameters.items() if n not in structural})
+
+    def _check_structural(self, name: str, value) -> None:
+        t = self.type_of(name)
+        got = (C_TYPES[t] * 1)()
+        vr = (c_uint32 * 1)(self.value_reference(name))
+        self.check(self.transfer_function("Get", t)(self.component, vr, 1, got), f"fmi2Get{t}", 0.0, name)
+        if got[0] != value:
+            self.fail(
+                f"fmi3Get{FMI3_TYPE_OF[t]}",
+                0.0,
+                ERROR,
+                f"structural parameter {name} set to {value!r} reads back {got[0]!r}: the arrays it sizes "
+                "would not have the sizes the system file gives them",
+            )
 
     def setup_and_enter_initialization(self, stop_time: float) -> None:
         self.check(

@@ -124,9 +124,11 @@ class ScheduledInstance(Instance3):
 
     instantiate_function = "fmi3InstantiateScheduledExecution"
 
-    def __init__(self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False):
+    def __init__(
+        self, name: str, unzip_dir: str, md, log_lines: int | None = 20, logging_on: bool = False, structural=None
+    ):
         clocks = input_clocks(unzip_dir)
-        super().__init__(name, unzip_dir, md, log_lines, logging_on)
+        super().__init__(name, unzip_dir, md, log_lines, logging_on, structural)
         self.scheduler = Scheduler(self, clocks)
         self.fn["DoStep"] = self.raw.fmi2DoStep = self.scheduler.step
 
@@ -154,7 +156,8 @@ class ScheduledInstance(Instance3):
         super().fail(function, time, status, what)
 
 
-def instance_for(name: str, unzip_dir: str, md, log_lines: int | None) -> Instance3:
-    """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU."""
+def instance_for(name: str, unzip_dir: str, md, log_lines: int | None, structural: dict | None = None) -> Instance3:
+    """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU; its
+    arrays sized by the structural parameters ``structural`` (name -> value) it will be given."""
     cls = ScheduledInstance if is_scheduled(md) else Instance3
-    return cls(name, unzip_dir, md, log_lines)
+    return cls(name, unzip_dir, md, log_lines, structural=structural)

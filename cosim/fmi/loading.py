@@ -41,7 +41,7 @@ class LoadedSystem:
         """An FMI 2.0 instance, or for an FMI 3.0 FMU its translation to the same interface (fmi3.py;
         a Scheduled Execution FMU's with its scheduler, fmi3_scheduled.py)."""
         if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
-            return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES)
+            return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES, inst.fmu.structural)
         return LoadedInstance(inst.name, self._unzip_dir_for(inst, unzip_dir), inst.fmu.md)
 
     def _unzip_dir_for(self, inst, unzip_dir: str) -> str:

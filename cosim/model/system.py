@@ -41,19 +41,30 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from ..fmi.description import is_fmi3, is_scheduled, scalar_variables
+from ..fmi.description import (
+    VALUE_TYPES,
+    converts,
+    fmi2_variables,
+    integer_range,
+    is_fmi3,
+    is_scheduled,
+    read_integer_limits,
+    scalar_variables,
+    structural_parameters,
+)
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
 
 PathLike = str | os.PathLike
-Value = float | int | bool | str  # a parameter value, typed as its variable
+Value = float | int | bool | str | bytes  # a parameter value, typed as its variable
 ALGORITHMS = ("gauss-seidel", "jacobi")
 EXTRAPOLATIONS = ("zoh", "linear", "quadratic")
 TOP_KEYS = {
@@ -71,7 +82,18 @@ TOP_KEYS = {
     "checkpoint",
 }
 INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate"}
-PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
+# What a system file gives a parameter of each type: a number (a float is rounded to a Float32's
+# nearest value, as an FMU's start is), an integer in the type's range, true or false, a text, a
+# Binary's bytes in hexadecimal ("0102a0" or "0x0102a0"), an Enumeration's item name or value.
+PY_TYPES = {
+    **{t: (int,) for t in VALUE_TYPES if integer_range(t)},
+    "Real": (int, float),
+    "Float32": (int, float),
+    "Boolean": (bool,),
+    "String": (str,),
+    "Binary": (str,),
+    "Enumeration": (int, str),
+}
 # What an in-memory recording may hold (cosim/results/recorder.py allocates it for the whole run at once);
 # a run streamed to a results folder is bounded by the folder's free space instead (cosim/results/stream.py).
 RECORD_LIMIT_BYTES = 2 * 2**30
@@ -112,13 +134,22 @@ class Fmu:
     path: Path
     md: ModelDescription
     variables: dict[str, ScalarVariable]  # scalar name -> variable
-    arrays: dict[str, list[str]]  # array base name -> [scalar names] in index order
+    arrays: dict[str, list[str]]  # array base name -> [scalar names] in the standard's row-major order
+    structural: dict[str, int] = field(default_factory=dict)  # the structural parameters sizing this view
 
     def expand(self, name: str) -> list[str]:
         """Scalar names for ``name``: itself, or every element when it names an array."""
         if name in self.variables:
             return [name]
         return list(self.arrays.get(name, []))
+
+    def sized(self, structural: dict[str, int]) -> Fmu:
+        """The FMU as an instance sees it whose structural parameters have these values (name ->
+        value): its arrays sized by them (cosim/fmi/description.py's scalar_view)."""
+        if not structural:
+            return self
+        variables = scalar_variables(self.md, structural)
+        return Fmu(self.name, self.path, self.md, variables, _split_fmu_arrays(variables), dict(structural))
 
 
 @dataclass
@@ -136,7 +167,12 @@ class Connection:
     src_var: str  # scalar variable name
     dst: str
     dst_var: str
-    type: str  # "Real", "Integer", "Boolean"
+    type: str  # the input's type (cosim/fmi/description.py's VALUE_TYPES): what the master's buffer holds
+    from_type: str | None = None  # the output's type when it differs (converted without loss at its GET)
+
+    @property
+    def source_type(self) -> str:
+        return self.from_type or self.type
 
 
 @dataclass
@@ -165,12 +201,15 @@ class System:
 
 
 def _split_fmu_arrays(variables: dict) -> dict:
-    arrays: dict[str, list[tuple[int, str]]] = {}
+    """Array name -> its elements' scalar names, ``q`` -> q[1], q[2], ...; ``A`` -> A[1,1], A[1,2],
+    ..., A[2,1], ... (row-major: the last index fastest, the standard's order of an array's values)."""
+    arrays: dict[str, list[tuple[tuple[int, ...], str]]] = {}
     for name in variables:
         if name.endswith("]") and "[" in name:
             base, index = name[:-1].split("[", 1)
-            if index.isdigit():
-                arrays.setdefault(base, []).append((int(index), name))
+            parts = index.split(",")
+            if all(p.isdigit() for p in parts):
+                arrays.setdefault(base, []).append((tuple(int(p) for p in parts), name))
     return {base: [n for _, n in sorted(items)] for base, items in arrays.items()}
 
 
@@ -244,12 +283,20 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is reported the same way
         chk.error(where, f"{path} is not a readable FMU: {exc}")
         return None
+    read_integer_limits(md, path)
     if md.coSimulation is None and not is_scheduled(md):
         chk.error(where, f"{path} has no Co-Simulation (or FMI 3.0 Scheduled Execution) interface")
         return None
     # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
-    variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
+    try:
+        variables = scalar_variables(md) if is_fmi3(md) else fmi2_variables(md)
+    except ValueError as exc:  # an array's size unknown (a structural parameter without a start)
+        chk.error(where, f"{path.name}: {exc}")
+        return None
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
+
+
+SETTABLE = ("parameter", "structuralParameter", "input")  # causalities a system file gives values
 
 
 def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, system_dir: Path) -> dict:
@@ -261,7 +308,7 @@ def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, sys
     for name, value in given.items():
         scalars = fmu.expand(name)
         if not scalars:
-            chk.error(f"{where}.{name}", f"{inst} ({fmu.path.name}) has no variable {name!r}")
+            chk.error(f"{where}.{name}", f"{inst} ({fmu.path.name}) has no variable {name!r}{_why_not(fmu, name)}")
             continue
         values = value if isinstance(value, list) else [value] * len(scalars)
         if len(values) != len(scalars):
@@ -269,21 +316,72 @@ def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, sys
             continue
         for s, v in zip(scalars, values):
             var = fmu.variables[s]
-            if var.causality not in ("parameter", "input"):
+            if var.causality not in SETTABLE:
                 chk.error(
                     f"{where}.{s}",
                     f"{inst}.{s} has causality {var.causality!r}: only parameters and "
                     f"input start values can be set (value {v!r})",
                 )
-            elif not isinstance(v, PY_TYPES[var.type]) or (var.type != "Boolean" and isinstance(v, bool)):
-                chk.error(f"{where}.{s}", f"value {v!r} does not fit {inst}.{s} of type {var.type}")
-            elif var.type == "Real" and not math.isfinite(float(v)):
-                chk.error(f"{where}.{s}", f"value {v!r} is not finite")
-            elif var.type == "String":
-                out[s] = _file_argument(v, system_dir)
+                continue
+            problem, typed = _typed_value(var, v)
+            if problem:
+                chk.error(f"{where}.{s}", f"value {v!r} {problem} {inst}.{s} of type {var.type}")
             else:
-                out[s] = float(v) if var.type == "Real" else v
+                out[s] = _file_argument(typed, system_dir) if var.type == "String" else typed
     return out
+
+
+def _typed_value(var, v) -> tuple[str | None, Value | None]:
+    """(None, the value as the master sets it) for a system file's value of a variable, or (what is
+    wrong, None): "does not fit" a value of another kind, "is out of the range of" ..."""
+    t = var.type
+    if not isinstance(v, PY_TYPES[t]) or (t != "Boolean" and isinstance(v, bool)):
+        return "does not fit", None
+    if t == "Real":
+        return (None, float(v)) if math.isfinite(float(v)) else ("is not finite for", None)
+    if t == "Float32":
+        try:  # the nearest Float32, as the FMU takes it
+            x = struct.unpack("<f", struct.pack("<f", float(v)))[0]
+        except OverflowError:
+            return "is out of the range of", None
+        return (None, x) if math.isfinite(x) else ("is not finite for", None)
+    if t == "Binary":
+        try:
+            return None, bytes.fromhex(v.removeprefix("0x"))
+        except ValueError:
+            return 'is not hexadecimal bytes (e.g. "0102a0") for', None
+    if t == "Enumeration":
+        items = {i.name: int(i.value) for i in var.declaredType.items} if var.declaredType else {}
+        if v in items or v in items.values():
+            return None, items.get(v, v)
+        return f"is no item ({', '.join(f'{n} = {x}' for n, x in items.items())}) of", None
+    bounds = integer_range(t)
+    if bounds and not bounds[0] <= v <= bounds[1]:
+        return f"is out of the range [{bounds[0]}, {bounds[1]}] of", None
+    if var.causality == "structuralParameter":  # a size: the FMU has room for up to its max
+        if var.max is not None and v > int(var.max):
+            return f"is above its max = {var.max} for", None
+        if var.min is not None and v < int(var.min):
+            return f"is below its min = {var.min} for", None
+    return None, v
+
+
+def _why_not(fmu: Fmu, name: str) -> str:
+    """Why a name the model description has is no scalar of the view, or nothing."""
+    base = name.split("[", 1)[0]
+    variable = next((v for v in fmu.md.modelVariables if v.name in (name, base)), None)
+    if variable is None:
+        return ""
+    if variable.type == "Clock":
+        return (
+            ": it is a Clock, which ticks in Event Mode only, and this master runs Co-Simulation without "
+            "event mode: clocks are neither connected nor recorded"
+        )
+    if variable.dimensions and name != base:
+        elements = fmu.expand(base)
+        span = f": {elements[0]} .. {elements[-1]}" if elements else ""
+        return f" (the array {base} has {len(elements)} elements in this instance{span})"
+    return f" (its type {variable.type} is not one the master moves)"
 
 
 def _file_argument(value: str, system_dir: Path) -> str:
@@ -296,6 +394,19 @@ def _file_argument(value: str, system_dir: Path) -> str:
         if (base / value).is_file():
             return str((base / value).resolve())
     return value
+
+
+def _sized(fmu: Fmu, given) -> Fmu:
+    """The FMU as an instance sees it with the structural parameters the system file gives it (a
+    value that is not valid is reported by _parameters and leaves the size at its start)."""
+    structural = structural_parameters(fmu.md) if is_fmi3(fmu.md) else {}
+    if not structural or not isinstance(given, dict):
+        return fmu
+    values = {}
+    for name, value in given.items():
+        if name in structural and name in fmu.variables and not _typed_value(fmu.variables[name], value)[0]:
+            values[name] = value
+    return fmu.sized(values)
 
 
 def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir: Path) -> dict:
@@ -333,6 +444,8 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             step_ticks = chk.ticks(f"{where} field 'step'", spec["step"], base_tick)
         else:
             chk.error(where, "needs 'step' (s) or 'step_ticks'")
+        if fmu:
+            fmu = _sized(fmu, spec.get("parameters", {}))
         params = (
             _parameters(name, fmu, spec.get("parameters", {}), f"{where} field 'parameters'", chk, system_dir)
             if fmu
@@ -366,7 +479,7 @@ def _endpoint(text, where: str, instances: dict, chk: _Checker):
     fmu = instances[inst].fmu
     scalars = fmu.expand(var)
     if not scalars:
-        chk.error(where, f"{text!r}: {fmu.path.name} has no variable {var!r}")
+        chk.error(where, f"{text!r}: {fmu.path.name} has no variable {var!r}{_why_not(fmu, var)}")
         return None
     return inst, scalars
 
@@ -393,18 +506,31 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
                     f"{where} field 'to'",
                     f"{di}.{dv} has causality {d.causality!r}: a connection can only drive an input",
                 )
-            elif s.type != d.type:
-                chk.error(where, f"type mismatch: {si}.{sv} is {s.type} but {di}.{dv} is {d.type}")
-            elif s.type == "String":
-                chk.error(where, f"{si}.{sv} -> {di}.{dv}: String connections are not supported")
+            elif problem := _type_problem(s, d):
+                chk.error(where, f"type mismatch: {si}.{sv} is {s.type} but {di}.{dv} is {d.type}: {problem}")
             elif (di, dv) in driven:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is already driven by {driven[(di, dv)]}")
             elif dv in instances[di].parameters:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is connected and also given in parameters")
             else:
                 driven[(di, dv)] = f"{si}.{sv}"
-                connections.append(Connection(si, sv, di, dv, s.type))
+                connections.append(Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type))
     return connections
+
+
+def _type_problem(source, target) -> str | None:
+    """Why an output of one type cannot drive an input of another, or None when it can (the same
+    type, or a conversion without loss: cosim/fmi/description.py's ``converts``); two enumerations
+    connect when every item of the source's type is one of the target's."""
+    if source.type == "Enumeration" and target.type == "Enumeration":
+        items = [{int(i.value) for i in v.declaredType.items} if v.declaredType else set() for v in (source, target)]
+        missing = sorted(items[0] - items[1])
+        if missing:
+            return f"the item values {missing} of {source.declaredType.name} are no items of {target.declaredType.name}"
+        return None
+    if converts(source.type, target.type):
+        return None
+    return "no conversion without loss (only a float into a wider float, an integer into a wider integer type)"
 
 
 def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
@@ -420,9 +546,7 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
         ep = _endpoint(text, f"record field 'variables'[{k}]", instances, chk)
         if ep:
             for v in ep[1]:
-                if instances[ep[0]].fmu.variables[v].type == "String":
-                    chk.error(f"record field 'variables'[{k}]", f"{ep[0]}.{v} is a String: not recordable")
-                elif (ep[0], v) not in record:
+                if (ep[0], v) not in record:
                     record.append((ep[0], v))
     interval = spec.get("interval")
     ticks = None

@@ -1,7 +1,12 @@
 """Results streamed to disk while a run goes on: ``signals.npy``, readable after any death of the run.
 
-The file is a NumPy ``.npy`` file holding a record array, one float64 field per column, "time"
-first (the column names are in the file's own header), so ``numpy.load(path, mmap_mode="r")``
+The file is a NumPy ``.npy`` file holding a record array, one field per column, "time" (float64)
+first (the column names are in the file's own header), each column in its type's dtype
+(cosim/fmi/description.py's VALUE_TYPES: float64 for a Real, float32, int8 .. uint64, int64 for an
+Enumeration's value, bool for a Boolean); a String's or a Binary's column holds, in a field of one
+field named "string" or "binary", the index of its value in ``signals.text.jsonl`` beside it (one
+JSON text a line, each distinct value once: a String's text, a Binary's bytes in hexadecimal),
+appended before the rows naming it. ``numpy.load(path, mmap_mode="r")``
 and any other ``.npy`` reader open it, and ``cosim.results.stream.read_signals`` (or ``python -m
 cosim.results``) writes CSV and MATLAB ``.mat`` from it. ``signals.csv`` is written from it at
 the end of a run, as before.
@@ -21,6 +26,7 @@ written. Nothing but the chunk being written is held in memory, however long the
 from __future__ import annotations
 
 import io
+import json
 import os
 import shutil
 import time as _time
@@ -29,7 +35,9 @@ from pathlib import Path
 import numpy as np
 from numpy.lib import format as npy
 
-from .recorder import CSV_BLOCK_ROWS, Recorder, write_csv_blocks
+from ..engine.observers import as_floats
+from ..fmi.description import VALUE_TYPES
+from .recorder import CSV_BLOCK_ROWS, Recorder, recorded_types, write_csv_blocks
 from .atomic import atomic_open
 
 SIGNALS = "signals.npy"
@@ -41,8 +49,56 @@ class ResultsFolderError(RuntimeError):
     """The results folder cannot hold the run's results (not writable, or not enough free space)."""
 
 
-def record_dtype(columns: list[str]) -> np.dtype:
-    return np.dtype([("time", "<f8")] + [(c, "<f8") for c in columns])
+# A String's or a Binary's column in the file: the index of its value in the text file beside it
+# (TEXTS), a field of one named field, so a reader tells it from an Int64
+TEXT_FIELDS = {"String": np.dtype([("string", "<i8")]), "Binary": np.dtype([("binary", "<i8")])}
+
+
+def record_dtype(columns: list[str], types=None) -> np.dtype:
+    """The file's record: "time", then each column in its type's recorded dtype (cosim/fmi/description.py's
+    VALUE_TYPES; all Real when ``types`` is None), a String or a Binary as TEXT_FIELDS."""
+    types = types or ["Real"] * len(columns)
+    fields = [(c, TEXT_FIELDS[t] if t in TEXT_FIELDS else np.dtype(VALUE_TYPES[t].record)) for c, t in zip(columns, types)]
+    return np.dtype([("time", "<f8"), *fields])
+
+
+def texts_path(signals: Path | str) -> Path:
+    """The text file beside a signals file: line k (from 0) is the k-th distinct String or Binary
+    value recorded, as JSON text: a String's own text, a Binary's bytes in hexadecimal."""
+    signals = Path(signals)
+    return signals.with_name(signals.stem + ".text.jsonl")
+
+
+def _texts(signals: Path) -> list[str]:
+    path = texts_path(signals)
+    if not path.is_file():
+        return []
+    with open(path, encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.endswith("\n")]  # a torn last line is no value
+
+
+def _objects(values: list) -> np.ndarray:
+    out = np.empty(len(values), dtype=object)
+    out[:] = values
+    return out
+
+
+def decoded(records: np.ndarray, signals: Path) -> dict[str, np.ndarray]:
+    """A signals file's records as {"time": array, "inst.var": array}: a String's column as str
+    objects and a Binary's as bytes, from the text file beside it; the others as they are."""
+    texts, out = None, {}
+    for name in records.dtype.names:
+        field = records.dtype.fields[name][0]
+        if field.names is None:
+            out[name] = records[name]
+            continue
+        texts = _texts(signals) if texts is None else texts
+        index = records[name][field.names[0]]
+        if field.names[0] == "string":
+            out[name] = _objects([texts[k] for k in index])
+        else:
+            out[name] = _objects([bytes.fromhex(texts[k]) for k in index])
+    return out
 
 
 def header_bytes(dtype: np.dtype, rows: int) -> bytes:
@@ -92,21 +148,26 @@ def read_signals(path: Path | str) -> np.ndarray:
 
 
 def signals_table(path: Path | str) -> dict[str, np.ndarray]:
-    """A signals file as {"time": array, "inst.var": array, ...} (views of the mapped file)."""
-    rec = read_signals(path)
-    return {name: rec[name] for name in rec.dtype.names}
+    """A signals file as {"time": array, "inst.var": array, ...} (views of the mapped file; a
+    String's or Binary's column decoded, see ``decoded``)."""
+    return decoded(read_signals(path), Path(path))
 
 
 def _blocks(path: Path, rows: int, block_rows: int):
-    """The first ``rows`` records as (n, columns) float64 blocks read (not mapped) one at a time,
-    so that memory stays at one block whatever the file's size."""
+    """The first ``rows`` records as typed blocks (String and Binary decoded) read (not mapped)
+    one at a time, so that memory stays at one block whatever the file's size."""
     with open(path, "rb") as f:
         _, dtype, offset = _read_header(f)
-        width = len(dtype.names)
         f.seek(offset)
         for first in range(0, rows, block_rows):
             n = min(block_rows, rows - first)
-            yield np.fromfile(f, dtype=np.float64, count=n * width).reshape(n, width)
+            block = np.fromfile(f, dtype=dtype, count=n)
+            if any(dtype.fields[c][0].names for c in dtype.names):
+                table = decoded(block, path)
+                block = np.empty(n, [(c, table[c].dtype) for c in dtype.names])
+                for c in dtype.names:
+                    block[c] = table[c]
+            yield block
 
 
 def write_csv(signals: Path | str, csv: Path | str) -> int:
@@ -140,13 +201,26 @@ def write_mat(signals: Path | str, mat: Path | str) -> int:
     from scipy.io import savemat
 
     rec = read_signals(signals)
+    table = decoded(rec, Path(signals))
     taken: set[str] = set()
     fields = [matlab_name(c, taken) for c in rec.dtype.names]
-    struct = {f: np.ascontiguousarray(rec[c]).reshape(-1, 1) for f, c in zip(fields, rec.dtype.names)}
+    struct = {f: _mat_column(table[c]) for f, c in zip(fields, rec.dtype.names)}
     cells = {"columns": np.array(rec.dtype.names, dtype=object), "fields": np.array(fields, dtype=object)}
     with atomic_open(Path(mat), "wb") as f:
         savemat(f, {"signals": struct, **cells}, do_compression=False, oned_as="column")
     return len(rec)
+
+
+def _mat_column(values: np.ndarray) -> np.ndarray:
+    """A column as MATLAB takes it: numbers as a column vector of their class (int8 .. uint64,
+    single, double, logical), a String's values as a cell column of char, a Binary's as a cell
+    column of uint8 vectors."""
+    if values.dtype != object:
+        return np.ascontiguousarray(values).reshape(-1, 1)
+    cells = np.empty((len(values), 1), dtype=object)
+    for k, v in enumerate(values):
+        cells[k, 0] = np.frombuffer(v, np.uint8).copy() if isinstance(v, bytes) else v
+    return cells
 
 
 # ------------------------------------------------------------------------------------ the folder
@@ -187,19 +261,36 @@ class StreamRecorder(Recorder):
     (cosim/engine/checkpoint.py); the rows after them are dropped and written again by the resumed run."""
 
     def __init__(
-        self, variables, interval_ticks: int, path: Path, row_time: float = 0.0, resume_rows: int | None = None
+        self,
+        variables,
+        interval_ticks: int,
+        path: Path,
+        row_time: float = 0.0,
+        resume_rows: int | None = None,
+        types=None,
     ):
-        super().__init__(variables, interval_ticks, row_time)
+        super().__init__(variables, interval_ticks, row_time, types)
         self.path = Path(path)
         self.resume_rows = resume_rows
-        self.dtype = record_dtype(self.columns)
+        self.file_dtype = record_dtype(self.columns, self.types)
+        self.text_columns = [(c, t) for c, t in zip(self.columns, self.types) if t in TEXT_FIELDS]
         self._fd: int | None = None
+        self._texts_fd: int | None = None
+        self._text_index: dict[tuple[str, str], int] = {}  # (type, text) -> its line in the text file
+        self._text_lines = 0
         self._synced_at = 0.0
         self._synced_rows = 0
 
     @classmethod
     def for_system(cls, system, path: Path, resume_rows: int | None = None) -> StreamRecorder:
-        return cls(system.record, system.record_ticks, path, system.record_ticks * system.base_tick, resume_rows)
+        return cls(
+            system.record,
+            system.record_ticks,
+            path,
+            system.record_ticks * system.base_tick,
+            resume_rows,
+            recorded_types(system),
+        )
 
     # ----------------------------------------------------------------------------- observer
     def start(self, columns: list[str], rows: int, row_time: float) -> None:
@@ -210,17 +301,31 @@ class StreamRecorder(Recorder):
         else:
             self._continue(self.resume_rows)
         self._fd = os.open(self.path, os.O_WRONLY)
-        self._data_offset = len(header_bytes(self.dtype, 0))
+        if self.text_columns:
+            self._texts_fd = os.open(texts_path(self.path), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self._data_offset = len(header_bytes(self.file_dtype, 0))
         self._synced_rows, self._synced_at = self.rows, _time.monotonic()
 
     def observe(self, chunk) -> None:
         """The chunk's rows written at their place in the file, so a chunk handed again (after a
-        Ctrl-C that interrupted this very call) overwrites itself instead of repeating."""
-        block = np.empty((chunk.rows, len(self.columns) + 1))
-        block[:, 0] = chunk.time
-        block[:, 1:] = chunk.values
+        Ctrl-C that interrupted this very call) overwrites itself instead of repeating; a String's
+        or Binary's new values first appended to the text file, so a row never names a value the
+        file does not hold."""
+        block = np.empty(chunk.rows, self.file_dtype)
+        if all(t == "Real" for t in self.types):  # the rows as float64, "time" first (packed)
+            flat = block.view(np.float64).reshape(chunk.rows, len(self.columns) + 1)
+            flat[:, 0] = chunk.time
+            flat[:, 1:] = chunk.values
+        else:
+            block["time"] = chunk.time
+            records, text = chunk.records, dict(self.text_columns)
+            for c, n in zip(self.columns, records.dtype.names):
+                if c in text:
+                    block[c][TEXT_FIELDS[text[c]].names[0]] = self._text_indices(text[c], records[n])
+                else:
+                    block[c] = records[n]
         data = memoryview(block).cast("B")
-        at = self._data_offset + chunk.first_row * self.dtype.itemsize
+        at = self._data_offset + chunk.first_row * self.file_dtype.itemsize
         while data:  # a write to a regular file may be short
             written = os.pwrite(self._fd, data, at)
             data, at = data[written:], at + written
@@ -231,14 +336,32 @@ class StreamRecorder(Recorder):
     def stop(self, status: str) -> None:
         self.close()
 
+    def _text_indices(self, t: str, values) -> np.ndarray:
+        """Each value's line in the text file (``texts_path``), new values appended to it first."""
+        lines, out = [], np.empty(len(values), np.int64)
+        for k, value in enumerate(values):
+            key = (t, value if t == "String" else bytes(value).hex())
+            index = self._text_index.get(key)
+            if index is None:
+                index = self._text_index[key] = self._text_lines
+                self._text_lines += 1
+                lines.append(json.dumps(key[1]) + "\n")
+            out[k] = index
+        data = memoryview("".join(lines).encode())
+        while data:
+            data = data[os.write(self._texts_fd, data) :]
+        return out
+
     # -------------------------------------------------------------------------------- file
     def sync(self) -> None:
         """The rows written so far onto the disk, then counted by the header."""
         if self._fd is None:
             return
         if self.rows != self._synced_rows:
+            if self._texts_fd is not None:  # the values the rows name on the disk before the rows
+                _data_sync(self._texts_fd)
             _data_sync(self._fd)
-            os.pwrite(self._fd, header_bytes(self.dtype, self.rows), 0)
+            os.pwrite(self._fd, header_bytes(self.file_dtype, self.rows), 0)
             self._synced_rows = self.rows
         self._synced_at = _time.monotonic()
 
@@ -251,33 +374,44 @@ class StreamRecorder(Recorder):
             finally:  # closed even when the disk refuses the last sync (full)
                 os.close(fd)
                 self._fd = None
+                if self._texts_fd is not None:
+                    os.close(self._texts_fd)
+                    self._texts_fd = None
 
     def _create(self) -> None:
         """A new file (a new inode: a table still mapped from an earlier run's file stays valid)."""
         with atomic_open(self.path, "wb") as f:
-            f.write(header_bytes(self.dtype, 0))
+            f.write(header_bytes(self.file_dtype, 0))
+        texts_path(self.path).unlink(missing_ok=True)
+        self._text_index, self._text_lines = {}, 0
         self.rows = 0
 
     def _continue(self, rows: int) -> None:
         """The existing file's first ``rows`` rows, copied to a new file that replaces it."""
         with open(self.path, "rb") as src:
             counted, dtype, offset = _read_header(src)
-            if dtype != self.dtype:
+            if dtype != self.file_dtype:
                 raise ValueError(f"{self.path}: its columns are not those of this run's recording")
             have = _complete_rows(self.path, counted, dtype, offset)
             if have < rows:
                 raise ValueError(f"{self.path} holds {have} rows, the checkpoint counts {rows}")
             with atomic_open(self.path, "wb") as dst:
-                dst.write(header_bytes(self.dtype, rows))
+                dst.write(header_bytes(self.file_dtype, rows))
                 src.seek(offset)
                 _copy_bytes(src, dst, rows * dtype.itemsize)
+        kinds = dict.fromkeys(t for _, t in self.text_columns)  # the values so far, to name them again
+        texts = _texts(self.path)
+        self._text_index, self._text_lines = {}, len(texts)
+        for k, text in enumerate(texts):
+            for t in kinds:  # a line may be a String's or a Binary's: either kind finds it
+                self._text_index.setdefault((t, text), k)
         self.rows = rows
 
     # ------------------------------------------------------------------------------ results
     def table(self) -> dict:
         """Recorded signals so far, read back from the file (mapped, not loaded)."""
         if not self.path.is_file():
-            return {"time": np.zeros(0), **{c: np.zeros(0) for c in self.columns}}
+            return {"time": np.zeros(0), **{c: np.zeros(0, self.dtype.fields[c][0]) for c in self.columns}}
         return signals_table(self.path)
 
     @property

@@ -22,78 +22,138 @@ static int fail(CosimState *s, int status, int op, int instance, int64_t group, 
     return status;
 }
 
-/* An FMI 3.0 get: the whole variables into the elements, then scalar j from element pick[j]
- * (only when the call succeeded, as cosim/fmi/fmi3.py's translation does). */
-static int get_elements(const CosimTransfer *g) {
-    const size_t n_vr = (size_t)g->n_vr, n_el = (size_t)g->n_elements;
-    const int64_t *pick = g->pick;
-    int status;
-    if (g->kind == COSIM_REAL) {
-        double *e = (double *)g->elements, *v = (double *)g->values;
-        status = ((cosim_float64_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-        if (status <= 1)
-            for (int64_t j = 0; j < g->n; j++) v[j] = e[pick[j]];
-    } else if (g->kind == COSIM_INT) {
-        int32_t *e = (int32_t *)g->elements;
-        int *v = (int *)g->values;
-        status = ((cosim_int32_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-        if (status <= 1)
-            for (int64_t j = 0; j < g->n; j++) v[j] = e[pick[j]];
-    } else {
-        bool *e = (bool *)g->elements;
-        int *v = (int *)g->values;
-        status = ((cosim_bool_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-        if (status <= 1)
-            for (int64_t j = 0; j < g->n; j++) v[j] = e[pick[j]];
+/* Bytes of one value of a kind. */
+static size_t kind_size(int32_t kind) {
+    switch (kind) {
+    case COSIM_REAL:
+    case COSIM_INT64:
+    case COSIM_UINT64: return 8;
+    case COSIM_INT:
+    case COSIM_BOOL:
+    case COSIM_FLOAT32:
+    case COSIM_UINT32: return 4;
+    case COSIM_INT16:
+    case COSIM_UINT16: return 2;
+    default: return 1;
     }
+}
+
+/* Value j of an array of a kind, as a double (a float kind), or as int64_t / uint64_t. */
+static int is_float(int32_t kind) { return kind == COSIM_REAL || kind == COSIM_FLOAT32; }
+static double load_float(int32_t kind, const void *a, int64_t j) {
+    return kind == COSIM_REAL ? ((const double *)a)[j] : (double)((const float *)a)[j];
+}
+static int64_t load_int(int32_t kind, const void *a, int64_t j) {
+    switch (kind) {
+    case COSIM_INT8: return ((const int8_t *)a)[j];
+    case COSIM_UINT8: return ((const uint8_t *)a)[j];
+    case COSIM_INT16: return ((const int16_t *)a)[j];
+    case COSIM_UINT16: return ((const uint16_t *)a)[j];
+    case COSIM_INT:
+    case COSIM_BOOL: return ((const int32_t *)a)[j];
+    case COSIM_UINT32: return ((const uint32_t *)a)[j];
+    case COSIM_BOOL8: return ((const bool *)a)[j];
+    default: return ((const int64_t *)a)[j]; /* COSIM_INT64; COSIM_UINT64 only ever into itself */
+    }
+}
+static void store(int32_t kind, void *a, int64_t j, int64_t i, double x) {
+    switch (kind) {
+    case COSIM_REAL: ((double *)a)[j] = x; break;
+    case COSIM_FLOAT32: ((float *)a)[j] = (float)x; break;
+    case COSIM_INT8: ((int8_t *)a)[j] = (int8_t)i; break;
+    case COSIM_UINT8: ((uint8_t *)a)[j] = (uint8_t)i; break;
+    case COSIM_INT16: ((int16_t *)a)[j] = (int16_t)i; break;
+    case COSIM_UINT16: ((uint16_t *)a)[j] = (uint16_t)i; break;
+    case COSIM_INT:
+    case COSIM_BOOL: ((int32_t *)a)[j] = (int32_t)i; break;
+    case COSIM_UINT32: ((uint32_t *)a)[j] = (uint32_t)i; break;
+    case COSIM_BOOL8: ((bool *)a)[j] = i != 0; break;
+    default: ((int64_t *)a)[j] = i; break;
+    }
+}
+
+/* to[to_at[j]] = from[from_at[j]] for j < n (an index NULL: j itself), of kinds to_kind and
+ * from_kind: the bits themselves for one kind, else the value converted (exactly, for the
+ * conversions the master makes; a Boolean's int32 as bool and back). */
+#define MOVE_BITS(T) \
+    for (int64_t j = 0; j < n; j++) ((T *)to)[to_at ? to_at[j] : j] = ((const T *)from)[from_at ? from_at[j] : j];
+static void move(int32_t to_kind, void *to, const int64_t *to_at, int32_t from_kind, const void *from,
+                 const int64_t *from_at, int64_t n) {
+    if (to_kind == from_kind) {
+        switch (kind_size(to_kind)) {
+        case 8: MOVE_BITS(uint64_t) break;
+        case 4: MOVE_BITS(uint32_t) break;
+        case 2: MOVE_BITS(uint16_t) break;
+        default: MOVE_BITS(uint8_t) break;
+        }
+        return;
+    }
+    for (int64_t j = 0; j < n; j++) {
+        const int64_t s = from_at ? from_at[j] : j, t = to_at ? to_at[j] : j;
+        if (is_float(from_kind)) store(to_kind, to, t, 0, load_float(from_kind, from, s));
+        else {
+            const int64_t i = load_int(from_kind, from, s);
+            store(to_kind, to, t, i, (double)i);
+        }
+    }
+}
+
+/* One FMI 3.0 call on the whole variables: fmi3Get<type> or fmi3Set<type>, the type its elements'. */
+static int call_elements(const CosimTransfer *g) {
+    void *c = g->component, *e = g->elements;
+    const unsigned *vr = g->vr;
+    const size_t n_vr = (size_t)g->n_vr, n_el = (size_t)g->n_elements;
+    switch (g->element_kind) {
+    case COSIM_REAL: return ((cosim_float64_fn)g->fn)(c, vr, n_vr, (double *)e, n_el);
+    case COSIM_FLOAT32: return ((cosim_float32_fn)g->fn)(c, vr, n_vr, (float *)e, n_el);
+    case COSIM_INT8: return ((cosim_int8_fn)g->fn)(c, vr, n_vr, (int8_t *)e, n_el);
+    case COSIM_UINT8: return ((cosim_uint8_fn)g->fn)(c, vr, n_vr, (uint8_t *)e, n_el);
+    case COSIM_INT16: return ((cosim_int16_fn)g->fn)(c, vr, n_vr, (int16_t *)e, n_el);
+    case COSIM_UINT16: return ((cosim_uint16_fn)g->fn)(c, vr, n_vr, (uint16_t *)e, n_el);
+    case COSIM_INT: return ((cosim_int32_fn)g->fn)(c, vr, n_vr, (int32_t *)e, n_el);
+    case COSIM_UINT32: return ((cosim_uint32_fn)g->fn)(c, vr, n_vr, (uint32_t *)e, n_el);
+    case COSIM_INT64: return ((cosim_int64_fn)g->fn)(c, vr, n_vr, (int64_t *)e, n_el);
+    case COSIM_UINT64: return ((cosim_uint64_fn)g->fn)(c, vr, n_vr, (uint64_t *)e, n_el);
+    case COSIM_BOOL8: return ((cosim_bool_fn)g->fn)(c, vr, n_vr, (bool *)e, n_el);
+    default: return 3; /* a kind no FMU function takes: a table's bug, refused */
+    }
+}
+
+/* An FMI 2.0 get or set of the scalars of a kind (Real, or Integer and Boolean as int) in `values`. */
+static int call_fmi2(const CosimTransfer *g, int32_t kind, void *values) {
+    return kind == COSIM_REAL ? ((cosim_real_fn)g->fn)(g->component, g->vr, (size_t)g->n, (double *)values)
+                              : ((cosim_int_fn)g->fn)(g->component, g->vr, (size_t)g->n, (int *)values);
+}
+
+static int call_python(const CosimTransfer *g, int64_t row) {
+    /* stored as void *; cast back to its own type through a function pointer type */
+    return ((cosim_callback_fn)(void (*)(void))g->fn)(row);
+}
+
+/* A get: FMI 2.0 straight into the values, or into the elements (FMI 3.0's whole variables, a
+ * converting get's scratch) and then scalar j from element pick[j], only when the call succeeded
+ * (as cosim/fmi/fmi3.py's translation does). */
+static int get_group(const CosimTransfer *g) {
+    int status;
+    if (g->kind == COSIM_CALLBACK) return call_python(g, -1);
+    if (!g->elements) return call_fmi2(g, g->kind, g->values);
+    status = g->convention == COSIM_FMI3 ? call_elements(g) : call_fmi2(g, g->element_kind, g->elements);
+    if (status <= 1) move(g->kind, g->values, NULL, g->element_kind, g->elements, g->pick, g->n);
     return status;
 }
 
-/* An FMI 3.0 set of the scalars in g->values: each into its element, then every element handed
- * over (the others hold what was set before). */
-static int set_elements(const CosimTransfer *g) {
-    const size_t n_vr = (size_t)g->n_vr, n_el = (size_t)g->n_elements;
-    const int64_t *pick = g->pick;
-    if (g->kind == COSIM_REAL) {
-        double *e = (double *)g->elements;
-        const double *v = (const double *)g->values;
-        for (int64_t j = 0; j < g->n; j++) e[pick[j]] = v[j];
-        return ((cosim_float64_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-    } else if (g->kind == COSIM_INT) {
-        int32_t *e = (int32_t *)g->elements;
-        const int *v = (const int *)g->values;
-        for (int64_t j = 0; j < g->n; j++) e[pick[j]] = v[j];
-        return ((cosim_int32_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-    } else {
-        bool *e = (bool *)g->elements;
-        const int *v = (const int *)g->values;
-        for (int64_t j = 0; j < g->n; j++) e[pick[j]] = v[j] != 0;
-        return ((cosim_bool_fn)g->fn)(g->component, g->vr, n_vr, e, n_el);
-    }
+/* The inputs in g->values handed to the FMU: one fmi2Set call, or for FMI 3.0 each into its
+ * element and every element handed over (the others hold what was set before). */
+static int put_inputs(const CosimTransfer *g) {
+    if (g->convention != COSIM_FMI3) return call_fmi2(g, g->kind, g->values);
+    move(g->element_kind, g->elements, g->pick, g->kind, g->values, NULL, g->n);
+    return call_elements(g);
 }
-
-/* An FMI 2.0 get or set: fn(component, vr, n, values), the same signature both ways. */
-static int call_fmi2(const CosimTransfer *g) {
-    return g->kind == COSIM_REAL ? ((cosim_real_fn)g->fn)(g->component, g->vr, (size_t)g->n, (double *)g->values)
-                                 : ((cosim_int_fn)g->fn)(g->component, g->vr, (size_t)g->n, (int *)g->values);
-}
-
-static int get_group(const CosimTransfer *g) { return g->convention == COSIM_FMI3 ? get_elements(g) : call_fmi2(g); }
-
-/* The inputs in g->values handed to the FMU: one fmi2Set or fmi3Set call. */
-static int put_inputs(const CosimTransfer *g) { return g->convention == COSIM_FMI3 ? set_elements(g) : call_fmi2(g); }
 
 /* The gather of np.take(values, gather, out=dest) followed by one Set call. */
 static int set_group(const CosimTransfer *g) {
-    if (g->kind == COSIM_REAL) {
-        const double *src = (const double *)g->source;
-        double *dst = (double *)g->values;
-        for (int64_t j = 0; j < g->n; j++) dst[j] = src[g->index[j]];
-    } else {
-        const int *src = (const int *)g->source;
-        int *dst = (int *)g->values;
-        for (int64_t j = 0; j < g->n; j++) dst[j] = src[g->index[j]];
-    }
+    if (g->kind == COSIM_CALLBACK) return call_python(g, -1);
+    move(g->kind, g->values, NULL, g->kind, g->source, g->index, g->n);
     return put_inputs(g);
 }
 
@@ -205,22 +265,34 @@ static int set_with_history(const CosimLoop *L, const CosimTransfer *g, int64_t 
     return put_inputs(g);
 }
 
-/* The sample at S->next_tick: each group read into its scratch array, then into its columns. */
+/* Value j of a group's values (its kind) into `row` at byte offset `at`, as a field of `row_kind`. */
+static void put_field(unsigned char *row, int64_t at, int32_t row_kind, int32_t kind, const void *values, int64_t j) {
+    if (row_kind == kind)
+        memcpy(row + at, (const unsigned char *)values + (size_t)j * kind_size(kind), kind_size(kind));
+    else {
+        unsigned char field[8]; /* the field built aligned, then copied (a packed row's fields are not) */
+        move(row_kind, field, NULL, kind, values, &j, 1);
+        memcpy(row + at, field, kind_size(row_kind));
+    }
+}
+
+/* The sample at S->next_tick: each group read into its scratch array, then into its fields. */
 static int sample_row(CosimSampler *S, CosimState *s, int64_t si) {
-    double *row;
+    unsigned char *row;
     if (S->filled >= S->capacity) return fail(s, 3, COSIM_SAMPLE, -1, -1, S->next_tick); /* no room: a caller's bug */
-    row = S->rows + S->filled * S->columns;
+    row = S->rows + S->filled * S->row_bytes;
     for (int64_t g = 0; g < S->n_groups; g++) {
         const CosimTransfer *r = &S->groups[g];
-        const int status = get_group(r);
+        const int status = r->kind == COSIM_CALLBACK ? call_python(r, S->filled) : get_group(r);
         if (status > 1) {
             s->sampler = (int32_t)si;
             return fail(s, status, COSIM_SAMPLE, r->instance, g, S->next_tick);
         }
-        if (r->kind == COSIM_REAL)
-            for (int64_t j = 0; j < r->n; j++) row[r->index[j]] = ((const double *)r->values)[j];
+        if (r->kind == COSIM_CALLBACK) continue;
+        if (r->kind == COSIM_REAL && r->offset == COSIM_REAL) /* the common case, without a call per value */
+            for (int64_t j = 0; j < r->n; j++) memcpy(row + r->index[j], (const double *)r->values + j, sizeof(double));
         else
-            for (int64_t j = 0; j < r->n; j++) row[r->index[j]] = (double)((const int *)r->values)[j];
+            for (int64_t j = 0; j < r->n; j++) put_field(row, r->index[j], (int32_t)r->offset, r->kind, r->values, j);
     }
     S->filled++;
     S->next_tick += S->interval_ticks;

@@ -32,10 +32,27 @@
 enum { COSIM_GET = 1, COSIM_SET = 2, COSIM_STEP = 3 };
 /* where a run failed when it was not an op of the table: taking a sample */
 enum { COSIM_SAMPLE = 4 };
-/* Element kinds of a transfer, as the master holds them: Real (double), Integer or Boolean (int,
- * as fmi2Integer and fmi2Boolean are). An FMI 2.0 FMU takes Boolean as int too; an FMI 3.0 FMU
- * takes Int32 as int32_t and Boolean as bool (one byte), converted in the loop. */
-enum { COSIM_REAL = 0, COSIM_INT = 1, COSIM_BOOL = 2 };
+/* Kinds of values, as the master holds them (a transfer's kind) and as an FMU takes them (its
+ * element_kind): Real (double), Integer (int32_t: fmi2Integer, FMI 3.0's Int32), Boolean (int32_t,
+ * as fmi2Boolean is), FMI 3.0's other numbers in their own C types (an Enumeration as int64_t),
+ * and FMI 3.0's one-byte bool (an FMI 3.0 Boolean's elements, a recorded Boolean). A String's or
+ * Binary's group is moved by Python: fn is then a cosim_callback_fn. Every conversion between
+ * kinds made here is exact (the master converts only without loss: cosim/fmi/description.py). */
+enum {
+    COSIM_REAL = 0,
+    COSIM_INT = 1,
+    COSIM_BOOL = 2,
+    COSIM_FLOAT32 = 3,
+    COSIM_INT8 = 4,
+    COSIM_UINT8 = 5,
+    COSIM_INT16 = 6,
+    COSIM_UINT16 = 7,
+    COSIM_UINT32 = 8,
+    COSIM_INT64 = 9,
+    COSIM_UINT64 = 10,
+    COSIM_BOOL8 = 11,
+    COSIM_CALLBACK = 12
+};
 /* Calling conventions of an instance's functions (zero, the default, is FMI 2.0). */
 enum { COSIM_FMI2 = 0, COSIM_FMI3 = 1 };
 
@@ -48,8 +65,19 @@ typedef int (*cosim_do_step3_fn)(void *instance, double t, double h, bool no_set
                                  bool *event_handling_needed, bool *terminate, bool *early_return,
                                  double *last_successful_time);
 typedef int (*cosim_float64_fn)(void *instance, const unsigned *vr, size_t n_vr, double *values, size_t n_values);
+typedef int (*cosim_float32_fn)(void *instance, const unsigned *vr, size_t n_vr, float *values, size_t n_values);
+typedef int (*cosim_int8_fn)(void *instance, const unsigned *vr, size_t n_vr, int8_t *values, size_t n_values);
+typedef int (*cosim_uint8_fn)(void *instance, const unsigned *vr, size_t n_vr, uint8_t *values, size_t n_values);
+typedef int (*cosim_int16_fn)(void *instance, const unsigned *vr, size_t n_vr, int16_t *values, size_t n_values);
+typedef int (*cosim_uint16_fn)(void *instance, const unsigned *vr, size_t n_vr, uint16_t *values, size_t n_values);
 typedef int (*cosim_int32_fn)(void *instance, const unsigned *vr, size_t n_vr, int32_t *values, size_t n_values);
+typedef int (*cosim_uint32_fn)(void *instance, const unsigned *vr, size_t n_vr, uint32_t *values, size_t n_values);
+typedef int (*cosim_int64_fn)(void *instance, const unsigned *vr, size_t n_vr, int64_t *values, size_t n_values);
+typedef int (*cosim_uint64_fn)(void *instance, const unsigned *vr, size_t n_vr, uint64_t *values, size_t n_values);
 typedef int (*cosim_bool_fn)(void *instance, const unsigned *vr, size_t n_vr, bool *values, size_t n_values);
+/* A group moved by Python (String, Binary): the whole get, gather and set, or sample into row
+ * `row` of its sampler's chunk (-1 for a get or set); returns the FMI status. */
+typedef int (*cosim_callback_fn)(int64_t row);
 
 /* One Get/Set call of one instance for one value type, over n scalars.
  *
@@ -57,25 +85,28 @@ typedef int (*cosim_bool_fn)(void *instance, const unsigned *vr, size_t n_vr, bo
  * the call is on whole variables: fn(component, vr, n_vr, elements, n_elements) with elements[]
  * holding every element of the n_vr variables and pick[j] the element of scalar j. A get picks
  * the scalars out of elements into values; a set puts them in and hands every element, the ones
- * not named being what was set before (the caller keeps elements between calls). */
+ * not named being what was set before (the caller keeps elements between calls). A get whose
+ * outputs are of a narrower type than the buffer's (converted: Float32 into Real, ...) has
+ * elements in either convention: the FMU's values of element_kind, cast into values. */
 typedef struct {
-    void *fn; /* fmi2GetReal .. fmi2SetBoolean, fmi3GetFloat64 .. fmi3SetBoolean */
+    void *fn; /* fmi2GetReal .. fmi2SetBoolean, fmi3GetFloat64 .. fmi3SetBoolean, or a cosim_callback_fn */
     void *component;
     const unsigned *vr; /* FMI 2.0: n scalar value references; FMI 3.0: n_vr variables' */
     int64_t n;
-    int32_t kind;         /* COSIM_REAL, COSIM_INT or COSIM_BOOL */
+    int32_t kind;         /* COSIM_REAL .. COSIM_UINT64 (the values'), or COSIM_CALLBACK */
     int32_t instance;     /* index in the op table, for error reports */
     void *values;         /* GET: where the values go; SET: the array handed to fmi2Set; sample: scratch */
     const void *source;   /* SET: the master's value buffer of this type; otherwise unused */
-    const int64_t *index; /* SET: gather index into source; sample: the column of each value */
+    const int64_t *index; /* SET: gather index into source; sample: the byte offset of each value in a row */
     int64_t offset;       /* GET: position of the first value in the buffer; SET: the run's index
-                             of its first input (defect statistics); sample: unused */
-    int32_t convention;   /* COSIM_FMI2 or COSIM_FMI3; the fields below are FMI 3.0's only */
-    int32_t unused;
-    int64_t n_vr;        /* variables named by vr */
-    int64_t n_elements;  /* their elements */
-    void *elements;      /* double, int32_t or bool [n_elements], kept by the caller between calls */
-    const int64_t *pick; /* [n]: the element of each scalar */
+                             of its first input (defect statistics); sample: the kind of its fields
+                             in a row (COSIM_BOOL8 for a Boolean, or as the values) */
+    int32_t convention;   /* COSIM_FMI2 or COSIM_FMI3; the fields below are FMI 3.0's, or a converting get's */
+    int32_t element_kind; /* the kind of elements[] */
+    int64_t n_vr;         /* variables named by vr */
+    int64_t n_elements;   /* their elements */
+    void *elements;       /* [n_elements] of element_kind, kept by the caller between calls; NULL: none */
+    const int64_t *pick;  /* [n]: the element of each scalar */
 } CosimTransfer;
 
 /* Extrapolation and the coupling defect (cosim/model/extrapolation.py: what the tables mean). The
@@ -103,8 +134,8 @@ typedef struct {
     int64_t trace_len;
 } CosimHistory;
 
-/* The samples of one interval (for every observer of that interval), into a chunk buffer that the
- * caller empties between calls. A call returns at a period boundary before the chunk could
+/* The samples of one interval (for every observer of that interval), into a chunk buffer of typed
+ * rows (a numpy structured array: each value at its byte offset) that the caller empties between calls. A call returns at a period boundary before the chunk could
  * overflow, so it must hold the samples of one period and those left before it:
  * 2 * (period / interval_ticks) + 2 rows, or all rows of the run. */
 typedef struct {
@@ -113,8 +144,8 @@ typedef struct {
     int64_t last_tick; /* the last sample's tick (at or before stop_ticks) */
     const CosimTransfer *groups;
     int64_t n_groups;
-    double *rows; /* capacity x columns doubles, C order */
-    int64_t capacity, columns;
+    unsigned char *rows; /* capacity rows of row_bytes, each value at its group's byte offset */
+    int64_t capacity, row_bytes;
     int64_t filled; /* rows of the chunk taken; advanced by the loop, emptied by the caller */
 } CosimSampler;
 
