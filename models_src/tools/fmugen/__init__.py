@@ -3,6 +3,7 @@ variable tables, modelDescription.xml (FMI 2.0 and 3.0) and the .fmu at build ti
 
 Modules, each importing only those listed before it:
     params    the parameter files (models_src/params/) and the start values they give variables
+    value_types  the value types (FMI 2.0's four, FMI 3.0's own), their ranges, enumeration types
     spec      variables.toml loaded and checked (load_model, the format), the C files of a model
     capabilities  what each build offers: its XML's capability flags, the functions it refuses
               and why, the log categories (one table for the XML, the C and the tests)

@@ -46,6 +46,7 @@ class Build:
     model: str
     version: int  # 2 or 3
     interfaces: tuple[str, ...]  # "ModelExchange", "CoSimulation", "ScheduledExecution"
+    structural: bool = False  # FMI 3.0: the model has structural parameters (a Configuration Mode)
 
     @property
     def scheduled(self) -> bool:
@@ -61,10 +62,13 @@ class Build:
         return any(bool(self.flags(i).get(flag, False)) for i in self.interfaces)
 
 
-def build_of(model_name: str, model_interfaces: tuple[str, ...], version: int, scheduled: bool = False) -> Build:
-    """The build of a model (its name and the interfaces variables.toml offers) for FMI ``version``."""
+def build_of(
+    model_name: str, model_interfaces: tuple[str, ...], version: int, scheduled: bool = False, structural: bool = False
+) -> Build:
+    """The build of a model (its name, the interfaces variables.toml offers, whether it has structural
+    parameters) for FMI ``version``."""
     interfaces = ("ScheduledExecution",) if scheduled else tuple(i for i in INTERFACE_ORDER if i in model_interfaces)
-    return Build(model_name, version, interfaces)
+    return Build(model_name, version, interfaces, structural)
 
 
 # the order of the interface elements in modelDescription.xml
@@ -177,6 +181,13 @@ def _clock_reason(scheduled: str) -> Callable[[Build], str]:
 _CONSTANT_CLOCKS = _clock_reason("the clocks are constant: intervals and shifts are those of modelDescription.xml")
 _NO_FRACTIONS = _clock_reason("supportsFraction is false: fmi3GetIntervalDecimal and fmi3GetShiftDecimal give them")
 _DERIVATIVES = "providesDirectionalDerivatives and providesAdjointDerivatives are false"
+_NO_STRUCTURAL_PARAMETERS = "the FMU has no structural parameters, so no configuration mode"
+
+
+def _structural(build: Build) -> bool:
+    return build.structural
+
+
 _DEPENDENCIES = "providesPerElementDependencies is false: the dependencies are in modelDescription.xml"
 
 REFUSALS: dict[int, tuple[Refusal, ...]] = {
@@ -196,16 +207,8 @@ REFUSALS: dict[int, tuple[Refusal, ...]] = {
         Refusal("fmi3GetAdjointDerivative", _DERIVATIVES, ("providesAdjointDerivatives",)),
         Refusal("fmi3GetNumberOfVariableDependencies", _DEPENDENCIES, ("providesPerElementDependencies",)),
         Refusal("fmi3GetVariableDependencies", _DEPENDENCIES, ("providesPerElementDependencies",)),
-        Refusal(
-            "fmi3EnterConfigurationMode",
-            "the FMU has no structural parameters, so no configuration mode",
-            offered=_never,
-        ),
-        Refusal(
-            "fmi3ExitConfigurationMode",
-            "the FMU has no structural parameters, so no configuration mode",
-            offered=_never,
-        ),
+        Refusal("fmi3EnterConfigurationMode", _NO_STRUCTURAL_PARAMETERS, offered=_structural),
+        Refusal("fmi3ExitConfigurationMode", _NO_STRUCTURAL_PARAMETERS, offered=_structural),
         # arguments of fmi3InstantiateCoSimulation, and event mode of a Co-Simulation instance
         Refusal("fmi3InstantiateCoSimulation", "hasEventMode is false", ("hasEventMode",), case="eventModeUsed"),
         Refusal(
