@@ -142,7 +142,7 @@ def test_libcosim_runs_the_exported_ssp_like_the_master(name, exported):
     assert len(ours.time) > 100 and set(diffs) == {f"{i}.{v}" for i, v in system.record}
     worst = max(diffs, key=diffs.get)
     assert diffs[worst] <= TOL, f"{name}: libcosim and the master differ by {diffs[worst]:.3g} in {worst}: {diffs}"
-    moving = [k for k in diffs if np.ptp(ours.table[k]) > 1e-3]
+    moving = [k for k in diffs if np.ptp(np.asarray(ours.table[k], float)) > 1e-3]  # (a Boolean: bool)
     assert len(moving) >= len(diffs) // 2, "most recorded signals should move, or the comparison proves little"
 
 

@@ -338,3 +338,17 @@ def test_type_problems_are_one_pass_errors_naming_both_ends_and_types(fmu, tmp_p
     assert "value 'fly' is no item (park = 1, reverse = 2, neutral = 3, drive = 5) of a.k_Enumeration" in text
     assert "value 17 is above its max = 16 for a.n" in text
     assert len(problems) == len(wrong) + 4, text
+
+
+def test_a_clock_is_named_as_such_when_a_system_file_uses_one(tmp_path):
+    """The scalar view has no clocks (they tick in Event Mode, which the master's Co-Simulation does
+    not enter): recording one says so instead of "no variable"."""
+    scheduled = FMUS / "fmi3" / "scheduled" / "TestCounter.fmu"
+    require_built(scheduled)
+    path = tmp_path / "clock.toml"
+    path.write_text(
+        f'name = "clock"\nstop_time = 0.01\nbase_tick = 1e-3\n[[instance]]\nname = "x"\nfmu = "{scheduled}"\n'
+        'step = 1e-3\n[record]\nvariables = ["x.count_clock"]\n'
+    )
+    with pytest.raises(SystemFileError, match=r"'x.count_clock': .* it is a Clock, which ticks in Event Mode only"):
+        load_system(path)
