@@ -186,9 +186,10 @@ class ScheduledInstance(Instance3):
         log_lines: int | None = 20,
         logging_on: bool = False,
         clock_triggers: dict[str, Sequence[float]] | None = None,
+        structural: dict[str, int] | None = None,
     ):
         clocks = input_clocks(unzip_dir)
-        super().__init__(name, unzip_dir, md, log_lines, logging_on)
+        super().__init__(name, unzip_dir, md, log_lines, logging_on, structural)
         self.scheduler = Scheduler(self, clocks, clock_triggers or {})
         self.fn["DoStep"] = self.raw.fmi2DoStep = self.scheduler.step
 
@@ -216,9 +217,17 @@ class ScheduledInstance(Instance3):
         super().fail(function, time, status, what)
 
 
-def instance_for(name: str, unzip_dir: str, md, log_lines: int | None, clock_triggers: dict | None = None) -> Instance3:
+def instance_for(
+    name: str,
+    unzip_dir: str,
+    md,
+    log_lines: int | None,
+    clock_triggers: dict | None = None,
+    structural: dict | None = None,
+) -> Instance3:
     """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU (its
-    triggered clocks fired at ``clock_triggers``' times)."""
+    triggered clocks fired at ``clock_triggers``' times); its arrays sized by the structural
+    parameters ``structural`` (name -> value) it will be given."""
     if is_scheduled(md):
-        return ScheduledInstance(name, unzip_dir, md, log_lines, clock_triggers=clock_triggers)
-    return Instance3(name, unzip_dir, md, log_lines)
+        return ScheduledInstance(name, unzip_dir, md, log_lines, clock_triggers=clock_triggers, structural=structural)
+    return Instance3(name, unzip_dir, md, log_lines, structural=structural)
