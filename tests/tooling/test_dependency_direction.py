@@ -111,6 +111,7 @@ MAY_IMPORT = {
         "cosim.engine.checkpoint",
         "cosim.engine.native_loop",
         "cosim.model",
+        "cosim.fmi.description",  # the FMI 3.0 value types a typed column is recorded in
         *BASE,
     ),
     "cosim.interop": ("cosim.model", "cosim.fmi.description", *BASE),
