@@ -365,6 +365,10 @@ class LoadedSystem:
         from .fmu3 import is_fmi3
         from .scheduled import instance_for
 
+        if inst.model_exchange is not None:  # integrated by the master (isolation refused for it alike)
+            from .fmi.model_exchange import model_exchange_instance
+
+            return model_exchange_instance(inst.name, unzip_dir, inst.fmu.md, inst.model_exchange, LOG_LINES, FmuError)
         if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
             return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES, FmuError)
         return LoadedInstance(inst.name, self._unzip_dir_for(inst, unzip_dir), inst.fmu.md)

@@ -127,8 +127,9 @@ def open_library3(path: Path | str) -> ctypes.CDLL:
     return dll
 
 
-def library_path(unzip_dir: str | Path, md) -> Path:
-    interface = md.coSimulation or md.scheduledExecution
+def library_path(unzip_dir: str | Path, md, interface=None) -> Path:
+    """The binary of ``interface`` (by default the FMU's Co-Simulation or Scheduled Execution one)."""
+    interface = interface or md.coSimulation or md.scheduledExecution
     return Path(unzip_dir) / "binaries" / PLATFORM / f"{interface.modelIdentifier}.so"
 
 
@@ -352,7 +353,7 @@ class Instance3:
         self.error_type = error_type
         self.log: deque[str] = deque(maxlen=log_lines)
         self.log_count = 0
-        self.dll = open_library3(library_path(unzip_dir, md))
+        self.dll = open_library3(self._library(unzip_dir, md))
         self._logger = fmi3LogMessageCallback(self._on_log)
         resources = (Path(unzip_dir) / "resources").as_posix() + "/"
         self.component = self._instantiate(resources.encode(), logging_on)
@@ -364,6 +365,10 @@ class Instance3:
         self.freed = False
 
     instantiate_function = "fmi3InstantiateCoSimulation"
+
+    def _library(self, unzip_dir: str, md) -> Path:
+        """The binary this instance loads (another interface's subclass: that interface's)."""
+        return library_path(unzip_dir, md)
 
     def _instantiate(self, resources: bytes, logging_on: bool):
         """The instance handle (NULL if refused); another interface's subclass instantiates for it.

@@ -543,6 +543,10 @@ class Master:
             "base_tick": sys_.base_tick,
             "steps": {n: sys_.step_size(n) for n in self.names},
             "order": self.names,
+            "engine": self.engine_used,  # "native" (the compiled loop) or "python"
+            "model_exchange": {
+                li.name: li.integration_summary() for li in self.li if hasattr(li, "integration_summary")
+            },
             "late_publishers": list(self.schedule.late_get),
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "stop_time": sys_.stop_time,

@@ -50,8 +50,9 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
 from .fmu3 import is_fmi3, scalar_variables
+from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
+from .integration import SolverSettings, interfaces_of, read_interface
 from .locations import FMU_DIR, PACKAGE_PARENT
-from .scheduled import is_scheduled
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str  # a parameter value, typed as its variable
@@ -71,7 +72,7 @@ TOP_KEYS = {
     "record",
     "checkpoint",
 }
-INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate"}
+INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate", *INTEGRATION_KEYS}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
 # What an in-memory recording may hold (cosim/recorder.py allocates it for the whole run at once);
 # a run streamed to a results folder is bounded by the folder's free space instead (cosim/stream.py).
@@ -129,6 +130,7 @@ class Instance:
     step_ticks: int
     parameters: dict[str, Value]  # scalar name -> value (already type-checked)
     isolate: bool = False  # run in a worker process of its own (cosim/isolation.py)
+    model_exchange: SolverSettings | None = None  # run as Model Exchange with this solver (cosim/integration.py)
 
 
 @dataclass(frozen=True)
@@ -245,8 +247,8 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is reported the same way
         chk.error(where, f"{path} is not a readable FMU: {exc}")
         return None
-    if md.coSimulation is None and not is_scheduled(md):
-        chk.error(where, f"{path} has no Co-Simulation (or FMI 3.0 Scheduled Execution) interface")
+    if not interfaces_of(md):
+        chk.error(where, f"{path} has no Co-Simulation, Model Exchange or FMI 3.0 Scheduled Execution interface")
         return None
     # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
     variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
@@ -339,6 +341,9 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             if fmu
             else {}
         )
+        model_exchange = fmu and read_interface(
+            spec, fmu.md, fmu.path.name, lambda key, message, where=where: chk.error(f"{where} field {key!r}", message)
+        )
         if fmu is None or step_ticks is None:
             instances[name] = None  # known name, unusable: later checks skip it quietly
             continue
@@ -348,7 +353,12 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
         elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/isolation.py) speaks FMI 2.0
             chk.error(f"{where} field 'isolate'", f"true: {fmu.path.name} is an FMI 3.0 FMU; isolation is for FMI 2.0")
         instances[name] = Instance(
-            name=name, fmu=fmu, step_ticks=step_ticks, parameters=params, isolate=isolate is True
+            name=name,
+            fmu=fmu,
+            step_ticks=step_ticks,
+            parameters=params,
+            isolate=isolate is True,
+            model_exchange=model_exchange,
         )
     return instances
 
@@ -402,6 +412,12 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is already driven by {driven[(di, dv)]}")
             elif dv in instances[di].parameters:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is connected and also given in parameters")
+            elif instances[di].model_exchange and d.variability != "continuous":  # FMI: set in event mode
+                chk.error(
+                    f"{where} field 'to'",
+                    f"{di}.{dv} is a {d.variability} input of a Model Exchange instance: not supported "
+                    "(FMI sets such an input in event mode only)",
+                )
             else:
                 driven[(di, dv)] = f"{si}.{sv}"
                 connections.append(Connection(si, sv, di, dv, s.type))
