@@ -54,7 +54,13 @@ def fingerprint(system) -> str:
         "extrapolation": system.extrapolation,
         "order": system.order,
         "instances": {
-            n: {"guid": i.fmu.md.guid, "step_ticks": i.step_ticks, "parameters": i.parameters}
+            n: {
+                "guid": i.fmu.md.guid,
+                "step_ticks": i.step_ticks,
+                "parameters": i.parameters,
+                # a Model Exchange instance's solver (absent for Co-Simulation: older checkpoints stay valid)
+                **({"model_exchange": i.model_exchange.summary()} if i.model_exchange else {}),
+            }
             for n, i in system.instances.items()
         },
         "connections": [[c.src, c.src_var, c.dst, c.dst_var, c.type] for c in system.connections],

@@ -34,7 +34,10 @@ loop (same calls in the same order: the same results), its gets and sets still d
 the FMU's own fmi2Get*/fmi3Get* functions.
 
 Checkpoints: an instance's serialized state is the FMU's state followed by the importer's own
-(the next event time), ``EXTRA_STATE``; the solver starts again from the restored states.
+(the next event time), ``EXTRA_STATE``. CVODE's history is not part of it: the solver starts
+again at each checkpoint, in the run that writes it and in the run resumed from it alike, so a
+resumed run is bitwise the run it continues (and within the solver's tolerance of one without
+checkpoints).
 """
 
 from __future__ import annotations
@@ -174,17 +177,21 @@ class ModelExchange:
         self.settings, self.calls, self.needs_completed_step = settings, calls, needs_completed_step
         self.solver: Cvode | None = None
         self.n_states = self.n_indicators = 0
-        self.terminated_at: float | None = None  # the time the FMU ended the simulation
-        self.counts = {"state_events": 0, "time_events": 0, "step_events": 0, "restarts": 0}
-        self.event_times = {kind: array("d") for kind in EVENT_KINDS}  # per kind, the times of the events
-        self._next_event: float | None = None
-        self._restart_due = False
         self._step_error: BaseException | None = None
+        self._new_run()
         # the Real inputs, read at each step to see whether they changed
         inputs = [n for n, v in self.variables.items() if v.causality == "input" and v.type == "Real"]
         self._input_vrs = (c_uint * max(1, len(inputs)))(*self.vrs(inputs))
         self._n_inputs = len(inputs)
         self._inputs_now, self._inputs_before = (c_double * max(1, len(inputs)))(), (c_double * max(1, len(inputs)))()
+
+    def _new_run(self) -> None:
+        """What the importer knows of one run (again after Reset)."""
+        self.terminated_at: float | None = None  # the time the FMU ended the simulation
+        self.counts = {"state_events": 0, "time_events": 0, "step_events": 0, "restarts": 0}
+        self.event_times = {kind: array("d") for kind in EVENT_KINDS}  # per kind, the times of the events
+        self._next_event: float | None = None
+        self._restart_due = False
 
     # ------------------------------------------------------------------------- initialization
     def exit_initialization(self) -> None:
@@ -192,7 +199,6 @@ class ModelExchange:
         continuous-time mode and the solver's start at the start time."""
         super().exit_initialization()
         self._release_solver()
-        self.terminated_at, self._next_event = None, None
         time = 0.0  # the master's runs start at 0 (setup_and_enter_initialization)
         self.n_states, self.n_indicators = self._sizes()
         self._iterate_events(time)
@@ -418,7 +424,10 @@ class ModelExchange:
         return {"interface": MODEL_EXCHANGE, **self.settings.summary(), **stats, **self.counts}
 
     def serialized_state(self, time: float) -> bytes:
+        """The FMU's state and the next time event. CVODE's history cannot be saved: the solver
+        starts again here, as it will in the run resumed from here, so that both are one run."""
         te = self._next_event
+        self._restart_due = True
         return super().serialized_state(time) + EXTRA_STATE.pack(te is not None, te if te is not None else 0.0)
 
     def restore_serialized_state(self, data: bytes, time: float) -> None:
@@ -431,7 +440,7 @@ class ModelExchange:
     def reset(self) -> None:
         super().reset()
         self._release_solver()
-        self.terminated_at, self._next_event = None, None
+        self._new_run()
 
     def _release_solver(self) -> None:
         if self.solver is not None:
