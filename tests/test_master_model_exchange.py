@@ -24,6 +24,7 @@ import pytest
 from fmpy import read_model_description
 from scipy.integrate import solve_ivp
 
+from analysis.benchmarks.plan import run_floor
 from analysis.mrobot_lib import default_parameters
 from cosim.master import Master
 from cosim.system import SYSTEMS_DIR, SystemFileError, load_system
@@ -210,6 +211,12 @@ def test_constant_inputs_let_the_solver_run_on_across_communication_points(tmp_p
     stats = result.summary["model_exchange"]["arm"]
     assert stats["restarts"] == 1 and stats["solver"] == "cvode-adams"
     assert 0 < stats["steps"] < 500, "CVODE takes its own steps, not one per communication point at least"
+
+
+def test_the_bare_c_master_refuses_a_model_exchange_instance(tmp_path):
+    with pytest.raises(ValueError, match=r"instance\(s\) pendulum run as Model Exchange: the bare C master"):
+        run_floor(pendulum_system(tmp_path, "fmi2", interface="ModelExchange"), tmp_path)
+    assert not (tmp_path / "fmus").exists()  # refused before extracting anything
 
 
 def test_bad_model_exchange_settings_are_named_in_one_pass(tmp_path):

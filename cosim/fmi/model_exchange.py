@@ -289,31 +289,36 @@ class ModelExchange:
             timed = te is not None and (te <= end or _same_time(te, end))
             target = max(te, now) if timed else end
             if _same_time(target, now):  # an event due now: no integration
-                reached, flag = target, 0
+                reached, state_event = target, False
                 self._call("set_time", reached, reached)
             else:
-                # never past the next time event, nor past t + h while the inputs move
-                stop = min(te, end) if te is not None and moving else te if te is not None else end if moving else None
+                stop = te  # never past the next time event, nor past t + h while the inputs move
+                if moving:
+                    stop = end if stop is None else min(stop, end)
                 flag, reached = self._advance(target, stop)
-            state_event = flag == CV_ROOT_RETURN
-            timed = timed and not state_event
-            step_event = self.needs_completed_step and self._completed_step(reached)
-            if self.terminated_at is not None:
-                return DISCARD
-            if state_event or timed or step_event:
-                kind = "state_events" if state_event else "time_events" if timed else "step_events"
-                self.counts[kind] += 1
-                self.event_times[kind].append(reached)
+                state_event = flag == CV_ROOT_RETURN
+            kind = self._event_kind(reached, state_event, timed and not state_event)
+            if kind is not None and self.terminated_at is None:
                 events += 1
                 if events > MAX_EVENTS_PER_STEP:
                     self.fail(
-                        self.calls.update_name, reached, ERROR, f"more than {MAX_EVENTS_PER_STEP} events in one step"
+                        self.calls.update_name, reached, ERROR, f"more than {MAX_EVENTS_PER_STEP} events in a step"
                     )
-                self._event(reached)
-                if self.terminated_at is not None:
-                    return DISCARD
+                self._event(reached, kind)
+            if self.terminated_at is not None:
+                return DISCARD
             now = end if _same_time(reached, end) else reached
         return OK
+
+    def _event_kind(self, time: float, state_event: bool, time_event: bool) -> str | None:
+        """At a time the solver returned: CompletedIntegratorStep when the FMU needs it (a step
+        event, or the end of the simulation), and which event is due there, if any."""
+        step_event = self.needs_completed_step and self._completed_step(time)
+        if state_event:
+            return "state_events"
+        if time_event:
+            return "time_events"
+        return "step_events" if step_event else None
 
     def _advance(self, target: float, stop: float | None) -> tuple[int, float]:
         """The solver towards target; the FMU set to the solution at the time reached."""
@@ -337,9 +342,11 @@ class ModelExchange:
             self.terminated_at = time
         return event
 
-    def _event(self, time: float) -> None:
+    def _event(self, time: float, kind: str) -> None:
         """An event at ``time``: event mode, the event iteration, continuous-time mode, the solver
         started again from the FMU's states."""
+        self.counts[kind] += 1
+        self.event_times[kind].append(time)
         self._call("enter_event_mode", time)
         self._iterate_events(time)
         if self.terminated_at is not None:
