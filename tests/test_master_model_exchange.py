@@ -26,7 +26,7 @@ from scipy.integrate import solve_ivp
 
 from analysis.benchmarks.plan import run_floor
 from analysis.mrobot_lib import default_parameters
-from cosim.master import Master
+from cosim.master import CosimError, Master
 from cosim.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.systems import connection, with_fmi3_fmus, write_system
@@ -260,3 +260,19 @@ def test_a_model_exchange_run_resumes_bitwise_from_a_checkpoint(fmi, tmp_path):
     assert checkpoint.time == 1.0
     resumed = Master(system, tmp_path / "out", progress=False, resume=checkpoint).run()
     same_tables(resumed.table, reference.table)
+
+
+def test_a_solver_failure_is_reported_alike_by_both_engines(tmp_path):
+    """CVODE giving up (a maximum step far below what the run needs: 1e5 steps reach 1e-4 s) ends
+    the run with the solver's own message, the instance and the time it reached, never a traceback."""
+    body = _instance("arm", fmu_path("MRobotArm"), 1e-3, {}, interface="ModelExchange", max_step=1e-9)
+    path = write_system(tmp_path, body, stop_time=0.01, base_tick=1e-3, record=["arm.q"], interval=1e-3)
+    messages = {}
+    for engine in ("python", "native"):
+        with pytest.raises(CosimError) as info:
+            Master(load_system(path), engine=engine).run()
+        messages[engine] = str(info.value)
+        assert info.value.result.status == "failed" and len(info.value.result.time) == 1
+    assert messages["python"] == messages["native"]
+    assert "instance 'arm': CVode (CVode returned CV_TOO_MUCH_WORK at t = 9.9999" in messages["native"]
+    assert "returned fmi2Error at t = 9.9999" in messages["native"]

@@ -212,6 +212,11 @@ class Cvode:
             )
         return flag, self._time.value
 
+    @property
+    def time_reached(self) -> float:
+        """Where the last ``advance`` got to (also when it failed)."""
+        return self._time.value
+
     def roots_found(self) -> np.ndarray:
         """Per root function after a CV_ROOT_RETURN: +1 / -1 where it crossed zero rising / falling."""
         self._check(_root_info(self._memory, self._roots_found.ctypes.data), "CVodeGetRootInfo")

@@ -202,6 +202,8 @@ class ModelExchange:
         time = 0.0  # the master's runs start at 0 (setup_and_enter_initialization)
         self.n_states, self.n_indicators = self._sizes()
         self._iterate_events(time)
+        if self.terminated_at is not None:  # ended in its initial event: the first step says so
+            return
         self._call("enter_continuous_time_mode", time)
         # an FMU without states gets one that stays 0, so that CVODE still finds its state events
         self.solver = Cvode(
@@ -214,7 +216,7 @@ class ModelExchange:
             self.settings.max_step,
         )
         self._read_nominals(time)
-        self._inputs_changed()
+        self._inputs_changed(time)
         self._restart(time)
 
     def _sizes(self) -> tuple[int, int]:
@@ -280,7 +282,7 @@ class ModelExchange:
     def _step(self, t: float, end: float) -> int:
         if self.terminated_at is not None:
             return DISCARD
-        moving = self._inputs_changed()
+        moving = self._inputs_changed(t)
         if moving or self._restart_due:
             self._restart(t)
         now, events = t, 0
@@ -329,7 +331,7 @@ class ModelExchange:
             if self._call_failure is not None:  # the FMU refused a call in the solver's callback
                 function, status, at = self._call_failure
                 self.fail(function, at, status, f"called by CVODE: {exc}")
-            self.fail("CVode", target, ERROR, str(exc))
+            self.fail("CVode", self.solver.time_reached, ERROR, str(exc))
         self._call("set_time", reached, reached)
         if self.n_states:
             self._call("set_states", reached, self.solver.x_address, self.n_states)
@@ -395,12 +397,12 @@ class ModelExchange:
         if self.n_states:
             self._call("get_nominals", time, self.solver.nominals_address, self.n_states)
 
-    def _inputs_changed(self) -> bool:
+    def _inputs_changed(self, time: float) -> bool:
         """Whether a Real input differs (bitwise) from what it was at the last step."""
         if not self._n_inputs:
             return False
         now, before = self._inputs_now, self._inputs_before
-        self.check(self.raw.fmi2GetReal(self.component, self._input_vrs, self._n_inputs, now), "fmi2GetReal", 0.0)
+        self.check(self.raw.fmi2GetReal(self.component, self._input_vrs, self._n_inputs, now), "fmi2GetReal", time)
         if bytes(now) == bytes(before):
             return False
         ctypes.memmove(before, now, ctypes.sizeof(now))
