@@ -15,7 +15,6 @@ from __future__ import annotations
 import ctypes as C
 import math
 import zipfile
-from dataclasses import dataclass
 
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
@@ -23,6 +22,7 @@ from fmpy.fmi2 import FMU2Model, FMU2Slave, fmi2LastSuccessfulTime, fmi2Terminat
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from helpers import FMUS
+from helpers.bouncing_ball import analytic, analytic_state
 
 FMI2_FMU = FMUS / "TestBouncingBall.fmu"
 FMI3_FMU = FMUS / "fmi3" / "TestBouncingBall.fmu"
@@ -32,48 +32,6 @@ RELATIVE_TOLERANCE = 1e-8
 # CVODE controls the local error to RELATIVE_TOLERANCE; over a run of a few bounces the event times
 # drift by up to about 20 times that per second (measured: 1.7e-7 s by 1.85 s): allowed, 100 times.
 EVENT_TIME_TOLERANCE = 100 * RELATIVE_TOLERANCE  # [s per s of simulated time, plus 1 s]
-
-
-@dataclass
-class Analytic:
-    bounces: list[float]  # [s] every bounce, the last one ending the simulation
-    kick: float | None  # [s] the kick, if it comes before the end
-
-    @property
-    def end(self) -> float:
-        return self.bounces[-1]
-
-
-def analytic(h0, g, e, t_kick, dv_kick, h_min) -> Analytic:
-    t, h, v, kick, bounces = 0.0, h0, 0.0, None, []
-    while True:
-        fall = (v + math.sqrt(v * v + 2.0 * g * h)) / g
-        if kick is None and t_kick < t + fall:
-            s = t_kick - t
-            h, v, t, kick = h + v * s - g * s * s / 2.0, v - g * s + dv_kick, t_kick, t_kick
-            continue
-        t, h, v = t + fall, 0.0, -e * (v - g * fall)
-        bounces.append(t)
-        if v * v / (2.0 * g) < h_min:
-            return Analytic(bounces, kick)
-
-
-def analytic_state(p: dict, time: float) -> tuple[float, float, int]:
-    """(h, v, bounces) at ``time`` (before the end), from the event times and the free fall."""
-    a = analytic(**p)
-    events = sorted([(b, "bounce") for b in a.bounces] + ([(a.kick, "kick")] if a.kick is not None else []))
-    t, h, v, n = 0.0, p["h0"], 0.0, 0
-    for when, kind in events:
-        if when > time:
-            break
-        s = when - t
-        h, v, t = max(0.0, h + v * s - p["g"] * s * s / 2.0), v - p["g"] * s, when
-        if kind == "kick":
-            v += p["dv_kick"]
-        else:
-            h, v, n = 0.0, -p["e"] * v, n + 1
-    s = time - t
-    return h + v * s - p["g"] * s * s / 2.0, v - p["g"] * s, n
 
 
 def test_the_analytic_events_have_a_kick_mid_flight_and_several_bounces():

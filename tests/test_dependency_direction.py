@@ -325,5 +325,6 @@ def test_the_system_description_loads_no_ctypes_wrapper():
         "cosim.fmi.description",
         "cosim.locations",
         "cosim.model",
+        "cosim.model.integration",
         "cosim.model.system",
     }

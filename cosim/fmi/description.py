@@ -1,6 +1,6 @@
 """What the model description of an FMU says, without loading its binary (no ctypes here): the
-FMI version, the FMI 2.0 scalar view of an FMI 3.0 FMU, whether it runs by Scheduled Execution,
-and the platform whose binaries this process loads.
+FMI version, the FMI 2.0 scalar view of an FMI 3.0 FMU, its interfaces (whether it runs by
+Co-Simulation, Model Exchange or Scheduled Execution), and the platform whose binaries this process loads.
 
 The master and its system files think in scalars of four types: ``arm.q[2]`` is a Real with a
 value reference of its own. An FMI 3.0 FMU has array variables (``q``, one value reference, a
@@ -28,6 +28,21 @@ SCALAR_TYPE_OF = {v: k for k, v in FMI3_TYPE_OF.items()}
 
 def is_fmi3(md) -> bool:
     return str(md.fmiVersion).startswith("3")
+
+
+# The interfaces the master runs an FMU through (cosim/model/integration.py chooses per instance)
+CO_SIMULATION, MODEL_EXCHANGE = "CoSimulation", "ModelExchange"
+
+
+def interfaces_of(md) -> list[str]:
+    """The interfaces of an FMU the master can run it through (Scheduled Execution counts as
+    Co-Simulation: it is stepped by the master alike)."""
+    out = []
+    if md.coSimulation is not None or getattr(md, "scheduledExecution", None) is not None:
+        out.append(CO_SIMULATION)
+    if md.modelExchange is not None:
+        out.append(MODEL_EXCHANGE)
+    return out
 
 
 def is_scheduled(md) -> bool:

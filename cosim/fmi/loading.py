@@ -1,5 +1,6 @@
 """The loaded instances of a system for the master: every instance of a System instantiated with its
-parameters applied, FMI 2.0 or 3.0 (Co-Simulation or Scheduled Execution), isolated or not, behind
+parameters applied, FMI 2.0 or 3.0 (Co-Simulation, Scheduled Execution or Model Exchange integrated
+by the master), isolated or not, behind
 the one instance interface of cosim/fmi/base.py."""
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from .description import is_fmi3
 from .fmi2 import LoadedInstance
 from .fmi3_scheduled import instance_for
 from .isolation import isolated_copy
+from .model_exchange import model_exchange_instance
 
 
 class LoadedSystem:
@@ -39,7 +41,10 @@ class LoadedSystem:
 
     def _instance(self, inst, unzip_dir: str) -> Instance:
         """An FMI 2.0 instance, or for an FMI 3.0 FMU its translation to the same interface (fmi3.py;
-        a Scheduled Execution FMU's with its scheduler, fmi3_scheduled.py)."""
+        a Scheduled Execution FMU's with its scheduler, fmi3_scheduled.py); a Model Exchange
+        instance with the master's solver (model_exchange.py)."""
+        if inst.model_exchange is not None:  # integrated by the master (isolation is refused for it)
+            return model_exchange_instance(inst.name, unzip_dir, inst.fmu.md, inst.model_exchange)
         if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
             return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES)
         return LoadedInstance(inst.name, self._unzip_dir_for(inst, unzip_dir), inst.fmu.md)
