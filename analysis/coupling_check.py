@@ -48,7 +48,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from analysis.monolithic.reference import compare, run_monolithic  # noqa: E402
-from cosim.engine.master import Master  # noqa: E402
+from cosim.api import master_for  # noqa: E402
 from cosim.model.system import SYSTEMS_DIR, load_system  # noqa: E402
 
 STEPS = (1e-4, 2e-4, 5e-4, 1e-3, 2e-3)  # drive and arm communication steps [s]
@@ -81,7 +81,7 @@ def rms(x) -> float:
 def check_step(h: float, stop_time: float, extrapolation: str = "zoh") -> dict:
     """Estimate and true error of each extrapolated connection at one communication step."""
     system = draw_m_at(h, stop_time, extrapolation)
-    result = Master(system, coupling_estimate=True).run()
+    result = master_for(system, coupling_estimate=True).run()
     mono = run_monolithic(system, h=REFERENCE_STEP, keep=("sup",))
     if "error" in mono:
         raise RuntimeError(mono["error"])

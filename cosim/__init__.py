@@ -6,7 +6,8 @@
 
 Packages, each importing only those below it (tests/test_dependency_direction.py): mrobot (the
 MRobot application: scenarios, figures and video, the render pool, sweeps, system files, paths),
-api (run_system), interop (SSP export), results (atomic IO, recorders, the results command),
+api (run_system, master_for), interop (SSP export), results (atomic IO, recorders, the results
+folder's observers, the results command),
 engine (the master, transfers, observers, coupling, checkpoints, the Python and compiled loops),
 model (system files, the schedule, extrapolation), fmi (the FMU bindings over fmpy); cli and
 locations (where the FMUs, the compiled loop and the results are, checked out or installed).
@@ -18,6 +19,7 @@ _EXPORTS = {
     "CosimError": "engine.master",
     "Master": "engine.master",
     "RunResult": "engine.master",
+    "master_for": "api",
     "run_system": "api",
     "System": "model.system",
     "SystemFileError": "model.system",

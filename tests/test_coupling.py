@@ -12,8 +12,8 @@ import pytest
 
 from analysis import coupling_check
 from analysis.monolithic.reference import PROGRAM
+from cosim.api import master_for
 from cosim.engine.coupling import power_bonds
-from cosim.engine.master import Master
 from cosim.model.extrapolation import mean_weights, newest_first_weights, point_weights
 from cosim.model.system import load_system
 from cosim.mrobot.scenarios import run_scenario
@@ -60,7 +60,7 @@ def _chain(tmp_path, extrapolation: str = "zoh", algorithm: str = "gauss-seidel"
 def test_the_defect_of_a_held_ramp_is_one_step_of_it(tmp_path, engine):
     """x_a = t held over b's step of 1 ms: at every step's end the held value is 1 ms behind."""
     system = _chain(tmp_path)
-    result = Master(system, engine=engine, coupling_estimate=True).run()
+    result = master_for(system, engine=engine, coupling_estimate=True).run()
     c = result.summary["coupling"]["connections"]["a.x -> b.u"]
     assert c["steps"] == 99  # every step but the first, which has no previous one
     assert c["defect_max"] == pytest.approx(1e-3, rel=1e-9)
@@ -71,7 +71,7 @@ def test_the_defect_of_a_held_ramp_is_one_step_of_it(tmp_path, engine):
 def test_a_ramp_extrapolated_has_no_defect_once_two_values_are_known(tmp_path, extrapolation):
     """A line is what linear (and quadratic) extrapolation reproduces. Only the second step has a
     defect: its prediction was made when a had published once (its initial value), so it held."""
-    result = Master(_chain(tmp_path, extrapolation), coupling_estimate=True).run()
+    result = master_for(_chain(tmp_path, extrapolation), coupling_estimate=True).run()
     c = result.summary["coupling"]["connections"]["a.x -> b.u"]
     assert c["steps"] == 99 and c["defect_max"] == pytest.approx(1e-3, rel=1e-9)
     assert c["defect_rms"] == pytest.approx(1e-3 / np.sqrt(99), rel=1e-9)
@@ -79,7 +79,7 @@ def test_a_ramp_extrapolated_has_no_defect_once_two_values_are_known(tmp_path, e
 
 def test_what_gauss_seidel_passes_for_the_same_step_has_no_defect():
     system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", {"stop_time": 0.5})
-    connections = Master(system, coupling_estimate=True).run().summary["coupling"]["connections"]
+    connections = master_for(system, coupling_estimate=True).run().summary["coupling"]["connections"]
     for k in (1, 2, 3):
         assert connections[f"drive{k}.tau -> arm.tau[{k}]"]["defect_max"] == 0.0
         assert connections[f"arm.dq[{k}] -> drive{k}.dq_meas"]["defect_max"] > 0.0
@@ -104,7 +104,7 @@ def test_the_energy_residual_shrinks_with_the_step():
             ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml",
             {"stop_time": 2.0, "base_tick": 1e-4, "steps": {"drive": h, "pendulum": h}, "record_interval": 2e-3},
         )
-        bonds = Master(system, coupling_estimate=True).run().summary["coupling"]["power_bonds"]
+        bonds = master_for(system, coupling_estimate=True).run().summary["coupling"]["power_bonds"]
         bond = bonds["drive.tau <-> pendulum.tau"]
         assert bond["energy_delivered_J"] > 0.5
         residual.append(abs(bond["energy_residual_J"]))
@@ -114,11 +114,11 @@ def test_the_energy_residual_shrinks_with_the_step():
 
 def test_no_estimate_when_switched_off_and_by_default_only_in_the_compiled_loop():
     system = load_system(ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml", {"stop_time": 0.2})
-    m = Master(system, coupling_estimate=False)
+    m = master_for(system, coupling_estimate=False)
     result = m.run()
-    assert result.summary["coupling"] == {"estimated": False} and m.history is None and result.coupling is None
-    assert Master(system, engine="native").run().summary["coupling"]["estimated"]
-    assert not Master(system, engine="python").run().summary["coupling"]["estimated"]
+    assert result.summary["coupling"] == {"estimated": False} and m.state.history is None and result.coupling is None
+    assert master_for(system, engine="native").run().summary["coupling"]["estimated"]
+    assert not master_for(system, engine="python").run().summary["coupling"]["estimated"]
 
 
 def test_the_scenario_writes_the_coupling_section_and_figure(tmp_path):

@@ -103,7 +103,7 @@ MAY_IMPORT = {
     "cosim.fmi.description": (),
     "cosim.fmi": ("cosim.fmi.description", *BASE),
     "cosim.model": ("cosim.fmi.description", *BASE),
-    # the engine writes its checkpoints (and, until P9, its results) with the atomic file IO
+    # the engine writes its checkpoints with the atomic file IO (its results are observers above it)
     "cosim.engine": ("cosim.model", "cosim.fmi", "cosim.results.atomic", *BASE),
     "cosim.results": (
         "cosim.engine.observers",
@@ -119,10 +119,7 @@ MAY_IMPORT = {
 }
 # Imports against the table that are there today, each with the reason it stays for now; a test
 # checks that each is still made, so the list only shrinks.
-PENDING = {
-    ("cosim.engine.master", "cosim.results.recorder"): "P9: the Master builds the recorder of a run",
-    ("cosim.engine.master", "cosim.results.stream"): "P9: the Master streams and checks the results folder",
-}
+PENDING: dict[tuple[str, str], str] = {}
 
 
 def cosim_modules() -> dict[str, Path]:

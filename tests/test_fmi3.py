@@ -383,13 +383,13 @@ def test_fmi3_run_through_the_masters_translation_equals_fmi2(pair):
 def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     """The whole main job (12 s, supervisor + 3 drives + arm) with the FMI 3.0 FMUs through the
     master; every recorded signal bitwise equal (reported: the largest difference)."""
-    from cosim.engine.master import Master
+    from cosim.api import master_for
     from cosim.model.system import load_system
 
     fmi3_path = with_fmi3_fmus(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", tmp_path)
     tables = []
     for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
-        master = Master(load_system(path))
+        master = master_for(load_system(path))
         master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
         result = master.run()
         assert result.status == "complete"

@@ -31,8 +31,8 @@ from scipy.integrate import solve_ivp
 
 from analysis.benchmarks.plan import run_floor
 from analysis.mrobot_lib import default_parameters
-from cosim.engine.master import CosimError, Master
-from cosim.fmi.loading import LoadedSystem
+from cosim.api import master_for
+from cosim.engine.master import CosimError
 from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.bouncing_ball import analytic, analytic_state
@@ -144,8 +144,8 @@ def _q(result, names) -> np.ndarray:
 def test_a_driven_plant_in_model_exchange_matches_co_simulation_and_the_reference(plant, fmi, tmp_path):
     me_system, q = driven_plant(tmp_path, plant, fmi, "ModelExchange")
     cs_system, _ = driven_plant(tmp_path, plant, fmi, "CoSimulation")
-    me = Master(me_system).run()
-    cs = Master(cs_system).run()
+    me = master_for(me_system).run()
+    cs = master_for(cs_system).run()
     reference = reference_run(plant, me["ref.y"])
     vs_reference = np.max(np.abs(_q(me, q) - reference))
     vs_cs = np.max(np.abs(_q(me, q) - _q(cs, q)))
@@ -187,8 +187,8 @@ def test_the_pendulum_system_with_the_pendulum_in_model_exchange(fmi, tmp_path):
     """A mixed system (reference and drive in Co-Simulation, the pendulum in Model Exchange) on both
     engines: the same results bit for bit, the closed loop within 2e-7 rad of its Co-Simulation run."""
     me_system = pendulum_system(tmp_path, fmi, interface="ModelExchange", relative_tolerance=1e-10)
-    cs = Master(load_system(pendulum_file(tmp_path, fmi))).run()
-    runs = {engine: Master(me_system, engine=engine).run() for engine in ("python", "native")}
+    cs = master_for(load_system(pendulum_file(tmp_path, fmi))).run()
+    runs = {engine: master_for(me_system, engine=engine).run() for engine in ("python", "native")}
     for name in cs.table:
         assert np.array_equal(runs["python"][name], runs["native"][name]), name
     assert runs["native"].summary["engine"] == "native" and runs["python"].summary["engine"] == "python"
@@ -213,7 +213,7 @@ def test_constant_inputs_let_the_solver_run_on_across_communication_points(tmp_p
         relative_tolerance=1e-10,
     )
     path = write_system(tmp_path, body, stop_time=0.5, base_tick=PLANT_STEP, record=["arm.q"], interval=PLANT_STEP)
-    result = Master(load_system(path)).run()
+    result = master_for(load_system(path)).run()
     stats = result.summary["model_exchange"]["arm"]
     assert stats["restarts"] == 1 and stats["solver"] == "cvode-adams"
     assert 0 < stats["steps"] < 500, "CVODE takes its own steps, not one per communication point at least"
@@ -260,11 +260,11 @@ def test_a_model_exchange_run_resumes_bitwise_from_a_checkpoint(fmi, tmp_path):
     system = load_system(
         pendulum_system(tmp_path, fmi, interface="ModelExchange").path, {"stop_time": 2.0, "checkpoint_interval": 0.5}
     )
-    reference = Master(system, tmp_path / "reference", progress=False).run()
+    reference = master_for(system, tmp_path / "reference", progress=False).run()
     assert reference.summary["checkpoints"]["saved"] == 3
     checkpoint = interrupted(system, tmp_path / "out", "native", 1200)
     assert checkpoint.time == 1.0
-    resumed = Master(system, tmp_path / "out", progress=False, resume=checkpoint).run()
+    resumed = master_for(system, tmp_path / "out", progress=False, resume=checkpoint).run()
     same_tables(resumed.table, reference.table)
 
 
@@ -276,7 +276,7 @@ def test_a_solver_failure_is_reported_alike_by_both_engines(tmp_path):
     messages = {}
     for engine in ("python", "native"):
         with pytest.raises(CosimError) as info:
-            Master(load_system(path), engine=engine).run()
+            master_for(load_system(path), engine=engine).run()
         messages[engine] = str(info.value)
         assert info.value.result.status == "failed" and len(info.value.result.time) == 1
     assert messages["python"] == messages["native"]
@@ -293,17 +293,6 @@ BALL_EVENT_TOLERANCE = 100 * BALL_RTOL  # [s per s of simulated time, plus 1 s]
 # The states at the communication points against the free fall: a trajectory shifted in time by
 # the events' drift dt moves v by g dt and h by |v| dt (|v| < g here): g dt, in m and m/s
 BALL_STATE_TOLERANCE = BALL["g"] * BALL_EVENT_TOLERANCE  # [per s of simulated time, plus 1 s]
-
-
-class KeptInstances(LoadedSystem):
-    """The master's loaded system, its instances kept for the test once the run has freed them
-    (their event times are Python arrays the instances own)."""
-
-    kept: list[LoadedSystem]
-
-    def __init__(self, system):
-        super().__init__(system)
-        type(self).kept.append(self)
 
 
 def ball_system(tmp_path, fmi: str, stop_time: float, **parameters):
@@ -327,12 +316,10 @@ def ball_system(tmp_path, fmi: str, stop_time: float, **parameters):
     return load_system(path)
 
 
-def run_keeping_instances(system, engine: str):
-    """(the run's result, its ball instance) on ``engine``."""
-    loader = type("Kept", (KeptInstances,), {"kept": []})
-    master = Master(system, engine=engine)
-    master.loader = loader
-    return master.run(), loader.kept[0].instances["ball"]
+def run_with_instance(system, engine: str):
+    """(the run's result, its ball instance: freed, its event times kept) on ``engine``."""
+    master = master_for(system, engine=engine)
+    return master.run(), master.state.instances[0]
 
 
 @pytest.mark.parametrize("fmi", FMI)
@@ -344,7 +331,7 @@ def test_the_bouncing_ball_in_model_exchange_bounces_at_the_analytic_times(fmi, 
     expected = analytic(**BALL)
     stop = 1.9
     system = ball_system(tmp_path, fmi, stop)
-    runs = {engine: run_keeping_instances(system, engine) for engine in ("python", "native")}
+    runs = {engine: run_with_instance(system, engine) for engine in ("python", "native")}
     (python, ball_python), (native, ball) = runs["python"], runs["native"]
     for name in native.table:
         assert np.array_equal(python[name], native[name]), name

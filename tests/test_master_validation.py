@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from cosim.engine.master import Master
+from cosim.api import master_for
 from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.systems import connection, counter_instance, with_fmi3_fmus, write_system
@@ -130,12 +130,12 @@ def test_a_recording_too_large_for_memory_is_refused_in_memory_and_streamed_to_d
     )
     system = load_system(path)  # a valid file: streamed to a results folder, its size is the disk's affair
     with pytest.raises(SystemFileError) as info:
-        Master(system)  # in memory: refused before anything runs
+        master_for(system)  # in memory: refused before anything runs
     (p,) = info.value.problems
     assert info.value.path == path
     assert "record field 'interval'" in p and "1000000001 rows x 2 signals" in p and "GiB" in p
-    streamed = Master(system, tmp_path / "out")  # the folder's room is checked when it runs
-    assert type(streamed.recorder).__name__ == "StreamRecorder"
+    streamed = master_for(system, tmp_path / "out")  # the folder's room is checked when it runs
+    assert type(streamed.results.recorder).__name__ == "StreamRecorder"
 
 
 def test_isolating_an_fmi3_instance_is_refused_before_anything_runs(tmp_path):

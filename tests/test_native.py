@@ -23,7 +23,8 @@ import pytest
 import cosim.engine.master
 import cosim.engine.native_loop as native
 from analysis.benchmarks.plan import FLOOR, run_floor
-from cosim.engine.master import CosimError, Master
+from cosim.api import master_for
+from cosim.engine.master import CosimError
 from cosim.model.system import load_system
 from helpers import ROOT, fmu_path, require_built, runs
 from helpers.systems import (
@@ -45,7 +46,7 @@ def _native_loop_built(built_fmus):
 
 
 def _run(system, engine: str, out=None):
-    m = Master(system, out, engine=engine)
+    m = master_for(system, out, engine=engine)
     result = m.run()
     assert m.engine_used == engine
     return result
@@ -143,7 +144,7 @@ def test_fmi3_fmus_in_the_compiled_loop_give_the_fmi2_results_bit_for_bit(name, 
         print(f"{name} {label}: wall {result.wall_time:.3f} s, real-time factor {result.real_time_factor:.1f}")
     _same(runs["fmi2 native"].table, runs["fmi3 native"].table)
     _same(runs["fmi3 python"].table, runs["fmi3 native"].table)
-    m = Master(fmi3, engine="auto")
+    m = master_for(fmi3, engine="auto")
     assert m.run().status == "complete" and m.engine_used == "native"
 
 
@@ -238,13 +239,13 @@ def test_extrapolation_in_the_compiled_loop_is_the_python_loop_bit_for_bit(name,
     for section in ("connections", "power_bonds"):
         assert py.summary["coupling"][section] == c.summary["coupling"][section]
     assert np.array_equal(py.coupling.trace, c.coupling.trace, equal_nan=True)
-    m = Master(system, engine="auto")
+    m = master_for(system, engine="auto")
     m.run()
     assert m.engine_used == "native"
 
 
 def _run_estimating(system, engine: str):
-    m = Master(system, engine=engine, coupling_estimate=True)
+    m = master_for(system, engine=engine, coupling_estimate=True)
     result = m.run()
     assert m.engine_used == engine and result.summary["coupling"]["estimated"]
     return result

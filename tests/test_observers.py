@@ -13,7 +13,8 @@ import pytest
 
 import cosim.engine.master
 import cosim.engine.native_loop as native
-from cosim.engine.master import CosimError, Master
+from cosim.api import master_for
+from cosim.engine.master import CosimError
 from cosim.model.system import load_system
 from helpers import ROOT
 from helpers.systems import connection, counter_instance, write_system
@@ -91,13 +92,13 @@ def system():
 
 @pytest.fixture(scope="module")
 def recorder_only(system):
-    return {engine: Master(system, engine=engine).run() for engine in ENGINES}
+    return {engine: master_for(system, engine=engine).run() for engine in ENGINES}
 
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_second_observer_sees_the_recorders_samples_and_changes_nothing(engine, system, recorder_only, monkeypatch):
     monkeypatch.setattr(cosim.engine.master, "CHUNK_WALL", 1e-6)  # many chunks: their boundaries must not show
-    m = Master(system, engine=engine)
+    m = master_for(system, engine=engine)
     second = RunningMax(system.record, system.record_ticks)
     m.add_observer(second)
     result = m.run()
@@ -115,7 +116,7 @@ def test_a_second_observer_sees_the_recorders_samples_and_changes_nothing(engine
 @pytest.mark.parametrize("engine", ENGINES)
 def test_an_observer_of_its_own_variables_and_interval(engine, system, recorder_only):
     """Every 5th record tick, two variables (a Real and an Integer) in another order."""
-    m = Master(system, engine=engine)
+    m = master_for(system, engine=engine)
     coarse = RunningMax([("sup", "status"), ("arm", "q[2]")], 5 * system.record_ticks)
     m.add_observer(coarse)
     result = m.run()
@@ -128,9 +129,9 @@ def test_an_observer_of_its_own_variables_and_interval(engine, system, recorder_
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_streaming_recorder_in_place_of_the_in_memory_one_writes_the_same_csv(engine, system, tmp_path):
-    reference = Master(system, tmp_path / "memory", engine=engine).run()
+    reference = master_for(system, tmp_path / "memory", engine=engine).run()
     stream = CsvStream(system.record, system.record_ticks, tmp_path / "stream.csv")
-    m = Master(system, engine=engine, record=False)
+    m = master_for(system, engine=engine, record=False)
     m.add_observer(stream)
     result = m.run()
     assert result.status == "complete" and list(result.table) == ["time"]  # nothing kept in memory
@@ -146,7 +147,7 @@ def test_observers_receive_the_samples_up_to_a_failure(engine, tmp_path):
         tmp_path, body, stop_time=0.099, base_tick=MS, interval=3 * MS, record=["a.x", "b.x", "b.n_steps"]
     )
     system = load_system(path)
-    m = Master(system, engine=engine)
+    m = master_for(system, engine=engine)
     second = RunningMax(system.record, system.record_ticks)
     m.add_observer(second)
     with pytest.raises(CosimError) as info:
@@ -157,7 +158,7 @@ def test_observers_receive_the_samples_up_to_a_failure(engine, tmp_path):
 
 
 def test_an_observer_asking_for_what_the_system_lacks_is_refused(system):
-    m = Master(system)
+    m = master_for(system)
     with pytest.raises(ValueError, match="'arm' has no variable 'nope'"):
         m.add_observer(RunningMax([("arm", "nope")], 1))
     with pytest.raises(ValueError, match="no instance 'ghost'"):

@@ -12,8 +12,8 @@ import random
 import pytest
 
 import cosim.engine.native_loop as native
+from cosim.api import master_for
 from cosim.engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
-from cosim.engine.master import Master
 from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
 from helpers.resume import interrupted, same_tables
@@ -86,10 +86,10 @@ def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
     """The extrapolation's history (the older publications, when each instance last published) and
     the coupling estimate's sums are part of the state: results and estimate resume bitwise."""
     system = load_named_system("draw_m", {"stop_time": 2.0, "extrapolation": extrapolation, "checkpoint_interval": 0.3})
-    reference = Master(system, progress=False, engine=engine, coupling_estimate=True).run()
+    reference = master_for(system, progress=False, engine=engine, coupling_estimate=True).run()
     ckpt = interrupted(system, tmp_path, engine, 1500, coupling_estimate=True)
     assert 0 < ckpt.time < 2.0 and "history.older" in ckpt.arrays
-    resumed = Master(system, tmp_path, progress=False, engine=engine, coupling_estimate=True, resume=ckpt).run()
+    resumed = master_for(system, tmp_path, progress=False, engine=engine, coupling_estimate=True, resume=ckpt).run()
     same_tables(resumed.table, reference.table)
     assert resumed.summary["coupling"] == reference.summary["coupling"]
 
@@ -98,10 +98,10 @@ def test_extrapolation_resumes_bitwise(tmp_path, extrapolation, engine):
 @pytest.mark.slow
 def test_a_run_resumes_bitwise_on_the_other_engine_and_isolated(tmp_path):
     system = load_named_system("draw_m", {"stop_time": 3.0, "checkpoint_interval": 0.5})
-    reference = Master(system, progress=False).run()
+    reference = master_for(system, progress=False).run()
     ckpt = interrupted(system, tmp_path, "native", 2200)
     isolated = load_named_system("draw_m", {"stop_time": 3.0, "checkpoint_interval": 0.5, "isolate": ["*"]})
-    resumed = Master(isolated, tmp_path, progress=False, engine="python", resume=ckpt).run()
+    resumed = master_for(isolated, tmp_path, progress=False, engine="python", resume=ckpt).run()
     same_tables(resumed.table, reference.table)
     assert resumed.summary["resumed_from"] == ckpt.time > 0
 
@@ -112,10 +112,10 @@ def test_fmi3_instances_resume_bitwise(tmp_path, engine):
     (the arm's tau is set element by element, one drive each), are part of the checkpoint."""
     path = with_fmi3_fmus(SYSTEMS_DIR / "draw_m.toml", tmp_path / "fmi3")
     system = load_system(path, {"stop_time": 2.0, "checkpoint_interval": 0.3})
-    reference = Master(system, progress=False, engine=engine).run()
+    reference = master_for(system, progress=False, engine=engine).run()
     ckpt = interrupted(system, tmp_path / "out", engine, 1500)
     assert 0 < ckpt.time < 2.0
-    resumed = Master(system, tmp_path / "out", progress=False, engine=engine, resume=ckpt).run()
+    resumed = master_for(system, tmp_path / "out", progress=False, engine=engine, resume=ckpt).run()
     same_tables(resumed.table, reference.table)
     assert resumed.summary["resumed_from"] == ckpt.time
 
@@ -126,7 +126,7 @@ def test_a_checkpoint_of_another_system_is_refused(tmp_path):
     other = load_named_system("pendulum", {"stop_time": 2.0, "parameters": {"drive": {"Kp_q": 100.0}}})
     rows_before = (tmp_path / "signals.npy").read_bytes()
     with pytest.raises(ResumeError) as info:
-        Master(other, tmp_path, progress=False, resume=ckpt)
+        master_for(other, tmp_path, progress=False, resume=ckpt)
     assert "another system" in str(info.value) and CHECKPOINT in str(info.value)
     assert (tmp_path / "signals.npy").read_bytes() == rows_before  # refused before touching anything
 

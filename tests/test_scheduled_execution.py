@@ -26,7 +26,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3ScheduledExecution, fmi3LogMessageCallback
 
-from cosim.engine.master import Master
+from cosim.api import master_for
 from cosim.fmi.base import ERROR, OK, FmuError
 from cosim.fmi.description import scalar_view
 from cosim.fmi.fmi3 import open_library3
@@ -217,7 +217,7 @@ def pendulum_system(tmp_path: Path, drive_fmu: Path):
 
 
 def run_pendulum(tmp_path: Path, drive_fmu: Path):
-    master = Master(pendulum_system(tmp_path, drive_fmu), engine="python")
+    master = master_for(pendulum_system(tmp_path, drive_fmu), engine="python")
     master.loader = Capturing
     return master.run(), Capturing.last["drive"]
 

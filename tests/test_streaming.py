@@ -193,10 +193,10 @@ def test_a_results_folder_without_room_for_the_results_is_refused(tmp_path):
 PEAK_RSS_SCRIPT = """
 import json, resource, sys
 sys.path.insert(0, {root!r})
-from cosim.engine.master import Master
+from cosim.api import master_for
 from cosim.model.system import load_named_system
 system = load_named_system("draw_m", {{"stop_time": {stop!r}}})
-result = Master(system, {out!r}, progress=False).run()
+result = master_for(system, {out!r}, progress=False).run()
 status = open("/proc/self/status").read()
 hwm = int(status.split("VmHWM:")[1].split()[0])
 print(json.dumps({{"rows": result.summary["rows"], "status": result.status, "vm_hwm_kib": hwm,

@@ -8,7 +8,8 @@ import csv
 import numpy as np
 import pytest
 
-from cosim.engine.master import CosimError, Master
+from cosim.api import master_for
+from cosim.engine.master import CosimError
 from cosim.model.system import load_system
 from cosim.mrobot import sweep
 from helpers import ROOT
@@ -66,7 +67,7 @@ def test_a_sweep_on_two_local_workers_gives_a_complete_table_and_keeps_a_failed_
 
 
 def _run(system, reuse: bool):
-    m = Master(system, progress=False)
+    m = master_for(system, progress=False)
     if reuse:
         m.loader = sweep.reused_fmu_set
     return m.run()

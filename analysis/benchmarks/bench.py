@@ -55,6 +55,7 @@ import numpy as np  # noqa: E402
 from analysis.benchmarks import end_to_end  # noqa: E402
 from cosim.engine.master import Master  # noqa: E402
 from cosim.model.system import load_named_system  # noqa: E402
+from cosim.results.folder import ResultsFolder, results_for  # noqa: E402
 from cosim.results.recorder import Recorder  # noqa: E402
 
 TARGETS = {
@@ -94,16 +95,17 @@ class _TimedMaster(Master):
             self.loop_wall = time.perf_counter() - t0
 
 
-class _InMemoryMaster(_TimedMaster):
-    """The master recording in memory even with a results folder, then writing signals.csv from memory."""
-
-    def _recorder(self) -> Recorder:
-        return Recorder.for_system(self.system)
+def _results(system, recording: str, workdir: Path | None):
+    """The run's results: in memory ("none": no folder), streamed to a folder ("stream"), or recorded
+    in memory even with a results folder, signals.csv then written from memory ("memory")."""
+    if recording == "none":
+        return results_for(system)
+    recorder = Recorder.for_system(system) if recording == "memory" else None
+    return ResultsFolder(system, workdir / "results", recorder=recorder)
 
 
 def child_master(system, engine: str, recording: str = "none", workdir: Path | None = None) -> dict:
-    kind = _InMemoryMaster if recording == "memory" else _TimedMaster
-    m = kind(system, workdir / "results" if recording != "none" else None, progress=False, engine=engine)
+    m = _TimedMaster(system, progress=False, engine=engine, results=_results(system, recording, workdir))
     t0 = time.perf_counter()
     result = m.run()
     return {

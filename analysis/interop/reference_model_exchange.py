@@ -16,7 +16,8 @@ from pathlib import Path
 import numpy as np
 from fmpy import simulate_fmu
 
-from cosim.engine.master import CosimError, Master
+from cosim.api import master_for
+from cosim.engine.master import CosimError
 from cosim.model.system import load_system
 
 CASES = {  # FMU: stop time (s), step and output interval (s), outputs compared
@@ -53,7 +54,7 @@ def compare(fmu: Path, folder: Path, rtol: float) -> None:
     system = load_system(system_file(fmu, folder, stop, step, outputs, rtol))
     runs, walls, masters = {}, {}, {}
     for engine in ("python", "native"):
-        masters[engine] = Master(system, engine=engine)
+        masters[engine] = master_for(system, engine=engine)
         t0 = time.perf_counter()
         runs[engine] = masters[engine].run()
         walls[engine] = time.perf_counter() - t0
@@ -74,14 +75,14 @@ def compare(fmu: Path, folder: Path, rtol: float) -> None:
         f"(python loop {walls['python']:.3f} s), fmpy {wall_fmpy:.3f} s"
     )
     if fmu.stem == "BouncingBall":
-        found, exact = np.array(masters["native"].li[0].event_times["state_events"]), bounce_times()
+        found, exact = np.array(masters["native"].state.instances[0].event_times["state_events"]), bounce_times()
         k = min(len(found), len(exact))
         worst = np.max(np.abs(found[:k] - exact[:k]))
         print(f"    {len(found)} bounces ({len(exact)} analytic), max |t - t_exact| {worst:.3g} s")
     if fmu.stem == "Stair":
-        print(f"    time events at {list(masters['native'].li[0].event_times['time_events'])}")
+        print(f"    time events at {list(masters['native'].state.instances[0].event_times['time_events'])}")
         try:
-            Master(load_system(system_file(fmu, folder, 10.0, step, outputs, rtol))).run()
+            master_for(load_system(system_file(fmu, folder, 10.0, step, outputs, rtol))).run()
         except CosimError as exc:
             print(f"    to 10 s: {str(exc).splitlines()[0]} ({len(exc.result.time)} rows kept)")
 

@@ -9,7 +9,7 @@ the run depends on:
 - every FMU's state, serialized by the FMU itself (fmi2GetFMUstate, fmi2SerializeFMUstate): its
   continuous and discrete states, inputs last set, parameters, and String values such as the
   supervisor's path file;
-- the master's state outside the FMUs (``PythonLoop.state_arrays``): the value buffers that hold
+- the master's state outside the FMUs (``RunState.arrays``, run_state.py): the value buffers that hold
   each output last passed between instances until its next GET (cosim/engine/transfers.py), and with
   linear extrapolation the previous publication and the times of the last two;
 - the period of the schedule reached, each sampler's next sample tick, and the rows of the
@@ -18,8 +18,8 @@ the run depends on:
 What is not saved is rebuilt identically from the system: the schedule and its Gauss-Seidel order,
 the get/set groups, the initialization (run again, then overwritten by the saved states).
 
-Resuming (``Master(system, out_dir, resume=Checkpoint.load(out_dir))``, or ``python cosim/run.py
---resume results/<scenario>``) loads and initializes the FMUs as a new run does, restores all of
+Resuming (cosim/api.py's ``run_system(system, out_dir, resume=Checkpoint.load(out_dir))``, or
+``python cosim/run.py --resume results/<scenario>``) loads and initializes the FMUs as a new run does, restores all of
 the above, truncates the recording to the checkpoint's rows and runs on from its period. The
 system must be the one that was checkpointed (same FMUs, parameters, steps, recording: compared by
 a fingerprint); the engine and crash isolation may differ, since they give bitwise the same results.
@@ -35,6 +35,8 @@ from pathlib import Path
 import numpy as np
 
 from ..results.atomic import atomic_open
+from .observers import RunResults
+from .run_state import RunState
 
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
@@ -121,13 +123,15 @@ class Checkpoint:
 
 
 class Checkpointing:
-    """The checkpoints of one run of a Master: where the loop must stop for the next one, and saving it."""
+    """The checkpoints of one run (its RunState): where the loop must stop for the next one, and
+    saving it into ``folder`` (none without one). ``results`` (the run's RunResults, or None) says
+    which rows of the recording are on the disk when a checkpoint is saved."""
 
-    def __init__(self, master, start_period: int):
-        sys_ = master.system
-        self.master, self.period = master, master.schedule.period
-        self.interval = sys_.checkpoint_ticks if master.out_dir is not None else None
-        self.path = master.out_dir / CHECKPOINT if master.out_dir is not None else None
+    def __init__(self, state: RunState, folder: Path | None, results: RunResults | None, start_period: int):
+        sys_ = state.system
+        self.state, self.results, self.period = state, results, state.schedule.period
+        self.interval = sys_.checkpoint_ticks if folder is not None else None
+        self.path = folder / CHECKPOINT if folder is not None else None
         self.saved, self.last_time = 0, None
         self.next = self._after(start_period)
 
@@ -151,26 +155,26 @@ class Checkpointing:
         self.next = self._after(c)
 
     def save(self, c: int) -> None:
-        m = self.master
+        st = self.state
         tick = c * self.period
-        t = tick * m.system.base_tick
-        if m.recorder is not None and hasattr(m.recorder, "sync"):
-            m.recorder.sync()  # the rows the checkpoint counts are on the disk first
+        t = tick * st.system.base_tick
+        # the rows the checkpoint counts are on the disk first
+        rows = self.results.checkpoint_rows() if self.results is not None else None
         meta = {
             "format": FORMAT,
-            "system": m.system.name,
-            "fingerprint": fingerprint(m.system),
+            "system": st.system.name,
+            "fingerprint": fingerprint(st.system),
             "period": c,
             "tick": tick,
             "time": t,
-            "rows": m.recorder.rows if m.recorder is not None else None,
-            "samplers": [[s.interval_ticks, s.next_tick] for s in m.sampling.samplers],
-            "initialization": {"passes": m.init_passes, "converged": m.init_converged},
+            "rows": rows,
+            "samplers": [[s.interval_ticks, s.next_tick] for s in st.sampling.samplers],
+            "initialization": {"passes": st.init_passes, "converged": st.init_converged},
             "saved_at": _time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         content = {"meta": np.array(json.dumps(meta))}
-        content.update({f"loop.{k}": v for k, v in m.loop_state().items()})
-        content.update({f"fmu.{li.name}": np.frombuffer(li.serialized_state(t), np.uint8) for li in m.li})
+        content.update({f"loop.{k}": v for k, v in st.arrays().items()})
+        content.update({f"fmu.{li.name}": np.frombuffer(li.serialized_state(t), np.uint8) for li in st.instances})
         with atomic_open(self.path, "wb") as f:
             np.savez(f, **content)
         self.saved, self.last_time = self.saved + 1, t
@@ -179,27 +183,27 @@ class Checkpointing:
         if not self.interval:
             return None
         return {
-            "interval": self.interval * self.master.system.base_tick,
+            "interval": self.interval * self.state.system.base_tick,
             "saved": self.saved,
             "last_time": self.last_time,
             "file": str(self.path),
         }
 
 
-def restore(master, ckpt: Checkpoint) -> None:
-    """Put an initialized master's run into the checkpoint's state (see the module's docstring);
-    the checkpoint is one of this system (``Checkpoint.check_system``, done by the Master)."""
+def restore(state: RunState, ckpt: Checkpoint) -> None:
+    """Put an initialized run into the checkpoint's state (see the module's docstring); the
+    checkpoint is one of this system (``Checkpoint.check_system``, done by the Master)."""
     t = ckpt.time
-    for li in master.li:
+    for li in state.instances:
         if li.name not in ckpt.fmu_states:
             raise ResumeError(f"{ckpt.path} has no state of instance {li.name!r}")
         li.restore_serialized_state(ckpt.fmu_states[li.name], t)
-    for name, array in master.loop_state().items():
+    for name, array in state.arrays().items():
         saved = ckpt.arrays.get(name)
         if saved is None or saved.shape != array.shape or saved.dtype != array.dtype:
             raise ResumeError(f"{ckpt.path}: the master's {name} is missing or of another shape")
         array[...] = saved
-    samplers = master.sampling.samplers
+    samplers = state.sampling.samplers
     saved = ckpt.meta["samplers"]
     if [s.interval_ticks for s in samplers] != [n for n, _ in saved]:
         raise ResumeError(
@@ -208,5 +212,6 @@ def restore(master, ckpt: Checkpoint) -> None:
         )
     for s, (_, next_tick) in zip(samplers, saved):
         s.next_tick, s.filled = int(next_tick), 0
-    master.init_passes = ckpt.meta["initialization"]["passes"]
-    master.init_converged = ckpt.meta["initialization"]["converged"]
+    state.init_passes = ckpt.meta["initialization"]["passes"]
+    state.init_converged = ckpt.meta["initialization"]["converged"]
+    state.tick = ckpt.tick

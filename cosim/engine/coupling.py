@@ -1,7 +1,7 @@
 """The coupling of a run: its value history (extrapolation), the coupling-defect estimate per
 connection, and the energy residual across each power bond, reported in summary.json.
 
-    master = Master(system)                  # coupling_estimate=True: defects and power bonds
+    master = master_for(system)              # cosim/api.py; coupling_estimate=True: defects and power bonds
     result = master.run()
     result.summary["coupling"]               # {"connections": {...}, "power_bonds": {...}}
 

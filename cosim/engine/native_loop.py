@@ -36,6 +36,7 @@ import numpy as np
 
 from ..locations import NATIVE_LIBRARY as LIBRARY
 from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+from .run_state import RunState
 
 KINDS = {"Real": 0, "Integer": 1, "Boolean": 2}  # COSIM_REAL, COSIM_INT, COSIM_BOOL
 SAMPLE = 4  # COSIM_SAMPLE: a failure while sampling
@@ -226,18 +227,19 @@ def _table(rows: list[CosimTransfer]) -> ctypes.Array:
 
 
 class NativeLoop:
-    """The C loop's view of one Master run; keeps every array it points to alive. Runs like
-    cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, ``tick``."""
+    """The C loop's view of one run's RunState; keeps every array it points to alive. Runs like
+    cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, the tick reached the
+    state's."""
 
-    def __init__(self, master):
-        sch, sys_, tr = master.schedule, master.system, master.transfers
-        self.master, self.li, self.schedule, self.system = master, master.li, sch, sys_
-        self.samplers = master.sampling.samplers
+    def __init__(self, state: RunState):
+        sch, sys_, tr = state.schedule, state.system, state.transfers
+        self.run_state, self.li, self.schedule, self.system = state, state.instances, sch, sys_
+        self.samplers = state.sampling.samplers
         self._keep = []  # numpy arrays and ctypes objects the C structs point into
         self.gets, self.sets = tr.all_gets(), tr.all_sets()
         self._inputs3 = []  # (translation, plan) of every FMI 3.0 set: loaded and kept around each call
-        hist = master.history
-        first_input = hist.first_input if hist is not None else np.zeros(len(master.li), dtype=np.int64)
+        hist = state.history
+        first_input = hist.first_input if hist is not None else np.zeros(len(self.li), dtype=np.int64)
         self._gets = _table([self._transfer("Get", g, address(g.target), offset=g.values.start) for g in self.gets])
         self._sets = _table(
             [
@@ -259,12 +261,12 @@ class NativeLoop:
             "offsets": _i64(sch.offsets),
             "op_start": _i64(sch.op_start),
             "ops": np.ascontiguousarray(sch.ops, dtype=np.int32),
-            "components": np.array([li.component for li in master.li], dtype=np.uint64),
-            "do_step": np.array([_do_step(li) for li in master.li], dtype=np.uint64),
-            "convention": np.array([FMI3 if _is_fmi3(li) else FMI2 for li in master.li], dtype=np.int32),
+            "components": np.array([li.component for li in self.li], dtype=np.uint64),
+            "do_step": np.array([_do_step(li) for li in self.li], dtype=np.uint64),
+            "convention": np.array([FMI3 if _is_fmi3(li) else FMI2 for li in self.li], dtype=np.int32),
             "step_ticks": _i64(sch.step_ticks),
-            "get_start": _i64(np.searchsorted([g.instance for g in self.gets], range(len(master.li) + 1))),
-            "set_start": _i64(np.searchsorted([g.instance for g in self.sets], range(len(master.li) + 1))),
+            "get_start": _i64(np.searchsorted([g.instance for g in self.gets], range(len(self.li) + 1))),
+            "set_start": _i64(np.searchsorted([g.instance for g in self.sets], range(len(self.li) + 1))),
         }
         for a in arrays.values():
             self._hold(a)
@@ -276,7 +278,7 @@ class NativeLoop:
             offsets=arrays["offsets"].ctypes.data,
             op_start=arrays["op_start"].ctypes.data,
             ops=arrays["ops"].ctypes.data,
-            n_instances=len(master.li),
+            n_instances=len(self.li),
             components=arrays["components"].ctypes.data,
             do_step=arrays["do_step"].ctypes.data,
             convention=arrays["convention"].ctypes.data,
@@ -290,7 +292,6 @@ class NativeLoop:
             history=ctypes.addressof(self._history(hist)) if hist is not None else None,
         )
         self.state = CosimState()
-        self.tick = 0
         self.fn = library().cosim_run_periods
 
     def _hold(self, a):
@@ -302,7 +303,7 @@ class NativeLoop:
     ) -> CosimTransfer:
         """One get, set or sample group in C terms: the instance's raw FMI 2.0 function, or for an
         FMI 3.0 instance the fmi3 call on the whole variables (``Instance3.native_call``)."""
-        li = self.master.li[g.instance]
+        li = self.li[g.instance]
         if _is_fmi3(li):
             call = self._hold(li.native_call(direction, g.type, g.vrs, g.n))
             if direction == "Set":
@@ -408,7 +409,7 @@ class NativeLoop:
         finally:  # a Ctrl-C raised as the call returns must not lose the samples it took
             for s, cs in zip(self.samplers, self._samplers):
                 s.next_tick, s.filled = int(cs.next_tick), int(cs.filled)
-            self.tick = int(st.tick)
+            self.run_state.tick = int(st.tick)
             if st.status <= 1:  # after a failure, what was set last is not known
                 for translation, plan in self._inputs3:
                     translation.keep(plan)

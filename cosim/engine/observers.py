@@ -3,9 +3,12 @@
 An observer never changes what the algorithm does, and the schedule and the loops know nothing of
 any particular one (libcosim's ``execution::add_observer``):
 
-    master = Master(system)                   # the in-memory Recorder of the system's [record]
+    master = master_for(system)               # cosim/api.py: the in-memory recorder of [record]
     master.add_observer(my_observer)          # any number more, each with its own variables
     master.run()
+
+The recording of the system's [record] and the results folder are observers too
+(cosim/results/folder.py), handed to the Master as its ``RunResults`` by cosim/api.py.
 
 An observer has ``variables`` [(instance, variable)] and ``interval_ticks`` (a sample every that
 many base ticks, from tick 0 to the last one at or before the stop), and three methods:
@@ -27,9 +30,10 @@ taken before anything runs at k, so every sampled instance is exactly at that co
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from ctypes import POINTER
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -68,6 +72,43 @@ class Observer(Protocol):
     def observe(self, chunk: SampleChunk) -> None: ...
 
     def stop(self, status: str) -> None: ...
+
+
+# What a failed write of the results is wrapped in: ``attempt(what, function, *args)`` calls it and,
+# when the run did not complete, keeps an OSError as "<what>: <error>" for the run's error instead
+# of raising it (the master's; a complete run's failed write raises)
+Attempt = Callable[..., object]
+
+
+class RunResults(Protocol):
+    """Where a run's recording goes and what the run leaves on the disk, handed to the Master, which
+    makes none (cosim/results/folder.py: ``ResultsFolder`` for signals.npy, signals.csv and
+    summary.json, ``MemoryResults`` for the recording in memory; cosim/api.py chooses). Its
+    ``observers`` (the recorder of the system's [record], if any) observe the run before any other."""
+
+    folder: Path | None  # the results folder, where the run's checkpoints go too; None: in memory
+    observers: list[Observer]
+
+    def begin(self, resumed_from: float | None) -> None:
+        """Before anything runs: the folder checked for room, the run's status "running"."""
+
+    def checkpoint_rows(self) -> int | None:
+        """The rows of the recording a checkpoint saved now vouches for, made durable first."""
+
+    def columns(self) -> list[str]:
+        """The recorded columns but time."""
+
+    def table(self) -> dict[str, np.ndarray]:
+        """What was recorded: {"time": array, "inst.var": array, ...}."""
+
+    def finish(self, attempt: Attempt) -> None:
+        """The observers stopped: what is written from the recording (signals.csv)."""
+
+    def write_summary(self, summary: dict, attempt: Attempt) -> None:
+        """The run's summary (summary.json), written last."""
+
+    def kept_rows(self) -> Path | None:
+        """Where the rows of a failed run are (signals.csv, or the stream when it was not written)."""
 
 
 @dataclass(frozen=True, eq=False)

@@ -16,34 +16,25 @@ import time as _time
 import numpy as np
 
 from ..model.schedule import SET, STEP
+from .run_state import RunState
 
 
 class PythonLoop:
-    """The op table walked in Python. It also makes the transfers of initialization (for every
-    engine). With a History (extrapolation, coupling defects) it computes what the compiled loop
-    computes, operation by operation (cosim/model/extrapolation.py)."""
+    """The op table walked in Python on a run's RunState (the tick it reaches is the state's). It
+    also makes the transfers of initialization (for every engine). With a History (extrapolation,
+    coupling defects) it computes what the compiled loop computes, operation by operation
+    (cosim/model/extrapolation.py)."""
 
-    def __init__(self, master):
-        sch, sys_ = master.schedule, master.system
-        self.schedule, self.system, self.li, self.sampling = sch, sys_, master.li, master.sampling
-        self.tr = master.transfers
+    def __init__(self, state: RunState):
+        sch, sys_ = state.schedule, state.system
+        self.state, self.schedule, self.system = state, sch, sys_
+        self.li, self.sampling = state.instances, state.sampling
+        self.tr = state.transfers
         self.h = [int(n) * sys_.base_tick for n in sch.step_ticks]
-        self.tick = 0
-        self.history = master.history
+        self.history = state.history
         self.level = 0
         if self.history is not None:
             self.scratch = [[(np.zeros(g.n), np.zeros(g.n)) for g in groups] for groups in self.tr.sets]
-
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """The loop's state between periods outside the FMUs, by name (what a checkpoint saves and a
-        resume restores in place): the held outputs, and with extrapolation or the coupling estimate
-        their history (shared with the compiled loop)."""
-        out = {f"values.{t}": v for t, v in self.tr.values.items()}
-        # the inputs last set, which the energy residual of a power bond reads for the next step
-        out.update({f"inputs.{k}": g.inputs for k, g in enumerate(self.tr.all_sets())})
-        if self.history is not None:
-            out.update(self.history.state_arrays())
-        return out
 
     # ------------------------------------------------------------------------------ transfers
     def get_held(self, k: int, t: float, what: str = "") -> None:
@@ -160,13 +151,13 @@ class PythonLoop:
         dostep = [li.raw.fmi2DoStep for li in self.li]
         set_held, get_held, h = self.set_held, self.get_held, self.h
         history, set_from_history, get_shifting = self.history, self.set_from_history, self.get_shifting
-        sampling = self.sampling
+        sampling, state = self.sampling, self.state
         due = sampling.next_due()
         deadline = _time.perf_counter() + max_wall if max_wall > 0 else np.inf
         for cyc in range(c0, c1):
             base = cyc * period
             if cyc > c0 and _time.perf_counter() >= deadline:
-                self.tick = base
+                state.tick = base
                 return cyc
             if history is not None:
                 self.level = history.tables.level(cyc)
@@ -174,7 +165,7 @@ class PythonLoop:
                 k = base + off
                 if k >= stop:
                     return self._finish_run(c1)
-                self.tick = k
+                state.tick = k
                 if k >= due:
                     due = sampling.take_until(k)
                 t = k * dt
@@ -194,11 +185,11 @@ class PythonLoop:
                         get_shifting(i, t, k)
         if c1 * period >= stop:
             return self._finish_run(c1)
-        self.tick = c1 * period
+        state.tick = c1 * period
         return c1
 
     def _finish_run(self, c1: int) -> int:
         """At the stop: the samples due up to it (the last at the stop time itself)."""
-        self.tick = self.system.stop_ticks
-        self.sampling.take_until(self.tick)
+        self.state.tick = self.system.stop_ticks
+        self.sampling.take_until(self.state.tick)
         return c1

@@ -221,7 +221,8 @@ def _system_names(system_name: str) -> tuple:
 def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool = True) -> dict:
     """One run on this worker: a row {run, status, error, wall_s, worker, <point>, <metrics>}.
     Never raises: a failure is the row's status and error."""
-    from cosim.engine.master import CosimError, Master
+    from cosim.api import master_for
+    from cosim.engine.master import CosimError
     from cosim.model.system import load_system
 
     row = {"run": index, **point, "status": "failed", "error": "", "worker": f"{os.uname().nodename}:{os.getpid()}"}
@@ -229,7 +230,7 @@ def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool
     try:
         path, names = _system_names(system_name)
         system = load_system(path, overrides_for(names, point, base))
-        master = Master(system, progress=False)
+        master = master_for(system, progress=False)
         if reuse:
             master.loader = reused_fmu_set  # see Master.loader
         result = master.run()

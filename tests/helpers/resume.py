@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cosim.api import master_for
 from cosim.engine.checkpoint import Checkpoint
-from cosim.engine.master import Master
 
 from .runs import bits
 
@@ -33,7 +33,7 @@ class InterruptAt:
 
 def interrupted(system, out, engine: str, rows: int, **options) -> Checkpoint:
     """The last checkpoint of a run of ``system`` into ``out`` interrupted after ``rows`` rows."""
-    m = Master(system, out, progress=False, engine=engine, **options)
+    m = master_for(system, out, progress=False, engine=engine, **options)
     m.add_observer(InterruptAt(system, rows))
     with pytest.raises(KeyboardInterrupt):
         m.run()
