@@ -17,7 +17,13 @@ Initialization: every instance enters initialization mode with its parameters se
 passed to connected inputs in dependency order until nothing changes (the FMUs recompute their
 outputs from the inputs set in initialization mode), so the first step starts from consistent values.
 
-Failure: when an FMI call returns fmi2Discard or worse the run stops; the results recorded so far
+The FMU's end: an instance that ends the simulation itself (FMI 2.0 fmi2Discard with fmi2Terminated,
+FMI 3.0 terminateSimulation, a Model Exchange FMU's terminateSimulation) ends the run normally at
+the last communication point at or before its time: the other instances run up to it (the one that
+ended steps no more and is set nothing), every row up to it is recorded and written, and the status
+is "complete", with "ended_by" (instance, time) in the summary and time_reached the FMU's time.
+
+Failure: when an FMI call returns fmi2Discard (not an end) or worse the run stops; the results recorded so far
 are written (atomically, by the run's RunResults) and a CosimError names the instance, call,
 time, status and the FMU's last log lines. Ctrl-C likewise writes what was recorded, then lets the
 KeyboardInterrupt through. A write of the results that fails mid-run (the disk full) ends the run
@@ -48,7 +54,7 @@ from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
 from .observers import Observer, RunResults, SamplingPlan, check_observer
 from .python_loop import PythonLoop
-from .run_state import RunState
+from .run_state import RunEnded, RunState
 from .transfers import Transfers
 
 INIT_PASSES = 20  # output -> input propagation passes in initialization mode, at most
@@ -178,7 +184,8 @@ class Master:
             except KeyboardInterrupt:
                 self._finish("interrupted", t0, "interrupted by the user (SIGINT)", self._time_reached())
                 raise
-            return self._finish("complete", t0, None, self.system.stop_time)
+            ended = self.state.ended
+            return self._finish("complete", t0, None, ended.time if ended is not None else self.system.stop_time)
         finally:
             if loaded is not None:
                 loaded.close()
@@ -266,6 +273,9 @@ class Master:
                     st.sampling.deliver()
                     checkpoints.reached(c, n_periods)
                     progress(st.tick)
+            except RunEnded as end:  # an FMU ended the simulation: the run ends there, normally
+                st.ended = self._python.run_after_end(end)
+                progress(st.tick)
             finally:
                 st.sampling.deliver()
 
@@ -335,6 +345,8 @@ class Master:
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "stop_time": sys_.stop_time,
             "time_reached": result.time_reached,
+            # the instance that ended the run before its stop time, and when ("complete" all the same)
+            "ended_by": st.ended.summary() if st is not None and st.ended is not None else None,
             "wall_time": result.wall_time,
             "real_time_factor": result.real_time_factor,
             "rows": len(result.table["time"]),  # what the recording holds (a stream: its whole rows)

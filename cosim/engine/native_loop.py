@@ -36,6 +36,7 @@ import numpy as np
 
 from ..locations import NATIVE_LIBRARY as LIBRARY
 from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+from .python_loop import step_failed
 from .run_state import RunState
 
 KINDS = {"Real": 0, "Integer": 1, "Boolean": 2}  # COSIM_REAL, COSIM_INT, COSIM_BOOL
@@ -138,7 +139,8 @@ class CosimState(Structure):
         ("instance", c_int32),
         ("group", c_int32),
         ("sampler", c_int32),
-        ("unused", c_int32),
+        ("ended", c_int32),
+        ("end_time", c_double),
     ]
 
 
@@ -410,7 +412,9 @@ class NativeLoop:
             for s, cs in zip(self.samplers, self._samplers):
                 s.next_tick, s.filled = int(cs.next_tick), int(cs.filled)
             self.run_state.tick = int(st.tick)
-            if st.status <= 1:  # after a failure, what was set last is not known
+            # after a failed set, what was set last is not known; a failed (or ending) step comes after
+            # every set it made
+            if st.status <= 1 or st.op == STEP:
                 for translation, plan in self._inputs3:
                     translation.keep(plan)
         if st.status > 1:
@@ -418,7 +422,8 @@ class NativeLoop:
         return int(c)
 
     def _raise(self, status: int) -> None:
-        """The FmuError the Python loop would have raised for the same failing call."""
+        """The FmuError the Python loop would have raised for the same failing call, or RunEnded
+        for a step that was the FMU's end of the simulation (the same function decides)."""
         st, dt = self.state, self.system.base_tick
         i, t = int(st.instance), int(st.tick) * dt
         if i < 0:
@@ -428,8 +433,8 @@ class NativeLoop:
             )
         li = self.li[i]
         if st.op == STEP:
-            h = int(self.schedule.step_ticks[i]) * dt
-            li.fail("fmi2DoStep", t, status, f"step {h:.9g} s")
+            k = int(st.tick)
+            step_failed(self.run_state, i, k, self.run_state.step_op(k, i), status, st.end_time if st.ended else None)
         if st.op == SET:
             li.fail(self.sets[st.group].function_name, t, status)
         if st.op == GET:

@@ -11,12 +11,33 @@ compiled loop computes with the same operations in the same order (cosim/model/e
 
 from __future__ import annotations
 
+import math
 import time as _time
+from typing import NoReturn
 
 import numpy as np
 
-from ..model.schedule import SET, STEP
-from .run_state import RunState
+from ..fmi.base import DISCARD
+from ..model.schedule import GET, SET, STEP
+from .run_state import Ending, RunEnded, RunState
+
+# of a base tick: an end time this close to a tick is at that tick (the FMU's time is a float)
+TICK_RESOLUTION = 1e-6
+
+
+def step_failed(state: RunState, i: int, k: int, o: int, status: int, reported: float | None = None) -> NoReturn:
+    """Instance i's step at tick k (op o of the table) returned ``status`` > fmi2Warning (either
+    engine's loop): RunEnded when that was the FMU ending the simulation (``reported``: the end time
+    the compiled loop read), else the FmuError that names the instance, the step, the time and why."""
+    li = state.instances[i]
+    ended = li.ended_at(status, reported)
+    if ended is not None:
+        raise RunEnded(i, k, o, ended)
+    h = int(state.schedule.step_ticks[i]) * state.system.base_tick
+    why = f"step {h:.9g} s"
+    if status == DISCARD:  # the FMU could not take the step (and did not end the simulation)
+        why += ": the FMU could not take this step and does not end the simulation; the run cannot go on"
+    li.fail("fmi2DoStep", k * state.system.base_tick, status, why)
 
 
 class PythonLoop:
@@ -173,7 +194,7 @@ class PythonLoop:
                     if code == STEP:
                         status = dostep[i](comps[i], t, h[i], 1)
                         if status > 1:
-                            self.li[i].fail("fmi2DoStep", t, status, f"step {h[i]:.9g} s")
+                            self.step_failed(i, k, o, status)
                     elif code == SET:
                         if history is None:
                             set_held(i, t)
@@ -187,6 +208,65 @@ class PythonLoop:
             return self._finish_run(c1)
         state.tick = c1 * period
         return c1
+
+    def step_failed(self, i: int, k: int, o: int, status: int) -> NoReturn:
+        step_failed(self.state, i, k, o, status)
+
+    def run_after_end(self, end: RunEnded) -> Ending:
+        """After an instance ended the simulation in its step at tick k (either engine's loop stopped
+        there): the rest of the run up to the last tick at or before its end time, the ops after
+        that step as the loop runs them but the steps and sets of an instance that ended (an FMU
+        that ended takes neither; its outputs stay readable), then the samples due up to that tick.
+        Both engines end here, so that they stay one run. Returns who ended it and when (the
+        earliest end, when another instance ends on the way)."""
+        sch, st = self.schedule, self.state
+        done, first = {end.instance}, end
+        end_tick = self._last_tick_at(end.time, end.tick)
+        k, o_from = end.tick, end.op + 1
+        while k < end_tick:
+            j = int(np.searchsorted(sch.offsets, k % sch.period))
+            if j < len(sch.offsets) and int(sch.offsets[j]) == k % sch.period:
+                st.tick = k
+                self.sampling.take_until(k)
+                if self.history is not None:
+                    self.level = self.history.tables.level(k // sch.period)
+                for o in range(max(o_from, int(sch.op_start[j])), int(sch.op_start[j + 1])):
+                    code, i = int(sch.ops[o, 0]), int(sch.ops[o, 1])
+                    if i in done and code != GET:
+                        continue
+                    try:
+                        self._run_op(code, i, o, k)
+                    except RunEnded as other:
+                        done.add(i)
+                        first = other if other.time < first.time else first
+                        end_tick = min(end_tick, self._last_tick_at(other.time, k))
+            k, o_from = k + 1, 0
+        st.tick = end_tick
+        self.sampling.take_until(end_tick)
+        return Ending(self.state.instances[first.instance].name, first.time)
+
+    def _run_op(self, code: int, i: int, o: int, k: int) -> None:
+        """One op of the table at tick k, as run_periods runs it."""
+        t = k * self.system.base_tick
+        if code == STEP:
+            status = self.li[i].raw.fmi2DoStep(self.li[i].component, t, self.h[i], 1)
+            if status > 1:
+                self.step_failed(i, k, o, status)
+        elif code == SET and self.history is None:
+            self.set_held(i, t)
+        elif code == SET:
+            self.set_from_history(i, t, o, k)
+        elif self.history is None:
+            self.get_held(i, t)
+        else:
+            self.get_shifting(i, t, k)
+
+    def _last_tick_at(self, time: float, earliest: int) -> int:
+        """The last tick at or before ``time`` (a tick within TICK_RESOLUTION of it is at it), not
+        before ``earliest`` nor after the stop."""
+        x = time / self.system.base_tick
+        k = round(x) if abs(x - round(x)) <= TICK_RESOLUTION else math.floor(x)
+        return min(max(int(k), earliest), self.system.stop_ticks)
 
     def _finish_run(self, c1: int) -> int:
         """At the stop: the samples due up to it (the last at the stop time itself)."""

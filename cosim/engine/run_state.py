@@ -15,11 +15,32 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..fmi.base import Instance
-from ..model.schedule import Schedule
+from ..model.schedule import STEP, Schedule
 from ..model.system import System
 from .coupling import History
 from .observers import SamplingPlan
 from .transfers import Transfers
+
+
+class RunEnded(Exception):  # noqa: N818 - not an error: the FMU's own end of the run
+    """An instance ended the simulation (FMI 2.0 fmi2Discard with fmi2Terminated, FMI 3.0
+    terminateSimulation) at ``time``, in its step at ``tick``, op ``op`` of the op table."""
+
+    def __init__(self, instance: int, tick: int, op: int, time: float):
+        super().__init__(f"instance {instance} ended the simulation at t = {time:.9g} s")
+        self.instance, self.tick, self.op, self.time = instance, tick, op, time
+
+
+@dataclass(frozen=True)
+class Ending:
+    """Who ended a run before its stop time, and when (the FMU's time; the run's last row is the last
+    communication point at or before it)."""
+
+    instance: str
+    time: float  # s
+
+    def summary(self) -> dict:
+        return {"instance": self.instance, "time": self.time}
 
 
 @dataclass(eq=False)
@@ -34,6 +55,7 @@ class RunState:
     tick: int = 0  # the base tick the loop has reached
     init_passes: int = 0  # output -> input propagation passes made in initialization mode
     init_converged: bool = False  # whether the connected values settled within them
+    ended: Ending | None = None  # an instance ended the run itself (FMI termination)
 
     @property
     def names(self) -> list[str]:
@@ -43,6 +65,13 @@ class RunState:
     def time(self) -> float:
         """The time reached: the start of the tick reached (ticks counted from 0)."""
         return self.tick * self.system.base_tick
+
+    def step_op(self, tick: int, instance: int) -> int:
+        """The index in the op table of the STEP of ``instance`` at ``tick`` (one a tick at most)."""
+        sch = self.schedule
+        j = int(np.searchsorted(sch.offsets, tick % sch.period))
+        ops = range(int(sch.op_start[j]), int(sch.op_start[j + 1]))
+        return next(o for o in ops if int(sch.ops[o, 0]) == STEP and int(sch.ops[o, 1]) == instance)
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The run's state between periods outside the FMUs, by name (what a checkpoint saves and a

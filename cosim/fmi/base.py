@@ -151,6 +151,12 @@ class Instance:
         for name, value in parameters.items():
             self.set_value(name, value)
 
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """The time the FMU ended the simulation at when its DoStep that returned ``status`` (in FMI
+        2.0 terms: fmi2Discard) was the FMU's own end, else None (the step failed). ``reported``:
+        the end time the compiled loop read from fmi3DoStep's outputs, when it did."""
+        return None
+
     def free(self) -> None:
         """Terminate (when the state allows) and free; never raises, so a run's own error or a
         test's assertion is what is reported."""

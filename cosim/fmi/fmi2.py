@@ -27,16 +27,21 @@ from fmpy.fmi2 import (
 )
 
 from .base import (
+    DISCARD,
     ERROR,
     FMU_STATE_ARGUMENTS,
     INSTANCE_ONLY_CALLS,
     LOG_LINES,
+    WARNING,
     FmuError,
     Instance,
     LogLine,
     extracted,
     short_status,
 )
+
+# fmi2StatusKind: what fmi2GetBooleanStatus / fmi2GetRealStatus are asked
+LAST_SUCCESSFUL_TIME, TERMINATED = 2, 3  # fmi2LastSuccessfulTime, fmi2Terminated
 
 _vr, _real, _int, _str, _comp = POINTER(c_uint), POINTER(c_double), POINTER(c_int), POINTER(c_char_p), c_void_p
 PROTOTYPES = {  # name: (restype, argtypes), as in fmi2FunctionTypes.h
@@ -185,6 +190,20 @@ class LoadedInstance(Slave):
 
     def exit_initialization(self) -> None:
         self.check(self.raw.fmi2ExitInitializationMode(self.component), "fmi2ExitInitializationMode", 0.0)
+
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """fmi2Discard with fmi2Terminated true: the FMU ended the simulation, at
+        fmi2LastSuccessfulTime (FMI 2.0 section 4.2.3)."""
+        if status != DISCARD:
+            return None
+        terminated, time = c_int(), c_double()
+        if self.raw.fmi2GetBooleanStatus(self.component, TERMINATED, ctypes.byref(terminated)) > WARNING:
+            return None  # it cannot say: the discard stands as a failure
+        if not terminated.value:
+            return None
+        if self.raw.fmi2GetRealStatus(self.component, LAST_SUCCESSFUL_TIME, ctypes.byref(time)) > WARNING:
+            return None
+        return time.value
 
     def reset(self) -> None:
         """fmi2Reset: every value back to its start value, the instance instantiated again."""

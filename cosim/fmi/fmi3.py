@@ -29,7 +29,7 @@ from types import SimpleNamespace
 import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .base import ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
+from .base import DISCARD, ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
 from .description import FMI3_TYPE_OF, PLATFORM, SCALAR_TYPE_OF, Element, scalar_view, start_values
 
 # the FMI 3.0 call behind each raw function the master calls by its FMI 2.0 name (for error reports)
@@ -156,6 +156,7 @@ class ScalarFunctions:
     def reset(self) -> None:
         """Back to the start values (after fmi3Reset)."""
         self.last_set = {vr: list(values) for vr, values in self.starts.items()}
+        self.ended: float | None = None  # the time the FMU ended the simulation at (do_step)
 
     def plan(self, direction: str, stype: str, vrs, n: int) -> _Plan:
         """The plan of a ``direction`` ("Get" or "Set") of the scalars ``vrs[:n]`` of type ``stype``."""
@@ -206,10 +207,16 @@ class ScalarFunctions:
         return set_scalars
 
     def do_step(self, instance, t: float, h: float, no_set_prior: int) -> int:
+        """fmi3DoStep; the FMU ending the simulation (terminateSimulation) is said as FMI 2.0 says it,
+        fmi2Discard, its time (lastSuccessfulTime) kept in ``ended``."""
         event, terminate, early, last = self._flags
-        return self.dll.fmi3DoStep(
+        status = self.dll.fmi3DoStep(
             instance, t, h, bool(no_set_prior), byref(event), byref(terminate), byref(early), byref(last)
         )
+        if status <= WARNING and terminate.value:
+            self.ended = last.value
+            return DISCARD
+        return status
 
 
 @dataclass(frozen=True, eq=False)
@@ -291,6 +298,13 @@ class Instance3(Instance):
 
     def exit_initialization(self) -> None:
         self.check(self.dll.fmi3ExitInitializationMode(self.component), "fmi3ExitInitializationMode", 0.0)
+
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """terminateSimulation: the FMU ended the simulation at lastSuccessfulTime (FMI 3.0 section
+        4.2.1), read by the translation's DoStep or (``reported``) by the compiled loop."""
+        if status != DISCARD:
+            return None
+        return reported if reported is not None else self.functions.ended
 
     def reset(self) -> None:
         self.check(self.dll.fmi3Reset(self.component), "fmi3Reset", 0.0)

@@ -438,6 +438,11 @@ class ModelExchange:
                 time = self.terminated_at
         super().fail(function, time, status, what)
 
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """The FMU ended the simulation (terminateSimulation of an event update or a completed
+        integrator step): at the time it did."""
+        return self.terminated_at if status == DISCARD else None
+
     # ---------------------------------------------------------------------------- lifecycle
     def integration_summary(self) -> dict:
         """For the run's summary: the interface, the solver's settings and what it did."""

@@ -97,16 +97,23 @@ static int set_group(const CosimTransfer *g) {
     return put_inputs(g);
 }
 
-/* fmi2DoStep, or fmi3DoStep (its event, termination and early-return outputs unread: see
- * cosim_do_step3_fn). */
-static int do_step(const CosimLoop *L, int32_t i, double t, double h) {
+/* fmi2DoStep, or fmi3DoStep (its event and early-return outputs unread: see cosim_do_step3_fn).
+ * An FMI 3.0 FMU ending the simulation is said as FMI 2.0 says it, fmi2Discard, with `ended` and
+ * the time in the state, so that the master tells it from a failed step. */
+static int do_step(const CosimLoop *L, CosimState *s, int32_t i, double t, double h) {
     if (L->convention && L->convention[i] == COSIM_FMI3) {
-        bool event_handling_needed, terminate, early_return;
-        double last_successful_time;
+        bool event_handling_needed, terminate = false, early_return;
+        double last_successful_time = t + h;
         /* stored as cosim_do_step_fn; cast back to its own type through the generic one */
         const cosim_do_step3_fn step3 = (cosim_do_step3_fn)(void (*)(void))L->do_step[i];
-        return step3(L->components[i], t, h, true, &event_handling_needed, &terminate, &early_return,
-                     &last_successful_time);
+        const int status = step3(L->components[i], t, h, true, &event_handling_needed, &terminate, &early_return,
+                                 &last_successful_time);
+        if (status <= 1 && terminate) {
+            s->ended = 1;
+            s->end_time = last_successful_time;
+            return 2; /* fmi2Discard */
+        }
+        return status;
     }
     return L->do_step[i](L->components[i], t, h, 1);
 }
@@ -257,7 +264,7 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
         int status = 0;
         switch (code) {
         case COSIM_STEP:
-            status = do_step(L, i, t, (double)L->step_ticks[i] * L->dt);
+            status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
             if (status > 1) return fail(s, status, code, i, -1, tick);
             break;
         case COSIM_SET:
@@ -299,6 +306,8 @@ int64_t cosim_run_periods(const CosimLoop *L, int64_t c0, int64_t c1, double max
     s->instance = -1;
     s->group = -1;
     s->sampler = -1;
+    s->ended = 0;
+    s->end_time = 0.0;
     for (int64_t c = c0; c < c1; c++) {
         const int64_t base = c * L->period;
         const int64_t level = L->history ? (c < L->history->levels ? c : L->history->levels - 1) : 0;

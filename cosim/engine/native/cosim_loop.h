@@ -148,7 +148,9 @@ typedef struct {
     int32_t instance; /* the failing instance (-1 for none) */
     int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
     int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
-    int32_t unused;
+    int32_t ended;    /* 1: the failing STEP is an FMI 3.0 FMU ending the simulation (terminateSimulation),
+                         reported as FMI 2.0 reports it, status fmi2Discard */
+    double end_time;  /* ended: the FMU's lastSuccessfulTime */
 } CosimState;
 
 /* Run the periods [c0, c1) (period = ticks of one repetition of the op table), stopping early at
