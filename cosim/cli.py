@@ -6,6 +6,7 @@
     mrobot-cosim draw_m --set drive1.Kp_q=120 --step arm=1e-4 --algorithm jacobi
     mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
     mrobot-cosim my_system.toml                            (any system file)
+    mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
     mrobot-cosim draw_m --stop-time 600 --checkpoint-interval 10
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
 
@@ -98,9 +99,15 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         default=None,
         metavar="scenario",
         help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file "
-        "(run with its signals and summary, no scenario metrics)",
+        "(run with its signals and summary, no scenario metrics), or an .fmu (run alone over its "
+        "default experiment, every output recorded)",
     )
-    p.add_argument("--stop-time", type=float, help="simulated time [s] (a multiple of every step)")
+    p.add_argument(
+        "--start-time",
+        type=float,
+        help="start time [s] (default: the system file's, for one FMU its default experiment's, else 0)",
+    )
+    p.add_argument("--stop-time", type=float, help="stop time [s] (after the start by a multiple of every step)")
     p.add_argument(
         "--step",
         action="append",
@@ -160,6 +167,7 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
 
 def overrides_from(args) -> dict:
     return {
+        "start_time": args.start_time,
         "stop_time": args.stop_time,
         "base_tick": args.base_tick,
         "record_interval": args.record_interval,

@@ -48,7 +48,7 @@ class ResumeError(RuntimeError):
 
 def fingerprint(system) -> str:
     """What makes a run's results: FMUs (by GUID), instances, steps, parameters, connections,
-    schedule, recording and stop time. Not the checkpoint interval, engine or isolation."""
+    schedule, recording, start and stop time. Not the checkpoint interval, engine or isolation."""
     desc = {
         "base_tick": system.base_tick,
         "stop_ticks": system.stop_ticks,
@@ -68,6 +68,8 @@ def fingerprint(system) -> str:
         "connections": [[c.src, c.src_var, c.dst, c.dst_var, c.type] for c in system.connections],
         "record": [list(v) for v in system.record],
         "record_ticks": system.record_ticks,
+        # a start time other than 0 (absent for 0: older checkpoints stay valid)
+        **({"start_time": system.start_time} if system.start_time else {}),
     }
     return hashlib.sha256(json.dumps(desc, sort_keys=True, default=str).encode()).hexdigest()
 
@@ -157,7 +159,7 @@ class Checkpointing:
     def save(self, c: int) -> None:
         st = self.state
         tick = c * self.period
-        t = tick * st.system.base_tick
+        t = st.system.time_at(tick)
         # the rows the checkpoint counts are on the disk first
         rows = self.results.checkpoint_rows() if self.results is not None else None
         meta = {

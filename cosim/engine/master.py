@@ -228,19 +228,19 @@ class Master:
         self.engine_used = "native" if native is not None else "python"
 
     def _time_reached(self) -> float:
-        return self.state.time if self.state is not None else 0.0
+        return self.state.time if self.state is not None else self.system.start_time
 
     # ------------------------------------------------------------------------ initialization
     def _initialize(self) -> None:
-        stop, loop, st = self.system.stop_time, self._python, self.state
+        start, stop, loop, st = self.system.start_time, self.system.stop_time, self._python, self.state
         for li in st.instances:
-            li.setup_and_enter_initialization(stop)
+            li.setup_and_enter_initialization(stop, start)
         self._get_all("initialization mode")
         for _ in range(INIT_PASSES):
             snap = st.transfers.snapshot()
             for k in range(len(st.instances)):
-                loop.set_held(k, 0.0, "initialization mode")
-                loop.get_held(k, 0.0, "initialization mode")
+                loop.set_held(k, start, "initialization mode")
+                loop.get_held(k, start, "initialization mode")
             st.init_passes += 1
             if st.transfers.same_as(snap):
                 st.init_converged = True
@@ -256,7 +256,7 @@ class Master:
 
     def _get_all(self, what: str = "") -> None:
         for k in range(len(self.state.instances)):
-            self._python.get_held(k, 0.0, what)
+            self._python.get_held(k, self.system.start_time, what)
 
     # -------------------------------------------------------------------------------- stepping
     def _run_all(self) -> None:
@@ -343,6 +343,7 @@ class Master:
             },
             "late_publishers": list(self.schedule.late_get),
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
+            "start_time": sys_.start_time,
             "stop_time": sys_.stop_time,
             "time_reached": result.time_reached,
             # the instance that ended the run before its stop time, and when ("complete" all the same)
@@ -388,7 +389,7 @@ def _progress_bar(system, show: bool):
     from tqdm import tqdm
 
     bar = tqdm(
-        total=round(system.stop_time, 9),
+        total=round(system.stop_time - system.start_time, 9),
         unit="s",
         desc=system.name,
         leave=False,

@@ -128,6 +128,7 @@ class CosimLoop(Structure):
         ("samplers", c_void_p),
         ("n_samplers", c_int64),
         ("history", c_void_p),
+        ("start_time", c_double),
     ]
 
 
@@ -292,6 +293,7 @@ class NativeLoop:
             samplers=address(self._samplers),
             n_samplers=len(self.samplers),
             history=ctypes.addressof(self._history(hist)) if hist is not None else None,
+            start_time=sys_.start_time,
         )
         self.state = CosimState()
         self.fn = library().cosim_run_periods
@@ -424,8 +426,8 @@ class NativeLoop:
     def _raise(self, status: int) -> None:
         """The FmuError the Python loop would have raised for the same failing call, or RunEnded
         for a step that was the FMU's end of the simulation (the same function decides)."""
-        st, dt = self.state, self.system.base_tick
-        i, t = int(st.instance), int(st.tick) * dt
+        st = self.state
+        i, t = int(st.instance), self.system.time_at(int(st.tick))
         if i < 0:
             raise RuntimeError(
                 f"the compiled loop refused its tables (op {st.op}, status {status}): a bug in "

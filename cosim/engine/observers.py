@@ -15,7 +15,7 @@ many base ticks, from tick 0 to the last one at or before the stop), and three m
 
 - ``start(columns, rows, row_time)``: before the first sample; ``columns`` are "inst.var" in the
   order of ``variables``, ``rows`` the samples a complete run gives, ``row_time`` the seconds
-  between samples;
+  between samples (row k at the run's start time + k * row_time: ``SampleChunk.time``);
 - ``observe(chunk)``: consecutive samples (a ``SampleChunk``), whenever the master regains control
   from its loop: at most every ``CHUNK_WALL`` of wall time (cosim/engine/master.py) and whenever a chunk
   buffer is full, so an observer that streams to disk writes at least that often;
@@ -53,6 +53,7 @@ class SampleChunk:
     row_time: float  # s between samples
     columns: tuple[str, ...]
     values: np.ndarray  # (rows, columns) float64; valid during observe() only: copy what you keep
+    start_time: float = 0.0  # s: the time of row 0 (the run's start)
 
     @property
     def rows(self) -> int:
@@ -60,7 +61,7 @@ class SampleChunk:
 
     @property
     def time(self) -> np.ndarray:
-        return np.arange(self.first_row, self.first_row + self.rows) * self.row_time
+        return self.start_time + np.arange(self.first_row, self.first_row + self.rows) * self.row_time
 
 
 class Observer(Protocol):
@@ -137,8 +138,9 @@ class Sampler:
         stop_ticks: int,
         base_tick: float,
         min_capacity: int,
+        start_time: float = 0.0,
     ):
-        self.interval_ticks, self.base_tick = interval_ticks, base_tick
+        self.interval_ticks, self.base_tick, self.start_time = interval_ticks, base_tick, start_time
         self.row_time = interval_ticks * base_tick
         self.variables: list[tuple[str, str]] = []
         for obs in observers:
@@ -170,7 +172,8 @@ class Sampler:
         for g in self.groups:
             status = g.fn(self.li[g.instance].component, g.vrs, g.n, g.target)
             if status > 1:
-                self.li[g.instance].fail(f"fmi2Get{g.type} (sampling)", self.next_tick * self.base_tick, status)
+                time = self.start_time + self.next_tick * self.base_tick
+                self.li[g.instance].fail(f"fmi2Get{g.type} (sampling)", time, status)
             row[g.columns] = g.scratch
         self.filled += 1
         self.next_tick += self.interval_ticks
@@ -183,7 +186,8 @@ class Sampler:
             return
         values, first = self.chunk[: self.filled], self.first_row
         for obs, cols, names in self.clients:
-            obs.observe(SampleChunk(first, self.row_time, names, values if cols is None else values[:, cols]))
+            chunk = values if cols is None else values[:, cols]
+            obs.observe(SampleChunk(first, self.row_time, names, chunk, self.start_time))
         self.filled = 0
 
 
@@ -238,7 +242,7 @@ class SamplingPlan:
                 obs.start([], 0, obs.interval_ticks * system.base_tick)
         # a chunk must hold what one period (and the samples left before it) can take: see cosim_loop.c
         self.samplers = [
-            Sampler(n, group, li, names, system.stop_ticks, system.base_tick, 2 * (period // n) + 2)
+            Sampler(n, group, li, names, system.stop_ticks, system.base_tick, 2 * (period // n) + 2, system.start_time)
             for n, group in sorted(by_interval.items())
         ]
 

@@ -37,7 +37,7 @@ def step_failed(state: RunState, i: int, k: int, o: int, status: int, reported: 
     why = f"step {h:.9g} s"
     if status == DISCARD:  # the FMU could not take the step (and did not end the simulation)
         why += ": the FMU could not take this step and does not end the simulation; the run cannot go on"
-    li.fail("fmi2DoStep", k * state.system.base_tick, status, why)
+    li.fail("fmi2DoStep", state.system.time_at(k), status, why)
 
 
 class PythonLoop:
@@ -158,6 +158,7 @@ class PythonLoop:
         """Periods c0 .. c1-1 of the op table, the samples due before each tick's ops; returns the
         period reached (less than c1 once max_wall seconds have passed, at a period boundary)."""
         sch, dt, stop, period = self.schedule, self.system.base_tick, self.system.stop_ticks, self.schedule.period
+        start = self.system.start_time  # the time of tick k is start + k * dt, never accumulated
         pattern = [
             (
                 int(sch.offsets[j]),
@@ -189,7 +190,7 @@ class PythonLoop:
                 state.tick = k
                 if k >= due:
                     due = sampling.take_until(k)
-                t = k * dt
+                t = start + k * dt
                 for code, i, o in ops:
                     if code == STEP:
                         status = dostep[i](comps[i], t, h[i], 1)
@@ -247,7 +248,7 @@ class PythonLoop:
 
     def _run_op(self, code: int, i: int, o: int, k: int) -> None:
         """One op of the table at tick k, as run_periods runs it."""
-        t = k * self.system.base_tick
+        t = self.system.time_at(k)
         if code == STEP:
             status = self.li[i].raw.fmi2DoStep(self.li[i].component, t, self.h[i], 1)
             if status > 1:
@@ -264,7 +265,7 @@ class PythonLoop:
     def _last_tick_at(self, time: float, earliest: int) -> int:
         """The last tick at or before ``time`` (a tick within TICK_RESOLUTION of it is at it), not
         before ``earliest`` nor after the stop."""
-        x = time / self.system.base_tick
+        x = (time - self.system.start_time) / self.system.base_tick
         k = round(x) if abs(x - round(x)) <= TICK_RESOLUTION else math.floor(x)
         return min(max(int(k), earliest), self.system.stop_ticks)
 

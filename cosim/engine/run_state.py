@@ -63,8 +63,8 @@ class RunState:
 
     @property
     def time(self) -> float:
-        """The time reached: the start of the tick reached (ticks counted from 0)."""
-        return self.tick * self.system.base_tick
+        """The time reached: that of the tick reached (ticks counted from the start time)."""
+        return self.system.time_at(self.tick)
 
     def step_op(self, tick: int, instance: int) -> int:
         """The index in the op table of the STEP of ``instance`` at ``tick`` (one a tick at most)."""

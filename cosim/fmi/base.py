@@ -114,6 +114,7 @@ class Instance:
     ``fmi_version``, and gives ``_state_call`` and ``_release``."""
 
     fmi_version: str
+    start_time: float = 0.0  # s, the run's (set by setup_and_enter_initialization)
 
     def log_text(self) -> list[str]:
         return [str(line) for line in self.log]

@@ -184,12 +184,17 @@ class LoadedInstance(Slave):
     def __init__(self, name: str, unzip_dir: str, md):
         super().__init__(unzip_dir, md, name, log_lines=LOG_LINES)
 
-    def setup_and_enter_initialization(self, stop_time: float) -> None:
-        self.check(self.raw.fmi2SetupExperiment(self.component, 0, 0.0, 0.0, 1, stop_time), "fmi2SetupExperiment", 0.0)
-        self.check(self.raw.fmi2EnterInitializationMode(self.component), "fmi2EnterInitializationMode", 0.0)
+    def setup_and_enter_initialization(self, stop_time: float, start_time: float = 0.0) -> None:
+        self.start_time = start_time
+        self.check(
+            self.raw.fmi2SetupExperiment(self.component, 0, 0.0, start_time, 1, stop_time),
+            "fmi2SetupExperiment",
+            start_time,
+        )
+        self.check(self.raw.fmi2EnterInitializationMode(self.component), "fmi2EnterInitializationMode", start_time)
 
     def exit_initialization(self) -> None:
-        self.check(self.raw.fmi2ExitInitializationMode(self.component), "fmi2ExitInitializationMode", 0.0)
+        self.check(self.raw.fmi2ExitInitializationMode(self.component), "fmi2ExitInitializationMode", self.start_time)
 
     def ended_at(self, status: int, reported: float | None = None) -> float | None:
         """fmi2Discard with fmi2Terminated true: the FMU ended the simulation, at

@@ -289,15 +289,16 @@ class Instance3(Instance):
         call, space, rest = function.partition(" ")
         super().fail(FMI3_CALL_OF.get(call, call) + space + rest, time, status, what)
 
-    def setup_and_enter_initialization(self, stop_time: float) -> None:
+    def setup_and_enter_initialization(self, stop_time: float, start_time: float = 0.0) -> None:
+        self.start_time = start_time
         self.check(
-            self.dll.fmi3EnterInitializationMode(self.component, False, 0.0, 0.0, True, stop_time),
+            self.dll.fmi3EnterInitializationMode(self.component, False, 0.0, start_time, True, stop_time),
             "fmi3EnterInitializationMode",
-            0.0,
+            start_time,
         )
 
     def exit_initialization(self) -> None:
-        self.check(self.dll.fmi3ExitInitializationMode(self.component), "fmi3ExitInitializationMode", 0.0)
+        self.check(self.dll.fmi3ExitInitializationMode(self.component), "fmi3ExitInitializationMode", self.start_time)
 
     def ended_at(self, status: int, reported: float | None = None) -> float | None:
         """terminateSimulation: the FMU ended the simulation at lastSuccessfulTime (FMI 3.0 section

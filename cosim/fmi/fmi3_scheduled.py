@@ -35,7 +35,6 @@ from .description import is_scheduled
 from .fmi3 import Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
-START_TIME = 0.0  # the master's runs start at 0 (Instance3.setup_and_enter_initialization)
 
 PROTOTYPES_SE = {
     "fmi3InstantiateScheduledExecution": (
@@ -54,8 +53,9 @@ class InputClock:
     shift: float  # [s] after the start time
     priority: int
 
-    def time(self, i: int) -> float:
-        return START_TIME + self.shift + i * self.interval
+    def time(self, i: int, start_time: float = 0.0) -> float:
+        """Activation i, counted from the run's start time."""
+        return start_time + self.shift + i * self.interval
 
 
 def input_clocks(unzip_dir: str | Path) -> list[InputClock]:
@@ -96,6 +96,7 @@ class Scheduler:
 
     def reset(self) -> None:
         self.next = [0] * len(self.clocks)
+        self.start_time = 0.0  # the run's (setup_and_enter_initialization)
         self.activations = {c.name: array("d") for c in self.clocks}
 
     def step(self, component, t: float, h: float, no_set_prior: int = 1) -> int:
@@ -103,7 +104,7 @@ class Scheduler:
         end = t + h - self.window
         clocks, nxt = self.clocks, self.next
         while True:
-            times = [c.time(i) for c, i in zip(clocks, nxt)]
+            times = [c.time(i, self.start_time) for c, i in zip(clocks, nxt)]
             first = min(times)
             if first >= end:
                 return 0
@@ -138,6 +139,10 @@ class ScheduledInstance(Instance3):
         return self.dll.fmi3InstantiateScheduledExecution(
             *self._instantiation_arguments(resources, logging_on), None, self._logger, None, None, None
         )
+
+    def setup_and_enter_initialization(self, stop_time: float, start_time: float = 0.0) -> None:
+        super().setup_and_enter_initialization(stop_time, start_time)
+        self.scheduler.start_time = start_time
 
     @property
     def activations(self) -> dict[str, array]:

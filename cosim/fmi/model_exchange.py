@@ -211,7 +211,7 @@ class ModelExchange:
         continuous-time mode and the solver's start at the start time."""
         super().exit_initialization()
         self._release_solver()
-        time = 0.0  # the master's runs start at 0 (setup_and_enter_initialization)
+        time = self.start_time  # the run's (setup_and_enter_initialization)
         self.n_states, self.n_indicators = self._sizes()
         self._iterate_events(time)
         if self.terminated_at is not None:  # ended in its initial event: the first step says so

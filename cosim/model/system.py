@@ -5,7 +5,8 @@ everything a run needs and nothing about how a particular tool runs it::
 
     name = "draw_m"
     description = "..."
-    stop_time = 22.0          # s
+    start_time = 0.0          # s (optional; default 0, for a one-FMU system its default experiment's)
+    stop_time = 22.0          # s; stop_time - start_time is a whole number of every step
     base_tick = 2e-4          # s; every step and the record interval are whole multiples of it
     algorithm = "gauss-seidel"   # or "jacobi"
     extrapolation = "zoh"        # or "linear", "quadratic" (Real inputs: mean over the target's
@@ -26,7 +27,7 @@ everything a run needs and nothing about how a particular tool runs it::
     from = "drive1.tau"       # "instance.variable"; a whole array connects element by element
     to = "arm.tau[1]"
 
-    [record]
+    [record]                  # optional: without it (or its variables) every output of every instance
     interval = 1e-3           # s, a whole multiple of the step of every recorded instance
     variables = ["arm.q", "arm.E_total"]
 
@@ -61,6 +62,7 @@ EXTRAPOLATIONS = ("zoh", "linear", "quadratic")
 TOP_KEYS = {
     "name",
     "description",
+    "start_time",
     "stop_time",
     "base_tick",
     "algorithm",
@@ -149,7 +151,7 @@ class System:
     name: str
     description: str
     base_tick: float  # s
-    stop_ticks: int
+    stop_ticks: int  # base ticks from the start time to the stop time
     algorithm: str
     extrapolation: str
     fmus: dict[str, Fmu]  # name -> Fmu
@@ -159,10 +161,15 @@ class System:
     record: list[tuple[str, str]]  # [(instance, scalar variable)]
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
+    start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
 
     @property
     def stop_time(self) -> float:
-        return self.stop_ticks * self.base_tick
+        return self.time_at(self.stop_ticks)
+
+    def time_at(self, tick: int) -> float:
+        """The time of base tick ``tick``, counted from the start time, never accumulated."""
+        return self.start_time + tick * self.base_tick
 
     def step_size(self, instance: str) -> float:
         return self.instances[instance].step_ticks * self.base_tick
@@ -429,6 +436,9 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
     spec = raw.get("record", {})
     for key in sorted(set(spec) - {"interval", "variables"}):
         chk.error(f"record field {key!r}", "unknown field (allowed: interval, variables)")
+    if "variables" not in spec:  # a newcomer's system: every output of every instance
+        record = _every_output(instances)
+        return record, _record_ticks(spec, record, instances, base_tick, chk)
     names = spec.get("variables", [])
     record = []
     if not isinstance(names, list):
@@ -442,6 +452,24 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
                     chk.error(f"record field 'variables'[{k}]", f"{ep[0]}.{v} is a String: not recordable")
                 elif (ep[0], v) not in record:
                     record.append((ep[0], v))
+    return record, _record_ticks(spec, record, instances, base_tick, chk)
+
+
+def _every_output(instances: dict) -> list[tuple[str, str]]:
+    """(instance, variable) of every recordable output (not a String), instance by instance in
+    file order, each instance's in its FMU's order."""
+    return [
+        (name, v.name)
+        for name, inst in instances.items()
+        if inst
+        for v in inst.fmu.variables.values()
+        if v.causality == "output" and v.type in PY_TYPES and v.type != "String"
+    ]
+
+
+def _record_ticks(spec: dict, record: list, instances: dict, base_tick, chk: _Checker) -> int | None:
+    """The record interval in base ticks: given, else the least common multiple of the recorded
+    instances' steps."""
     interval = spec.get("interval")
     ticks = None
     if interval is None:
@@ -458,7 +486,7 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
                     f"{inst} ({instances[inst].step_ticks * base_tick!r} s): recorded values must be "
                     "taken where the instance is at a communication point",
                 )
-    return record, ticks
+    return ticks
 
 
 def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
@@ -489,13 +517,14 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval (values),
+    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
+    (values),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
     isolate [instance or "*"]."""
     if not overrides:
         return raw
-    for key in ("stop_time", "base_tick", "algorithm", "extrapolation"):
+    for key in ("start_time", "stop_time", "base_tick", "algorithm", "extrapolation"):
         if overrides.get(key) is not None:
             raw[key] = overrides[key]
     if overrides.get("record_interval") is not None:
@@ -524,17 +553,107 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     return raw
 
 
+def default_experiment(md) -> dict[str, float]:
+    """The FMU's <DefaultExperiment> as numbers: the attributes it gives of startTime, stopTime,
+    stepSize and tolerance (an unreadable one left out: the master's default then)."""
+    out = {}
+    experiment = md.defaultExperiment
+    for key in ("startTime", "stopTime", "stepSize", "tolerance"):
+        try:
+            value = float(getattr(experiment, key))
+        except (TypeError, ValueError, AttributeError):
+            continue
+        if math.isfinite(value):
+            out[key] = value
+    return out
+
+
+def _start_time(raw: dict, instances: dict, chk: _Checker) -> float:
+    """The system's start time: its field, else for a system of one FMU that FMU's default
+    experiment's startTime, else 0."""
+    if "start_time" in raw:
+        value = raw["start_time"]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            chk.error("field 'start_time'", f"{value!r} is not a number of seconds")
+            return 0.0
+        return float(value)
+    fmus = {str(i.fmu.path): i.fmu for i in instances.values() if i}
+    if len(fmus) == 1 and len(instances) == 1:
+        return default_experiment(next(iter(fmus.values())).md).get("startTime", 0.0)
+    return 0.0
+
+
+def _stop_ticks(raw: dict, start_time: float, base_tick, chk: _Checker) -> int | None:
+    """The base ticks from the start time to stop_time (a whole number of them)."""
+    stop = raw.get("stop_time")
+    if isinstance(stop, bool) or not isinstance(stop, (int, float)) or not math.isfinite(stop):
+        chk.error("field 'stop_time'", f"{stop!r} is not a number of seconds")
+        return None
+    if not stop > start_time:
+        chk.error("field 'stop_time'", f"{stop!r} s is not after start_time = {start_time!r} s")
+        return None
+    if base_tick is None:
+        return None
+    n = (stop - start_time) / base_tick
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+        chk.error(
+            "field 'stop_time'",
+            f"{stop!r} s is {stop - start_time!r} s after start_time = {start_time!r} s: not a whole multiple "
+            f"of base_tick = {base_tick!r} s ({n:.6g} ticks)",
+        )
+        return None
+    return int(round(n))
+
+
+# A lone FMU's run where its <DefaultExperiment> says nothing (fmpy's simulate_fmu's defaults)
+DEFAULT_DURATION = 1.0  # s after the start time
+DEFAULT_STEPS = 500  # communication steps over the run when the FMU gives no stepSize
+
+
+def lone_fmu_system(fmu: Path) -> dict:
+    """The system description of an FMU run alone over its default experiment: start, stop and
+    step from <DefaultExperiment> (DEFAULT_DURATION and DEFAULT_STEPS where it gives none), the
+    stop moved up to a whole number of steps, every output recorded. Nothing is checked here: the
+    description is validated as a system file is."""
+    try:
+        experiment = default_experiment(read_model_description(str(fmu)))
+    except Exception:  # noqa: BLE001 - an unreadable FMU is reported by the validation alike
+        experiment = {}
+    start = experiment.get("startTime", 0.0)
+    stop = experiment.get("stopTime", start + DEFAULT_DURATION)
+    step = experiment.get("stepSize") or (stop - start) / DEFAULT_STEPS
+    if stop > start and step > 0:
+        steps = (stop - start) / step
+        whole = round(steps) if abs(steps - round(steps)) <= 1e-9 * max(1.0, steps) else math.ceil(steps)
+        stop = start + max(whole, 1) * step
+    return {
+        "name": fmu.stem,
+        "description": f"{fmu.name} alone over its default experiment",
+        "start_time": start,
+        "stop_time": stop,
+        "base_tick": step,
+        "instance": [{"name": fmu.stem, "fmu": str(fmu), "step": step}],
+    }
+
+
 def load_system(path: PathLike, overrides: dict | None = None) -> System:
-    """Read, override and validate a system file; raise SystemFileError listing every problem."""
+    """Read, override and validate a system file (or, for a path to an .fmu, the system of that FMU
+    alone over its default experiment: ``lone_fmu_system``); raise SystemFileError listing every
+    problem."""
     path = Path(path)
     chk = _Checker(path)
-    try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except FileNotFoundError:
-        raise SystemFileError(path, [f"{path}: no such system file"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SystemFileError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
+    if path.suffix.lower() == ".fmu":
+        if not path.is_file():
+            raise SystemFileError(path, [f"{path}: no such FMU"])
+        raw = lone_fmu_system(path.resolve())
+    else:
+        try:
+            with open(path, "rb") as f:
+                raw = tomllib.load(f)
+        except FileNotFoundError:
+            raise SystemFileError(path, [f"{path}: no such system file"]) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SystemFileError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
     raw = apply_overrides(raw, overrides)
     for p in raw.pop("_override_problems", []):
         chk.error("command line", p)
@@ -561,7 +680,8 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
 
-    stop_ticks = chk.ticks("field 'stop_time'", raw.get("stop_time"), base_tick)
+    start_time = _start_time(raw, instances, chk)
+    stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
     usable = [i for i in instances.values() if i]
     if stop_ticks:
         for inst in usable:
@@ -588,6 +708,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         record=record,
         order=order,
         checkpoint_ticks=checkpoint_ticks,
+        start_time=start_time,
     )
 
 

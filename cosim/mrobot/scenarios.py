@@ -264,13 +264,17 @@ def post_none(table, system, out: Path, opt: dict):
 
 
 def scenario_for(name_or_path: str) -> Scenario:
-    """A named scenario, or any system file (a path ending in .toml) run without post-processing."""
+    """A named scenario, or any system file (a path ending in .toml), or an FMU alone over its
+    default experiment (a path ending in .fmu), run without post-processing."""
     if name_or_path in SCENARIOS:
         return SCENARIOS[name_or_path]
     path = Path(name_or_path)
-    if path.suffix != ".toml":
-        raise KeyError(f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, or a system .toml file")
-    return Scenario(path.stem, str(path.resolve()), f"the system file {path}", post_none, renders=False)
+    if path.suffix.lower() not in (".toml", ".fmu"):
+        raise KeyError(
+            f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, a system .toml file or an .fmu"
+        )
+    what = "the system file" if path.suffix == ".toml" else "the FMU alone"
+    return Scenario(path.stem, str(path.resolve()), f"{what} {path}", post_none, renders=False)
 
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:

@@ -41,8 +41,11 @@ class Recorder:
     """The in-memory observer (see cosim/engine/observers.py): every sample of ``variables`` [(instance,
     variable)] every ``interval_ticks``, in one buffer allocated for the whole run at ``start``."""
 
-    def __init__(self, variables: list[tuple[str, str]], interval_ticks: int, row_time: float = 0.0):
+    def __init__(
+        self, variables: list[tuple[str, str]], interval_ticks: int, row_time: float = 0.0, start_time: float = 0.0
+    ):
         self.variables = [tuple(v) for v in variables]
+        self.start_time = start_time  # s: the time of row 0
         self.interval_ticks = interval_ticks
         self.columns = [f"{i}.{v}" for i, v in self.variables]
         self.row_time = row_time
@@ -52,7 +55,7 @@ class Recorder:
     @classmethod
     def for_system(cls, system) -> Recorder:
         """The recorder of the system file's [record] section."""
-        return cls(system.record, system.record_ticks, system.record_ticks * system.base_tick)
+        return cls(system.record, system.record_ticks, system.record_ticks * system.base_tick, system.start_time)
 
     def start(self, columns: list[str], rows: int, row_time: float) -> None:
         self.data = np.zeros((rows, len(self.columns)))
@@ -68,7 +71,7 @@ class Recorder:
 
     @property
     def time(self) -> np.ndarray:
-        return np.arange(self.rows) * self.row_time
+        return self.start_time + np.arange(self.rows) * self.row_time
 
     def table(self) -> dict:
         """Recorded signals so far: {"time": array, "inst.var": array, ...}."""

@@ -33,6 +33,7 @@ from .recorder import CSV_BLOCK_ROWS, Recorder, write_csv_blocks
 from .atomic import atomic_open
 
 SIGNALS = "signals.npy"
+TIME_SLACK = 1e-9  # of the record interval: a row's time this close to its own is the row's
 SYNC_WALL = 0.1  # s of wall time between fdatasyncs (and header updates) at least: ~1 ms each
 MAX_HEADER_BYTES = 2**24  # the header of a file with very many columns is larger than numpy's default limit
 
@@ -67,15 +68,18 @@ def _read_header(f) -> tuple[int, np.dtype, int]:
 
 
 def _complete_rows(path: Path, counted: int, dtype: np.dtype, offset: int) -> int:
-    """The rows the header counts plus the whole rows after them whose time is k * interval, bit for
-    bit as written (rows of zeros from a power loss, or a torn last row, end the file there)."""
+    """The rows the header counts plus the whole rows after them whose time is the start time plus k
+    times the interval, as written (bit for bit for a run from 0; to a hair for another start,
+    where the interval read back is rounded); rows of zeros from a power loss, or a torn last row,
+    end the file there."""
     whole = (os.path.getsize(path) - offset) // dtype.itemsize
     if whole <= counted:
         return whole
     times = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=(whole,))["time"]
-    interval = times[1] if whole > 1 else 0.0
-    tail = np.arange(counted, whole) * interval
-    bad = np.flatnonzero(times[counted:] != tail)
+    start = times[0]
+    interval = times[1] - start if whole > 1 else 0.0
+    tail = start + np.arange(counted, whole) * interval
+    bad = np.flatnonzero(np.abs(times[counted:] - tail) > TIME_SLACK * abs(interval))
     return counted + int(bad[0]) if bad.size else whole
 
 
@@ -187,9 +191,15 @@ class StreamRecorder(Recorder):
     (cosim/engine/checkpoint.py); the rows after them are dropped and written again by the resumed run."""
 
     def __init__(
-        self, variables, interval_ticks: int, path: Path, row_time: float = 0.0, resume_rows: int | None = None
+        self,
+        variables,
+        interval_ticks: int,
+        path: Path,
+        row_time: float = 0.0,
+        resume_rows: int | None = None,
+        start_time: float = 0.0,
     ):
-        super().__init__(variables, interval_ticks, row_time)
+        super().__init__(variables, interval_ticks, row_time, start_time)
         self.path = Path(path)
         self.resume_rows = resume_rows
         self.dtype = record_dtype(self.columns)
@@ -199,7 +209,8 @@ class StreamRecorder(Recorder):
 
     @classmethod
     def for_system(cls, system, path: Path, resume_rows: int | None = None) -> StreamRecorder:
-        return cls(system.record, system.record_ticks, path, system.record_ticks * system.base_tick, resume_rows)
+        row_time = system.record_ticks * system.base_tick
+        return cls(system.record, system.record_ticks, path, row_time, resume_rows, system.start_time)
 
     # ----------------------------------------------------------------------------- observer
     def start(self, columns: list[str], rows: int, row_time: float) -> None:

@@ -258,7 +258,7 @@ static int room_for_period(const CosimLoop *L, int64_t base) {
 
 /* The ops at one tick; returns the failing status or 0. */
 static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, int64_t level) {
-    const double t = (double)tick * L->dt;
+    const double t = L->start_time + (double)tick * L->dt;
     for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++) {
         const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
         int status = 0;

@@ -138,6 +138,7 @@ typedef struct {
     int64_t n_samplers;
     /* NULL: zero-order hold, no defect estimate (the plain gather) */
     CosimHistory *history;
+    double start_time; /* s: tick k is at start_time + k * dt */
 } CosimLoop;
 
 /* Where a run stopped. */
