@@ -12,6 +12,7 @@ value-reference arrays; cosim/fmi/fmi3.py translates calls on those scalars into
 
 from __future__ import annotations
 
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 import fmpy
@@ -141,3 +142,77 @@ def start_values(md) -> dict[int, list]:
         for v in md.modelVariables
         if v.type in SCALAR_TYPE_OF and v.causality in ("parameter", "input") and v.start is not None
     }
+
+
+# ------------------------------------------------------------------- what the master cannot run
+# Found when a system file is loaded (cosim/model/system.py), each named in its one-pass error list,
+# so that nothing the master does not support ends in a traceback once the run has started.
+FMI_VERSIONS = ("2.", "3.")  # the FMI versions the master runs
+
+
+def version_problem(md) -> str | None:
+    """Why the master cannot run an FMU of this FMI version (FMI 1.0, ...), or None."""
+    version = str(md.fmiVersion)
+    if version.startswith(FMI_VERSIONS):
+        return None
+    return f"FMI {version}: the master runs FMI 2.0 and 3.0 FMUs only (fmpy's simulate_fmu runs FMI 1.0)"
+
+
+def binary_path(md, interface: str) -> str:
+    """The path inside the FMU of the binary this process loads for ``interface`` (CO_SIMULATION,
+    which for a Scheduled Execution FMU is its scheduled interface, or MODEL_EXCHANGE)."""
+    if interface == MODEL_EXCHANGE:
+        identifier = md.modelExchange.modelIdentifier
+    else:
+        identifier = (md.coSimulation or md.scheduledExecution).modelIdentifier
+    platform = PLATFORM if is_fmi3(md) else fmpy.platform  # FMI 3.0: x86_64-linux; FMI 2.0: linux64
+    return f"binaries/{platform}/{identifier}{fmpy.sharedLibraryExtension}"
+
+
+def binary_problem(names: list[str], md, interface: str) -> str | None:
+    """Why the FMU (the file names in its zip: ``names``) has no binary for this platform, or None."""
+    wanted = binary_path(md, interface)
+    if wanted in names:
+        return None
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+    sources = any(n.startswith("sources/") and n.endswith(".c") for n in names)
+    have = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
+    return (
+        f"no binary for this platform ({wanted} is missing; {have}"
+        + ("; it ships C sources, which the master does not compile" if sources else "")
+        + ")"
+    )
+
+
+def variable_problem(md, name: str) -> str | None:
+    """Why ``name`` (a scalar name of the master's view, ``q[2]`` for an element) is not in the
+    view although the FMU has such a variable: of an FMI 3.0 type the master does not handle yet
+    (Float32, Int8 .., Binary, Clock), or None (no such variable at all)."""
+    base = name.split("[", 1)[0]
+    for v in md.modelVariables:
+        if v.name in (name, base) and v.type not in SCALAR_TYPE_OF and v.causality != "independent":
+            known = ", ".join(SCALAR_TYPE_OF)
+            return f"{v.name!r} is an FMI 3.0 {v.type} variable: the master does not handle {v.type} yet (only {known})"
+    return None
+
+
+def clock_problem(attributes: dict) -> str | None:
+    """Why the scheduler (cosim/fmi/fmi3_scheduled.py) cannot run the input clock of a Scheduled
+    Execution FMU with these XML attributes, or None: it runs constant periodic input clocks with
+    intervalDecimal and priority only."""
+    a = attributes
+    if a.get("intervalVariability") == "constant" and "intervalDecimal" in a and "priority" in a:
+        return None
+    return (
+        f"clock {a.get('name')!r}: only constant periodic input clocks with intervalDecimal and "
+        f"priority are scheduled, not intervalVariability = {a.get('intervalVariability')!r}"
+    )
+
+
+def scheduled_problems(xml: bytes) -> list[str]:
+    """Why the scheduler cannot run a Scheduled Execution FMU of this modelDescription.xml: each
+    input clock it cannot run, or that it has none."""
+    inputs = [c.attrib for c in ET.fromstring(xml).iter("Clock") if c.attrib.get("causality") == "input"]
+    if not inputs:
+        return ["a Scheduled Execution FMU without input clocks has nothing to schedule"]
+    return [p for p in map(clock_problem, inputs) if p]

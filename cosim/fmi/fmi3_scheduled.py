@@ -31,7 +31,7 @@ from pathlib import Path
 from fmpy.fmi3 import fmi3LogMessageCallback
 
 from .base import WARNING
-from .description import is_scheduled
+from .description import clock_problem, is_scheduled
 from .fmi3 import Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
@@ -66,11 +66,8 @@ def input_clocks(unzip_dir: str | Path) -> list[InputClock]:
         a = c.attrib
         if a.get("causality") != "input":
             continue
-        if a.get("intervalVariability") != "constant" or "intervalDecimal" not in a or "priority" not in a:
-            raise ValueError(
-                f"clock {a.get('name')}: only constant periodic input clocks with intervalDecimal and "
-                f"priority are scheduled, not intervalVariability = {a.get('intervalVariability')!r}"
-            )
+        if problem := clock_problem(a):  # refused when the system file is loaded already
+            raise ValueError(problem)
         clocks.append(
             InputClock(
                 a["name"],

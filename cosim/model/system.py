@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +51,17 @@ from fmpy import read_model_description
 from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
-from ..fmi.description import is_fmi3, scalar_variables
+from ..fmi.description import (
+    CO_SIMULATION,
+    MODEL_EXCHANGE,
+    binary_problem,
+    is_fmi3,
+    is_scheduled,
+    scalar_variables,
+    scheduled_problems,
+    variable_problem,
+    version_problem,
+)
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
 from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
 from .integration import SolverSettings, interfaces_of, read_interface
@@ -255,12 +266,44 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is reported the same way
         chk.error(where, f"{path} is not a readable FMU: {exc}")
         return None
+    if problem := version_problem(md):
+        chk.error(where, f"{path.name}: {problem}")
+        return None
     if not interfaces_of(md):
         chk.error(where, f"{path} has no Co-Simulation, Model Exchange or FMI 3.0 Scheduled Execution interface")
         return None
-    # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
-    variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
+    problems = _scheduled_problems(path, md)
+    try:  # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
+        variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
+    except ValueError as exc:  # what the scalar view cannot show (an array sized by a structural parameter)
+        problems.append(f"variable {exc}")
+    for problem in problems:
+        chk.error(where, f"{path.name}: {problem}")
+    if problems:
+        return None
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
+
+
+def _scheduled_problems(path: Path, md) -> list[str]:
+    """Why the master's scheduler cannot run a Scheduled Execution FMU (its clocks), if it is one."""
+    if not is_scheduled(md):
+        return []
+    with zipfile.ZipFile(path) as z:
+        return scheduled_problems(z.read("modelDescription.xml"))
+
+
+def _binary_problem(fmu: Fmu, model_exchange: bool) -> str | None:
+    """Why this process cannot load the FMU's binary of the interface an instance uses, or None."""
+    with zipfile.ZipFile(fmu.path) as z:
+        names = z.namelist()
+    return binary_problem(names, fmu.md, MODEL_EXCHANGE if model_exchange else CO_SIMULATION)
+
+
+def _no_variable(fmu: Fmu, name: str) -> str:
+    """The message for a name the FMU's scalar view does not have: why, when it is a variable of a
+    type the master does not handle."""
+    problem = variable_problem(fmu.md, name)
+    return f"{fmu.path.name} has no variable {name!r}" + (f" ({problem})" if problem else "")
 
 
 def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, system_dir: Path) -> dict:
@@ -272,7 +315,7 @@ def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, sys
     for name, value in given.items():
         scalars = fmu.expand(name)
         if not scalars:
-            chk.error(f"{where}.{name}", f"{inst} ({fmu.path.name}) has no variable {name!r}")
+            chk.error(f"{where}.{name}", f"{inst} ({_no_variable(fmu, name)})")
             continue
         values = value if isinstance(value, list) else [value] * len(scalars)
         if len(values) != len(scalars):
@@ -352,6 +395,9 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
         model_exchange = fmu and read_interface(
             spec, fmu.md, fmu.path.name, lambda key, message, where=where: chk.error(f"{where} field {key!r}", message)
         )
+        if fmu and (problem := _binary_problem(fmu, model_exchange is not None)):
+            chk.error(f"{where} field 'fmu'", f"{fmu.path.name}: {problem}")
+            fmu = None
         if fmu is None or step_ticks is None:
             instances[name] = None  # known name, unusable: later checks skip it quietly
             continue
@@ -368,7 +414,33 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             isolate=isolate is True,
             model_exchange=model_exchange,
         )
+    _check_once_per_process(instances, chk)
     return instances
+
+
+def _check_once_per_process(instances: dict, chk: _Checker) -> None:
+    """An FMU that can be instantiated only once per process (canBeInstantiatedOnlyOncePerProcess)
+    used by more than one instance of the interface: named, as the master instantiates all of them
+    in its process."""
+    first: dict[tuple[str, bool], str] = {}
+    for k, (name, inst) in enumerate(instances.items()):
+        if inst is None:
+            continue
+        md = inst.fmu.md
+        interface = md.modelExchange if inst.model_exchange is not None else md.coSimulation
+        if interface is None or not getattr(interface, "canBeInstantiatedOnlyOncePerProcess", False):
+            continue
+        key = (str(inst.fmu.path), inst.model_exchange is not None)
+        if inst.isolate:  # in a worker process of its own
+            continue
+        if key in first:
+            chk.error(
+                f"instance[{k}] ({name}) field 'fmu'",
+                f"{inst.fmu.path.name} can be instantiated only once per process "
+                f"(canBeInstantiatedOnlyOncePerProcess) and instance {first[key]} uses it: give this "
+                "one isolate = true (a worker process of its own)",
+            )
+        first.setdefault(key, name)
 
 
 def _endpoint(text, where: str, instances: dict, chk: _Checker):
@@ -385,7 +457,7 @@ def _endpoint(text, where: str, instances: dict, chk: _Checker):
     fmu = instances[inst].fmu
     scalars = fmu.expand(var)
     if not scalars:
-        chk.error(where, f"{text!r}: {fmu.path.name} has no variable {var!r}")
+        chk.error(where, f"{text!r}: {_no_variable(fmu, var)}")
         return None
     return inst, scalars
 

@@ -1,0 +1,167 @@
+"""Nothing the master does not support ends in a traceback (issue 21): each such FMU is found when the
+system file is loaded and named in its one-pass error list (file, instance, variable, what and why),
+and ``python cosim/run.py`` says so with exit status 2 before anything runs.
+
+The cases (what could still raise from loading or instantiating an FMU), each fed here through a
+copy of one of the project's FMUs changed as another tool's FMU may differ:
+- an FMI 1.0 FMU (the master calls FMI 2.0 and 3.0 functions);
+- no binary for this platform (FMI 2.0 and 3.0 platform names; here C sources only, the master
+  does not compile sources), where instantiating would fail to load a library;
+- an FMI 3.0 array sized by a structural parameter (the master's scalar view needs the sizes);
+- an FMI 3.0 variable of a type the master does not handle yet (Float32, ...), named in a
+  connection, a parameter or the recording;
+- a Scheduled Execution FMU with a clock the scheduler does not run (triggered, countdown, ...);
+- an FMU that can be instantiated only once per process, used by two instances (unless isolated).
+"""
+
+from __future__ import annotations
+
+import zipfile
+
+import pytest
+
+from cosim.fmi.description import PLATFORM
+from cosim.model.system import SystemFileError, load_system
+from helpers import fmu_path, runs
+from helpers.fmus import edited_fmu
+from helpers.systems import write_system
+
+FMI1_DESCRIPTION = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="1.0" modelName="Old" modelIdentifier="Old"
+  guid="{8c4e810f-3df3-4a00-8276-176fa3c9f000}" numberOfContinuousStates="0" numberOfEventIndicators="0">
+  <ModelVariables>
+    <ScalarVariable name="y" valueReference="0" causality="output"><Real/></ScalarVariable>
+  </ModelVariables>
+  <Implementation><CoSimulation_StandAlone><Capabilities/></CoSimulation_StandAlone></Implementation>
+</fmiModelDescription>
+"""
+
+
+def fmi1_fmu(tmp_path) -> str:
+    """An FMI 1.0 Co-Simulation FMU's description (its binary does not matter: it is never loaded)."""
+    path = tmp_path / "Old.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", FMI1_DESCRIPTION)
+    return str(path)
+
+
+def _instance(name: str, fmu: str, step: float = 0.01, extra: str = "") -> str:
+    return f'\n[[instance]]\nname = "{name}"\nfmu = "{fmu}"\nstep = {step!r}\n{extra}'
+
+
+def unsupported_fmus(tmp_path) -> dict[str, str]:
+    return {
+        "fmi1": fmi1_fmu(tmp_path),
+        "no_binary2": edited_fmu(fmu_path("TestSignal"), tmp_path / "NoBinary2.fmu", drop=("binaries/",)),
+        "no_binary3": edited_fmu(
+            fmu_path("fmi3/TestSignal"),
+            tmp_path / "NoBinary3.fmu",
+            drop=(f"binaries/{PLATFORM}/",),
+        ),
+        "structural": edited_fmu(
+            fmu_path("fmi3/MRobotArm"),
+            tmp_path / "Structural.fmu",
+            [
+                (
+                    r'(<Float64 name="Jr")',
+                    r'<UInt64 name="n" valueReference="999" causality="structuralParameter" '
+                    r'variability="fixed" start="3" />\n    \1',
+                ),
+                (r'(name="Jr"[^>]*>\s*)<Dimension start="3" />', r'\1<Dimension valueReference="999" />'),
+            ],
+        ),
+        "float32": edited_fmu(
+            fmu_path("fmi3/TestSignal"),
+            tmp_path / "Float32.fmu",
+            [(r'<Float64 name="y" (.*?) />', r'<Float32 name="y" \1 />')],
+        ),
+        "clocks": edited_fmu(
+            fmu_path("fmi3/scheduled/TestCounter"),
+            tmp_path / "Triggered.fmu",
+            [(r'intervalVariability="constant"', 'intervalVariability="triggered"')],
+        ),
+        "once": edited_fmu(
+            fmu_path("TestCounter"),
+            tmp_path / "Once.fmu",
+            [('canBeInstantiatedOnlyOncePerProcess="false"', 'canBeInstantiatedOnlyOncePerProcess="true"')],
+        ),
+    }
+
+
+def every_case_system(tmp_path):
+    fmus = unsupported_fmus(tmp_path)
+    body = (
+        _instance("old", fmus["fmi1"])
+        + _instance("nobin", fmus["no_binary2"])
+        + _instance("nobin3", fmus["no_binary3"])
+        + _instance("structural", fmus["structural"])
+        + _instance("f32", fmus["float32"])
+        + _instance("f32_param", fmus["float32"], extra="parameters = { y = 1.0 }\n")
+        + _instance("sched", fmus["clocks"], step=0.001)
+        + _instance("once_a", fmus["once"])
+        + _instance("once_b", fmus["once"])
+        + _instance("once_isolated", fmus["once"], extra="isolate = true\n")
+        + _instance("sig", fmu_path("TestSignal"))
+        + '\n[[connection]]\nfrom = "f32.y"\nto = "once_a.u"\n'
+    )
+    return write_system(
+        tmp_path, body, stop_time=0.1, base_tick=0.001, record=["sig.y", "f32.y"], interval=0.01, name="unsupported"
+    )
+
+
+EXPECTED = [
+    "instance[0] (old) field 'fmu': Old.fmu: FMI 1.0: the master runs FMI 2.0 and 3.0 FMUs only",
+    "instance[1] (nobin) field 'fmu': NoBinary2.fmu: no binary for this platform "
+    "(binaries/linux64/TestSignal.so is missing; it has no binaries; it ships C sources, which the master "
+    "does not compile)",
+    f"instance[2] (nobin3) field 'fmu': NoBinary3.fmu: no binary for this platform "
+    f"(binaries/{PLATFORM}/TestSignal.so is missing; it has no binaries; it ships C sources",
+    "instance[3] (structural) field 'fmu': Structural.fmu: variable Jr: an array whose size is a structural "
+    "parameter is not supported",
+    "instance[5] (f32_param) field 'parameters'.y: f32_param (Float32.fmu has no variable 'y' ('y' is an FMI 3.0 "
+    "Float32 variable: the master does not handle Float32 yet",
+    "instance[6] (sched) field 'fmu': Triggered.fmu: clock 'count_clock': only constant periodic input clocks "
+    "with intervalDecimal and priority are scheduled, not intervalVariability = 'triggered'",
+    "instance[8] (once_b) field 'fmu': Once.fmu can be instantiated only once per process "
+    "(canBeInstantiatedOnlyOncePerProcess) and instance once_a uses it",
+    "connection[0] field 'from': 'f32.y': Float32.fmu has no variable 'y' ('y' is an FMI 3.0 Float32 variable",
+    "record field 'variables'[1]: 'f32.y': Float32.fmu has no variable 'y' ('y' is an FMI 3.0 Float32 variable",
+]
+
+
+def test_every_unsupported_fmu_is_named_in_one_pass(tmp_path):
+    with pytest.raises(SystemFileError) as info:
+        load_system(every_case_system(tmp_path))
+    problems = info.value.problems
+    for text in EXPECTED:
+        assert sum(f"unsupported.toml: {text}" in p for p in problems) == 1, (text, problems)
+    assert len(problems) == len(EXPECTED), problems
+
+
+def test_the_command_line_names_them_without_a_traceback(tmp_path):
+    done = runs.run(str(every_case_system(tmp_path)), "--out", str(tmp_path / "out"), "--no-progress")
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr and f"{len(EXPECTED)} problem(s)" in done.stderr
+    assert not (tmp_path / "out" / "signals.npy").exists(), "nothing ran"
+
+
+def test_a_lone_unsupported_fmu_is_named_too(tmp_path):
+    fmus = unsupported_fmus(tmp_path)
+    for key, what in [("fmi1", "FMI 1.0"), ("structural", "structural parameter"), ("clocks", "triggered")]:
+        done = runs.run(fmus[key], "--out", str(tmp_path / key), "--no-progress")
+        assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+        assert what in done.stderr, done.stderr
+
+
+def test_what_the_master_supports_is_not_refused(tmp_path):
+    """The same FMUs unchanged (and the once-per-process one isolated, or alone) load."""
+    fmus = unsupported_fmus(tmp_path)
+    body = (
+        _instance("once_a", fmus["once"])
+        + _instance("once_isolated", fmus["once"], extra="isolate = true\n")
+        + _instance("sig", fmu_path("fmi3/TestSignal"))
+        + _instance("sched", fmu_path("fmi3/scheduled/TestCounter"), step=0.001)
+        + _instance("arm", fmu_path("fmi3/MRobotArm"), step=0.001)
+    )
+    path = write_system(tmp_path, body, stop_time=0.1, base_tick=0.001, record=["sig.y"], interval=0.01, name="ok")
+    assert set(load_system(path).instances) == {"once_a", "once_isolated", "sig", "sched", "arm"}
