@@ -24,8 +24,8 @@ observers and checkpoints run it unchanged. DoStep(t, h):
 
 Gets at t + h then read the outputs at t + h (before the master sets the next inputs). The FMU
 ending the simulation (terminateSimulation) ends the step with fmi2Discard, ``terminated_at`` the
-time, as a Co-Simulation FMU's fmi2Discard with fmi2Terminated does; fmi3DoStep's terminate flag
-says so to the compiled loop.
+time (``ended_at``), as a Co-Simulation FMU's fmi2Discard with fmi2Terminated does: the master ends
+the run there.
 
 Engines: the compiled loop (cosim/engine/native) calls an instance's DoStep through a function pointer;
 for these instances that pointer is a ctypes callback into ``do_step`` here, with the FMI 2.0 or
@@ -427,15 +427,12 @@ class ModelExchange:
 
     # ---------------------------------------------------------------------------------- errors
     def fail(self, function: str, time: float, status: int, what: str = "") -> None:
-        """A failed DoStep is the failure inside it (kept by do_step), or the FMU's termination."""
+        """A failed DoStep is the failure inside it (kept by do_step); the FMU's termination is no
+        failure (``ended_at``: the master ends the run there)."""
         if function in ("fmi2DoStep", "fmi3DoStep"):
             error, self._step_error = self._step_error, None
             if error is not None:
                 raise error
-            if self.terminated_at is not None:
-                function = self.calls.update_name
-                what = f"terminateSimulation: the FMU ended the simulation at t = {self.terminated_at:.9g} s"
-                time = self.terminated_at
         super().fail(function, time, status, what)
 
     def ended_at(self, status: int, reported: float | None = None) -> float | None:
