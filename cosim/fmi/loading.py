@@ -46,7 +46,7 @@ class LoadedSystem:
         if inst.model_exchange is not None:  # integrated by the master (isolation is refused for it)
             return model_exchange_instance(inst.name, unzip_dir, inst.fmu.md, inst.model_exchange)
         if is_fmi3(inst.fmu.md):  # (isolate = true is refused for it by the system's check)
-            return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES)
+            return instance_for(inst.name, unzip_dir, inst.fmu.md, LOG_LINES, inst.clock_triggers)
         return LoadedInstance(inst.name, self._unzip_dir_for(inst, unzip_dir), inst.fmu.md)
 
     def _unzip_dir_for(self, inst, unzip_dir: str) -> str:

@@ -44,7 +44,7 @@ import math
 import os
 import tomllib
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -55,10 +55,10 @@ from ..fmi.description import (
     CO_SIMULATION,
     MODEL_EXCHANGE,
     binary_problem,
+    input_clocks,
     is_fmi3,
     is_scheduled,
     scalar_variables,
-    scheduled_problems,
     variable_problem,
     version_problem,
 )
@@ -85,7 +85,17 @@ TOP_KEYS = {
     "record",
     "checkpoint",
 }
-INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate", *INTEGRATION_KEYS}
+INSTANCE_KEYS = {
+    "name",
+    "fmu",
+    "step",
+    "step_ticks",
+    "parameters",
+    "description",
+    "isolate",
+    "clock_triggers",
+    *INTEGRATION_KEYS,
+}
 PY_TYPES = {"Real": (int, float), "Integer": (int,), "Boolean": (bool,), "String": (str,)}
 # What an in-memory recording may hold (cosim/results/recorder.py allocates it for the whole run at once);
 # a run streamed to a results folder is bounded by the folder's free space instead (cosim/results/stream.py).
@@ -145,6 +155,8 @@ class Instance:
     isolate: bool = False  # run in a worker process of its own (cosim/fmi/isolation.py)
     # run as Model Exchange with this solver (cosim/model/integration.py)
     model_exchange: SolverSettings | None = None
+    # Scheduled Execution: triggered clock name -> the times [s] the master's trigger fires it
+    clock_triggers: dict[str, tuple[float, ...]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -272,7 +284,13 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     if not interfaces_of(md):
         chk.error(where, f"{path} has no Co-Simulation, Model Exchange or FMI 3.0 Scheduled Execution interface")
         return None
-    problems = _scheduled_problems(path, md)
+    if is_scheduled(md):
+        try:
+            input_clocks(path)
+        except ValueError as exc:
+            chk.error(where, f"{path}: the master cannot schedule it: {exc}")
+            return None
+    problems = []
     try:  # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
         variables = scalar_variables(md) if is_fmi3(md) else {v.name: v for v in md.modelVariables}
     except ValueError as exc:  # what the scalar view cannot show (an array sized by a structural parameter)
@@ -282,14 +300,6 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     if problems:
         return None
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
-
-
-def _scheduled_problems(path: Path, md) -> list[str]:
-    """Why the master's scheduler cannot run a Scheduled Execution FMU (its clocks), if it is one."""
-    if not is_scheduled(md):
-        return []
-    with zipfile.ZipFile(path) as z:
-        return scheduled_problems(z.read("modelDescription.xml"))
 
 
 def _binary_problem(fmu: Fmu, model_exchange: bool) -> str | None:
@@ -406,6 +416,9 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             chk.error(f"{where} field 'isolate'", f"{isolate!r} is not true or false")
         elif isolate and is_fmi3(fmu.md):  # the worker process (cosim/fmi/isolation.py) speaks FMI 2.0
             chk.error(f"{where} field 'isolate'", f"true: {fmu.path.name} is an FMI 3.0 FMU; isolation is for FMI 2.0")
+        triggers = _clock_triggers(
+            spec.get("clock_triggers", {}), fmu, f"{where} field 'clock_triggers'", base_tick, chk
+        )
         instances[name] = Instance(
             name=name,
             fmu=fmu,
@@ -413,6 +426,7 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             parameters=params,
             isolate=isolate is True,
             model_exchange=model_exchange,
+            clock_triggers=triggers,
         )
     _check_once_per_process(instances, chk)
     return instances
@@ -441,6 +455,28 @@ def _check_once_per_process(instances: dict, chk: _Checker) -> None:
                 "one isolate = true (a worker process of its own)",
             )
         first.setdefault(key, name)
+
+
+def _clock_triggers(given, fmu: Fmu, where: str, base_tick, chk: _Checker) -> dict:
+    """clock_triggers = { clock = [t, ...] }: the times, on the base tick, the master's trigger fires
+    each triggered input clock of a Scheduled Execution FMU (cosim/fmi/fmi3_scheduled.py)."""
+    if not given:
+        return {}
+    triggered = [c.name for c in input_clocks(fmu.path) if c.kind == "triggered"] if is_scheduled(fmu.md) else []
+    if not isinstance(given, dict):
+        chk.error(where, f"{given!r} is not a table of clock name = [times]")
+        return {}
+    out = {}
+    for clock, times in given.items():
+        if clock not in triggered:
+            chk.error(f"{where} {clock!r}", f"not a triggered input clock of {fmu.path.name} ({triggered or 'none'})")
+        elif not isinstance(times, list):
+            chk.error(f"{where} {clock!r}", f"{times!r} is not a list of times (s)")
+        else:
+            ticks = [chk.ticks(f"{where} {clock!r}", t, base_tick) for t in times]
+            if None not in ticks:
+                out[clock] = tuple(sorted(k * base_tick for k in ticks))
+    return out
 
 
 def _endpoint(text, where: str, instances: dict, chk: _Checker):

@@ -7,15 +7,15 @@
  *
  * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
  * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
- * intermediate update, no clocks, no structural parameters) only ever is in one of them. fmi3_layer.c refuses a call
- * outside its row (BEGIN_FMI3_FUNCTION); tests/test_fmi3.py reads this file, checks every row against
+ * intermediate update, no clocks; (Re)Configuration Mode for a model with structural parameters) only
+ * ever is in one of them. fmi3_layer.c refuses a call
+ * outside its row (BEGIN_FMI3_FUNCTION); tests/fmu/test_fmi3.py reads this file, checks every row against
  * the standard's table written out there, and calls every function in every state. Keep the plain
  * form: one `#define MASK_<function> <states>` per row, states joined with `|`.
  *
  * Not in the table: the fmi3Instantiate functions (there is no instance yet), fmi3FreeInstance
  * (every state, no status), and the functions these FMUs refuse in every state with a log line
- * saying which capability is absent (event mode in Co-Simulation, clocks, derivatives, value types
- * without variables, ...).
+ * saying which capability is absent (event mode in Co-Simulation, clocks, derivatives, ...).
  */
 #ifndef FMI3_STATES_H
 #define FMI3_STATES_H
@@ -31,17 +31,23 @@
 /* Model Exchange, after initialization: events are handled, or the importer's solver integrates */
 #define FMI3_EVENT_MODE           STATE_EVENT_MODE
 #define FMI3_CONTINUOUS_TIME_MODE STATE_CONTINUOUS_TIME_MODE
+/* a model with structural parameters: from Instantiated, and from Step Mode or Event Mode */
+#define FMI3_CONFIGURATION_MODE   STATE_CONFIGURATION
+#define FMI3_RECONFIGURATION_MODE STATE_RECONFIGURATION
+#define FMI3_CONFIGURATION_MODES  (FMI3_CONFIGURATION_MODE | FMI3_RECONFIGURATION_MODE)
 
 #define FMI3_ANY_STATE                                                                                                \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE)
-/* values are computed once initialization has begun; also readable after a failure (for debugging) */
+     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
+/* values are computed once initialization has begun; also readable after a failure (for debugging),
+ * and in (Re)Configuration Mode, where the structural parameters are set */
 #define FMI3_GET_STATES                                                                           \
     (FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE)
+     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
 /* which variable may be set in which of these states: causality and variability, see fmu_core.c */
-#define FMI3_SET_STATES \
-    (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE)
+#define FMI3_SET_STATES                                                                                            \
+    (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | \
+     FMI3_CONFIGURATION_MODES)
 /* the super state Initialized of both interfaces: after initialization, before termination */
 #define FMI3_INITIALIZED_STATES (FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE)
 
@@ -58,13 +64,35 @@
 #define MASK_fmi3SetInt32                FMI3_SET_STATES
 #define MASK_fmi3SetBoolean              FMI3_SET_STATES
 #define MASK_fmi3SetString               FMI3_SET_STATES
-#define MASK_fmi3GetFMUState             FMI3_ANY_STATE
-#define MASK_fmi3SetFMUState             FMI3_ANY_STATE
-#define MASK_fmi3FreeFMUState            FMI3_ANY_STATE
-#define MASK_fmi3SerializedFMUStateSize  FMI3_ANY_STATE
-#define MASK_fmi3SerializeFMUState       FMI3_ANY_STATE
-#define MASK_fmi3DeserializeFMUState     FMI3_ANY_STATE
-#define MASK_fmi3DoStep                  FMI3_STEP_MODE
+/* FMI 3.0's own types: the rows of FMI 2.0's four (a build without variables of a type takes an empty call) */
+#define MASK_fmi3GetFloat32             FMI3_GET_STATES
+#define MASK_fmi3GetInt8                FMI3_GET_STATES
+#define MASK_fmi3GetUInt8               FMI3_GET_STATES
+#define MASK_fmi3GetInt16               FMI3_GET_STATES
+#define MASK_fmi3GetUInt16              FMI3_GET_STATES
+#define MASK_fmi3GetUInt32              FMI3_GET_STATES
+#define MASK_fmi3GetInt64               FMI3_GET_STATES
+#define MASK_fmi3GetUInt64              FMI3_GET_STATES
+#define MASK_fmi3GetBinary              FMI3_GET_STATES
+#define MASK_fmi3SetFloat32             FMI3_SET_STATES
+#define MASK_fmi3SetInt8                FMI3_SET_STATES
+#define MASK_fmi3SetUInt8               FMI3_SET_STATES
+#define MASK_fmi3SetInt16               FMI3_SET_STATES
+#define MASK_fmi3SetUInt16              FMI3_SET_STATES
+#define MASK_fmi3SetUInt32              FMI3_SET_STATES
+#define MASK_fmi3SetInt64               FMI3_SET_STATES
+#define MASK_fmi3SetUInt64              FMI3_SET_STATES
+#define MASK_fmi3SetBinary              FMI3_SET_STATES
+#define MASK_fmi3GetFMUState            FMI3_ANY_STATE
+#define MASK_fmi3SetFMUState            FMI3_ANY_STATE
+#define MASK_fmi3FreeFMUState           FMI3_ANY_STATE
+#define MASK_fmi3SerializedFMUStateSize FMI3_ANY_STATE
+#define MASK_fmi3SerializeFMUState      FMI3_ANY_STATE
+#define MASK_fmi3DeserializeFMUState    FMI3_ANY_STATE
+#define MASK_fmi3DoStep                 FMI3_STEP_MODE
+/* a model with structural parameters (capabilities.h: refused in every state otherwise) */
+#define MASK_fmi3EnterConfigurationMode (FMI3_INSTANTIATED | FMI3_STEP_MODE | FMI3_EVENT_MODE)
+#define MASK_fmi3ExitConfigurationMode  FMI3_CONFIGURATION_MODES
 
 /* Model Exchange (FMI 3.0 sections 2.3 and 3.2.1) */
 /* the state vector: from initialization on (its nominals: in the super state Initialized too) */
@@ -91,7 +119,7 @@
  * refuses the other clock functions in every state: it has no output clocks (fmi3GetClock), its
  * clocks are constant (fmi3SetInterval*, fmi3SetShift*) and do not support fractions
  * (fmi3GetIntervalFraction, fmi3GetShiftFraction), and fmi3SetClock is not for Scheduled Execution.
- * tests/test_scheduled_execution.py checks these rows against the standard's and calls every
+ * tests/engine/test_scheduled_execution.py checks these rows against the standard's and calls every
  * function of both tables in every state. Clock Update Mode is never entered (no output or
  * countdown clocks), nor an Error state of its own: a failed activation is the Error state above. */
 #define FMI3_CLOCK_ACTIVATION_MODE FMI3_STEP_MODE

@@ -24,7 +24,7 @@ def build_all() -> subprocess.CompletedProcess:
     """Build every FMU and C program with the Makefile's one build command (quick when up to date).
 
     The build keeps going past a target that fails, so one broken model fails its own tests (its
-    .fmu is missing, or stale: an older build's) rather than the whole session; tests/test_build.py
+    .fmu is missing, or stale: an older build's) rather than the whole session; tests/tooling/test_build.py
     fails the session for it, so that no green run rests on a stale FMU."""
     result = subprocess.run(
         ["make", "-s", "build", f"BUILD={BUILD}", f"PYTHON={sys.executable}", "KEEP_GOING=1"],
@@ -36,6 +36,16 @@ def build_all() -> subprocess.CompletedProcess:
     if result.returncode != 0:
         print(f"\nwarning: the FMU build failed for some target:\n{result.stderr[-3000:]}", file=sys.stderr)
     return result
+
+
+def model_names(fmi_version: int | None = None) -> list[str]:
+    """The models under models_src/ (each folder with a variables.toml), sorted; with ``fmi_version``
+    only those built for that FMI version (``[model] fmi_versions``: TestTypes has FMI 3.0's own types
+    and no FMI 2.0 FMU)."""
+    from models_src.tools.fmugen import spec
+
+    dirs = sorted(p.parent for p in (ROOT / "models_src").glob("*/variables.toml"))
+    return [d.name for d in dirs if fmi_version is None or fmi_version in spec.load_model(d).fmi_versions]
 
 
 def fmu_path(name: str) -> Path:

@@ -36,9 +36,9 @@ from cosim.engine.master import CosimError
 from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_system
 from helpers import fmu_path
 from helpers.bouncing_ball import analytic, analytic_state
+from helpers.pinocchio_arm import PinocchioArm
 from helpers.resume import interrupted, same_tables
 from helpers.systems import connection, with_fmi3_fmus, write_system
-from pinocchio_arm import PinocchioArm
 
 FMI = ["fmi2", "fmi3"]
 SOURCE_STEP, PLANT_STEP, STOP = 0.01, 1e-3, 1.0  # s

@@ -32,19 +32,22 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback
 
-from helpers import FMUS, ROOT
+from helpers import FMUS, ROOT, model_names
 from helpers.capabilities import build_of_fmu, refusal_line
 from helpers.fmi3 import initialize_into, validated_fmi3_fmu
 from helpers.systems import with_fmi3_fmus
 
-sys.path.insert(0, str(Path(__file__).parent / "c"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "c"))
 import fmi2_raw as R  # noqa: E402
 from cosim.fmi.base import ERROR, OK  # noqa: E402
 from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
 from cosim.fmi.fmi3 import ScalarFunctions, library_path, open_library3  # noqa: E402
 from models_src.tools.fmugen.capabilities import refused  # noqa: E402
 
-MODELS = sorted(p.parent.name for p in (ROOT / "models_src").glob("*/variables.toml"))
+# every model has an FMI 3.0 FMU; those compared with their FMI 2.0 FMU have one of those too
+# (TestTypes, of FMI 3.0's own types, has not: tests/test_types_fmu.py)
+FMI3_MODELS = model_names(fmi_version=3)
+MODELS = model_names(fmi_version=2)
 FMI3_FMUS = FMUS / "fmi3"
 HEADERS = Path(__import__("fmpy").__file__).parent / "c-code"
 STEPS = 400  # per comparison run: every loop rate of the drive and the supervisor's 1 ms
@@ -52,9 +55,14 @@ LAYER = ROOT / "models_src" / "common"
 
 INST, INIT, STEP, TERM, ERR = "Instantiated", "InitializationMode", "StepMode", "Terminated", "Error"
 EVENT, CT = "EventMode", "ContinuousTimeMode"
+CONFIG, RECONFIG = "ConfigurationMode", "ReconfigurationMode"  # a model with structural parameters
+CONFIGURATION = {CONFIG, RECONFIG}
 STATES = (INST, INIT, STEP, TERM, ERR)  # of a Co-Simulation instance
 ME_STATES = (INST, INIT, EVENT, CT, TERM)  # of a Model Exchange instance (no step fails there)
 VALUE_TYPES = ("Float64", "Int32", "Boolean", "String")
+# FMI 3.0's own types: the same rows (TestCounter and Pendulum have none: empty calls)
+FMI3_OWN_TYPES = ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary")
+EVERY_VALUE_TYPE = VALUE_TYPES + FMI3_OWN_TYPES
 FMU_STATE_FUNCTIONS = (
     "fmi3GetFMUState",
     "fmi3SetFMUState",
@@ -64,33 +72,40 @@ FMU_STATE_FUNCTIONS = (
     "fmi3DeserializeFMUState",
 )
 # FMI 3.0 section 4.2.5 (Co-Simulation state machine), for the states these FMUs can be in (no
-# event mode, no intermediate update, no configuration mode, no clocks). The standard lets values
-# be read in Instantiated and set in Terminated; these FMUs compute nothing before initialization
-# and take no inputs after the end, so both are refused, as in FMI 2.0.
+# event mode, no intermediate update, no clocks; (Re)Configuration Mode only with structural
+# parameters, TestTypes: tests/test_types_fmu.py). The standard lets values be read in Instantiated
+# and set in Terminated; these FMUs compute nothing before initialization and take no inputs after
+# the end, so both are refused, as in FMI 2.0.
 CS_ALLOWED = {
-    "fmi3SetDebugLogging": set(STATES),
+    "fmi3SetDebugLogging": set(STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {STEP},
-    "fmi3Reset": set(STATES),
-    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} for t in VALUE_TYPES},
-    **{f"fmi3Set{t}": {INST, INIT, STEP} for t in VALUE_TYPES},
-    **{f: set(STATES) for f in FMU_STATE_FUNCTIONS},
+    "fmi3Reset": set(STATES) | CONFIGURATION,
+    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, STEP} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f: set(STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
     "fmi3DoStep": {STEP},
+    "fmi3EnterConfigurationMode": {INST, STEP},
+    "fmi3ExitConfigurationMode": CONFIGURATION,
 }
+# refused in every state by an FMU without structural parameters (REFUSED below), so not called here
+CONFIGURATION_FUNCTIONS = ("fmi3EnterConfigurationMode", "fmi3ExitConfigurationMode")
 # FMI 3.0 (v3.0.2) sections 2.3 (common states: Instantiated, Initialization Mode, the super state
 # Initialized, Event Mode, Terminated) and 3.2.1 (Continuous-Time Mode), for a Model Exchange
 # instance without event indicators, clocks or configuration mode; values as in Co-Simulation.
 STATE_VECTOR = {INIT, EVENT, CT, TERM}
 ME_ALLOWED = {
-    "fmi3SetDebugLogging": set(ME_STATES),
+    "fmi3SetDebugLogging": set(ME_STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {EVENT, CT},
-    "fmi3Reset": set(ME_STATES),
-    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} for t in VALUE_TYPES},
-    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} for t in VALUE_TYPES},
-    **{f: set(ME_STATES) for f in FMU_STATE_FUNCTIONS},
+    "fmi3Reset": set(ME_STATES) | CONFIGURATION,
+    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f: set(ME_STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
+    "fmi3EnterConfigurationMode": {INST, EVENT},
+    "fmi3ExitConfigurationMode": CONFIGURATION,
     "fmi3GetNumberOfContinuousStates": {INST, EVENT},
     "fmi3GetNumberOfEventIndicators": {INST, EVENT},
     **{
@@ -113,6 +128,8 @@ C_STATES = {
     "FMI3_ERROR": ERR,
     "FMI3_EVENT_MODE": EVENT,
     "FMI3_CONTINUOUS_TIME_MODE": CT,
+    "FMI3_CONFIGURATION_MODE": CONFIG,
+    "FMI3_RECONFIGURATION_MODE": RECONFIG,
 }
 
 
@@ -235,10 +252,10 @@ def as_array(rows: list[bytes]) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ model descriptions
 def test_every_model_has_an_fmi3_fmu():
-    assert sorted(p.stem for p in FMI3_FMUS.glob("*.fmu")) == MODELS
+    assert sorted(p.stem for p in FMI3_FMUS.glob("*.fmu")) == FMI3_MODELS == model_names()
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", FMI3_MODELS)
 def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
     _, build, names = validated_fmi3_fmu(FMI3_FMUS / f"{model}.fmu", f"{model} ")
     assert f"binaries/{PLATFORM}/{model}.so" in names
@@ -250,10 +267,11 @@ def test_model_and_build_descriptions_validate_against_the_fmi3_schema(model):
 
 def test_the_fmi3_binary_exports_every_fmi3_function_and_no_fmi2_one():
     declared = set(re.findall(r"FMI3_Export \w+TYPE\s+(fmi3\w+);", (HEADERS / "fmi3Functions.h").read_text()))
-    for model in MODELS:
-        b = Binary3(model)
+    for model in FMI3_MODELS:
+        path = FMI3_FMUS / f"{model}.fmu"
+        library = library_path(extract(str(path)), read_model_description(str(path)))
         exported = subprocess.run(
-            ["nm", "-D", "--defined-only", str(library_path(b.dir, b.md))], capture_output=True, text=True, check=True
+            ["nm", "-D", "--defined-only", str(library)], capture_output=True, text=True, check=True
         ).stdout.split()
         assert declared <= set(exported), f"{model}: missing {sorted(declared - set(exported))}"
         assert not [s for s in exported if "fmi2" in s], f"{model} exports FMI 2.0 symbols"
@@ -390,7 +408,7 @@ def test_draw_m_with_fmi3_fmus_equals_draw_m_with_fmi2_fmus(tmp_path):
     tables = []
     for path in (ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", fmi3_path):
         master = master_for(load_system(path))
-        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (the compiled loop: tests/test_native.py)
+        master.engine = "python"  # the translation of cosim/fmi/fmi3.py (compiled loop: tests/engine/test_native.py)
         result = master.run()
         assert result.status == "complete"
         tables.append(result.table)
@@ -570,8 +588,33 @@ class CsDriver(StateDriver):
             "fmi3SetBoolean": lambda: d.fmi3SetBoolean(c, vrs3([vr["b_in"]]), 1, (C.c_bool * 1)(True), 1),
             "fmi3GetString": lambda: d.fmi3GetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
             "fmi3SetString": lambda: d.fmi3SetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
+            **{f"fmi3{k}{t}": empty_call(d, f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in FMI3_OWN_TYPES},
             "fmi3DoStep": lambda: self.do_step(c, time),
         }
+
+
+BUFFERS = {
+    "Int32": C.c_int32,
+    "Boolean": C.c_bool,
+    "String": C.c_char_p,
+    "Float32": C.c_float,
+    "Int8": C.c_int8,
+    "UInt8": C.c_uint8,
+    "Int16": C.c_int16,
+    "UInt16": C.c_uint16,
+    "UInt32": C.c_uint32,
+    "Int64": C.c_int64,
+    "UInt64": C.c_uint64,
+}
+
+
+def empty_call(dll, function: str, c):
+    """An fmi3Get/Set<T> of no values (a Binary's with its sizes); the instance a pointer, as some of
+    these functions are untyped here."""
+    instance = C.c_void_p(c)
+    if function.endswith("Binary"):
+        return lambda: getattr(dll, function)(instance, vrs3([]), 0, (C.c_size_t * 1)(), (C.c_void_p * 1)(), 0)
+    return lambda: getattr(dll, function)(instance, vrs3([]), 0, (BUFFERS[function[7:]] * 1)(), 0)
 
 
 def _serialized(state_p, size):
@@ -613,7 +656,7 @@ class MeDriver(StateDriver):
         d, nx = self.dll, self.nx
         flags, time = [C.c_bool() for _ in range(5)], C.c_double()
         return {
-            **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in VALUE_TYPES[1:]},
+            **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in EVERY_VALUE_TYPE[1:]},
             "fmi3GetNumberOfContinuousStates": lambda: d.fmi3GetNumberOfContinuousStates(c, C.byref(count)),
             "fmi3GetNumberOfEventIndicators": lambda: d.fmi3GetNumberOfEventIndicators(c, C.byref(count)),
             **{
@@ -631,8 +674,7 @@ class MeDriver(StateDriver):
 
     def _empty(self, function: str, c):
         """Get or Set of a type Pendulum has no variables of: an empty call."""
-        buffers = {"Int32": C.c_int32, "Boolean": C.c_bool, "String": C.c_char_p}
-        return lambda: getattr(self.dll, function)(c, vrs3([]), 0, (buffers[function[7:]] * 1)(), 0)
+        return empty_call(self.dll, function, c)
 
     def _vector(self, function: str, c, n: int):
         return lambda: getattr(self.dll, function)(c, floats([0.0] * n), n)
@@ -651,7 +693,7 @@ def pendulum3():
 EVERY_FUNCTION_IN_EVERY_STATE = [
     pytest.param(driver_type, function, state, id=f"{driver_type.interface}-{state}-{function}")
     for driver_type in (CsDriver, MeDriver)
-    for function in sorted(driver_type.allowed)
+    for function in sorted(set(driver_type.allowed) - set(CONFIGURATION_FUNCTIONS))
     for state in driver_type.states
 ]
 
@@ -763,25 +805,28 @@ REFUSED = {
     **{f"fmi3{k}ShiftDecimal": [None, 0, None] for k in ("Get", "Set")},
     **{f"fmi3{k}ShiftFraction": [None, 0, None, None] for k in ("Get", "Set")},
     "fmi3ActivateModelPartition": [1, C.c_double(0.0)],
-    **{
-        f"fmi3{k}{t}": [None, 0, None, 0]
-        for k in ("Get", "Set")
-        for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64")
-    },
-    **{f"fmi3{k}Binary": [None, 0, None, None, 0] for k in ("Get", "Set")},
     **{f"fmi3{k}Clock": [None, 0, None] for k in ("Get", "Set")},
 }
-NO_VARIABLES = {f for f in REFUSED if re.match(r"fmi3(Get|Set)(Float32|U?Int(8|16|64)|UInt32|Binary|Clock)$", f)}
+# FMI 3.0's own types TestCounter has no variables of, in Step Mode (inside their rows): like a Clock,
+# an empty call is fine and any value reference is unknown
+NO_VARIABLES_OF = {
+    **{f"fmi3{k}{t}": [None, 0, None, 0] for k in ("Get", "Set") for t in FMI3_OWN_TYPES if t != "Binary"},
+    **{f"fmi3{k}Binary": [None, 0, None, None, 0] for k in ("Get", "Set")},
+}
+REFUSED_OR_EMPTY = REFUSED | NO_VARIABLES_OF
+NO_VARIABLES = {
+    f for f in REFUSED_OR_EMPTY if re.match(r"fmi3(Get|Set)(Float32|U?Int(8|16|64)|UInt32|Binary|Clock)$", f)
+}
 
 
-@pytest.mark.parametrize("function", sorted(REFUSED))
+@pytest.mark.parametrize("function", sorted(REFUSED_OR_EMPTY))
 def test_a_missing_capability_is_refused_with_a_line_naming_the_function(counter, function):
     c = CsDriver(counter).instance_in(STEP)
     try:
         f = getattr(counter.dll, function)
         f.restype = C.c_int
         counter.log.clear()
-        args = REFUSED[function]
+        args = REFUSED_OR_EMPTY[function]
         instance = C.c_void_p(c)  # untyped foreign function: a pointer, not a C int
         if function in NO_VARIABLES:  # an empty call is fine; any value reference is unknown
             assert f(instance, *args) == OK
@@ -959,7 +1004,7 @@ def test_two_instances_on_two_threads_are_bitwise_serial_runs(pair):
 def test_the_source_fmu_rebuilt_by_fmpy_gives_bitwise_the_shipped_results(tmp_path):
     """sources/ with buildDescription.xml is enough: `python -m fmpy compile` on the FMU without
     binaries/ builds a binary that simulates bit for bit like the shipped one (see
-    tests/test_source_fmu.py for why bitwise holds on x86-64)."""
+    tests/fmu/test_source_fmu.py for why bitwise holds on x86-64)."""
     from fmpy import simulate_fmu
 
     shipped = FMI3_FMUS / "MRobotArm.fmu"

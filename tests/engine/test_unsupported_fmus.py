@@ -10,7 +10,7 @@ copy of one of the project's FMUs changed as another tool's FMU may differ:
 - an FMI 3.0 array sized by a structural parameter (the master's scalar view needs the sizes);
 - an FMI 3.0 variable of a type the master does not handle yet (Float32, ...), named in a
   connection, a parameter or the recording;
-- a Scheduled Execution FMU with a clock the scheduler does not run (triggered, countdown, ...);
+- a Scheduled Execution FMU with a clock the scheduler cannot run (here: one without a priority);
 - an FMU that can be instantiated only once per process, used by two instances (unless isolated).
 """
 
@@ -77,8 +77,8 @@ def unsupported_fmus(tmp_path) -> dict[str, str]:
         ),
         "clocks": edited_fmu(
             fmu_path("fmi3/scheduled/TestCounter"),
-            tmp_path / "Triggered.fmu",
-            [(r'intervalVariability="constant"', 'intervalVariability="triggered"')],
+            tmp_path / "NoPriority.fmu",
+            [(r' priority="\d+"', "")],
         ),
         "once": edited_fmu(
             fmu_path("TestCounter"),
@@ -120,8 +120,9 @@ EXPECTED = [
     "parameter is not supported",
     "instance[5] (f32_param) field 'parameters'.y: f32_param (Float32.fmu has no variable 'y' ('y' is an FMI 3.0 "
     "Float32 variable: the master does not handle Float32 yet",
-    "instance[6] (sched) field 'fmu': Triggered.fmu: clock 'count_clock': only constant periodic input clocks "
-    "with intervalDecimal and priority are scheduled, not intervalVariability = 'triggered'",
+    "instance[6] (sched) field 'fmu': /",  # the FMU's whole path, then:
+    "NoPriority.fmu: the master cannot schedule it: clock count_clock: no priority, which Scheduled Execution "
+    "needs to order activations",
     "instance[8] (once_b) field 'fmu': Once.fmu can be instantiated only once per process "
     "(canBeInstantiatedOnlyOncePerProcess) and instance once_a uses it",
     "connection[0] field 'from': 'f32.y': Float32.fmu has no variable 'y' ('y' is an FMI 3.0 Float32 variable",
@@ -133,21 +134,22 @@ def test_every_unsupported_fmu_is_named_in_one_pass(tmp_path):
     with pytest.raises(SystemFileError) as info:
         load_system(every_case_system(tmp_path))
     problems = info.value.problems
+    assert all(p.startswith("unsupported.toml: ") for p in problems), problems
     for text in EXPECTED:
-        assert sum(f"unsupported.toml: {text}" in p for p in problems) == 1, (text, problems)
-    assert len(problems) == len(EXPECTED), problems
+        assert sum(text in p for p in problems) == 1, (text, problems)
+    assert len(problems) == len(EXPECTED) - 1, problems  # two texts of one problem
 
 
 def test_the_command_line_names_them_without_a_traceback(tmp_path):
     done = runs.run(str(every_case_system(tmp_path)), "--out", str(tmp_path / "out"), "--no-progress")
     assert done.returncode == 2, done.stderr
-    assert "Traceback" not in done.stderr and f"{len(EXPECTED)} problem(s)" in done.stderr
+    assert "Traceback" not in done.stderr and f"{len(EXPECTED) - 1} problem(s)" in done.stderr
     assert not (tmp_path / "out" / "signals.npy").exists(), "nothing ran"
 
 
 def test_a_lone_unsupported_fmu_is_named_too(tmp_path):
     fmus = unsupported_fmus(tmp_path)
-    for key, what in [("fmi1", "FMI 1.0"), ("structural", "structural parameter"), ("clocks", "triggered")]:
+    for key, what in [("fmi1", "FMI 1.0"), ("structural", "structural parameter"), ("clocks", "no priority")]:
         done = runs.run(fmus[key], "--out", str(tmp_path / key), "--no-progress")
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert what in done.stderr, done.stderr
