@@ -288,7 +288,7 @@ def test_a_solver_failure_is_reported_alike_by_both_engines(tmp_path):
 BALL = dict(h0=1.0, g=9.81, e=0.7, t_kick=1.0, dv_kick=2.0, h_min=0.01)  # TestBouncingBall's start values
 BALL_RTOL = 1e-8
 # CVODE controls the local error to BALL_RTOL; the event times drift by up to about 20 times that
-# per second of simulated time (tests/test_bouncing_ball.py measured it with fmpy's CVODE): 100 times
+# per second of simulated time (tests/fmu/test_bouncing_ball.py measured it with fmpy's CVODE): 100 times
 BALL_EVENT_TOLERANCE = 100 * BALL_RTOL  # [s per s of simulated time, plus 1 s]
 # The states at the communication points against the free fall: a trajectory shifted in time by
 # the events' drift dt moves v by g dt and h by |v| dt (|v| < g here): g dt, in m and m/s

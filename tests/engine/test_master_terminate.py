@@ -116,7 +116,7 @@ def ball_system(tmp_path, fmi: str, interface: str, step: float = 0.01):
 def test_the_bouncing_ball_ends_the_run_at_its_last_bounce(fmi, interface, tmp_path):
     """Co-Simulation: the FMU solves the fall exactly, so it ends at the analytic last bounce (to
     1e-12 s) and every row is the analytic state. Model Exchange: the master's CVODE finds the last
-    bounce within the solver's tolerance (as tests/test_master_model_exchange.py states it)."""
+    bounce within the solver's tolerance (as tests/engine/test_master_model_exchange.py states it)."""
     system = ball_system(tmp_path, fmi, interface)
     results = {e: master_for(system, engine=e).run() for e in ENGINES}
     end = analytic(**BALL).end
