@@ -37,6 +37,8 @@ import numpy as np
 from ..fmi.description import FMI3_TYPE_OF, OBJECT_TYPES
 from ..locations import NATIVE_LIBRARY as LIBRARY
 from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+from .python_loop import step_failed
+from .run_state import RunState
 
 # cosim_loop.h's kinds: the master's types as it holds them (KINDS), FMI 3.0's types as an FMU
 # takes them (ELEMENT_KINDS: a Boolean is a one-byte bool there, an Enumeration an Int64)
@@ -150,6 +152,7 @@ class CosimLoop(Structure):
         ("samplers", c_void_p),
         ("n_samplers", c_int64),
         ("history", c_void_p),
+        ("start_time", c_double),
     ]
 
 
@@ -161,7 +164,8 @@ class CosimState(Structure):
         ("instance", c_int32),
         ("group", c_int32),
         ("sampler", c_int32),
-        ("unused", c_int32),
+        ("ended", c_int32),
+        ("end_time", c_double),
     ]
 
 
@@ -311,18 +315,19 @@ def _table(rows: list[CosimTransfer]) -> ctypes.Array:
 
 
 class NativeLoop:
-    """The C loop's view of one Master run; keeps every array it points to alive. Runs like
-    cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, ``tick``."""
+    """The C loop's view of one run's RunState; keeps every array it points to alive. Runs like
+    cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, the tick reached the
+    state's."""
 
-    def __init__(self, master):
-        sch, sys_, tr = master.schedule, master.system, master.transfers
-        self.master, self.li, self.schedule, self.system = master, master.li, sch, sys_
-        self.samplers = master.sampling.samplers
+    def __init__(self, state: RunState):
+        sch, sys_, tr = state.schedule, state.system, state.transfers
+        self.run_state, self.li, self.schedule, self.system = state, state.instances, sch, sys_
+        self.samplers = state.sampling.samplers
         self._keep = []  # numpy arrays and ctypes objects the C structs point into
         self.gets, self.sets = tr.all_gets(), tr.all_sets()
         self._inputs3 = []  # (translation, plan) of every FMI 3.0 set: loaded and kept around each call
-        hist = master.history
-        first_input = hist.first_input if hist is not None else np.zeros(len(master.li), dtype=np.int64)
+        hist = state.history
+        first_input = hist.first_input if hist is not None else np.zeros(len(self.li), dtype=np.int64)
         self._python_error: BaseException | None = None
         self._gets = _table(
             [
@@ -357,12 +362,12 @@ class NativeLoop:
             "offsets": _i64(sch.offsets),
             "op_start": _i64(sch.op_start),
             "ops": np.ascontiguousarray(sch.ops, dtype=np.int32),
-            "components": np.array([li.component for li in master.li], dtype=np.uint64),
-            "do_step": np.array([_do_step(li) for li in master.li], dtype=np.uint64),
-            "convention": np.array([FMI3 if _is_fmi3(li) else FMI2 for li in master.li], dtype=np.int32),
+            "components": np.array([li.component for li in self.li], dtype=np.uint64),
+            "do_step": np.array([_do_step(li) for li in self.li], dtype=np.uint64),
+            "convention": np.array([FMI3 if _is_fmi3(li) else FMI2 for li in self.li], dtype=np.int32),
             "step_ticks": _i64(sch.step_ticks),
-            "get_start": _i64(np.searchsorted([g.instance for g in self.gets], range(len(master.li) + 1))),
-            "set_start": _i64(np.searchsorted([g.instance for g in self.sets], range(len(master.li) + 1))),
+            "get_start": _i64(np.searchsorted([g.instance for g in self.gets], range(len(self.li) + 1))),
+            "set_start": _i64(np.searchsorted([g.instance for g in self.sets], range(len(self.li) + 1))),
         }
         for a in arrays.values():
             self._hold(a)
@@ -374,7 +379,7 @@ class NativeLoop:
             offsets=arrays["offsets"].ctypes.data,
             op_start=arrays["op_start"].ctypes.data,
             ops=arrays["ops"].ctypes.data,
-            n_instances=len(master.li),
+            n_instances=len(self.li),
             components=arrays["components"].ctypes.data,
             do_step=arrays["do_step"].ctypes.data,
             convention=arrays["convention"].ctypes.data,
@@ -386,9 +391,9 @@ class NativeLoop:
             samplers=address(self._samplers),
             n_samplers=len(self.samplers),
             history=ctypes.addressof(self._history(hist)) if hist is not None else None,
+            start_time=sys_.start_time,
         )
         self.state = CosimState()
-        self.tick = 0
         self.fn = library().cosim_run_periods
 
     def _hold(self, a):
@@ -408,7 +413,7 @@ class NativeLoop:
         """One get, set or sample group in C terms: the instance's raw FMI 2.0 function, or for an
         FMI 3.0 instance the fmi3 call on the whole variables (``Instance3.native_call``); a
         String's or Binary's group the Python function ``python(row)`` (see ``_callback``)."""
-        li = self.master.li[g.instance]
+        li = self.li[g.instance]
         if g.type in OBJECT_TYPES:
             return CosimTransfer(self._callback(python), li.component, None, g.n, CALLBACK, g.instance, None)
         own = getattr(g, "source_type", "") or g.type  # a converting get reads the outputs' own type
@@ -456,11 +461,11 @@ class NativeLoop:
         return address(self._hold(PYTHON_CALL(call)))
 
     def _python_get(self, g):
-        comp = self.master.li[g.instance].component
+        comp = self.li[g.instance].component
         return lambda row: g.fn(comp, g.vrs, g.n, g.target)
 
     def _python_set(self, g):
-        comp, buffer = self.master.li[g.instance].component, self.master.transfers.values[g.type]
+        comp, buffer = self.li[g.instance].component, self.run_state.transfers.values[g.type]
 
         def put(row: int) -> int:
             np.take(buffer, g.gather, out=g.inputs)
@@ -470,7 +475,7 @@ class NativeLoop:
 
     def _python_sample(self, sampler, k: int):
         g = sampler.groups[k]
-        comp = self.master.li[g.instance].component
+        comp = self.li[g.instance].component
 
         def sample(row: int) -> int:
             status = g.fn(comp, g.vrs, g.n, g.target)
@@ -576,8 +581,10 @@ class NativeLoop:
         finally:  # a Ctrl-C raised as the call returns must not lose the samples it took
             for s, cs in zip(self.samplers, self._samplers):
                 s.next_tick, s.filled = int(cs.next_tick), int(cs.filled)
-            self.tick = int(st.tick)
-            if st.status <= 1:  # after a failure, what was set last is not known
+            self.run_state.tick = int(st.tick)
+            # after a failed set, what was set last is not known; a failed (or ending) step comes after
+            # every set it made
+            if st.status <= 1 or st.op == STEP:
                 for translation, plan in self._inputs3:
                     translation.keep(plan)
         if self._python_error is not None:  # a String's or Binary's transfer raised (see _callback)
@@ -588,9 +595,10 @@ class NativeLoop:
         return int(c)
 
     def _raise(self, status: int) -> None:
-        """The FmuError the Python loop would have raised for the same failing call."""
-        st, dt = self.state, self.system.base_tick
-        i, t = int(st.instance), int(st.tick) * dt
+        """The FmuError the Python loop would have raised for the same failing call, or RunEnded
+        for a step that was the FMU's end of the simulation (the same function decides)."""
+        st = self.state
+        i, t = int(st.instance), self.system.time_at(int(st.tick))
         if i < 0:
             raise RuntimeError(
                 f"the compiled loop refused its tables (op {st.op}, status {status}): a bug in "
@@ -598,8 +606,8 @@ class NativeLoop:
             )
         li = self.li[i]
         if st.op == STEP:
-            h = int(self.schedule.step_ticks[i]) * dt
-            li.fail("fmi2DoStep", t, status, f"step {h:.9g} s")
+            k = int(st.tick)
+            step_failed(self.run_state, i, k, self.run_state.step_op(k, i), status, st.end_time if st.ended else None)
         if st.op == SET:
             li.fail(self.sets[st.group].function_name, t, status)
         if st.op == GET:

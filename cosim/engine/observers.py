@@ -3,16 +3,19 @@
 An observer never changes what the algorithm does, and the schedule and the loops know nothing of
 any particular one (libcosim's ``execution::add_observer``):
 
-    master = Master(system)                   # the in-memory Recorder of the system's [record]
+    master = master_for(system)               # cosim/api.py: the in-memory recorder of [record]
     master.add_observer(my_observer)          # any number more, each with its own variables
     master.run()
+
+The recording of the system's [record] and the results folder are observers too
+(cosim/results/folder.py), handed to the Master as its ``RunResults`` by cosim/api.py.
 
 An observer has ``variables`` [(instance, variable)] and ``interval_ticks`` (a sample every that
 many base ticks, from tick 0 to the last one at or before the stop), and three methods:
 
 - ``start(columns, rows, row_time)``: before the first sample; ``columns`` are "inst.var" in the
   order of ``variables``, ``rows`` the samples a complete run gives, ``row_time`` the seconds
-  between samples;
+  between samples (row k at the run's start time + k * row_time: ``SampleChunk.time``);
 - ``observe(chunk)``: consecutive samples (a ``SampleChunk``), whenever the master regains control
   from its loop: at most every ``CHUNK_WALL`` of wall time (cosim/engine/master.py) and whenever a chunk
   buffer is full, so an observer that streams to disk writes at least that often;
@@ -28,8 +31,9 @@ taken before anything runs at k, so every sampled instance is exactly at that co
 from __future__ import annotations
 
 import ctypes
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -55,6 +59,7 @@ class SampleChunk:
     # an Int64, bool for a Boolean, str for a String, bytes for a Binary; ``values`` holds them as
     # float64, NaN for a String or Binary); None: ``values`` is all there is (every column Real).
     typed: np.ndarray | None = None
+    start_time: float = 0.0  # s: the time of row 0 (the run's start)
 
     @property
     def rows(self) -> int:
@@ -62,7 +67,7 @@ class SampleChunk:
 
     @property
     def time(self) -> np.ndarray:
-        return np.arange(self.first_row, self.first_row + self.rows) * self.row_time
+        return self.start_time + np.arange(self.first_row, self.first_row + self.rows) * self.row_time
 
     @property
     def records(self) -> np.ndarray:
@@ -111,6 +116,43 @@ class Observer(Protocol):
     def stop(self, status: str) -> None: ...
 
 
+# What a failed write of the results is wrapped in: ``attempt(what, function, *args)`` calls it and,
+# when the run did not complete, keeps an OSError as "<what>: <error>" for the run's error instead
+# of raising it (the master's; a complete run's failed write raises)
+Attempt = Callable[..., object]
+
+
+class RunResults(Protocol):
+    """Where a run's recording goes and what the run leaves on the disk, handed to the Master, which
+    makes none (cosim/results/folder.py: ``ResultsFolder`` for signals.npy, signals.csv and
+    summary.json, ``MemoryResults`` for the recording in memory; cosim/api.py chooses). Its
+    ``observers`` (the recorder of the system's [record], if any) observe the run before any other."""
+
+    folder: Path | None  # the results folder, where the run's checkpoints go too; None: in memory
+    observers: list[Observer]
+
+    def begin(self, resumed_from: float | None) -> None:
+        """Before anything runs: the folder checked for room, the run's status "running"."""
+
+    def checkpoint_rows(self) -> int | None:
+        """The rows of the recording a checkpoint saved now vouches for, made durable first."""
+
+    def columns(self) -> list[str]:
+        """The recorded columns but time."""
+
+    def table(self) -> dict[str, np.ndarray]:
+        """What was recorded: {"time": array, "inst.var": array, ...}."""
+
+    def finish(self, attempt: Attempt) -> None:
+        """The observers stopped: what is written from the recording (signals.csv)."""
+
+    def write_summary(self, summary: dict, attempt: Attempt) -> None:
+        """The run's summary (summary.json), written last."""
+
+    def kept_rows(self) -> Path | None:
+        """Where the rows of a failed run are (signals.csv, or the stream when it was not written)."""
+
+
 @dataclass(frozen=True, eq=False)
 class SampleGroup:
     """One Get<type> of one instance's sampled variables, into columns of a sample row."""
@@ -142,8 +184,9 @@ class Sampler:
         stop_ticks: int,
         base_tick: float,
         min_capacity: int,
+        start_time: float = 0.0,
     ):
-        self.interval_ticks, self.base_tick = interval_ticks, base_tick
+        self.interval_ticks, self.base_tick, self.start_time = interval_ticks, base_tick, start_time
         self.row_time = interval_ticks * base_tick
         self.variables: list[tuple[str, str]] = []
         for obs in observers:
@@ -178,7 +221,8 @@ class Sampler:
         for k, g in enumerate(self.groups):
             status = g.fn(self.li[g.instance].component, g.vrs, g.n, g.target)
             if status > 1:
-                self.li[g.instance].fail(f"fmi2Get{g.type} (sampling)", self.next_tick * self.base_tick, status)
+                time = self.start_time + self.next_tick * self.base_tick
+                self.li[g.instance].fail(f"fmi2Get{g.type} (sampling)", time, status)
             self.write(k, self.filled)
         self.filled += 1
         self.next_tick += self.interval_ticks
@@ -206,7 +250,7 @@ class Sampler:
         rows, first = self.chunk[: self.filled], self.first_row
         for obs, cols, names in self.clients:
             mine = rows if cols is None else rows[cols]
-            obs.observe(SampleChunk(first, self.row_time, names, as_floats(mine), mine))
+            obs.observe(SampleChunk(first, self.row_time, names, as_floats(mine), mine, self.start_time))
         self.filled = 0
 
 
@@ -261,7 +305,7 @@ class SamplingPlan:
                 obs.start([], 0, obs.interval_ticks * system.base_tick)
         # a chunk must hold what one period (and the samples left before it) can take: see cosim_loop.c
         self.samplers = [
-            Sampler(n, group, li, names, system.stop_ticks, system.base_tick, 2 * (period // n) + 2)
+            Sampler(n, group, li, names, system.stop_ticks, system.base_tick, 2 * (period // n) + 2, system.start_time)
             for n, group in sorted(by_interval.items())
         ]
 

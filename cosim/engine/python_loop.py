@@ -11,39 +11,51 @@ compiled loop computes with the same operations in the same order (cosim/model/e
 
 from __future__ import annotations
 
+import math
 import time as _time
+from typing import NoReturn
 
 import numpy as np
 
-from ..model.schedule import SET, STEP
+from ..fmi.base import DISCARD
+from ..model.schedule import GET, SET, STEP
+from .run_state import Ending, RunEnded, RunState
+
+# of a base tick: an end time this close to a tick is at that tick (the FMU's time is a float)
+TICK_RESOLUTION = 1e-6
+
+
+def step_failed(state: RunState, i: int, k: int, o: int, status: int, reported: float | None = None) -> NoReturn:
+    """Instance i's step at tick k (op o of the table) returned ``status`` > fmi2Warning (either
+    engine's loop): RunEnded when that was the FMU ending the simulation (``reported``: the end time
+    the compiled loop read), else the FmuError that names the instance, the step, the time and why."""
+    li = state.instances[i]
+    ended = li.ended_at(status, reported)
+    if ended is not None:
+        raise RunEnded(i, k, o, ended)
+    h = int(state.schedule.step_ticks[i]) * state.system.base_tick
+    why = f"step {h:.9g} s"
+    if status == DISCARD:  # the FMU could not take the step (and did not end the simulation)
+        why += ": the FMU could not take this step and does not end the simulation; the run cannot go on"
+    li.fail("fmi2DoStep", state.system.time_at(k), status, why)
 
 
 class PythonLoop:
-    """The op table walked in Python. It also makes the transfers of initialization (for every
-    engine). With a History (extrapolation, coupling defects) it computes what the compiled loop
-    computes, operation by operation (cosim/model/extrapolation.py)."""
+    """The op table walked in Python on a run's RunState (the tick it reaches is the state's). It
+    also makes the transfers of initialization (for every engine). With a History (extrapolation,
+    coupling defects) it computes what the compiled loop computes, operation by operation
+    (cosim/model/extrapolation.py)."""
 
-    def __init__(self, master):
-        sch, sys_ = master.schedule, master.system
-        self.schedule, self.system, self.li, self.sampling = sch, sys_, master.li, master.sampling
-        self.tr = master.transfers
+    def __init__(self, state: RunState):
+        sch, sys_ = state.schedule, state.system
+        self.state, self.schedule, self.system = state, sch, sys_
+        self.li, self.sampling = state.instances, state.sampling
+        self.tr = state.transfers
         self.h = [int(n) * sys_.base_tick for n in sch.step_ticks]
-        self.tick = 0
-        self.history = master.history
+        self.history = state.history
         self.level = 0
         if self.history is not None:
             self.scratch = [[(np.zeros(g.n), np.zeros(g.n)) for g in groups] for groups in self.tr.sets]
-
-    def state_arrays(self) -> dict[str, np.ndarray]:
-        """The loop's state between periods outside the FMUs, by name (what a checkpoint saves and a
-        resume restores in place): the held outputs, and with extrapolation or the coupling estimate
-        their history (shared with the compiled loop)."""
-        out = {f"values.{t}": v for t, v in self.tr.values.items()}
-        # the inputs last set, which the energy residual of a power bond reads for the next step
-        out.update({f"inputs.{k}": g.inputs for k, g in enumerate(self.tr.all_sets())})
-        if self.history is not None:
-            out.update(self.history.state_arrays())
-        return out
 
     # ------------------------------------------------------------------------------ transfers
     def get_held(self, k: int, t: float, what: str = "") -> None:
@@ -148,6 +160,7 @@ class PythonLoop:
         """Periods c0 .. c1-1 of the op table, the samples due before each tick's ops; returns the
         period reached (less than c1 once max_wall seconds have passed, at a period boundary)."""
         sch, dt, stop, period = self.schedule, self.system.base_tick, self.system.stop_ticks, self.schedule.period
+        start = self.system.start_time  # the time of tick k is start + k * dt, never accumulated
         pattern = [
             (
                 int(sch.offsets[j]),
@@ -162,13 +175,13 @@ class PythonLoop:
         dostep = [li.raw.fmi2DoStep for li in self.li]
         set_held, get_held, h = self.set_held, self.get_held, self.h
         history, set_from_history, get_shifting = self.history, self.set_from_history, self.get_shifting
-        sampling = self.sampling
+        sampling, state = self.sampling, self.state
         due = sampling.next_due()
         deadline = _time.perf_counter() + max_wall if max_wall > 0 else np.inf
         for cyc in range(c0, c1):
             base = cyc * period
             if cyc > c0 and _time.perf_counter() >= deadline:
-                self.tick = base
+                state.tick = base
                 return cyc
             if history is not None:
                 self.level = history.tables.level(cyc)
@@ -176,15 +189,15 @@ class PythonLoop:
                 k = base + off
                 if k >= stop:
                     return self._finish_run(c1)
-                self.tick = k
+                state.tick = k
                 if k >= due:
                     due = sampling.take_until(k)
-                t = k * dt
+                t = start + k * dt
                 for code, i, o in ops:
                     if code == STEP:
                         status = dostep[i](comps[i], t, h[i], 1)
                         if status > 1:
-                            self.li[i].fail("fmi2DoStep", t, status, f"step {h[i]:.9g} s")
+                            self.step_failed(i, k, o, status)
                     elif code == SET:
                         if history is None:
                             set_held(i, t)
@@ -196,11 +209,70 @@ class PythonLoop:
                         get_shifting(i, t, k)
         if c1 * period >= stop:
             return self._finish_run(c1)
-        self.tick = c1 * period
+        state.tick = c1 * period
         return c1
+
+    def step_failed(self, i: int, k: int, o: int, status: int) -> NoReturn:
+        step_failed(self.state, i, k, o, status)
+
+    def run_after_end(self, end: RunEnded) -> Ending:
+        """After an instance ended the simulation in its step at tick k (either engine's loop stopped
+        there): the rest of the run up to the last tick at or before its end time, the ops after
+        that step as the loop runs them but the steps and sets of an instance that ended (an FMU
+        that ended takes neither; its outputs stay readable), then the samples due up to that tick.
+        Both engines end here, so that they stay one run. Returns who ended it and when (the
+        earliest end, when another instance ends on the way)."""
+        sch, st = self.schedule, self.state
+        done, first = {end.instance}, end
+        end_tick = self._last_tick_at(end.time, end.tick)
+        k, o_from = end.tick, end.op + 1
+        while k < end_tick:
+            j = int(np.searchsorted(sch.offsets, k % sch.period))
+            if j < len(sch.offsets) and int(sch.offsets[j]) == k % sch.period:
+                st.tick = k
+                self.sampling.take_until(k)
+                if self.history is not None:
+                    self.level = self.history.tables.level(k // sch.period)
+                for o in range(max(o_from, int(sch.op_start[j])), int(sch.op_start[j + 1])):
+                    code, i = int(sch.ops[o, 0]), int(sch.ops[o, 1])
+                    if i in done and code != GET:
+                        continue
+                    try:
+                        self._run_op(code, i, o, k)
+                    except RunEnded as other:
+                        done.add(i)
+                        first = other if other.time < first.time else first
+                        end_tick = min(end_tick, self._last_tick_at(other.time, k))
+            k, o_from = k + 1, 0
+        st.tick = end_tick
+        self.sampling.take_until(end_tick)
+        return Ending(self.state.instances[first.instance].name, first.time)
+
+    def _run_op(self, code: int, i: int, o: int, k: int) -> None:
+        """One op of the table at tick k, as run_periods runs it."""
+        t = self.system.time_at(k)
+        if code == STEP:
+            status = self.li[i].raw.fmi2DoStep(self.li[i].component, t, self.h[i], 1)
+            if status > 1:
+                self.step_failed(i, k, o, status)
+        elif code == SET and self.history is None:
+            self.set_held(i, t)
+        elif code == SET:
+            self.set_from_history(i, t, o, k)
+        elif self.history is None:
+            self.get_held(i, t)
+        else:
+            self.get_shifting(i, t, k)
+
+    def _last_tick_at(self, time: float, earliest: int) -> int:
+        """The last tick at or before ``time`` (a tick within TICK_RESOLUTION of it is at it), not
+        before ``earliest`` nor after the stop."""
+        x = (time - self.system.start_time) / self.system.base_tick
+        k = round(x) if abs(x - round(x)) <= TICK_RESOLUTION else math.floor(x)
+        return min(max(int(k), earliest), self.system.stop_ticks)
 
     def _finish_run(self, c1: int) -> int:
         """At the stop: the samples due up to it (the last at the stop time itself)."""
-        self.tick = self.system.stop_ticks
-        self.sampling.take_until(self.tick)
+        self.state.tick = self.system.stop_ticks
+        self.sampling.take_until(self.state.tick)
         return c1

@@ -131,6 +131,7 @@ class Instance:
     ``fmi_version``, and gives ``_state_call`` and ``_release``."""
 
     fmi_version: str
+    start_time: float = 0.0  # s, the run's (set by setup_and_enter_initialization)
 
     def log_text(self) -> list[str]:
         return [str(line) for line in self.log]
@@ -173,6 +174,12 @@ class Instance:
     def apply_parameters(self, parameters: dict) -> None:
         for name, value in parameters.items():
             self.set_value(name, value)
+
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """The time the FMU ended the simulation at when its DoStep that returned ``status`` (in FMI
+        2.0 terms: fmi2Discard) was the FMU's own end, else None (the step failed). ``reported``:
+        the end time the compiled loop read from fmi3DoStep's outputs, when it did."""
+        return None
 
     def free(self) -> None:
         """Terminate (when the state allows) and free; never raises, so a run's own error or a

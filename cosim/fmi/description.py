@@ -1,6 +1,6 @@
 """What the model description of an FMU says, without loading its binary (no ctypes here): the
-FMI version, the FMI 2.0 scalar view of an FMI 3.0 FMU, whether it runs by Scheduled Execution,
-and the platform whose binaries this process loads.
+FMI version, the FMI 2.0 scalar view of an FMI 3.0 FMU, its interfaces (whether it runs by
+Co-Simulation, Model Exchange or Scheduled Execution), and the platform whose binaries this process loads.
 
 The master and its system files think in scalars of four types: ``arm.q[2]`` is a Real with a
 value reference of its own. An FMI 3.0 FMU has array variables (``q``, one value reference, a
@@ -131,6 +131,21 @@ def read_integer_limits(md, fmu_path) -> None:
 
 def is_fmi3(md) -> bool:
     return str(md.fmiVersion).startswith("3")
+
+
+# The interfaces the master runs an FMU through (cosim/model/integration.py chooses per instance)
+CO_SIMULATION, MODEL_EXCHANGE = "CoSimulation", "ModelExchange"
+
+
+def interfaces_of(md) -> list[str]:
+    """The interfaces of an FMU the master can run it through (Scheduled Execution counts as
+    Co-Simulation: it is stepped by the master alike)."""
+    out = []
+    if md.coSimulation is not None or getattr(md, "scheduledExecution", None) is not None:
+        out.append(CO_SIMULATION)
+    if md.modelExchange is not None:
+        out.append(MODEL_EXCHANGE)
+    return out
 
 
 def is_scheduled(md) -> bool:
@@ -356,3 +371,55 @@ def input_clocks(fmu_path) -> list[InputClock]:
     if problems:
         raise ValueError("; ".join(problems))
     return sorted(clocks, key=lambda c: c.priority)
+
+
+# ------------------------------------------------------------------- what the master cannot run
+# Found when a system file is loaded (cosim/model/system.py), each named in its one-pass error list,
+# so that nothing the master does not support ends in a traceback once the run has started.
+FMI_VERSIONS = ("2.", "3.")  # the FMI versions the master runs
+
+
+def version_problem(md) -> str | None:
+    """Why the master cannot run an FMU of this FMI version (FMI 1.0, ...), or None."""
+    version = str(md.fmiVersion)
+    if version.startswith(FMI_VERSIONS):
+        return None
+    return f"FMI {version}: the master runs FMI 2.0 and 3.0 FMUs only (fmpy's simulate_fmu runs FMI 1.0)"
+
+
+def binary_path(md, interface: str) -> str:
+    """The path inside the FMU of the binary this process loads for ``interface`` (CO_SIMULATION,
+    which for a Scheduled Execution FMU is its scheduled interface, or MODEL_EXCHANGE)."""
+    if interface == MODEL_EXCHANGE:
+        identifier = md.modelExchange.modelIdentifier
+    else:
+        identifier = (md.coSimulation or md.scheduledExecution).modelIdentifier
+    platform = PLATFORM if is_fmi3(md) else fmpy.platform  # FMI 3.0: x86_64-linux; FMI 2.0: linux64
+    return f"binaries/{platform}/{identifier}{fmpy.sharedLibraryExtension}"
+
+
+def binary_problem(names: list[str], md, interface: str) -> str | None:
+    """Why the FMU (the file names in its zip: ``names``) has no binary for this platform, or None."""
+    wanted = binary_path(md, interface)
+    if wanted in names:
+        return None
+    platforms = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+    sources = any(n.startswith("sources/") and n.endswith(".c") for n in names)
+    have = f"it has binaries for {', '.join(platforms)}" if platforms else "it has no binaries"
+    return (
+        f"no binary for this platform ({wanted} is missing; {have}"
+        + ("; it ships C sources, which the master does not compile" if sources else "")
+        + ")"
+    )
+
+
+def variable_problem(md, name: str) -> str | None:
+    """Why ``name`` (a scalar name of the master's view, ``q[2]`` for an element) is not in the
+    view although the FMU has such a variable: of an FMI 3.0 type the master does not handle yet
+    (Float32, Int8 .., Binary, Clock), or None (no such variable at all)."""
+    base = name.split("[", 1)[0]
+    for v in md.modelVariables:
+        if v.name in (name, base) and v.type not in SCALAR_TYPE_OF and v.causality != "independent":
+            known = ", ".join(SCALAR_TYPE_OF)
+            return f"{v.name!r} is an FMI 3.0 {v.type} variable: the master does not handle {v.type} yet (only {known})"
+    return None

@@ -29,7 +29,17 @@ from types import SimpleNamespace
 import numpy as np
 from fmpy.fmi3 import fmi3LogMessageCallback
 
-from .base import C_TYPES, ERROR, FMU_STATE_ARGUMENTS, INSTANCE_ONLY_CALLS, WARNING, Instance, LogLine3, short_status
+from .base import (
+    C_TYPES,
+    DISCARD,
+    ERROR,
+    FMU_STATE_ARGUMENTS,
+    INSTANCE_ONLY_CALLS,
+    WARNING,
+    Instance,
+    LogLine3,
+    short_status,
+)
 from .description import FMI3_TYPE_OF, PLATFORM, Element, scalar_view, start_values
 
 # the FMI 3.0 call behind each raw function the master calls by its FMI 2.0 name (for error reports)
@@ -135,8 +145,9 @@ def open_library3(path: Path | str) -> ctypes.CDLL:
     return dll
 
 
-def library_path(unzip_dir: str | Path, md) -> Path:
-    interface = md.coSimulation or md.scheduledExecution
+def library_path(unzip_dir: str | Path, md, interface=None) -> Path:
+    """The binary of ``interface`` (by default the FMU's Co-Simulation or Scheduled Execution one)."""
+    interface = interface or md.coSimulation or md.scheduledExecution
     return Path(unzip_dir) / "binaries" / PLATFORM / f"{interface.modelIdentifier}.so"
 
 
@@ -193,6 +204,7 @@ class ScalarFunctions:
     def reset(self) -> None:
         """Back to the start values (after fmi3Reset)."""
         self.last_set = {vr: list(values) for vr, values in self.starts.items()}
+        self.ended: float | None = None  # the time the FMU ended the simulation at (do_step)
 
     def plan(self, direction: str, stype: str, vrs, n: int) -> _Plan:
         """The plan of a ``direction`` ("Get" or "Set") of the scalars ``vrs[:n]`` of type ``stype``."""
@@ -271,10 +283,16 @@ class ScalarFunctions:
         return set_scalars
 
     def do_step(self, instance, t: float, h: float, no_set_prior: int) -> int:
+        """fmi3DoStep; the FMU ending the simulation (terminateSimulation) is said as FMI 2.0 says it,
+        fmi2Discard, its time (lastSuccessfulTime) kept in ``ended``."""
         event, terminate, early, last = self._flags
-        return self.dll.fmi3DoStep(
+        status = self.dll.fmi3DoStep(
             instance, t, h, bool(no_set_prior), byref(event), byref(terminate), byref(early), byref(last)
         )
+        if status <= WARNING and terminate.value:
+            self.ended = last.value
+            return DISCARD
+        return status
 
 
 @dataclass(frozen=True, eq=False)
@@ -314,7 +332,7 @@ class Instance3(Instance):
         self.variables, where = scalar_view(md, structural)
         self.log: deque[LogLine3] = deque(maxlen=log_lines)
         self.log_count = 0
-        self.dll = open_library3(library_path(unzip_dir, md))
+        self.dll = open_library3(self._library(unzip_dir, md))
         self._logger = fmi3LogMessageCallback(self._on_log)
         resources = (Path(unzip_dir) / "resources").as_posix() + "/"
         self.component = self._instantiate(resources.encode(), logging_on)
@@ -326,6 +344,10 @@ class Instance3(Instance):
         self.freed = False
 
     instantiate_function = "fmi3InstantiateCoSimulation"
+
+    def _library(self, unzip_dir: str, md) -> Path:
+        """The binary this instance loads (another interface's subclass: that interface's)."""
+        return library_path(unzip_dir, md)
 
     def _instantiate(self, resources: bytes, logging_on: bool):
         """The instance handle (NULL if refused); another interface's subclass instantiates for it.
@@ -381,15 +403,23 @@ class Instance3(Instance):
                 "would not have the sizes the system file gives them",
             )
 
-    def setup_and_enter_initialization(self, stop_time: float) -> None:
+    def setup_and_enter_initialization(self, stop_time: float, start_time: float = 0.0) -> None:
+        self.start_time = start_time
         self.check(
-            self.dll.fmi3EnterInitializationMode(self.component, False, 0.0, 0.0, True, stop_time),
+            self.dll.fmi3EnterInitializationMode(self.component, False, 0.0, start_time, True, stop_time),
             "fmi3EnterInitializationMode",
-            0.0,
+            start_time,
         )
 
     def exit_initialization(self) -> None:
-        self.check(self.dll.fmi3ExitInitializationMode(self.component), "fmi3ExitInitializationMode", 0.0)
+        self.check(self.dll.fmi3ExitInitializationMode(self.component), "fmi3ExitInitializationMode", self.start_time)
+
+    def ended_at(self, status: int, reported: float | None = None) -> float | None:
+        """terminateSimulation: the FMU ended the simulation at lastSuccessfulTime (FMI 3.0 section
+        4.2.1), read by the translation's DoStep or (``reported``) by the compiled loop."""
+        if status != DISCARD:
+            return None
+        return reported if reported is not None else self.functions.ended
 
     def reset(self) -> None:
         self.check(self.dll.fmi3Reset(self.component), "fmi3Reset", 0.0)

@@ -45,7 +45,6 @@ from .description import ASKED_CLOCKS, InputClock, input_clocks, is_scheduled
 from .fmi3 import Instance3
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
-START_TIME = 0.0  # the master's runs start at 0 (Instance3.setup_and_enter_initialization)
 
 PROTOTYPES_SE = {
     "fmi3InstantiateScheduledExecution": (
@@ -64,9 +63,9 @@ INTERVAL_NOT_YET_KNOWN, INTERVAL_UNCHANGED, INTERVAL_CHANGED = 0, 1, 2  # fmi3In
 class ClockTicks:
     """When one clock ticks next (``time``), and what it is told after a tick or an interval."""
 
-    def __init__(self, clock: InputClock, triggers: Sequence[float] = ()):
+    def __init__(self, clock: InputClock, triggers: Sequence[float] = (), start_time: float = 0.0):
         self.clock = clock
-        self.base, self.interval, self.index = START_TIME + clock.shift, clock.interval, 0  # periodic
+        self.base, self.interval, self.index = start_time + clock.shift, clock.interval, 0  # periodic
         self.next = math.inf  # aperiodic: the announced tick
         self.triggers = sorted(triggers)
         self.last: float | None = None
@@ -115,8 +114,10 @@ class Scheduler:
         self.window = TIME_WINDOW * min(constant) if constant else None
         self.reset()
 
-    def reset(self) -> None:
-        self.ticks = [ClockTicks(c, self.triggers.get(c.name, ())) for c in self.clocks]
+    def reset(self, start_time: float = 0.0) -> None:
+        """Before a run from ``start_time`` (the instance's setup_and_enter_initialization)."""
+        self.start_time = start_time
+        self.ticks = [ClockTicks(c, self.triggers.get(c.name, ()), start_time) for c in self.clocks]
         self.started = False
         self.activations = {c.name: array("d") for c in self.clocks}
 
@@ -128,9 +129,9 @@ class Scheduler:
                 status = self.get_shifts(component, byref(c_uint32(self.clocks[k].vr)), 1, byref(shift))
                 if status > WARNING:
                     return status
-                self.ticks[k].base = START_TIME + shift.value
+                self.ticks[k].base = self.start_time + shift.value
         self.started = True
-        return self._ask(component, START_TIME)
+        return self._ask(component, self.start_time)
 
     def _ask(self, component, now: float) -> int:
         """The FMU's intervals of its fixed, tunable, changing and countdown clocks, at ``now``."""
@@ -201,6 +202,10 @@ class ScheduledInstance(Instance3):
         return self.dll.fmi3InstantiateScheduledExecution(
             *self._instantiation_arguments(resources, logging_on), None, self._logger, None, None, None
         )
+
+    def setup_and_enter_initialization(self, stop_time: float, start_time: float = 0.0) -> None:
+        super().setup_and_enter_initialization(stop_time, start_time)
+        self.scheduler.reset(start_time)  # the clocks count from the run's start time
 
     @property
     def activations(self) -> dict[str, array]:

@@ -5,7 +5,8 @@ everything a run needs and nothing about how a particular tool runs it::
 
     name = "draw_m"
     description = "..."
-    stop_time = 22.0          # s
+    start_time = 0.0          # s (optional; default 0, for a one-FMU system its default experiment's)
+    stop_time = 22.0          # s; stop_time - start_time is a whole number of every step
     base_tick = 2e-4          # s; every step and the record interval are whole multiples of it
     algorithm = "gauss-seidel"   # or "jacobi"
     extrapolation = "zoh"        # or "linear", "quadratic" (Real inputs: mean over the target's
@@ -26,7 +27,7 @@ everything a run needs and nothing about how a particular tool runs it::
     from = "drive1.tau"       # "instance.variable"; a whole array connects element by element
     to = "arm.tau[1]"
 
-    [record]
+    [record]                  # optional: without it (or its variables) every output of every instance
     interval = 1e-3           # s, a whole multiple of the step of every recorded instance
     variables = ["arm.q", "arm.E_total"]
 
@@ -43,6 +44,7 @@ import math
 import os
 import struct
 import tomllib
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +53,10 @@ from fmpy.model_description import ModelDescription, ScalarVariable
 
 # Bare FMU names resolve in FMU_DIR (see locations.py: the checkout's fmus/ or the package's own).
 from ..fmi.description import (
+    CO_SIMULATION,
+    MODEL_EXCHANGE,
     VALUE_TYPES,
+    binary_problem,
     converts,
     fmi2_variables,
     input_clocks,
@@ -61,8 +66,11 @@ from ..fmi.description import (
     read_integer_limits,
     scalar_variables,
     structural_parameters,
+    version_problem,
 )
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
+from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
+from .integration import SolverSettings, interfaces_of, read_interface
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str | bytes  # a parameter value, typed as its variable
@@ -71,6 +79,7 @@ EXTRAPOLATIONS = ("zoh", "linear", "quadratic")
 TOP_KEYS = {
     "name",
     "description",
+    "start_time",
     "stop_time",
     "base_tick",
     "algorithm",
@@ -82,7 +91,17 @@ TOP_KEYS = {
     "record",
     "checkpoint",
 }
-INSTANCE_KEYS = {"name", "fmu", "step", "step_ticks", "parameters", "description", "isolate", "clock_triggers"}
+INSTANCE_KEYS = {
+    "name",
+    "fmu",
+    "step",
+    "step_ticks",
+    "parameters",
+    "description",
+    "isolate",
+    "clock_triggers",
+    *INTEGRATION_KEYS,
+}
 # What a system file gives a parameter of each type: a number (a float is rounded to a Float32's
 # nearest value, as an FMU's start is), an integer in the type's range, true or false, a text, a
 # Binary's bytes in hexadecimal ("0102a0" or "0x0102a0"), an Enumeration's item name or value.
@@ -160,6 +179,8 @@ class Instance:
     step_ticks: int
     parameters: dict[str, Value]  # scalar name -> value (already type-checked)
     isolate: bool = False  # run in a worker process of its own (cosim/fmi/isolation.py)
+    # run as Model Exchange with this solver (cosim/model/integration.py)
+    model_exchange: SolverSettings | None = None
     # Scheduled Execution: triggered clock name -> the times [s] the master's trigger fires it
     clock_triggers: dict[str, tuple[float, ...]] = field(default_factory=dict)
 
@@ -184,7 +205,7 @@ class System:
     name: str
     description: str
     base_tick: float  # s
-    stop_ticks: int
+    stop_ticks: int  # base ticks from the start time to the stop time
     algorithm: str
     extrapolation: str
     fmus: dict[str, Fmu]  # name -> Fmu
@@ -194,10 +215,15 @@ class System:
     record: list[tuple[str, str]]  # [(instance, scalar variable)]
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
+    start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
 
     @property
     def stop_time(self) -> float:
-        return self.stop_ticks * self.base_tick
+        return self.time_at(self.stop_ticks)
+
+    def time_at(self, tick: int) -> float:
+        """The time of base tick ``tick``, counted from the start time, never accumulated."""
+        return self.start_time + tick * self.base_tick
 
     def step_size(self, instance: str) -> float:
         return self.instances[instance].step_ticks * self.base_tick
@@ -286,9 +312,12 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
     except Exception as exc:  # noqa: BLE001 - any unreadable FMU is reported the same way
         chk.error(where, f"{path} is not a readable FMU: {exc}")
         return None
+    if problem := version_problem(md):
+        chk.error(where, f"{path.name}: {problem}")
+        return None
     read_integer_limits(md, path)
-    if md.coSimulation is None and not is_scheduled(md):
-        chk.error(where, f"{path} has no Co-Simulation (or FMI 3.0 Scheduled Execution) interface")
+    if not interfaces_of(md):
+        chk.error(where, f"{path} has no Co-Simulation, Model Exchange or FMI 3.0 Scheduled Execution interface")
         return None
     if is_scheduled(md):
         try:
@@ -296,16 +325,26 @@ def _read_fmu(name: str, path_text: str, where: str, chk: _Checker, system_dir: 
         except ValueError as exc:
             chk.error(where, f"{path}: the master cannot schedule it: {exc}")
             return None
-    # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
-    try:
+    problems = []
+    try:  # an FMI 3.0 FMU's arrays are seen element by element (q[1], ...), as FMI 2.0 names them
         variables = scalar_variables(md) if is_fmi3(md) else fmi2_variables(md)
     except ValueError as exc:  # an array's size unknown (a structural parameter without a start)
-        chk.error(where, f"{path.name}: {exc}")
+        problems.append(str(exc))
+    for problem in problems:
+        chk.error(where, f"{path.name}: {problem}")
+    if problems:
         return None
     return Fmu(name=name, path=path, md=md, variables=variables, arrays=_split_fmu_arrays(variables))
 
 
 SETTABLE = ("parameter", "structuralParameter", "input")  # causalities a system file gives values
+
+
+def _binary_problem(fmu: Fmu, model_exchange: bool) -> str | None:
+    """Why this process cannot load the FMU's binary of the interface an instance uses, or None."""
+    with zipfile.ZipFile(fmu.path) as z:
+        names = z.namelist()
+    return binary_problem(names, fmu.md, MODEL_EXCHANGE if model_exchange else CO_SIMULATION)
 
 
 def _parameters(inst: str, fmu: Fmu, given: dict, where: str, chk: _Checker, system_dir: Path) -> dict:
@@ -460,6 +499,12 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             if fmu
             else {}
         )
+        model_exchange = fmu and read_interface(
+            spec, fmu.md, fmu.path.name, lambda key, message, where=where: chk.error(f"{where} field {key!r}", message)
+        )
+        if fmu and (problem := _binary_problem(fmu, model_exchange is not None)):
+            chk.error(f"{where} field 'fmu'", f"{fmu.path.name}: {problem}")
+            fmu = None
         if fmu is None or step_ticks is None:
             instances[name] = None  # known name, unusable: later checks skip it quietly
             continue
@@ -477,9 +522,36 @@ def _load_instances(raw: dict, fmus: dict, base_tick, chk: _Checker, system_dir:
             step_ticks=step_ticks,
             parameters=params,
             isolate=isolate is True,
+            model_exchange=model_exchange,
             clock_triggers=triggers,
         )
+    _check_once_per_process(instances, chk)
     return instances
+
+
+def _check_once_per_process(instances: dict, chk: _Checker) -> None:
+    """An FMU that can be instantiated only once per process (canBeInstantiatedOnlyOncePerProcess)
+    used by more than one instance of the interface: named, as the master instantiates all of them
+    in its process."""
+    first: dict[tuple[str, bool], str] = {}
+    for k, (name, inst) in enumerate(instances.items()):
+        if inst is None:
+            continue
+        md = inst.fmu.md
+        interface = md.modelExchange if inst.model_exchange is not None else md.coSimulation
+        if interface is None or not getattr(interface, "canBeInstantiatedOnlyOncePerProcess", False):
+            continue
+        key = (str(inst.fmu.path), inst.model_exchange is not None)
+        if inst.isolate:  # in a worker process of its own
+            continue
+        if key in first:
+            chk.error(
+                f"instance[{k}] ({name}) field 'fmu'",
+                f"{inst.fmu.path.name} can be instantiated only once per process "
+                f"(canBeInstantiatedOnlyOncePerProcess) and instance {first[key]} uses it: give this "
+                "one isolate = true (a worker process of its own)",
+            )
+        first.setdefault(key, name)
 
 
 def _clock_triggers(given, fmu: Fmu, where: str, base_tick, chk: _Checker) -> dict:
@@ -551,6 +623,12 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is already driven by {driven[(di, dv)]}")
             elif dv in instances[di].parameters:
                 chk.error(f"{where} field 'to'", f"{di}.{dv} is connected and also given in parameters")
+            elif instances[di].model_exchange and d.variability != "continuous":  # FMI: set in event mode
+                chk.error(
+                    f"{where} field 'to'",
+                    f"{di}.{dv} is a {d.variability} input of a Model Exchange instance: not supported "
+                    "(FMI sets such an input in event mode only)",
+                )
             else:
                 driven[(di, dv)] = f"{si}.{sv}"
                 connections.append(Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type))
@@ -576,6 +654,9 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
     spec = raw.get("record", {})
     for key in sorted(set(spec) - {"interval", "variables"}):
         chk.error(f"record field {key!r}", "unknown field (allowed: interval, variables)")
+    if "variables" not in spec:  # a newcomer's system: every output of every instance
+        record = _every_output(instances)
+        return record, _record_ticks(spec, record, instances, base_tick, chk)
     names = spec.get("variables", [])
     record = []
     if not isinstance(names, list):
@@ -587,6 +668,24 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
             for v in ep[1]:
                 if (ep[0], v) not in record:
                     record.append((ep[0], v))
+    return record, _record_ticks(spec, record, instances, base_tick, chk)
+
+
+def _every_output(instances: dict) -> list[tuple[str, str]]:
+    """(instance, variable) of every recordable output (not a String), instance by instance in
+    file order, each instance's in its FMU's order."""
+    return [
+        (name, v.name)
+        for name, inst in instances.items()
+        if inst
+        for v in inst.fmu.variables.values()
+        if v.causality == "output" and v.type in PY_TYPES and v.type != "String"
+    ]
+
+
+def _record_ticks(spec: dict, record: list, instances: dict, base_tick, chk: _Checker) -> int | None:
+    """The record interval in base ticks: given, else the least common multiple of the recorded
+    instances' steps."""
     interval = spec.get("interval")
     ticks = None
     if interval is None:
@@ -603,7 +702,7 @@ def _load_record(raw: dict, instances: dict, base_tick, chk: _Checker):
                     f"{inst} ({instances[inst].step_ticks * base_tick!r} s): recorded values must be "
                     "taken where the instance is at a communication point",
                 )
-    return record, ticks
+    return ticks
 
 
 def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
@@ -634,13 +733,14 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval (values),
+    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
+    (values),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
     isolate [instance or "*"]."""
     if not overrides:
         return raw
-    for key in ("stop_time", "base_tick", "algorithm", "extrapolation"):
+    for key in ("start_time", "stop_time", "base_tick", "algorithm", "extrapolation"):
         if overrides.get(key) is not None:
             raw[key] = overrides[key]
     if overrides.get("record_interval") is not None:
@@ -669,17 +769,107 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     return raw
 
 
+def default_experiment(md) -> dict[str, float]:
+    """The FMU's <DefaultExperiment> as numbers: the attributes it gives of startTime, stopTime,
+    stepSize and tolerance (an unreadable one left out: the master's default then)."""
+    out = {}
+    experiment = md.defaultExperiment
+    for key in ("startTime", "stopTime", "stepSize", "tolerance"):
+        try:
+            value = float(getattr(experiment, key))
+        except (TypeError, ValueError, AttributeError):
+            continue
+        if math.isfinite(value):
+            out[key] = value
+    return out
+
+
+def _start_time(raw: dict, instances: dict, chk: _Checker) -> float:
+    """The system's start time: its field, else for a system of one FMU that FMU's default
+    experiment's startTime, else 0."""
+    if "start_time" in raw:
+        value = raw["start_time"]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            chk.error("field 'start_time'", f"{value!r} is not a number of seconds")
+            return 0.0
+        return float(value)
+    fmus = {str(i.fmu.path): i.fmu for i in instances.values() if i}
+    if len(fmus) == 1 and len(instances) == 1:
+        return default_experiment(next(iter(fmus.values())).md).get("startTime", 0.0)
+    return 0.0
+
+
+def _stop_ticks(raw: dict, start_time: float, base_tick, chk: _Checker) -> int | None:
+    """The base ticks from the start time to stop_time (a whole number of them)."""
+    stop = raw.get("stop_time")
+    if isinstance(stop, bool) or not isinstance(stop, (int, float)) or not math.isfinite(stop):
+        chk.error("field 'stop_time'", f"{stop!r} is not a number of seconds")
+        return None
+    if not stop > start_time:
+        chk.error("field 'stop_time'", f"{stop!r} s is not after start_time = {start_time!r} s")
+        return None
+    if base_tick is None:
+        return None
+    n = (stop - start_time) / base_tick
+    if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 1:
+        chk.error(
+            "field 'stop_time'",
+            f"{stop!r} s is {stop - start_time!r} s after start_time = {start_time!r} s: not a whole multiple "
+            f"of base_tick = {base_tick!r} s ({n:.6g} ticks)",
+        )
+        return None
+    return int(round(n))
+
+
+# A lone FMU's run where its <DefaultExperiment> says nothing (fmpy's simulate_fmu's defaults)
+DEFAULT_DURATION = 1.0  # s after the start time
+DEFAULT_STEPS = 500  # communication steps over the run when the FMU gives no stepSize
+
+
+def lone_fmu_system(fmu: Path) -> dict:
+    """The system description of an FMU run alone over its default experiment: start, stop and
+    step from <DefaultExperiment> (DEFAULT_DURATION and DEFAULT_STEPS where it gives none), the
+    stop moved up to a whole number of steps, every output recorded. Nothing is checked here: the
+    description is validated as a system file is."""
+    try:
+        experiment = default_experiment(read_model_description(str(fmu)))
+    except Exception:  # noqa: BLE001 - an unreadable FMU is reported by the validation alike
+        experiment = {}
+    start = experiment.get("startTime", 0.0)
+    stop = experiment.get("stopTime", start + DEFAULT_DURATION)
+    step = experiment.get("stepSize") or (stop - start) / DEFAULT_STEPS
+    if stop > start and step > 0:
+        steps = (stop - start) / step
+        whole = round(steps) if abs(steps - round(steps)) <= 1e-9 * max(1.0, steps) else math.ceil(steps)
+        stop = start + max(whole, 1) * step
+    return {
+        "name": fmu.stem,
+        "description": f"{fmu.name} alone over its default experiment",
+        "start_time": start,
+        "stop_time": stop,
+        "base_tick": step,
+        "instance": [{"name": fmu.stem, "fmu": str(fmu), "step": step}],
+    }
+
+
 def load_system(path: PathLike, overrides: dict | None = None) -> System:
-    """Read, override and validate a system file; raise SystemFileError listing every problem."""
+    """Read, override and validate a system file (or, for a path to an .fmu, the system of that FMU
+    alone over its default experiment: ``lone_fmu_system``); raise SystemFileError listing every
+    problem."""
     path = Path(path)
     chk = _Checker(path)
-    try:
-        with open(path, "rb") as f:
-            raw = tomllib.load(f)
-    except FileNotFoundError:
-        raise SystemFileError(path, [f"{path}: no such system file"]) from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SystemFileError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
+    if path.suffix.lower() == ".fmu":
+        if not path.is_file():
+            raise SystemFileError(path, [f"{path}: no such FMU"])
+        raw = lone_fmu_system(path.resolve())
+    else:
+        try:
+            with open(path, "rb") as f:
+                raw = tomllib.load(f)
+        except FileNotFoundError:
+            raise SystemFileError(path, [f"{path}: no such system file"]) from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SystemFileError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
     raw = apply_overrides(raw, overrides)
     for p in raw.pop("_override_problems", []):
         chk.error("command line", p)
@@ -706,7 +896,8 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
 
-    stop_ticks = chk.ticks("field 'stop_time'", raw.get("stop_time"), base_tick)
+    start_time = _start_time(raw, instances, chk)
+    stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
     usable = [i for i in instances.values() if i]
     if stop_ticks:
         for inst in usable:
@@ -733,6 +924,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         record=record,
         order=order,
         checkpoint_ticks=checkpoint_ticks,
+        start_time=start_time,
     )
 
 

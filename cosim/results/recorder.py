@@ -101,8 +101,16 @@ class Recorder:
     variable)] every ``interval_ticks``, in one buffer allocated for the whole run at ``start``,
     typed: ``types`` the variables' master types (all Real when not given)."""
 
-    def __init__(self, variables: list[tuple[str, str]], interval_ticks: int, row_time: float = 0.0, types=None):
+    def __init__(
+        self,
+        variables: list[tuple[str, str]],
+        interval_ticks: int,
+        row_time: float = 0.0,
+        types=None,
+        start_time: float = 0.0,
+    ):
         self.variables = [tuple(v) for v in variables]
+        self.start_time = start_time  # s: the time of row 0
         self.interval_ticks = interval_ticks
         self.columns = [f"{i}.{v}" for i, v in self.variables]
         self.types = list(types) if types else ["Real"] * len(self.columns)
@@ -114,7 +122,13 @@ class Recorder:
     @classmethod
     def for_system(cls, system) -> Recorder:
         """The recorder of the system file's [record] section."""
-        return cls(system.record, system.record_ticks, system.record_ticks * system.base_tick, recorded_types(system))
+        return cls(
+            system.record,
+            system.record_ticks,
+            system.record_ticks * system.base_tick,
+            recorded_types(system),
+            system.start_time,
+        )
 
     def start(self, columns: list[str], rows: int, row_time: float) -> None:
         self.data = blank(np.zeros(rows, self.dtype), self.types)
@@ -140,7 +154,7 @@ class Recorder:
 
     @property
     def time(self) -> np.ndarray:
-        return np.arange(self.rows) * self.row_time
+        return self.start_time + np.arange(self.rows) * self.row_time
 
     def table(self) -> dict:
         """Recorded signals so far: {"time": array, "inst.var": array, ...}."""

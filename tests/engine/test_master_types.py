@@ -20,7 +20,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Slave
 
 from cosim.engine.checkpoint import Checkpoint
-from cosim.engine.master import Master
+from cosim.api import master_for
 from cosim.model.system import SystemFileError, load_system
 from cosim.results.recorder import read_csv
 from cosim.results.stream import SIGNALS, read_signals, signals_table, texts_path, write_mat
@@ -207,7 +207,7 @@ def runs(fmu, tmp_path_factory):
     out = {}
     for engine in ("python", "native"):
         folder = tmp_path_factory.mktemp(engine)
-        master = Master(load_system(write(folder)), out_dir=folder / "out", engine=engine)
+        master = master_for(load_system(write(folder)), out_dir=folder / "out", engine=engine)
         result = master.run()
         assert result.status == "complete" and master.engine_used == engine
         out[engine] = (result.table, folder / "out")
@@ -286,7 +286,7 @@ def test_the_structural_parameter_sizes_ramp_in_configuration_mode(fmu, tmp_path
     assert system.instances["b"].fmu.expand("ramp") == ["ramp[1]", "ramp[2]", "ramp[3]"]  # b keeps n's start
     expected = reference_rows(n)
     for engine in ("python", "native"):
-        table = Master(system, engine=engine).run().table
+        table = master_for(system, engine=engine).run().table
         for i in range(1, n + 1):
             assert same(table[f"a.ramp[{i}]"], expected[f"a.ramp[{i}]"]), (engine, i)
         assert f"a.ramp[{n + 1}]" not in table
@@ -301,11 +301,11 @@ def test_a_resumed_run_keeps_every_type_bitwise(fmu, tmp_path):
     resumed run's results equal an uninterrupted one's, every column."""
     whole_dir, cut_dir = tmp_path / "whole", tmp_path / "cut"
     system = load_system(write(tmp_path, checkpoint=0.002))
-    whole = Master(system, out_dir=whole_dir).run().table
-    Master(system, out_dir=cut_dir).run()
+    whole = master_for(system, out_dir=whole_dir).run().table
+    master_for(system, out_dir=cut_dir).run()
     ckpt = Checkpoint.load(cut_dir)
     assert ckpt.arrays["values.String"].dtype == np.uint8 and ckpt.time > 0
-    resumed = Master(system, out_dir=cut_dir, resume=ckpt).run().table
+    resumed = master_for(system, out_dir=cut_dir, resume=ckpt).run().table
     for name, column in whole.items():
         assert column.dtype == resumed[name].dtype
         assert same(resumed[name], list(column)), name

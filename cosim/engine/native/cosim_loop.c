@@ -157,16 +157,23 @@ static int set_group(const CosimTransfer *g) {
     return put_inputs(g);
 }
 
-/* fmi2DoStep, or fmi3DoStep (its event, termination and early-return outputs unread: see
- * cosim_do_step3_fn). */
-static int do_step(const CosimLoop *L, int32_t i, double t, double h) {
+/* fmi2DoStep, or fmi3DoStep (its event and early-return outputs unread: see cosim_do_step3_fn).
+ * An FMI 3.0 FMU ending the simulation is said as FMI 2.0 says it, fmi2Discard, with `ended` and
+ * the time in the state, so that the master tells it from a failed step. */
+static int do_step(const CosimLoop *L, CosimState *s, int32_t i, double t, double h) {
     if (L->convention && L->convention[i] == COSIM_FMI3) {
-        bool event_handling_needed, terminate, early_return;
-        double last_successful_time;
+        bool event_handling_needed, terminate = false, early_return;
+        double last_successful_time = t + h;
         /* stored as cosim_do_step_fn; cast back to its own type through the generic one */
         const cosim_do_step3_fn step3 = (cosim_do_step3_fn)(void (*)(void))L->do_step[i];
-        return step3(L->components[i], t, h, true, &event_handling_needed, &terminate, &early_return,
-                     &last_successful_time);
+        const int status = step3(L->components[i], t, h, true, &event_handling_needed, &terminate, &early_return,
+                                 &last_successful_time);
+        if (status <= 1 && terminate) {
+            s->ended = 1;
+            s->end_time = last_successful_time;
+            return 2; /* fmi2Discard */
+        }
+        return status;
     }
     return L->do_step[i](L->components[i], t, h, 1);
 }
@@ -323,13 +330,13 @@ static int room_for_period(const CosimLoop *L, int64_t base) {
 
 /* The ops at one tick; returns the failing status or 0. */
 static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, int64_t level) {
-    const double t = (double)tick * L->dt;
+    const double t = L->start_time + (double)tick * L->dt;
     for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++) {
         const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
         int status = 0;
         switch (code) {
         case COSIM_STEP:
-            status = do_step(L, i, t, (double)L->step_ticks[i] * L->dt);
+            status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
             if (status > 1) return fail(s, status, code, i, -1, tick);
             break;
         case COSIM_SET:
@@ -433,6 +440,7 @@ static const CosimFieldLayout LAYOUT[] = {
     LOOP(samplers),
     LOOP(n_samplers),
     LOOP(history),
+    LOOP(start_time),
     LAYOUT_STRUCT(CosimState),
     STATE(tick),
     STATE(status),
@@ -440,7 +448,8 @@ static const CosimFieldLayout LAYOUT[] = {
     STATE(instance),
     STATE(group),
     STATE(sampler),
-    STATE(unused),
+    STATE(ended),
+    STATE(end_time),
 };
 
 const CosimFieldLayout *cosim_struct_layout(int64_t *count) {
@@ -461,6 +470,8 @@ int64_t cosim_run_periods(const CosimLoop *L, int64_t c0, int64_t c1, double max
     s->instance = -1;
     s->group = -1;
     s->sampler = -1;
+    s->ended = 0;
+    s->end_time = 0.0;
     for (int64_t c = c0; c < c1; c++) {
         const int64_t base = c * L->period;
         const int64_t level = L->history ? (c < L->history->levels ? c : L->history->levels - 1) : 0;
