@@ -19,8 +19,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi3 import FMU3Slave
 
-from cosim.engine.checkpoint import Checkpoint
 from cosim.api import master_for
+from cosim.engine.checkpoint import Checkpoint
 from cosim.model.system import SystemFileError, load_system
 from cosim.results.recorder import read_csv
 from cosim.results.stream import SIGNALS, read_signals, signals_table, texts_path, write_mat
