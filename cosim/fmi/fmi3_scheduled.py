@@ -180,17 +180,11 @@ class ScheduledInstance(Instance3):
     instantiate_function = "fmi3InstantiateScheduledExecution"
 
     def __init__(
-        self,
-        name: str,
-        unzip_dir: str,
-        md,
-        log_lines: int | None = 20,
-        logging_on: bool = False,
-        clock_triggers: dict[str, Sequence[float]] | None = None,
-        structural: dict[str, int] | None = None,
+        self, name: str, unzip_dir: str, md, *args, clock_triggers: dict[str, Sequence[float]] | None = None, **kw
     ):
+        """Instance3's arguments, and ``clock_triggers``: the times each triggered clock fires."""
         clocks = input_clocks(unzip_dir)
-        super().__init__(name, unzip_dir, md, log_lines, logging_on, structural)
+        super().__init__(name, unzip_dir, md, *args, **kw)
         self.scheduler = Scheduler(self, clocks, clock_triggers or {})
         self.fn["DoStep"] = self.raw.fmi2DoStep = self.scheduler.step
 
