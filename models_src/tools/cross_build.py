@@ -220,8 +220,12 @@ def cross_build(
     models = [spec.load_model(d) for d in model_dirs()]
     natives = native_builds(build)
     wanted = {2: platforms, 3: PLATFORMS3.values() if platforms3 is None else platforms3}
+
+    def versions(m: spec.Model) -> list[NativeBuild]:  # a model's builds: FMI 3.0 only for FMI 3.0's own types
+        return [natives[v] for v in m.fmi_versions]
+
     for m in models:
-        for native in natives.values():
+        for native in versions(m):
             gen, lib = native.of(m)
             if not (gen / "variables.h").exists() or not lib.exists():
                 raise SystemExit(
@@ -230,15 +234,15 @@ def cross_build(
                 )
     work = [
         Job(m, p, native.of(m)[0], native.platforms_dir / p.folder / f"{m.name}{p.suffix}", native.version)
-        for native in natives.values()
         for m in models
+        for native in versions(m)
         for p in wanted[native.version]
     ]
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         for line in pool.map(Job.build, work):
             print(line, flush=True)
     for m in models:
-        for native in natives.values():
+        for native in versions(m):
             gen, lib = native.of(m)
             extra = {j.platform.folder: j.output for j in work if j.model is m and j.fmi_version == native.version}
             if native.version == 2:

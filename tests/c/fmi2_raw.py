@@ -340,10 +340,11 @@ def fmi3_run_arguments(md, binary: str, steps: int) -> list[str]:
     """<binary> <token> <step size> <steps> <vr:n,...> [vr:start,... ...], as tests/c/fmi3_run.c takes
     them from an FMI 3.0 model description: every Float64 printed (arrays whole), every Float64 input
     driven around its start values."""
-    from cosim.fmi.description import start_values
+    from cosim.fmi.description import dimensions, start_values
 
     floats = [v for v in md.modelVariables if v.type == "Float64" and v.causality != "independent"]
-    size = {v.valueReference: int(v.dimensions[0].start) if v.dimensions else 1 for v in floats}
+    # every element of an array (of any dimension, or sized by a structural parameter's start)
+    size = {v.valueReference: math.prod(dimensions(md, v)) for v in floats}
     starts = start_values(md)
     args = [
         str(binary),

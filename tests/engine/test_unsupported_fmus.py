@@ -7,11 +7,10 @@ copy of one of the project's FMUs changed as another tool's FMU may differ:
 - an FMI 1.0 FMU (the master calls FMI 2.0 and 3.0 functions);
 - no binary for this platform (FMI 2.0 and 3.0 platform names; here C sources only, the master
   does not compile sources), where instantiating would fail to load a library;
-- an FMI 3.0 array sized by a structural parameter (the master's scalar view needs the sizes);
-- an FMI 3.0 variable of a type the master does not handle yet (Float32, ...), named in a
-  connection, a parameter or the recording;
 - a Scheduled Execution FMU with a clock the scheduler cannot run (here: one without a priority);
 - an FMU that can be instantiated only once per process, used by two instances (unless isolated).
+Arrays sized by a structural parameter and FMI 3.0's other types (Float32, ...) were cases here
+until the master took them (tests/engine/test_master_types.py).
 """
 
 from __future__ import annotations
@@ -58,23 +57,6 @@ def unsupported_fmus(tmp_path) -> dict[str, str]:
             tmp_path / "NoBinary3.fmu",
             drop=(f"binaries/{PLATFORM}/",),
         ),
-        "structural": edited_fmu(
-            fmu_path("fmi3/MRobotArm"),
-            tmp_path / "Structural.fmu",
-            [
-                (
-                    r'(<Float64 name="Jr")',
-                    r'<UInt64 name="n" valueReference="999" causality="structuralParameter" '
-                    r'variability="fixed" start="3" />\n    \1',
-                ),
-                (r'(name="Jr"[^>]*>\s*)<Dimension start="3" />', r'\1<Dimension valueReference="999" />'),
-            ],
-        ),
-        "float32": edited_fmu(
-            fmu_path("fmi3/TestSignal"),
-            tmp_path / "Float32.fmu",
-            [(r'<Float64 name="y" (.*?) />', r'<Float32 name="y" \1 />')],
-        ),
         "clocks": edited_fmu(
             fmu_path("fmi3/scheduled/TestCounter"),
             tmp_path / "NoPriority.fmu",
@@ -94,18 +76,14 @@ def every_case_system(tmp_path):
         _instance("old", fmus["fmi1"])
         + _instance("nobin", fmus["no_binary2"])
         + _instance("nobin3", fmus["no_binary3"])
-        + _instance("structural", fmus["structural"])
-        + _instance("f32", fmus["float32"])
-        + _instance("f32_param", fmus["float32"], extra="parameters = { y = 1.0 }\n")
         + _instance("sched", fmus["clocks"], step=0.001)
         + _instance("once_a", fmus["once"])
         + _instance("once_b", fmus["once"])
         + _instance("once_isolated", fmus["once"], extra="isolate = true\n")
         + _instance("sig", fmu_path("TestSignal"))
-        + '\n[[connection]]\nfrom = "f32.y"\nto = "once_a.u"\n'
     )
     return write_system(
-        tmp_path, body, stop_time=0.1, base_tick=0.001, record=["sig.y", "f32.y"], interval=0.01, name="unsupported"
+        tmp_path, body, stop_time=0.1, base_tick=0.001, record=["sig.y"], interval=0.01, name="unsupported"
     )
 
 
@@ -116,17 +94,11 @@ EXPECTED = [
     "does not compile)",
     f"instance[2] (nobin3) field 'fmu': NoBinary3.fmu: no binary for this platform "
     f"(binaries/{PLATFORM}/TestSignal.so is missing; it has no binaries; it ships C sources",
-    "instance[3] (structural) field 'fmu': Structural.fmu: variable Jr: an array whose size is a structural "
-    "parameter is not supported",
-    "instance[5] (f32_param) field 'parameters'.y: f32_param (Float32.fmu has no variable 'y' ('y' is an FMI 3.0 "
-    "Float32 variable: the master does not handle Float32 yet",
-    "instance[6] (sched) field 'fmu': /",  # the FMU's whole path, then:
+    "instance[3] (sched) field 'fmu': /",  # the FMU's whole path, then:
     "NoPriority.fmu: the master cannot schedule it: clock count_clock: no priority, which Scheduled Execution "
     "needs to order activations",
-    "instance[8] (once_b) field 'fmu': Once.fmu can be instantiated only once per process "
+    "instance[5] (once_b) field 'fmu': Once.fmu can be instantiated only once per process "
     "(canBeInstantiatedOnlyOncePerProcess) and instance once_a uses it",
-    "connection[0] field 'from': 'f32.y': Float32.fmu has no variable 'y' ('y' is an FMI 3.0 Float32 variable",
-    "record field 'variables'[1]: 'f32.y': Float32.fmu has no variable 'y' ('y' is an FMI 3.0 Float32 variable",
 ]
 
 
@@ -149,7 +121,7 @@ def test_the_command_line_names_them_without_a_traceback(tmp_path):
 
 def test_a_lone_unsupported_fmu_is_named_too(tmp_path):
     fmus = unsupported_fmus(tmp_path)
-    for key, what in [("fmi1", "FMI 1.0"), ("structural", "structural parameter"), ("clocks", "no priority")]:
+    for key, what in [("fmi1", "FMI 1.0"), ("clocks", "no priority")]:
         done = runs.run(fmus[key], "--out", str(tmp_path / key), "--no-progress")
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert what in done.stderr, done.stderr

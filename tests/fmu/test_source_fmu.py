@@ -236,6 +236,12 @@ def short_run(unzipped: Path, md) -> np.ndarray:
         inst.free()
 
 
+# FMUs whose outputs a Co-Simulation run does not move (the comparison above still holds bitwise):
+# TestClocks' partitions run only when Scheduled Execution activates its clocks (its scheduled
+# build, fmi3/scheduled/TestClocks.fmu, is held to moving outputs).
+STILL_IN_CO_SIMULATION = {"fmi3/TestClocks.fmu"}
+
+
 @pytest.mark.parametrize("fmu", EVERY_FMU)
 def test_every_fmu_builds_from_its_own_sources_with_the_headers_it_ships(fmu, tmp_path):
     shipped = ROOT / "fmus" / fmu
@@ -254,4 +260,5 @@ def test_every_fmu_builds_from_its_own_sources_with_the_headers_it_ships(fmu, tm
     a, b = short_run(unzipped, md), short_run(rebuilt, md)
     assert a.shape == b.shape and a.shape[0] == SOURCE_RUN_STEPS
     assert np.array_equal(a, b), f"{fmu}: rebuilt differs, max |diff| {np.max(np.abs(a - b))}"
-    assert a.shape[1] == 0 or np.ptp(a, axis=0).max() > 0, f"{fmu}: the run moved no output"
+    if fmu not in STILL_IN_CO_SIMULATION:
+        assert a.shape[1] == 0 or np.ptp(a, axis=0).max() > 0, f"{fmu}: the run moved no output"

@@ -49,7 +49,8 @@ from models_src.tools import cross_build
 
 pytestmark = pytest.mark.external  # the cross-built platforms under Wine and qemu
 
-MODELS = [d.name for d in cross_build.model_dirs()]
+MODELS = helpers.model_names()  # every model has an FMI 3.0 FMU
+MODELS2 = helpers.model_names(fmi_version=2)  # those with an FMI 2.0 one too (not TestTypes, TestClocks)
 STOP_TIME = 1.0
 TOLERANCE = 1e-12
 AARCH64_SYSROOT = Path("/usr/aarch64-linux-gnu")
@@ -132,9 +133,9 @@ def platform_fmus(tmp_path_factory) -> Path:
     return out
 
 
-def unpack_each_model(fmu_folder: Path, into: Path) -> dict[str, Path]:
+def unpack_each_model(fmu_folder: Path, into: Path, models: list[str]) -> dict[str, Path]:
     """Each model's FMU in ``fmu_folder`` unpacked into ``into``/<model>: model name -> folder."""
-    folders = {model: into / model for model in MODELS}
+    folders = {model: into / model for model in models}
     for model, folder in folders.items():
         with zipfile.ZipFile(fmu_folder / f"{model}.fmu") as z:
             z.extractall(folder)
@@ -144,7 +145,7 @@ def unpack_each_model(fmu_folder: Path, into: Path) -> dict[str, Path]:
 @pytest.fixture(scope="session")
 def extracted(platform_fmus, tmp_path_factory):
     """Each model's FMU unpacked once: model name -> folder."""
-    return unpack_each_model(platform_fmus, tmp_path_factory.mktemp("unpacked"))
+    return unpack_each_model(platform_fmus, tmp_path_factory.mktemp("unpacked"), MODELS2)
 
 
 def compile_importer(out_dir: Path, target: str | None, name: str = "fmu_run") -> Path:
@@ -189,7 +190,7 @@ def importers3(tmp_path_factory) -> dict:
 @pytest.fixture(scope="session")
 def extracted3(platform_fmus, tmp_path_factory):
     """Each model's FMI 3.0 FMU unpacked once: model name -> folder."""
-    return unpack_each_model(platform_fmus / "fmi3", tmp_path_factory.mktemp("unpacked3"))
+    return unpack_each_model(platform_fmus / "fmi3", tmp_path_factory.mktemp("unpacked3"), MODELS)
 
 
 def wine_prefix() -> Path:
@@ -339,7 +340,7 @@ def check_packed_exports(unpacked: Path, model: str, packed: list, platforms: di
             )
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", MODELS2)
 def test_every_platform_packed_exporting_the_fmi2_functions_only(extracted, model):
     want = fmi2_functions()
     assert {"fmi2Instantiate", "fmi2DoStep", "fmi2SetTime"} <= want and len(want) == 44, (
@@ -357,7 +358,7 @@ def test_every_fmi3_platform_packed_exporting_the_fmi3_functions_only(extracted3
     check_packed_exports(extracted3[model], model, PACKED3, cross_build.PLATFORMS3, want)
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", MODELS2)
 def test_win64_dll_under_wine_equals_linux64(extracted, importers, wine, model):
     loader, env = wine
     unpacked = extracted[model]
@@ -371,7 +372,7 @@ def test_win64_dll_under_wine_equals_linux64(extracted, importers, wine, model):
     assert deviation <= TOLERANCE
 
 
-@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("model", MODELS2)
 def test_aarch64_linux_so_under_qemu_equals_linux64(extracted, importers, qemu_aarch64, model):
     unpacked = extracted[model]
     want = linux64_values(importers, unpacked, model)
@@ -388,9 +389,9 @@ def test_aarch64_linux_so_under_qemu_equals_linux64(extracted, importers, qemu_a
 def test_macos_dylibs_name_their_oldest_macos(extracted, extracted3, model):
     """The loader refuses a dylib built for a newer macOS than it runs: each slice names the version
     of its target, and the library's @rpath install name (not the build folder it was linked in)."""
+    fmi2 = [(extracted[model], cross_build.PLATFORMS[p]) for p in ("darwin64", "aarch64-darwin") if model in extracted]
     for unpacked, platform in (
-        (extracted[model], cross_build.PLATFORMS["darwin64"]),
-        (extracted[model], cross_build.PLATFORMS["aarch64-darwin"]),
+        *fmi2,
         (extracted3[model], cross_build.PLATFORMS3["x86_64-darwin"]),
         (extracted3[model], cross_build.PLATFORMS3["aarch64-darwin"]),
     ):
