@@ -43,22 +43,34 @@ CHUNK_ROWS = 8192  # rows of a chunk buffer (more when one period of the schedul
 NEVER = np.iinfo(np.int64).max
 
 
-@dataclass(frozen=True)
 class SampleChunk:
-    """Samples first_row .. first_row + rows - 1 of a run, every column of one observer."""
+    """Samples first_row .. first_row + rows - 1 of a run, every column of one observer.
 
-    first_row: int
-    row_time: float  # s between samples
-    columns: tuple[str, ...]
-    values: np.ndarray  # (rows, columns) float64; valid during observe() only: copy what you keep
-    # The same rows typed (a structured array, one field per column in its type's dtype: int64 for
-    # an Int64, bool for a Boolean, str for a String, bytes for a Binary; ``values`` holds them as
-    # float64, NaN for a String or Binary); None: ``values`` is all there is (every column Real).
-    typed: np.ndarray | None = None
+    ``values``: (rows, columns) float64, valid during observe() only (copy what you keep).
+    ``records``: the same rows typed, a structured array with one field per column in its type's
+    dtype (int64 for an Int64, bool for a Boolean, str for a String, bytes for a Binary); ``values``
+    holds them as float64 (NaN for a String or Binary), made when first asked for."""
+
+    def __init__(
+        self,
+        first_row: int,
+        row_time: float,
+        columns: tuple[str, ...],
+        values: np.ndarray | None = None,
+        typed: np.ndarray | None = None,
+    ):
+        self.first_row, self.row_time, self.columns = first_row, row_time, columns
+        self._values, self._typed = values, typed
+
+    @property
+    def values(self) -> np.ndarray:
+        if self._values is None:
+            self._values = as_floats(self._typed)
+        return self._values
 
     @property
     def rows(self) -> int:
-        return len(self.values)
+        return len(self._typed) if self._typed is not None else len(self._values)
 
     @property
     def time(self) -> np.ndarray:
@@ -67,9 +79,9 @@ class SampleChunk:
     @property
     def records(self) -> np.ndarray:
         """The rows typed, as a structured array (fields named by the columns)."""
-        if self.typed is not None:
-            return self.typed
-        return unstructured_to_structured(np.asarray(self.values, np.float64), record_dtype(self.columns))
+        if self._typed is None:
+            self._typed = unstructured_to_structured(np.asarray(self._values, np.float64), record_dtype(self.columns))
+        return self._typed
 
 
 def record_dtype(columns, types=None) -> np.dtype:
@@ -206,7 +218,7 @@ class Sampler:
         rows, first = self.chunk[: self.filled], self.first_row
         for obs, cols, names in self.clients:
             mine = rows if cols is None else rows[cols]
-            obs.observe(SampleChunk(first, self.row_time, names, as_floats(mine), mine))
+            obs.observe(SampleChunk(first, self.row_time, names, typed=mine))
         self.filled = 0
 
 

@@ -152,8 +152,12 @@ static int put_inputs(const CosimTransfer *g) {
 
 /* The gather of np.take(values, gather, out=dest) followed by one Set call. */
 static int set_group(const CosimTransfer *g) {
-    if (g->kind == COSIM_CALLBACK) return call_python(g, -1);
-    move(g->kind, g->values, NULL, g->kind, g->source, g->index, g->n);
+    if (g->kind == COSIM_REAL) { /* the common case, without the call */
+        const double *src = (const double *)g->source;
+        double *dst = (double *)g->values;
+        for (int64_t j = 0; j < g->n; j++) dst[j] = src[g->index[j]];
+    } else if (g->kind == COSIM_CALLBACK) return call_python(g, -1);
+    else move(g->kind, g->values, NULL, g->kind, g->source, g->index, g->n);
     return put_inputs(g);
 }
 
