@@ -26,9 +26,9 @@ from fmpy.validation import validate_fmu
 from cosim.fmi.base import extracted
 from cosim.fmi.description import _element_name, _size, scalar_view, start_values
 from cosim.model.system import load_system
-from fmu_harness import Slave
 from helpers import FMUS, ROOT, fmu_path, model_names
 from helpers.fmi3 import validated_fmi3_fmu
+from helpers.fmu_harness import Slave
 
 # the models with an FMI 2.0 FMU (fmus/<Model>.fmu); every model has an FMI 3.0 one
 ALL_MODELS = model_names(fmi_version=2)
