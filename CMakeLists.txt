@@ -12,10 +12,10 @@ option(MROBOT_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitiz
 # OFF for the product alone (the wheel's build in setup.py): the FMUs and the compiled loop.
 option(MROBOT_BUILD_ANALYSIS "Also build the programs that measure the product" ON)
 
-# The standard's FMI 2.0 headers, vendored in models_src/common/include/fmi2 (FMI 3.0's beside them):
+# The standard's FMI 2.0 headers, vendored in models_src/common/vendor/fmi2 (FMI 3.0's beside them):
 # the FMUs find theirs through the files fmugen.py lists; FMI_HEADERS is for the other FMI 2.0 code
 # (the crash-isolation proxy and worker, the bare C master).
-set(FMI_HEADERS ${CMAKE_CURRENT_SOURCE_DIR}/models_src/common/include/fmi2)
+set(FMI_HEADERS ${CMAKE_CURRENT_SOURCE_DIR}/models_src/common/vendor/fmi2)
 
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)

@@ -3,7 +3,7 @@
 # into the C header, the variable table and modelDescription.xml at build time, so the three cannot
 # drift. Included from the root CMakeLists.txt, which sets the compiler flags, FMUGEN,
 # FMUGEN_SOURCES and MROBOT_SOURCES. The FMI headers are among the files fmugen lists
-# (models_src/common/include/).
+# (models_src/common/vendor/).
 file(GLOB PARAM_FILES ${CMAKE_CURRENT_SOURCE_DIR}/params/*.toml)
 
 # The C files `fmugen <command>` lists for a model (FILES), the folders they are in

@@ -40,26 +40,24 @@ class ValueType:
     record: str  # numpy dtype of a recorded column (signals.npy, the recorder's table)
 
 
-def _value_types(*rows) -> dict[str, ValueType]:
-    return {name: ValueType(name, fmi3, dtype, record) for name, fmi3, dtype, record in rows}
-
-
-VALUE_TYPES = _value_types(
-    ("Real", "Float64", "<f8", "<f8"),
-    ("Float32", "Float32", "<f4", "<f4"),
-    ("Int8", "Int8", "i1", "i1"),
-    ("UInt8", "UInt8", "u1", "u1"),
-    ("Int16", "Int16", "<i2", "<i2"),
-    ("UInt16", "UInt16", "<u2", "<u2"),
-    ("Integer", "Int32", "<i4", "<i4"),
-    ("UInt32", "UInt32", "<u4", "<u4"),
-    ("Int64", "Int64", "<i8", "<i8"),
-    ("UInt64", "UInt64", "<u8", "<u8"),
-    ("Enumeration", "Int64", "<i8", "<i8"),
-    ("Boolean", "Boolean", "<i4", "?"),
-    ("String", "String", "O", "O"),  # recorded as str
-    ("Binary", "Binary", "O", "O"),  # recorded as bytes
-)
+# name         fmi3       dtype  record   (a String is recorded as str, a Binary as bytes)
+_VALUE_TYPE_TABLE = """
+Real           Float64    <f8    <f8
+Float32        Float32    <f4    <f4
+Int8           Int8       i1     i1
+UInt8          UInt8      u1     u1
+Int16          Int16      <i2    <i2
+UInt16         UInt16     <u2    <u2
+Integer        Int32      <i4    <i4
+UInt32         UInt32     <u4    <u4
+Int64          Int64      <i8    <i8
+UInt64         UInt64     <u8    <u8
+Enumeration    Int64      <i8    <i8
+Boolean        Boolean    <i4    ?
+String         String     O      O
+Binary         Binary     O      O
+"""
+VALUE_TYPES = {row[0]: ValueType(*row) for row in (line.split() for line in _VALUE_TYPE_TABLE.strip().splitlines())}
 # FMI 3.0's Clock is no value the master moves: a clock ticks in Event Mode (fmi3GetClock,
 # fmi3SetClock), which Co-Simulation without event mode never enters, so the scalar view leaves
 # clocks out and cosim/model/system.py names them as such when a system file uses one (Scheduled

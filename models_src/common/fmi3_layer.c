@@ -378,14 +378,9 @@ FORWARDED_TYPE(String, FMI3_STRING, fmu_get_strings, fmu_set_strings, CoreString
 FORWARDED_TYPE(Boolean, FMI3_BOOLEAN, get_booleans, set_booleans, fmi3Boolean)
 /* FMI 3.0's own types: the core keeps each in the C type of its FMI 3.0 values (fmi3PlatformTypes.h) */
 typedef char fmi3_float32_is_float[sizeof(fmi3Float32) == sizeof(float) ? 1 : -1];
-FORWARDED_TYPE(Float32, FMI3_FLOAT32, fmu_get_float32s, fmu_set_float32s, float)
-FORWARDED_TYPE(Int8, FMI3_INT8, fmu_get_int8s, fmu_set_int8s, int8_t)
-FORWARDED_TYPE(UInt8, FMI3_UINT8, fmu_get_uint8s, fmu_set_uint8s, uint8_t)
-FORWARDED_TYPE(Int16, FMI3_INT16, fmu_get_int16s, fmu_set_int16s, int16_t)
-FORWARDED_TYPE(UInt16, FMI3_UINT16, fmu_get_uint16s, fmu_set_uint16s, uint16_t)
-FORWARDED_TYPE(UInt32, FMI3_UINT32, fmu_get_uint32s, fmu_set_uint32s, uint32_t)
-FORWARDED_TYPE(Int64, FMI3_INT64, fmu_get_int64s, fmu_set_int64s, int64_t)
-FORWARDED_TYPE(UInt64, FMI3_UINT64, fmu_get_uint64s, fmu_set_uint64s, uint64_t)
+#define FORWARDED_NUMBER(T, tag, name, CType, count, storage, type) \
+    FORWARDED_TYPE(T, tag, fmu_get_##name, fmu_set_##name, CType)
+FMU_FMI3_NUMBERS(FORWARDED_NUMBER)
 
 /* A Binary is its bytes and their number: the sizes go along. */
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],

@@ -777,21 +777,14 @@ FmuStatus fmu_set_strings(ModelInstance *m, const unsigned vr[], size_t nvr, con
 }
 
 /* FMI 3.0's own numbers, each in the C type of its values. */
-#define NUMBER_ACCESS(name, CType, count, storage, type)                                                \
+#define NUMBER_ACCESS(T, tag, name, CType, count, storage, type)                                        \
     FmuStatus fmu_get_##name(ModelInstance *m, const unsigned vr[], size_t nvr, CType values[]) {       \
         GET_VALUES(count, m->data.storage);                                                             \
     }                                                                                                   \
     FmuStatus fmu_set_##name(ModelInstance *m, const unsigned vr[], size_t nvr, const CType values[]) { \
         SET_NUMBERS(type, m->data.storage, AS_IS);                                                      \
     }
-NUMBER_ACCESS(float32s, float, NUM_FLOAT32, f32, FLOAT32_TYPE)
-NUMBER_ACCESS(int8s, int8_t, NUM_INT8, i8, INT8_TYPE)
-NUMBER_ACCESS(uint8s, uint8_t, NUM_UINT8, u8, UINT8_TYPE)
-NUMBER_ACCESS(int16s, int16_t, NUM_INT16, i16, INT16_TYPE)
-NUMBER_ACCESS(uint16s, uint16_t, NUM_UINT16, u16, UINT16_TYPE)
-NUMBER_ACCESS(uint32s, uint32_t, NUM_UINT32, u32, UINT32_TYPE)
-NUMBER_ACCESS(int64s, int64_t, NUM_INT64, i64, INT64_TYPE)
-NUMBER_ACCESS(uint64s, uint64_t, NUM_UINT64, u64, UINT64_TYPE)
+FMU_FMI3_NUMBERS(NUMBER_ACCESS)
 
 FmuStatus fmu_get_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, size_t sizes[],
                            const unsigned char *values[]) {
@@ -1201,14 +1194,18 @@ FmuStatus fmu_get_continuous_states(ModelInstance *m, double x[], size_t nx) {
     return status;
 }
 
-/* The derivatives are Reals of the model (der(...)), so in every state they are read as a get of
- * those Reals would read them, after the same update of the outputs. */
-FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx) {
+/* Reals of the model read as a vector (the derivatives der(...), the event indicators): in every
+ * state as a get of those Reals would read them, after the same update of the outputs. */
+static FmuStatus get_real_vector(ModelInstance *m, const unsigned vrs[], double values[], size_t n, size_t expected) {
     FmuStatus status;
-    if (!fmu_check_vector(m, derivatives, nx, n_states)) return FMU_ERROR;
+    if (!fmu_check_vector(m, values, n, expected)) return FMU_ERROR;
     status = update_outputs(m);
-    for (size_t k = 0; status == FMU_OK && k < nx; k++) derivatives[k] = m->data.r[DERIVATIVE_VRS[k]];
+    for (size_t k = 0; status == FMU_OK && k < n; k++) values[k] = m->data.r[vrs[k]];
     return status;
+}
+
+FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx) {
+    return get_real_vector(m, DERIVATIVE_VRS, derivatives, nx, n_states);
 }
 
 /* Angles in rad and rates in rad/s of order one: the importer's absolute tolerance as it is. */
@@ -1218,13 +1215,8 @@ FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx) {
     return FMU_OK;
 }
 
-/* The event indicators are Reals of the model, read as the derivatives are. */
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni) {
-    FmuStatus status;
-    if (!fmu_check_vector(m, indicators, ni, n_event_indicators)) return FMU_ERROR;
-    status = update_outputs(m);
-    for (size_t k = 0; status == FMU_OK && k < ni; k++) indicators[k] = m->data.r[EVENT_INDICATOR_VRS[k]];
-    return status;
+    return get_real_vector(m, EVENT_INDICATOR_VRS, indicators, ni, n_event_indicators);
 }
 
 FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {

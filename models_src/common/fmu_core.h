@@ -255,18 +255,24 @@ FmuStatus fmu_set_reals(ModelInstance *m, const unsigned vr[], size_t nvr, const
 FmuStatus fmu_set_integers(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
 FmuStatus fmu_set_booleans(ModelInstance *m, const unsigned vr[], size_t nvr, const int values[]);
 FmuStatus fmu_set_strings(ModelInstance *m, const unsigned vr[], size_t nvr, const char *const values[]);
-/* FMI 3.0's own types: fmu_get_float32s, fmu_set_float32s, ... each in the C type of its values */
-#define FMU_NUMBER_ACCESS(name, CType)                                                           \
+/* FMI 3.0's own numbers, listed once for the core and the FMI 3.0 layer: X(FMI 3.0 type name, the
+ * layer's type tag, the core's accessor suffix, the C type of its values, its count, its storage in
+ * ModelData, its variable type). */
+#define FMU_FMI3_NUMBERS(X)                                                   \
+    X(Float32, FMI3_FLOAT32, float32s, float, NUM_FLOAT32, f32, FLOAT32_TYPE) \
+    X(Int8, FMI3_INT8, int8s, int8_t, NUM_INT8, i8, INT8_TYPE)                \
+    X(UInt8, FMI3_UINT8, uint8s, uint8_t, NUM_UINT8, u8, UINT8_TYPE)          \
+    X(Int16, FMI3_INT16, int16s, int16_t, NUM_INT16, i16, INT16_TYPE)         \
+    X(UInt16, FMI3_UINT16, uint16s, uint16_t, NUM_UINT16, u16, UINT16_TYPE)   \
+    X(UInt32, FMI3_UINT32, uint32s, uint32_t, NUM_UINT32, u32, UINT32_TYPE)   \
+    X(Int64, FMI3_INT64, int64s, int64_t, NUM_INT64, i64, INT64_TYPE)         \
+    X(UInt64, FMI3_UINT64, uint64s, uint64_t, NUM_UINT64, u64, UINT64_TYPE)
+/* fmu_get_float32s, fmu_set_float32s, ... each in the C type of its values */
+#define FMU_NUMBER_ACCESS(T, tag, name, CType, count, storage, type)                             \
     FmuStatus fmu_get_##name(ModelInstance *m, const unsigned vr[], size_t nvr, CType values[]); \
     FmuStatus fmu_set_##name(ModelInstance *m, const unsigned vr[], size_t nvr, const CType values[]);
-FMU_NUMBER_ACCESS(float32s, float)
-FMU_NUMBER_ACCESS(int8s, int8_t)
-FMU_NUMBER_ACCESS(uint8s, uint8_t)
-FMU_NUMBER_ACCESS(int16s, int16_t)
-FMU_NUMBER_ACCESS(uint16s, uint16_t)
-FMU_NUMBER_ACCESS(uint32s, uint32_t)
-FMU_NUMBER_ACCESS(int64s, int64_t)
-FMU_NUMBER_ACCESS(uint64s, uint64_t)
+FMU_FMI3_NUMBERS(FMU_NUMBER_ACCESS)
+#undef FMU_NUMBER_ACCESS
 /* Binary values: the importer's get sees the instance's bytes until the next call that changes them;
  * a set copies them */
 FmuStatus fmu_get_binaries(ModelInstance *m, const unsigned vr[], size_t nvr, size_t sizes[],

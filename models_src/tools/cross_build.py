@@ -125,7 +125,7 @@ class Job:
             sources, headers = spec.fmi3_source_files(self.model), spec.fmi3_header_files(self.model)
         else:
             sources, headers = spec.source_files(self.model), spec.header_files(self.model)
-        # the FMI headers are among them (models_src/common/include/fmi2 or fmi3)
+        # the FMI headers are among them (models_src/common/vendor/fmi2 or fmi3)
         include_dirs = [self.gen_dir, *dict.fromkeys(p.parent for p in headers)]
         return [
             *zig_cc(),

@@ -17,6 +17,7 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
+import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import fmi2CallbackFunctions  # noqa: F401 - the tests build an empty one
 
@@ -364,3 +365,24 @@ def opened(identifier: str):
     binary = FmuBinary(fmu_dir() / f"{identifier}.fmu")
     yield binary
     binary.close()
+
+
+def fmu_fixture(identifiers: list[str], scope: str = "function"):
+    """A pytest fixture over the built FMUs of these names, each loaded and closed afterwards (bind it
+    to a module-level name, e.g. ``fmu = R.fmu_fixture(FMUS)``)."""
+
+    @pytest.fixture(scope=scope, params=identifiers)
+    def fmu(request):
+        yield from opened(request.param)
+
+    return fmu
+
+
+def harness_fixture(name: str):
+    """A module-scoped pytest fixture: the C harness tests/c/<name>.c compiled once (compile_harness)."""
+
+    @pytest.fixture(scope="module")
+    def harness(tmp_path_factory):
+        return compile_harness(name, tmp_path_factory.mktemp(name))
+
+    return harness

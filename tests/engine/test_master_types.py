@@ -16,8 +16,6 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi3 import FMU3Slave
 
 from cosim.api import master_for
 from cosim.engine.checkpoint import Checkpoint
@@ -25,6 +23,7 @@ from cosim.model.system import SystemFileError, load_system
 from cosim.results.recorder import read_csv
 from cosim.results.stream import SIGNALS, read_signals, signals_table, texts_path, write_mat
 from helpers import FMUS, require_built
+from helpers.fmi3 import fmpy_slave3
 
 PATH = FMUS / "fmi3" / "TestTypes.fmu"
 TYPES = (
@@ -106,15 +105,7 @@ class Reference:
     """One FMU3Slave of TestTypes driven by hand: get and set by variable name, in its own type."""
 
     def __init__(self, name: str, n: int | None = None):
-        self.md = read_model_description(str(PATH))
-        self.var = {v.name: v for v in self.md.modelVariables}
-        self.fmu = FMU3Slave(
-            guid=self.md.instantiationToken,
-            unzipDirectory=extract(str(PATH)),
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=name,
-        )
-        self.fmu.instantiate()
+        self.md, self.var, self.fmu = fmpy_slave3(PATH, name)
         self.n = n if n is not None else int(self.var["n"].start)
         if n is not None:
             self.fmu.enterConfigurationMode()

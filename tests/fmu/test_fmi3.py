@@ -370,9 +370,7 @@ def test_fmpy_fmi3_api_runs_it_and_equals_fmi2(pair):
     assert np.array_equal(np.array(rows2), np.array(rows3)), np.max(np.abs(np.array(rows2) - np.array(rows3)))
 
 
-@pytest.fixture(scope="module")
-def fmi3_run(tmp_path_factory):
-    return R.compile_harness("fmi3_run", tmp_path_factory.mktemp("fmi3_run"))
+fmi3_run = R.harness_fixture("fmi3_run")
 
 
 def test_plain_c_importer_runs_it_and_equals_fmi2(pair, fmi3_run):
@@ -505,6 +503,10 @@ def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused(
         for k in ("Get", "Set")
         for t in re.findall(r"^(?:NO_VARIABLES_OF_TYPE|FORWARDED_TYPE)\((\w+),", source, re.M)
     }
+    if re.search(r"^FMU_FMI3_NUMBERS\(FORWARDED_NUMBER\)", source, re.M):  # the types listed in fmu_core.h
+        core = (LAYER / "fmu_core.h").read_text()
+        numbers = core[core.index("#define FMU_FMI3_NUMBERS(X)") :].split("\n\n", 1)[0]
+        defined |= {f"fmi3{k}{t}" for k in ("Get", "Set") for t in re.findall(r"^\s*X\((\w+),", numbers, re.M)}
     defined |= set(re.findall(r"^FMU_REFUSED_FUNCTION\(fmi3Status, (fmi3\w+),", source, re.M))
     tabled = set(CS_ALLOWED) | set(ME_ALLOWED)
     refused = set(REFUSED)

@@ -738,9 +738,7 @@ def run_call(ref: Reference, call):
         ref.inquiry()
 
 
-@pytest.fixture(scope="module", params=FMUS)
-def fmu(request):
-    yield from R.opened(request.param)
+fmu = R.fmu_fixture(FMUS, scope="module")
 
 
 def run_sequences(fmu: R.FmuBinary, poison: dict | None = None) -> dict:

@@ -18,9 +18,7 @@ FMUS = R.model_fmus()
 WARMUP, CONTINUATION = 37, 60
 
 
-@pytest.fixture(scope="module", params=FMUS)
-def fmu(request):
-    yield from R.opened(request.param)
+fmu = R.fmu_fixture(FMUS, scope="module")
 
 
 @pytest.fixture

@@ -15,11 +15,10 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi3 import FMU3Slave
+from fmpy import read_model_description
 
 from helpers import FMUS, require_built
-from helpers.fmi3 import validated_fmi3_fmu
+from helpers.fmi3 import fmpy_slave3, validated_fmi3_fmu
 
 PATH = FMUS / "fmi3" / "TestTypes.fmu"
 INTEGERS = {  # type: (bits, signed)
@@ -87,15 +86,9 @@ class Instance:
     def __init__(self, name: str = "types"):
         require_built(PATH)
         self.log: list[str] = []
-        self.md = read_model_description(str(PATH))
-        self.var = {v.name: v for v in self.md.modelVariables}
-        self.fmu = FMU3Slave(
-            guid=self.md.instantiationToken,
-            unzipDirectory=extract(str(PATH)),
-            modelIdentifier=self.md.coSimulation.modelIdentifier,
-            instanceName=name,
+        self.md, self.var, self.fmu = fmpy_slave3(
+            PATH, name, logMessage=lambda env, status, category, message: self.log.append(message.decode())
         )
-        self.fmu.instantiate(logMessage=lambda env, status, category, message: self.log.append(message.decode()))
 
     def _accessor(self, kind: str, name: str):
         vtype = self.var[name].type

@@ -7,7 +7,8 @@ import zipfile
 from pathlib import Path
 
 import fmpy
-from fmpy import read_model_description
+from fmpy import extract, read_model_description
+from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 from lxml import etree
 
@@ -44,3 +45,17 @@ def initialize_into(dll, c, state: str, initialized: tuple[str, ...]) -> None:
         assert dll.fmi3ExitInitializationMode(c) == OK
     if state == "Terminated":
         assert dll.fmi3Terminate(c) == OK
+
+
+def fmpy_slave3(path: Path, name: str, **instantiate) -> tuple:
+    """fmpy's FMU3Slave of the FMU at ``path``, instantiated (``instantiate``: fmpy's instantiate
+    arguments, e.g. logMessage); returns (its model description, {name: variable}, the slave)."""
+    md = read_model_description(str(path))
+    fmu = FMU3Slave(
+        guid=md.instantiationToken,
+        unzipDirectory=extract(str(path)),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName=name,
+    )
+    fmu.instantiate(**instantiate)
+    return md, {v.name: v for v in md.modelVariables}, fmu

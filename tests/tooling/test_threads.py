@@ -29,14 +29,8 @@ HELGRIND_STEPS = 150
 PY_STEPS = 600
 
 
-@pytest.fixture(scope="module")
-def harness(tmp_path_factory):
-    return R.compile_harness("fmu_threads", tmp_path_factory.mktemp("threads"))
-
-
-@pytest.fixture(params=FMUS)
-def fmu(request):
-    yield from R.opened(request.param)
+harness = R.harness_fixture("fmu_threads")
+fmu = R.fmu_fixture(FMUS)
 
 
 def threads_command(harness: Path, fmu: R.FmuBinary, steps: int) -> list[str]:

@@ -37,14 +37,8 @@ FMUS = R.model_fmus()
 VALGRIND = ["valgrind", "--leak-check=full", "--error-exitcode=3", "--errors-for-leak-kinds=definite,indirect"]
 
 
-@pytest.fixture(scope="module")
-def harness(tmp_path_factory):
-    return R.compile_harness("fmu_cycles", tmp_path_factory.mktemp("harness"))
-
-
-@pytest.fixture(params=FMUS)
-def fmu(request):
-    yield from R.opened(request.param)
+harness = R.harness_fixture("fmu_cycles")
+fmu = R.fmu_fixture(FMUS)
 
 
 # Parameters that make an FMU's initialization lighter without changing which calls a cycle makes

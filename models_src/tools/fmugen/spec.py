@@ -81,7 +81,7 @@ FMI2_ONLY = ("fmi2_layer.c", "fmi2_states.h")
 FMI3_ONLY = ("fmi3_layer.c", "fmi3_layer.h", "fmi3_states.h", "fmi3_scheduled.c")
 # The standard's headers of each version, vendored (their BSD license is in each file): the FMUs
 # build against them and ship them in sources/.
-FMI_HEADER_DIRS = {2: COMMON_DIR / "include" / "fmi2", 3: COMMON_DIR / "include" / "fmi3"}
+FMI_HEADER_DIRS = {2: COMMON_DIR / "vendor" / "fmi2", 3: COMMON_DIR / "vendor" / "fmi3"}
 TYPES = FMI2_TYPES
 # The FMI versions a model is built for, unless its [model] fmi_versions says otherwise
 FMI_VERSIONS = (2, 3)
