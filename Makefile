@@ -7,7 +7,7 @@ CMAKE_ARGS ?=
 # `make build KEEP_GOING=1`: build every target that can be built (the tests then fail per model)
 KEEP_GOING ?=
 
-.PHONY: setup build fmus platforms demo lint test test-quick clean
+.PHONY: setup build fmus platforms demo lint test test-quick docs clean
 
 setup: $(BUILD)/.setup-done
 $(BUILD)/.setup-done: pyproject.toml
@@ -54,6 +54,11 @@ lint: setup
 	$(PYTHON) -m ruff check .
 	$(PYTHON) -m ruff format --check .
 	$(CLANG_FORMAT) --dry-run -Werror $(C_SOURCES)
+
+# The documentation site (Sphinx, MyST, myst-nb): build/docs/html/index.html. Warnings are errors; the
+# notebooks are executed from analysis/ as part of the build (docs/_ext/generated_pages.py).
+docs: fmus
+	$(PYTHON) -m sphinx -W --keep-going -q -b html docs $(BUILD)/docs/html
 
 # The whole suite.
 test: lint fmus
