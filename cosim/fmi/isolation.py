@@ -5,8 +5,14 @@ is the proxy (``cosim/fmi/isolation/fmi2_proxy.c``): the same FMI 2.0 functions,
 to a worker process (``fmi2_worker``) that runs the real binary. The master, the compiled loop and
 fmpy see an ordinary FMU. When the FMU crashes, only the worker dies: the call returns fmi2Fatal
 with a log line naming the call, the time and the signal, and the master stops with its usual
-error, keeping what was recorded. Every call costs a round trip between the processes (measured by
-``python analysis/benchmarks/bench.py``); use it for FMUs you do not trust.
+error, keeping what was recorded.
+
+A communication step costs one round trip between the processes, whichever engine loops: the
+proxy keeps a stepping instance's Sets for its next call and answers the Gets after a step from
+what the worker read right after it (the worker learns which Gets follow a step); the waits spin
+briefly, then sleep on a futex. ``python analysis/benchmarks/bench.py`` measures the cost against
+in-process FMUs. A Set the FMU refuses while stepping is therefore reported by the call after it
+(a log line names the Set).
 """
 
 from __future__ import annotations

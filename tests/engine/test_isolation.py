@@ -145,3 +145,82 @@ def test_status_inquiries_of_an_isolated_fmu_are_its_own(tmp_path):
     isolated = _status_answers(isolated_copy(unzip_dir, model_identifier, tmp_path / "isolated"), model_identifier, md)
     assert in_process == [(2, None), (0, 1e-3), (2, None), (0, 0)]  # fmi2Discard: the kinds it has no answer to
     assert isolated == in_process
+
+
+def _counter_copies(tmp_path):
+    """TestCounter unzipped, and an isolated copy of it: (unzip_dir, isolated_dir, md)."""
+    from fmpy import extract, read_model_description
+
+    from cosim.fmi.isolation import isolated_copy
+
+    path = FMUS / "TestCounter.fmu"
+    md = read_model_description(path)
+    unzip_dir = extract(path, unzipdir=tmp_path / "fmu")
+    return unzip_dir, isolated_copy(unzip_dir, md.coSimulation.modelIdentifier, tmp_path / "isolated"), md
+
+
+def _stepping(unzip_dir, md, script):
+    """TestCounter initialized, then `script(slave, real_get, real_set)` with the raw entry points;
+    its answers, and the instance's log lines."""
+    from ctypes import c_double, c_uint
+
+    from cosim.fmi.fmi2 import Slave
+
+    slave = Slave(str(unzip_dir), md, "c")
+    raw, comp = slave.raw, slave.component
+
+    def get(names):
+        vrs, out = (c_uint * len(names))(*slave.vrs(names)), (c_double * len(names))()
+        return raw.fmi2GetReal(comp, vrs, len(names), out), list(out)
+
+    def set_(names, values):
+        return raw.fmi2SetReal(
+            comp, (c_uint * len(names))(*slave.vrs(names)), len(names), (c_double * len(names))(*values)
+        )
+
+    try:
+        assert raw.fmi2SetupExperiment(comp, 0, 0.0, 0.0, 0, 0.0) == 0
+        assert raw.fmi2EnterInitializationMode(comp) == 0 and raw.fmi2ExitInitializationMode(comp) == 0
+        return script(slave, get, set_), [line.message for line in slave.log]
+    finally:
+        slave.free()
+
+
+def test_gets_after_a_step_are_the_fmus_answers_even_when_an_input_changes_between(tmp_path):
+    """The proxy answers a Get after a step from what the worker read right after it, and defers a
+    Set to the next call: every answer, the direct-feedthrough output's after a Set too, is the one
+    the FMU gives in process, bit for bit."""
+    unzip_dir, isolated, md = _counter_copies(tmp_path)
+
+    def script(slave, get, set_):
+        answers, t, h = [], 0.0, 1e-3
+        for k in range(5):
+            answers.append(set_(["u"], [0.1 * (k + 1)]))
+            answers.append(slave.raw.fmi2DoStep(slave.component, t, h, 1))
+            answers += [get(["x", "y", "u"]), get(["x"]), get(["x", "y", "u"])]  # learnt, then answered
+            answers += [set_(["u"], [7.0 + k]), get(["u"]), get(["x", "y", "u"])]  # the Set is seen
+            t += h
+        return answers
+
+    in_process, isolated_answers = _stepping(unzip_dir, md, script)[0], _stepping(isolated, md, script)[0]
+    assert isolated_answers == in_process
+    assert in_process[-1] == (0, [in_process[-6][1][0], 0.5, 11.0])  # x and y of the step, the u just set
+
+
+def test_a_deferred_set_that_fails_stops_the_next_call_and_is_named(tmp_path):
+    """Once the instance steps, a Set travels with the next call: when the FMU refuses it, that call
+    returns the Set's status and does not happen, and a log line names the Set (in process the Set
+    itself returns it)."""
+    unzip_dir, isolated, md = _counter_copies(tmp_path)
+
+    def script(slave, get, set_):
+        assert slave.raw.fmi2DoStep(slave.component, 0.0, 1e-3, 1) == 0
+        refused = set_(["x"], [5.0])  # an output: not settable while stepping
+        return refused, slave.raw.fmi2DoStep(slave.component, 1e-3, 1e-3, 1), get(["t_end"])
+
+    (refused, step, t_end), _ = _stepping(unzip_dir, md, script)
+    assert refused == 3 and step == 0 and t_end == (0, [2e-3])  # fmi2Error from the Set, in process
+    (refused, step, t_end), log = _stepping(isolated, md, script)
+    assert refused == 0 and step == 3 and t_end == (0, [1e-3])  # the step was not made
+    assert "fmi2SetReal, deferred until fmi2DoStep, returned fmi2Error: fmi2DoStep was not made" in log, log
+    assert any("cannot be set" in line for line in log), log  # the FMU's own reason, replayed

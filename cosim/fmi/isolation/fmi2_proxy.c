@@ -4,6 +4,13 @@
  * crashed returns fmi2Fatal with a log line naming the call, the time and the signal, and every
  * later call returns fmi2Fatal, so the importer stops cleanly and keeps what it recorded.
  *
+ * A communication step is one round trip: once the instance steps, its Sets of Reals, Integers and
+ * Booleans wait in the block and travel with the next call (the worker makes them first, in order;
+ * one that fails stops that call, and a log line names it); after a successful fmi2DoStep the
+ * worker also makes the Gets the importer made after the previous steps, and the proxy answers the
+ * same Gets from the block until the next call that can change the FMU. So the importer's calls
+ * reach the FMU as they would in process, in the same order, and give the same values.
+ *
  * The proxy finds the real binary and the worker from a file beside itself, <this binary>.target:
  * the real binary's path on the first line, the worker's on the second (cosim/fmi/isolation.py
  * writes it). */
@@ -16,23 +23,37 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
-#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include "fmi2Functions.h"
+#include "handoff.h"
 #include "payload.h"
 #include "protocol.h"
 
+/* The longest spin for the worker's reply before sleeping on it (a small FMU's step takes a few
+ * microseconds), and how often a sleeping wait asks whether the worker still lives. */
+#define PROXY_SPIN_NS  100000
+#define PROXY_SLICE_NS 2000000
+#define MAX_PREFETCH   64 /* Gets answered from the block */
+
 typedef struct {
     pid_t pid;
-    int sock;
     unsigned char *shm;
     ProxyHeader *hdr;
     fmi2CallbackFunctions cb;
     char name[256];
     double time; /* of the latest call that has one: what a crash report names */
     int dead;
+    uint32_t seq;     /* of the latest round trip */
+    HandoffSpin spin; /* waiting for the worker's replies */
+    int stepping;     /* since the latest fmi2DoStep: Sets wait for the next call */
+    int fresh;        /* nothing but reads since a successful fmi2DoStep: the prefetch area holds what
+                         the FMU would answer now, and a Get not there is learnt */
+    uint32_t n_sets;  /* deferred Sets in the sets area */
+    size_t sets_used; /* bytes */
+    uint32_t n_prefetch;
+    size_t prefetch_used;
     char *strings; /* fmi2GetString's values, valid until the next call */
     size_t strings_size;
     const char **string_values;
@@ -70,11 +91,40 @@ static void replay_log(Proxy *p) {
     p->hdr->log_dropped = 0;
 }
 
+static const char *status_name(int status) {
+    static const char *const names[] = {"fmi2OK",    "fmi2Warning", "fmi2Discard",
+                                        "fmi2Error", "fmi2Fatal",   "fmi2Pending"};
+    return status >= 0 && status <= 5 ? names[status] : "an unknown status";
+}
+
+static const char *record_function(const ProxyRecord *r) {
+    switch (r->call) {
+    case CALL_SET_REAL: return "fmi2SetReal";
+    case CALL_SET_INTEGER: return "fmi2SetInteger";
+    case CALL_SET_BOOLEAN: return "fmi2SetBoolean";
+    default: return "fmi2Set";
+    }
+}
+
+/* Deferred Set k, whose call came before `function` in the same round trip. */
+static const ProxyRecord *deferred_set(const Proxy *p, int32_t k) {
+    const ProxyRecord *r = (const ProxyRecord *)(p->shm + PROXY_SETS_OFFSET);
+    for (int32_t j = 0; j < k; j++) r = (const ProxyRecord *)((const unsigned char *)r + r->size);
+    return r;
+}
+
 static void report_death(Proxy *p, const char *function) {
     int status = 0;
-    char text[512];
+    char text[768], call[256];
     pid_t r = waitpid(p->pid, &status, 0);
     replay_log(p);
+    if (p->hdr->executing >= 0 && (uint32_t)p->hdr->executing < p->hdr->n_sets)
+        snprintf(call, sizeof call, "%s (deferred until %s)", record_function(deferred_set(p, p->hdr->executing)),
+                 function);
+    else if (p->hdr->executing == PROXY_EXECUTING_PREFETCH)
+        snprintf(call, sizeof call, "%s (in the Gets that follow it)", function);
+    else snprintf(call, sizeof call, "%s", function);
+    function = call;
     if (r == p->pid && WIFSIGNALED(status))
         snprintf(text, sizeof text, "%s at t = %.15g s: the isolated FMU process (pid %d) died of signal %d (%s)",
                  function, p->time, (int)p->pid, WTERMSIG(status), strsignal(WTERMSIG(status)));
@@ -89,27 +139,53 @@ static void report_death(Proxy *p, const char *function) {
     p->pid = 0;
 }
 
-/* One call: the worker runs it while the proxy waits. */
+/* Whether the worker still runs (a dead one stays waitable for report_death). */
+static int worker_alive(void *proxy) {
+    const Proxy *p = proxy;
+    siginfo_t info;
+    info.si_pid = 0;
+    if (waitid(P_PID, (id_t)p->pid, &info, WEXITED | WNOHANG | WNOWAIT) != 0) return 0;
+    return info.si_pid != p->pid;
+}
+
+/* Calls that only read the FMU: they keep what was prefetched and let the Gets after a step be learnt. */
+static int reads_only(int call) {
+    return (call >= CALL_GET_REAL && call <= CALL_GET_STRING) ||
+           (call >= CALL_GET_STATUS && call <= CALL_GET_STRING_STATUS);
+}
+
+static fmi2Status lost(Proxy *p, const char *function) {
+    char text[256];
+    snprintf(text, sizeof text, "%s: the isolated FMU process has died earlier; the instance is lost", function);
+    log_line(p, fmi2Fatal, "logStatusFatal", text);
+    return fmi2Fatal;
+}
+
+/* One round trip: the deferred Sets, then the call, while the proxy waits. */
 static fmi2Status transact(Proxy *p, int call, const char *function) {
-    char byte = 0;
-    if (p->dead) {
-        char text[256];
-        snprintf(text, sizeof text, "%s: the isolated FMU process has died earlier; the instance is lost", function);
-        log_line(p, fmi2Fatal, "logStatusFatal", text);
-        return fmi2Fatal;
-    }
+    if (p->dead) return lost(p, function);
+    if (!reads_only(call)) p->fresh = 0;
+    if (call == CALL_DO_STEP) p->stepping = 1;
+    else if (!reads_only(call) && !(call >= CALL_SET_REAL && call <= CALL_SET_BOOLEAN)) p->stepping = 0;
     p->hdr->call = call;
-    ssize_t sent = send(p->sock, &byte, 1, MSG_NOSIGNAL), got = 0;
-    if (sent == 1) {
-        do got = recv(p->sock, &byte, 1, 0);
-        while (got < 0 && errno == EINTR);
-    }
-    if (sent != 1 || got != 1) {
+    p->hdr->n_sets = p->n_sets;
+    p->hdr->n_prefetch = call == CALL_DO_STEP ? p->n_prefetch : 0;
+    p->n_sets = 0;
+    p->sets_used = 0;
+    handoff_post(&p->hdr->request, ++p->seq);
+    if (!handoff_wait(&p->hdr->reply, p->seq, &p->spin, PROXY_SLICE_NS, worker_alive, p)) {
         report_death(p, function);
         return fmi2Fatal;
     }
     replay_log(p);
-    return (fmi2Status)p->hdr->status;
+    const fmi2Status st = (fmi2Status)p->hdr->status;
+    if (p->hdr->failed_set >= 0) {
+        char text[512];
+        snprintf(text, sizeof text, "%s, deferred until %s, returned %s: %s was not made",
+                 record_function(deferred_set(p, p->hdr->failed_set)), function, status_name(st), function);
+        log_line(p, st, st == fmi2Fatal ? "logStatusFatal" : "logStatusError", text);
+    } else if (call == CALL_DO_STEP && st <= fmi2Warning) p->fresh = 1;
+    return st;
 }
 
 static fmi2Status too_large(Proxy *p, const char *function) {
@@ -136,13 +212,13 @@ static int read_target(char *binary, size_t binary_size, char *worker, size_t wo
     return ok && binary[0] && worker[0];
 }
 
-/* Start the worker with the socket on PROXY_SOCKET_FD and the block on PROXY_SHM_FD. */
-static pid_t start_worker(const char *worker, const char *binary, int sock, int memfd) {
+/* Start the worker with the block on PROXY_SHM_FD. */
+static pid_t start_worker(const char *worker, const char *binary, int memfd) {
     char *const argv[] = {(char *)worker, (char *)binary, NULL};
     pid_t pid = fork();
     if (pid == 0) { /* only async-signal-safe calls until exec */
-        int s = fcntl(sock, F_DUPFD, 10), m = fcntl(memfd, F_DUPFD, 10);
-        if (s < 0 || m < 0 || dup2(s, PROXY_SOCKET_FD) < 0 || dup2(m, PROXY_SHM_FD) < 0) _exit(126);
+        int m = fcntl(memfd, F_DUPFD, 10);
+        if (m < 0 || dup2(m, PROXY_SHM_FD) < 0) _exit(126);
         execv(worker, argv);
         _exit(127);
     }
@@ -162,7 +238,6 @@ static void free_proxy(Proxy *p) {
         kill(p->pid, SIGKILL);
         waitpid(p->pid, NULL, 0);
     }
-    if (p->sock >= 0) close(p->sock);
     if (p->shm && p->shm != MAP_FAILED) munmap(p->shm, PROXY_SHM_SIZE);
     free(p->strings);
     free(p->string_values);
@@ -177,11 +252,10 @@ const char *fmi2GetVersion(void) { return fmi2Version; }
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String resources,
                               const fmi2CallbackFunctions *cb, fmi2Boolean visible, fmi2Boolean logging) {
     char binary[4096], worker[4096], text[512];
-    int sv[2] = {-1, -1};
     Proxy *p = calloc(1, sizeof *p);
     if (!p) return NULL;
-    p->sock = -1;
     if (cb) p->cb = *cb;
+    p->spin = handoff_spin(PROXY_SPIN_NS);
     snprintf(p->name, sizeof p->name, "%s", name ? name : "");
     if (!read_target(binary, sizeof binary, worker, sizeof worker)) {
         log_line(p, fmi2Error, "logStatusError",
@@ -191,19 +265,16 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     }
     int memfd = memfd_create("fmi2proxy", MFD_CLOEXEC);
     if (memfd < 0 || ftruncate(memfd, PROXY_SHM_SIZE) != 0 ||
-        (p->shm = mmap(NULL, PROXY_SHM_SIZE, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0)) == MAP_FAILED ||
-        socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, sv) != 0) {
-        snprintf(text, sizeof text, "fmi2Instantiate: isolated FMU: no shared block or socket (%s)", strerror(errno));
+        (p->shm = mmap(NULL, PROXY_SHM_SIZE, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0)) == MAP_FAILED) {
+        snprintf(text, sizeof text, "fmi2Instantiate: isolated FMU: no shared block (%s)", strerror(errno));
         log_line(p, fmi2Error, "logStatusError", text);
         if (memfd >= 0) close(memfd);
         free_proxy(p);
         return NULL;
     }
     p->hdr = (ProxyHeader *)p->shm;
-    p->pid = start_worker(worker, binary, sv[1], memfd);
-    close(sv[1]);
+    p->pid = start_worker(worker, binary, memfd);
     close(memfd);
-    p->sock = sv[0];
     if (p->pid < 0) {
         p->pid = 0;
         log_line(p, fmi2Error, "logStatusError", "fmi2Instantiate: isolated FMU: cannot start the worker process");
@@ -277,12 +348,70 @@ static fmi2Status values_call(Proxy *p, int call, const char *function, const fm
     return st;
 }
 
+/* A record of the sets or prefetch area at byte `at`, filled with the call and its value references. */
+static ProxyRecord *put_record(unsigned char *at, int call, const fmi2ValueReference vr[], size_t n,
+                               size_t value_size) {
+    ProxyRecord *r = (ProxyRecord *)at;
+    r->call = call;
+    r->status = fmi2OK;
+    r->n = (uint32_t)n;
+    r->size = (uint32_t)proxy_record_size(n, value_size);
+    memcpy(proxy_record_vr(r), vr, n * sizeof *vr);
+    return r;
+}
+
+/* A Set while the instance steps waits in the sets area for the next call; else (or when the area
+ * is full) it is sent at once, after those that wait. */
+static fmi2Status set_values(Proxy *p, int call, const char *function, const fmi2ValueReference vr[], size_t n,
+                             const void *values, size_t value_size) {
+    const size_t size = proxy_record_size(n, value_size);
+    if (p->dead) return lost(p, function);
+    if (!p->stepping || n > UINT32_MAX / 8u || p->sets_used + size > PROXY_SETS_SIZE)
+        return values_call(p, call, function, vr, n, (void *)values, value_size, 0);
+    ProxyRecord *r = put_record(p->shm + PROXY_SETS_OFFSET + p->sets_used, call, vr, n, value_size);
+    memcpy(proxy_record_values(r), values, n * value_size);
+    p->sets_used += size;
+    p->n_sets++;
+    p->fresh = 0;
+    return fmi2OK;
+}
+
+/* The prefetched record of the same Get, or NULL. */
+static ProxyRecord *prefetched_get(Proxy *p, int call, const fmi2ValueReference vr[], size_t n) {
+    ProxyRecord *r = (ProxyRecord *)(p->shm + PROXY_PREFETCH_OFFSET);
+    for (uint32_t k = 0; k < p->n_prefetch; k++, r = proxy_next_record(r))
+        if (r->call == call && r->n == n && memcmp(proxy_record_vr(r), vr, n * sizeof *vr) == 0) return r;
+    return NULL;
+}
+
+/* A Get: from the block when the worker made it after the latest step, else a round trip; a Get
+ * made after a step is learnt, so that the worker makes it after the next step. */
+static fmi2Status get_values(Proxy *p, int call, const char *function, const fmi2ValueReference vr[], size_t n,
+                             void *values, size_t value_size) {
+    ProxyRecord *r = p->fresh ? prefetched_get(p, call, vr, n) : NULL;
+    if (r && r->status <= fmi2Warning) {
+        memcpy(values, proxy_record_values(r), n * value_size);
+        return (fmi2Status)r->status;
+    }
+    const int learn = p->fresh && !r && p->n_prefetch < MAX_PREFETCH && n <= UINT32_MAX / 8u &&
+                      p->prefetch_used + proxy_record_size(n, value_size) <= PROXY_PREFETCH_SIZE;
+    const fmi2Status st = values_call(p, call, function, vr, n, values, value_size, 1);
+    if (learn && st <= fmi2Warning) {
+        r = put_record(p->shm + PROXY_PREFETCH_OFFSET + p->prefetch_used, call, vr, n, value_size);
+        r->status = st;
+        memcpy(proxy_record_values(r), values, n * value_size);
+        p->prefetch_used += r->size;
+        p->n_prefetch++;
+    }
+    return st;
+}
+
 #define GET_SET(Type, type)                                                                                  \
     fmi2Status fmi2Get##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n, type value[]) {       \
-        return values_call(c, CALL_GET_##type##_ID, "fmi2Get" #Type, vr, n, value, sizeof(type), 1);         \
+        return get_values(c, CALL_GET_##type##_ID, "fmi2Get" #Type, vr, n, value, sizeof(type));             \
     }                                                                                                        \
     fmi2Status fmi2Set##Type(fmi2Component c, const fmi2ValueReference vr[], size_t n, const type value[]) { \
-        return values_call(c, CALL_SET_##type##_ID, "fmi2Set" #Type, vr, n, (void *)value, sizeof(type), 0); \
+        return set_values(c, CALL_SET_##type##_ID, "fmi2Set" #Type, vr, n, value, sizeof(type));             \
     }
 #define CALL_GET_fmi2Real_ID    CALL_GET_REAL
 #define CALL_SET_fmi2Real_ID    CALL_SET_REAL

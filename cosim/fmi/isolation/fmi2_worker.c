@@ -1,9 +1,12 @@
 /* The worker process of an isolated FMU: loads the FMU's real binary and runs the calls its proxy
- * (fmi2_proxy.c) forwards over the shared block, one at a time, until the instance is freed or the
- * proxy goes away. A crash here ends this process only; the proxy reports it to the importer.
+ * (fmi2_proxy.c) forwards over the shared block, one round trip at a time, until the instance is
+ * freed or the proxy's process goes away. A round trip is the Set calls the proxy deferred, then
+ * the call, then after a successful fmi2DoStep the Get calls the importer makes after a step
+ * (protocol.h). A crash here ends this process only; the proxy reports it to the importer.
  *
- *     fmi2_worker BINARY        (started by the proxy, with the socket on fd 3 and the block on fd 4)
+ *     fmi2_worker BINARY        (started by the proxy, with the shared block on fd 4)
  */
+#define _GNU_SOURCE
 #include <dlfcn.h>
 #include <signal.h>
 #include <stdarg.h>
@@ -11,12 +14,18 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
-#include <sys/socket.h>
 #include <unistd.h>
 
 #include "fmi2Functions.h"
+#include "handoff.h"
 #include "payload.h"
 #include "protocol.h"
+
+/* After a reply, the longest spin for the next request before sleeping: long enough for the calls
+ * an importer makes back to back, short enough to leave the CPU to the other workers of a system
+ * while the others step. */
+#define WORKER_SPIN_NS  5000
+#define WORKER_SLICE_NS 100000000 /* asking every 0.1 s whether the importer is still there */
 
 static unsigned char *shm;
 static ProxyHeader *hdr;
@@ -188,6 +197,45 @@ static void *function_for(int call) {
     return call > 0 && call < (int)(sizeof table / sizeof table[0]) ? table[call] : NULL;
 }
 
+/* One record of the sets or prefetch area: a Set or Get of Reals, Integers or Booleans. */
+static fmi2Status record_call(fmi2Component c, ProxyRecord *r) {
+    const fmi2ValueReference *vr = proxy_record_vr(r);
+    void *values = proxy_record_values(r);
+    switch (r->call) {
+    case CALL_SET_REAL: return fmu.SetReal(c, vr, r->n, values);
+    case CALL_SET_INTEGER: return fmu.SetInteger(c, vr, r->n, values);
+    case CALL_SET_BOOLEAN: return fmu.SetBoolean(c, vr, r->n, values);
+    case CALL_GET_REAL: return fmu.GetReal(c, vr, r->n, values);
+    case CALL_GET_INTEGER: return fmu.GetInteger(c, vr, r->n, values);
+    case CALL_GET_BOOLEAN: return fmu.GetBoolean(c, vr, r->n, values);
+    default: return fmi2Error;
+    }
+}
+
+/* The deferred Sets in order, up to the first that fails: the worst status they returned. */
+static fmi2Status deferred_sets(fmi2Component c) {
+    ProxyRecord *r = (ProxyRecord *)(shm + PROXY_SETS_OFFSET);
+    fmi2Status worst = fmi2OK;
+    for (uint32_t k = 0; k < hdr->n_sets; k++, r = proxy_next_record(r)) {
+        hdr->executing = (int32_t)k;
+        const fmi2Status st = record_call(c, r);
+        r->status = st;
+        if (st > worst) worst = st;
+        if (st > fmi2Warning) {
+            hdr->failed_set = (int32_t)k;
+            break;
+        }
+    }
+    return worst;
+}
+
+/* The Gets the importer makes after a step, each with its own status. */
+static void prefetch(fmi2Component c) {
+    ProxyRecord *r = (ProxyRecord *)(shm + PROXY_PREFETCH_OFFSET);
+    hdr->executing = PROXY_EXECUTING_PREFETCH;
+    for (uint32_t k = 0; k < hdr->n_prefetch; k++, r = proxy_next_record(r)) r->status = record_call(c, r);
+}
+
 static fmi2Status dispatch(fmi2Component *c) {
     if (!function_for(hdr->call)) {
         log_to_block(NULL, NULL, fmi2Error, "logStatusError",
@@ -289,16 +337,35 @@ static fmi2Status dispatch(fmi2Component *c) {
     }
 }
 
+/* One round trip: the deferred Sets, the call (unless a Set failed), the Gets after a step. */
+static fmi2Status serve(fmi2Component *c) {
+    hdr->failed_set = -1;
+    if (hdr->call != CALL_INSTANTIATE && !*c) return fmi2Error;
+    const fmi2Status sets = hdr->n_sets ? deferred_sets(*c) : fmi2OK;
+    if (sets > fmi2Warning) return sets;
+    hdr->executing = PROXY_EXECUTING_CALL;
+    fmi2Status st = dispatch(c);
+    if (hdr->call == CALL_DO_STEP && st <= fmi2Warning) prefetch(*c);
+    return st > sets ? st : sets;
+}
+
+static pid_t importer;
+static int importer_alive(void *unused) {
+    (void)unused;
+    return getppid() == importer;
+}
+
 int main(int argc, char **argv) {
     if (argc != 2) {
         fprintf(stderr, "usage: fmi2_worker BINARY (started by an isolated FMU's proxy)\n");
         return 2;
     }
     /* Ctrl-C is the importer's to handle: it stops between calls and frees this instance. When the
-     * importer dies, the socket's end-of-file ends this worker at its next call (no parent-death
-     * signal: that follows the thread that started the worker, and importers may instantiate on a
-     * thread that ends before the instance does). */
+     * importer dies, this worker is handed to another parent and ends within a wait slice (no
+     * parent-death signal: that follows the thread that started the worker, and importers may
+     * instantiate on a thread that ends before the instance does). */
     signal(SIGINT, SIG_IGN);
+    importer = getppid();
     void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
     if (!lib) {
         fprintf(stderr, "fmi2_worker: cannot load %s: %s\n", argv[1], dlerror());
@@ -318,15 +385,13 @@ int main(int argc, char **argv) {
     }
     hdr = (ProxyHeader *)shm;
     fmi2Component c = NULL;
-    char byte;
-    while (recv(PROXY_SOCKET_FD, &byte, 1, 0) == 1) {
-        if (hdr->call != CALL_INSTANTIATE && !c) {
-            hdr->status = fmi2Error;
-        } else {
-            hdr->status = dispatch(&c);
-        }
-        if (send(PROXY_SOCKET_FD, &byte, 1, MSG_NOSIGNAL) != 1) break;
-        if (hdr->call == CALL_FREE_INSTANCE) break;
+    HandoffSpin spin = handoff_spin(WORKER_SPIN_NS);
+    for (uint32_t seq = 1;; seq++) {
+        if (!handoff_wait(&hdr->request, seq, &spin, WORKER_SLICE_NS, importer_alive, NULL)) break;
+        const int call = hdr->call;
+        hdr->status = serve(&c);
+        handoff_post(&hdr->reply, seq);
+        if (call == CALL_FREE_INSTANCE) break;
     }
     return 0;
 }
