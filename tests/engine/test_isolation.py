@@ -43,8 +43,12 @@ variables = ["crash.x"]
 """
 
 
-def test_isolated_instances_give_bitwise_the_in_process_results():
-    runs = [run_system(load_named_system("draw_m", {"stop_time": 0.5, "isolate": iso})) for iso in ([], ["*"])]
+@pytest.mark.parametrize("engine", ["auto", "python"])  # the compiled loop, and the Python loop
+def test_isolated_instances_give_bitwise_the_in_process_results(engine):
+    runs = [
+        run_system(load_named_system("draw_m", {"stop_time": 0.5, "isolate": iso}), engine=engine)
+        for iso in ([], ["*"])
+    ]
     assert runs[0].table.keys() == runs[1].table.keys()
     for name, column in runs[0].table.items():
         np.testing.assert_array_equal(column, runs[1].table[name], err_msg=name)
