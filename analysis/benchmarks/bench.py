@@ -65,6 +65,7 @@ TARGETS = {
     "sweep_speedup_min": 1.7,
     "joint_error_max_rad": 1e-5,
     "stream_over_memory_max": 1.10,
+    "isolated_over_in_process_max": 1.5,
 }
 # how a master child records: nothing written (the default), in memory then signals.csv, or streamed
 RECORDINGS = ("none", "memory", "stream")
@@ -254,20 +255,24 @@ def linearity(system_name: str, times: list[float], cpu: int | None, repeat: int
 def recording_and_isolation(system_name: str, stop_time: float, cpu: int | None, repeat: int, log=print) -> dict:
     """Side by side, interleaved: recording in memory (then signals.csv) against streaming to disk
     (then signals.csv from the stream), and every instance isolated against in process (recording in
-    memory, nothing written). Loop wall = stepping and sampling, where the streaming happens; the
-    whole run adds loading, initialization and writing the results (signals.csv, summary.json)."""
+    memory, nothing written), pinned like the rest (the workers share the master's CPU) and, when
+    pinned, also unpinned (a worker can step on the other CPU while the master waits). Loop wall =
+    stepping and sampling, where the streaming happens; the whole run adds loading, initialization
+    and writing the results (signals.csv, summary.json)."""
     variants = {
         "memory": {"recording": "memory"},
         "stream": {"recording": "stream"},
         "in_process": {},
         "isolated": {"isolate": True},
     }
+    if cpu is not None:
+        variants |= {"in_process_unpinned": {"cpu": None}, "isolated_unpinned": {"isolate": True, "cpu": None}}
     keys = ("loop_wall_s", "with_writing_wall_s")
     samples: dict = {k: {key: [] for key in keys} for k in variants}
     digests: dict = {}
     for r in range(repeat):
         for kind, options in variants.items():
-            out = _spawn("master", system_name, stop_time, cpu, **options)
+            out = _spawn("master", system_name, stop_time, **({"cpu": cpu} | options))
             for key in keys:
                 samples[kind][key].append(out[key])
             digests[kind] = out["digest"]
@@ -276,6 +281,10 @@ def recording_and_isolation(system_name: str, stop_time: float, cpu: int | None,
     low = {k: {key: v["min"] for key, v in s.items()} for k, s in res.items()}
     res["stream_over_memory"] = {key: low["stream"][key] / low["memory"][key] for key in keys}
     res["isolated_over_in_process"] = {key: low["isolated"][key] / low["in_process"][key] for key in keys}
+    if "isolated_unpinned" in low:
+        res["isolated_over_in_process_unpinned"] = {
+            key: low["isolated_unpinned"][key] / low["in_process_unpinned"][key] for key in keys
+        }
     res["same_results"] = len(set(digests.values())) == 1
     res["simulated_s"] = stop_time
     return res
@@ -419,6 +428,12 @@ def verdicts(res: dict) -> dict:
     if "recording" in res:
         x = res["recording"]["stream_over_memory"]["loop_wall_s"]
         v["streaming to disk <= 1.10 x recording in memory (loop)"] = (x, x <= TARGETS["stream_over_memory_max"])
+        x = res["recording"]["isolated_over_in_process"]["loop_wall_s"]
+        same = res["recording"]["same_results"]
+        v["every instance isolated <= 1.5 x in process (loop), results equal bit for bit"] = (
+            x,
+            x <= TARGETS["isolated_over_in_process_max"] and same,
+        )
     t = res.get("accuracy", {}).get("tracking") or {}
     if t:
         v[f"draw_m joint error <= {t['targets']['joint_error_max']:g} rad at every instant"] = (
@@ -480,10 +495,12 @@ def print_report(res: dict) -> None:
         print(f"{b['system']}, {rec['simulated_s']:g} s simulated, cost ratios (min over min):")
         for label, key in (
             ("streaming to disk over recording in memory", "stream_over_memory"),
-            ("every instance isolated over in process", "isolated_over_in_process"),
+            ("every instance isolated / in process", "isolated_over_in_process"),
+            ("every instance isolated / in process, unpinned", "isolated_over_in_process_unpinned"),
         ):
-            print(f"  {label}: loop {rec[key]['loop_wall_s']:.3f}, whole run {rec[key]['with_writing_wall_s']:.3f}")
-        print(f"  (the four variants' results equal bit for bit: {rec['same_results']})")
+            if key in rec:
+                print(f"  {label}: loop {rec[key]['loop_wall_s']:.3f}, whole run {rec[key]['with_writing_wall_s']:.3f}")
+        print(f"  (the variants' results equal bit for bit: {rec['same_results']})")
     print("targets:")
     for k, v in res["verdicts"].items():
         print(f"  {'met   ' if v['met'] else 'MISSED'} {k}: {v['value']:.4g}")

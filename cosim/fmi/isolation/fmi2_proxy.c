@@ -46,7 +46,8 @@ typedef struct {
     double time; /* of the latest call that has one: what a crash report names */
     int dead;
     uint32_t seq;     /* of the latest round trip */
-    HandoffSpin spin; /* waiting for the worker's replies */
+    HandoffSpin spin; /* waiting for the worker's replies, when it is not kept on the proxy's CPU */
+    int worker_cpu;   /* the CPU the worker is kept on: the importer's at the latest round trip; -1: none */
     int stepping;     /* since the latest fmi2DoStep: Sets wait for the next call */
     int fresh;        /* nothing but reads since a successful fmi2DoStep: the prefetch area holds what
                          the FMU would answer now, and a Get not there is learnt */
@@ -161,6 +162,25 @@ static fmi2Status lost(Proxy *p, const char *function) {
     return fmi2Fatal;
 }
 
+/* The worker on the CPU this thread runs on (a hand-off on one CPU is a direct switch); when that
+ * is refused, both sides spin instead. */
+static void keep_worker_here(Proxy *p) {
+    const int cpu = sched_getcpu();
+    if (cpu == p->worker_cpu || p->worker_cpu == -2 || cpu < 0) return;
+    cpu_set_t set;
+    CPU_ZERO(&set);
+    CPU_SET(cpu, &set);
+    if (sched_setaffinity(p->pid, sizeof set, &set) == 0) {
+        p->worker_cpu = cpu;
+        p->spin.cap_ns = 0;
+        p->hdr->worker_spins = 0;
+    } else {
+        p->worker_cpu = -2; /* not allowed: leave it to the scheduler */
+        p->worker_cpu = -1;
+        p->hdr->worker_spins = 1;
+    }
+}
+
 /* One round trip: the deferred Sets, then the call, while the proxy waits. */
 static fmi2Status transact(Proxy *p, int call, const char *function) {
     if (p->dead) return lost(p, function);
@@ -172,6 +192,7 @@ static fmi2Status transact(Proxy *p, int call, const char *function) {
     p->hdr->n_prefetch = call == CALL_DO_STEP ? p->n_prefetch : 0;
     p->n_sets = 0;
     p->sets_used = 0;
+    keep_worker_here(p);
     handoff_post(&p->hdr->request, ++p->seq);
     if (!handoff_wait(&p->hdr->reply, p->seq, &p->spin, PROXY_SLICE_NS, worker_alive, p)) {
         report_death(p, function);
@@ -255,7 +276,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     Proxy *p = calloc(1, sizeof *p);
     if (!p) return NULL;
     if (cb) p->cb = *cb;
-    p->spin = handoff_spin(PROXY_SPIN_NS);
+    p->worker_cpu = -1;
     snprintf(p->name, sizeof p->name, "%s", name ? name : "");
     if (!read_target(binary, sizeof binary, worker, sizeof worker)) {
         log_line(p, fmi2Error, "logStatusError",

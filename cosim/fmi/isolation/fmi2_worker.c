@@ -387,7 +387,9 @@ int main(int argc, char **argv) {
     fmi2Component c = NULL;
     HandoffSpin spin = handoff_spin(WORKER_SPIN_NS);
     for (uint32_t seq = 1;; seq++) {
-        if (!handoff_wait(&hdr->request, seq, &spin, WORKER_SLICE_NS, importer_alive, NULL)) break;
+        HandoffSpin none = {0, 0};
+        if (!handoff_wait(&hdr->request, seq, hdr->worker_spins ? &spin : &none, WORKER_SLICE_NS, importer_alive, NULL))
+            break;
         const int call = hdr->call;
         hdr->status = serve(&c);
         handoff_post(&hdr->reply, seq);

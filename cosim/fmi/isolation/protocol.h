@@ -10,9 +10,12 @@
  * round trip: inputs, doStep and outputs together.
  *
  * A round trip is a sequence number in the header's request word, then the same number in its
- * reply word (handoff.h: spin briefly, then futex). The waiting side also watches the other
- * process: a worker that died is seen within one futex slice, in the call that killed it, and the
- * log lines written before it are still in the block. */
+ * reply word (handoff.h: spin briefly, then futex). The proxy keeps the worker on the CPU the
+ * importer runs on, so that a round trip is two switches on one CPU rather than the wake-up of
+ * another (slow on a VM, and on a loaded machine the other CPU is someone else's); only when it
+ * cannot do both sides spin. The waiting side also watches the other process: a worker that died
+ * is seen within one futex slice, in the call that killed it, and the log lines written before it
+ * are still in the block. */
 #ifndef FMI2_PROXY_PROTOCOL_H
 #define FMI2_PROXY_PROTOCOL_H
 
@@ -70,10 +73,11 @@ typedef struct {
     uint64_t state;    /* an FMU state: the worker's pointer, opaque to the proxy */
     uint64_t log_used; /* bytes of log records in the log area */
     uint64_t log_dropped;
-    uint32_t n_sets;     /* deferred Set records in the sets area, made before the call */
-    uint32_t n_prefetch; /* Get records in the prefetch area, made after a successful fmi2DoStep */
-    int32_t executing;   /* PROXY_EXECUTING_*, or the deferred Set being made */
-    int32_t failed_set;  /* the deferred Set whose status stopped the call, or -1 */
+    uint32_t n_sets;      /* deferred Set records in the sets area, made before the call */
+    uint32_t n_prefetch;  /* Get records in the prefetch area, made after a successful fmi2DoStep */
+    int32_t executing;    /* PROXY_EXECUTING_*, or the deferred Set being made */
+    int32_t failed_set;   /* the deferred Set whose status stopped the call, or -1 */
+    int32_t worker_spins; /* whether the worker may spin for the next request (not on the proxy's CPU) */
 } ProxyHeader;
 
 /* A log record in the log area: this header, then category and message, each NUL-terminated. */
