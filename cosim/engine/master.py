@@ -52,6 +52,7 @@ from ..model.schedule import schedule_for
 from ..model.system import System
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
+from .file_inputs import file_input_groups
 from .observers import Observer, RunResults, SamplingPlan, check_observer
 from .python_loop import PythonLoop
 from .run_state import RunEnded, RunState
@@ -222,6 +223,7 @@ class Master:
             sampling=SamplingPlan(self.observers, instances, names, sys_, self.schedule.period),
             history=history,
             coupling_estimate=estimate,
+            file_inputs=file_input_groups(sys_, loaded.instances, names),
         )
         self._python = PythonLoop(self.state)
         self._loop = native.NativeLoop(self.state) if native is not None else self._python
@@ -235,6 +237,8 @@ class Master:
         start, stop, loop, st = self.system.start_time, self.system.stop_time, self._python, self.state
         for li in st.instances:
             li.setup_and_enter_initialization(stop, start)
+        for k in range(len(st.instances)):  # the files' values at the start, for the whole initialization
+            loop.set_from_files(k, 0, start, "initialization mode")
         self._get_all("initialization mode")
         for _ in range(INIT_PASSES):
             snap = st.transfers.snapshot()

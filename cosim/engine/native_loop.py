@@ -63,7 +63,7 @@ ELEMENT_KINDS = {
     "Boolean": BOOL8,
     **{t: KINDS[t] for t in ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64")},
 }
-SAMPLE = 4  # COSIM_SAMPLE: a failure while sampling
+SAMPLE, SET_FROM_FILE = 4, 5  # COSIM_SAMPLE, COSIM_SET_FROM_FILE: a failure while sampling, setting from a file
 PYTHON_CALL = ctypes.CFUNCTYPE(ctypes.c_int, c_int64)  # cosim_callback_fn
 FMI2, FMI3 = 0, 1  # COSIM_FMI2, COSIM_FMI3: the calling conventions
 
@@ -131,6 +131,16 @@ class CosimSampler(Structure):
     ]
 
 
+class CosimInputTable(Structure):
+    _fields_ = [
+        ("set", CosimTransfer),
+        ("n_rows", c_int64),
+        ("ticks", c_void_p),
+        ("table", c_void_p),
+        ("interpolate", c_void_p),
+    ]
+
+
 class CosimLoop(Structure):
     _fields_ = [
         ("dt", c_double),
@@ -153,6 +163,8 @@ class CosimLoop(Structure):
         ("n_samplers", c_int64),
         ("history", c_void_p),
         ("start_time", c_double),
+        ("input_tables", c_void_p),
+        ("input_start", c_void_p),
     ]
 
 
@@ -172,7 +184,7 @@ class CosimState(Structure):
 # The structs cosim_loop.h shares with this module, checked field by field against the library's
 # cosim_struct_layout table when it is loaded (a field added to a struct is checked with no more than its
 # line in _fields_ here and its row in cosim_loop.c's table).
-MIRRORS = (CosimTransfer, CosimHistory, CosimSampler, CosimLoop, CosimState)
+MIRRORS = (CosimTransfer, CosimHistory, CosimSampler, CosimInputTable, CosimLoop, CosimState)
 
 
 class CosimFieldLayout(Structure):
@@ -355,6 +367,8 @@ class NativeLoop:
                 for g in self.sets
             ]
         )
+        self.file_sets = [g for groups in state.file_inputs for g in groups]
+        self._input_tables = self._file_tables(self.file_sets)
         self._samplers = (CosimSampler * max(1, len(self.samplers)))()
         for k, s in enumerate(self.samplers):
             self._samplers[k] = self._sampler(s)
@@ -368,6 +382,7 @@ class NativeLoop:
             "step_ticks": _i64(sch.step_ticks),
             "get_start": _i64(np.searchsorted([g.instance for g in self.gets], range(len(self.li) + 1))),
             "set_start": _i64(np.searchsorted([g.instance for g in self.sets], range(len(self.li) + 1))),
+            "input_start": _i64(np.searchsorted([g.instance for g in self.file_sets], range(len(self.li) + 1))),
         }
         for a in arrays.values():
             self._hold(a)
@@ -392,6 +407,8 @@ class NativeLoop:
             n_samplers=len(self.samplers),
             history=ctypes.addressof(self._history(hist)) if hist is not None else None,
             start_time=sys_.start_time,
+            input_tables=address(self._input_tables) if self.file_sets else None,
+            input_start=arrays["input_start"].ctypes.data,
         )
         self.state = CosimState()
         self.fn = library().cosim_run_periods
@@ -445,6 +462,21 @@ class NativeLoop:
         return CosimTransfer(
             fn, li.component, vr, g.n, KINDS[g.type], g.instance, values, source, index, offset, **elements
         )
+
+    def _file_tables(self, groups) -> ctypes.Array:
+        """The inputs from files (cosim/engine/file_inputs.py) in C terms: their very arrays."""
+        tables = (CosimInputTable * max(1, len(groups)))()
+        for k, g in enumerate(groups):
+            for a in (g.ticks, g.table, g.interpolate, g.inputs):
+                assert a.flags.c_contiguous
+            tables[k] = CosimInputTable(
+                set=self._transfer("Set", g, _at(g.inputs, 0)),
+                n_rows=len(g.ticks),
+                ticks=g.ticks.ctypes.data,
+                table=g.table.ctypes.data,
+                interpolate=g.interpolate.ctypes.data,
+            )
+        return tables
 
     def _callback(self, python) -> int:
         """The address of a C function calling ``python(row)`` -> FMI status (with the GIL, which the
@@ -612,5 +644,7 @@ class NativeLoop:
             li.fail(self.sets[st.group].function_name, t, status)
         if st.op == GET:
             li.fail(self.gets[st.group].function_name, t, status)
+        if st.op == SET_FROM_FILE:
+            li.fail(self.file_sets[st.group].function_name, t, status)
         group = self.samplers[st.sampler].groups[st.group]
         li.fail(f"fmi2Get{group.type} (sampling)", t, status)

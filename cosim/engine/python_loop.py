@@ -53,6 +53,7 @@ class PythonLoop:
         self.tr = state.transfers
         self.h = [int(n) * sys_.base_tick for n in sch.step_ticks]
         self.history = state.history
+        self.files = state.file_inputs or [[] for _ in self.li]
         self.level = 0
         if self.history is not None:
             self.scratch = [[(np.zeros(g.n), np.zeros(g.n)) for g in groups] for groups in self.tr.sets]
@@ -72,6 +73,14 @@ class PythonLoop:
         for g in self.tr.sets[k]:
             np.take(values[g.type], g.gather, out=g.inputs)
             status = g.fn(comp, g.vrs, g.n, g.target)
+            if status > 1:
+                self.li[k].fail(g.function_name, t, status, what)
+
+    def set_from_files(self, k: int, tick: int, t: float, what: str = "") -> None:
+        """Instance k's inputs from files at base tick ``tick`` (cosim/engine/file_inputs.py)."""
+        comp = self.li[k].component
+        for g in self.files[k]:
+            status = g.set_at(comp, tick)
             if status > 1:
                 self.li[k].fail(g.function_name, t, status, what)
 
@@ -175,7 +184,7 @@ class PythonLoop:
         dostep = [li.raw.fmi2DoStep for li in self.li]
         set_held, get_held, h = self.set_held, self.get_held, self.h
         history, set_from_history, get_shifting = self.history, self.set_from_history, self.get_shifting
-        sampling, state = self.sampling, self.state
+        sampling, state, files = self.sampling, self.state, self.files
         due = sampling.next_due()
         deadline = _time.perf_counter() + max_wall if max_wall > 0 else np.inf
         for cyc in range(c0, c1):
@@ -203,6 +212,8 @@ class PythonLoop:
                             set_held(i, t)
                         else:
                             set_from_history(i, t, o, k)
+                        if files[i]:
+                            self.set_from_files(i, k, t)
                     elif history is None:
                         get_held(i, t)
                     else:
@@ -255,10 +266,12 @@ class PythonLoop:
             status = self.li[i].raw.fmi2DoStep(self.li[i].component, t, self.h[i], 1)
             if status > 1:
                 self.step_failed(i, k, o, status)
-        elif code == SET and self.history is None:
-            self.set_held(i, t)
         elif code == SET:
-            self.set_from_history(i, t, o, k)
+            if self.history is None:
+                self.set_held(i, t)
+            else:
+                self.set_from_history(i, t, o, k)
+            self.set_from_files(i, k, t)
         elif self.history is None:
             self.get_held(i, t)
         else:

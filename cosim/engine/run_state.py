@@ -10,7 +10,7 @@ and the initialization's outcome.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,6 +56,8 @@ class RunState:
     init_passes: int = 0  # output -> input propagation passes made in initialization mode
     init_converged: bool = False  # whether the connected values settled within them
     ended: Ending | None = None  # an instance ended the run itself (FMI termination)
+    # per instance, the Set calls of its inputs from files (file_inputs.py), made at its SET
+    file_inputs: list = field(default_factory=list)
 
     @property
     def names(self) -> list[str]:

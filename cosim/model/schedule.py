@@ -204,7 +204,8 @@ def schedule_for(system) -> Schedule:
         steps,
         order,
         system.algorithm,
-        has_inputs={c.dst for c in system.connections},
+        # an instance with inputs from a file takes them at its SET (cosim/engine/file_inputs.py)
+        has_inputs={c.dst for c in system.connections} | {c.instance for f in system.input_files for c in f.columns},
         has_outputs={c.src for c in system.connections},
         late_get=late_publishers(steps, edges),
     )

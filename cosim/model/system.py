@@ -34,6 +34,10 @@ everything a run needs and nothing about how a particular tool runs it::
     [checkpoint]              # optional: save the run's state every interval (cosim/engine/checkpoint.py)
     interval = 1.0            # s of simulated time, a whole multiple of base_tick
 
+    [[input_file]]            # optional: inputs driven from a CSV or .mat time series (cosim/model/input_files.py)
+    path = "arm_in.csv"       # first column the time; continuous inputs interpolated, discrete ones held
+    instance = "arm"          # its columns name the instance's inputs (without: "instance.input")
+
 Every problem found is collected into one SystemFileError that lists them all, each naming the file,
 the field and the offending value, so a user fixes a file in one pass.
 """
@@ -69,6 +73,7 @@ from ..fmi.description import (
     version_problem,
 )
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
+from .input_files import InputFile, load_input_files
 from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
 from .integration import SolverSettings, interfaces_of, read_interface
 
@@ -90,6 +95,7 @@ TOP_KEYS = {
     "connection",
     "record",
     "checkpoint",
+    "input_file",
 }
 INSTANCE_KEYS = {
     "name",
@@ -216,6 +222,7 @@ class System:
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
+    input_files: list[InputFile] = field(default_factory=list)  # inputs driven from time series files
 
     @property
     def stop_time(self) -> float:
@@ -737,7 +744,9 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     (values),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
-    isolate [instance or "*"]."""
+    isolate [instance or "*"],
+    input_files [(instance or None, path)]: more [[input_file]] tables (an instance of None: the
+    system's only instance when it has one)."""
     if not overrides:
         return raw
     for key in ("start_time", "stop_time", "base_tick", "algorithm", "extrapolation"):
@@ -760,6 +769,10 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
             raw.setdefault("_override_problems", []).append(f"--set: unknown instance {inst_name!r}")
         for spec in targets:
             spec.setdefault("parameters", {}).update(params)
+    for inst_name, path in overrides.get("input_files") or ():
+        if inst_name is None and len(raw.get("instance", [])) == 1:
+            inst_name = raw["instance"][0].get("name")
+        raw.setdefault("input_file", []).append({"path": str(path), **({"instance": inst_name} if inst_name else {})})
     for inst_name in overrides.get("isolate") or ():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -892,6 +905,9 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     if not instances:
         chk.error("field 'instance'", "the system has no [[instance]]")
     connections = _load_connections(raw, instances, chk)
+    given = {(c.dst, c.dst_var): f"the connection from {c.src}.{c.src_var}" for c in connections}
+    given.update({(n, p): "its parameters" for n, i in instances.items() if i for p in i.parameters})
+    input_files = load_input_files(raw, instances, given, chk.error, path.parent)
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
@@ -925,6 +941,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         order=order,
         checkpoint_ticks=checkpoint_ticks,
         start_time=start_time,
+        input_files=input_files,
     )
 
 

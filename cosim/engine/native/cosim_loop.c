@@ -161,6 +161,29 @@ static int set_group(const CosimTransfer *g) {
     return put_inputs(g);
 }
 
+/* The inputs of a file at tick k (CosimInputTable: the row by binary search, then each value held
+ * or interpolated, as cosim/engine/file_inputs.py computes it) and their Set call. */
+static int set_from_table(const CosimInputTable *x, int64_t tick) {
+    const double k = (double)tick;
+    const int64_t n = x->set.n;
+    int64_t lo = 0, hi = x->n_rows; /* lo: the first row after k */
+    while (lo < hi) {
+        const int64_t mid = lo + (hi - lo) / 2;
+        if (x->ticks[mid] <= k) lo = mid + 1;
+        else hi = mid;
+    }
+    for (int64_t j = 0; j < n; j++) {
+        const int64_t row = lo > 0 ? lo - 1 : 0;
+        double y = x->table[row * n + j];
+        if (lo > 0 && lo < x->n_rows && x->interpolate[j]) {
+            const double x0 = x->ticks[row], x1 = x->ticks[lo];
+            y = y + (x->table[lo * n + j] - y) * ((k - x0) / (x1 - x0));
+        }
+        store(x->set.kind, x->set.values, j, (int64_t)y, y);
+    }
+    return put_inputs(&x->set);
+}
+
 /* fmi2DoStep, or fmi3DoStep (its event and early-return outputs unread: see cosim_do_step3_fn).
  * An FMI 3.0 FMU ending the simulation is said as FMI 2.0 says it, fmi2Discard, with `ended` and
  * the time in the state, so that the master tells it from a failed step. */
@@ -349,6 +372,10 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
                 status = L->history ? set_with_history(L, &L->sets[g], o, level) : set_group(&L->sets[g]);
                 if (status > 1) return fail(s, status, code, i, g, tick);
             }
+            if (L->input_tables)
+                for (int64_t g = L->input_start[i]; g < L->input_start[i + 1]; g++)
+                    if ((status = set_from_table(&L->input_tables[g], tick)) > 1)
+                        return fail(s, status, COSIM_SET_FROM_FILE, i, g, tick);
             break;
         case COSIM_GET:
             if (L->history) shift_history(L, i, tick);
@@ -369,6 +396,7 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
 #define TRANSFER(f) LAYOUT_FIELD(CosimTransfer, f)
 #define HISTORY(f)  LAYOUT_FIELD(CosimHistory, f)
 #define SAMPLER(f)  LAYOUT_FIELD(CosimSampler, f)
+#define INPUTS(f)   LAYOUT_FIELD(CosimInputTable, f)
 #define LOOP(f)     LAYOUT_FIELD(CosimLoop, f)
 #define STATE(f)    LAYOUT_FIELD(CosimState, f)
 
@@ -424,6 +452,12 @@ static const CosimFieldLayout LAYOUT[] = {
     SAMPLER(capacity),
     SAMPLER(row_bytes),
     SAMPLER(filled),
+    LAYOUT_STRUCT(CosimInputTable),
+    INPUTS(set),
+    INPUTS(n_rows),
+    INPUTS(ticks),
+    INPUTS(table),
+    INPUTS(interpolate),
     LAYOUT_STRUCT(CosimLoop),
     LOOP(dt),
     LOOP(stop_ticks),
@@ -445,6 +479,8 @@ static const CosimFieldLayout LAYOUT[] = {
     LOOP(n_samplers),
     LOOP(history),
     LOOP(start_time),
+    LOOP(input_tables),
+    LOOP(input_start),
     LAYOUT_STRUCT(CosimState),
     STATE(tick),
     STATE(status),

@@ -17,6 +17,7 @@
  *              with extrapolation, the Real inputs from the value history and the weights of
  *              cosim/model/extrapolation.py (same formula, same order of operations), and the
  *              coupling defect of each Real input accumulated when asked for
+ *              and then the inputs from files at tick k (CosimInputTable)
  *     STEP i   fmi2DoStep(t, step_ticks[i] * dt, fmi2True) (fmi3DoStep alike)
  *   At the stop, the samples due up to stop_ticks. The first status > fmi2Warning stops the run
  *   and is reported with the op, instance and tick.
@@ -30,8 +31,8 @@
 
 /* opcodes of cosim/model/schedule.py */
 enum { COSIM_GET = 1, COSIM_SET = 2, COSIM_STEP = 3 };
-/* where a run failed when it was not an op of the table: taking a sample */
-enum { COSIM_SAMPLE = 4 };
+/* where a run failed when it was not an op of the table: taking a sample; a SET's inputs from a file */
+enum { COSIM_SAMPLE = 4, COSIM_SET_FROM_FILE = 5 };
 /* Kinds of values, as the master holds them (a transfer's kind) and as an FMU takes them (its
  * element_kind): Real (double), Integer (int32_t: fmi2Integer, FMI 3.0's Int32), Boolean (int32_t,
  * as fmi2Boolean is), FMI 3.0's other numbers in their own C types (an Enumeration as int64_t),
@@ -149,6 +150,18 @@ typedef struct {
     int64_t filled; /* rows of the chunk taken; advanced by the loop, emptied by the caller */
 } CosimSampler;
 
+/* The inputs of one instance and type that one file drives (cosim/engine/file_inputs.py): at a SET
+ * at tick k, the last row whose tick is at or before k; a held input its value, an interpolated one
+ * y0 + (y1 - y0) * ((k - x0) / (x1 - x0)) with the next row; before the first row the first value,
+ * from the last row on the last. Then set's Set call with the values in set.values (its kind). */
+typedef struct {
+    CosimTransfer set;          /* vr, n, kind, values: the inputs' Set call, as a SET group's */
+    int64_t n_rows;             /* >= 1 */
+    const double *ticks;        /* [n_rows]: each row's time in base ticks from the start, never decreasing */
+    const double *table;        /* [n_rows x set.n], row by row */
+    const int32_t *interpolate; /* [set.n]: 1 linear, 0 held */
+} CosimInputTable;
+
 typedef struct {
     /* schedule */
     double dt; /* base tick [s] */
@@ -170,6 +183,10 @@ typedef struct {
     /* NULL: zero-order hold, no defect estimate (the plain gather) */
     CosimHistory *history;
     double start_time; /* s: tick k is at start_time + k * dt */
+    /* inputs from files, set at a SET of instance i after its connected ones:
+     * input_tables[input_start[i] .. input_start[i+1]); NULL: none */
+    const CosimInputTable *input_tables;
+    const int64_t *input_start;
 } CosimLoop;
 
 /* Where a run stopped. */
@@ -199,7 +216,7 @@ typedef struct {
     int64_t offset, size;
 } CosimFieldLayout;
 
-/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimLoop and CosimState
+/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimInputTable, CosimLoop and CosimState
  * as this library was compiled, *count rows: the Python binding compares its ctypes mirror with it
  * field by field when it loads the library. A field added to one of those structs gets its row in
  * cosim_loop.c's table (tests/engine/test_native_layout.py checks that every field above has one). */
