@@ -7,6 +7,7 @@
     mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
     mrobot-cosim my_system.toml                            (any system file)
     mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
+    mrobot-cosim Model.fmu --input Model_in.csv            (... its inputs from a file)
     mrobot-cosim draw_m --stop-time 600 --checkpoint-interval 10
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
 
@@ -135,6 +136,15 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         "becomes an error naming it and the results so far are kept; repeatable",
     )
     p.add_argument(
+        "--input",
+        action="append",
+        metavar="[INST=]FILE",
+        help="drive inputs from a CSV or .mat time series (the FMI cross-check's _in.csv: first column "
+        "the time, a column per input; continuous inputs interpolated, discrete ones held); its "
+        "columns name inputs of INST (without INST: of the system's only instance, or 'inst.input'); "
+        "repeatable",
+    )
+    p.add_argument(
         "--checkpoint-interval",
         type=float,
         metavar="SECONDS",
@@ -177,7 +187,17 @@ def overrides_from(args) -> dict:
         "steps": _pairs(args.step, "--step", False),
         "parameters": _pairs(args.set, "--set", True),
         "isolate": args.isolate or [],
+        "input_files": [_input_file(item) for item in args.input or []],
     }
+
+
+def _input_file(item: str) -> tuple[str | None, str]:
+    """--input's (instance or None, path): INST=FILE when the text before '=' is an instance name
+    (no path separator, no dot), else the whole text is the file."""
+    name, sep, path = item.partition("=")
+    if sep and name and path and not any(ch in name for ch in "/\\."):
+        return name, path
+    return None, item
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:

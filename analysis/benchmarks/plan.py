@@ -43,8 +43,8 @@ def _value(v, typ: str) -> str:
 
 def refuse_what_the_floor_cannot_run(system) -> None:
     """ValueError for a system the bare C master cannot run as the master does: extrapolation (it
-    has no value history), FMI 3.0 instances (it calls FMI 2.0 functions only) or Model Exchange
-    instances (the master's solver integrates them)."""
+    has no value history), FMI 3.0 instances (it calls FMI 2.0 functions only), inputs from files
+    or Model Exchange instances (the master's solver integrates them)."""
     if system.extrapolation != "zoh":
         raise ValueError(
             f"{system.name}: extrapolation {system.extrapolation!r}: the bare C master runs "
@@ -55,6 +55,11 @@ def refuse_what_the_floor_cannot_run(system) -> None:
         raise ValueError(
             f"{system.name}: instance(s) {', '.join(fmi3)} use FMI 3.0 FMUs: the bare C master "
             "calls FMI 2.0 functions only (the master's compiled loop runs FMI 3.0 FMUs)"
+        )
+    if system.input_files:
+        raise ValueError(
+            f"{system.name}: inputs from {', '.join(f.path.name for f in system.input_files)}: the bare C "
+            "master reads no input files (the master's loops set them, cosim/engine/file_inputs.py)"
         )
     integrated = sorted(name for name, inst in system.instances.items() if inst.model_exchange is not None)
     if integrated:

@@ -49,7 +49,8 @@ class ResumeError(RuntimeError):
 
 def fingerprint(system) -> str:
     """What makes a run's results: FMUs (by GUID), instances, steps, parameters, connections,
-    schedule, recording, start and stop time. Not the checkpoint interval, engine or isolation."""
+    schedule, recording, start and stop time, inputs from files. Not the checkpoint interval, engine
+    or isolation."""
     desc = {
         "base_tick": system.base_tick,
         "stop_ticks": system.stop_ticks,
@@ -71,6 +72,8 @@ def fingerprint(system) -> str:
         "record_ticks": system.record_ticks,
         # a start time other than 0 (absent for 0: older checkpoints stay valid)
         **({"start_time": system.start_time} if system.start_time else {}),
+        # inputs from files, by content (absent without: older checkpoints stay valid)
+        **({"input_files": [f.fingerprint() for f in system.input_files]} if system.input_files else {}),
     }
     return hashlib.sha256(json.dumps(desc, sort_keys=True, default=str).encode()).hexdigest()
 

@@ -346,6 +346,7 @@ class Master:
                 if hasattr(li, "integration_summary")
             },
             "late_publishers": list(self.schedule.late_get),
+            "input_files": [f.summary() for f in sys_.input_files],  # inputs driven from time series files
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "start_time": sys_.start_time,
             "stop_time": sys_.stop_time,

@@ -32,6 +32,7 @@ with the file, the column and the value, all of them at once, in the system file
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,12 @@ class InputFile:
         x = (self.times - start_time) / base_tick
         whole = np.round(x)
         return np.where(np.abs(x - whole) <= TICK_RESOLUTION, whole, x)
+
+    def fingerprint(self) -> str:
+        """What makes the inputs: the columns driven and the table's numbers (not the file's name)."""
+        digest = hashlib.sha256(self.times.tobytes() + self.values.tobytes())
+        digest.update(repr([(c.instance, c.variable, c.interpolate) for c in self.columns]).encode())
+        return digest.hexdigest()
 
     def summary(self) -> dict:
         return {
@@ -185,7 +192,8 @@ def _load_one(spec: dict, where: str, instances: dict, taken: dict, error, syste
         return None
     path = resolve(path_text, system_dir)
     if path is None:
-        error(f"{where} field 'path'", f"input file {path_text!r} not found (in {Path.cwd()} or {system_dir})")
+        tried = " or ".join(dict.fromkeys(str(d) for d in [Path.cwd(), system_dir]))
+        error(f"{where} field 'path'", f"input file {path_text!r} not found (in {tried})")
         return None
     try:
         names, data = read_table(path)
@@ -212,14 +220,14 @@ def _table_problems(path: Path, names: list[str], data: np.ndarray, where: str, 
     found = []
     times = data[:, 0]
     for r in np.flatnonzero(~np.isfinite(times))[:1]:
-        found.append(f"line {r + 2}: time {times[r]!r} is not finite")
+        found.append(f"{_row(path, r)}: time {float(times[r])!r} is not finite")
     for r in np.flatnonzero(np.diff(times) < 0)[:1]:
         found.append(
-            f"line {r + 3}: time {times[r + 1]!r} s is before the previous row's {times[r]!r} s "
+            f"{_row(path, r + 1)}: time {float(times[r + 1])!r} s is before the previous row's {float(times[r])!r} s "
             "(times never decrease; a time given twice is a discontinuity)"
         )
     for r in np.flatnonzero((times[2:] == times[1:-1]) & (times[1:-1] == times[:-2]))[:1]:
-        found.append(f"line {r + 4}: time {times[r + 2]!r} s given three times (twice is a discontinuity)")
+        found.append(f"{_row(path, r + 2)}: time {float(times[r + 2])!r} s given three times (twice is a discontinuity)")
     for name in sorted({n for n in names if names.count(n) > 1}):
         found.append(f"column {name!r} given twice")
     for message in found:
@@ -238,9 +246,9 @@ def _column(path: Path, name: str, instance, instances: dict, taken: dict, where
         return None
     var = inst.fmu.variables.get(variable)
     if var is None or var.causality != "input":
-        what = "has no variable" if var is None else f"has {variable!r} of causality {var.causality!r}, not"
-        inputs = [v.name for v in inst.fmu.variables.values() if v.causality == "input"]
-        error(where, f"names no input: {inst_name} ({inst.fmu.path.name}) {what} an input (inputs: {inputs})")
+        what = "no variable" if var is None else f"a variable of causality {var.causality!r} there"
+        inputs = ", ".join(v.name for v in inst.fmu.variables.values() if v.causality == "input") or "none"
+        error(where, f"names no input of {inst_name} ({inst.fmu.path.name}): {what} (its inputs: {inputs})")
         return None
     if var.type not in FILE_TYPES:
         error(where, f"{inst_name}.{variable} is of type {var.type}: a file drives numbers and Booleans only")
@@ -269,7 +277,12 @@ def _value_problems(path: Path, column: InputColumn, values: np.ndarray, where: 
         bad, why = np.flatnonzero(np.abs(values) > np.finfo(np.float32).max), "is out of the range of a Float32"
     if len(bad):
         r = int(bad[0])
-        value = values[r]
-        error(where, f"line {r + 2}: value {value!r} {why}" if math.isfinite(value) else f"line {r + 2}: {why}")
+        value = float(values[r])
+        error(where, f"{_row(path, r)}: value {value!r} {why}" if math.isfinite(value) else f"{_row(path, r)}: {why}")
         return 1
     return 0
+
+
+def _row(path: Path, r: int) -> str:
+    """Where data row r (from 0) is: a CSV's line (the header is line 1), a .mat file's row."""
+    return f"row {r + 1}" if path.suffix.lower() == ".mat" else f"line {r + 2}"
