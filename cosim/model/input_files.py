@@ -99,6 +99,14 @@ def read_table(path: Path) -> tuple[list[str], np.ndarray]:
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path, newline="", encoding="utf-8") as f:
+        header = next(csv.reader(f, skipinitialspace=True), [])
+        try:  # the common case in one call; a file it refuses is read again to say where and why
+            data = np.loadtxt(f, delimiter=",", ndmin=2)
+        except ValueError:
+            data = None
+    if data is not None and len(header) and data.shape[1] == len(header) and len(data):
+        return _time_first(path, [h.strip() for h in header], data)
+    with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f, skipinitialspace=True))
     rows = [r for r in rows if r]
     if not rows:
@@ -227,7 +235,8 @@ def _table_problems(path: Path, names: list[str], data: np.ndarray, where: str, 
             "(times never decrease; a time given twice is a discontinuity)"
         )
     for r in np.flatnonzero((times[2:] == times[1:-1]) & (times[1:-1] == times[:-2]))[:1]:
-        found.append(f"{_row(path, r + 2)}: time {float(times[r + 2])!r} s given three times (twice is a discontinuity)")
+        time = float(times[r + 2])
+        found.append(f"{_row(path, r + 2)}: time {time!r} s given three times (twice is a discontinuity)")
     for name in sorted({n for n in names if names.count(n) > 1}):
         found.append(f"column {name!r} given twice")
     for message in found:
