@@ -231,7 +231,9 @@ def _check_time(table: Table, label: str) -> None:
     back = np.flatnonzero(np.diff(time) < 0)
     if len(back):
         r = int(back[0])
-        raise CompareInputError(f"{label}: time {time[r + 1]!r} s at row {r + 2} is before {time[r]!r} s at row {r + 1}")
+        raise CompareInputError(
+            f"{label}: time {float(time[r + 1])!r} s in data row {r + 2} is before {float(time[r])!r} s in row {r + 1}"
+        )
 
 
 def read_signals_table(path: Path | str) -> Table:
