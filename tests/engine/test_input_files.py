@@ -195,3 +195,10 @@ def test_the_command_line_drives_a_lone_fmu_from_its_input_file(tmp_path):
     assert main([*args, "--stop-time", "1", "--no-progress"]) == 0
     assert (out / "signals.csv").is_file()
     assert main([str(fmu_path("TestCounter")), "--input", str(tmp_path / "none.csv"), "--out", str(out)]) == 2
+
+
+def test_the_bare_c_master_refuses_inputs_from_files_rather_than_run_without_them(tmp_path):
+    from analysis.benchmarks.plan import refuse_what_the_floor_cannot_run
+
+    with pytest.raises(ValueError, match=r"inputs from c_in.csv: the bare C master reads no input files"):
+        refuse_what_the_floor_cannot_run(load_system(counter_system(tmp_path)))

@@ -20,6 +20,7 @@ import pytest
 
 import cosim.engine.native_loop as native
 from cosim.results.compare import CompareInputError, Tolerance, compare_files, compare_signals
+from cosim.results.stream import write_mat
 from helpers import ROOT, fmu_path
 from helpers.runs import run
 
@@ -104,6 +105,10 @@ def test_an_fmu_with_its_input_file_passes_its_reference_and_fails_a_changed_one
     assert "1 of 202 points" in fail_lines[0] and "t = 0.3 s" in fail_lines[0] and "|error| 1e-06" in fail_lines[0]
     # the same change within a tolerance given for that signal alone passes
     assert compare(str(out), str(folder / "changed_ref.csv"), "--atol", "u_used=2e-6").returncode == 0
+    # the run exported for MATLAB compares as the run itself (its Integer and Boolean columns typed)
+    write_mat(out / "signals.npy", out / "signals.mat")
+    from_mat = compare_files(out / "signals.mat", folder / "TestCounter_ref.csv")
+    assert from_mat.passed and [s.held for s in from_mat.signals] == [False, False, True, True, False]
 
 
 def test_inputs_that_cannot_be_compared_exit_2(cross_check):

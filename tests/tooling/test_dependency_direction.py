@@ -324,6 +324,7 @@ def test_the_system_description_loads_no_ctypes_wrapper():
         "cosim.fmi.description",
         "cosim.locations",
         "cosim.model",
+        "cosim.model.input_files",
         "cosim.model.integration",
         "cosim.model.system",
     }
