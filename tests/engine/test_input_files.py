@@ -15,9 +15,11 @@ import pytest
 from scipy.io import savemat
 
 import cosim.engine.native_loop as native
-from cosim.api import run_system
+from cosim.api import master_for, run_system
+from cosim.engine.checkpoint import ResumeError
 from cosim.model.system import SystemFileError, load_system
 from helpers import fmu_path
+from helpers.resume import interrupted, same_tables
 from helpers.runs import bits
 from helpers.systems import connection, counter_instance, write_system
 
@@ -202,3 +204,17 @@ def test_the_bare_c_master_refuses_inputs_from_files_rather_than_run_without_the
 
     with pytest.raises(ValueError, match=r"inputs from c_in.csv: the bare C master reads no input files"):
         refuse_what_the_floor_cannot_run(load_system(counter_system(tmp_path)))
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_run_resumed_from_a_checkpoint_takes_the_same_inputs(engine, tmp_path):
+    system = load_system(counter_system(tmp_path), {"checkpoint_interval": 0.3})
+    reference = master_for(system, tmp_path / "reference", progress=False, engine=engine).run()
+    checkpoint = interrupted(system, tmp_path / "out", engine, 8)
+    assert checkpoint.time == pytest.approx(0.6)
+    resumed = master_for(system, tmp_path / "out", progress=False, engine=engine, resume=checkpoint).run()
+    same_tables(resumed.table, reference.table)
+    # the checkpoint is of these inputs: another file's cannot resume it
+    (tmp_path / "c_in.csv").write_text(ROWS.replace("5.0", "6.0"))
+    with pytest.raises(ResumeError, match="saved by a run of another system"):
+        checkpoint.check_system(load_system(system.path, {"checkpoint_interval": 0.3}))
