@@ -93,7 +93,8 @@ class TableError(ValueError):
 def read_table(path: Path) -> tuple[list[str], np.ndarray]:
     """(column names after the time, float64 array [rows, 1 + columns] with the time first)."""
     if path.suffix.lower() == ".mat":
-        return _read_mat(path)
+        columns = read_mat_columns(path)
+        return list(columns)[1:], np.column_stack([c.astype(np.float64) for c in columns.values()])
     return _read_csv(path)
 
 
@@ -132,7 +133,9 @@ def _time_first(path: Path, header: list[str], data: np.ndarray) -> tuple[list[s
     return header[1:], data
 
 
-def _read_mat(path: Path) -> tuple[list[str], np.ndarray]:
+def read_mat_columns(path: Path) -> dict[str, np.ndarray]:
+    """A .mat table's columns in their own classes (double, single, int32, logical, ...), "time"
+    first, every one a vector of the same length."""
     from scipy.io import loadmat
 
     try:
@@ -147,15 +150,16 @@ def _read_mat(path: Path) -> tuple[list[str], np.ndarray]:
         columns = {k: v for k, v in mat.items() if not k.startswith("__")}
     if "time" not in columns:
         raise TableError(f"{path}: no variable 'time' (has {', '.join(sorted(columns)) or 'none'})")
-    names = ["time", *(n for n in columns if n != "time")]
-    try:
-        series = [np.atleast_1d(np.asarray(columns[n], dtype=np.float64)).ravel() for n in names]
-    except (TypeError, ValueError):
-        raise TableError(f"{path}: every variable must be a vector of numbers") from None
-    lengths = {n: len(s) for n, s in zip(names, series)}
+    out = {}
+    for name in ["time", *(n for n in columns if n != "time")]:
+        values = np.atleast_1d(np.asarray(columns[name])).ravel()
+        if values.dtype.kind not in "biuf":
+            raise TableError(f"{path}: variable {name!r} is not a vector of numbers")
+        out[name] = values
+    lengths = {n: len(v) for n, v in out.items()}
     if len(set(lengths.values())) != 1:
         raise TableError(f"{path}: the variables are of different lengths {lengths}")
-    return _time_first(path, names, np.column_stack(series))
+    return out
 
 
 def resolve(path_text: str, system_dir: Path) -> Path | None:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.input_files import TableError, read_table
+from ..model.input_files import TableError, read_mat_columns, read_table
 from .stream import SIGNALS, signals_table
 
 DEFAULT_ATOL = 1e-9
@@ -246,6 +246,8 @@ def read_signals_table(path: Path | str) -> Table:
     if not path.is_file():
         raise CompareInputError(f"{path}: no such file or results folder")
     try:
+        if path.suffix.lower() == ".mat":  # its columns in their own classes: integers held
+            return read_mat_columns(path)
         names, data = read_table(path)
     except (OSError, UnicodeDecodeError, TableError) as exc:
         raise CompareInputError(str(exc)) from None
