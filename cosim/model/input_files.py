@@ -54,6 +54,7 @@ class InputColumn:
     variable: str  # scalar variable name
     type: str  # the input's type (cosim/fmi/description.py's VALUE_TYPES)
     interpolate: bool  # continuous: linear between rows; else held
+    items: frozenset[int] | None = None  # an Enumeration's item values
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,12 +274,16 @@ def _column(path: Path, name: str, instance, instances: dict, taken: dict, where
         error(where, f"{inst_name}.{variable} is a {var.variability} input of a Model Exchange instance: not supported")
         return None
     interpolate = var.type in CONTINUOUS_TYPES and var.variability == "continuous"
-    return InputColumn(inst_name, variable, var.type, interpolate)
+    items = None
+    if var.type == "Enumeration" and var.declaredType is not None:
+        items = frozenset(int(i.value) for i in var.declaredType.items)
+    return InputColumn(inst_name, variable, var.type, interpolate, items)
 
 
 def _value_problems(path: Path, column: InputColumn, values: np.ndarray, where: str, error) -> int:
     """Values that do not fit the column's input (not finite, not whole, out of range, a Boolean
-    other than 0 or 1), the first of each column reported; returns how many were reported."""
+    other than 0 or 1, no item of an Enumeration), the first of each column reported; returns how
+    many were reported."""
     bad, why = np.flatnonzero(~np.isfinite(values)), "is not finite"
     if not len(bad) and column.type == "Boolean":
         bad, why = np.flatnonzero((values != 0) & (values != 1)), "is not 0 or 1 (a Boolean)"
@@ -286,6 +291,9 @@ def _value_problems(path: Path, column: InputColumn, values: np.ndarray, where: 
         bounds = integer_range(column.type) or (-(2**31), 2**31 - 1)
         whole = (values == np.round(values)) & (values >= bounds[0]) & (values <= bounds[1])
         bad, why = np.flatnonzero(~whole), f"is not a whole number in [{bounds[0]}, {bounds[1]}] ({column.type})"
+    if not len(bad) and column.items is not None:
+        bad = np.flatnonzero(~np.isin(values, list(column.items)))
+        why = f"is no item value of its enumeration ({', '.join(map(str, sorted(column.items)))})"
     elif not len(bad) and column.type == "Float32":
         bad, why = np.flatnonzero(np.abs(values) > np.finfo(np.float32).max), "is out of the range of a Float32"
     if len(bad):

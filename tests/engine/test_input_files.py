@@ -218,3 +218,12 @@ def test_a_run_resumed_from_a_checkpoint_takes_the_same_inputs(engine, tmp_path)
     (tmp_path / "c_in.csv").write_text(ROWS.replace("5.0", "6.0"))
     with pytest.raises(ResumeError, match="saved by a run of another system"):
         checkpoint.check_system(load_system(system.path, {"checkpoint_interval": 0.3}))
+
+
+def test_an_enumeration_value_that_is_no_item_is_refused(tmp_path):
+    (tmp_path / "t_in.csv").write_text('"time","u_Enumeration"\n0,1\n0.5,4\n')  # Gear: 1, 2, 3, 5
+    body = f'\n[[instance]]\nname = "t"\nfmu = "{fmu_path("fmi3/TestTypes")}"\nstep = {H!r}\n'
+    body += f'\n[[input_file]]\npath = "{tmp_path / "t_in.csv"}"\ninstance = "t"\n'
+    path = write_system(tmp_path, body, stop_time=1.0, base_tick=H, record=["t.y_Enumeration"], interval=H)
+    with pytest.raises(SystemFileError, match=r"line 3: value 4.0 is no item value of its enumeration \(1, 2, 3, 5\)"):
+        load_system(path)
