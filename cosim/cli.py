@@ -193,11 +193,12 @@ def overrides_from(args) -> dict:
 
 def _input_file(item: str) -> tuple[str | None, str]:
     """--input's (instance or None, path): INST=FILE when the text before '=' is an instance name
-    (no path separator, no dot), else the whole text is the file."""
+    (no path separator, no dot), else the whole text is the file; the path made absolute from the
+    working folder, so that run.json resumes the run from anywhere."""
     name, sep, path = item.partition("=")
     if sep and name and path and not any(ch in name for ch in "/\\."):
-        return name, path
-    return None, item
+        return name, str(Path(path).absolute())
+    return None, str(Path(item).absolute())
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:

@@ -227,3 +227,12 @@ def test_an_enumeration_value_that_is_no_item_is_refused(tmp_path):
     path = write_system(tmp_path, body, stop_time=1.0, base_tick=H, record=["t.y_Enumeration"], interval=H)
     with pytest.raises(SystemFileError, match=r"line 3: value 4.0 is no item value of its enumeration \(1, 2, 3, 5\)"):
         load_system(path)
+
+
+def test_input_on_the_command_line_names_an_instance_or_a_file(tmp_path, monkeypatch):
+    from cosim.cli import _input_file
+
+    monkeypatch.chdir(tmp_path)
+    assert _input_file("c=in.csv") == ("c", str(tmp_path / "in.csv"))  # absolute: run.json resumes anywhere
+    assert _input_file("runs/a=b.csv") == (None, str(tmp_path / "runs/a=b.csv"))
+    assert _input_file("in.csv") == (None, str(tmp_path / "in.csv"))
