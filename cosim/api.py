@@ -28,11 +28,13 @@ def master_for(
     record: bool = True,
     coupling_estimate: bool | None = None,
     resume: Checkpoint | None = None,
+    report: bool = True,
 ) -> Master:
     """The Master of one run of ``system`` with its results attached: the system's [record] streamed
-    to out_dir (with summary.json and signals.csv), else recorded in memory; ``record`` False: not
-    recorded (other observers take its place). ``engine`` and the rest: see Master."""
-    results = results_for(system, out_dir, record, resume.rows if resume is not None else None)
+    to out_dir (with summary.json, signals.csv and, unless ``report`` is False, report.html), else
+    recorded in memory; ``record`` False: not recorded (other observers take its place).
+    ``engine`` and the rest: see Master."""
+    results = results_for(system, out_dir, record, resume.rows if resume is not None else None, report)
     return Master(system, progress, engine, coupling_estimate=coupling_estimate, resume=resume, results=results)
 
 
@@ -44,8 +46,10 @@ def run_system(
     coupling_estimate: bool | None = None,
     resume: Checkpoint | None = None,
     observers: tuple[Observer, ...] = (),
+    report: bool = True,
 ) -> RunResult:
-    """Run a validated System; write signals.npy, signals.csv and summary.json to out_dir if given.
+    """Run a validated System; write signals.npy, signals.csv, summary.json and report.html (unless
+    ``report`` is False: cosim/results/report.py) to out_dir if given.
     ``engine`` (see Master) defaults to the MROBOT_ENGINE environment variable, else "auto";
     ``resume``: continue from this checkpoint of a run of the same system into out_dir;
     ``observers``: more observers of the run, after its recording (cosim/engine/observers.py)."""
@@ -56,6 +60,7 @@ def run_system(
         engine or os.environ.get("MROBOT_ENGINE", "auto"),
         coupling_estimate=coupling_estimate,
         resume=resume,
+        report=report,
     )
     for observer in observers:
         master.add_observer(observer)

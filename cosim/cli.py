@@ -11,7 +11,10 @@
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
 
 Each run writes results/<scenario>/ (or --out): signals.npy (streamed during the run), signals.csv,
-the figures, summary.json ("running" until the run ends), run.json, and checkpoint.npz if asked.
+the figures, summary.json ("running" until the run ends), run.json, report.html (every signal to
+plot, the figures, the summary and the system in one page: ``mrobot-cosim results show FOLDER``;
+--no-report: none), and checkpoint.npz if asked. It prints a few lines: status, time, real-time
+factor, each metric against its target, where the results are (--json: summary.json's content).
 Exit status: 0 done, 1 the co-simulation failed (results so far are written), 2 the system, the
 command line or the results folder is invalid (nothing ran), 130 interrupted (results so far are
 written).
@@ -154,6 +157,10 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default: results/<scenario>/)")
     p.add_argument("--no-figures", action="store_true", help="write signals and summary only")
     p.add_argument("--no-video", action="store_true", help="skip the drawing animation")
+    p.add_argument("--no-report", action="store_true", help="write no report.html (the run's page of plots)")
+    p.add_argument(
+        "--json", action="store_true", help="print the run's summary as JSON (summary.json's content) instead of lines"
+    )
     p.add_argument("--progress", dest="progress", action="store_true", default=None, help="force the progress bar")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="never show the progress bar")
     p.add_argument(
@@ -194,7 +201,7 @@ def _export_ssp(scenario, overrides: dict, path: Path) -> int:
 
 def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> None:
     """--resume continues a run as it was started: a scenario or a run option beside it is refused."""
-    allowed = {"--resume", "--progress", "--no-progress"}
+    allowed = {"--resume", "--progress", "--no-progress", "--json"}
     others = [a.split("=")[0] for a in argv if a.startswith("-") and a.split("=")[0] not in allowed]
     if args.scenario is not None or others:
         p.error(
@@ -257,23 +264,43 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
                 figures=not args.no_figures,
                 video=not args.no_video,
                 mat=args.mat,
+                report=not args.no_report,
             )
     except Exception as exc:
         status = _failure_status(exc)
         if status is None:
             raise
         print(f"error: {exc}", file=sys.stderr)
+        result = getattr(exc, "result", None)
+        if result is not None and result.out_dir is not None:
+            print_summary(_folder_summary(result.out_dir, result.summary), result.out_dir, args.json)
         return status
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("\ninterrupted: the results recorded so far are written", file=sys.stderr)
+        folder = getattr(exc, "results_folder", None)  # set by the scenario's run (scenarios.py)
+        if folder is not None:
+            print_summary(_folder_summary(folder, {}), folder, args.json)
         return 130
-    out = result.out_dir
-    print(
-        f"{summary['scenario']}: {summary['time_reached']:g} s simulated in {summary['wall_time']:.2f} s "
-        f"(real-time factor {summary['real_time_factor']:.1f}); results in {out}"
-    )
-    print(json.dumps(summary["metrics"], indent=2))
+    print_summary(summary, result.out_dir, args.json)
     return 0
+
+
+def _folder_summary(folder: Path, fallback: dict) -> dict:
+    """The summary.json a run left in ``folder`` (the one it wrote last), else ``fallback``."""
+    try:
+        return json.loads((Path(folder) / "summary.json").read_text())
+    except (OSError, ValueError):
+        return fallback
+
+
+def print_summary(summary: dict, folder: Path | None, as_json: bool) -> None:
+    """The run's few lines for people (cosim/results/summary.py), or its summary as JSON."""
+    from .results.summary import summary_lines
+
+    if as_json:
+        print(json.dumps({**summary, "folder": None if folder is None else str(folder)}, indent=2))
+    else:
+        print("\n".join(summary_lines(summary, folder)))
 
 
 def run_from_command_line(prog: str = PROG) -> int:

@@ -300,10 +300,13 @@ def run_scenario(
     figures: bool = True,
     video: bool = True,
     mat: bool = False,
+    report: bool = True,
 ) -> tuple[RunResult, dict]:
     """Run one scenario end to end; returns (RunResult, summary dict). Raises SystemFileError before
     anything runs if the system file (with overrides) is invalid, e.g. an FMU not built yet.
-    ``mat``: also write signals.mat (MATLAB) from the recording."""
+    ``mat``: also write signals.mat (MATLAB) from the recording; ``report``: report.html (after the
+    figures, which it embeds; for a run that failed or was interrupted, of what it recorded). A
+    CosimError or KeyboardInterrupt raised through it carries the folder as ``results_folder``."""
     scenario = scenario_for(name)
     with _renderer(scenario, figures) as render:
         from ..model.system import load_system
@@ -318,6 +321,7 @@ def run_scenario(
             "figures": figures,
             "video": video,
             "mat": mat,
+            "report": report,
         }
         check_results_folder(out, results_bytes(system))
         atomic_write_json(out / RUN_FILE, started)
@@ -353,9 +357,23 @@ def _run_and_post(
     resume: Checkpoint | None = None,
 ) -> tuple[RunResult, dict]:
     from ..api import run_system
+    from ..engine.master import CosimError
+    from ..results.folder import report_or_note
 
     post = _PostWhenRecorded(scenario, system, out, started, render)
-    return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))
+    report = started.get("report", True)  # a run started before the report existed: with one
+    try:
+        result = run_system(system, out, progress, resume=resume, observers=(post,), report=False)
+    except (CosimError, KeyboardInterrupt) as exc:  # the report of what was recorded, summary.json saying why
+        exc.results_folder = out  # for the command line's summary of an interrupted run
+        if report:
+            with contextlib.suppress(OSError):  # the run's own error is the one to tell
+                report_or_note(out, system)
+        raise
+    result, summary = _post(post, result)
+    if report:
+        report_or_note(out, system, summary)
+    return result, summary
 
 
 def _renderer(scenario: Scenario, figures: bool):

@@ -1,11 +1,17 @@
-"""A results folder on demand: what it holds, and CSV or MATLAB files written from its recording.
+"""A results folder on demand: what it holds, its report page, and CSV or MATLAB files written from
+its recording.
 
     python -m cosim.results status results/draw_m          (also: mrobot-cosim results status ...)
     python -m cosim.results export results/draw_m --mat     signals.mat (MATLAB)
     python -m cosim.results export results/draw_m --csv     signals.csv again, from signals.npy
+    python -m cosim.results show results/draw_m             report.html in the browser (written
+                                                            first if the run left none)
+    python -m cosim.results show results/draw_m --print-path    its path only (headless machines)
+    python -m cosim.results overlay results/a results/b     a page of both runs' signals overlaid,
+                                                            with their difference a - b
 
-Both read ``signals.npy`` (cosim/results/stream.py), which a run writes as it goes: they work on the folder
-of a run that died as well (every row up to its last flush).
+All read ``signals.npy`` (cosim/results/stream.py), which a run writes as it goes: they work on the
+folder of a run that died as well (every row up to its last flush).
 """
 
 from __future__ import annotations
@@ -13,10 +19,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import webbrowser
 from pathlib import Path
 
 from ..engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from .stream import SIGNALS, read_signals, write_csv, write_mat
+from .summary import REPORT
 
 
 def status(folder: Path) -> dict:
@@ -39,6 +47,35 @@ def status(folder: Path) -> dict:
     return out
 
 
+def system_of(folder: Path):
+    """The System a folder's run ran (its summary's system file, with run.json's overrides), for
+    the report's units and connections; None when it cannot be loaded here."""
+    from ..model.system import SystemFileError, load_system
+
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        run = folder / "run.json"
+        overrides = json.loads(run.read_text()).get("overrides") if run.is_file() else None
+        return load_system(summary["file"], overrides or None)
+    except (OSError, ValueError, KeyError, SystemFileError):
+        return None
+
+
+def _show(path: Path, print_path: bool) -> None:
+    if print_path or not webbrowser.open(path.resolve().as_uri()):
+        print(path)
+
+
+def _page_or_error(write) -> Path | None:
+    from .report import ReportUnavailable
+
+    try:
+        return write()
+    except ReportUnavailable as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m cosim.results", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -50,18 +87,46 @@ def main(argv: list[str] | None = None) -> int:
     ex.add_argument("folder", type=Path)
     ex.add_argument("--csv", action="store_true", help="signals.csv")
     ex.add_argument("--mat", action="store_true", help="signals.mat (the default when neither is given)")
+    sh = sub.add_parser("show", help=f"open the run's {REPORT} (written first when the run left none)")
+    sh.add_argument("folder", type=Path)
+    sh.add_argument("--print-path", action="store_true", help="print the page's path instead of opening it")
+    sh.add_argument("--rewrite", action="store_true", help=f"write {REPORT} anew from the folder first")
+    ov = sub.add_parser("overlay", help="a page of two runs' signals overlaid, with their difference A - B")
+    ov.add_argument("folder", type=Path, help="run A")
+    ov.add_argument("other", type=Path, help="run B (interpolated to A's times for the difference)")
+    ov.add_argument("--out", type=Path, help="the page (default: overlay-<B>.html in A's folder)")
+    ov.add_argument("--print-path", action="store_true", help="print the page's path instead of opening it")
     args = p.parse_args(argv)
-    signals = args.folder / SIGNALS
-    if not signals.is_file():
-        print(f"error: {args.folder} holds no {SIGNALS}", file=sys.stderr)
-        return 2
+    for folder in [args.folder, getattr(args, "other", None)]:
+        if folder is not None and not (folder / SIGNALS).is_file():
+            print(f"error: {folder} holds no {SIGNALS}", file=sys.stderr)
+            return 2
     if args.command == "status":
         print(json.dumps(status(args.folder), indent=2))
         return 0
+    if args.command in ("show", "overlay"):
+        return _page_command(args)
+    signals = args.folder / SIGNALS
     if args.csv:
         print(f"wrote {write_csv(signals, args.folder / 'signals.csv')} rows to {args.folder / 'signals.csv'}")
     if args.mat or not args.csv:
         print(f"wrote {write_mat(signals, args.folder / 'signals.mat')} rows to {args.folder / 'signals.mat'}")
+    return 0
+
+
+def _page_command(args) -> int:
+    from .report import write_overlay, write_report
+
+    if args.command == "show":
+        path = args.folder / REPORT
+        if args.rewrite or not path.is_file():
+            path = _page_or_error(lambda: write_report(args.folder, system_of(args.folder)))
+    else:
+        out = args.out or args.folder / f"overlay-{args.other.resolve().name}.html"
+        path = _page_or_error(lambda: write_overlay(args.folder, args.other, out))
+    if path is None:
+        return 2
+    _show(path, args.print_path)
     return 0
 
 

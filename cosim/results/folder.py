@@ -6,7 +6,8 @@ run leaves behind. cosim/api.py attaches one to every run (``results_for``).
   room and ``summary.json`` says "running" (a run that dies leaves it so); the system's [record]
   is streamed to ``signals.npy`` as the run goes (cosim/results/stream.py, continued from a
   checkpoint's rows on resume); at the end ``signals.csv`` is written from it, then the run's
-  summary (``summary.json``), atomically.
+  summary (``summary.json``), atomically, then ``report.html`` (cosim/results/report.py) unless
+  ``report`` is False.
 - ``MemoryResults``: a run without a folder, its [record] in one numpy buffer
   (cosim/results/recorder.py; cosim/model/system.py refuses a recording too large for memory).
 
@@ -16,6 +17,7 @@ Both give the run's table (``table()``), which the Master puts in its RunResult.
 from __future__ import annotations
 
 import os
+import sys
 import time as _time
 from pathlib import Path
 
@@ -26,6 +28,7 @@ from ..model.system import System, check_recording_fits_in_memory
 from .atomic import atomic_write_json
 from .recorder import Recorder
 from .stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
+from .summary import REPORT
 
 SUMMARY, CSV = "summary.json", "signals.csv"
 
@@ -77,8 +80,9 @@ class ResultsFolder(MemoryResults):
         record: bool = True,
         resume_rows: int | None = None,
         recorder: Recorder | None = None,
+        report: bool = True,
     ):
-        self.system, self.folder = system, Path(folder)
+        self.system, self.folder, self.report = system, Path(folder), report
         if recorder is None and record:
             recorder = StreamRecorder.for_system(system, self.folder / SIGNALS, resume_rows=resume_rows)
         self.recorder = recorder if recorder is not None else Recorder([], 1)
@@ -123,15 +127,34 @@ class ResultsFolder(MemoryResults):
 
     def write_summary(self, summary: dict, attempt: Attempt) -> None:
         attempt(f"{SUMMARY} not written", atomic_write_json, self.folder / SUMMARY, summary)
+        if self.report:
+            attempt(f"{REPORT} not written", report_or_note, self.folder, self.system, summary)
 
     def kept_rows(self) -> Path:
         return self.folder / (CSV if self.csv_written else SIGNALS)
 
 
+def report_or_note(folder: Path, system: System, summary: dict | None = None) -> Path | None:
+    """``folder``'s report.html (cosim/results/report.py); where plotly is missing, a note on
+    stderr instead (the run's other results are whole without it)."""
+    from .report import ReportUnavailable, write_report  # numpy and plotly's page only for a report
+
+    try:
+        return write_report(folder, system, summary)
+    except ReportUnavailable as exc:
+        print(f"note: {REPORT} not written: {exc}", file=sys.stderr)
+        return None
+
+
 def results_for(
-    system: System, folder: Path | str | None = None, record: bool = True, resume_rows: int | None = None
+    system: System,
+    folder: Path | str | None = None,
+    record: bool = True,
+    resume_rows: int | None = None,
+    report: bool = True,
 ) -> MemoryResults:
-    """The results of a run of ``system``: into ``folder``, else in memory."""
+    """The results of a run of ``system``: into ``folder`` (with its report.html unless ``report``
+    is False), else in memory."""
     if folder is None:
         return MemoryResults(system, record)
-    return ResultsFolder(system, folder, record, resume_rows)
+    return ResultsFolder(system, folder, record, resume_rows, report=report)
