@@ -23,8 +23,8 @@ from __future__ import annotations
 
 import base64
 import html
+import importlib.util
 import json
-import pkgutil
 import re
 from pathlib import Path
 
@@ -282,15 +282,13 @@ def _b64_file(path: Path) -> str:
 
 # ---------------------------------------------------------------------------------- the page
 def plotly_js() -> bytes:
-    """plotly.js as the plotly package ships it (what ``plotly.offline.get_plotlyjs`` reads, as
-    bytes: the page is written as bytes), for a page that needs no network."""
-    try:
-        data = pkgutil.get_data("plotly", "package_data/plotly.min.js")
-    except (ImportError, OSError):
-        data = None
-    if data is None:
+    """plotly.js as the plotly package ships it (the file ``plotly.offline.get_plotlyjs`` reads),
+    for a page that needs no network; found without importing plotly's Python side."""
+    spec = importlib.util.find_spec("plotly")
+    path = Path(spec.origin).parent / "package_data" / "plotly.min.js" if spec and spec.origin else None
+    if path is None or not path.is_file():
         raise ReportUnavailable("plotly is not installed (pip install plotly)")
-    return data
+    return path.read_bytes()
 
 
 def _script_json(data: dict) -> str:
