@@ -6,6 +6,7 @@ stepping, writing the signals).
 
     python analysis/benchmarks/end_to_end.py                          this checkout, 3 rounds
     python analysis/benchmarks/end_to_end.py --against /work/main     and another checkout, interleaved
+    python analysis/benchmarks/end_to_end.py --without-report         and this one with --no-report
 
 Each round runs every checkout once, one after the other, so that a busy phase of a shared machine
 hits all alike; the minimum and the median are shown. CPU is the user + system time of the
@@ -46,9 +47,11 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run_once(root: Path, out: Path, scenario: str = "draw_m", stop_time: float | None = None) -> dict:
-    """One timed ``python <root>/cosim/run.py <scenario>`` into ``out``."""
-    cmd = [sys.executable, str(root / "cosim" / "run.py"), scenario, "--out", str(out), "--no-progress"]
+def run_once(
+    root: Path, out: Path, scenario: str = "draw_m", stop_time: float | None = None, options: tuple[str, ...] = ()
+) -> dict:
+    """One timed ``python <root>/cosim/run.py <scenario> [options]`` into ``out``."""
+    cmd = [sys.executable, str(root / "cosim" / "run.py"), scenario, "--out", str(out), "--no-progress", *options]
     if stop_time is not None:
         cmd += ["--stop-time", repr(stop_time)]
     cpu0, t0 = _children_cpu(), time.perf_counter()
@@ -95,14 +98,22 @@ def _stats(samples: list[float]) -> dict:
 
 
 def measure(
-    checkouts: dict[str, Path], repeat: int = 3, scenario: str = "draw_m", stop_time: float | None = None, log=print
+    checkouts: dict[str, Path],
+    repeat: int = 3,
+    scenario: str = "draw_m",
+    stop_time: float | None = None,
+    log=print,
+    options: dict[str, tuple[str, ...]] | None = None,
 ) -> dict:
-    """{label: {end_to_end_s, cpu_s, cosim_s: stats, artefacts}} over ``repeat`` interleaved rounds."""
+    """{label: {end_to_end_s, cpu_s, cosim_s: stats, artefacts}} over ``repeat`` interleaved rounds;
+    ``options``: more options of the command line for some labels (``--no-report``)."""
+    options = options or {}
     runs: dict = {label: [] for label in checkouts}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeat):
-            for label, root in checkouts.items():
-                runs[label].append(run_once(Path(root), Path(tmp) / f"{label}-{r}", scenario, stop_time))
+            for k, (label, root) in enumerate(checkouts.items()):
+                out = Path(tmp) / f"{k}-{r}"  # a label may be a path (--against)
+                runs[label].append(run_once(Path(root), out, scenario, stop_time, options.get(label, ())))
                 runs[label][-1]["startup_s"] = startup_once(Path(root))
             log(
                 f"  round {r + 1}/{repeat}: "
@@ -164,9 +175,15 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="draw_m")
     ap.add_argument("--stop-time", type=float, help="simulated time (default: the system file's)")
     ap.add_argument("--out", type=Path, help="also write the results as JSON here")
+    ap.add_argument(
+        "--without-report", action="store_true", help="also time this checkout with --no-report (no report.html)"
+    )
     args = ap.parse_args(argv)
     checkouts = {"this": ROOT, **{str(p): p.resolve() for p in args.against}}
-    res = measure(checkouts, args.repeat, args.scenario, args.stop_time)
+    options = {}
+    if args.without_report:
+        checkouts["no report"], options["no report"] = ROOT, ("--no-report",)
+    res = measure(checkouts, args.repeat, args.scenario, args.stop_time, options=options)
     print_table(res, args.scenario)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -65,7 +65,7 @@ def test_the_package_comes_from_the_wheel_with_its_binaries(installed):
 def test_console_command_runs_the_main_job_from_any_folder(installed):
     bin_dir, work = installed
     r = _run([bin_dir / "mrobot-cosim", "draw_m", "--stop-time", "1", "--no-video", "--no-progress"], cwd=work)
-    assert "draw_m: 1 s simulated" in r.stdout
+    assert r.stdout.startswith("draw_m: complete\n") and "  time " in r.stdout and "1 s of 1 s" in r.stdout
     summary = json.loads((work / "results" / "draw_m" / "summary.json").read_text())
     assert summary["status"] == "complete" and summary["time_reached"] == 1.0
     assert all(Path(f["path"]).is_relative_to(Path(bin_dir).parent) for f in summary["fmus"].values())

@@ -327,3 +327,38 @@ def test_the_system_description_loads_no_ctypes_wrapper():
         "cosim.model.integration",
         "cosim.model.system",
     }
+
+
+# ------------------------------------------------------------------------------ plotting
+# Drawing is the application's (cosim/mrobot/plots, matplotlib) and the report page's
+# (cosim/results/report.py, which reads plotly.js from the plotly package without importing it):
+# the engine and the layers below it, and the results' other modules, import no plotting library.
+PLOTTING = ("matplotlib", "plotly", "bokeh")
+MAY_PLOT = ("cosim.mrobot", "cosim.results.report")
+
+
+def test_only_the_application_and_the_report_touch_plotting():
+    modules = cosim_modules()
+    assert "cosim.results.report" in modules and "cosim.results.summary" in modules
+    plotting = [
+        f"{m}:{line}: {target}"
+        for m, path in modules.items()
+        if not any(in_layer(m, allowed) for allowed in MAY_PLOT)
+        for line, target in imported_modules(ast.parse(path.read_text(), str(path)))
+        if target.split(".")[0] in PLOTTING
+    ]
+    assert not plotting, "plotting imported outside the application and the report:\n" + "\n".join(plotting)
+    report = modules["cosim.results.report"].read_text()
+    assert not [t for _, t in imported_modules(ast.parse(report)) if t.split(".")[0] in PLOTTING]
+
+
+def test_a_run_with_a_results_folder_loads_no_plotting_library():
+    """The master, the results folder and the report writer import none (the page's plotly.js is a
+    file read from the package)."""
+    probe = (
+        "import json, sys, cosim.api, cosim.engine.master, cosim.results.folder, cosim.results.report\n"
+        f"print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] in {PLOTTING!r})))"
+    )
+    r = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout) == []
