@@ -125,7 +125,9 @@ def signal_list(columns: list[str], system) -> list[dict]:
     out = []
     for name in columns:
         instance, _, variable = name.partition(".")
-        out.append({"name": name, "instance": instance, "variable": variable, "unit": _unit(system, instance, variable)})
+        out.append(
+            {"name": name, "instance": instance, "variable": variable, "unit": _unit(system, instance, variable)}
+        )
     return out
 
 
@@ -192,7 +194,15 @@ def summary_html(summary: dict) -> str:
     if metrics:
         out += "<h3>Metrics</h3>" + _table(
             ["metric", "value", "target", ""],
-            [[_e(m.name), _e(number(m.value)), _e(f"< {number(m.target)}" if m.target is not None else ""), _verdict_html(m)] for m in metrics],
+            [
+                [
+                    _e(m.name),
+                    _e(number(m.value)),
+                    _e(f"< {number(m.target)}" if m.target is not None else ""),
+                    _verdict_html(m),
+                ]
+                for m in metrics
+            ],
         )
     out += _wall_html(summary)
     return out
@@ -233,7 +243,9 @@ def power_bond_html(summary: dict) -> str:
 
 
 def system_html(system, summary: dict) -> str:
-    out = "<h3>Instances</h3>" + _table(["instance", "FMU", "FMI", "interface", "step [s]"], instance_rows(system, summary))
+    out = "<h3>Instances</h3>" + _table(
+        ["instance", "FMU", "FMI", "interface", "step [s]"], instance_rows(system, summary)
+    )
     conns = connection_rows(system, summary)
     if conns:
         estimated = (summary.get("coupling") or {}).get("estimated")
@@ -254,7 +266,9 @@ def media_html(folder: Path, summary: dict) -> str:
             continue
         suffix = path.suffix.lower()
         if suffix == ".png":
-            parts.append(f'<figure><img alt="{_e(name)}" src="data:image/png;base64,{_b64_file(path)}"><figcaption>{_e(name)}</figcaption></figure>')
+            parts.append(
+                f'<figure><img alt="{_e(name)}" src="data:image/png;base64,{_b64_file(path)}"><figcaption>{_e(name)}</figcaption></figure>'
+            )
         elif suffix in (".mp4", ".gif"):
             parts.append(_video_html(path))
     return "".join(parts) or "<p>This run drew no figures.</p>"
@@ -298,7 +312,9 @@ def _script_json(data: dict) -> str:
 def page(title: str, sections: list[tuple[str, str]], data: dict) -> list[bytes]:
     """The page's bytes in pieces (the template's text between its markers and what replaces each:
     a few MB each, joined only by the file)."""
-    body = "".join(f'<section id="{_e(key)}"><h2>{_e(key.capitalize())}</h2>{content}</section>' for key, content in sections)
+    body = "".join(
+        f'<section id="{_e(key)}"><h2>{_e(key.capitalize())}</h2>{content}</section>' for key, content in sections
+    )
     values = {"TITLE": _e(title).encode(), "SECTIONS": body.encode(), "DATA": _script_json(data).encode()}
     values["PLOTLY"] = plotly_js()
     pieces = re.split(rb"\{\{([A-Z]+)\}\}", PAGE.read_bytes())  # text, marker, text, marker, ...
@@ -347,7 +363,7 @@ def write_overlay(folder_a: Path | str, folder_b: Path | str, path: Path | str) 
     summaries = [read_summary(folder_a), read_summary(folder_b)]
     (ta, ca, _), (tb, cb, _) = folder_columns(folder_a), folder_columns(folder_b)
     labels = [f"A: {folder_a}", f"B: {folder_b}"]
-    common = [n for n in ca if n in cb]
+    common = [n for n in ca if n in cb] if len(ta) and len(tb) else []  # a run of no rows: no difference
     diff = {n: np.asarray(ca[n], np.float64) - np.interp(ta, tb, np.asarray(cb[n], np.float64)) for n in common}
     names = list(ca) + [n for n in cb if n not in ca]
     data = {
@@ -364,7 +380,10 @@ def write_overlay(folder_a: Path | str, folder_b: Path | str, path: Path | str) 
         ["", "A", "B"],
         [
             ["folder", _e(folder_a), _e(folder_b)],
-            *[[label, *(_e(f(s)) for s in summaries)] for label, f in (("status", lambda s: s.get("status")), ("time", time_line), ("wall time", wall_line))],
+            *[
+                [label, *(_e(f(s)) for s in summaries)]
+                for label, f in (("status", lambda s: s.get("status")), ("time", time_line), ("wall time", wall_line))
+            ],
             ["signals in both", _e(len(common)), ""],
         ],
         "facts",
