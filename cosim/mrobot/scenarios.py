@@ -370,9 +370,9 @@ def _run_and_post(
             with contextlib.suppress(OSError):  # the run's own error is the one to tell
                 report_or_note(out, system)
         raise
-    result, summary = _post(post, result)
+    result, summary, signals = _post(post, result, report)
     if report:
-        report_or_note(out, system, summary)
+        report_or_note(out, system, summary, signals)
     return result, summary
 
 
@@ -420,9 +420,10 @@ class _PostWhenRecorded:
             self.failure = exc
 
 
-def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
+def _post(post: _PostWhenRecorded, result: RunResult, report: bool) -> tuple[RunResult, dict, dict | None]:
     """The figures drawn (the coupling figure from the run's estimate beside the scenario's), and
-    the scenario's metrics into summary.json."""
+    the scenario's metrics into summary.json; with ``report``, the report's signals prepared while
+    the figures draw (cosim/results/report.py's signal_data)."""
     if post.failure is not None:
         raise post.failure
     out, jobs = post.out, list(post.figures)
@@ -436,6 +437,11 @@ def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
                 out / "coupling_error.png",
             )
         )
+    signals = None
+    if report:
+        from ..results.report import signal_data
+
+        signals = signal_data(out, post.system)
     figs = collect(jobs)
     summary = {
         "scenario": post.scenario.name,
@@ -448,7 +454,7 @@ def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
         summary["rendering"] = post.render.report()
     atomic_write_json(out / "summary.json", summary)
     result.summary = summary
-    return result, summary
+    return result, summary, signals
 
 
 def parse_value(text: str):

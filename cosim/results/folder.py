@@ -134,13 +134,13 @@ class ResultsFolder(MemoryResults):
         return self.folder / (CSV if self.csv_written else SIGNALS)
 
 
-def report_or_note(folder: Path, system: System, summary: dict | None = None) -> Path | None:
-    """``folder``'s report.html (cosim/results/report.py); where plotly is missing, a note on
-    stderr instead (the run's other results are whole without it)."""
-    from .report import ReportUnavailable, write_report  # numpy and plotly's page only for a report
+def report_or_note(folder: Path, system: System, summary: dict | None = None, data: dict | None = None) -> Path | None:
+    """``folder``'s report.html (cosim/results/report.py; ``data``: its signals prepared before);
+    where plotly is missing, a note on stderr instead (the run's other results are whole without it)."""
+    from .report import ReportUnavailable, write_report  # the page's module only for a report
 
     try:
-        return write_report(folder, system, summary)
+        return write_report(folder, system, summary, data=data)
     except ReportUnavailable as exc:
         print(f"note: {REPORT} not written: {exc}", file=sys.stderr)
         return None

@@ -333,20 +333,30 @@ def read_summary(folder: Path) -> dict:
     return json.loads(path.read_text()) if path.is_file() else {"status": "unknown (no summary.json)"}
 
 
-def write_report(folder: Path | str, system=None, summary: dict | None = None, path: Path | None = None) -> Path:
-    """``folder``'s report.html (or ``path``) from its signals.npy, figures and summary.json (or
-    ``summary``); ``system``: the run's System, for the units and the connections (None: the
-    tables say what summary.json does)."""
+def signal_data(folder: Path | str, system=None) -> dict:
+    """The page's data of a folder's signals (decimated, see ``run_series``): what a scenario
+    prepares while its figures draw, before ``write_report``."""
     folder = Path(folder)
-    summary = read_summary(folder) if summary is None else summary
     time, columns, text_columns = folder_columns(folder)
-    name = summary.get("scenario") or summary.get("system") or folder.name
-    data = {
-        "runs": [{"label": name, **run_series(time, columns)}],
+    label = read_summary(folder).get("system") or folder.name
+    return {
+        "runs": [{"label": label, **run_series(time, columns)}],
         "signals": signal_list(list(columns), system),
         "not_plotted": text_columns,
         "difference": False,
     }
+
+
+def write_report(
+    folder: Path | str, system=None, summary: dict | None = None, path: Path | None = None, data: dict | None = None
+) -> Path:
+    """``folder``'s report.html (or ``path``) from its signals.npy (or their ``signal_data``), its
+    figures and summary.json (or ``summary``); ``system``: the run's System, for the units and the
+    connections (None: the tables say what summary.json does)."""
+    folder = Path(folder)
+    summary = read_summary(folder) if summary is None else summary
+    data = signal_data(folder, system) if data is None else data
+    name = summary.get("scenario") or summary.get("system") or folder.name
     sections = [
         ("signals", ""),  # filled by the page's script
         ("summary", summary_html(summary)),

@@ -258,3 +258,25 @@ def test_results_show_prints_the_page_and_overlay_writes_the_difference(tmp_path
     expected = np.asarray(ra["drive.i"]) - np.asarray(rb["drive.i"])
     assert np.abs(diff).max() == pytest.approx(np.abs(expected).max(), rel=1e-6) and np.abs(expected).max() > 0
     assert results_cli.main(["show", str(tmp_path / "nothing"), "--print-path"]) == 2
+
+
+def test_a_run_through_the_api_writes_its_report_unless_asked_not_to(tmp_path, monkeypatch):
+    from cosim.api import run_system
+    from cosim.model.system import SYSTEMS_DIR, load_system
+    from cosim.results import report
+
+    system = load_system(SYSTEMS_DIR / "pendulum.toml", {"stop_time": 0.5})
+    run_system(system, tmp_path / "with")
+    data = page_data(tmp_path / "with" / "report.html")
+    assert [s["name"] for s in data["signals"]] == [f"{i}.{v}" for i, v in system.record]
+    assert {s["unit"] for s in data["signals"] if s["name"] == "drive.i"} == {"A"}
+    run_system(system, tmp_path / "without", report=False)
+    assert not (tmp_path / "without" / "report.html").exists()
+    # a video larger than the limit is linked from the page, not embedded, and the page says why
+    video = tmp_path / "with" / "drawing.mp4"
+    video.write_bytes(b"\0" * 2048)
+    monkeypatch.setattr(report, "VIDEO_EMBED_BYTES", 1024)
+    page = report.media_html(tmp_path / "with", {"figures": ["drawing.mp4"]})
+    assert 'src="drawing.mp4"' in page and "linked, not embedded" in page and "base64" not in page
+    monkeypatch.setattr(report, "VIDEO_EMBED_BYTES", 4096)
+    assert 'src="data:video/mp4;base64,' in report.media_html(tmp_path / "with", {"figures": ["drawing.mp4"]})
