@@ -129,6 +129,9 @@ def test_failure_during_a_scenario_exits_1_with_the_fmus_message(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["rows"] == 0
     assert read_csv(out / "signals.csv")["time"].shape == (0,)
+    # the summary's lines say so too, and the folder's report is the page of what was recorded
+    assert r.stdout.startswith("pendulum: failed\n") and "  error " in r.stdout and "out of range" in r.stdout
+    assert "failed" in (out / "report.html").read_text()
 
 
 def test_run_after_pip_install_style_import():
