@@ -398,4 +398,23 @@ def write_overlay(folder_a: Path | str, folder_b: Path | str, path: Path | str) 
         ],
         "facts",
     )
-    return _write(Path(path), page(f"{folder_a.name} vs {folder_b.name}", [("signals", ""), ("summary", facts)], data))
+    return _write(
+        Path(path),
+        page(f"{folder_a.name} vs {folder_b.name}", [("signals", ""), ("summary", facts + metrics_side_by_side(*summaries))], data),
+    )
+
+
+def metrics_side_by_side(a: dict, b: dict) -> str:
+    """The metrics of two runs in one table: each with its target, A's and B's value and verdict."""
+    rows_a, rows_b = metric_rows(a.get("metrics")), {m.name: m for m in metric_rows(b.get("metrics"))}
+    names = [m.name for m in rows_a] + [n for n in rows_b if n not in {m.name for m in rows_a}]
+    rows_a = {m.name: m for m in rows_a}
+    if not names:
+        return ""
+    rows = []
+    for n in names:
+        ma, mb = rows_a.get(n), rows_b.get(n)
+        target = next((m.target for m in (ma, mb) if m is not None and m.target is not None), None)
+        cells = [_e(number(m.value)) + (f" {_verdict_html(m)}" if m.met is not None else "") if m else "-" for m in (ma, mb)]
+        rows.append([_e(n), _e(f"< {number(target)}" if target is not None else ""), *cells])
+    return "<h3>Metrics</h3>" + _table(["metric", "target", "A", "B"], rows)

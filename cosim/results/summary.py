@@ -57,8 +57,10 @@ def number(value) -> str:
         return "-"
     if isinstance(value, bool):
         return "yes" if value else "no"
-    if isinstance(value, (int, float)):
-        return "nan" if isinstance(value, float) and math.isnan(value) else f"{value:.4g}"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.4g}"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(number(v) for v in value) + "]"
     return str(value)
@@ -71,11 +73,16 @@ def verdict(row: MetricRow) -> str:
 def time_line(summary: dict) -> str:
     """How far the run got: "12 s of 12 s", and who ended it early if anyone did."""
     reached, stop = summary.get("time_reached"), summary.get("stop_time")
-    text = f"{number(reached)} s of {number(stop)} s"
+    text = f"{seconds(reached)} of {seconds(stop)}"
     ended = summary.get("ended_by")
     if ended:
-        text += f" (ended by {ended['instance']} at t = {number(ended['time'])} s)"
+        text += f" (ended by {ended['instance']} at t = {seconds(ended['time'])})"
     return text
+
+
+def seconds(value) -> str:
+    """A time of the run: to a microsecond of a 600 s run (6 significant digits)."""
+    return f"{value:.6g} s" if isinstance(value, (int, float)) else "- s"
 
 
 def wall_line(summary: dict) -> str:

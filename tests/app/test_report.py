@@ -143,7 +143,7 @@ def test_an_interrupted_run_prints_how_far_it_got_and_leaves_its_report(tmp_path
     assert stdout.startswith("draw_m: interrupted\n"), stdout
     lines = labelled(stdout)
     reached = json.loads((out / "summary.json").read_text())["time_reached"]
-    assert 0 < reached < 600 and lines["time"] == f"{reached:.4g} s of 600 s"
+    assert 0 < reached < 600 and lines["time"] == f"{reached:.6g} s of 600 s"
     assert lines["error"] == "interrupted by the user (SIGINT)"
     assert lines["results"].startswith(str(out))
     report = (out / "report.html").read_text()
@@ -252,6 +252,9 @@ def test_results_show_prints_the_page_and_overlay_writes_the_difference(tmp_path
     assert results_cli.main(["overlay", str(a), str(b), "--print-path", "--out", str(tmp_path / "o.html")]) == 0
     assert capsys.readouterr().out.strip() == str(tmp_path / "o.html")
     data = page_data(tmp_path / "o.html")
+    assert re.search(
+        r"<td>max_current</td><td></td><td>[0-9.]+</td><td>[0-9.]+</td>", (tmp_path / "o.html").read_text()
+    )
     assert data["difference"] and [r["label"] for r in data["runs"]] == [f"A: {a}", f"B: {b}", "A - B"]
     ra, rb = read_signals(a / "signals.npy"), read_signals(b / "signals.npy")
     _, diff = decoded_signal(data["runs"][2], "drive.i")
