@@ -39,11 +39,11 @@
 #define FMI3_ANY_STATE                                                                                                \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
      FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
-/* values are computed once initialization has begun; also readable after a failure (for debugging),
- * and in (Re)Configuration Mode, where the structural parameters are set */
-#define FMI3_GET_STATES                                                                           \
-    (FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
+/* every state: in Instantiated the start values of modelDescription.xml, or what was set since
+ * (section 2.3.2; nothing is computed before initialization), then the values computed from
+ * initialization on, also after a failure (for debugging), and in (Re)Configuration Mode, where the
+ * structural parameters are set */
+#define FMI3_GET_STATES FMI3_ANY_STATE
 /* which variable may be set in which of these states: causality and variability, see fmu_core.c */
 #define FMI3_SET_STATES                                                                                            \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | \
@@ -98,8 +98,12 @@
 /* the state vector: from initialization on (its nominals: in the super state Initialized too) */
 #define FMI3_STATE_VECTOR_STATES \
     (FMI3_INITIALIZATION_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | FMI3_TERMINATED)
-#define MASK_fmi3GetNumberOfContinuousStates   (FMI3_INSTANTIATED | FMI3_EVENT_MODE)
-#define MASK_fmi3GetNumberOfEventIndicators    (FMI3_INSTANTIATED | FMI3_EVENT_MODE)
+/* the counts: the standard lists them in Instantiated and Event Mode (and requires the call after a
+ * change of structural parameters); they are constants of these FMUs (no state or event indicator
+ * is sized by a structural parameter), so they answer in every state, as the Reference FMUs do and
+ * importers (the Rust fmusim, in Continuous-Time Mode) expect */
+#define MASK_fmi3GetNumberOfContinuousStates   FMI3_ANY_STATE
+#define MASK_fmi3GetNumberOfEventIndicators    FMI3_ANY_STATE
 #define MASK_fmi3GetContinuousStates           FMI3_STATE_VECTOR_STATES
 #define MASK_fmi3GetContinuousStateDerivatives FMI3_STATE_VECTOR_STATES
 #define MASK_fmi3GetNominalsOfContinuousStates FMI3_STATE_VECTOR_STATES

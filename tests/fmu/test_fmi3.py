@@ -59,6 +59,7 @@ CONFIG, RECONFIG = "ConfigurationMode", "ReconfigurationMode"  # a model with st
 CONFIGURATION = {CONFIG, RECONFIG}
 STATES = (INST, INIT, STEP, TERM, ERR)  # of a Co-Simulation instance
 ME_STATES = (INST, INIT, EVENT, CT, TERM)  # of a Model Exchange instance (no step fails there)
+EVERY_STATE = set(STATES) | set(ME_STATES) | CONFIGURATION
 VALUE_TYPES = ("Float64", "Int32", "Boolean", "String")
 # FMI 3.0's own types: the same rows (TestCounter and Pendulum have none: empty calls)
 FMI3_OWN_TYPES = ("Float32", "Int8", "UInt8", "Int16", "UInt16", "UInt32", "Int64", "UInt64", "Binary")
@@ -73,16 +74,16 @@ FMU_STATE_FUNCTIONS = (
 )
 # FMI 3.0 section 4.2.5 (Co-Simulation state machine), for the states these FMUs can be in (no
 # event mode, no intermediate update, no clocks; (Re)Configuration Mode only with structural
-# parameters, TestTypes: tests/test_types_fmu.py). The standard lets values be read in Instantiated
-# and set in Terminated; these FMUs compute nothing before initialization and take no inputs after
-# the end, so both are refused, as in FMI 2.0.
+# parameters, TestTypes: tests/test_types_fmu.py). Values are read in Instantiated too (section 2.3.2:
+# the start values of modelDescription.xml); the standard lets them be set in Terminated, where
+# these FMUs take no inputs after the end, so that is refused, as in FMI 2.0.
 CS_ALLOWED = {
     "fmi3SetDebugLogging": set(STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {STEP},
     "fmi3Reset": set(STATES) | CONFIGURATION,
-    **{f"fmi3Get{t}": {INIT, STEP, TERM, ERR} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Get{t}": set(STATES) | CONFIGURATION for t in EVERY_VALUE_TYPE},
     **{f"fmi3Set{t}": {INST, INIT, STEP} | CONFIGURATION for t in EVERY_VALUE_TYPE},
     **{f: set(STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
     "fmi3DoStep": {STEP},
@@ -101,13 +102,15 @@ ME_ALLOWED = {
     "fmi3ExitInitializationMode": {INIT},
     "fmi3Terminate": {EVENT, CT},
     "fmi3Reset": set(ME_STATES) | CONFIGURATION,
-    **{f"fmi3Get{t}": {INIT, EVENT, CT, TERM} | CONFIGURATION for t in EVERY_VALUE_TYPE},
+    **{f"fmi3Get{t}": set(ME_STATES) | CONFIGURATION for t in EVERY_VALUE_TYPE},
     **{f"fmi3Set{t}": {INST, INIT, EVENT, CT} | CONFIGURATION for t in EVERY_VALUE_TYPE},
     **{f: set(ME_STATES) | CONFIGURATION for f in FMU_STATE_FUNCTIONS},
     "fmi3EnterConfigurationMode": {INST, EVENT},
     "fmi3ExitConfigurationMode": CONFIGURATION,
-    "fmi3GetNumberOfContinuousStates": {INST, EVENT},
-    "fmi3GetNumberOfEventIndicators": {INST, EVENT},
+    # the standard lists Instantiated and Event Mode; the counts are constants of these FMUs, so
+    # they answer in every state after instantiation, as the Reference FMUs do (the row holds the
+    # states of both interfaces: the functions check the interface, a Co-Simulation one is refused)
+    **{f"fmi3GetNumberOf{n}": EVERY_STATE for n in ("ContinuousStates", "EventIndicators")},
     **{
         f"fmi3Get{v}": STATE_VECTOR
         for v in ("ContinuousStates", "ContinuousStateDerivatives", "NominalsOfContinuousStates", "EventIndicators")
