@@ -9,7 +9,9 @@ the FMI 3.0 layer or its importer-side mapping, not rounding.
 Misuse: the FMI 3.0 state table (models_src/common/fmi3_states.h) equals the standard's
 (CS_ALLOWED below, section 4.2.5, and ME_ALLOWED, sections 2.3 and 3.2.1, each restricted to the
 states these FMUs have), and every function of an interface is called in every state of an
-instance of it: OK inside its row, fmi3Error with a log line naming the function outside it.
+instance of it, for every FMI 3.0 FMU and each of its interfaces: OK inside its row, fmi3Error with
+a log line naming the function outside it. Start values read in Instantiated are the model
+description's, for every FMI 3.0 FMU (the Scheduled Execution builds too) and every type.
 Every function of a capability the FMUs lack is refused with a line naming it. Bad values are
 refused and change nothing; FMU states round-trip, also serialized; two instances on two threads
 compute bit for bit what serial runs do.
@@ -18,6 +20,7 @@ compute bit for bit what serial runs do.
 from __future__ import annotations
 
 import ctypes as C
+import functools
 import math
 import re
 import subprocess
@@ -43,6 +46,7 @@ from cosim.fmi.base import ERROR, OK  # noqa: E402
 from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
 from cosim.fmi.fmi3 import ScalarFunctions, library_path, open_library3  # noqa: E402
 from models_src.tools.fmugen.capabilities import refused  # noqa: E402
+from models_src.tools.fmugen.spec import load_model  # noqa: E402
 
 # every model has an FMI 3.0 FMU; those compared with their FMI 2.0 FMU have one of those too
 # (TestTypes, of FMI 3.0's own types, has not: tests/test_types_fmu.py)
@@ -515,29 +519,30 @@ def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused(
 
 
 class StateDriver:
-    """Instances of one interface brought into each of its states, and a call of each of its
-    functions that the standard allows to succeed where the table allows it. An interface's
-    subclass names its states, its table, the fixture of the FMU it drives, the variables it gets
-    and sets Float64 values of, and the state a donor of a serialized FMU state is taken in."""
+    """Instances of one interface of one FMU brought into each of its states, and a call of each
+    of its functions that the standard allows to succeed where the table allows it: the gets of
+    every variable of each type, the sets of its inputs (Values), the rest with arguments made from
+    the model description. An interface's subclass names its states, its table and the state a
+    donor of a serialized FMU state is taken in."""
 
     interface: str
-    states: tuple[str, ...]
     allowed: dict[str, set[str]]
-    fmu_fixture: str
-    float_output: str
-    float_input: str
     donor_state: str
 
     def __init__(self, b: Binary3):
         self.b, self.dll = b, b.dll
         self.vr = {v.name: v.valueReference for v in b.md.modelVariables}
+        self.values = Values(b.md)
+
+    def states(self) -> tuple[str, ...]:
+        raise NotImplementedError
 
     def instance_in(self, state: str):
         raise NotImplementedError
 
     def call(self, function: str, c, state: str) -> int:
         """A call that the standard allows to succeed where the table allows it."""
-        d, vr = self.dll, self.vr
+        d = self.dll
         count, state_p = C.c_size_t(0), C.c_void_p(None)
         calls = {
             "fmi3SetDebugLogging": lambda: d.fmi3SetDebugLogging(c, True, 0, None),
@@ -545,56 +550,83 @@ class StateDriver:
             "fmi3ExitInitializationMode": lambda: d.fmi3ExitInitializationMode(c),
             "fmi3Terminate": lambda: d.fmi3Terminate(c),
             "fmi3Reset": lambda: d.fmi3Reset(c),
-            "fmi3GetFloat64": lambda: d.fmi3GetFloat64(c, vrs3([vr[self.float_output]]), 1, floats([0.0]), 1),
-            "fmi3SetFloat64": lambda: d.fmi3SetFloat64(c, vrs3([vr[self.float_input]]), 1, floats([0.5]), 1),
             "fmi3GetFMUState": lambda: d.fmi3GetFMUState(c, C.byref(state_p)),
             **self.interface_calls(c, state, count),
         }
         if function in calls:
             return calls[function]()
+        if function[len("fmi3Get") :] in EVERY_VALUE_TYPE:
+            return self.values.call(d, function, c, continuous_only=state == CT)
         # the other FMU state functions work on a state, made first (allowed in every state)
         assert d.fmi3GetFMUState(c, C.byref(state_p)) == OK
         return getattr(d, function)(c, *FMU_STATE_ARGUMENTS[function](state_p, count))
 
     def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
-        """function -> a call of it, for the functions called otherwise on this interface: those
-        only it has, and the gets and sets of the types of this FMU's variables."""
+        """function -> a call of it, for the functions only this interface has."""
         raise NotImplementedError
+
+    def refusals(self) -> list[str]:
+        """Every function of the interface called in every state of a fresh instance of this FMU:
+        what answered otherwise than its row says (fmi3OK inside, fmi3Error with a line naming the
+        function outside)."""
+        wrong = []
+        for state in self.states():
+            for function in sorted(set(self.allowed) - set(CONFIGURATION_FUNCTIONS)):
+                c = self.instance_in(state)
+                try:
+                    self.b.log.clear()
+                    if function == "fmi3DeserializeFMUState":
+                        status = _deserialize_state_of(self.dll, self.instance_in(self.donor_state), c, self.b)
+                    else:
+                        status = self.call(function, c, state)
+                    refused = any(m.startswith(f"{function} may not be called in ") for m in self.b.messages())
+                    expected = state in self.allowed[function]
+                    if (status, refused) != ((OK, False) if expected else (ERROR, True)):
+                        wrong.append(f"{function} in {state}: status {status}, {self.b.messages()[-2:]}")
+                finally:
+                    self.dll.fmi3FreeInstance(c)
+        return wrong
+
+
+# How a Co-Simulation instance of a model reaches the error state: a variable set in a state, then
+# steps until one fails. The other models have no input or parameter that makes a step fail (their
+# values are checked when set), so their instances are driven through the other states.
+ERROR_ROUTES = {
+    "TestCounter": (INST, "fail_at", 0.0015),  # its parameter: the step past 1.5 ms fails
+    "Motor8526Drive": (STEP, "dq_meas", 1e308),  # a back-EMF that overflows
+}
 
 
 class CsDriver(StateDriver):
-    """TestCounter instances of Co-Simulation: its fail_at parameter makes a step fail."""
+    """Co-Simulation instances (TestCounter's fail_at parameter makes a step fail)."""
 
-    interface, states, allowed, fmu_fixture = "CoSimulation", STATES, CS_ALLOWED, "counter"
-    float_output, float_input, donor_state = "x", "u", STEP
+    interface, allowed, donor_state = "CoSimulation", CS_ALLOWED, STEP
+
+    def states(self) -> tuple[str, ...]:
+        return STATES if self.b.md.modelName in ERROR_ROUTES else tuple(s for s in STATES if s != ERR)
 
     def instance_in(self, state: str):
         c = self.b.instantiate(state)
-        assert c
-        if state == ERR:
-            self.dll.fmi3SetFloat64(c, vrs3([self.vr["fail_at"]]), 1, floats([0.0015]), 1)
+        assert c, self.b.messages()[-3:]
+        route = ERROR_ROUTES.get(self.b.md.modelName) if state == ERR else None
+        if route and route[0] == INST:
+            assert self.set_float(c, route[1], route[2]) == OK
         initialize_into(self.dll, c, state, (STEP, TERM, ERR))
-        if state == ERR:
-            assert self.do_step(c, 0.0) == OK and self.do_step(c, 0.001) == ERROR
+        if route:
+            assert route[0] == INST or self.set_float(c, route[1], route[2]) == OK
+            statuses = [self.do_step(c, k * self.b.step_size) for k in range(3)]
+            assert ERROR in statuses and set(statuses[: statuses.index(ERROR)]) <= {OK}, self.b.messages()[-3:]
         return c
+
+    def set_float(self, c, name: str, value: float) -> int:
+        return self.dll.fmi3SetFloat64(c, vrs3([self.vr[name]]), 1, floats([value]), 1)
 
     def do_step(self, c, t: float) -> int:
         flags = [C.c_bool() for _ in range(3)] + [C.c_double()]
-        return self.dll.fmi3DoStep(c, t, 0.001, True, *[C.byref(f) for f in flags])
+        return self.dll.fmi3DoStep(c, t, self.b.step_size, True, *[C.byref(f) for f in flags])
 
     def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
-        d, vr = self.dll, self.vr
-        time = 0.002 if state == ERR else 0.0  # the step after the one that failed
-        return {
-            "fmi3GetInt32": lambda: d.fmi3GetInt32(c, vrs3([vr["k_out"]]), 1, (C.c_int32 * 1)(), 1),
-            "fmi3SetInt32": lambda: d.fmi3SetInt32(c, vrs3([vr["k_in"]]), 1, (C.c_int32 * 1)(3), 1),
-            "fmi3GetBoolean": lambda: d.fmi3GetBoolean(c, vrs3([vr["b_out"]]), 1, (C.c_bool * 1)(), 1),
-            "fmi3SetBoolean": lambda: d.fmi3SetBoolean(c, vrs3([vr["b_in"]]), 1, (C.c_bool * 1)(True), 1),
-            "fmi3GetString": lambda: d.fmi3GetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
-            "fmi3SetString": lambda: d.fmi3SetString(c, vrs3([]), 0, (C.c_char_p * 1)(), 0),
-            **{f"fmi3{k}{t}": empty_call(d, f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in FMI3_OWN_TYPES},
-            "fmi3DoStep": lambda: self.do_step(c, time),
-        }
+        return {"fmi3DoStep": lambda: self.do_step(c, 0.0)}
 
 
 BUFFERS = {
@@ -612,17 +644,79 @@ BUFFERS = {
 }
 
 
-def empty_call(dll, function: str, c):
-    """An fmi3Get/Set<T> of no values (a Binary's with its sizes); the instance a pointer, as some of
-    these functions are untyped here."""
-    instance = C.c_void_p(c)
-    if function.endswith("Binary"):
-        return lambda: getattr(dll, function)(instance, vrs3([]), 0, (C.c_size_t * 1)(), (C.c_void_p * 1)(), 0)
-    return lambda: getattr(dll, function)(instance, vrs3([]), 0, (BUFFERS[function[7:]] * 1)(), 0)
+class Values:
+    """Every variable of one FMI 3.0 FMU by the fmi3Get/Set type it takes (an Enumeration as an
+    Int64; not time, which is read-only, nor clocks), with its element count and start values:
+    gets of all of them, and sets of its inputs (in Continuous-Time Mode its continuous ones) to
+    their start values, which every state that takes inputs takes."""
+
+    def __init__(self, md):
+        sizes = {v.valueReference: int(v.start) for v in md.modelVariables if v.causality == "structuralParameter"}
+        self.variables: dict[str, list] = {}
+        for v in md.modelVariables:
+            if v.causality == "independent" or v.type == "Clock":
+                continue
+            self.variables.setdefault("Int64" if v.type == "Enumeration" else v.type, []).append(v)
+        self.count = {
+            id(v): math.prod(d.start if d.valueReference is None else sizes[d.valueReference] for d in v.dimensions)
+            for vs in self.variables.values()
+            for v in vs
+        }
+
+    def of(self, type_: str, inputs: bool, continuous_only: bool = False) -> list:
+        return [
+            v
+            for v in self.variables.get(type_, [])
+            if not inputs or (v.causality == "input" and (v.variability == "continuous" or not continuous_only))
+        ]
+
+    def call(self, dll, function: str, c, continuous_only: bool) -> int:
+        """fmi3Get<T> of every variable of type T, or fmi3Set<T> of every input of type T (an empty
+        call when there is none)."""
+        setting, type_ = function.startswith("fmi3Set"), function[len("fmi3Get") :]
+        return self.transfer(dll, c, type_, self.of(type_, setting, continuous_only), setting)[0]
+
+    def transfer(self, dll, c, type_: str, chosen: list, setting: bool) -> tuple[int, list]:
+        """fmi3Set<T> of the start values of `chosen` (variables of type T), or fmi3Get<T> of them:
+        the status and the values, one per element (a String's and a Binary's as bytes)."""
+        n = sum(self.count[id(v)] for v in chosen)
+        vrs = vrs3([v.valueReference for v in chosen])
+        starts = [s for v in chosen for s in start_elements(v, self.count[id(v)])]
+        instance, nvr, nvalues = C.c_void_p(c), C.c_size_t(len(chosen)), C.c_size_t(n)
+        function = getattr(dll, f"fmi3{'Set' if setting else 'Get'}{type_}")
+        if type_ == "Binary":
+            data = [C.create_string_buffer(s, max(len(s), 1)) for s in starts] if setting else []
+            sizes = (C.c_size_t * max(n, 1))(*(len(s) for s in starts) if setting else ())
+            pointers = (C.c_void_p * max(n, 1))(*(C.cast(b, C.c_void_p) for b in data))
+            status = function(instance, vrs, nvr, sizes, pointers, nvalues)
+            return status, [C.string_at(pointers[k], sizes[k]) for k in range(n)]
+        buffer = (VALUE_CTYPES[type_] * max(n, 1))(*(starts if setting else ()))
+        status = function(instance, vrs, nvr, buffer, nvalues)
+        return status, list(buffer)[:n]
+
+
+VALUE_CTYPES = {"Float64": C.c_double, **{t: C.c_int32 if t == "Int32" else BUFFERS[t] for t in BUFFERS}}
+
+
+def start_elements(v, n: int) -> list:
+    """The start values of the variable's n elements, as its C type takes them (None: no start)."""
+    if v.start is None:
+        return [None] * n
+    if v.type == "String":
+        return [v.start.encode()] * n
+    if v.type == "Binary":
+        return [bytes.fromhex(v.start)] * n
+    words = v.start.split()
+    if v.type == "Boolean":
+        return [w in ("true", "1") for w in words]
+    return [float(w) if v.type.startswith("Float") else int(w) for w in words]
+
+
+SERIALIZED_ROOM = 1 << 20  # bytes, more than any of these FMUs' serialized state (the supervisor's: 46 kB)
 
 
 def _serialized(state_p, size):
-    return [state_p, C.create_string_buffer(4096), 4096]
+    return [state_p, C.create_string_buffer(SERIALIZED_ROOM), SERIALIZED_ROOM]
 
 
 FMU_STATE_ARGUMENTS = {
@@ -634,14 +728,16 @@ FMU_STATE_ARGUMENTS = {
 
 
 class MeDriver(StateDriver):
-    """Pendulum instances of Model Exchange."""
+    """Model Exchange instances."""
 
-    interface, states, allowed, fmu_fixture = "ModelExchange", ME_STATES, ME_ALLOWED, "pendulum3"
-    float_output, float_input, donor_state = "q", "tau", EVENT
+    interface, allowed, donor_state = "ModelExchange", ME_ALLOWED, EVENT
 
     def __init__(self, b: Binary3):
         super().__init__(b)
-        self.nx = b.md.numberOfContinuousStates
+        self.nx, self.nz = b.md.numberOfContinuousStates, b.md.numberOfEventIndicators
+
+    def states(self) -> tuple[str, ...]:
+        return ME_STATES
 
     def instantiate(self, name: str = "me"):
         return self.dll.fmi3InstantiateModelExchange(
@@ -660,14 +756,13 @@ class MeDriver(StateDriver):
         d, nx = self.dll, self.nx
         flags, time = [C.c_bool() for _ in range(5)], C.c_double()
         return {
-            **{f"fmi3{k}{t}": self._empty(f"fmi3{k}{t}", c) for k in ("Get", "Set") for t in EVERY_VALUE_TYPE[1:]},
             "fmi3GetNumberOfContinuousStates": lambda: d.fmi3GetNumberOfContinuousStates(c, C.byref(count)),
             "fmi3GetNumberOfEventIndicators": lambda: d.fmi3GetNumberOfEventIndicators(c, C.byref(count)),
             **{
                 f"fmi3Get{v}": self._vector(f"fmi3Get{v}", c, nx)
                 for v in ("ContinuousStates", "ContinuousStateDerivatives", "NominalsOfContinuousStates")
             },
-            "fmi3GetEventIndicators": lambda: d.fmi3GetEventIndicators(c, None, 0),
+            "fmi3GetEventIndicators": self._vector("fmi3GetEventIndicators", c, self.nz),
             "fmi3UpdateDiscreteStates": lambda: d.fmi3UpdateDiscreteStates(c, *map(C.byref, flags), C.byref(time)),
             "fmi3EnterContinuousTimeMode": lambda: d.fmi3EnterContinuousTimeMode(c),
             "fmi3SetTime": lambda: d.fmi3SetTime(c, 0.0),
@@ -676,53 +771,80 @@ class MeDriver(StateDriver):
             "fmi3EnterEventMode": lambda: d.fmi3EnterEventMode(c),
         }
 
-    def _empty(self, function: str, c):
-        """Get or Set of a type Pendulum has no variables of: an empty call."""
-        return empty_call(self.dll, function, c)
-
     def _vector(self, function: str, c, n: int):
-        return lambda: getattr(self.dll, function)(c, floats([0.0] * n), n)
+        return lambda: getattr(self.dll, function)(c, floats([0.0] * n) if n else None, n)
+
+
+@functools.cache
+def binary3(model: str) -> Binary3:
+    return Binary3(model)
 
 
 @pytest.fixture(scope="module")
 def counter():
-    return Binary3("TestCounter")
+    return binary3("TestCounter")
 
 
 @pytest.fixture(scope="module")
 def pendulum3():
-    return Binary3("Pendulum")
+    return binary3("Pendulum")
 
 
-EVERY_FUNCTION_IN_EVERY_STATE = [
-    pytest.param(driver_type, function, state, id=f"{driver_type.interface}-{state}-{function}")
-    for driver_type in (CsDriver, MeDriver)
-    for function in sorted(set(driver_type.allowed) - set(CONFIGURATION_FUNCTIONS))
-    for state in driver_type.states
-]
+ME_MODELS = [m for m in FMI3_MODELS if "ModelExchange" in load_model(ROOT / "models_src" / m).interfaces]
 
 
-@pytest.mark.parametrize(("driver_type", "function", "state"), EVERY_FUNCTION_IN_EVERY_STATE)
-def test_every_function_in_every_state(request, driver_type, function, state):
-    """Every function of each interface (Co-Simulation: TestCounter, Model Exchange: Pendulum) in
-    every state of an instance of it: fmi3OK inside the table's row, fmi3Error with a line naming
-    the function outside it."""
-    b = request.getfixturevalue(driver_type.fmu_fixture)
-    driver = driver_type(b)
-    c = driver.instance_in(state)
+START_VALUE_FMUS = sorted(FMI3_FMUS.glob("*.fmu")) + sorted((FMI3_FMUS / "scheduled").glob("*.fmu"))
+
+
+def instantiated(path: Path):
+    """(dll, instance, model description, its log) of an FMI 3.0 FMU just instantiated, for
+    Co-Simulation or, a Scheduled Execution build, for that."""
+    md, unzipped, log = read_model_description(str(path)), extract(str(path)), []
+    dll = open_library3(library_path(unzipped, md))
+    logger = fmi3LogMessageCallback(lambda env, status, category, message: log.append(message.decode()))
+    head = (b"start", md.instantiationToken.encode(), b"", False, False)
+    if md.coSimulation:
+        c = dll.fmi3InstantiateCoSimulation(*head, False, False, None, 0, None, logger, None)
+    else:
+        dll.fmi3InstantiateScheduledExecution.restype = C.c_void_p
+        c = dll.fmi3InstantiateScheduledExecution(*head, None, logger, None, None, None)
+    assert c, log
+    return dll, c, md, log, logger
+
+
+@pytest.mark.parametrize("path", START_VALUE_FMUS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+def test_start_values_read_in_instantiated_are_the_model_descriptions(path):
+    """FMI 3.0 section 2.3.2: in Instantiated an importer reads the start values; every variable of
+    every type (time is read-only, clocks are no values) answers, and each one with a start gives
+    it, element by element, as modelDescription.xml writes it."""
+    dll, c, md, log, _logger = instantiated(path)
+    values, wrong = Values(md), []
     try:
-        b.log.clear()
-        if function == "fmi3DeserializeFMUState":
-            status = _deserialize_state_of(driver.dll, driver.instance_in(driver.donor_state), c, b)
-        else:
-            status = driver.call(function, c, state)
-        if state in driver_type.allowed[function]:
-            assert status == OK, f"{function} in {state}: {b.messages()[-3:]}"
-        else:
-            assert status == ERROR, f"{function} in {state} returned {status}"
-            assert any(m.startswith(f"{function} may not be called in ") for m in b.messages()), b.messages()
+        for type_, variables in values.variables.items():
+            status, got = values.transfer(dll, c, type_, variables, setting=False)
+            assert status == OK, f"fmi3Get{type_} in Instantiated: {log[-2:]}"
+            expected = [e for v in variables for e in start_elements(v, values.count[id(v)])]
+            if type_ == "Float32":
+                expected = [None if e is None else float(np.float32(e)) for e in expected]
+            names = [v.name for v in variables for _ in range(values.count[id(v)])]
+            wrong += [(name, g, e) for name, g, e in zip(names, got, expected, strict=True) if e is not None and g != e]
+        assert wrong == [], wrong
     finally:
-        b.dll.fmi3FreeInstance(c)
+        dll.fmi3FreeInstance(c)
+
+
+@pytest.mark.parametrize(
+    ("driver_type", "model"),
+    [(CsDriver, m) for m in FMI3_MODELS] + [(MeDriver, m) for m in ME_MODELS],
+    ids=lambda x: x if isinstance(x, str) else x.interface,
+)
+def test_every_function_in_every_state(driver_type, model):
+    """Every function of each interface of every FMI 3.0 FMU in every state of an instance of it
+    (the error state where a step can be made to fail: TestCounter, the drive): fmi3OK inside the
+    table's row, fmi3Error with a line naming the function outside it. A get reads every variable of
+    its type, a set writes every input of its type (Values)."""
+    driver = driver_type(binary3(model))
+    assert driver.refusals() == []
 
 
 @pytest.mark.parametrize("function", ME_ONLY)
