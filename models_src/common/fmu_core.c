@@ -234,8 +234,15 @@ void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, con
     return NULL;
 }
 
+/* A Scheduled Execution build runs its instances as the core's Co-Simulation ones (it refuses
+ * fmi3InstantiateCoSimulation), so there that interface is Scheduled Execution. */
 static const char *interface_name(FmuInterface type) {
-    return type == FMU_MODEL_EXCHANGE ? "Model Exchange" : "Co-Simulation";
+#ifdef FMI3_SCHEDULED_EXECUTION
+    const char *const other = "Scheduled Execution";
+#else
+    const char *const other = "Co-Simulation";
+#endif
+    return type == FMU_MODEL_EXCHANGE ? "Model Exchange" : other;
 }
 
 int fmu_of_interface(const ModelInstance *m, FmuInterface type) {

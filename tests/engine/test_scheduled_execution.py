@@ -2,8 +2,10 @@
 Motor8526Drive.fmu) run by the master's scheduled-execution mode (cosim/fmi/fmi3_scheduled.py).
 
 - It validates against the FMI 3.0 schema and fmpy's checks: three constant periodic input clocks
-  with the intervals T_current, T_velocity, T_position and rate-monotonic priorities, each loop's
-  inputs and outputs clocked by it.
+  with the intervals T_current, T_velocity, T_position and rate-monotonic priorities; each variable
+  on one clock at most (section 5.2.1): the outputs on the current loop's, the inputs on none, and
+  the outputs depend on the current loop's clock and the inputs it reads. An instance logs that it
+  was instantiated for Scheduled Execution.
 - On the pendulum scenario it equals the Co-Simulation drive to 1e-12 (measured: bitwise), every
   partition activated exactly at its clock's ticks (counted, and every time compared), the clocks of
   one instant in priority order; any order of them at one instant gives the same bits.
@@ -41,11 +43,13 @@ SE_FMU = FMUS / "fmi3" / "scheduled" / "Motor8526Drive.fmu"
 CS_FMU = FMUS / "Motor8526Drive.fmu"
 LAYER = ROOT / "models_src" / "common"
 PERIODS = {"current_clock": "T_current", "velocity_clock": "T_velocity", "position_clock": "T_position"}
-PARTITION_VARIABLES = {  # the drive's [[clock]] tables: what each loop reads and computes
-    "current_clock": {"tau_ff", "dq_meas", "tau", "i", "i_ref", "u", "omega_m"},
-    "velocity_clock": {"dq_ref", "ddq_ref", "tau_ff", "dq_meas"},
-    "position_clock": {"q_ref", "dq_ref", "ddq_ref", "q_meas", "dq_meas"},
-}
+# the drive's [[clock]] tables: each variable on one clock at most (FMI 3.0 section 5.2.1 strongly
+# recommends it), the outputs on the current loop's, which writes them all; the inputs on none (the
+# drive takes them at the first activation after they were set, whichever loop's)
+PARTITION_VARIABLES = {"current_clock": {"tau", "i", "i_ref", "u", "omega_m"}}
+INPUTS = {"q_ref", "dq_ref", "ddq_ref", "tau_ff", "q_meas", "dq_meas"}
+# what each partition reads of them: its outputs depend on those
+PARTITION_READS = {"current_clock": {"tau_ff", "dq_meas"}}
 
 INST, INIT, ACT, TERM, ERR = "Instantiated", "InitializationMode", "ClockActivationMode", "Terminated", "Error"
 STATES = (INST, INIT, ACT, TERM, ERR)
@@ -175,6 +179,24 @@ def test_three_constant_periodic_clocks_at_the_loop_periods_each_clocking_its_lo
             for clock in v.clocks:  # fmpy gives the clock variables themselves
                 clocked.setdefault(clock.name, set()).add(v.name)
     assert clocked == PARTITION_VARIABLES
+    assert {v.name for v in se.md.modelVariables if v.causality == "input" and v.type != "Clock"} == INPUTS
+    for output in se.md.outputs:
+        knowns = {v.name for v in output.dependencies}
+        assert knowns & (INPUTS | set(PERIODS)) == PARTITION_READS["current_clock"] | {"current_clock"}, knowns
+
+
+def test_an_instance_logs_that_it_is_for_scheduled_execution(se):
+    n = len(se.log)
+    c = se.dll.fmi3InstantiateScheduledExecution(
+        b"logged", se.md.instantiationToken.encode(), b"", False, True, None, se.logger, None, None, None
+    )
+    try:
+        assert c and any(
+            m.startswith("instantiated Motor8526Drive ") and m.endswith(" for Scheduled Execution")
+            for m in se.messages_since(n)
+        ), se.messages_since(n)
+    finally:
+        se.dll.fmi3FreeInstance(c)
     # the variables and their value references are the Co-Simulation FMU's
     cs3 = read_model_description(str(FMUS / "fmi3" / "Motor8526Drive.fmu"))
     assert scalar_view(se.md)[0].keys() == scalar_view(cs3)[0].keys()
@@ -515,12 +537,34 @@ CLOCK = {"name": "c", "period": "T", "priority": 0, "description": "a clock", "v
         ({"name": "u"}, "is not an identifier of its own"),
         ({"priority": -1}, "is not a non-negative integer"),
         ({"extra": 1}, "and may have"),
+        ({"reads": ["y"]}, "reads: 'y' is not an input"),
+        ({"reads": ["u"]}, "reads: 'u' is on a clock"),
     ],
 )
 def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path, change, why):
     from models_src.tools.fmugen import pack, spec
 
     clock = {**CLOCK, **change}
+    lines = clock_model(tmp_path, [clock])
+    with pytest.raises(spec.SpecError, match=re.escape(why)):
+        spec.load_model(tmp_path)
+    (tmp_path / "variables.toml").write_text("\n".join(lines[: -len(clock) - 1]) + "\n")
+    with pytest.raises(spec.SpecError, match="needs \\[\\[clock\\]\\] tables"):
+        pack.generate3(tmp_path, tmp_path / "gen", "", scheduled=True)
+
+
+def test_fmugen_refuses_a_variable_on_two_clocks(tmp_path):
+    """FMI 3.0 section 5.2.1 strongly recommends one partition per variable."""
+    from models_src.tools.fmugen import spec
+
+    clock_model(tmp_path, [CLOCK, {**CLOCK, "name": "c2", "priority": 1, "variables": ["u"]}])
+    with pytest.raises(spec.SpecError, match=re.escape("variables: 'u' is on clock c ")):
+        spec.load_model(tmp_path)
+
+
+def clock_model(tmp_path: Path, clocks: list[dict]) -> list[str]:
+    """A model with a fixed period T, an input u and an output y, and the [[clock]] tables
+    `clocks`, written to tmp_path/variables.toml; its lines."""
     lines = [
         "[model]",
         'name = "M"',
@@ -543,11 +587,8 @@ def test_fmugen_refuses_a_clock_table_that_cannot_describe_a_partition(tmp_path,
         'causality = "output"',
         'unit = "1"',
         'description = "out"',
-        "[[clock]]",
-    ] + [f"{k} = {v!r}".replace("'", '"') for k, v in clock.items()]
+    ]
+    for clock in clocks:
+        lines += ["[[clock]]"] + [f"{k} = {v!r}".replace("'", '"') for k, v in clock.items()]
     (tmp_path / "variables.toml").write_text("\n".join(lines) + "\n")
-    with pytest.raises(spec.SpecError, match=re.escape(why)):
-        spec.load_model(tmp_path)
-    (tmp_path / "variables.toml").write_text("\n".join(lines[: -len(clock) - 1]) + "\n")
-    with pytest.raises(spec.SpecError, match="needs \\[\\[clock\\]\\] tables"):
-        pack.generate3(tmp_path, tmp_path / "gen", "", scheduled=True)
+    return lines

@@ -394,8 +394,9 @@ def test_model_exchange_without_states_is_refused(tmp_path):
 
 
 def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
-    """The drive's Scheduled Execution tau: the clock and inputs of its partition (the current loop)
-    and the parameters its equation reads (Kt, N, eta), by value reference."""
+    """The drive's Scheduled Execution tau: the clock and inputs of its partition (the current loop:
+    the unclocked inputs it reads) and the parameters its equation reads (Kt, N, eta), by value
+    reference."""
     model = spec.load_model(ROOT / "models_src" / "Motor8526Drive")
     root = ET.fromstring(fmi3.model_description(model, "{token}", scheduled=True))
     vr = {e.get("name"): e.get("valueReference") for e in root.find("ModelVariables")}
@@ -403,6 +404,8 @@ def test_a_partition_output_lists_its_clocks_inputs_and_declared_parameters():
     tau = next(u for u in root.iter("Output") if u.get("valueReference") == vr["tau"])
     partition = next(c for c in model.clocks if "tau" in c.variables)
     inputs = [v for v in partition.variables if next(s for s in model.scalars if s.base == v).causality == "input"]
+    inputs += partition.reads
+    assert inputs == ["tau_ff", "dq_meas"]
     want = {vr[n] for n in ["Kt", "N", "eta", *inputs]} | {clocks[partition.name]}
     assert tau.get("dependencies").split() == sorted(want, key=int)
 

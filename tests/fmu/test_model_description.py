@@ -748,6 +748,39 @@ def test_fmi3_outputs_and_derivatives_declare_exactly_their_parameters_states_in
     _check_kinds(deps, moves, f"{name} FMI 3.0 Outputs and ContinuousStateDerivatives")
 
 
+def measure_initial_unknowns3(name: str) -> tuple[Moves, set[str]]:
+    """Every input and parameter of the FMI 3.0 Co-Simulation FMU moved in Initialization Mode at
+    each of the FMI 2.0 FMU's operating points (POINTS): (moves of the initial unknowns' elements
+    by FMI 3.0 variable, the knowns)."""
+    moves = Moves()
+    for point in POINTS[name]:
+        probe = Probe3(FMI3[name], model_exchange=False)
+        try:
+            probe.fmu.enterInitializationMode(startTime=point.start_time)
+            for known, value in point.values.items():
+                probe.set(known, value)
+            initial = {u.variable.name for u in probe.md.initialUnknowns if u.variable.type != "String"}
+            unknowns = [n for n in probe.var if probe.variable_of[n] in initial]
+            knowns = probe.knowns("input", "parameter")
+            _measure(probe, knowns, unknowns, moves)
+        finally:
+            probe.close()
+    return _by_variable(probe, moves), {probe.variable_of[v.name] for v in knowns}
+
+
+@pytest.mark.parametrize("name", ALL_MODELS)
+def test_fmi3_initial_unknowns_declare_exactly_what_initialization_computes_them_from(name):
+    """<InitialUnknown> of every FMI 3.0 FMU (by variable, with the calculated parameters): each
+    input and parameter moved in Initialization Mode, the unknowns read again without leaving it; a
+    known is declared iff some element of the unknown moves with it, as FMI 2.0's initial unknowns
+    above (TestTypes, of FMI 3.0's own types: tests/fmu/test_types_fmu.py)."""
+    moves, knowns = measure_initial_unknowns3(name)
+    md = read_model_description(str(FMI3[name]))
+    deps = declared3([u for u in md.initialUnknowns if u.variable.type != "String"], knowns)
+    _compare(deps, moves, f"{name} FMI 3.0 InitialUnknowns")
+    _check_kinds(deps, moves, f"{name} FMI 3.0 InitialUnknowns")
+
+
 def _run(probe: Probe3, values: dict, start: float, steps: list[float]) -> list[dict]:
     """The outputs at each communication point of a run from a reset, ``values`` set before it."""
     outputs = [n for n, s in probe.var.items() if s.causality == "output" and s.type != "String"]

@@ -163,13 +163,14 @@ def model_structure(
     the state vector, then <InitialUnknown>s (outputs, calculated parameters,
     states and state derivatives calculated at initialization, each once) with what their initial
     values are computed from. With clocks (``clocks_of``: variable vr -> its clocks' vrs), an output
-    of a model partition depends on the partition's clocks and inputs, which the activation takes at
-    its time, and on the parameters and time it declares, and is no initial unknown."""
+    of a model partition depends on the partition's clocks and inputs (those on its clocks and the
+    unclocked ones its clock `reads`), which the activation takes at its time, and on the parameters
+    and time it declares, and is no initial unknown."""
     vr_of = _fmi3_value_references(variables)
     structure = xml_element(root, "ModelStructure")
     for var in variables:
         if var.first.causality == "output" and clocks_of and var.vr in clocks_of:
-            _partition_output(structure, var, variables, clocks_of, vr_of)
+            _partition_output(structure, model, var, variables, clocks_of, vr_of)
         elif var.first.causality == "output":
             _fmi3_unknown(structure, "Output", var, "depends_on", vr_of)
     for var in variables:
@@ -186,6 +187,7 @@ def model_structure(
 
 def _partition_output(
     structure: ET.Element,
+    model: Model,
     var: Fmi3Variable,
     variables: list[Fmi3Variable],
     clocks_of: dict[int, list[int]],
@@ -193,6 +195,8 @@ def _partition_output(
 ) -> None:
     clocks = set(clocks_of[var.vr])
     inputs = {v.vr for v in variables if v.first.causality == "input" and clocks & set(clocks_of.get(v.vr, ()))}
+    clock_vr, base_vr = clock_value_references(model), {v.first.base: v.vr for v in variables}
+    inputs |= {base_vr[name] for clock in model.clocks if clock_vr[clock.name] in clocks for name in clock.reads}
     declared = {vr for vr, _ in _fmi3_dependencies(var, "depends_on", vr_of)}
     knowns = sorted(inputs | clocks | declared)
     xml_element(structure, "Output", valueReference=var.vr, dependencies=" ".join(str(vr) for vr in knowns))

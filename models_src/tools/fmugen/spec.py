@@ -188,9 +188,10 @@ class Clock:
     interval: float  # [s] the period's start value (0: no period)
     priority: int
     description: str
-    variables: list[str]  # base names of the partition's inputs and outputs
+    variables: list[str]  # base names of the inputs and outputs assigned to the partition (clocked)
     kind: str = "constant"  # FMI 3.0 intervalVariability
     shift: float = 0.0  # [s] periodic clocks: first tick after the start time
+    reads: list[str] = field(default_factory=list)  # unclocked inputs its activation reads (its outputs' knowns)
 
     @property
     def periodic(self) -> bool:
@@ -544,7 +545,7 @@ def _event_indicator(var: dict, is_array: bool, where: str) -> bool:
 
 
 CLOCK_KEYS = {"name", "priority", "description", "variables"}
-CLOCK_OPTIONAL_KEYS = {"period", "interval_variability", "shift"}
+CLOCK_OPTIONAL_KEYS = {"period", "interval_variability", "shift", "reads"}
 PERIODIC_CLOCKS = ("constant", "fixed", "tunable")
 # intervalVariability -> the variability its period parameter has (None: the clock has no period)
 CLOCK_KINDS = {"constant": "fixed", "fixed": "fixed", "tunable": "tunable", "changing": "fixed"}
@@ -598,6 +599,12 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
                 "output",
             ):
                 raise SpecError(f"{where}: variables: {v!r} is not an input or output of the model")
+            other = next((c.name for c in clocks if v in c.variables), None)
+            if other is not None:
+                raise SpecError(
+                    f"{where}: variables: {v!r} is on clock {other} already (FMI 3.0 section 5.2.1 strongly "
+                    "recommends one partition per variable; list an input several partitions read under reads)"
+                )
         clocks.append(
             Clock(
                 name=name,
@@ -608,9 +615,23 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
                 variables=list(spec["variables"]),
                 kind=kind,
                 shift=shift,
+                reads=list(spec.get("reads", [])),
             )
         )
+    _check_reads(clocks, by_name, arrays, toml_path)
     return clocks
+
+
+def _check_reads(clocks: list[Clock], by_name: dict, arrays: dict, toml_path: Path) -> None:
+    """Each clock's `reads`: inputs of the model on no clock (a clocked input is its partition's)."""
+    clocked = {v for c in clocks for v in c.variables}
+    for k, clock in enumerate(clocks):
+        where = f"{toml_path}: clock #{k + 1} ({clock.name}): reads"
+        for v in clock.reads:
+            if v not in arrays or by_name[_known_scalars(v, arrays, by_name, where)[0]].causality != "input":
+                raise SpecError(f"{where}: {v!r} is not an input of the model")
+            if v in clocked:
+                raise SpecError(f"{where}: {v!r} is on a clock (its partition's input)")
 
 
 def _interfaces(head: dict, toml_path: Path) -> tuple[str, ...]:
