@@ -764,7 +764,7 @@ def measure_initial_unknowns3(name: str) -> tuple[Moves, set[str]]:
             knowns = probe.knowns("input", "parameter")
             _measure(probe, knowns, unknowns, moves)
         finally:
-            probe.close()
+            probe.fmu.freeInstance()  # from Initialization Mode, which fmi3Terminate may not leave
     return _by_variable(probe, moves), {probe.variable_of[v.name] for v in knowns}
 
 
