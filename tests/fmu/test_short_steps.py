@@ -11,8 +11,11 @@ values over the same nominal intervals.
   nominal outputs to rounding whether the grid shifts by the inserted slivers or not: a point within
   the drive's tick window of a tick is that tick, not yet run, so the sliver covers no tick and the
   steps after it run the nominal ticks over the nominal periods.
-- The plants and the supervisor have no ticks: their outputs at a point shifted by the slivers are
-  their values at the shifted time, off the nominal ones by the outputs' rate times the shift.
+- The plants, the supervisor and the master's test FMUs have no ticks: their outputs at a point
+  shifted by inserted steps (1e-13 s and 1e-9 s) are their values at the shifted time, off the
+  nominal ones by the outputs' rate times the shift (5e-9 and 1e-6 of their scale).
+- Every FMU, FMI 2.0 and 3.0: a nominal step taken as a short step (1e-13 s, 1e-9 s) and the rest,
+  every 7th step, gives the nominal outputs at every communication point to 1e-10 of their scale.
 """
 
 from __future__ import annotations
@@ -109,6 +112,8 @@ class Case:
     steps: int
     parameters: dict
     inputs: object  # k -> {input: value}
+    versions: tuple = VERSIONS  # the FMI versions it is built for
+    ignored: tuple = ()  # outputs that report the step itself (its length), not the model's values
 
 
 def drive_inputs(k: int) -> dict:
@@ -133,7 +138,17 @@ CASES = {
     "Pendulum": Case("Pendulum", 2e-4, 400, {"q0": 0.4}, lambda k: {"tau": 0.2 * math.sin(0.3 * k)}),
     # the approach (joint space) and the first stroke of the letter (IK): the plan's phases change
     "MRobotSupervisor": Case("MRobotSupervisor", 1e-3, 2500, {}, lambda k: {}),
+    # the master's test FMUs: an integrator of its input (h_last is the length of the last step), a
+    # signal of time through its smooth step into the sine, a ramp, a held input's integral, a ball
+    # falling onto the ground and bouncing (at 0.45 s), the clocks' ticks as time events
+    "TestCounter": Case("TestCounter", 1e-3, 400, {}, lambda k: {"u": math.sin(0.05 * k)}, ignored=("h_last",)),
+    "TestSignal": Case("TestSignal", 1e-3, 1200, {}, lambda k: {}),
+    "TestTerminate": Case("TestTerminate", 1e-3, 400, {}, lambda k: {}),
+    "TestCrash": Case("TestCrash", 1e-3, 400, {}, lambda k: {"u": math.cos(0.05 * k)}),
+    "TestBouncingBall": Case("TestBouncingBall", 1e-3, 1000, {}, lambda k: {}),
+    "TestClocks": Case("TestClocks", 0.125, 16, {}, lambda k: {"u": 0.5 + 0.1 * k}, versions=("3.0",)),
 }
+# TestTypes is left out: its outputs are rules of its inputs of every type, with no time in them
 
 
 def sliver_every(every: int, first: int):
@@ -150,20 +165,28 @@ class Run:
     drift: float  # the largest distance of a point from the nominal grid (t summed in doubles) [s]
 
 
-def run(case: Case, version: str, extra_steps=lambda k: [], split: int = 1) -> Run:
+def split_every(every: int, first: int, short: float):
+    """Nominal step k (k = first, first + every, ...) taken as a short step and the rest."""
+    return lambda k, h: [short, h - short] if k >= first and (k - first) % every == 0 else [h]
+
+
+def run(case: Case, version: str, extra_steps=lambda k: [], split: int = 1, pieces=None) -> Run:
     """Outputs after each nominal step; ``extra_steps(k)``: steps inserted after nominal step k;
-    ``split``: each nominal step taken as that many equal steps. Time summed in doubles."""
+    ``split``: each nominal step taken as that many equal steps, or ``pieces(k, h)``: nominal step
+    k taken as those steps. Time summed in doubles."""
     r = Runner(case.name, version, case.parameters)
+    pieces = pieces or (lambda k, h: [h / split] * split)
     rows, means, t, drift = [], [], 0.0, 0.0
     try:
         for k in range(case.steps):
             r.set(case.inputs(k))
-            weighted = 0.0
-            for j in range(split):
-                r.step(t, case.step / split)
-                t += case.step / split
-                drift = max(drift, abs(t - (k + (j + 1) / split) * case.step))
-                weighted = weighted + r.output_values() * (case.step / split)
+            weighted, done = 0.0, 0.0
+            for h in pieces(k, case.step):
+                r.step(t, h)
+                t += h
+                done += h
+                drift = max(drift, abs(t - (k * case.step + done)))
+                weighted = weighted + r.output_values() * h
             rows.append(r.output_values())
             means.append(weighted / case.step)
             for h in extra_steps(k):
@@ -237,19 +260,77 @@ def test_drive_outputs_do_not_depend_on_short_steps_beside_the_ticks(version, pe
 PLANT_TOLERANCE = 5e-9
 
 
-@pytest.mark.parametrize("version", VERSIONS)
-@pytest.mark.parametrize("name", ["MRobotArm", "Pendulum", "MRobotSupervisor"])
+# 1e-9 s steps inserted shift the grid 1e4 times as far (4e-9 s after four): the bound issue 23 asks,
+# 1e-6 of each output's scale (measured: 1.4e-7, the arm's dq[2]; 1.7e-6 of its own scale for the
+# supervisor's ik_residual, 1e-15 m, which is measured in p_ref's scale as above). The drive is not
+# held to it: 1e-9 s is beyond its tick window (5e-10 s), so a grid shifted by it puts each point
+# just after a tick instead of at it, where the tick has run: its outputs are then the next tick's
+# (u off by 0.68 of its scale), as a sampled controller's are a moment after its sampling instant.
+SHIFTED_TOLERANCE = {SLIVER: PLANT_TOLERANCE, 1e-9: 1e-6}
+UNTICKED = [n for n in CASES if n != "Motor8526Drive"]
+
+
+def units_of(nominal: Run) -> np.ndarray:
+    """Each output's scale (scale); the supervisor's ik_residual, |p_ref - FK(q_ref)|, an end-point
+    distance that is rounding of p_ref, in p_ref's."""
+    units = scale(nominal.outputs)
+    if "ik_residual" in nominal.names:
+        units[nominal.names.index("ik_residual")] = units[[n.startswith("p_ref") for n in nominal.names]].max()
+    return units
+
+
+def compared(case: Case, run_: Run) -> np.ndarray:
+    """The columns of the outputs the case compares (not those that report the step's length)."""
+    return np.array([not any(n == i or n.startswith(f"{i}[") for i in case.ignored) for n in run_.names])
+
+
+def versions_of(names) -> list:
+    return [pytest.param(n, v, id=f"{n}-{v}") for n in names for v in CASES[n].versions]
+
+
+@pytest.mark.parametrize(("name", "version"), versions_of(UNTICKED))
+@pytest.mark.parametrize("short", [SLIVER, 1e-9])
 @pytest.mark.parametrize("every", [10**9, 97])
-def test_plants_and_supervisor_under_slivers_move_only_by_the_shift_of_the_grid(name, version, every):
+def test_fmus_without_ticks_under_short_steps_move_only_by_the_shift_of_the_grid(name, version, short, every):
+    """Short steps inserted: at every communication point the outputs are the nominal run's but for
+    the shift of the grid by their sum."""
+    case = CASES[name]
+    first = min(13, case.steps // 3)
+    nominal = run(case, version)
+    perturbed = run(case, version, extra_steps=lambda k: [short] if sliver_every(every, first)(k) else [])
+    inserted = len([k for k in range(case.steps) if sliver_every(every, first)(k)])
+    assert perturbed.end - nominal.end == pytest.approx(inserted * short, rel=0.05)  # t += h rounds
+    keep = compared(case, nominal)
+    worst = (np.abs(perturbed.outputs - nominal.outputs) / units_of(nominal)).max(axis=0)[keep]
+    assert worst.max() <= SHIFTED_TOLERANCE[short], (
+        f"{name}: outputs off by {dict(zip(np.array(nominal.names)[keep], worst))} of their scale "
+        f"({inserted} steps of {short} s)"
+    )
+
+
+# A nominal step taken as a short step and the rest ends at the nominal point: the outputs there are
+# the nominal ones but for the arithmetic of two steps instead of one (an RK4 step of the plants in
+# two, the drive's winding exponential cut at the short step's end): 1e-10 of each output's scale,
+# issue 23's bound (measured: 1.5e-13, the drive's tau as the mean over the nominal step; 1.4e-6 of
+# ik_residual's own scale, 1e-15 m, in p_ref's scale as above). The drive's tau is the mean over the
+# last step, so it is compared as the mean over the nominal step, weighted by the pieces' lengths.
+SPLIT_TOLERANCE = 1e-10
+
+
+@pytest.mark.parametrize(("name", "version"), versions_of(CASES))
+@pytest.mark.parametrize("short", [SLIVER, 1e-9])
+def test_a_nominal_step_split_into_a_short_step_and_the_rest_gives_the_nominal_outputs(name, version, short):
+    """Every 7th nominal step (from the 4th) as a step of ``short`` and the rest, compared at every
+    communication point."""
     case = CASES[name]
     nominal = run(case, version)
-    perturbed = run(case, version, extra_steps=sliver_every(every, 13))
-    slivers = len([k for k in range(case.steps) if sliver_every(every, 13)(k)])
-    assert perturbed.end - nominal.end == pytest.approx(slivers * SLIVER, rel=0.05)  # t += h rounds
-    units = scale(nominal.outputs)
-    if "ik_residual" in nominal.names:  # |p_ref - FK(q_ref)|: an end-point distance, rounding of p_ref
-        units[nominal.names.index("ik_residual")] = units[[n.startswith("p_ref") for n in nominal.names]].max()
-    worst = (np.abs(perturbed.outputs - nominal.outputs) / units).max(axis=0)
-    assert worst.max() <= PLANT_TOLERANCE, (
-        f"{name}: outputs off by {dict(zip(nominal.names, worst))} of their scale ({slivers} slivers)"
+    perturbed = run(case, version, pieces=split_every(7, 3, short))
+    got, want = perturbed.outputs.copy(), nominal.outputs.copy()
+    if "tau" in nominal.names and name == "Motor8526Drive":
+        tau = nominal.names.index("tau")
+        got[:, tau], want[:, tau] = perturbed.means[:, tau], nominal.means[:, tau]
+    keep = compared(case, nominal)
+    worst = (np.abs(got - want) / units_of(nominal)).max(axis=0)[keep]
+    assert worst.max() <= SPLIT_TOLERANCE, (
+        f"{name}: outputs off by {dict(zip(np.array(nominal.names)[keep], worst))} of their scale"
     )
