@@ -45,6 +45,7 @@ import fmi2_raw as R  # noqa: E402
 from cosim.fmi.base import ERROR, OK  # noqa: E402
 from cosim.fmi.description import PLATFORM, scalar_view, start_values  # noqa: E402
 from cosim.fmi.fmi3 import ScalarFunctions, library_path, open_library3  # noqa: E402
+from cosim.fmi.fmi3_scheduled import PROTOTYPES_SE  # noqa: E402
 from models_src.tools.fmugen.capabilities import refused  # noqa: E402
 from models_src.tools.fmugen.spec import load_model  # noqa: E402
 
@@ -144,8 +145,8 @@ C_STATES = {
 class Binary3:
     """One FMI 3.0 FMU, extracted and dlopened; every log line into ``log`` (status, category, message)."""
 
-    def __init__(self, model: str):
-        self.path = FMI3_FMUS / f"{model}.fmu"
+    def __init__(self, model: str, folder: Path = FMI3_FMUS):
+        self.path = folder / f"{model}.fmu"
         assert self.path.exists(), f"{self.path} was not built"
         self.md = read_model_description(str(self.path))
         self.dir = extract(str(self.path))
@@ -775,9 +776,39 @@ class MeDriver(StateDriver):
         return lambda: getattr(self.dll, function)(c, floats([0.0] * n) if n else None, n)
 
 
+class SeDriver(CsDriver):
+    """Scheduled Execution instances (fmus/fmi3/scheduled/): the rows of Co-Simulation, Clock
+    Activation Mode in Step Mode's place, but fmi3DoStep (refused in every state: the capability
+    test); the functions of its own, in every state, are tests/engine/test_scheduled_execution.py's."""
+
+    interface = "ScheduledExecution"
+    allowed = {f: states for f, states in CS_ALLOWED.items() if f != "fmi3DoStep"}
+
+    def states(self) -> tuple[str, ...]:
+        return tuple(s for s in STATES if s != ERR)  # an activation fails: test_scheduled_execution.py
+
+    def __init__(self, b: Binary3):
+        super().__init__(b)
+        for name, (restype, argtypes) in PROTOTYPES_SE.items():
+            getattr(self.dll, name).restype, getattr(self.dll, name).argtypes = restype, argtypes
+
+    def instance_in(self, state: str):
+        head = (state.encode(), self.b.md.instantiationToken.encode(), b"", False, False, None, self.b.logger)
+        c = self.dll.fmi3InstantiateScheduledExecution(*head, None, None, None)
+        assert c, self.b.messages()[-3:]
+        initialize_into(self.dll, c, state, (STEP, TERM))
+        return c
+
+    def interface_calls(self, c, state: str, count: C.c_size_t) -> dict:
+        return {}
+
+
+SE_MODELS = sorted(p.stem for p in (FMI3_FMUS / "scheduled").glob("*.fmu"))
+
+
 @functools.cache
-def binary3(model: str) -> Binary3:
-    return Binary3(model)
+def binary3(model: str, folder: Path = FMI3_FMUS) -> Binary3:
+    return Binary3(model, folder)
 
 
 @pytest.fixture(scope="module")
@@ -835,7 +866,7 @@ def test_start_values_read_in_instantiated_are_the_model_descriptions(path):
 
 @pytest.mark.parametrize(
     ("driver_type", "model"),
-    [(CsDriver, m) for m in FMI3_MODELS] + [(MeDriver, m) for m in ME_MODELS],
+    [(CsDriver, m) for m in FMI3_MODELS] + [(MeDriver, m) for m in ME_MODELS] + [(SeDriver, m) for m in SE_MODELS],
     ids=lambda x: x if isinstance(x, str) else x.interface,
 )
 def test_every_function_in_every_state(driver_type, model):
@@ -843,7 +874,7 @@ def test_every_function_in_every_state(driver_type, model):
     (the error state where a step can be made to fail: TestCounter, the drive): fmi3OK inside the
     table's row, fmi3Error with a line naming the function outside it. A get reads every variable of
     its type, a set writes every input of its type (Values)."""
-    driver = driver_type(binary3(model))
+    driver = driver_type(binary3(model, FMI3_FMUS / "scheduled" if driver_type is SeDriver else FMI3_FMUS))
     assert driver.refusals() == []
 
 
