@@ -79,9 +79,12 @@ FMU_STATE_FUNCTIONS = (
 )
 # FMI 3.0 section 4.2.5 (Co-Simulation state machine), for the states these FMUs can be in (no
 # event mode, no intermediate update, no clocks; (Re)Configuration Mode only with structural
-# parameters, TestTypes: tests/test_types_fmu.py). Values are read in Instantiated too (section 2.3.2:
-# the start values of modelDescription.xml); the standard lets them be set in Terminated, where
-# these FMUs take no inputs after the end, so that is refused, as in FMI 2.0.
+# parameters, TestTypes: tests/test_types_fmu.py), from the "Allowed Function Calls" of each state
+# in v3.0.2 (section 2.3: the super state FMU State Settable lets SetDebugLogging, Reset and the FMU
+# state functions be called in every state; Instantiated the gets, the start values of
+# modelDescription.xml, and the sets; Initialization Mode the gets and sets; Terminated the gets
+# only). An fmi3Error there enters Terminated, whose row the error state has (the core keeps the
+# state apart to name it in its log lines).
 CS_ALLOWED = {
     "fmi3SetDebugLogging": set(STATES) | CONFIGURATION,
     "fmi3EnterInitializationMode": {INST},
