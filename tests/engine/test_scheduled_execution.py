@@ -165,7 +165,7 @@ def test_the_scheduled_execution_fmu_validates_against_the_fmi3_schema():
     assert md.find("ScheduledExecution") is not None and md.find("CoSimulation") is None
 
 
-def test_three_constant_periodic_clocks_at_the_loop_periods_each_clocking_its_loops_variables(se):
+def test_three_constant_periodic_clocks_at_the_loop_periods_each_variable_on_one_clock_at_most(se):
     starts = {v.name: float(v.start) for v in se.md.modelVariables if v.name in PERIODS.values()}
     clocks = input_clocks(se.dir)
     assert [c.name for c in clocks] == list(PERIODS)  # priority order: the fastest loop first
