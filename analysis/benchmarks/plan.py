@@ -105,6 +105,8 @@ def _lines(system, loaded, unzip: dict) -> tuple[list[str], list[str]]:
     sets = transfers.all_sets()
     out.append(f"sets {len(sets)}")
     for g in sets:
+        if g.convert_at is not None:  # the floor measures the plain transfers only
+            raise ValueError(f"{names[g.instance]}: inputs whose units convert: the bare C master does not convert")
         out.append(f"set {g.instance} {g.type} {g.n} {_ints(g.vrs)} {_ints(g.gather)}")
     out.append(f"samplers {len(sampling.samplers)}")
     for s in sampling.samplers:

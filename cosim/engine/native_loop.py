@@ -86,6 +86,10 @@ class CosimTransfer(Structure):
         ("n_elements", c_int64),
         ("elements", c_void_p),
         ("pick", c_void_p),
+        ("n_convert", c_int64),
+        ("convert_at", c_void_p),
+        ("scale", c_void_p),
+        ("shift", c_void_p),
     ]
 
 
@@ -343,14 +347,17 @@ class NativeLoop:
         )
         self._sets = _table(
             [
-                self._transfer(
-                    "Set",
+                self._converting(
+                    self._transfer(
+                        "Set",
+                        g,
+                        _at(g.inputs, 0),
+                        _at(tr.values[g.type], 0),
+                        self._hold(_i64(g.gather)).ctypes.data,
+                        int(first_input[g.instance]),
+                        python=self._python_set(g),
+                    ),
                     g,
-                    _at(g.inputs, 0),
-                    _at(tr.values[g.type], 0),
-                    self._hold(_i64(g.gather)).ctypes.data,
-                    int(first_input[g.instance]),
-                    python=self._python_set(g),
                 )
                 for g in self.sets
             ]
@@ -445,6 +452,14 @@ class NativeLoop:
         return CosimTransfer(
             fn, li.component, vr, g.n, KINDS[g.type], g.instance, values, source, index, offset, **elements
         )
+
+    def _converting(self, transfer: CosimTransfer, g) -> CosimTransfer:
+        """A set's transfer with the unit conversions of its group (cosim/engine/transfers.py), if any."""
+        if g.convert_at is not None:
+            transfer.n_convert = len(g.convert_at)
+            transfer.convert_at = self._hold(_i64(g.convert_at)).ctypes.data
+            transfer.scale, transfer.shift = g.scale.ctypes.data, g.shift.ctypes.data
+        return transfer
 
     def _callback(self, python) -> int:
         """The address of a C function calling ``python(row)`` -> FMI status (with the GIL, which the

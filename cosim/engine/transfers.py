@@ -7,8 +7,12 @@ Get<type> per type straight into its slice of that buffer; an output that drives
 wider type (Float32 -> Float64, Int8 -> Int32: cosim/model/system.py allows only conversions
 without loss) is read into a scratch array of its own type and converted into the buffer, by
 numpy's cast here and C's in the compiled loop, which for these conversions are exact. A SET is,
-per type, a gather from the buffer into a pre-allocated array and one Set<type>. String and
-Binary values are Python bytes in numpy object arrays, moved by Python in either engine.
+per type, a gather from the buffer into a pre-allocated array and one Set<type>; an input whose
+connection converts its units (cosim/model/units.py: Real and Float32 only) is given
+factor * value + offset after the gather (and after any extrapolation), in float64, by numpy here
+and by C in the compiled loop with the same two roundings; a group with no such input does
+nothing more. String and Binary values are Python bytes in numpy object arrays, moved by Python
+in either engine.
 Everything is allocated once per run; the Python loop, the compiled loop (cosim/engine/native) and
 the plan of the bare C master (analysis/benchmarks/plan.py) all read these very groups.
 """
@@ -73,10 +77,27 @@ class SetGroup:
     inputs: np.ndarray  # the gathered values, handed to Set<type>
     target: object  # ctypes pointer to ``inputs`` (String, Binary: ``inputs`` itself)
     fn: object  # the instance's raw Set<type>
+    # the inputs whose units convert (None: none): positions in ``inputs``, y = scale * x + shift,
+    # and scratch arrays for x (the inputs' type) and y (float64)
+    convert_at: np.ndarray | None = None
+    scale: np.ndarray | None = None
+    shift: np.ndarray | None = None
+    unconverted: np.ndarray | None = None
+    converted: np.ndarray | None = None
 
     @property
     def function_name(self) -> str:
         return f"fmi2Set{self.type}"
+
+    def convert_units(self) -> None:
+        """The converted inputs, in place: x * scale in float64, then + shift, then into ``inputs``
+        (a Float32 input rounded once, there), as the compiled loop computes them."""
+        if self.convert_at is None:
+            return
+        np.take(self.inputs, self.convert_at, out=self.unconverted)
+        np.multiply(self.unconverted, self.scale, out=self.converted)
+        np.add(self.converted, self.shift, out=self.converted)
+        self.inputs[self.convert_at] = self.converted
 
 
 def value_array(vrs: list[int]) -> ctypes.Array:
@@ -141,6 +162,7 @@ class Transfers:
     def _set_group(k: int, li: Instance, t: str, conns: list, position: dict, index: dict) -> SetGroup:
         inputs = np.zeros(len(conns), dtype=buffer_dtype(t))
         return SetGroup(
+            **_conversions(conns, inputs),
             instance=k,
             type=t,
             vrs=value_array(li.vrs([c.dst_var for c in conns])),
@@ -164,6 +186,22 @@ class Transfers:
 
     def same_as(self, snap: dict[str, np.ndarray]) -> bool:
         return all(np.array_equal(snap[t], v) for t, v in self.values.items())
+
+
+def _conversions(conns: list, inputs: np.ndarray) -> dict:
+    """A set group's unit conversions (SetGroup's convert_at .. converted), none when no connection
+    converts. A zero offset is added as -0.0, which leaves every x * scale as it is (+0.0 would
+    turn -0.0 into +0.0)."""
+    at = [j for j, c in enumerate(conns) if c.converts]
+    if not at:
+        return {}
+    return dict(
+        convert_at=np.array(at, dtype=np.intp),
+        scale=np.array([conns[j].factor for j in at], dtype=np.float64),
+        shift=np.array([conns[j].offset or -0.0 for j in at], dtype=np.float64),
+        unconverted=np.zeros(len(at), dtype=inputs.dtype),
+        converted=np.zeros(len(at), dtype=np.float64),
+    )
 
 
 # ------------------------------------------------------------------- object arrays in checkpoints

@@ -13,6 +13,7 @@ value-reference arrays; cosim/fmi/fmi3.py translates calls on those scalars into
 from __future__ import annotations
 
 import copy
+import dataclasses
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
@@ -236,7 +237,7 @@ def scalar_view(
             s = ScalarVariable(name=name, valueReference=counters[stype])
             s.type, s.causality, s.variability, s.initial = stype, v.causality, v.variability, v.initial
             s.description, s.unit, s.min, s.max, s.start = v.description, v.unit, v.min, v.max, start
-            s.declaredType = v.declaredType
+            s.declaredType, s.relativeQuantity = v.declaredType, v.relativeQuantity
             scalars[name] = s
             where[(stype, counters[stype])] = Element(v.valueReference, k, size, v.type)
             counters[stype] += 1
@@ -299,6 +300,67 @@ def start_values(md, structural: dict[str, int] | None = None) -> dict[int, list
         and v.causality in ("parameter", "structuralParameter", "input")
         and v.start is not None
     }
+
+
+# ------------------------------------------------------------------------------------- units
+# The SI base units of FMI's <BaseUnit> exponents (FMI 2.0 section 2.2.2, FMI 3.0 section 2.4.3), in
+# the order of Unit.exponents.
+SI_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A variable's unit as its model description defines it: a value v of it is factor * v + offset
+    in the SI unit its exponents make (FMI's <BaseUnit>). ``exponents`` None: the description gives
+    no <BaseUnit>, so nothing relates the unit to SI but its name (an SI base unit's own symbol, or
+    "1", is taken as itself). ``display``: its <DisplayUnit>s, (name, factor, offset) each, which
+    say how a tool shows a value and never change it. ``relative``: the variable is a
+    relativeQuantity (a difference, to which an offset does not apply)."""
+
+    name: str
+    exponents: tuple[int, ...] | None
+    factor: float = 1.0
+    offset: float = 0.0
+    display: tuple[tuple[str, float, float], ...] = ()
+    relative: bool = False
+
+
+def _implied_exponents(name: str) -> tuple[int, ...] | None:
+    """The exponents of a unit the description names without a <BaseUnit>: an SI base unit's
+    symbol and "1" are themselves; any other name relates to nothing known."""
+    if name == "1":
+        return (0,) * len(SI_BASE_UNITS)
+    if name in SI_BASE_UNITS:
+        return tuple(int(base == name) for base in SI_BASE_UNITS)
+    return None
+
+
+def unit_definitions(md) -> dict[str, Unit]:
+    """The <UnitDefinitions> of a model description (FMI 2.0 or 3.0, as fmpy read them), by name."""
+    out = {}
+    for u in md.unitDefinitions:
+        display = tuple((d.name, float(d.factor), float(d.offset)) for d in u.displayUnits)
+        b = u.baseUnit
+        if b is None:
+            out[u.name] = Unit(u.name, _implied_exponents(u.name), display=display)
+        else:
+            exponents = tuple(int(getattr(b, base)) for base in SI_BASE_UNITS)
+            out[u.name] = Unit(u.name, exponents, float(b.factor), float(b.offset), display)
+    return out
+
+
+def variable_unit(variable, definitions: dict[str, Unit]) -> Unit | None:
+    """The unit of a variable (its own unit attribute, else its declared type's), None when it has
+    none; a name missing from ``definitions`` is a unit without a <BaseUnit>."""
+    declared = variable.declaredType
+    name = variable.unit or (declared.unit if declared is not None else None)
+    if not name:
+        return None
+    unit = definitions.get(name) or Unit(name, _implied_exponents(name))
+    relative = variable.relativeQuantity
+    if relative is None and declared is not None:
+        relative = declared.relativeQuantity
+    return dataclasses.replace(unit, relative=True) if relative else unit
 
 
 # ------------------------------------------------------------------------------ input clocks (SE)

@@ -26,6 +26,10 @@ everything a run needs and nothing about how a particular tool runs it::
     [[connection]]
     from = "drive1.tau"       # "instance.variable"; a whole array connects element by element
     to = "arm.tau[1]"
+    units = "check"           # optional (default): the ends' units checked and converted
+                              # (cosim/model/units.py); "ignore": the value passed as it is
+    factor = 1.0              # optional, with offset: y = factor * x + offset as given (Real values;
+    offset = 0.0              # the units not checked)
 
     [record]                  # optional: without it (or its variables) every output of every instance
     interval = 1e-3           # s, a whole multiple of the step of every recorded instance
@@ -40,6 +44,7 @@ the field and the offending value, so a user fixes a file in one pass.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -66,11 +71,29 @@ from ..fmi.description import (
     read_integer_limits,
     scalar_variables,
     structural_parameters,
+    unit_definitions,
+    variable_unit,
     version_problem,
 )
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
 from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
 from .integration import SolverSettings, interfaces_of, read_interface
+from .units import (
+    CHECK,
+    CONVERTED,
+    EXPLICIT,
+    IGNORE,
+    IGNORED,
+    MISMATCH,
+    SAME,
+    UNIT_CHOICES,
+    UNIT_TYPES,
+    UNITLESS,
+    UnitCheck,
+    UnitNote,
+    check_units,
+    unit_text,
+)
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str | bytes  # a parameter value, typed as its variable
@@ -102,6 +125,7 @@ INSTANCE_KEYS = {
     "clock_triggers",
     *INTEGRATION_KEYS,
 }
+CONNECTION_KEYS = {"from", "to", "units", "factor", "offset"}
 # What a system file gives a parameter of each type: a number (a float is rounded to a Float32's
 # nearest value, as an FMU's start is), an integer in the type's range, true or false, a text, a
 # Binary's bytes in hexadecimal ("0102a0" or "0x0102a0"), an Enumeration's item name or value.
@@ -171,6 +195,15 @@ class Fmu:
         variables = scalar_variables(self.md, structural)
         return Fmu(self.name, self.path, self.md, variables, _split_fmu_arrays(variables), dict(structural))
 
+    @functools.cached_property
+    def units(self) -> dict:
+        """Its <UnitDefinitions> by name (cosim/fmi/description.py's Unit)."""
+        return unit_definitions(self.md)
+
+    def unit_of(self, name: str):
+        """The unit of scalar ``name`` (a Unit), None when it has none."""
+        return variable_unit(self.variables[name], self.units)
+
 
 @dataclass
 class Instance:
@@ -193,10 +226,17 @@ class Connection:
     dst_var: str
     type: str  # the input's type (cosim/fmi/description.py's VALUE_TYPES): what the master's buffer holds
     from_type: str | None = None  # the output's type when it differs (converted without loss at its GET)
+    # the input is given factor * output + offset (its units: cosim/model/units.py; Real values only)
+    factor: float = 1.0
+    offset: float = 0.0
 
     @property
     def source_type(self) -> str:
         return self.from_type or self.type
+
+    @property
+    def converts(self) -> bool:
+        return self.factor != 1.0 or self.offset != 0.0
 
 
 @dataclass
@@ -216,6 +256,10 @@ class System:
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
+    # the connections whose units the summary names (cosim/model/units.py), and how many Real
+    # connections had their units checked
+    unit_notes: list[UnitNote] = field(default_factory=list)
+    units_checked: int = 0
 
     @property
     def stop_time(self) -> float:
@@ -595,13 +639,17 @@ def _endpoint(text, where: str, instances: dict, chk: _Checker):
     return inst, scalars
 
 
-def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
-    connections, driven = [], {}
+def _load_connections(raw: dict, instances: dict, chk: _Checker) -> tuple[list, list[UnitNote], int]:
+    """The connections, the notes on their units and how many Real ones had their units checked."""
+    connections, driven, notes, checked = [], {}, [], 0
     for k, spec in enumerate(raw.get("connection", [])):
         where = f"connection[{k}]"
+        for key in sorted(set(spec) - CONNECTION_KEYS):
+            chk.error(f"{where} field {key!r}", f"unknown field (allowed: {', '.join(sorted(CONNECTION_KEYS))})")
+        choice = _unit_choice(spec, where, chk)
         src = _endpoint(spec.get("from"), f"{where} field 'from'", instances, chk)
         dst = _endpoint(spec.get("to"), f"{where} field 'to'", instances, chk)
-        if not src or not dst:
+        if not src or not dst or choice is None:
             continue
         (si, svars), (di, dvars) = src, dst
         if len(svars) != len(dvars):
@@ -631,8 +679,82 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
                 )
             else:
                 driven[(di, dv)] = f"{si}.{sv}"
-                connections.append(Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type))
-    return connections
+                ends = (f"{si}.{sv}", f"{di}.{dv}", instances[si].fmu, instances[di].fmu)
+                units = _connection_units(choice, ends, (s, d), where, chk)
+                if units is None:  # refused (named)
+                    continue
+                check, note = units
+                checked += s.type in UNIT_TYPES and d.type in UNIT_TYPES
+                notes += [note] if note else []
+                connections.append(
+                    Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type, check.factor, check.offset)
+                )
+    return connections, notes, checked
+
+
+def _unit_choice(spec: dict, where: str, chk: _Checker) -> tuple[str, float | None, float | None] | None:
+    """A connection's ``units``, ``factor`` and ``offset`` (None for either number not given), or
+    None after naming what is wrong."""
+    mode, numbers, ok = spec.get("units", CHECK), {}, True
+    if mode not in UNIT_CHOICES:
+        chk.error(f"{where} field 'units'", f"{mode!r} is not one of {', '.join(map(repr, UNIT_CHOICES))}")
+        ok = False
+    for key in ("factor", "offset"):
+        if key not in spec:
+            continue
+        value = spec[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            chk.error(f"{where} field {key!r}", f"{value!r} is not a finite number")
+            ok = False
+        elif key == "factor" and value == 0:
+            chk.error(f"{where} field 'factor'", "0 would give the input 0 whatever the output")
+            ok = False
+        else:
+            numbers[key] = float(value)
+    if mode == IGNORE and numbers:
+        chk.error(
+            f"{where} field 'units'",
+            "'ignore' passes the value as it is, factor and offset convert it: give one or the other",
+        )
+        ok = False
+    return (mode, numbers.get("factor"), numbers.get("offset")) if ok else None
+
+
+def _connection_units(choice: tuple, ends: tuple, variables: tuple, where: str, chk: _Checker):
+    """(UnitCheck, UnitNote or None) of one scalar connection ("src.var", "dst.var", their FMUs;
+    their variables) from its ends' units and the file's choice (cosim/model/units.py), or None
+    after naming a refusal: units of different dimensions, or a conversion of values other than
+    Real ones."""
+    (mode, factor, offset), (s, d), (src_name, dst_name, src_fmu, dst_fmu) = choice, variables, ends
+    name = f"{src_name} -> {dst_name}"
+    floats = s.type in UNIT_TYPES and d.type in UNIT_TYPES
+    source, target = (src_fmu.unit_of(s.name), dst_fmu.unit_of(d.name)) if floats else (None, None)
+    texts = unit_text(source), unit_text(target)
+    if factor is not None or offset is not None:
+        if not floats:
+            chk.error(
+                where,
+                f"factor/offset: {name} connects {s.type} to {d.type}: only Real and Float32 values are "
+                "converted (the others are passed as they are)",
+            )
+            return None
+        factor, offset = 1.0 if factor is None else factor, offset or 0.0
+        return UnitCheck(EXPLICIT, factor, offset), UnitNote(name, EXPLICIT, *texts, factor, offset)
+    if not floats:  # FMI gives units to floats only
+        return UnitCheck(SAME), None
+    check = check_units(source, target)
+    if mode == IGNORE:
+        return UnitCheck(IGNORED), (UnitNote(name, IGNORED, *texts) if check.kind != SAME else None)
+    if check.kind == MISMATCH:
+        chk.error(
+            where,
+            f"units: {src_name} is in {texts[0]} but {dst_name} is in {texts[1]}: {check.why}, "
+            'not connected (units = "ignore" passes the value as it is; factor and offset convert it as given)',
+        )
+        return None
+    if check.kind in (CONVERTED, UNITLESS):
+        return check, UnitNote(name, check.kind, *texts, check.factor, check.offset)
+    return check, None
 
 
 def _type_problem(source, target) -> str | None:
@@ -891,7 +1013,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     instances = _load_instances(raw, fmus, base_tick, chk, path.parent)
     if not instances:
         chk.error("field 'instance'", "the system has no [[instance]]")
-    connections = _load_connections(raw, instances, chk)
+    connections, unit_notes, units_checked = _load_connections(raw, instances, chk)
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
@@ -925,6 +1047,8 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         order=order,
         checkpoint_ticks=checkpoint_ticks,
         start_time=start_time,
+        unit_notes=unit_notes,
+        units_checked=units_checked,
     )
 
 

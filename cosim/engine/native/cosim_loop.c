@@ -142,9 +142,27 @@ static int get_group(const CosimTransfer *g) {
     return status;
 }
 
-/* The inputs in g->values handed to the FMU: one fmi2Set call, or for FMI 3.0 each into its
- * element and every element handed over (the others hold what was set before). */
+/* The inputs whose units convert (cosim/model/units.py), in place: x * scale + shift in double (two
+ * roundings: no fused multiply-add, see CMakeLists.txt), a Float32 input rounded once when stored,
+ * as numpy computes them in SetGroup.convert_units. */
+static void convert_units(const CosimTransfer *g) {
+    for (int64_t k = 0; k < g->n_convert; k++) {
+        const int64_t j = g->convert_at[k];
+        if (g->kind == COSIM_FLOAT32) {
+            float *v = (float *)g->values;
+            v[j] = (float)((double)v[j] * g->scale[k] + g->shift[k]);
+        } else {
+            double *v = (double *)g->values;
+            v[j] = v[j] * g->scale[k] + g->shift[k];
+        }
+    }
+}
+
+/* The inputs in g->values handed to the FMU (converted first where their units differ): one fmi2Set
+ * call, or for FMI 3.0 each into its element and every element handed over (the others hold what
+ * was set before). */
 static int put_inputs(const CosimTransfer *g) {
+    if (g->n_convert) convert_units(g);
     if (g->convention != COSIM_FMI3) return call_fmi2(g, g->kind, g->values);
     move(g->element_kind, g->elements, g->pick, g->kind, g->values, NULL, g->n);
     return call_elements(g);
@@ -390,6 +408,10 @@ static const CosimFieldLayout LAYOUT[] = {
     TRANSFER(n_elements),
     TRANSFER(elements),
     TRANSFER(pick),
+    TRANSFER(n_convert),
+    TRANSFER(convert_at),
+    TRANSFER(scale),
+    TRANSFER(shift),
     LAYOUT_STRUCT(CosimHistory),
     HISTORY(order),
     HISTORY(defects),

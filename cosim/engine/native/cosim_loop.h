@@ -16,7 +16,8 @@
  *     SET i    gather each group's inputs from the value buffer, one fmi2Set<type> per group;
  *              with extrapolation, the Real inputs from the value history and the weights of
  *              cosim/model/extrapolation.py (same formula, same order of operations), and the
- *              coupling defect of each Real input accumulated when asked for
+ *              coupling defect of each Real input accumulated when asked for; then the inputs
+ *              whose units convert given scale * x + shift
  *     STEP i   fmi2DoStep(t, step_ticks[i] * dt, fmi2True) (fmi3DoStep alike)
  *   At the stop, the samples due up to stop_ticks. The first status > fmi2Warning stops the run
  *   and is reported with the op, instance and tick.
@@ -107,6 +108,11 @@ typedef struct {
     int64_t n_elements;   /* their elements */
     void *elements;       /* [n_elements] of element_kind, kept by the caller between calls; NULL: none */
     const int64_t *pick;  /* [n]: the element of each scalar */
+    /* SET of Real or Float32 values: the n_convert inputs whose units convert (cosim/model/units.py),
+     * values[convert_at[k]] = values[convert_at[k]] * scale[k] + shift[k] before the call; 0: none */
+    int64_t n_convert;
+    const int64_t *convert_at;
+    const double *scale, *shift;
 } CosimTransfer;
 
 /* Extrapolation and the coupling defect (cosim/model/extrapolation.py: what the tables mean). The

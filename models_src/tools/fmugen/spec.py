@@ -86,7 +86,9 @@ TYPES = FMI2_TYPES
 # The FMI versions a model is built for, unless its [model] fmi_versions says otherwise
 FMI_VERSIONS = (2, 3)
 
-# SI base-unit exponents of every unit a model may name; display units for angles.
+# SI base-unit exponents of every unit a model may name (<BaseUnit>'s attributes), with the factor
+# and offset of the few that are not SI (a value v of them is factor * v + offset in SI: the test
+# model TestUnits has them, for the master's unit conversions); display units for angles.
 UNITS = {
     "1": {},
     "m": {"m": 1},
@@ -117,6 +119,10 @@ UNITS = {
     "1/s": {"s": -1},
     "rad/(rad.s)": {"s": -1},
     "m/rad": {"m": 1, "rad": -1},
+    "K": {"K": 1},
+    "deg": {"rad": 1, "factor": math.pi / 180.0},
+    "mm": {"m": 1, "factor": 1e-3},
+    "degC": {"K": 1, "offset": 273.15},
 }
 DEG = 180.0 / math.pi
 DISPLAY_UNITS = {
