@@ -66,7 +66,11 @@ def fingerprint(system) -> str:
             }
             for n, i in system.instances.items()
         },
-        "connections": [[c.src, c.src_var, c.dst, c.dst_var, c.type] for c in system.connections],
+        # a unit conversion's factor and offset (absent for none: older checkpoints stay valid)
+        "connections": [
+            [c.src, c.src_var, c.dst, c.dst_var, c.type] + ([c.factor, c.offset] if c.converts else [])
+            for c in system.connections
+        ],
         "record": [list(v) for v in system.record],
         "record_ticks": system.record_ticks,
         # a start time other than 0 (absent for 0: older checkpoints stay valid)

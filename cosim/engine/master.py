@@ -50,6 +50,7 @@ from ..fmi.base import FmuError
 from ..fmi.loading import LoadedSystem
 from ..model.schedule import schedule_for
 from ..model.system import System
+from ..model.units import units_summary
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
 from .observers import Observer, RunResults, SamplingPlan, check_observer
@@ -357,6 +358,8 @@ class Master:
                 "converged": st.init_converged if st is not None else False,
             },
             "coupling": self._coupling_summary(),
+            # the Real connections whose units were checked; those converted, unitless, ignored, explicit
+            "units": units_summary(sys_.unit_notes, sys_.units_checked),
             "resumed_from": self.resume.time if self.resume is not None else None,
             "checkpoints": self._checkpoints.summary() if self._checkpoints is not None else None,
         }
