@@ -196,6 +196,10 @@ POINTS = {
     ],
     "TestCounter": [Point(), Point(start_time=0.5, values={"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True})],
     "TestCrash": [Point(), Point(start_time=0.5, values={"u": 0.7})],
+    "TestUnits": [
+        Point(),
+        Point(start_time=0.5, values={"angle_in": 0.3, "length_in": 0.2, "temperature_in": 300.0, "torque_in": 0.7}),
+    ],
     # before its t_end_request (1.25 s)
     "TestTerminate": [Point(), Point(start_time=0.5, values={"rate": 2.0})],
     "TestBouncingBall": [Point(), Point(start_time=0.2, values={"h0": 2.0, "g": 3.7, "e": 0.5})],
@@ -544,6 +548,7 @@ CS3_RUNS = {
     ],
     "TestCounter": [({"x0": 0.3, "u": 0.7, "gain": 2.0, "k_in": 3, "b_in": True}, 0.0, [1e-3] * 3)],
     "TestCrash": [({"u": 0.7}, 0.0, [1e-3] * 3)],
+    "TestUnits": [({"angle_in": 0.3, "length_in": 0.2, "temperature_in": 300.0, "torque_in": 0.7}, 0.0, [1e-3] * 3)],
     "TestSignal": [
         ({}, 0.0, [0.5, 0.25]),
         ({"kind": 2}, 0.0, [0.3, 0.4]),
