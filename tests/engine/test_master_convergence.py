@@ -86,7 +86,7 @@ def _ramp_into_integrator(tmp_path, h: float, extrapolation: str):
         f'\n[[instance]]\nname = "ref"\nfmu = "{_fmu_path("TestSignal")}"\nstep = {h!r}\n'
         "parameters = { kind = 1, amplitude = 1.0, offset = 0.0, t_start = 0.1, duration = 1.0 }\n"
         + counter_instance("x", h, gain=1.0)
-        + connection("ref.y", "x.u")
+        + connection("ref.y", "x.u", units="ignore")  # rad into 1
     )
     path = write_system(
         tmp_path,
@@ -132,8 +132,8 @@ def _arm_with_springs(tmp_path, h: float, algorithm: str):
     for k in (1, 2, 3):
         body += (
             counter_instance(f"spring{k}", h, gain=-50.0)
-            + connection(f"arm.q[{k}]", f"spring{k}.u")
-            + connection(f"spring{k}.y", f"arm.tau[{k}]")
+            + connection(f"arm.q[{k}]", f"spring{k}.u", units="ignore")  # rad into 1
+            + connection(f"spring{k}.y", f"arm.tau[{k}]", units="ignore")  # 1/s into N.m
         )
     path = write_system(
         tmp_path,

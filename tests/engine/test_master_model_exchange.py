@@ -85,7 +85,7 @@ def driven_plant(tmp_path, plant: str, fmi: str, interface: str):
     body = (
         _instance("ref", _fmu("TestSignal", fmi), SOURCE_STEP, {"kind": 2, "amplitude": 1.0, "offset": ARM_TAU[1]})
         + _instance("plant", _fmu(plant, fmi), PLANT_STEP, start, **fields)
-        + connection("ref.y", "plant.tau[2]" if arm else "plant.tau")
+        + connection("ref.y", "plant.tau[2]" if arm else "plant.tau", units="ignore")  # rad into N.m
     )
     q = ["plant.q[1]", "plant.q[2]", "plant.q[3]"] if arm else ["plant.q"]
     path = write_system(

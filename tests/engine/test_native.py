@@ -178,8 +178,8 @@ step = 5e-4
 parameters = {{ "tau[1]" = 0.75 }}
 """
         + counter_instance("c", MS)
-        + connection("ref.y", "arm.tau[2]")
-        + connection("arm.q[3]", "c.u")
+        + connection("ref.y", "arm.tau[2]", units="ignore")  # rad into N.m
+        + connection("arm.q[3]", "c.u", units="ignore")  # rad into 1
     )
     path = write_system(
         tmp_path, body, stop_time=0.3, base_tick=5e-4, interval=MS, record=["arm.q[1]", "arm.q[3]", "arm.dq[2]", "c.x"]

@@ -297,3 +297,49 @@ def test_every_mrobot_system_loads_with_its_units_as_they_were(tmp_path):
             else set()
         )
         assert kinds == expected, name
+
+
+def test_float32_inputs_converted_in_double_and_rounded_once(tmp_path):
+    """Float32 values (TestTypes, FMI 3.0): a factor and offset on a Float32 -> Float32 connection
+    computed in double and rounded once into the Float32 input, and on a Float32 -> Float64 one
+    (widened at the GET) in double; both engines the same bits. b's y_Float32 drives a back (times
+    4), so the values move from step to step."""
+    path = FMUS / "fmi3" / "TestTypes.fmu"
+    require_built(path)
+    factor, offset = 0.1, 1.0 / 3.0
+    connections = (
+        _connection("a.y_Float32", "b.u_Float32", f"factor = {factor!r}\noffset = {offset!r}")
+        + _connection("a.y_Float32", "b.u_Float64", f"factor = {factor!r}")
+        + _connection("b.y_Float32", "a.u_Float32", "factor = 4.0")
+    )
+    system = tmp_path / "float32.toml"
+    system.write_text(
+        f"""
+name = "float32"
+stop_time = 0.01
+base_tick = 1e-3
+algorithm = "jacobi"
+
+[[instance]]
+name = "a"
+fmu = "{path}"
+step = 1e-3
+parameters = {{ k_Float32 = 1.25 }}
+
+[[instance]]
+name = "b"
+fmu = "{path}"
+step = 1e-3
+{connections}
+
+[record]
+variables = ["a.y_Float32", "b.u_Float32", "b.u_Float64"]
+"""
+    )
+    python, native = _run(system, "python"), _run(system, "native")
+    for column in python.table:
+        assert python[column].tobytes() == native[column].tobytes(), column
+    given = _previous_row(python["a.y_Float32"]).astype(np.float64)
+    assert python["b.u_Float32"].dtype == np.float32
+    assert python["b.u_Float32"].tobytes() == (given * factor + offset).astype(np.float32).tobytes()
+    assert python["b.u_Float64"].tobytes() == (given * factor + -0.0).tobytes()

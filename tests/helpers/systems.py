@@ -25,8 +25,12 @@ parameters = {{ {params} }}
 """
 
 
-def connection(src: str, dst: str) -> str:
-    return f'\n[[connection]]\nfrom = "{src}"\nto = "{dst}"\n'
+def connection(src: str, dst: str, units: str | None = None) -> str:
+    """A [[connection]]; ``units = "ignore"`` where generic test FMUs stand in for quantities their
+    units do not say (TestCounter's "1" and "1/s" as a spring's angle and torque, TestSignal's rad
+    as a torque): the value passed as it is (cosim/model/units.py)."""
+    field = f'units = "{units}"\n' if units else ""
+    return f'\n[[connection]]\nfrom = "{src}"\nto = "{dst}"\n{field}'
 
 
 def write_system(

@@ -326,4 +326,5 @@ def test_the_system_description_loads_no_ctypes_wrapper():
         "cosim.model",
         "cosim.model.integration",
         "cosim.model.system",
+        "cosim.model.units",
     }
