@@ -273,7 +273,15 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         f"(real-time factor {summary['real_time_factor']:.1f}); results in {out}"
     )
     print(json.dumps(summary["metrics"], indent=2))
+    if notes := _unit_notes(summary.get("units", {})):
+        print(f'units: {notes} (summary.json "units")')
     return 0
+
+
+def _unit_notes(units: dict) -> str:
+    """The connections summary.json's "units" names, counted: "2 converted, 1 unitless", or ""."""
+    kinds = ("converted", "unitless", "ignored", "explicit")
+    return ", ".join(f"{len(units[k])} {k}" for k in kinds if units.get(k))
 
 
 def run_from_command_line(prog: str = PROG) -> int:

@@ -684,7 +684,7 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> tuple[list, 
                 if units is None:  # refused (named)
                     continue
                 check, note = units
-                checked += s.type in UNIT_TYPES and d.type in UNIT_TYPES
+                checked += s.type in UNIT_TYPES and d.type in UNIT_TYPES and check.kind in (SAME, CONVERTED, UNITLESS)
                 notes += [note] if note else []
                 connections.append(
                     Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type, check.factor, check.offset)

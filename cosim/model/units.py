@@ -125,9 +125,10 @@ class UnitNote:
 
 
 def units_summary(notes: list[UnitNote], checked: int) -> dict:
-    """summary.json's "units": how many Real connections were checked, and those converted (from
-    the units), unitless at an end, passed as they are against their units (``units = "ignore"``)
-    or converted as the file says (``factor``, ``offset``)."""
+    """summary.json's "units": how many Real connections had their units checked (not those the
+    file decides for), and those converted (from the units), unitless at an end, passed as they
+    are against their units (``units = "ignore"``) or converted as the file says (``factor``,
+    ``offset``)."""
     out: dict = {"checked": checked}
     for kind in (CONVERTED, UNITLESS, IGNORED, EXPLICIT):
         out[kind] = [n.summary() for n in notes if n.kind == kind]
