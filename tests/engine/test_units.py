@@ -343,3 +343,40 @@ variables = ["a.y_Float32", "b.u_Float32", "b.u_Float64"]
     assert python["b.u_Float32"].dtype == np.float32
     assert python["b.u_Float32"].tobytes() == (given * factor + offset).astype(np.float32).tobytes()
     assert python["b.u_Float64"].tobytes() == (given * factor + -0.0).tobytes()
+
+
+DEG_DEFINITION = r'<Unit name="deg">\s*<BaseUnit rad="1" factor="0.017453292519943295" />\s*</Unit>'
+# edits of src's FMI 2.0 modelDescription.xml, and what then becomes of src.angle -> dst.angle_in
+DESCRIPTIONS = {
+    # the unit through a declared type: converted as before
+    "declared type": (
+        [
+            (r'<Real unit="deg" />', '<Real declaredType="Angle" />'),
+            (
+                r"</UnitDefinitions>",
+                '</UnitDefinitions>\n  <TypeDefinitions>\n    <SimpleType name="Angle">\n'
+                '      <Real unit="deg" />\n    </SimpleType>\n  </TypeDefinitions>',
+            ),
+        ],
+        None,
+    ),
+    # a unit without <BaseUnit>: nothing relates deg to rad
+    "no BaseUnit": ([(DEG_DEFINITION, '<Unit name="deg" />')], "the model description gives 'deg' no <BaseUnit>"),
+    # the output's unit an SI symbol without <BaseUnit> (rad): taken as itself, the input's unit
+    "renamed": ([(DEG_DEFINITION, '<Unit name="rad" />'), (r'<Real unit="deg" />', '<Real unit="rad" />')], None),
+}
+
+
+@pytest.mark.parametrize("case", DESCRIPTIONS)
+def test_units_as_model_descriptions_write_them(tmp_path, case):
+    """A unit given through a declared type is converted; a unit without <BaseUnit> into another
+    name is refused, naming it; an SI symbol without <BaseUnit> ("rad") stands for itself."""
+    edits, refusal = DESCRIPTIONS[case]
+    src = edited_fmu(_fmu("fmi2"), tmp_path / "Edited.fmu", edits)
+    path = _system(tmp_path, _connection("src.angle", "dst.angle_in"), src_fmu=src)
+    if refusal is not None:
+        with pytest.raises(SystemFileError, match=refusal):
+            load_system(path)
+        return
+    (connection,) = load_system(path).connections
+    assert (connection.factor, connection.offset) == ((DEG, 0.0) if case == "declared type" else (1.0, 0.0))
