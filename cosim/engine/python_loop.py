@@ -71,7 +71,8 @@ class PythonLoop:
         comp, values = self.li[k].component, self.tr.values
         for g in self.tr.sets[k]:
             np.take(values[g.type], g.gather, out=g.inputs)
-            g.convert_units()
+            if g.convert_at is not None:  # inputs whose units convert (none: nothing more to do)
+                g.convert_units()
             status = g.fn(comp, g.vrs, g.n, g.target)
             if status > 1:
                 self.li[k].fail(g.function_name, t, status, what)
@@ -113,7 +114,8 @@ class PythonLoop:
                         np.subtract(older, diff, out=diff)
                         np.multiply(diff, w[:, 1], out=diff)
                         np.add(g.inputs, diff, out=g.inputs)
-            g.convert_units()  # the extrapolated value, in the input's unit
+            if g.convert_at is not None:  # the extrapolated value, in the input's unit
+                g.convert_units()
             status = g.fn(comp, g.vrs, g.n, g.target)
             if status > 1:
                 self.li[k].fail(g.function_name, t, status)
