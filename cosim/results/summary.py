@@ -97,6 +97,12 @@ def wall_line(summary: dict) -> str:
     return text
 
 
+def unit_notes(units: dict) -> str:
+    """The connections summary.json's "units" names, counted: "2 converted, 1 unitless", or ""."""
+    kinds = ("converted", "unitless", "ignored", "explicit")
+    return ", ".join(f"{len(units[k])} {k}" for k in kinds if units.get(k))
+
+
 def summary_lines(summary: dict, folder: Path | str | None) -> list[str]:
     """The few aligned lines a run prints: status, time, wall time and real-time factor, each
     metric with its target and whether it was met, and where the results are."""
@@ -108,6 +114,8 @@ def summary_lines(summary: dict, folder: Path | str | None) -> list[str]:
     for m in metrics:
         target = f"target < {number(m.target)}  {verdict(m)}" if m.target is not None else ""
         rows.append((m.name, f"{number(m.value):<11} {target}".rstrip()))
+    if notes := unit_notes(summary.get("units", {})):
+        rows.append(("units", f'{notes} (summary.json "units")'))
     if folder is not None:
         report = Path(folder) / REPORT
         shown = f" ({REPORT}: mrobot-cosim results show {folder})" if report.is_file() else ""

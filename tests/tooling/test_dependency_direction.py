@@ -327,6 +327,7 @@ def test_the_system_description_loads_no_ctypes_wrapper():
         "cosim.model.input_files",
         "cosim.model.integration",
         "cosim.model.system",
+        "cosim.model.units",
     }
 
 
