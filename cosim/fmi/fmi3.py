@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import ctypes
 from collections import deque
-from ctypes import POINTER, byref, c_bool, c_char_p, c_double, c_int, c_int32, c_size_t, c_uint32, c_void_p
+from ctypes import CFUNCTYPE, POINTER, byref, c_bool, c_char_p, c_double, c_int, c_int32, c_size_t, c_uint32, c_void_p
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
@@ -65,6 +65,10 @@ C_TYPES3 = {
 }
 
 _vr, _inst = POINTER(c_uint32), c_void_p
+# fmi3DoStep as a C function pointer: the master's own DoStep of an instance handed to the compiled loop
+DO_STEP3 = CFUNCTYPE(
+    c_int, c_void_p, c_double, c_double, c_bool, POINTER(c_bool), POINTER(c_bool), POINTER(c_bool), POINTER(c_double)
+)
 
 
 def fmi3_state_call(name: str) -> str:
@@ -342,6 +346,8 @@ class Instance3(Instance):
         self.fn = self.functions.functions
         self.raw = SimpleNamespace(**{f"fmi2{k}": f for k, f in self.fn.items()})
         self.freed = False
+        self._step_error: BaseException | None = None  # raised in the master's own DoStep (native_do_step)
+        self._do_step3 = None
 
     instantiate_function = "fmi3InstantiateCoSimulation"
 
@@ -373,6 +379,9 @@ class Instance3(Instance):
     def fail(self, function: str, time: float, status: int, what: str = "") -> None:
         """Raise the error of a failed call; a call the master names in FMI 2.0 terms ("fmi2GetReal
         (sampling)") is reported by the FMI 3.0 function it made ("fmi3GetFloat64 (sampling)")."""
+        if function == "fmi2DoStep" and self._step_error is not None:
+            error, self._step_error = self._step_error, None
+            raise error
         call, space, rest = function.partition(" ")
         super().fail(FMI3_CALL_OF.get(call, call) + space + rest, time, status, what)
 
@@ -442,8 +451,27 @@ class Instance3(Instance):
         return NativeCall(plan, ctypes.cast(function, c_void_p).value, np.array(plan.positions, dtype=np.int64))
 
     def native_do_step(self) -> int:
-        """The address of the library's fmi3DoStep."""
-        return ctypes.cast(self.dll.fmi3DoStep, c_void_p).value
+        """The address of the library's fmi3DoStep; for an instance whose DoStep is the master's own
+        (a subclass's ``fn["DoStep"]``: the scheduler of Scheduled Execution, the integration of Model
+        Exchange, the event handling of Co-Simulation), a C callback into it, so that the compiled
+        loop makes the calls the Python loop makes."""
+        if self.fn["DoStep"] == self.functions.do_step:
+            return ctypes.cast(self.dll.fmi3DoStep, c_void_p).value
+        if self._do_step3 is None:
+            self._do_step3 = DO_STEP3(self._native_step)
+        return ctypes.cast(self._do_step3, c_void_p).value
+
+    def _native_step(self, instance, t, h, no_set_prior, event_needed, terminate, early_return, last_time) -> int:
+        """The master's DoStep with fmi3DoStep's outputs: its status alone counts (the FMU's end is
+        told by ``ended_at``, a failure by ``fail``, to either loop alike); no event or early return is
+        left to the loop. An exception cannot cross C: it is kept, and ``fail`` raises it."""
+        event_needed[0] = terminate[0] = early_return[0] = False
+        last_time[0] = t + h
+        try:
+            return self.fn["DoStep"](instance, t, h, no_set_prior)
+        except BaseException as exc:  # noqa: BLE001 - re-raised by fail(), which the master calls next
+            self._step_error = exc
+            return ERROR
 
     def _release(self) -> None:
         self.dll.fmi3Terminate(self.component)  # refused before initialization: fine

@@ -68,9 +68,6 @@ _VECTOR = CFUNCTYPE(c_int, c_void_p, c_void_p, c_size_t)  # fmi2/fmi3 Get/SetCon
 _TIME = CFUNCTYPE(c_int, c_void_p, c_double)
 _INSTANCE = CFUNCTYPE(c_int, c_void_p)
 DO_STEP2 = CFUNCTYPE(c_int, c_void_p, c_double, c_double, c_int)  # fmi2DoStep
-DO_STEP3 = CFUNCTYPE(  # fmi3DoStep
-    c_int, c_void_p, c_double, c_double, c_bool, POINTER(c_bool), POINTER(c_bool), POINTER(c_bool), POINTER(c_double)
-)
 
 
 class SolverSettings(Protocol):
@@ -489,14 +486,13 @@ class ModelExchangeInstance2(ModelExchange, LoadedInstance):
 
 class ModelExchangeInstance3(ModelExchange, Instance3):
     """An FMI 3.0 Model Exchange instance for the master: Instance3's translation of gets and sets,
-    its DoStep the master's (``fn["DoStep"]``; for the compiled loop behind ``DO_STEP3``)."""
+    its DoStep the master's (``fn["DoStep"]``; for the compiled loop behind Instance3's DO_STEP3)."""
 
     instantiate_function = "fmi3InstantiateModelExchange"
 
     def __init__(self, name: str, unzip_dir: str, md, settings: SolverSettings, log_lines: int | None):
         super().__init__(name, unzip_dir, md, log_lines)
-        self.fn["DoStep"] = self.raw.fmi2DoStep = self.do_step
-        self._do_step3 = DO_STEP3(self._native_step)
+        self.fn["DoStep"] = self.raw.fmi2DoStep = self.do_step  # for the compiled loop: native_do_step
         self._start_model_exchange(settings, Calls3(self.dll), md.modelExchange.needsCompletedIntegratorStep)
 
     def _library(self, unzip_dir: str, md):
@@ -521,18 +517,6 @@ class ModelExchangeInstance3(ModelExchange, Instance3):
             0.0,
         )
         return states.value, indicators.value
-
-    def _native_step(self, instance, t, h, no_set_prior, event_needed, terminate, early_return, last_time) -> int:
-        """do_step with fmi3DoStep's outputs: no event handling asked of the master (events are
-        handled inside the step), the termination, no early return, the time reached."""
-        status = self.do_step(instance, t, h, no_set_prior)
-        event_needed[0], early_return[0] = False, False
-        terminate[0] = self.terminated_at is not None
-        last_time[0] = self.terminated_at if self.terminated_at is not None else t + h
-        return status
-
-    def native_do_step(self) -> int:
-        return ctypes.cast(self._do_step3, c_void_p).value
 
 
 def model_exchange_instance(name: str, unzip_dir: str, md, settings: SolverSettings) -> ModelExchange:
