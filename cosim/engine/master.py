@@ -341,6 +341,12 @@ class Master:
                 for li in (st.instances if st is not None else [])
                 if hasattr(li, "integration_summary")
             },
+            # FMI 3.0 Co-Simulation instances in event mode: their events, early returns, intermediate updates
+            "co_simulation_events": {
+                li.name: li.events_summary()
+                for li in (st.instances if st is not None else [])
+                if hasattr(li, "events_summary")
+            },
             "late_publishers": list(self.schedule.late_get),
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "start_time": sys_.start_time,

@@ -43,6 +43,7 @@ from fmpy.fmi3 import fmi3LogMessageCallback
 from .base import ERROR, WARNING, LogLine3
 from .description import ASKED_CLOCKS, InputClock, input_clocks, is_scheduled
 from .fmi3 import Instance3
+from .fmi3_events import EventModeInstance, has_event_mode
 
 TIME_WINDOW = 1e-9  # of the shortest interval: activations this close are at the same instant
 
@@ -225,8 +226,11 @@ def instance_for(
     structural: dict | None = None,
 ) -> Instance3:
     """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU (its
-    triggered clocks fired at ``clock_triggers``' times); its arrays sized by the structural
-    parameters ``structural`` (name -> value) it will be given."""
+    triggered clocks fired at ``clock_triggers``' times), in event mode for a Co-Simulation FMU that
+    has one (fmi3_events.py); its arrays sized by the structural parameters ``structural`` (name ->
+    value) it will be given."""
     if is_scheduled(md):
         return ScheduledInstance(name, unzip_dir, md, log_lines, clock_triggers=clock_triggers, structural=structural)
+    if has_event_mode(md):
+        return EventModeInstance(name, unzip_dir, md, log_lines, structural=structural)
     return Instance3(name, unzip_dir, md, log_lines, structural=structural)

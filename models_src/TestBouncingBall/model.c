@@ -1,7 +1,9 @@
 /* TestBouncingBall: free fall h' = v, v' = -g between events; a bounce where h reaches 0 falling,
  * the kick at t_kick, and the end of the simulation at the first bounce that rebounds lower than
  * h_min. The event handling (events_at) is the same in both interfaces: Model Exchange calls it from
- * the event update at the importer's event, Co-Simulation at each event's exact time in its step. */
+ * the event update at the importer's event, Co-Simulation at each event's exact time in its step
+ * (telling the importer of it, fmu_intermediate_update), or, in FMI 3.0 with the importer's event
+ * mode and early return, from the event update after the step stopped there. */
 #include <math.h>
 
 #include "fmu_instance.h"
@@ -27,6 +29,12 @@ FmuStatus model_initialize(ModelInstance *m) {
     return FMU_OK;
 }
 
+/* Is the kick or a bounce (on the ground, not rising) due at time t? */
+static int event_due(const ModelInstance *m, double t) {
+    const double *r = m->data.r;
+    return (!m->data.model.kicked && t >= r[VR_t_kick]) || (r[VR_h] <= 0.0 && r[VR_v] <= 0.0);
+}
+
 /* The events due at time t: the kick, then a bounce (on the ground, not rising); 1 when the
  * velocity jumped. A bounce rebounding lower than h_min ends the simulation. */
 static int events_at(ModelInstance *m, double t) {
@@ -38,7 +46,7 @@ static int events_at(ModelInstance *m, double t) {
         jumped = 1;
         fmu_event(m, "%s: kick at t = %.17g s", fmu_function(m), t);
     }
-    if (r[VR_h] <= 0.0 && r[VR_v] <= 0.0) {
+    if (event_due(m, t)) { /* the kick done: a bounce */
         const double rebound = -r[VR_e] * r[VR_v];
         r[VR_h] = 0.0;
         r[VR_v] = rebound;
@@ -73,6 +81,13 @@ FmuStatus model_step(ModelInstance *m, double t, double h) {
             r[VR_v] -= g * s;
             now = next;
         }
+        if (event_due(m, now)) {
+            fmu_intermediate_update(m, now);
+            if (fmu_returns_at_events(m)) { /* the importer handles it in Event Mode */
+                fmu_return_at_event(m, now);
+                break;
+            }
+        }
         events_at(m, now);
     }
     derivatives(m);
@@ -98,6 +113,7 @@ FmuStatus model_evaluate(ModelInstance *m) {
 
 FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
     update->states_changed = events_at(m, m->data.time);
+    derivatives(m); /* (Co-Simulation: the outputs follow the event, as after a step) */
     update->next_event_time_defined = !m->data.model.kicked;
     update->next_event_time = m->data.model.kicked ? 0.0 : m->data.r[VR_t_kick];
     return FMU_OK;

@@ -131,6 +131,16 @@ static FmuCallbacks callbacks_of(fmi3InstanceEnvironment environment, fmi3LogMes
     return cb;
 }
 
+/* The importer's intermediate update callback at an event inside a step: no intermediate variables
+ * to set or get (none has intermediateUpdate = true), no early return offered there
+ * (canReturnEarlyAfterIntermediateUpdate is false: a step returns early at an event only). */
+static void intermediate_update_to_importer(const FmuCallbacks *cb, double time) {
+    const fmi3IntermediateUpdateCallback update = (fmi3IntermediateUpdateCallback)cb->importer_intermediate_update;
+    fmi3Boolean early_return_requested = false;
+    fmi3Float64 early_return_time = time;
+    update(cb->environment, time, false, false, false, false, &early_return_requested, &early_return_time);
+}
+
 /* `function` refused before there is an instance when the build does not offer it. */
 #define REFUSE_INSTANTIATION_UNLESS_OFFERED(function, cb) \
     if (!FMU_OFFERS_##function) return fmu_refuse_instantiation(&cb, #function, FMU_REFUSAL_##function)
@@ -142,16 +152,26 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          size_t nRequiredIntermediateVariables,
                                          fmi3InstanceEnvironment instanceEnvironment, fmi3LogMessageCallback logMessage,
                                          fmi3IntermediateUpdateCallback intermediateUpdate) {
-    const FmuCallbacks cb = callbacks_of(instanceEnvironment, logMessage);
+    FmuCallbacks cb = callbacks_of(instanceEnvironment, logMessage);
     const char *const function = "fmi3InstantiateCoSimulation";
-    (void)visible, (void)earlyReturnAllowed, (void)requiredIntermediateVariables, (void)intermediateUpdate;
+    ModelInstance *m;
+    (void)visible, (void)requiredIntermediateVariables;
     REFUSE_INSTANTIATION_UNLESS_OFFERED(fmi3InstantiateCoSimulation, cb);
     if (eventModeUsed && !FMU_OFFERS_fmi3InstantiateCoSimulation_eventModeUsed)
         return fmu_refuse_instantiation(&cb, function, FMU_REFUSAL_fmi3InstantiateCoSimulation_eventModeUsed);
     if (nRequiredIntermediateVariables > 0 && !FMU_OFFERS_fmi3InstantiateCoSimulation_requiredIntermediateVariables)
         return fmu_refuse_instantiation(&cb, function,
                                         FMU_REFUSAL_fmi3InstantiateCoSimulation_requiredIntermediateVariables);
-    return fmu_instantiate(function, &cb, FMU_CO_SIMULATION, instanceName, instantiationToken, resourcePath, loggingOn);
+    if (intermediateUpdate && FMU_OFFERS_fmi3EnterStepMode) { /* providesIntermediateUpdate: with event mode */
+        cb.importer_intermediate_update = (void (*)(void))intermediateUpdate;
+        cb.intermediate_update = intermediate_update_to_importer;
+    }
+    m = fmu_instantiate(function, &cb, FMU_CO_SIMULATION, instanceName, instantiationToken, resourcePath, loggingOn);
+    if (m) {
+        m->event_mode_used = eventModeUsed != 0;
+        m->returns_at_events = eventModeUsed && earlyReturnAllowed;
+    }
+    return m;
 }
 
 fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken,
@@ -447,9 +467,11 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
         return fmi3Error;
     }
     status = fmu_do_step(m, currentCommunicationPoint, communicationStepSize);
-    *eventHandlingNeeded = false;                             /* no event mode */
+    /* an event for the importer's Event Mode (fmu_return_at_event): before the step's end, an early
+     * return; otherwise every step is taken whole or not at all */
+    *eventHandlingNeeded = m->data.event_pending != 0;
     *terminateSimulation = fmu_termination_requested(m) != 0; /* then lastSuccessfulTime is when it ended */
-    *earlyReturn = false;                                     /* every step is taken whole or not at all */
+    *earlyReturn = m->data.event_pending && m->data.time < currentCommunicationPoint + communicationStepSize;
     *lastSuccessfulTime = m->data.time;
     return (fmi3Status)status;
 }
@@ -543,13 +565,17 @@ fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetF
     return fmi3OK;
 }
 
-/* A Co-Simulation instance has no event mode (hasEventMode is false); a Model Exchange one enters
- * it from Continuous-Time Mode. */
+/* A Model Exchange instance enters Event Mode from Continuous-Time Mode; a Co-Simulation one from
+ * Step Mode, in a build with event mode (hasEventMode) and instantiated with eventModeUsed. */
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     if (instance && ((ModelInstance *)instance)->type == FMU_CO_SIMULATION &&
         !FMU_OFFERS_fmi3EnterEventMode_CoSimulation)
         return (fmi3Status)fmu_refuse(instance, "fmi3EnterEventMode", FMU_REFUSAL_fmi3EnterEventMode_CoSimulation);
     BEGIN_FMI3_FUNCTION(fmi3EnterEventMode);
+    if (m->type == FMU_CO_SIMULATION && !m->event_mode_used) {
+        fmu_error(m, "fmi3EnterEventMode: the instance was instantiated with eventModeUsed = false");
+        return fmi3Error;
+    }
     return (fmi3Status)fmu_enter_event_mode(m);
 }
 
@@ -576,6 +602,17 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
     *nextEventTime = update.next_event_time_defined ? update.next_event_time : 0.0;
     return fmi3OK;
 }
+
+#if FMU_OFFERS_fmi3EnterStepMode
+/* Co-Simulation with event mode: back to Step Mode after the importer handled an event. */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    BEGIN_FMI3_FUNCTION(fmi3EnterStepMode);
+    if (!fmu_of_interface(m, FMU_CO_SIMULATION)) return fmi3Error;
+    return (fmi3Status)fmu_enter_step_mode(m);
+}
+#else
+FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, fmi3Instance instance)
+#endif
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) {
     BEGIN_FMI3_FUNCTION(fmi3EnterContinuousTimeMode);
@@ -625,7 +662,6 @@ FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetVariableDependencies, fmi3Instance insta
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetDirectionalDerivative, DERIVATIVE_ARGUMENTS)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetAdjointDerivative, DERIVATIVE_ARGUMENTS)
 
-FMU_REFUSED_FUNCTION(fmi3Status, fmi3EnterStepMode, fmi3Instance instance)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3EvaluateDiscreteStates, fmi3Instance instance)
 FMU_REFUSED_FUNCTION(fmi3Status, fmi3GetOutputDerivatives, fmi3Instance instance, const fmi3ValueReference vr[],
                      size_t nvr, const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues)

@@ -1,9 +1,9 @@
 /* The FMI 3.0 state machines of Co-Simulation (section 4.2.5) and Model Exchange (sections 2.3 and
  * 3.2.1) as one table: for every fmi3 function that takes an instance and can succeed, the states in
  * which it may be called. A row is the union of the function's rows for the two interfaces: Step
- * Mode belongs to Co-Simulation instances only, Event Mode and Continuous-Time Mode to Model
- * Exchange instances only; the functions of one interface whose rows hold a state both share (the
- * state-vector functions) also check the instance's interface.
+ * Mode belongs to Co-Simulation instances only, Continuous-Time Mode to Model Exchange instances
+ * only, Event Mode to both (Co-Simulation's with event mode); the functions of one interface whose
+ * rows hold a state both share (the state-vector functions) also check the instance's interface.
  *
  * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
  * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
@@ -109,7 +109,12 @@
 #define MASK_fmi3SetTime                       FMI3_CONTINUOUS_TIME_MODE
 #define MASK_fmi3SetContinuousStates           FMI3_CONTINUOUS_TIME_MODE
 #define MASK_fmi3CompletedIntegratorStep       FMI3_CONTINUOUS_TIME_MODE
-#define MASK_fmi3EnterEventMode                FMI3_CONTINUOUS_TIME_MODE
+#define MASK_fmi3EnterEventMode                (FMI3_CONTINUOUS_TIME_MODE | FMI3_STEP_MODE)
+
+/* Co-Simulation with event mode (hasEventMode, a model with co_simulation_events: capabilities.h
+ * refuses these in every state otherwise): fmi3EnterEventMode above from Step Mode, there
+ * fmi3UpdateDiscreteStates, and back (section 4.2.5) */
+#define MASK_fmi3EnterStepMode FMI3_EVENT_MODE
 
 /* Scheduled Execution (section 5.2), the build of a model with clocks (FMI3_SCHEDULED_EXECUTION in
  * its variables.h; fmi3_scheduled.c). An instance is in the same states, except that initialization

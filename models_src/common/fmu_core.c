@@ -557,7 +557,8 @@ static FmuStatus evaluate_if_dirty(ModelInstance *m) {
  * of the last communication point until the next step. */
 static FmuStatus update_outputs(ModelInstance *m) {
     if (m->data.state == STATE_INITIALIZATION) return update_initial_outputs(m);
-    if (m->data.state & MODEL_EXCHANGE_STATES) return evaluate_if_dirty(m);
+    /* (a Co-Simulation instance in Event Mode keeps the outputs its step and event update computed) */
+    if ((m->data.state & MODEL_EXCHANGE_STATES) && m->type == FMU_MODEL_EXCHANGE) return evaluate_if_dirty(m);
 #ifdef MODEL_HAS_OUTPUTS
     if (m->data.state == STATE_STEP_COMPLETE && m->data.outputs_dirty) {
         FmuStatus status = model_outputs(m);
@@ -657,7 +658,8 @@ FmuStatus fmu_exit_initialization(ModelInstance *m) {
     m->data.outputs_dirty = 1;
     status = update_initial_outputs(m);
     if (status != FMU_OK) return status; /* stays in initialization mode: fix the value and retry */
-    m->data.state = m->type == FMU_MODEL_EXCHANGE ? STATE_EVENT_MODE : STATE_STEP_COMPLETE;
+    /* Model Exchange, and Co-Simulation with the importer's event mode: the initial event iteration */
+    m->data.state = m->type == FMU_MODEL_EXCHANGE || m->event_mode_used ? STATE_EVENT_MODE : STATE_STEP_COMPLETE;
     fmu_event(m, "initialized at t = %g s", m->data.time);
     return FMU_OK;
 }
@@ -1077,13 +1079,34 @@ void fmu_request_termination(ModelInstance *m, double time, const char *why) {
     fmu_event(m, "%s: the model ends the simulation at t = %.17g s: %s", fmu_function(m), time, why ? why : "");
 }
 
-/* A step the model ended (fmu_request_termination) ends within it: t <= time <= t + h. */
-static int termination_within(const ModelInstance *m, const Advance *a) {
-    const double time = m->data.termination_time;
-    if (!m->data.terminate_requested || (time >= a->t && time <= end_time(a))) return 1;
-    fmu_error(m, "%s: the model asked to end the simulation at t = %.17g s, outside the step from %.17g s to %.17g s",
-              fmu_function(m), time, a->t, end_time(a));
+void fmu_return_at_event(ModelInstance *m, double time) {
+    m->data.event_pending = 1;
+    m->data.event_time = time;
+    fmu_event(m, "%s: the step ends at t = %.17g s, at an event for the importer's Event Mode", fmu_function(m), time);
+}
+
+void fmu_intermediate_update(const ModelInstance *m, double time) {
+    if (m->cb.intermediate_update) m->cb.intermediate_update(&m->cb, time);
+}
+
+/* A step the model ended (fmu_request_termination) or stopped at an event (fmu_return_at_event)
+ * ends within it: t <= time <= t + h. */
+static int ends_within(const ModelInstance *m, const Advance *a, int ends, double time, const char *what) {
+    if (!ends || (time >= a->t && time <= end_time(a))) return 1;
+    fmu_error(m, "%s: the model %s at t = %.17g s, outside the step from %.17g s to %.17g s", fmu_function(m), what,
+              time, a->t, end_time(a));
     return 0;
+}
+
+static int termination_within(const ModelInstance *m, const Advance *a) {
+    return ends_within(m, a, m->data.terminate_requested, m->data.termination_time, "asked to end the simulation") &&
+           ends_within(m, a, m->data.event_pending, m->data.event_time, "stopped at an event");
+}
+
+/* Where a successful transaction leaves the time: the end of the step, or where the model ended it. */
+static double time_reached(const ModelInstance *m, const Advance *a) {
+    if (m->data.terminate_requested) return m->data.termination_time;
+    return m->data.event_pending ? m->data.event_time : end_time(a);
 }
 
 /* A tunable parameter set since is applied first (one the model refuses is a refused value); then
@@ -1101,7 +1124,7 @@ static FmuStatus transaction(ModelInstance *m, const Advance *a) {
     status =
         a->clock < 0 ? model_step(m, a->t, a->h) : model_activate_partition(m, a->clock, a->t, m->data.outputs_dirty);
     if (status == FMU_OK || status == FMU_WARNING) {
-        m->data.time = m->data.terminate_requested ? m->data.termination_time : end_time(a);
+        m->data.time = time_reached(m, a);
         m->data.outputs_dirty = 0; /* computed with the inputs held over the step (the partition's inputs) */
         if (termination_within(m, a) && check_outputs_finite(m) == FMU_OK) return status;
         status = FMU_ERROR;
@@ -1136,6 +1159,7 @@ FmuStatus fmu_do_step(ModelInstance *m, double t, double h) {
         return FMU_ERROR;
     }
     if (!check_step_arguments(m, t, h)) return FMU_ERROR;
+    m->data.event_pending = 0; /* an event the importer left unhandled is the model's at the step's start */
     return transaction(m, &step);
 }
 
@@ -1231,9 +1255,15 @@ FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
     FmuStatus status;
     memset(update, 0, sizeof *update);
     if (!model_has_events) return FMU_OK;
-    status = evaluate_if_dirty(m); /* the model sees the values at the event */
-    if (status == FMU_OK) status = model_update_discrete_states(m, update);
-    m->data.outputs_dirty = 1; /* the outputs follow the new discrete (and continuous) states */
+    if (m->type == FMU_CO_SIMULATION) { /* the step computed the values at the event; the update, the outputs */
+        m->data.event_pending = 0;
+        status = model_update_discrete_states(m, update);
+        update->states_changed = 0; /* no continuous states in the importer's hands */
+    } else {
+        status = evaluate_if_dirty(m); /* the model sees the values at the event */
+        if (status == FMU_OK) status = model_update_discrete_states(m, update);
+        m->data.outputs_dirty = 1; /* the outputs follow the new discrete (and continuous) states */
+    }
     if (status == FMU_OK && update->next_event_time_defined && !isfinite(update->next_event_time)) {
         fmu_error(m, "%s: the model announced a next event time %g s", fmu_function(m), update->next_event_time);
         status = FMU_ERROR;
@@ -1248,5 +1278,10 @@ FmuStatus fmu_enter_event_mode(ModelInstance *m) {
 
 FmuStatus fmu_enter_continuous_time_mode(ModelInstance *m) {
     m->data.state = STATE_CONTINUOUS_TIME_MODE;
+    return FMU_OK;
+}
+
+FmuStatus fmu_enter_step_mode(ModelInstance *m) {
+    m->data.state = STATE_STEP_COMPLETE;
     return FMU_OK;
 }

@@ -104,6 +104,8 @@ typedef struct {
     int outputs_dirty;       /* a value changed in initialization mode since outputs were computed */
     int terminate_requested; /* the model ended the simulation (fmu_request_termination), at `time` */
     double termination_time; /* [s] the time it asked to end at, while the step that asked is taken */
+    int event_pending;       /* FMI 3.0 Co-Simulation: the step ended before an event, for the importer's */
+    double event_time;       /* Event Mode (fmu_return_at_event), at this time [s] */
     double r[ARRAY_LEN(NUM_REAL)];
     int i[ARRAY_LEN(NUM_INTEGER)];
     int b[ARRAY_LEN(NUM_BOOLEAN)];
@@ -141,6 +143,10 @@ struct FmuCallbacks {
     void (*free)(void *);              /* NULL: free */
     void (*lock_preemption)(void);     /* Scheduled Execution: around an activation; NULL: none */
     void (*unlock_preemption)(void);
+    /* FMI 3.0 Co-Simulation: the importer's intermediate update callback (in the layer's type) and the
+     * layer's call of it at an event inside a step (fmu_intermediate_update); NULL: none given */
+    void (*importer_intermediate_update)(void);
+    void (*intermediate_update)(const FmuCallbacks *cb, double time);
 };
 
 typedef struct ModelInstance {
@@ -154,6 +160,10 @@ typedef struct ModelInstance {
     const char *function;     /* the entry point being called, for the log lines of the call */
     InstanceData before_step; /* the transaction's rollback point (core-private; models never touch it) */
     FmuInterface type;        /* the interface it was instantiated for */
+    /* FMI 3.0 Co-Simulation, as instantiated: the importer's Event Mode (eventModeUsed) and, with it and
+     * earlyReturnAllowed, a step that ends at its first event for the importer to handle it there */
+    int event_mode_used;
+    int returns_at_events;
 } ModelInstance;
 
 /* Log categories, as modelDescription.xml lists them (FMU_LOG_CATEGORIES of the generated
@@ -315,5 +325,7 @@ typedef struct {
 FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update);
 FmuStatus fmu_enter_event_mode(ModelInstance *m);
 FmuStatus fmu_enter_continuous_time_mode(ModelInstance *m);
+/* FMI 3.0 Co-Simulation with event mode: back to Step Mode after the importer's event handling */
+FmuStatus fmu_enter_step_mode(ModelInstance *m);
 
 #endif

@@ -54,7 +54,12 @@
  *                           simulation (fmu_request_termination at the current time). One call
  *                           handles it all: the event iteration ends after it. The core zeroes
  *                           *update before the call. Without it, an event changes nothing.
- * A Co-Simulation step of such a model handles its events inside model_step.
+ * A Co-Simulation step of such a model handles its events inside model_step, telling the importer
+ * of each (fmu_intermediate_update). With [model] co_simulation_events in variables.toml its FMI 3.0
+ * Co-Simulation offers the importer's Event Mode: when fmu_returns_at_events says so, model_step
+ * stops at its first event instead (fmu_return_at_event, the event not yet handled) and the
+ * importer handles it there in Event Mode by model_update_discrete_states, which in Co-Simulation
+ * leaves the outputs computed, as model_step does.
  *
  * A model whose variables.toml declares input clocks ([[clock]] tables) has an FMI 3.0 Scheduled
  * Execution build (the generated variables.h then defines FMI3_SCHEDULED_EXECUTION and a CLOCK_<name>
@@ -97,6 +102,19 @@ const int64_t *fmu_enumeration_items(unsigned vr, size_t *n);
  * Co-Simulation sets fmi3DoStep's terminateSimulation; Model Exchange sets the event update's
  * terminateSimulation. A later step is refused; fmi2Terminate / fmi3Terminate end the instance. */
 void fmu_request_termination(ModelInstance *m, double time, const char *why);
+
+/* FMI 3.0 Co-Simulation instantiated with eventModeUsed and earlyReturnAllowed: does a step end at
+ * its first event (fmu_return_at_event)? 0 otherwise: model_step handles its events itself. */
+static inline int fmu_returns_at_events(const ModelInstance *m) { return m->returns_at_events; }
+
+/* model_step stops at `time` (t <= time <= t + h, the outputs computed there) before the event due
+ * then, which the importer handles in Event Mode: fmi3DoStep returns eventHandlingNeeded, and
+ * earlyReturn when `time` is before t + h, with lastSuccessfulTime `time`. */
+void fmu_return_at_event(ModelInstance *m, double time);
+
+/* model_step reached an event at `time`: the importer is told (FMI 3.0 Co-Simulation: its
+ * intermediate update callback, when it gave one; nothing else in the importer's hands there). */
+void fmu_intermediate_update(const ModelInstance *m, double time);
 
 FmuStatus model_apply_parameters(ModelInstance *m);
 FmuStatus model_initialize(ModelInstance *m);

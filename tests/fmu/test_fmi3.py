@@ -120,6 +120,11 @@ ME_ALLOWED = {
     "fmi3EnterEventMode": {CT},
 }
 ME_ONLY = sorted(set(ME_ALLOWED) - set(CS_ALLOWED))
+# FMI 3.0 section 4.2.5 with event mode (hasEventMode: TestBouncingBall, [model] co_simulation_events):
+# an event is handled from Step Mode in Event Mode and back; the other rows are CS_ALLOWED's with
+# Event Mode (values, FMU states, fmi3Terminate), which Model Exchange's rows above hold already
+CS_EVENT_ALLOWED = {"fmi3EnterEventMode": {STEP}, "fmi3UpdateDiscreteStates": {EVENT}, "fmi3EnterStepMode": {EVENT}}
+ALL_ROWS = (CS_ALLOWED, ME_ALLOWED, CS_EVENT_ALLOWED)
 C_STATES = {
     "FMI3_INSTANTIATED": INST,
     "FMI3_INITIALIZATION_MODE": INIT,
@@ -154,15 +159,17 @@ class Binary3:
         with self._lock:
             self.log.append((status, (category or b"").decode(), (message or b"").decode()))
 
-    def instantiate(self, name: str = "instance", token: str | None = None):
+    def instantiate(
+        self, name: str = "instance", token: str | None = None, event_mode: bool = False, early_return: bool = False
+    ):
         return self.dll.fmi3InstantiateCoSimulation(
             name.encode(),
             (token or self.md.instantiationToken).encode(),
             b"",
             False,
             False,
-            False,
-            False,
+            event_mode,
+            early_return,
             None,
             0,
             None,
@@ -491,10 +498,11 @@ def c_table() -> dict[str, set[str]]:
 
 
 def test_the_layers_state_table_is_the_standards():
-    """One table for both interfaces: each row the union of the function's Co-Simulation and Model
-    Exchange rows (Step Mode, Event Mode and Continuous-Time Mode belong to one interface each)."""
-    union = {f: CS_ALLOWED.get(f, set()) | ME_ALLOWED.get(f, set()) for f in set(CS_ALLOWED) | set(ME_ALLOWED)}
-    assert c_table() == union
+    """One table for both interfaces: each row the union of the function's Co-Simulation (with and
+    without event mode) and Model Exchange rows (Step Mode belongs to Co-Simulation, Continuous-Time
+    Mode to Model Exchange, Event Mode to both)."""
+    functions = set().union(*ALL_ROWS)
+    assert c_table() == {f: set().union(*(rows.get(f, set()) for rows in ALL_ROWS)) for f in functions}
 
 
 def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused():
@@ -506,7 +514,7 @@ def test_every_fmi3_entry_point_with_an_instance_has_a_row_or_is_always_refused(
         for t in re.findall(r"^(?:NO_VARIABLES_OF_TYPE|FORWARDED_TYPE)\((\w+),", source, re.M)
     }
     defined |= set(re.findall(r"^FMU_REFUSED_FUNCTION\(fmi3Status, (fmi3\w+),", source, re.M))
-    tabled = set(CS_ALLOWED) | set(ME_ALLOWED)
+    tabled = set().union(*ALL_ROWS)
     refused = set(REFUSED)
     assert defined == tabled | refused, sorted(defined ^ (tabled | refused))
 
@@ -689,6 +697,103 @@ def counter():
 @pytest.fixture(scope="module")
 def pendulum3():
     return Binary3("Pendulum")
+
+
+@pytest.fixture(scope="module")
+def ball3():
+    return Binary3("TestBouncingBall")
+
+
+CS_EVENT_STATES = (INST, INIT, EVENT, STEP, TERM)
+
+
+def _cs_event_instance(b: Binary3, state: str, t_kick: float = 1.0):
+    """A TestBouncingBall Co-Simulation instance with event mode in ``state``: initialization ends in
+    Event Mode (eventModeUsed), the initial event iteration and fmi3EnterStepMode lead to Step Mode."""
+    c = b.instantiate(state, event_mode=True, early_return=True)
+    assert c, b.messages()[-3:]
+    assert b.dll.fmi3SetFloat64(c, vrs3([b.by_name["t_kick"].valueReference]), 1, floats([t_kick]), 1) == OK
+    initialize_into(b.dll, c, state, (EVENT, STEP, TERM))
+    if state == STEP:
+        assert _update(b.dll, c) == OK and b.dll.fmi3EnterStepMode(c) == OK
+    return c
+
+
+def _update(dll, c) -> int:
+    flags, time = [C.c_bool() for _ in range(5)], C.c_double()
+    return dll.fmi3UpdateDiscreteStates(c, *map(C.byref, flags), C.byref(time))
+
+
+def _step(dll, c, t: float, h: float) -> tuple[int, bool, bool, bool, float]:
+    """fmi3DoStep: (status, eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime)."""
+    flags, last = [C.c_bool() for _ in range(3)], C.c_double()
+    status = dll.fmi3DoStep(c, t, h, True, *map(C.byref, flags), C.byref(last))
+    return (status, *(f.value for f in flags), last.value)
+
+
+@pytest.mark.parametrize("state", CS_EVENT_STATES)
+@pytest.mark.parametrize("function", sorted({*CS_EVENT_ALLOWED, "fmi3DoStep"}))
+def test_co_simulation_event_mode_functions_in_every_state(ball3, function, state):
+    """fmi3EnterEventMode, fmi3UpdateDiscreteStates, fmi3EnterStepMode and fmi3DoStep of a
+    Co-Simulation instance with event mode: fmi3OK inside their rows, fmi3Error with a line naming
+    the function outside them."""
+    c = _cs_event_instance(ball3, state)
+    try:
+        ball3.log.clear()
+        d = ball3.dll
+        status = {
+            "fmi3EnterEventMode": lambda: d.fmi3EnterEventMode(c),
+            "fmi3UpdateDiscreteStates": lambda: _update(d, c),
+            "fmi3EnterStepMode": lambda: d.fmi3EnterStepMode(c),
+            "fmi3DoStep": lambda: _step(d, c, 0.0, 1e-3)[0],
+        }[function]()
+        allowed = (CS_EVENT_ALLOWED | {"fmi3DoStep": CS_ALLOWED["fmi3DoStep"]})[function]
+        if state in allowed:
+            assert status == OK, (function, state, ball3.messages()[-3:])
+        else:
+            assert status == ERROR, (function, state, status)
+            assert any(m.startswith(f"{function} may not be called in ") for m in ball3.messages())
+    finally:
+        ball3.dll.fmi3FreeInstance(c)
+
+
+def test_without_event_mode_used_the_instance_steps_through_its_events_and_has_no_event_mode(ball3):
+    c = ball3.instantiate("internal")
+    try:
+        initialize_into(ball3.dll, c, STEP, (STEP,))
+        status, event, terminate, early, last = _step(ball3.dll, c, 0.0, 1.0)  # the first bounce inside
+        assert (status, event, terminate, early, last) == (OK, False, False, False, 1.0)
+        ball3.log.clear()
+        assert ball3.dll.fmi3EnterEventMode(c) == ERROR
+        assert ball3.messages() == ["fmi3EnterEventMode: the instance was instantiated with eventModeUsed = false"]
+    finally:
+        ball3.dll.fmi3FreeInstance(c)
+
+
+def test_a_step_returns_early_at_the_bounce_for_the_importers_event_mode(ball3):
+    """From h0 = 1 m at rest: the step of 1 s ends at the first bounce, sqrt(2 h0 / g), before it
+    (h = 0, falling at sqrt(2 g h0)); the event update makes the ball rebound at e times that; a step
+    ending exactly at an event asks for event handling without an early return (the kick later)."""
+    d, g, e = ball3.dll, 9.81, 0.7
+    bounce, impact = (2.0 / g) ** 0.5, (2.0 * g) ** 0.5
+    c = _cs_event_instance(ball3, STEP, t_kick=5.0)
+    vr = ball3.by_name
+    h_v = vrs3([vr["h"].valueReference, vr["v"].valueReference])
+    try:
+        status, event, terminate, early, last = _step(d, c, 0.0, 1.0)
+        assert (status, event, terminate, early) == (OK, True, False, True) and abs(last - bounce) <= 1e-15
+        values = floats([0.0, 0.0])
+        assert d.fmi3GetFloat64(c, h_v, 2, values, 2) == OK
+        assert values[0] == 0.0 and abs(values[1] + impact) <= 1e-12
+        assert d.fmi3EnterEventMode(c) == OK and _update(d, c) == OK and d.fmi3EnterStepMode(c) == OK
+        assert d.fmi3GetFloat64(c, h_v, 2, values, 2) == OK
+        assert values[0] == 0.0 and abs(values[1] - e * impact) <= 1e-12
+        # the next bounce 2 e impact / g later: a step ending exactly there
+        flight = 2.0 * values[1] / g
+        status, event, terminate, early, at = _step(d, c, last, flight)
+        assert (status, event, terminate, early, at) == (OK, True, False, False, last + flight)
+    finally:
+        d.fmi3FreeInstance(c)
 
 
 EVERY_FUNCTION_IN_EVERY_STATE = [

@@ -18,13 +18,15 @@ def description_root(fmu: Path) -> ET.Element:
 
 
 def build_of_fmu(fmu: Path) -> Build:
-    """The build a shipped .fmu is: its model, FMI version, interface elements and whether it has
-    structural parameters, as its XML says."""
+    """The build a shipped .fmu is: its model, FMI version, interface elements, whether it has
+    structural parameters and Co-Simulation events, as its XML says."""
     root = description_root(fmu)
     version = int(root.get("fmiVersion").split(".")[0])
     structural = any(v.get("causality") == "structuralParameter" for v in root.find("ModelVariables"))
     interfaces = tuple(t for t in INTERFACE_TAGS if root.find(t) is not None)
-    return Build(root.get("modelName"), version, interfaces, structural)
+    cs = root.find("CoSimulation")
+    events = cs is not None and cs.get("hasEventMode") == "true"
+    return Build(root.get("modelName"), version, interfaces, structural, events)
 
 
 def refusal_line(build: Build, key: str) -> str:

@@ -47,6 +47,7 @@ class Build:
     version: int  # 2 or 3
     interfaces: tuple[str, ...]  # "ModelExchange", "CoSimulation", "ScheduledExecution"
     structural: bool = False  # FMI 3.0: the model has structural parameters (a Configuration Mode)
+    events: bool = False  # FMI 3.0 Co-Simulation: events for the importer's event mode (CS_EVENT_FLAGS)
 
     @property
     def scheduled(self) -> bool:
@@ -54,7 +55,10 @@ class Build:
 
     def flags(self, interface: str) -> dict[str, object]:
         """The capability flags of one of its interface elements, in the order the XML writes them."""
-        return interface_flags(self.version, interface)
+        flags = interface_flags(self.version, interface)
+        if self.events and interface == "CoSimulation":
+            flags.update(CS_EVENT_FLAGS)
+        return flags
 
     def declares(self, flag: str) -> bool:
         """Does any interface element of the build set ``flag`` true (or non-zero)? An absent flag
@@ -63,12 +67,18 @@ class Build:
 
 
 def build_of(
-    model_name: str, model_interfaces: tuple[str, ...], version: int, scheduled: bool = False, structural: bool = False
+    model_name: str,
+    model_interfaces: tuple[str, ...],
+    version: int,
+    scheduled: bool = False,
+    structural: bool = False,
+    events: bool = False,
 ) -> Build:
     """The build of a model (its name, the interfaces variables.toml offers, whether it has structural
-    parameters) for FMI ``version``."""
+    parameters, whether its FMI 3.0 Co-Simulation has events: [model] co_simulation_events) for FMI
+    ``version``."""
     interfaces = ("ScheduledExecution",) if scheduled else tuple(i for i in INTERFACE_ORDER if i in model_interfaces)
-    return Build(model_name, version, interfaces, structural)
+    return Build(model_name, version, interfaces, structural, events and version == 3 and not scheduled)
 
 
 # the order of the interface elements in modelDescription.xml
@@ -120,6 +130,12 @@ FLAGS: dict[int, dict[str, dict[str, object]]] = {
         "ScheduledExecution": {},
     },
 }
+
+
+# FMI 3.0 Co-Simulation of a model with ``[model] co_simulation_events = true``: event mode; a step
+# returns early at an event for the importer to handle it there; the FMU tells the importer of each
+# event inside a step by the intermediate update callback (no early return asked from it there).
+CS_EVENT_FLAGS = dict(hasEventMode=True, mightReturnEarlyFromDoStep=True, providesIntermediateUpdate=True)
 
 
 def interface_flags(version: int, interface: str) -> dict[str, object]:
@@ -201,7 +217,9 @@ REFUSALS: dict[int, tuple[Refusal, ...]] = {
     ),
     3: (
         Refusal("fmi3EnterStepMode", NO_EVENT_MODE, ("hasEventMode",)),
-        Refusal("fmi3EvaluateDiscreteStates", NO_EVENT_MODE, ("hasEventMode", "providesEvaluateDiscreteStates")),
+        Refusal(
+            "fmi3EvaluateDiscreteStates", "providesEvaluateDiscreteStates is false", ("providesEvaluateDiscreteStates",)
+        ),
         Refusal("fmi3GetOutputDerivatives", "maxOutputDerivativeOrder is 0", ("maxOutputDerivativeOrder",)),
         Refusal("fmi3GetDirectionalDerivative", _DERIVATIVES, ("providesDirectionalDerivatives",)),
         Refusal("fmi3GetAdjointDerivative", _DERIVATIVES, ("providesAdjointDerivatives",)),
@@ -211,10 +229,10 @@ REFUSALS: dict[int, tuple[Refusal, ...]] = {
         Refusal("fmi3ExitConfigurationMode", _NO_STRUCTURAL_PARAMETERS, offered=_structural),
         # arguments of fmi3InstantiateCoSimulation, and event mode of a Co-Simulation instance
         Refusal("fmi3InstantiateCoSimulation", "hasEventMode is false", ("hasEventMode",), case="eventModeUsed"),
-        Refusal(
+        Refusal(  # FMI 3.0 section 4.2.2: only variables with intermediateUpdate = true, which none is
             "fmi3InstantiateCoSimulation",
-            "providesIntermediateUpdate is false",
-            ("providesIntermediateUpdate",),
+            "no variable has intermediateUpdate = true",
+            offered=_never,
             case="requiredIntermediateVariables",
         ),
         Refusal("fmi3EnterEventMode", NO_EVENT_MODE, ("hasEventMode",), case="CoSimulation"),

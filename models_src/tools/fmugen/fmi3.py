@@ -236,7 +236,9 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
             "variableNamingConvention": "structured",
         },
     )
-    interface_elements(root, build_of(model.name, model.interfaces, 3, scheduled, model.structural))
+    interface_elements(
+        root, build_of(model.name, model.interfaces, 3, scheduled, model.structural, model.co_simulation_events)
+    )
     unit_definitions(root, model, extra_units=("s",))
     type_definitions(root, model)
     log_categories(root, "fmi3")

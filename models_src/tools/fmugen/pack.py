@@ -84,7 +84,9 @@ def generate3(model_dir: Path, out_dir: Path, salt: str, scheduled: bool = False
     c_code.write_header(model, token, out_dir)
     c_code.write_table(model, out_dir)
     c_code.write_fmi3_table(model, out_dir)
-    c_code.write_capabilities(build_of(model.name, model.interfaces, 3, scheduled, model.structural), out_dir)
+    c_code.write_capabilities(
+        build_of(model.name, model.interfaces, 3, scheduled, model.structural, model.co_simulation_events), out_dir
+    )
     if scheduled:
         c_code.write_scheduled_header(model, out_dir)
         c_code.write_fmi3_clock_table(model, out_dir)

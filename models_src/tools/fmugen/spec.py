@@ -51,6 +51,10 @@ local) makes it an event indicator: the importer locates a state event where it 
 (FMI 2.0 numberOfEventIndicators, fmi2GetEventIndicators; FMI 3.0 <EventIndicator>). The model
 computes it in model_evaluate and handles the event (and its time events) in
 model_update_discrete_states (MODEL_HAS_EVENTS in its model.h; common/fmu_instance.h).
+``[model] co_simulation_events = true`` gives such a model's FMI 3.0 Co-Simulation the importer's
+event mode (hasEventMode, mightReturnEarlyFromDoStep, providesIntermediateUpdate): with
+eventModeUsed and earlyReturnAllowed a step ends early at the first event (model_step stops there,
+fmu_return_at_event) and the importer handles it in Event Mode (model_update_discrete_states).
 
 Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per input clock, with ``name``,
 ``priority`` (distinct, smallest first), ``description``, ``variables`` (the inputs and outputs of
@@ -211,6 +215,7 @@ class Model:
     fmi_versions: tuple[int, ...] = FMI_VERSIONS
     types: dict = field(default_factory=dict)  # name -> value_types.EnumerationType
     dimensions: dict = field(default_factory=dict)  # array base name -> its dimensions (FMI 3.0 <Dimension>s)
+    co_simulation_events: bool = False  # FMI 3.0 Co-Simulation: event mode, early return (see the module doc)
 
     @property
     def derivatives(self) -> list[Scalar]:
@@ -411,6 +416,7 @@ def load_model(model_dir: Path) -> Model:
         arrays={},
         interfaces=_interfaces(head, toml_path),
         types=load_types(spec.get("type", []), str(toml_path)),
+        co_simulation_events=_flag(head, "co_simulation_events", toml_path),
     )
     params, names, declared = load_params(), set(), []
     next_vr = {t: 0 for t in TYPES}
@@ -611,6 +617,14 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
             )
         )
     return clocks
+
+
+def _flag(head: dict, key: str, toml_path: Path) -> bool:
+    """A true-or-false entry of [model] (default false)."""
+    value = head.get(key, False)
+    if not isinstance(value, bool):
+        raise SpecError(f"{toml_path}: [model] {key} = {value!r} is not true or false")
+    return value
 
 
 def _interfaces(head: dict, toml_path: Path) -> tuple[str, ...]:
