@@ -347,6 +347,10 @@ class Master:
                 for li in (st.instances if st is not None else [])
                 if hasattr(li, "events_summary")
             },
+            # the shorter steps taken after an instance discarded a step (python_loop.step_failed)
+            "discard_retries": {
+                li.name: li.discard_retries for li in (st.instances if st is not None else []) if li.discard_retries
+            },
             "late_publishers": list(self.schedule.late_get),
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "start_time": sys_.start_time,

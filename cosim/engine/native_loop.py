@@ -37,7 +37,7 @@ import numpy as np
 from ..fmi.description import FMI3_TYPE_OF, OBJECT_TYPES
 from ..locations import NATIVE_LIBRARY as LIBRARY
 from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
-from .python_loop import step_failed
+from .python_loop import PythonLoop, step_failed
 from .run_state import RunState
 
 # cosim_loop.h's kinds: the master's types as it holds them (KINDS), FMI 3.0's types as an FMU
@@ -329,6 +329,7 @@ class NativeLoop:
         hist = state.history
         first_input = hist.first_input if hist is not None else np.zeros(len(self.li), dtype=np.int64)
         self._python_error: BaseException | None = None
+        self._python = PythonLoop(state)  # the rest of a period after a discarded step taken again
         self._gets = _table(
             [
                 self._transfer(
@@ -591,12 +592,15 @@ class NativeLoop:
             error, self._python_error = self._python_error, None
             raise error
         if st.status > 1:
-            self._raise(int(st.status))
+            return self._raise(int(st.status))
         return int(c)
 
-    def _raise(self, status: int) -> None:
+    def _raise(self, status: int) -> int:
         """The FmuError the Python loop would have raised for the same failing call, or RunEnded
-        for a step that was the FMU's end of the simulation (the same function decides)."""
+        for a step that was the FMU's end of the simulation (the same function decides). A
+        discarded step taken again in shorter ones (step_failed returns) is no failure: the rest of
+        its period then runs in the Python loop, the same ops in the same order, and the period to
+        go on from is returned."""
         st = self.state
         i, t = int(st.instance), self.system.time_at(int(st.tick))
         if i < 0:
@@ -607,7 +611,9 @@ class NativeLoop:
         li = self.li[i]
         if st.op == STEP:
             k = int(st.tick)
-            step_failed(self.run_state, i, k, self.run_state.step_op(k, i), status, st.end_time if st.ended else None)
+            o = self.run_state.step_op(k, i)
+            step_failed(self.run_state, i, k, o, status, st.end_time if st.ended else None)
+            return self._python.finish_period(k, o + 1)
         if st.op == SET:
             li.fail(self.sets[st.group].function_name, t, status)
         if st.op == GET:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import time as _time
-from typing import NoReturn
 
 import numpy as np
 
@@ -23,21 +22,67 @@ from .run_state import Ending, RunEnded, RunState
 
 # of a base tick: an end time this close to a tick is at that tick (the FMU's time is a float)
 TICK_RESOLUTION = 1e-6
+# a discarded step is taken in pieces halved while the FMU discards them, down to this fraction of it
+SHORTEST_PIECE = 2.0**-12
 
 
-def step_failed(state: RunState, i: int, k: int, o: int, status: int, reported: float | None = None) -> NoReturn:
+def step_failed(state: RunState, i: int, k: int, o: int, status: int, reported: float | None = None) -> None:
     """Instance i's step at tick k (op o of the table) returned ``status`` > fmi2Warning (either
     engine's loop): RunEnded when that was the FMU ending the simulation (``reported``: the end time
-    the compiled loop read), else the FmuError that names the instance, the step, the time and why."""
+    the compiled loop read); a discard the FMU recovers from in shorter steps returns (the step is
+    then taken: the loop goes on); else the FmuError that names the instance, the step, the time and
+    why."""
     li = state.instances[i]
     ended = li.ended_at(status, reported)
     if ended is not None:
         raise RunEnded(i, k, o, ended)
     h = int(state.schedule.step_ticks[i]) * state.system.base_tick
+    t = state.system.time_at(k)
     why = f"step {h:.9g} s"
     if status == DISCARD:  # the FMU could not take the step (and did not end the simulation)
-        why += ": the FMU could not take this step and does not end the simulation; the run cannot go on"
-    li.fail("fmi2DoStep", state.system.time_at(k), status, why)
+        if not li.can_vary_step:
+            why += (
+                ": the FMU could not take this step and does not end the simulation; it cannot take shorter "
+                "ones (canHandleVariableCommunicationStepSize is false), so the run cannot go on"
+            )
+        else:
+            failure = _in_shorter_steps(state, i, k, o, t, h)
+            if failure is None:
+                return
+            status, why = failure
+    li.fail("fmi2DoStep", t, status, why)
+
+
+def _in_shorter_steps(state: RunState, i: int, k: int, o: int, t: float, h: float) -> tuple[int, str] | None:
+    """A discarded step of an FMU that takes variable steps, taken again as the standard has it (FMI
+    2.0 section 4.2.3, FMI 3.0 section 4.2.1): from where the FMU stopped (Instance.discarded_at) to
+    t + h in pieces, each halved while the FMU discards it, the inputs held as for the whole step.
+    None once done (counted in ``li.discard_retries``); else the status and why for the error, when
+    a piece fails or is still discarded at SHORTEST_PIECE of the step. The FMU's end on the way ends
+    the run there (RunEnded)."""
+    li = state.instances[i]
+    now, end = li.discarded_at(t), t + h
+    piece = (end - now) / 2.0
+    while now < end:
+        last = end - now <= piece * (1.0 + 1e-9)  # the rest: no sliver of rounding left over
+        step = end - now if last else piece
+        status = li.raw.fmi2DoStep(li.component, now, step, 1)
+        if status <= 1:
+            li.discard_retries += 1
+            now = end if last else now + step
+            continue
+        ended = li.ended_at(status)
+        if ended is not None:
+            raise RunEnded(i, k, o, ended)
+        if status != DISCARD:
+            return status, f"a step of {step:.9g} s from {now:.9g} s, after the FMU discarded the step of {h:.9g} s"
+        piece /= 2.0
+        if piece < SHORTEST_PIECE * h:
+            return status, (
+                f"step {h:.9g} s: the FMU discarded it and every shorter step from {now:.9g} s down to "
+                f"{2.0 * piece:.3g} s ({SHORTEST_PIECE:g} of it); the run cannot go on"
+            )
+    return None
 
 
 class PythonLoop:
@@ -212,7 +257,7 @@ class PythonLoop:
         state.tick = c1 * period
         return c1
 
-    def step_failed(self, i: int, k: int, o: int, status: int) -> NoReturn:
+    def step_failed(self, i: int, k: int, o: int, status: int) -> None:
         step_failed(self.state, i, k, o, status)
 
     def run_after_end(self, end: RunEnded) -> Ending:
@@ -222,11 +267,42 @@ class PythonLoop:
         that ended takes neither; its outputs stay readable), then the samples due up to that tick.
         Both engines end here, so that they stay one run. Returns who ended it and when (the
         earliest end, when another instance ends on the way)."""
-        sch, st = self.schedule, self.state
+        st = self.state
         done, first = {end.instance}, end
         end_tick = self._last_tick_at(end.time, end.tick)
-        k, o_from = end.tick, end.op + 1
-        while k < end_tick:
+        # the end tick is asked again at each tick: an end on the way moves it
+        for k, code, i, o in self._ops_from(end.tick, end.op + 1, lambda: end_tick):  # noqa: B023
+            if i in done and code != GET:
+                continue
+            try:
+                self._run_op(code, i, o, k)
+            except RunEnded as other:
+                done.add(i)
+                first = other if other.time < first.time else first
+                end_tick = min(end_tick, self._last_tick_at(other.time, k))
+        st.tick = end_tick
+        self.sampling.take_until(end_tick)
+        return Ending(self.state.instances[first.instance].name, first.time)
+
+    def finish_period(self, k: int, o_from: int) -> int:
+        """After the compiled loop stopped at a step it took again in shorter ones (step_failed), at
+        tick k: the rest of the period from op o_from on, as run_periods runs it; returns the period
+        the loop goes on from."""
+        period, stop = self.schedule.period, self.system.stop_ticks
+        c1 = k // period + 1
+        for tick, code, i, o in self._ops_from(k, o_from, lambda: min(c1 * period, stop)):
+            self._run_op(code, i, o, tick)
+        if c1 * period >= stop:
+            return self._finish_run(c1)
+        self.state.tick = c1 * period
+        return c1
+
+    def _ops_from(self, k: int, o_from: int, until):
+        """The ops of the table from op o_from of tick k on, before the tick ``until()`` says (asked
+        again at each tick: an end may move it), as (tick, code, instance, op); at each tick with ops
+        first its samples taken and its extrapolation level set."""
+        sch, st = self.schedule, self.state
+        while k < until():
             j = int(np.searchsorted(sch.offsets, k % sch.period))
             if j < len(sch.offsets) and int(sch.offsets[j]) == k % sch.period:
                 st.tick = k
@@ -234,19 +310,8 @@ class PythonLoop:
                 if self.history is not None:
                     self.level = self.history.tables.level(k // sch.period)
                 for o in range(max(o_from, int(sch.op_start[j])), int(sch.op_start[j + 1])):
-                    code, i = int(sch.ops[o, 0]), int(sch.ops[o, 1])
-                    if i in done and code != GET:
-                        continue
-                    try:
-                        self._run_op(code, i, o, k)
-                    except RunEnded as other:
-                        done.add(i)
-                        first = other if other.time < first.time else first
-                        end_tick = min(end_tick, self._last_tick_at(other.time, k))
+                    yield k, int(sch.ops[o, 0]), int(sch.ops[o, 1]), o
             k, o_from = k + 1, 0
-        st.tick = end_tick
-        self.sampling.take_until(end_tick)
-        return Ending(self.state.instances[first.instance].name, first.time)
 
     def _run_op(self, code: int, i: int, o: int, k: int) -> None:
         """One op of the table at tick k, as run_periods runs it."""

@@ -132,6 +132,20 @@ class Instance:
 
     fmi_version: str
     start_time: float = 0.0  # s, the run's (set by setup_and_enter_initialization)
+    discard_retries: int = 0  # shorter steps taken after the FMU discarded a step (the master's loops)
+
+    @property
+    def can_vary_step(self) -> bool:
+        """Can the FMU take communication steps of any size (canHandleVariableCommunicationStepSize)?
+        Then a step it discards is taken again in shorter ones."""
+        cs = getattr(self, "md", None) and self.md.coSimulation
+        return bool(cs and cs.canHandleVariableCommunicationStepSize)
+
+    def discarded_at(self, t: float) -> float:
+        """Where the FMU is after discarding the step from ``t`` without ending the simulation: its
+        own word where it has one (FMI 2.0's fmi2LastSuccessfulTime); FMI 3.0 gives none for a
+        discard, so ``t``, the step's start: an FMU elsewhere refuses the next step, with its line."""
+        return t
 
     def log_text(self) -> list[str]:
         return [str(line) for line in self.log]

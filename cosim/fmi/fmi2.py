@@ -219,6 +219,13 @@ class LoadedInstance(Slave):
     def exit_initialization(self) -> None:
         self.check(self.raw.fmi2ExitInitializationMode(self.component), "fmi2ExitInitializationMode", self.start_time)
 
+    def discarded_at(self, t: float) -> float:
+        """fmi2LastSuccessfulTime (FMI 2.0 section 4.2.3), or ``t`` when the FMU cannot say."""
+        time = c_double()
+        if self.raw.fmi2GetRealStatus(self.component, LAST_SUCCESSFUL_TIME, ctypes.byref(time)) > WARNING:
+            return t
+        return time.value
+
     def ended_at(self, status: int, reported: float | None = None) -> float | None:
         """fmi2Discard with fmi2Terminated true: the FMU ended the simulation, at
         fmi2LastSuccessfulTime (FMI 2.0 section 4.2.3)."""

@@ -32,6 +32,8 @@ FmuStatus model_step(ModelInstance *m, double t, double h) {
                   r[VR_fail_at]);
         return FMU_ERROR;
     }
+    if (r[VR_max_step] > 0.0 && h > r[VR_max_step])
+        return fmu_discard_step(m, t, h, "TestCounter: longer than max_step");
     /* exact for an input held over the step */
     m->data.model.x += r[VR_gain] * r[VR_u] * h;
     m->data.model.n_steps++;

@@ -1079,6 +1079,13 @@ void fmu_request_termination(ModelInstance *m, double time, const char *why) {
     fmu_event(m, "%s: the model ends the simulation at t = %.17g s: %s", fmu_function(m), time, why ? why : "");
 }
 
+FmuStatus fmu_discard_step(ModelInstance *m, double t, double h, const char *why) {
+    m->step_discarded = 1;
+    fmu_log(m, FMU_DISCARD, LOG_ERROR, "%s: the step of %.17g s from t = %.17g s is discarded: %s", fmu_function(m), h,
+            t, why ? why : "");
+    return FMU_DISCARD;
+}
+
 void fmu_return_at_event(ModelInstance *m, double time) {
     m->data.event_pending = 1;
     m->data.event_time = time;
@@ -1130,6 +1137,10 @@ static FmuStatus transaction(ModelInstance *m, const Advance *a) {
         status = FMU_ERROR;
     }
     m->data = m->before_step;
+    if (status == FMU_DISCARD && m->step_discarded) { /* nothing changed: a shorter step may follow */
+        m->step_discarded = 0;
+        return FMU_DISCARD;
+    }
     if (status != FMU_DISCARD) m->data.state = STATE_ERROR;
     return FMU_ERROR;
 }

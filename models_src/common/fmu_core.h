@@ -164,6 +164,7 @@ typedef struct ModelInstance {
      * earlyReturnAllowed, a step that ends at its first event for the importer to handle it there */
     int event_mode_used;
     int returns_at_events;
+    int step_discarded; /* the model discarded the step it was asked for (fmu_discard_step) */
 } ModelInstance;
 
 /* Log categories, as modelDescription.xml lists them (FMU_LOG_CATEGORIES of the generated

@@ -103,6 +103,12 @@ const int64_t *fmu_enumeration_items(unsigned vr, size_t *n);
  * terminateSimulation. A later step is refused; fmi2Terminate / fmi3Terminate end the instance. */
 void fmu_request_termination(ModelInstance *m, double time, const char *why);
 
+/* model_step cannot take a step this long and changed nothing: its return value. The step is
+ * discarded (fmi2Discard, fmi3Discard, the log line saying `why`), the instance still at t and
+ * usable, so the importer may take the interval in shorter steps; fmi2LastSuccessfulTime is t.
+ * (A plain FMU_DISCARD from model_step is a refused step: FMU_ERROR, the instance usable.) */
+FmuStatus fmu_discard_step(ModelInstance *m, double t, double h, const char *why);
+
 /* FMI 3.0 Co-Simulation instantiated with eventModeUsed and earlyReturnAllowed: does a step end at
  * its first event (fmu_return_at_event)? 0 otherwise: model_step handles its events itself. */
 static inline int fmu_returns_at_events(const ModelInstance *m) { return m->returns_at_events; }

@@ -9,9 +9,8 @@ system stopped at the last row's time (nothing is lost or changed at the end), a
 their own definitions: TestTerminate's ramp y = rate * min(t, t_end_request), TestBouncingBall's
 free fall (tests/helpers/bouncing_ball.py).
 
-A discard that does not end the simulation cannot be produced with the project's FMUs (their core
-turns a model's refusal of a step into fmi2Error, cosim's FMU core transaction), so the master's
-message for it (instance, time, "the FMU could not take this step") is not exercised here.
+A discard that does not end the simulation (TestCounter's max_step) is taken in shorter steps:
+tests/engine/test_master_discard.py.
 """
 
 from __future__ import annotations
