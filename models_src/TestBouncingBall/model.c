@@ -25,6 +25,8 @@ FmuStatus model_initialize(ModelInstance *m) {
     r[VR_v] = 0.0;
     m->data.i[VR_bounces] = 0;
     m->data.model.kicked = r[VR_t_kick] < m->data.time; /* a kick before the start never comes */
+    m->data.model.marked = 0;
+    m->data.i[VR_marks] = 0;
     derivatives(m);
     return FMU_OK;
 }
@@ -51,6 +53,7 @@ static int events_at(ModelInstance *m, double t) {
         r[VR_h] = 0.0;
         r[VR_v] = rebound;
         m->data.i[VR_bounces] += 1;
+        m->data.model.marked = 0;
         jumped = 1;
         if (rebound * rebound / (2.0 * r[VR_g]) < r[VR_h_min])
             fmu_request_termination(m, t, "the rebound height is below h_min");
@@ -111,7 +114,22 @@ FmuStatus model_evaluate(ModelInstance *m) {
     return FMU_OK;
 }
 
+/* Falling below h_mark, not yet marked in this fall: a step event (Model Exchange only). */
+static int mark_due(const ModelInstance *m) {
+    const double *r = m->data.r;
+    return !m->data.model.marked && r[VR_h] < r[VR_h_mark] && r[VR_v] < 0.0;
+}
+
+int model_completed_integrator_step(const ModelInstance *m) { return mark_due(m); }
+
+/* The event at the current time: a mark due (a step event, or with another event) counted, then
+ * the kick and a bounce; a bounce starts a new fall, to be marked again. */
 FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
+    if (mark_due(m)) {
+        m->data.model.marked = 1;
+        m->data.i[VR_marks] += 1;
+        fmu_event(m, "%s: below h_mark at t = %.17g s", fmu_function(m), m->data.time);
+    }
     update->states_changed = events_at(m, m->data.time);
     derivatives(m); /* (Co-Simulation: the outputs follow the event, as after a step) */
     update->next_event_time_defined = !m->data.model.kicked;

@@ -331,16 +331,19 @@ fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
     return (fmi2Status)fmu_enter_continuous_time_mode(m);
 }
 
-/* No step events: the integrator never has to stop for the FMU. */
+/* A step event where the model asks for one (model_completed_integrator_step); none otherwise. */
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi2Boolean *enterEventMode, fmi2Boolean *terminateSimulation) {
     BEGIN_FUNCTION(fmi2CompletedIntegratorStep);
     (void)noSetFMUStatePriorToCurrentPoint;
+    int enter_event_mode;
+    FmuStatus status;
     if (!enterEventMode || !terminateSimulation) {
         fmu_error(m, "fmi2CompletedIntegratorStep: NULL enterEventMode or terminateSimulation");
         return fmi2Error;
     }
-    *enterEventMode = fmi2False;
+    status = fmu_completed_integrator_step(m, &enter_event_mode);
+    *enterEventMode = enter_event_mode ? fmi2True : fmi2False;
     *terminateSimulation = fmi2False;
-    return fmi2OK;
+    return (fmi2Status)status;
 }

@@ -481,7 +481,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 /* FMI 3.0 Model Exchange, for the models whose variables.toml offers it (MODEL_EXCHANGE): the core's
  * Model Exchange instance under FMI 3.0 calls. The continuous states are the FMI 2.0 FMU's, in the
  * order of <ContinuousStateDerivative>; the event indicators and time events of a model that has
- * them (fmu_instance.h), no step events; an event iteration ends at the first
+ * them (fmu_instance.h), step events where it asks for them; an event iteration ends at the first
  * fmi3UpdateDiscreteStates. */
 
 fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
@@ -551,18 +551,21 @@ fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 cont
     return (fmi3Status)fmu_set_continuous_states(m, continuousStates, nContinuousStates);
 }
 
-/* No step events: the integrator never has to stop for the FMU. */
+/* A step event where the model asks for one (model_completed_integrator_step); none otherwise. */
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
                                        fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
     BEGIN_FMI3_FUNCTION(fmi3CompletedIntegratorStep);
+    int enter_event_mode;
+    FmuStatus status;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!enterEventMode || !terminateSimulation) {
         fmu_error(m, "fmi3CompletedIntegratorStep: NULL pointer for enterEventMode or terminateSimulation");
         return fmi3Error;
     }
-    *enterEventMode = false;
+    status = fmu_completed_integrator_step(m, &enter_event_mode);
+    *enterEventMode = enter_event_mode != 0;
     *terminateSimulation = false;
-    return fmi3OK;
+    return (fmi3Status)status;
 }
 
 /* A Model Exchange instance enters Event Mode from Continuous-Time Mode; a Co-Simulation one from

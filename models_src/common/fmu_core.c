@@ -1262,6 +1262,15 @@ FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t
     return status;
 }
 
+FmuStatus fmu_completed_integrator_step(ModelInstance *m, int *enter_event_mode) {
+    FmuStatus status = evaluate_if_dirty(m); /* the model sees the values at the step's end */
+    *enter_event_mode = 0;
+#ifdef MODEL_HAS_STEP_EVENTS
+    if (status == FMU_OK) *enter_event_mode = model_completed_integrator_step(m) != 0;
+#endif
+    return status;
+}
+
 FmuStatus fmu_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
     FmuStatus status;
     memset(update, 0, sizeof *update);

@@ -312,6 +312,9 @@ FmuStatus fmu_get_continuous_states(ModelInstance *m, double x[], size_t nx);
 FmuStatus fmu_get_derivatives(ModelInstance *m, double derivatives[], size_t nx);
 FmuStatus fmu_get_nominals(ModelInstance *m, double nominals[], size_t nx);
 FmuStatus fmu_get_event_indicators(ModelInstance *m, double indicators[], size_t ni);
+/* After an integrator step: does the model ask for event mode (a step event,
+ * model_completed_integrator_step)? Never for a model without step events. */
+FmuStatus fmu_completed_integrator_step(ModelInstance *m, int *enter_event_mode);
 
 /* What an event update (fmi2NewDiscreteStates, fmi3UpdateDiscreteStates) reports besides the
  * termination request (fmu_termination_requested): the update ends the event iteration at once. */

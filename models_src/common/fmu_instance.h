@@ -54,6 +54,13 @@
  *                           simulation (fmu_request_termination at the current time). One call
  *                           handles it all: the event iteration ends after it. The core zeroes
  *                           *update before the call. Without it, an event changes nothing.
+ * A model with step events ([model] step_events in variables.toml: the importer calls
+ * completedIntegratorStep) defines MODEL_HAS_STEP_EVENTS in its model.h and supplies
+ *
+ *   model_completed_integrator_step  after an integrator step, at the current time, the states and
+ *                           inputs now set: 1 to ask for event mode there (a step event, handled by
+ *                           model_update_discrete_states), 0 not; it changes nothing.
+ *
  * A Co-Simulation step of such a model handles its events inside model_step, telling the importer
  * of each (fmu_intermediate_update). With [model] co_simulation_events in variables.toml its FMI 3.0
  * Co-Simulation offers the importer's Event Mode: when fmu_returns_at_events says so, model_step
@@ -139,6 +146,9 @@ FmuStatus model_evaluate(ModelInstance *m);
 #endif
 #ifdef MODEL_HAS_EVENTS
 FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update);
+#endif
+#ifdef MODEL_HAS_STEP_EVENTS
+int model_completed_integrator_step(const ModelInstance *m);
 #endif
 
 #endif

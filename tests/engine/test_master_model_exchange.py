@@ -14,14 +14,13 @@ Tolerances (measured on this machine, printed by each test):
 The event handling: TestBouncingBall (a state event at each bounce, a time event at its kick) run
 as a Model Exchange instance, its bounces within the solver's tolerance of the analytic times
 (tests/helpers/bouncing_ball.py), the kick at t_kick exactly, bitwise the same on both engines.
-Step events (completedIntegratorStep asking for event mode) are not exercised: none of our FMUs
-asks for them (their fmi2/fmi3CompletedIntegratorStep never does, needsCompletedIntegratorStep is
-false); the reference FMUs outside this suite (analysis/interop/reference_model_exchange.py) do not
-either.
+Step events (completedIntegratorStep asking for event mode): TestBouncingBall's below h_mark, each at
+the first communication point after the analytic crossing, on both engines.
 """
 
 from __future__ import annotations
 
+import math
 import re
 
 import numpy as np
@@ -351,3 +350,56 @@ def test_the_bouncing_ball_in_model_exchange_bounces_at_the_analytic_times(fmi, 
     off = np.abs(np.column_stack([native["ball.h"], native["ball.v"]]) - states[:, :2]).max(axis=1)
     print(f"  |(h, v) - analytic| at most {off.max():.3g} (m, m/s)")
     assert np.all(off <= BALL_STATE_TOLERANCE * (1.0 + native.time))
+
+
+def falls_below(p: dict, height: float, stop: float) -> list[float]:
+    """The first time of each fall (from one bounce to the next; the kick does not start one) that
+    the ball is below ``height`` and falling, before ``stop``, from the analytic events: in each
+    flight between two events, from its apex on (or its start, when already falling), at once when
+    below, else where it passes ``height`` (the later root of h + v s - g s^2 / 2 = height)."""
+    a = analytic(**p)
+    events = sorted([(b, "bounce") for b in a.bounces] + ([(a.kick, "kick")] if a.kick is not None else []))
+    t, h, v, g, marked, times = 0.0, p["h0"], 0.0, p["g"], False, []
+    for when, kind in events:
+        if when >= stop:
+            break
+        s0 = max(0.0, v / g)  # falling from here on
+        h0 = h + v * s0 - g * s0 * s0 / 2.0
+        disc = v * v + 2.0 * g * (h - height)
+        s = s0 if h0 < height else ((v + math.sqrt(disc)) / g if disc >= 0.0 else math.inf)
+        if not marked and s < when - t:
+            times.append(t + s)
+            marked = True
+        s = when - t
+        h, v, t = h + v * s - g * s * s / 2.0, v - g * s, when
+        if kind == "kick":
+            v += p["dv_kick"]
+        else:
+            h, v, marked = 0.0, -p["e"] * v, False
+    return times
+
+
+@pytest.mark.parametrize("fmi", FMI)
+def test_a_step_event_comes_at_the_first_completed_step_below_h_mark(fmi, tmp_path):
+    """Step events: TestBouncingBall's completedIntegratorStep asks for event mode at the first
+    completed integrator step of each fall below h_mark and falling. The master calls it at each
+    time the solver returns, here every communication point (10 ms), so each step event is at the
+    first one after the fall goes below h_mark (derived from the free fall; those times are far
+    from the grid points and the bounces, so the solver's tolerance cannot move them across one);
+    the same on both engines, bit for bit."""
+    h_mark, stop, step = 0.3, 1.9, 0.01
+    below = falls_below(BALL, h_mark, stop)
+    # the drop and the first rebound pass h_mark; the later falls, lower, from their apex on
+    assert len(below) == 5, below
+    for t in below:
+        assert 1e-4 < t / step - math.floor(t / step) < 1.0 - 1e-4, t
+    expected = [math.ceil(t / step) * step for t in below]
+    system = ball_system(tmp_path, fmi, stop, h_mark=h_mark)
+    runs = {engine: run_with_instance(system, engine) for engine in ("python", "native")}
+    for engine, (result, ball) in runs.items():
+        assert result.status == "complete", engine
+        np.testing.assert_allclose(list(ball.event_times["step_events"]), expected, rtol=0, atol=1e-12)
+        assert result.summary["model_exchange"]["ball"]["step_events"] == len(expected)
+        assert len(ball.event_times["state_events"]) == 5  # the bounces still where they were
+    (python, _), (native, _) = runs["python"], runs["native"]
+    assert all(np.array_equal(python[k], native[k]) for k in python.table)

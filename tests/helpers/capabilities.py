@@ -19,14 +19,17 @@ def description_root(fmu: Path) -> ET.Element:
 
 def build_of_fmu(fmu: Path) -> Build:
     """The build a shipped .fmu is: its model, FMI version, interface elements, whether it has
-    structural parameters and Co-Simulation events, as its XML says."""
+    structural parameters, Co-Simulation events and Model Exchange step events, as its XML says."""
     root = description_root(fmu)
     version = int(root.get("fmiVersion").split(".")[0])
     structural = any(v.get("causality") == "structuralParameter" for v in root.find("ModelVariables"))
     interfaces = tuple(t for t in INTERFACE_TAGS if root.find(t) is not None)
-    cs = root.find("CoSimulation")
+    cs, me = root.find("CoSimulation"), root.find("ModelExchange")
     events = cs is not None and cs.get("hasEventMode") == "true"
-    return Build(root.get("modelName"), version, interfaces, structural, events)
+    step_events = me is not None and (
+        me.get("completedIntegratorStepNotNeeded") == "false" or me.get("needsCompletedIntegratorStep") == "true"
+    )
+    return Build(root.get("modelName"), version, interfaces, structural, events, step_events)
 
 
 def refusal_line(build: Build, key: str) -> str:

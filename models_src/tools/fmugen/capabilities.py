@@ -48,6 +48,7 @@ class Build:
     interfaces: tuple[str, ...]  # "ModelExchange", "CoSimulation", "ScheduledExecution"
     structural: bool = False  # FMI 3.0: the model has structural parameters (a Configuration Mode)
     events: bool = False  # FMI 3.0 Co-Simulation: events for the importer's event mode (CS_EVENT_FLAGS)
+    step_events: bool = False  # Model Exchange: the FMU needs completedIntegratorStep (STEP_EVENT_FLAGS)
 
     @property
     def scheduled(self) -> bool:
@@ -58,6 +59,8 @@ class Build:
         flags = interface_flags(self.version, interface)
         if self.events and interface == "CoSimulation":
             flags.update(CS_EVENT_FLAGS)
+        if self.step_events and interface == "ModelExchange":
+            flags.update(STEP_EVENT_FLAGS[self.version])
         return flags
 
     def declares(self, flag: str) -> bool:
@@ -79,6 +82,12 @@ def build_of(
     ``version``."""
     interfaces = ("ScheduledExecution",) if scheduled else tuple(i for i in INTERFACE_ORDER if i in model_interfaces)
     return Build(model_name, version, interfaces, structural, events and version == 3 and not scheduled)
+
+
+def model_build(model, version: int, scheduled: bool = False) -> Build:
+    """The build of fmugen's Model ``model`` (spec.py) for FMI ``version``."""
+    build = build_of(model.name, model.interfaces, version, scheduled, model.structural, model.co_simulation_events)
+    return Build(build.model, build.version, build.interfaces, build.structural, build.events, model.step_events)
 
 
 # the order of the interface elements in modelDescription.xml
@@ -136,6 +145,9 @@ FLAGS: dict[int, dict[str, dict[str, object]]] = {
 # returns early at an event for the importer to handle it there; the FMU tells the importer of each
 # event inside a step by the intermediate update callback (no early return asked from it there).
 CS_EVENT_FLAGS = dict(hasEventMode=True, mightReturnEarlyFromDoStep=True, providesIntermediateUpdate=True)
+# Model Exchange of a model with ``[model] step_events = true``: the importer calls
+# completedIntegratorStep after each integrator step, which may ask for event mode (a step event).
+STEP_EVENT_FLAGS = {2: dict(completedIntegratorStepNotNeeded=False), 3: dict(needsCompletedIntegratorStep=True)}
 
 
 def interface_flags(version: int, interface: str) -> dict[str, object]:

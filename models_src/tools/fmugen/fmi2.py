@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from .capabilities import LOG_CATEGORIES, Build, build_of
+from .capabilities import LOG_CATEGORIES, Build, model_build
 from .spec import DISPLAY_UNITS, INDEPENDENT, UNITS, Model, Scalar, source_files
 
 # FMI 2.0 section 2.2.8: the knowns of <Outputs> and <Derivatives> (the independent variable too, but
@@ -124,7 +124,7 @@ def model_description(model: Model, token: str) -> str:
             "numberOfEventIndicators": str(len(model.event_indicators)),
         },
     )
-    for interface in interface_elements(root, build_of(model.name, model.interfaces, 2)):
+    for interface in interface_elements(root, model_build(model, 2)):
         _source_files(interface, model)
     unit_definitions(root, model)
     log_categories(root, "fmi2")

@@ -17,7 +17,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
-from .capabilities import build_of
+from .capabilities import model_build
 from .fmi2 import (
     GENERATION_TOOL,
     bound,
@@ -236,9 +236,7 @@ def model_description(model: Model, token: str, scheduled: bool = False) -> str:
             "variableNamingConvention": "structured",
         },
     )
-    interface_elements(
-        root, build_of(model.name, model.interfaces, 3, scheduled, model.structural, model.co_simulation_events)
-    )
+    interface_elements(root, model_build(model, 3, scheduled))
     unit_definitions(root, model, extra_units=("s",))
     type_definitions(root, model)
     log_categories(root, "fmi3")

@@ -9,7 +9,7 @@ import zipfile
 from pathlib import Path
 
 from . import c_code, fmi2, fmi3
-from .capabilities import build_of
+from .capabilities import model_build
 from .params import MODELS_SRC, PARAMS_DIR
 from .spec import (
     COMMON_DIR,
@@ -71,7 +71,7 @@ def generate(model_dir: Path, out_dir: Path, salt: str) -> None:
     token = instantiation_token(model, salt)
     c_code.write_header(model, token, out_dir)
     c_code.write_table(model, out_dir)
-    c_code.write_capabilities(build_of(model.name, model.interfaces, 2), out_dir)
+    c_code.write_capabilities(model_build(model, 2), out_dir)
     (out_dir / "modelDescription.xml").write_text(fmi2.model_description(model, token))
 
 
@@ -84,9 +84,7 @@ def generate3(model_dir: Path, out_dir: Path, salt: str, scheduled: bool = False
     c_code.write_header(model, token, out_dir)
     c_code.write_table(model, out_dir)
     c_code.write_fmi3_table(model, out_dir)
-    c_code.write_capabilities(
-        build_of(model.name, model.interfaces, 3, scheduled, model.structural, model.co_simulation_events), out_dir
-    )
+    c_code.write_capabilities(model_build(model, 3, scheduled), out_dir)
     if scheduled:
         c_code.write_scheduled_header(model, out_dir)
         c_code.write_fmi3_clock_table(model, out_dir)

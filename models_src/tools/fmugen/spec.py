@@ -55,6 +55,9 @@ model_update_discrete_states (MODEL_HAS_EVENTS in its model.h; common/fmu_instan
 event mode (hasEventMode, mightReturnEarlyFromDoStep, providesIntermediateUpdate): with
 eventModeUsed and earlyReturnAllowed a step ends early at the first event (model_step stops there,
 fmu_return_at_event) and the importer handles it in Event Mode (model_update_discrete_states).
+``[model] step_events = true``: the Model Exchange FMU needs completedIntegratorStep (FMI 2.0
+completedIntegratorStepNotNeeded false, FMI 3.0 needsCompletedIntegratorStep), where the model may
+ask for an event (model_completed_integrator_step, MODEL_HAS_STEP_EVENTS in its model.h).
 
 Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per input clock, with ``name``,
 ``priority`` (distinct, smallest first), ``description``, ``variables`` (the inputs and outputs of
@@ -216,6 +219,7 @@ class Model:
     types: dict = field(default_factory=dict)  # name -> value_types.EnumerationType
     dimensions: dict = field(default_factory=dict)  # array base name -> its dimensions (FMI 3.0 <Dimension>s)
     co_simulation_events: bool = False  # FMI 3.0 Co-Simulation: event mode, early return (see the module doc)
+    step_events: bool = False  # Model Exchange: completedIntegratorStep may ask for an event (module doc)
 
     @property
     def derivatives(self) -> list[Scalar]:
@@ -417,6 +421,7 @@ def load_model(model_dir: Path) -> Model:
         interfaces=_interfaces(head, toml_path),
         types=load_types(spec.get("type", []), str(toml_path)),
         co_simulation_events=_flag(head, "co_simulation_events", toml_path),
+        step_events=_flag(head, "step_events", toml_path),
     )
     params, names, declared = load_params(), set(), []
     next_vr = {t: 0 for t in TYPES}
