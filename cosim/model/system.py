@@ -422,7 +422,7 @@ def _why_not(fmu: Fmu, name: str) -> str:
         return ""
     if variable.type == "Clock":
         return (
-            ": it is a Clock, which ticks in Event Mode only, and this master runs Co-Simulation without "
+            ": it is a Clock, which ticks in Event Mode only, and this master handles no clock of Co-Simulation's "
             "event mode: clocks are neither connected nor recorded"
         )
     if variable.dimensions and name != base:

@@ -12,8 +12,8 @@ FmuStatus model_initialize(ModelInstance *m) {
     double *r = m->data.r;
     int *i = m->data.i;
     r[VR_u_sum] = 0.0;
-    i[VR_n_periodic] = i[VR_n_tunable] = i[VR_n_changing] = i[VR_n_countdown] = i[VR_n_trigger] = 0;
-    r[VR_t_periodic] = r[VR_t_tunable] = r[VR_t_changing] = r[VR_t_countdown] = r[VR_t_trigger] = -1.0;
+    i[VR_n_periodic] = i[VR_n_tunable] = i[VR_n_changing] = i[VR_n_countdown] = i[VR_n_trigger] = i[VR_n_fixed] = 0;
+    r[VR_t_periodic] = r[VR_t_tunable] = r[VR_t_changing] = r[VR_t_countdown] = r[VR_t_trigger] = r[VR_t_fixed] = -1.0;
     return FMU_OK;
 }
 
@@ -53,6 +53,7 @@ FmuStatus model_activate_partition(ModelInstance *m, int clock, double t, int in
             fmu_clock_start(m, CLOCK_changing_clock, (i[VR_n_changing] + 1) * m->data.r[VR_T_changing]);
         return status;
     case CLOCK_countdown_clock: return count(m, VR_n_countdown, VR_t_countdown, t);
+    case CLOCK_fixed_clock: return count(m, VR_n_fixed, VR_t_fixed, t);
     default:
         status = count(m, VR_n_trigger, VR_t_trigger, t);
         if (status == FMU_OK) m->data.r[VR_u_sum] += m->data.r[VR_u];

@@ -21,6 +21,7 @@ FMU = FMUS / "fmi3" / "scheduled" / "TestClocks.fmu"
 STOP, STEP = 2.0, 0.125
 T_PERIODIC, T_TUNABLE, SHIFT_TUNABLE, T_CHANGING, DELAY, EVERY = 0.125, 0.25, 0.0625, 0.0625, 0.3125, 4
 TRIGGERS = [0.3, 0.55, 1.0]
+T_FIXED, SHIFT_FIXED = 0.1875, 0.125
 BASE_TICK = 0.0125  # the system file's: the master's triggers fire at its ticks (0.3 is tick 24)
 
 
@@ -38,6 +39,7 @@ def expected() -> dict[str, list[float]]:
         "changing_clock": changing,
         "countdown_clock": [t + DELAY for t in periodic[::EVERY] if t + DELAY < STOP],
         "trigger_clock": TRIGGERS,
+        "fixed_clock": list(np.arange(SHIFT_FIXED, STOP, T_FIXED)),
     }
 
 
@@ -74,7 +76,7 @@ def test_a_trigger_of_no_triggered_clock_is_a_system_file_error(tmp_path):
 
 # ------------------------------------------------------------------------- the whole master run
 OUTPUTS = ("n_periodic", "t_periodic", "n_tunable", "t_tunable", "n_changing", "t_changing")
-OUTPUTS += ("n_countdown", "t_countdown", "n_trigger", "t_trigger", "u_sum")
+OUTPUTS += ("n_countdown", "t_countdown", "n_trigger", "t_trigger", "u_sum", "n_fixed", "t_fixed")
 
 
 @pytest.fixture(scope="module")
