@@ -42,8 +42,8 @@ class Capturing(LoadedSystem):
         Capturing.last = dict(self.instances)
 
 
-def ball_system(tmp_path, stop: float):
-    body = f'\n[[instance]]\nname = "ball"\nfmu = "{FMU}"\nstep = {STEP!r}\nparameters = {{ {PARAMETERS} }}\n'
+def ball_system(tmp_path, stop: float, fmu=FMU):
+    body = f'\n[[instance]]\nname = "ball"\nfmu = "{fmu}"\nstep = {STEP!r}\nparameters = {{ {PARAMETERS} }}\n'
     path = write_system(
         tmp_path, body, stop_time=stop, base_tick=STEP, record=["ball.h", "ball.v", "ball.bounces"], interval=STEP
     )
@@ -120,6 +120,18 @@ def test_the_grid_values_equal_fmpys_event_mode_run(before_the_end):
     for name in ("h", "v"):
         np.testing.assert_allclose(result[f"ball.{name}"], on_grid[name], rtol=0, atol=1e-12)
     assert np.array_equal(result["ball.bounces"], on_grid["bounces"])
+
+
+def test_event_mode_gives_what_the_fmus_own_event_handling_gives(before_the_end, tmp_path):
+    """The FMI 2.0 build of the same model handles every event inside its step (no event mode): the
+    same free fall, so the same values at the communication points but for the last bits of the
+    steps' ends after an early return (lastSuccessfulTime + (t + h - lastSuccessfulTime))."""
+    result, _ = before_the_end["python"]
+    internal, _ = run(ball_system(tmp_path, 1.9, fmu_path("TestBouncingBall")), "python")
+    assert internal.summary["co_simulation_events"] == {}
+    for name in ("h", "v"):
+        np.testing.assert_allclose(result[f"ball.{name}"], internal[f"ball.{name}"], rtol=0, atol=1e-12)
+    assert np.array_equal(result["ball.bounces"], internal["ball.bounces"])
 
 
 @pytest.mark.parametrize("engine", ENGINES)
