@@ -346,6 +346,16 @@ class Master:
                 for li in (st.instances if st is not None else [])
                 if hasattr(li, "integration_summary")
             },
+            # FMI 3.0 Co-Simulation instances in event mode: their events, early returns, intermediate updates
+            "co_simulation_events": {
+                li.name: li.events_summary()
+                for li in (st.instances if st is not None else [])
+                if hasattr(li, "events_summary")
+            },
+            # the shorter steps taken after an instance discarded a step (python_loop.step_failed)
+            "discard_retries": {
+                li.name: li.discard_retries for li in (st.instances if st is not None else []) if li.discard_retries
+            },
             "late_publishers": list(self.schedule.late_get),
             "input_files": [f.summary() for f in sys_.input_files],  # inputs driven from time series files
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
