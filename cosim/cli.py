@@ -148,6 +148,13 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         help="continue the run whose results are in FOLDER from its last checkpoint, as it was "
         "started (no scenario or other run options); bitwise the results of an uninterrupted run",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="native threads of the compiled loop (default: the system file's [run] threads, else 1): "
+        "instances that exchange no values at a communication point step at once, with the same results",
+    )
     p.add_argument("--mat", action="store_true", help="also write signals.mat (MATLAB) from the recording")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm")
     p.add_argument("--extrapolation", choices=["zoh", "linear", "quadratic"], help="input extrapolation")
@@ -177,6 +184,7 @@ def overrides_from(args) -> dict:
         "steps": _pairs(args.step, "--step", False),
         "parameters": _pairs(args.set, "--set", True),
         "isolate": args.isolate or [],
+        "threads": args.threads,
     }
 
 

@@ -113,6 +113,9 @@ class Master:
     to choose.
     resume: a Checkpoint (cosim/engine/checkpoint.py) of a run of this system into the results'
     folder to continue.
+    The system's ``threads`` ([run] threads, --threads): the compiled loop steps the instances that
+    exchange no values at a tick on that many native threads (cosim/engine/native_loop.py), with
+    the serial loop's results bit for bit; the Python loop runs serially.
 
     A run's state (schedule, instances, transfers, samplers, history, tick, initialization) is one
     RunState (run_state.py), made by ``run`` and handed to the loop and the checkpoints; ``state``
@@ -187,6 +190,8 @@ class Master:
             ended = self.state.ended
             return self._finish("complete", t0, None, ended.time if ended is not None else self.system.stop_time)
         finally:
+            if self._loop is not self._python and self._loop is not None:
+                self._loop.close()  # the compiled loop's threads
             if loaded is not None:
                 loaded.close()
 
@@ -224,7 +229,7 @@ class Master:
             coupling_estimate=estimate,
         )
         self._python = PythonLoop(self.state)
-        self._loop = native.NativeLoop(self.state) if native is not None else self._python
+        self._loop = native.NativeLoop(self.state, sys_.threads) if native is not None else self._python
         self.engine_used = "native" if native is not None else "python"
 
     def _time_reached(self) -> float:

@@ -30,15 +30,16 @@ say what to compute, and both loops compute it with the same operations in the s
 from __future__ import annotations
 
 import ctypes
+import weakref
 from ctypes import POINTER, Structure, c_char_p, c_double, c_int32, c_int64, c_void_p
 
 import numpy as np
 
 from ..fmi.description import FMI3_TYPE_OF, OBJECT_TYPES
 from ..locations import NATIVE_LIBRARY as LIBRARY
-from ..model.schedule import GET, SET, STEP  # the opcodes cosim_loop.h repeats (COSIM_GET ...)
+from ..model.schedule import GET, SET, STEP, Tasks, independent_tasks  # the opcodes cosim_loop.h repeats
 from .python_loop import step_failed
-from .run_state import RunState
+from .run_state import RunEnded, RunState
 
 # cosim_loop.h's kinds: the master's types as it holds them (KINDS), FMI 3.0's types as an FMU
 # takes them (ELEMENT_KINDS: a Boolean is a one-byte bool there, an Enumeration an Int64)
@@ -66,6 +67,7 @@ ELEMENT_KINDS = {
 SAMPLE = 4  # COSIM_SAMPLE: a failure while sampling
 PYTHON_CALL = ctypes.CFUNCTYPE(ctypes.c_int, c_int64)  # cosim_callback_fn
 FMI2, FMI3 = 0, 1  # COSIM_FMI2, COSIM_FMI3: the calling conventions
+MAX_THREADS = 64  # COSIM_MAX_WORKERS
 
 
 class CosimTransfer(Structure):
@@ -153,6 +155,7 @@ class CosimLoop(Structure):
         ("n_samplers", c_int64),
         ("history", c_void_p),
         ("start_time", c_double),
+        ("parallel", c_void_p),
     ]
 
 
@@ -169,10 +172,23 @@ class CosimState(Structure):
     ]
 
 
+class CosimParallel(Structure):
+    _fields_ = [
+        ("pool", c_void_p),
+        ("task_start", c_void_p),
+        ("task_op_start", c_void_p),
+        ("task_ops", c_void_p),
+        ("task_worker", c_void_p),
+        ("parallel_offset", c_void_p),
+        ("task_state", c_void_p),
+        ("failed_op", c_void_p),
+    ]
+
+
 # The structs cosim_loop.h shares with this module, checked field by field against the library's
 # cosim_struct_layout table when it is loaded (a field added to a struct is checked with no more than its
 # line in _fields_ here and its row in cosim_loop.c's table).
-MIRRORS = (CosimTransfer, CosimHistory, CosimSampler, CosimLoop, CosimState)
+MIRRORS = (CosimTransfer, CosimHistory, CosimSampler, CosimLoop, CosimState, CosimParallel)
 
 
 class CosimFieldLayout(Structure):
@@ -249,6 +265,10 @@ def library():
             raise RuntimeError(f"{LIBRARY} has no cosim_csv_rows: rebuild it (make build)")
         lib.cosim_csv_rows.argtypes = [c_void_p, c_int64, c_int64, c_void_p, c_int64]
         lib.cosim_csv_rows.restype = c_int64
+        lib.cosim_pool_create.argtypes = [c_int32]
+        lib.cosim_pool_create.restype = c_void_p
+        lib.cosim_pool_free.argtypes = [c_void_p]
+        lib.cosim_pool_free.restype = None
         check_layout(lib)  # once per process: a run's speed does not see it
         _lib_cache[key] = lib
     return _lib_cache[key]
@@ -314,12 +334,37 @@ def _table(rows: list[CosimTransfer]) -> ctypes.Array:
     return arr
 
 
+def assign_workers(tasks: Tasks, workers: int, on_caller: set[int]) -> tuple[np.ndarray, np.ndarray]:
+    """Each task's worker and, per offset, whether its tasks go to the pool (1) or run serially (0).
+    At each offset a task stepping an instance of ``on_caller`` (one whose calls are Python code)
+    goes to worker 0, the calling thread, which holds Python's thread state; the others, largest
+    first, each to the worker with the fewest ops so far (ties: the lowest), so that equal tasks
+    spread evenly and keep their worker from one offset to the next. An offset all of whose tasks
+    landed on one worker runs serially (a wake-up would buy nothing)."""
+    n_offsets = len(tasks.task_start) - 1
+    worker = np.zeros(max(1, len(tasks.task_instances)), dtype=np.int32)
+    parallel = np.zeros(max(1, n_offsets), dtype=np.int32)
+    size = np.diff(tasks.task_op_start)
+    for j in range(n_offsets):
+        here = range(int(tasks.task_start[j]), int(tasks.task_start[j + 1]))
+        load = [0] * workers
+        for k in here:
+            if tasks.task_instances[k] & on_caller:
+                load[0] += int(size[k])
+        for k in sorted((k for k in here if not tasks.task_instances[k] & on_caller), key=lambda k: -size[k]):
+            w = min(range(workers), key=load.__getitem__)
+            worker[k], load[w] = w, load[w] + int(size[k])
+        parallel[j] = len({int(worker[k]) for k in here}) > 1
+    return worker, parallel
+
+
 class NativeLoop:
     """The C loop's view of one run's RunState; keeps every array it points to alive. Runs like
     cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, the tick reached the
-    state's."""
+    state's. With ``threads`` > 1 the instances that do not exchange values at a tick step at once
+    on a pool of that many native threads (``_parallel``), with the serial loop's results."""
 
-    def __init__(self, state: RunState):
+    def __init__(self, state: RunState, threads: int = 1):
         sch, sys_, tr = state.schedule, state.system, state.transfers
         self.run_state, self.li, self.schedule, self.system = state, state.instances, sch, sys_
         self.samplers = state.sampling.samplers
@@ -395,6 +440,51 @@ class NativeLoop:
         )
         self.state = CosimState()
         self.fn = library().cosim_run_periods
+        self.parallel, self.tasks = None, None
+        if threads > 1:
+            self._parallel(threads)
+
+    def _parallel(self, threads: int) -> None:
+        """Parallel stepping on ``threads`` workers: each offset's independent tasks
+        (cosim/model/schedule.py's independent_tasks) given to the workers (``assign_workers``), and
+        the pool started, freed with this loop (``close``). Nothing when no offset has two tasks."""
+        if not 1 <= threads <= MAX_THREADS:
+            raise ValueError(f"threads = {threads!r}: the compiled loop runs 1 .. {MAX_THREADS} threads")
+        sch = self.schedule
+        index = {n: k for k, n in enumerate(sch.names)}
+        tasks = independent_tasks(sch, {(index[c.src], index[c.dst]) for c in self.system.connections})
+        on_caller = {k for k, li in enumerate(self.li) if li.steps_in_python}
+        on_caller |= {g.instance for g in (*self.gets, *self.sets) if g.type in OBJECT_TYPES}
+        worker, parallel_offset = assign_workers(tasks, threads, on_caller)
+        if not parallel_offset.any():
+            return
+        lib = library()
+        pool = lib.cosim_pool_create(threads)
+        if not pool:
+            raise RuntimeError(f"the compiled loop could not start {threads - 1} threads")
+        self._free_pool = weakref.finalize(self, lib.cosim_pool_free, pool)
+        n = max(1, len(tasks.task_instances))
+        self.task_state = self._hold((CosimState * n)())
+        self.failed_op = self._hold(np.full(n, -1, dtype=np.int64))
+        held = [self._hold(a) for a in (tasks.task_start, tasks.task_op_start, _i64(tasks.task_ops), worker)]
+        self.parallel_offset = self._hold(parallel_offset)
+        self.tasks, self.task_worker = tasks, worker
+        self.parallel = self._hold(
+            CosimParallel(
+                pool,
+                *(a.ctypes.data for a in held),
+                parallel_offset.ctypes.data,
+                ctypes.addressof(self.task_state),
+                self.failed_op.ctypes.data,
+            )
+        )
+        self.loop.parallel = ctypes.addressof(self.parallel)
+
+    def close(self) -> None:
+        """Stop the pool's threads (the loop runs serially from then on)."""
+        if self.parallel is not None:
+            self.loop.parallel, self.parallel = None, None
+            self._free_pool()
 
     def _hold(self, a):
         self._keep.append(a)
@@ -596,8 +686,40 @@ class NativeLoop:
 
     def _raise(self, status: int) -> None:
         """The FmuError the Python loop would have raised for the same failing call, or RunEnded
-        for a step that was the FMU's end of the simulation (the same function decides)."""
-        st = self.state
+        for a step that was the FMU's end of the simulation (the same function decides); a RunEnded
+        at a tick run on the pool carries what the other tasks did there (``_ran_beside``)."""
+        try:
+            self._raise_for(self.state, status)
+        except RunEnded as end:
+            end.ran = self._ran_beside(end)
+            raise
+
+    def _ran_beside(self, end: RunEnded) -> dict:
+        """The ops of the tick of ``end`` that the pool ran beside the ending step, each mapped to
+        what it did as a call: nothing, or raise its own failure (an FmuError, or RunEnded for
+        another FMU ending there). The ops after a task's failure did not run and are not named."""
+        if self.parallel is None:
+            return {}
+        sch, tasks = self.schedule, self.tasks
+        j = int(np.searchsorted(sch.offsets, end.tick % sch.period))
+        if not self.parallel_offset[j]:
+            return {}
+        ran: dict = {}
+        for k in range(int(tasks.task_start[j]), int(tasks.task_start[j + 1])):
+            failed = int(self.failed_op[k])
+            for o in tasks.task_ops[tasks.task_op_start[k] : tasks.task_op_start[k + 1]]:
+                if 0 <= failed < o:
+                    break
+                ran[int(o)] = self._failure(k) if o == failed else _nothing
+        ran.pop(end.op, None)
+        return ran
+
+    def _failure(self, k: int):
+        state = self.task_state[k]
+        return lambda: self._raise_for(state, int(state.status))
+
+    def _raise_for(self, st: CosimState, status: int) -> None:
+        """The error of the failure ``st`` describes (see ``_raise``)."""
         i, t = int(st.instance), self.system.time_at(int(st.tick))
         if i < 0:
             raise RuntimeError(
@@ -614,3 +736,7 @@ class NativeLoop:
             li.fail(self.gets[st.group].function_name, t, status)
         group = self.samplers[st.sampler].groups[st.group]
         li.fail(f"fmi2Get{group.type} (sampling)", t, status)
+
+
+def _nothing() -> None:
+    """What an op that ran without failing does when its outcome is asked for again."""

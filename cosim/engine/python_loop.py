@@ -221,11 +221,12 @@ class PythonLoop:
         that step as the loop runs them but the steps and sets of an instance that ended (an FMU
         that ended takes neither; its outputs stay readable), then the samples due up to that tick.
         Both engines end here, so that they stay one run. Returns who ended it and when (the
-        earliest end, when another instance ends on the way)."""
+        earliest end, when another instance ends on the way). An op the compiled loop's pool ran
+        beside the ending step (``end.ran``) is not run again: what it did is repeated instead."""
         sch, st = self.schedule, self.state
         done, first = {end.instance}, end
         end_tick = self._last_tick_at(end.time, end.tick)
-        k, o_from = end.tick, end.op + 1
+        k, o_from, ran = end.tick, end.op + 1, end.ran
         while k < end_tick:
             j = int(np.searchsorted(sch.offsets, k % sch.period))
             if j < len(sch.offsets) and int(sch.offsets[j]) == k % sch.period:
@@ -238,12 +239,12 @@ class PythonLoop:
                     if i in done and code != GET:
                         continue
                     try:
-                        self._run_op(code, i, o, k)
+                        ran[o]() if o in ran else self._run_op(code, i, o, k)
                     except RunEnded as other:
                         done.add(i)
                         first = other if other.time < first.time else first
                         end_tick = min(end_tick, self._last_tick_at(other.time, k))
-            k, o_from = k + 1, 0
+            k, o_from, ran = k + 1, 0, {}
         st.tick = end_tick
         self.sampling.take_until(end_tick)
         return Ending(self.state.instances[first.instance].name, first.time)

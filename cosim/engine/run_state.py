@@ -24,11 +24,14 @@ from .transfers import Transfers
 
 class RunEnded(Exception):  # noqa: N818 - not an error: the FMU's own end of the run
     """An instance ended the simulation (FMI 2.0 fmi2Discard with fmi2Terminated, FMI 3.0
-    terminateSimulation) at ``time``, in its step at ``tick``, op ``op`` of the op table."""
+    terminateSimulation) at ``time``, in its step at ``tick``, op ``op`` of the op table. ``ran``:
+    the other ops of that tick the compiled loop's pool already ran (independent tasks), each mapped
+    to a call that does again what it did (nothing, or raise its own failure); empty serially."""
 
     def __init__(self, instance: int, tick: int, op: int, time: float):
         super().__init__(f"instance {instance} ended the simulation at t = {time:.9g} s")
         self.instance, self.tick, self.op, self.time = instance, tick, op, time
+        self.ran: dict = {}
 
 
 @dataclass(frozen=True)

@@ -132,6 +132,9 @@ class Instance:
 
     fmi_version: str
     start_time: float = 0.0  # s, the run's (set by setup_and_enter_initialization)
+    # whether its DoStep is Python code (the master's Model Exchange integration, a clock
+    # scheduler): the compiled loop's pool then steps it on the calling thread
+    steps_in_python: bool = False
 
     def log_text(self) -> list[str]:
         return [str(line) for line in self.log]

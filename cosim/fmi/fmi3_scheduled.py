@@ -178,6 +178,7 @@ class ScheduledInstance(Instance3):
     ``DoStep`` (``fn`` and ``raw.fmi2DoStep``) the Scheduler's step."""
 
     instantiate_function = "fmi3InstantiateScheduledExecution"
+    steps_in_python = True
 
     def __init__(
         self, name: str, unzip_dir: str, md, *args, clock_triggers: dict[str, Sequence[float]] | None = None, **kw

@@ -185,6 +185,8 @@ class ModelExchange:
     """The master's DoStep for a Model Exchange instance (see the module doc), mixed into the FMI
     2.0 and 3.0 instance classes below; their ``check``/``fail`` report a failed call."""
 
+    steps_in_python = True
+
     def _start_model_exchange(self, settings: SolverSettings, calls: Calls, needs_completed_step: bool) -> None:
         self.settings, self.calls, self.needs_completed_step = settings, calls, needs_completed_step
         self.solver: Cvode | None = None

@@ -208,3 +208,54 @@ def schedule_for(system) -> Schedule:
         has_outputs={c.src for c in system.connections},
         late_get=late_publishers(steps, edges),
     )
+
+
+@dataclass(frozen=True)
+class Tasks:
+    """The independent tasks of every offset of a Schedule (``independent_tasks``), as CSR arrays:
+    the tasks at offset ``offsets[j]`` are ``task_start[j] .. task_start[j+1]``, task k the op indices
+    ``task_ops[task_op_start[k] : task_op_start[k+1]]`` in table order."""
+
+    task_start: np.ndarray  # int64, len(offsets) + 1
+    task_op_start: np.ndarray  # int64, tasks + 1
+    task_ops: np.ndarray  # int64 op indices
+    task_instances: tuple  # per task: the instance indices it steps (a frozenset)
+
+
+def independent_tasks(schedule: Schedule, edges: set[tuple[int, int]]) -> Tasks:
+    """The ops of each offset split into tasks that may run at once: the connected parts of the
+    instances active there (those with an op) under the connections between them (``edges``: pairs of
+    instance indices, either direction). Instances of different parts exchange no value at that tick:
+    a connection to an instance that is not at a communication point there carries what that one
+    published before, so the order between the parts does not matter, and running them at once gives
+    what the serial loop gives. Each part keeps its ops in table order (Gauss-Seidel within it)."""
+    neighbours: dict[int, set[int]] = {}
+    for a, b in edges:
+        neighbours.setdefault(a, set()).add(b)
+        neighbours.setdefault(b, set()).add(a)
+    task_start, task_op_start, task_ops, task_instances = [0], [0], [], []
+    for j in range(len(schedule.offsets)):
+        ops = range(int(schedule.op_start[j]), int(schedule.op_start[j + 1]))
+        active = {int(schedule.ops[o, 1]) for o in ops}
+        part_of: dict[int, int] = {}
+        for i in sorted(active):
+            if i in part_of:
+                continue
+            stack, part_of[i] = [i], i
+            while stack:
+                for m in neighbours.get(stack.pop(), ()):
+                    if m in active and m not in part_of:
+                        part_of[m] = i
+                        stack.append(m)
+        parts = sorted(set(part_of.values()))
+        for p in parts:
+            task_ops += [o for o in ops if part_of[int(schedule.ops[o, 1])] == p]
+            task_op_start.append(len(task_ops))
+            task_instances.append(frozenset(i for i, q in part_of.items() if q == p))
+        task_start.append(task_start[-1] + len(parts))
+    return Tasks(
+        task_start=np.array(task_start, dtype=np.int64),
+        task_op_start=np.array(task_op_start, dtype=np.int64),
+        task_ops=np.array(task_ops, dtype=np.int64),
+        task_instances=tuple(task_instances),
+    )

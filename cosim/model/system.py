@@ -34,6 +34,10 @@ everything a run needs and nothing about how a particular tool runs it::
     [checkpoint]              # optional: save the run's state every interval (cosim/engine/checkpoint.py)
     interval = 1.0            # s of simulated time, a whole multiple of base_tick
 
+    [run]                     # optional: how the master runs it (the results are the same)
+    threads = 2               # native threads of the compiled loop (default 1): the instances that
+                              # exchange no values at a tick step at once (cosim/engine/native_loop.py)
+
 Every problem found is collected into one SystemFileError that lists them all, each naming the file,
 the field and the offending value, so a user fixes a file in one pass.
 """
@@ -90,6 +94,7 @@ TOP_KEYS = {
     "connection",
     "record",
     "checkpoint",
+    "run",
 }
 INSTANCE_KEYS = {
     "name",
@@ -216,6 +221,7 @@ class System:
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
+    threads: int = 1  # [run] threads: workers of the compiled loop's pool (1: serial)
 
     @property
     def stop_time(self) -> float:
@@ -720,6 +726,24 @@ def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
     return chk.ticks("checkpoint field 'interval'", spec["interval"], base_tick)
 
 
+MAX_THREADS = 64  # the compiled loop's pool at most (cosim_loop.h's COSIM_MAX_WORKERS)
+
+
+def _load_run(raw: dict, chk: _Checker) -> int:
+    """[run] threads: a whole number 1 .. MAX_THREADS (1 when not given)."""
+    spec = raw.get("run", {})
+    if not isinstance(spec, dict):
+        chk.error("field 'run'", f"{spec!r} is not a table [run] (allowed: threads)")
+        return 1
+    for key in sorted(set(spec) - {"threads"}):
+        chk.error(f"run field {key!r}", "unknown field (allowed: threads)")
+    threads = spec.get("threads", 1)
+    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
+        chk.error("run field 'threads'", f"{threads!r} is not a whole number of threads from 1 to {MAX_THREADS}")
+        return 1
+    return threads
+
+
 def _check_order(raw: dict, instances: dict, chk: _Checker):
     order = raw.get("order")
     if order is None:
@@ -733,8 +757,8 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
-    (values),
+    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval,
+    threads (values),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
     isolate [instance or "*"]."""
@@ -747,6 +771,10 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
         raw.setdefault("record", {})["interval"] = overrides["record_interval"]
     if overrides.get("checkpoint_interval") is not None:
         raw.setdefault("checkpoint", {})["interval"] = overrides["checkpoint_interval"]
+    if overrides.get("threads") is not None:
+        run = raw.setdefault("run", {})
+        if isinstance(run, dict):  # else refused as the file's [run] is
+            run["threads"] = overrides["threads"]
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -895,6 +923,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
+    threads = _load_run(raw, chk)
 
     start_time = _start_time(raw, instances, chk)
     stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
@@ -925,6 +954,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         order=order,
         checkpoint_ticks=checkpoint_ticks,
         start_time=start_time,
+        threads=threads,
     )
 
 

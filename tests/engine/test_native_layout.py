@@ -18,6 +18,7 @@ from helpers import ROOT, require_built
 
 NATIVE_SOURCES = ROOT / "cosim" / "engine" / "native"
 HEADER = NATIVE_SOURCES / "cosim_loop.h"
+SOURCES = ("cosim_loop.c", "csv_text.c", "cosim_pool.c")  # the library's (cosim/engine/native/CMakeLists.txt)
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +76,7 @@ def compile_library(out_dir, swap: tuple[str, str] | None):
     """libcosimloop.so from the checkout's sources, with two fields of CosimTransfer swapped in its
     copy of cosim_loop.h when asked (cosim_loop.c includes the header beside it)."""
     out_dir.mkdir()
-    for source in ("cosim_loop.c", "csv_text.c"):
+    for source in SOURCES:
         (out_dir / source).write_text((NATIVE_SOURCES / source).read_text())
     lines = HEADER.read_text().splitlines(keepends=True)
     if swap is not None:
@@ -83,8 +84,8 @@ def compile_library(out_dir, swap: tuple[str, str] | None):
         lines[i], lines[j] = lines[j], lines[i]
     (out_dir / "cosim_loop.h").write_text("".join(lines))
     library = out_dir / "libcosimloop.so"
-    sources = [str(out_dir / "cosim_loop.c"), str(out_dir / "csv_text.c")]
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-o", str(library), *sources, "-lm"], check=True)
+    sources = [str(out_dir / source) for source in SOURCES]
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-pthread", "-o", str(library), *sources, "-lm"], check=True)
     return library
 
 

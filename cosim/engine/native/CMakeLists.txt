@@ -1,7 +1,9 @@
 # The master's compiled inner loop and signals.csv's text: build/lib/libcosimloop.so, loaded by
 # cosim/engine/native_loop.py with ctypes.
-add_library(cosimloop SHARED ${CMAKE_CURRENT_SOURCE_DIR}/cosim_loop.c ${CMAKE_CURRENT_SOURCE_DIR}/csv_text.c)
+add_library(cosimloop SHARED ${CMAKE_CURRENT_SOURCE_DIR}/cosim_loop.c ${CMAKE_CURRENT_SOURCE_DIR}/csv_text.c
+                             ${CMAKE_CURRENT_SOURCE_DIR}/cosim_pool.c)
 # no fused multiply-add: the extrapolation must round as numpy does in the Python loop
 target_compile_options(cosimloop PRIVATE -fvisibility=default -ffp-contract=off)
-target_link_libraries(cosimloop PRIVATE m)
+find_package(Threads REQUIRED)
+target_link_libraries(cosimloop PRIVATE m Threads::Threads)
 set_target_properties(cosimloop PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)

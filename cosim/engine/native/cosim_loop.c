@@ -332,32 +332,75 @@ static int room_for_period(const CosimLoop *L, int64_t base) {
     return 1;
 }
 
-/* The ops at one tick; returns the failing status or 0. */
+/* Op o of the table at tick `tick` (time t); returns the failing status or 0. The one step of an
+ * instance, whether the tick runs serially or its independent tasks run on the pool. */
+static int run_op(const CosimLoop *L, CosimState *s, int64_t o, int64_t tick, double t, int64_t level) {
+    const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
+    int status = 0;
+    switch (code) {
+    case COSIM_STEP:
+        status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
+        if (status > 1) return fail(s, status, code, i, -1, tick);
+        break;
+    case COSIM_SET:
+        if (L->history && L->history->n_bonds) exchange_power(L, i, tick);
+        for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++) {
+            status = L->history ? set_with_history(L, &L->sets[g], o, level) : set_group(&L->sets[g]);
+            if (status > 1) return fail(s, status, code, i, g, tick);
+        }
+        break;
+    case COSIM_GET:
+        if (L->history) shift_history(L, i, tick);
+        for (int64_t g = L->get_start[i]; g < L->get_start[i + 1]; g++)
+            if ((status = get_group(&L->gets[g])) > 1) return fail(s, status, code, i, g, tick);
+        break;
+    default: return fail(s, 3, code, i, -1, tick); /* a corrupt table: refuse rather than guess */
+    }
+    return 0;
+}
+
+/* One tick of the parallel loop: what each worker runs (cosim_pool_job_fn). */
+typedef struct {
+    const CosimLoop *L;
+    int64_t j, tick, level;
+    double t;
+} TickJob;
+
+/* Worker w's tasks at the tick, each to its end or its first failure (tasks are independent). */
+static void run_worker_tasks(void *arg, int32_t w) {
+    const TickJob *job = arg;
+    const CosimLoop *L = job->L;
+    const CosimParallel *P = L->parallel;
+    for (int64_t k = P->task_start[job->j]; k < P->task_start[job->j + 1]; k++) {
+        CosimState *s = &P->task_state[k];
+        if (P->task_worker[k] != w) continue;
+        *s = (CosimState){.status = 0, .op = -1, .instance = -1, .group = -1, .sampler = -1};
+        P->failed_op[k] = -1;
+        for (int64_t x = P->task_op_start[k]; x < P->task_op_start[k + 1]; x++)
+            if (run_op(L, s, P->task_ops[x], job->tick, job->t, job->level)) {
+                P->failed_op[k] = P->task_ops[x];
+                break;
+            }
+    }
+}
+
+/* The ops at one tick; returns the failing status or 0. An offset of independent tasks runs them on
+ * the pool and reports the failure of the lowest op index, the one the serial loop meets first. */
 static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, int64_t level) {
     const double t = L->start_time + (double)tick * L->dt;
-    for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++) {
-        const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
-        int status = 0;
-        switch (code) {
-        case COSIM_STEP:
-            status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
-            if (status > 1) return fail(s, status, code, i, -1, tick);
-            break;
-        case COSIM_SET:
-            if (L->history && L->history->n_bonds) exchange_power(L, i, tick);
-            for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++) {
-                status = L->history ? set_with_history(L, &L->sets[g], o, level) : set_group(&L->sets[g]);
-                if (status > 1) return fail(s, status, code, i, g, tick);
-            }
-            break;
-        case COSIM_GET:
-            if (L->history) shift_history(L, i, tick);
-            for (int64_t g = L->get_start[i]; g < L->get_start[i + 1]; g++)
-                if ((status = get_group(&L->gets[g])) > 1) return fail(s, status, code, i, g, tick);
-            break;
-        default: return fail(s, 3, code, i, -1, tick); /* a corrupt table: refuse rather than guess */
-        }
+    const CosimParallel *P = L->parallel;
+    if (P && P->parallel_offset[j]) {
+        const TickJob job = {L, j, tick, level, t};
+        int64_t first = -1;
+        cosim_pool_run(P->pool, run_worker_tasks, (void *)&job);
+        for (int64_t k = P->task_start[j]; k < P->task_start[j + 1]; k++)
+            if (P->failed_op[k] >= 0 && (first < 0 || P->failed_op[k] < P->failed_op[first])) first = k;
+        if (first < 0) return 0;
+        *s = P->task_state[first];
+        return s->status;
     }
+    for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++)
+        if (run_op(L, s, o, tick, t, level)) return s->status;
     return 0;
 }
 
@@ -371,6 +414,7 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
 #define SAMPLER(f)  LAYOUT_FIELD(CosimSampler, f)
 #define LOOP(f)     LAYOUT_FIELD(CosimLoop, f)
 #define STATE(f)    LAYOUT_FIELD(CosimState, f)
+#define PARALLEL(f) LAYOUT_FIELD(CosimParallel, f)
 
 static const CosimFieldLayout LAYOUT[] = {
     LAYOUT_STRUCT(CosimTransfer),
@@ -445,6 +489,16 @@ static const CosimFieldLayout LAYOUT[] = {
     LOOP(n_samplers),
     LOOP(history),
     LOOP(start_time),
+    LOOP(parallel),
+    LAYOUT_STRUCT(CosimParallel),
+    PARALLEL(pool),
+    PARALLEL(task_start),
+    PARALLEL(task_op_start),
+    PARALLEL(task_ops),
+    PARALLEL(task_worker),
+    PARALLEL(parallel_offset),
+    PARALLEL(task_state),
+    PARALLEL(failed_op),
     LAYOUT_STRUCT(CosimState),
     STATE(tick),
     STATE(status),

@@ -149,6 +149,48 @@ typedef struct {
     int64_t filled; /* rows of the chunk taken; advanced by the loop, emptied by the caller */
 } CosimSampler;
 
+/* Where a run stopped. */
+typedef struct {
+    int64_t tick;     /* next tick to run (== stop when done), or the failing tick */
+    int32_t status;   /* 0 running/done; else the failing fmi2Status / fmi3Status */
+    int32_t op;       /* the failing opcode, or COSIM_SAMPLE */
+    int32_t instance; /* the failing instance (-1 for none) */
+    int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
+    int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
+    int32_t ended;    /* 1: the failing STEP is an FMI 3.0 FMU ending the simulation (terminateSimulation),
+                         reported as FMI 2.0 reports it, status fmi2Discard */
+    double end_time;  /* ended: the FMU's lastSuccessfulTime */
+} CosimState;
+
+/* A small persistent pool of native threads (cosim_pool.c) for stepping independent instances at
+ * once: cosim_pool_run wakes every worker for one job and returns when each has done its share. */
+typedef struct CosimPool CosimPool;
+typedef void (*cosim_pool_job_fn)(void *job, int32_t worker);
+enum { COSIM_MAX_WORKERS = 64 };
+/* A pool of `workers` workers: the calling thread (worker 0) and workers - 1 threads; NULL when a
+ * thread could not be started. */
+CosimPool *cosim_pool_create(int32_t workers);
+/* fn(job, w) on every worker w, 0 on the calling thread, the others on their threads; returns when
+ * every call has returned (their writes then visible to the caller). */
+void cosim_pool_run(CosimPool *pool, cosim_pool_job_fn fn, void *job);
+void cosim_pool_free(CosimPool *pool);
+
+/* Parallel stepping (cosim/model/schedule.py's independent_tasks): the ops at offset j that go in
+ * parallel are the tasks task_start[j] .. task_start[j+1], task k the ops task_ops[task_op_start[k]
+ * .. task_op_start[k+1]) (op indices, in table order: the instances of one task exchange values at
+ * that tick; instances of different tasks do not), run by worker task_worker[k]. An offset with
+ * parallel_offset[j] == 0 runs serially. Each task's outcome goes to its task_state[k] (status 0 or
+ * the failure, as CosimState) and failed_op[k] (the failing op's index): the run reports the failure
+ * with the lowest op index, the one the serial loop would have met first, and the master reads the
+ * others (ops of other tasks ran to their end or their own failure). */
+typedef struct {
+    CosimPool *pool;
+    const int64_t *task_start, *task_op_start, *task_ops;
+    const int32_t *task_worker, *parallel_offset;
+    CosimState *task_state;
+    int64_t *failed_op;
+} CosimParallel;
+
 typedef struct {
     /* schedule */
     double dt; /* base tick [s] */
@@ -170,20 +212,9 @@ typedef struct {
     /* NULL: zero-order hold, no defect estimate (the plain gather) */
     CosimHistory *history;
     double start_time; /* s: tick k is at start_time + k * dt */
+    /* NULL: every tick serially */
+    const CosimParallel *parallel;
 } CosimLoop;
-
-/* Where a run stopped. */
-typedef struct {
-    int64_t tick;     /* next tick to run (== stop when done), or the failing tick */
-    int32_t status;   /* 0 running/done; else the failing fmi2Status / fmi3Status */
-    int32_t op;       /* the failing opcode, or COSIM_SAMPLE */
-    int32_t instance; /* the failing instance (-1 for none) */
-    int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
-    int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
-    int32_t ended;    /* 1: the failing STEP is an FMI 3.0 FMU ending the simulation (terminateSimulation),
-                         reported as FMI 2.0 reports it, status fmi2Discard */
-    double end_time;  /* ended: the FMU's lastSuccessfulTime */
-} CosimState;
 
 /* Run the periods [c0, c1) (period = ticks of one repetition of the op table), stopping early at
  * stop_ticks, at the first failure, or at a period boundary once max_wall seconds of wall time
@@ -199,7 +230,7 @@ typedef struct {
     int64_t offset, size;
 } CosimFieldLayout;
 
-/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimLoop and CosimState
+/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimState, CosimParallel and CosimLoop
  * as this library was compiled, *count rows: the Python binding compares its ctypes mirror with it
  * field by field when it loads the library. A field added to one of those structs gets its row in
  * cosim_loop.c's table (tests/engine/test_native_layout.py checks that every field above has one). */
