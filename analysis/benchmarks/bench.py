@@ -20,7 +20,12 @@ initialization, no writing); the master's whole run() is reported beside it. Eac
 repeated (``--repeat``, interleaved), the minimum is used for the ratios and the median shown.
 Per-step cost is the loop time divided by the number of doStep calls (all instances).
 
-Also: the co-simulation's error against the monolithic reference (analysis/monolithic), the cost
+Also: the same system with its FMI 3.0 FMUs over its FMI 2.0 ones (the loop, interleaved); the
+scaling scenario, fleets of N = 1, 4, 16, 64 independent draw_m arms in one system
+(analysis/benchmarks/fleet.py): the cost per instance-step for each N on one pinned CPU, and 16
+arms on 2 threads of the compiled loop ([run] threads) against 1, beside the machine's measured
+two-process capacity and load average (on 2 shared cores the ratio cannot exceed what the
+machine gives two processes); the co-simulation's error against the monolithic reference (analysis/monolithic), the cost
 at 5, 20 and 80 s simulated (linearity; past the end of the motion the supervisor holds the end
 pose), a 64-run parameter sweep on 2 Dask workers against 1 (cosim/mrobot/sweep.py), and the main job
 end to end, ``python cosim/run.py draw_m`` with every artefact, beside its co-simulation time
@@ -52,7 +57,7 @@ if str(ROOT) not in sys.path:
 
 import numpy as np  # noqa: E402
 
-from analysis.benchmarks import end_to_end  # noqa: E402
+from analysis.benchmarks import end_to_end, fleet  # noqa: E402
 from cosim.engine.master import Master  # noqa: E402
 from cosim.model.system import load_named_system  # noqa: E402
 from cosim.results.folder import ResultsFolder, results_for  # noqa: E402
@@ -65,6 +70,9 @@ TARGETS = {
     "sweep_speedup_min": 1.7,
     "joint_error_max_rad": 1e-5,
     "stream_over_memory_max": 1.10,
+    "fmi3_over_fmi2_max": 1.05,
+    "scaling_flat_max": 1.2,
+    "threads_speedup_min": 1.7,
 }
 # how a master child records: nothing written (the default), in memory then signals.csv, or streamed
 RECORDINGS = ("none", "memory", "stream")
@@ -116,6 +124,7 @@ def child_master(system, engine: str, recording: str = "none", workdir: Path | N
         "rows": len(result.time),
         "digest": digest(result.table),
         "engine": m.engine_used,
+        "threads": result.summary["threads"],
     }
 
 
@@ -135,7 +144,8 @@ def child_libcosim(system, workdir: Path) -> dict:
 
 
 def _child_main(args) -> int:
-    system = load_named_system(args.system, {"stop_time": args.stop_time, "isolate": ["*"] if args.isolate else []})
+    overrides = {"stop_time": args.stop_time, "isolate": ["*"] if args.isolate else [], "threads": args.threads}
+    system = load_named_system(args.system, overrides)
     with tempfile.TemporaryDirectory() as tmp:
         out = (
             child_master(system, args.engine, args.recording, Path(tmp))
@@ -154,6 +164,7 @@ def _spawn(
     engine: str = "auto",
     recording: str = "none",
     isolate: bool = False,
+    threads: int = 1,
 ) -> dict:
     cmd = [
         sys.executable,
@@ -169,6 +180,8 @@ def _spawn(
         engine,
         "--recording",
         recording,
+        "--threads",
+        str(threads),
     ] + (["--isolate"] * isolate)
     if cpu is not None:
         cmd = ["taskset", "-c", str(cpu)] + cmd
@@ -279,6 +292,77 @@ def recording_and_isolation(system_name: str, stop_time: float, cpu: int | None,
     res["same_results"] = len(set(digests.values())) == 1
     res["simulated_s"] = stop_time
     return res
+
+
+def fmi3_over_fmi2(system_name: str, stop_time: float, cpu: int | None, repeat: int, log=print) -> dict:
+    """The same system with its FMI 3.0 FMUs (fmus/fmi3/) against its FMI 2.0 ones, interleaved:
+    the compiled loop's cost of FMI 3.0's calls (whole array variables) over FMI 2.0's."""
+    samples: dict = {2: [], 3: []}
+    digests: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {v: fleet.fleet_system(1, Path(tmp) / f"fmi{v}", base=system_name, fmi_version=v) for v in (2, 3)}
+        for r in range(repeat):
+            for v, path in paths.items():
+                out = _spawn("master", str(path), stop_time, cpu)
+                samples[v].append(out["loop_wall_s"])
+                digests[v] = out["digest"]
+            log(f"  round {r + 1}/{repeat}: FMI 2.0 {samples[2][-1]:.4f} s, FMI 3.0 {samples[3][-1]:.4f} s")
+    res = {f"fmi{v}": _stats(x) for v, x in samples.items()}
+    res["fmi3_over_fmi2"] = min(samples[3]) / min(samples[2])
+    res["fmi3_over_fmi2_median"] = statistics.median(samples[3]) / statistics.median(samples[2])
+    res["same_results"] = digests[2] == digests[3]
+    res["simulated_s"] = stop_time
+    return res
+
+
+def scaling(
+    counts: list[int], stop_time: float, cpu: int | None, repeat: int, threads_at: int = 16, log=print
+) -> dict:
+    """N independent draw_m arms in one system (analysis/benchmarks/fleet.py): the cost per
+    instance-step for each N, serially on one pinned CPU (flat in N: no cost grows with the system
+    but its work), and the fleet of ``threads_at`` arms on 2 threads against 1 (unpinned, as the
+    sweep's workers are), beside the machine's measured two-process capacity and load average."""
+    out: dict = {"simulated_s": stop_time, "load_average_before": os.getloadavg()[0], "fleets": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = {n: fleet.fleet_system(n, Path(tmp), stop_time=stop_time) for n in counts}
+        walls: dict = {n: [] for n in counts}
+        for _ in range(repeat):  # interleaved, so a slow phase of the machine hits every N
+            for n, path in paths.items():
+                walls[n].append(_spawn("master", str(path), stop_time, cpu)["loop_wall_s"])
+        for n, path in paths.items():
+            calls = doStep_calls(load_named_system(str(path)))
+            per = 1e9 * min(walls[n]) / calls
+            out["fleets"][n] = {"loop_wall_s": _stats(walls[n]), "doStep_calls": calls, "ns_per_instance_step": per}
+            log(f"  {n:3d} arm(s): loop {min(walls[n]):.4f} s, {per:.1f} ns per instance-step")
+        base = out["fleets"][counts[0]]["ns_per_instance_step"]
+        out["largest_over_smallest"] = out["fleets"][counts[-1]]["ns_per_instance_step"] / base
+        path = fleet.fleet_system(threads_at, Path(tmp), stop_time=stop_time)
+        samples: dict = {1: [], 2: []}
+        digests: dict = {}
+        for _ in range(repeat):
+            for threads in (1, 2):
+                run = _spawn("master", str(path), stop_time, None, threads=threads)
+                samples[threads].append(run["loop_wall_s"])
+                digests[threads] = run["digest"]
+                pool = run["threads"]
+        out["threads"] = {
+            "share_on_pool": pool["periods_on_pool"] / max(1, pool["periods"]),
+            "arms": threads_at,
+            "one_thread_s": _stats(samples[1]),
+            "two_threads_s": _stats(samples[2]),
+            "speedup_2_over_1": min(samples[1]) / min(samples[2]),
+            "same_results": digests[1] == digests[2],
+            "machine": parallel_capacity(log),
+            "load_average_after": os.getloadavg()[0],
+        }
+    t = out["threads"]
+    log(
+        f"  {threads_at} arms on 2 threads: {t['speedup_2_over_1']:.2f}x one thread, "
+        f"{100 * t['share_on_pool']:.0f} % of the periods on the pool (results equal: "
+        f"{t['same_results']}; this machine's 2-process capacity now {t['machine']['capacity_2_over_1']:.2f}x, "
+        f"load average {t['load_average_after']:.2f})"
+    )
+    return out
 
 
 def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
@@ -416,6 +500,20 @@ def verdicts(res: dict) -> dict:
             x,
             x >= TARGETS["sweep_speedup_min"],
         )
+    if "fmi3" in res:
+        x = res["fmi3"]["fmi3_over_fmi2"]
+        v["FMI 3.0 loop <= 1.05 x FMI 2.0 loop"] = (x, x <= TARGETS["fmi3_over_fmi2_max"])
+    if "scaling" in res:
+        sc = res["scaling"]
+        counts = list(sc["fleets"])
+        x = sc["largest_over_smallest"]
+        v[f"cost per instance-step, {counts[-1]} arms <= 1.2 x {counts[0]} arm"] = (x, x <= TARGETS["scaling_flat_max"])
+        t = sc["threads"]
+        cap = t["machine"]["capacity_2_over_1"]
+        v[
+            f"{t['arms']} arms on 2 threads >= 1.7 x 1 thread (this machine's 2-process capacity now: {cap:.2f}x, "
+            f"load average {t['load_average_after']:.2f})"
+        ] = (t["speedup_2_over_1"], t["speedup_2_over_1"] >= TARGETS["threads_speedup_min"])
     if "recording" in res:
         x = res["recording"]["stream_over_memory"]["loop_wall_s"]
         v["streaming to disk <= 1.10 x recording in memory (loop)"] = (x, x <= TARGETS["stream_over_memory_max"])
@@ -484,6 +582,24 @@ def print_report(res: dict) -> None:
         ):
             print(f"  {label}: loop {rec[key]['loop_wall_s']:.3f}, whole run {rec[key]['with_writing_wall_s']:.3f}")
         print(f"  (the four variants' results equal bit for bit: {rec['same_results']})")
+    if "fmi3" in res:
+        f = res["fmi3"]
+        print(
+            f"{b['system']} with FMI 3.0 FMUs over FMI 2.0, {f['simulated_s']:g} s simulated: loop "
+            f"{f['fmi3_over_fmi2']:.3f} (min over min), {f['fmi3_over_fmi2_median']:.3f} (median over median); "
+            f"results equal bit for bit: {f['same_results']}"
+        )
+    if "scaling" in res:
+        sc = res["scaling"]
+        print(f"N independent arms, {sc['simulated_s']:g} s simulated, one pinned CPU:")
+        for n, f in sc["fleets"].items():
+            print(f"  {n:3d}: {f['ns_per_instance_step']:.1f} ns per instance-step ({f['loop_wall_s']['min']:.4f} s)")
+        t = sc["threads"]
+        print(
+            f"  {t['arms']} arms, 2 threads over 1: {t['speedup_2_over_1']:.2f}x (2-process capacity "
+            f"{t['machine']['capacity_2_over_1']:.2f}x, load average {t['load_average_after']:.2f}); "
+            f"results equal bit for bit: {t['same_results']}"
+        )
     print("targets:")
     for k, v in res["verdicts"].items():
         print(f"  {'met   ' if v['met'] else 'MISSED'} {k}: {v['value']:.4g}")
@@ -519,11 +635,22 @@ def main(argv=None) -> int:
         help="simulated time of the recording and isolation comparison (default 30 s: a loop long "
         "enough to time the streaming's share)",
     )
+    ap.add_argument("--no-fmi3", action="store_true", help="skip FMI 3.0 against FMI 2.0 on the system")
+    ap.add_argument(
+        "--scaling",
+        type=int,
+        nargs="*",
+        default=[1, 4, 16, 64],
+        metavar="N",
+        help="fleets of N independent draw_m arms for the scaling check, the 2-thread one at 16 (none: skip)",
+    )
+    ap.add_argument("--scaling-stop-time", type=float, default=4.0, metavar="T", help="simulated time of the fleets")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "bench.json")
     ap.add_argument("--child", choices=["master", "libcosim"], help=argparse.SUPPRESS)
     ap.add_argument("--engine", default="auto", help=argparse.SUPPRESS)
     ap.add_argument("--recording", choices=RECORDINGS, default="none", help=argparse.SUPPRESS)
     ap.add_argument("--isolate", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         return _child_main(args)
@@ -538,6 +665,13 @@ def main(argv=None) -> int:
     if not args.no_accuracy:
         print("accuracy against the monolithic reference")
         res["accuracy"] = accuracy(args.system)
+    if not args.no_fmi3:
+        print("FMI 3.0 against FMI 2.0 (the same models)")
+        res["fmi3"] = fmi3_over_fmi2(args.system, system.stop_time, cpu, max(args.repeat, 5))
+    if args.scaling:
+        print("scaling: N independent arms, serially; 16 on 2 threads against 1")
+        threads_at = 16 if 16 in args.scaling else args.scaling[-1]
+        res["scaling"] = scaling(args.scaling, args.scaling_stop_time, cpu, args.repeat, threads_at)
     if args.linearity:
         print("linearity")
         res["linearity"] = linearity(args.system, args.linearity, cpu, args.repeat)

@@ -341,6 +341,8 @@ class Master:
             "steps": {n: sys_.step_size(n) for n in self.schedule.names},
             "order": list(self.schedule.names),
             "engine": self.engine_used,  # "native" (the compiled loop) or "python"
+            # the compiled loop's pool: threads asked for, and the periods it stepped on them
+            "threads": {"requested": sys_.threads, **(getattr(self._loop, "threads_summary", lambda: None)() or {})},
             "model_exchange": {
                 li.name: li.integration_summary()
                 for li in (st.instances if st is not None else [])

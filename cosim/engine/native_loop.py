@@ -30,6 +30,7 @@ say what to compute, and both loops compute it with the same operations in the s
 from __future__ import annotations
 
 import ctypes
+import time
 import weakref
 from ctypes import POINTER, Structure, c_char_p, c_double, c_int32, c_int64, c_void_p
 
@@ -358,6 +359,37 @@ def assign_workers(tasks: Tasks, workers: int, on_caller: set[int]) -> tuple[np.
     return worker, parallel
 
 
+class PoolOrSerial:
+    """Whether the next call of the loop steps on the pool or serially: the faster of the two on
+    this run, measured as it goes. The results are the same either way, so only the wall time
+    decides; and it depends on what the pool's wake-up costs against the work of a tick, which on
+    a machine whose cores other processes hold can grow from microseconds to a scheduler's time
+    slice. So every PROBE_EVERY calls (the first two included) one runs on the pool and one
+    serially, each measured per period, and the calls between take the faster."""
+
+    PROBE_EVERY = 32
+
+    def __init__(self):
+        self.per_period: dict[bool, float] = {}  # on the pool? -> s of wall time per period, last measured
+        self.calls = 0
+        self.pool_periods = self.periods = 0
+
+    def on_pool(self) -> bool:
+        k, self.calls = self.calls % self.PROBE_EVERY, self.calls + 1
+        if k < 2:
+            return k == 0
+        return self.per_period.get(True, 0.0) <= self.per_period.get(False, 0.0)
+
+    def took(self, on_pool: bool, periods: int, wall: float) -> None:
+        if periods > 0:
+            self.per_period[on_pool] = wall / periods
+            self.periods += periods
+            self.pool_periods += periods * on_pool
+
+    def summary(self) -> dict:
+        return {"periods_on_pool": self.pool_periods, "periods": self.periods}
+
+
 class NativeLoop:
     """The C loop's view of one run's RunState; keeps every array it points to alive. Runs like
     cosim.engine.python_loop.PythonLoop: ``run_periods(c0, c1, max_wall)``, the tick reached the
@@ -440,7 +472,7 @@ class NativeLoop:
         )
         self.state = CosimState()
         self.fn = library().cosim_run_periods
-        self.parallel, self.tasks = None, None
+        self.parallel, self.tasks, self.mode = None, None, PoolOrSerial()
         if threads > 1:
             self._parallel(threads)
 
@@ -478,13 +510,16 @@ class NativeLoop:
                 self.failed_op.ctypes.data,
             )
         )
-        self.loop.parallel = ctypes.addressof(self.parallel)
 
     def close(self) -> None:
         """Stop the pool's threads (the loop runs serially from then on)."""
         if self.parallel is not None:
             self.loop.parallel, self.parallel = None, None
             self._free_pool()
+
+    def threads_summary(self) -> dict | None:
+        """How the run used its threads (the periods stepped on the pool), or None without a pool."""
+        return self.mode.summary() if self.tasks is not None else None
 
     def _hold(self, a):
         self._keep.append(a)
@@ -666,8 +701,13 @@ class NativeLoop:
             cs.next_tick, cs.filled = s.next_tick, s.filled
         for translation, plan in self._inputs3:
             translation.load(plan)
+        on_pool = self.parallel is not None and self.mode.on_pool()
+        self.loop.parallel = ctypes.addressof(self.parallel) if on_pool else None
+        t0 = time.perf_counter()
         try:
             c = self.fn(ctypes.byref(self.loop), c0, c1, max_wall, ctypes.byref(st))
+            if self.parallel is not None:
+                self.mode.took(on_pool, int(c) - c0, time.perf_counter() - t0)
         finally:  # a Ctrl-C raised as the call returns must not lose the samples it took
             for s, cs in zip(self.samplers, self._samplers):
                 s.next_tick, s.filled = int(cs.next_tick), int(cs.filled)
@@ -698,7 +738,7 @@ class NativeLoop:
         """The ops of the tick of ``end`` that the pool ran beside the ending step, each mapped to
         what it did as a call: nothing, or raise its own failure (an FmuError, or RunEnded for
         another FMU ending there). The ops after a task's failure did not run and are not named."""
-        if self.parallel is None:
+        if not self.loop.parallel:  # the tick ran serially
             return {}
         sch, tasks = self.schedule, self.tasks
         j = int(np.searchsorted(sch.offsets, end.tick % sch.period))
