@@ -21,6 +21,8 @@ repeated (``--repeat``, interleaved), the minimum is used for the ratios and the
 Per-step cost is the loop time divided by the number of doStep calls (all instances).
 
 Also: the same system with its FMI 3.0 FMUs over its FMI 2.0 ones (the loop, interleaved); the
+arm's Model Exchange FMU run by the master (CVODE) against fmpy's simulate_fmu at the same
+tolerance and output grid (time and the difference of the states); the
 scaling scenario, fleets of N = 1, 4, 16, 64 independent draw_m arms in one system
 (analysis/benchmarks/fleet.py): the cost per instance-step for each N on one pinned CPU, and 16
 arms on 2 threads of the compiled loop ([run] threads) against 1, beside the machine's measured
@@ -73,6 +75,7 @@ TARGETS = {
     "fmi3_over_fmi2_max": 1.05,
     "scaling_flat_max": 1.2,
     "threads_speedup_min": 1.7,
+    "model_exchange_over_fmpy_max": 1.0,
 }
 # how a master child records: nothing written (the default), in memory then signals.csv, or streamed
 RECORDINGS = ("none", "memory", "stream")
@@ -365,6 +368,67 @@ def scaling(
     return out
 
 
+ME_OUTPUTS = ["q[1]", "q[2]", "q[3]", "dq[1]", "dq[2]", "dq[3]"]  # the arm's states, compared
+
+
+def model_exchange_vs_fmpy(
+    repeat: int, stop_time: float = 2.0, interval: float = 1e-3, rtol: float = 1e-6, log=print
+) -> dict:
+    """The arm's Model Exchange FMU (fmus/MRobotArm.fmu, its inputs at their start values) run by the
+    master (cosim/fmi/model_exchange.py: CVODE through fmpy.sundials, a communication point every
+    ``interval``) and by fmpy's simulate_fmu, at the same relative tolerance, maximum step and
+    output grid (analysis/interop/reference_model_exchange.py's system file), interleaved in this
+    process: the whole call each (loading the FMU included), the master's loop beside it, and the
+    largest difference of the states between the two, against the tolerance."""
+    from fmpy import simulate_fmu
+
+    from analysis.interop.reference_model_exchange import system_file
+    from cosim.locations import FMU_DIR
+    from cosim.model.system import load_system
+
+    fmu = FMU_DIR / "MRobotArm.fmu"
+    walls: dict = {"master": [], "master_loop": [], "fmpy": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        system = load_system(system_file(fmu, Path(tmp), stop_time, interval, ME_OUTPUTS, rtol))
+        for _ in range(repeat):
+            master = _TimedMaster(system, progress=False, results=results_for(system))
+            t0 = time.perf_counter()
+            ours = master.run()
+            walls["master"].append(time.perf_counter() - t0)
+            walls["master_loop"].append(master.loop_wall)
+            t0 = time.perf_counter()
+            theirs = simulate_fmu(
+                str(fmu), fmi_type="ModelExchange", stop_time=stop_time, output_interval=interval,
+                relative_tolerance=rtol, output=ME_OUTPUTS, record_events=False,
+            )  # fmt: skip
+            walls["fmpy"].append(time.perf_counter() - t0)
+    if not np.array_equal(theirs["time"], ours.time):
+        raise RuntimeError("the master's and fmpy's output grids differ")
+    # relative to the column's size: what the tolerance bounds (each integration's local error)
+    difference = {
+        v: float(np.max(np.abs(ours[f"m.{v}"] - theirs[v])) / max(1.0, float(np.max(np.abs(theirs[v])))))
+        for v in ME_OUTPUTS
+    }
+    out = {
+        "fmu": str(fmu),
+        "simulated_s": stop_time,
+        "interval_s": interval,
+        "relative_tolerance": rtol,
+        **{k: _stats(v) for k, v in walls.items()},
+        "master_over_fmpy": min(walls["master"]) / min(walls["fmpy"]),
+        "relative_difference": difference,
+        "within_tolerance": max(difference.values()) <= 10 * rtol,
+        "integration": ours.summary["model_exchange"]["m"],
+        "load_average": os.getloadavg()[0],
+    }
+    log(
+        f"  master {min(walls['master']):.3f} s (its loop {min(walls['master_loop']):.3f} s), fmpy "
+        f"{min(walls['fmpy']):.3f} s: {out['master_over_fmpy']:.2f}x; largest difference "
+        f"{max(difference.values()):.2g} of the value (tolerance {rtol:g})"
+    )
+    return out
+
+
 def accuracy(system_name: str, keep: tuple = ("sup",)) -> dict:
     """The co-simulation at its default rates against the monolithic reference, twice: every part
     at the fastest rate (the literal reference), and with ``keep`` (the supervisor) at its own
@@ -514,6 +578,17 @@ def verdicts(res: dict) -> dict:
             f"{t['arms']} arms on 2 threads >= 1.7 x 1 thread (this machine's 2-process capacity now: {cap:.2f}x, "
             f"load average {t['load_average_after']:.2f})"
         ] = (t["speedup_2_over_1"], t["speedup_2_over_1"] >= TARGETS["threads_speedup_min"])
+    if "model_exchange" in res:
+        me = res["model_exchange"]
+        v["master Model Exchange <= 1.0 x fmpy simulate_fmu (arm, same tolerance and grid)"] = (
+            me["master_over_fmpy"],
+            me["master_over_fmpy"] <= TARGETS["model_exchange_over_fmpy_max"],
+        )
+        x = max(me["relative_difference"].values())
+        v[f"master and fmpy Model Exchange agree within 10 x rtol ({me['relative_tolerance']:g})"] = (
+            x,
+            me["within_tolerance"],
+        )
     if "recording" in res:
         x = res["recording"]["stream_over_memory"]["loop_wall_s"]
         v["streaming to disk <= 1.10 x recording in memory (loop)"] = (x, x <= TARGETS["stream_over_memory_max"])
@@ -589,6 +664,14 @@ def print_report(res: dict) -> None:
             f"{f['fmi3_over_fmi2']:.3f} (min over min), {f['fmi3_over_fmi2_median']:.3f} (median over median); "
             f"results equal bit for bit: {f['same_results']}"
         )
+    if "model_exchange" in res:
+        me = res["model_exchange"]
+        print(
+            f"arm as Model Exchange, {me['simulated_s']:g} s, rtol {me['relative_tolerance']:g}, output every "
+            f"{me['interval_s']:g} s: master {me['master']['min']:.3f} s (loop {me['master_loop']['min']:.3f} s), "
+            f"fmpy simulate_fmu {me['fmpy']['min']:.3f} s: {me['master_over_fmpy']:.3f}x (load average "
+            f"{me['load_average']:.2f}); largest difference {max(me['relative_difference'].values()):.2g} of the value"
+        )
     if "scaling" in res:
         sc = res["scaling"]
         print(f"N independent arms, {sc['simulated_s']:g} s simulated, one pinned CPU:")
@@ -636,6 +719,7 @@ def main(argv=None) -> int:
         "enough to time the streaming's share)",
     )
     ap.add_argument("--no-fmi3", action="store_true", help="skip FMI 3.0 against FMI 2.0 on the system")
+    ap.add_argument("--no-model-exchange", action="store_true", help="skip the master's Model Exchange against fmpy's")
     ap.add_argument(
         "--scaling",
         type=int,
@@ -668,6 +752,9 @@ def main(argv=None) -> int:
     if not args.no_fmi3:
         print("FMI 3.0 against FMI 2.0 (the same models)")
         res["fmi3"] = fmi3_over_fmi2(args.system, system.stop_time, cpu, max(args.repeat, 5))
+    if not args.no_model_exchange:
+        print("Model Exchange: the master against fmpy's simulate_fmu on the arm")
+        res["model_exchange"] = model_exchange_vs_fmpy(max(args.repeat, 5))
     if args.scaling:
         print("scaling: N independent arms, serially; 16 on 2 threads against 1")
         threads_at = 16 if 16 in args.scaling else args.scaling[-1]
