@@ -318,9 +318,7 @@ def fmi3_over_fmi2(system_name: str, stop_time: float, cpu: int | None, repeat: 
     return res
 
 
-def scaling(
-    counts: list[int], stop_time: float, cpu: int | None, repeat: int, threads_at: int = 16, log=print
-) -> dict:
+def scaling(counts: list[int], stop_time: float, cpu: int | None, repeat: int, threads_at: int = 16, log=print) -> dict:
     """N independent draw_m arms in one system (analysis/benchmarks/fleet.py): the cost per
     instance-step for each N, serially on one pinned CPU (flat in N: no cost grows with the system
     but its work), and the fleet of ``threads_at`` arms on 2 threads against 1 (unpinned, as the

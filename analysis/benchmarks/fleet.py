@@ -70,9 +70,7 @@ def fleet_description(raw: dict, n: int, *, fmi_version: int = 2, threads: int =
     out = {key: v for key, v in raw.items() if key not in ("fmu", "instance", "connection", "record", "order", "run")}
     out["name"] = raw.get("name", "system") if n == 1 else f"{raw.get('name', 'system')}_x{n}"
     out["description"] = f"{n} independent copies of {raw.get('name', 'the system')}"
-    out["fmu"] = [
-        {**f, "path": f"fmi3/{f['path']}" if fmi_version == 3 else f["path"]} for f in raw.get("fmu", [])
-    ]
+    out["fmu"] = [{**f, "path": f"fmi3/{f['path']}" if fmi_version == 3 else f["path"]} for f in raw.get("fmu", [])]
     out["instance"] = [{**i, "name": renamed(k, i["name"])} for k in range(n) for i in raw["instance"]]
     out["connection"] = [
         {"from": renamed(k, c["from"]), "to": renamed(k, c["to"])} for k in range(n) for c in raw.get("connection", [])
