@@ -727,6 +727,11 @@ def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
 
 
 MAX_THREADS = 64  # the compiled loop's pool at most (cosim_loop.h's COSIM_MAX_WORKERS)
+THREADS_RULE = f"is not a whole number of threads from 1 to {MAX_THREADS}"
+
+
+def _whole_threads(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and 1 <= value <= MAX_THREADS
 
 
 def _load_run(raw: dict, chk: _Checker) -> int:
@@ -738,8 +743,8 @@ def _load_run(raw: dict, chk: _Checker) -> int:
     for key in sorted(set(spec) - {"threads"}):
         chk.error(f"run field {key!r}", "unknown field (allowed: threads)")
     threads = spec.get("threads", 1)
-    if isinstance(threads, bool) or not isinstance(threads, int) or not 1 <= threads <= MAX_THREADS:
-        chk.error("run field 'threads'", f"{threads!r} is not a whole number of threads from 1 to {MAX_THREADS}")
+    if not _whole_threads(threads):
+        chk.error("run field 'threads'", f"{threads!r} {THREADS_RULE}")
         return 1
     return threads
 
@@ -771,10 +776,11 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
         raw.setdefault("record", {})["interval"] = overrides["record_interval"]
     if overrides.get("checkpoint_interval") is not None:
         raw.setdefault("checkpoint", {})["interval"] = overrides["checkpoint_interval"]
-    if overrides.get("threads") is not None:
-        run = raw.setdefault("run", {})
-        if isinstance(run, dict):  # else refused as the file's [run] is
-            run["threads"] = overrides["threads"]
+    threads = overrides.get("threads")
+    if threads is not None and not _whole_threads(threads):
+        raw.setdefault("_override_problems", []).append(f"--threads: {threads!r} {THREADS_RULE}")
+    elif threads is not None and isinstance(raw.setdefault("run", {}), dict):  # else refused as the file's [run] is
+        raw["run"]["threads"] = threads
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:

@@ -171,3 +171,11 @@ def test_the_loop_keeps_stepping_with_the_faster_of_pool_and_serial():
     mode.took(False, 10, 0.5)
     assert CHOOSE(mode)
     assert mode.summary() == {"periods_on_pool": 20, "periods": 40}
+
+
+def test_a_bad_thread_count_on_the_command_line_is_refused_naming_the_option(tmp_path):
+    path = write_system(
+        tmp_path, counter_instance("a", 1e-3), stop_time=0.01, base_tick=1e-3, record=["a.x"], interval=1e-3
+    )
+    with pytest.raises(SystemFileError, match=r"command line: --threads: 65 is not a whole number of threads"):
+        load_system(path, {"threads": 65})
