@@ -324,6 +324,13 @@ def _at(array: np.ndarray, start: int) -> int | None:
     return None if array.dtype == object else array.ctypes.data + start * array.itemsize
 
 
+def _pick(pick: np.ndarray, n_elements: int) -> int | None:
+    """The address of a transfer's element positions, or None (C's NULL, a plain copy) when scalar
+    j is element j of as many elements: the usual case, scalars and whole arrays in order."""
+    identity = len(pick) == n_elements and np.array_equal(pick, np.arange(n_elements))
+    return None if identity else pick.ctypes.data
+
+
 def _i64(values) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(values, dtype=np.int64))
 
@@ -554,7 +561,7 @@ class NativeLoop:
                 n_vr=plan.n_vrs,
                 n_elements=plan.n_values,
                 elements=ctypes.addressof(plan.buffer),
-                pick=call.pick.ctypes.data,
+                pick=_pick(call.pick, plan.n_values),
             )
         elif own != g.type:  # FMI 2.0, converted: into the group's scratch, then cast
             fn, vr = address(g.fn), address(g.vrs)
@@ -563,7 +570,7 @@ class NativeLoop:
                 n_vr=g.n,
                 n_elements=g.n,
                 elements=g.scratch.ctypes.data,
-                pick=self._hold(np.arange(g.n, dtype=np.int64)).ctypes.data,
+                pick=None,  # scalar j is element j
             )
         else:
             fn, vr, elements = address(g.fn), address(g.vrs), {}

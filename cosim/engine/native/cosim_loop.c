@@ -79,6 +79,10 @@ static void store(int32_t kind, void *a, int64_t j, int64_t i, double x) {
     for (int64_t j = 0; j < n; j++) ((T *)to)[to_at ? to_at[j] : j] = ((const T *)from)[from_at ? from_at[j] : j];
 static void move(int32_t to_kind, void *to, const int64_t *to_at, int32_t from_kind, const void *from,
                  const int64_t *from_at, int64_t n) {
+    if (to_kind == from_kind && !to_at && !from_at) { /* an FMI 3.0 call on scalars alone: a plain copy */
+        memcpy(to, from, (size_t)n * kind_size(to_kind));
+        return;
+    }
     if (to_kind == from_kind) {
         switch (kind_size(to_kind)) {
         case 8: MOVE_BITS(uint64_t) break;

@@ -106,7 +106,7 @@ typedef struct {
     int64_t n_vr;         /* variables named by vr */
     int64_t n_elements;   /* their elements */
     void *elements;       /* [n_elements] of element_kind, kept by the caller between calls; NULL: none */
-    const int64_t *pick;  /* [n]: the element of each scalar */
+    const int64_t *pick;  /* [n]: the element of each scalar; NULL: scalar j is element j, n_elements == n */
 } CosimTransfer;
 
 /* Extrapolation and the coupling defect (cosim/model/extrapolation.py: what the tables mean). The
