@@ -117,6 +117,8 @@ class CosimHistory(Structure):
         ("bond_state", c_void_p),
         ("trace", c_void_p),
         ("trace_len", c_int64),
+        ("bond_start", c_void_p),
+        ("bond_list", c_void_p),
     ]
 
 
@@ -638,6 +640,8 @@ class NativeLoop:
             "weights": np.ascontiguousarray(tb.weights, dtype=np.float64),
             "defect_weights": np.ascontiguousarray(tb.defect_weights, dtype=np.float64),
             "defect_slots": np.ascontiguousarray(tb.defect_slots, dtype=np.int32),
+            "bond_start": _i64(np.cumsum([0] + [len(b) for b in hist.bonds_of])),
+            "bond_list": _i64([n for b in hist.bonds_of for n in b] or [0]),
         }
         for a in tables.values():
             self._hold(a)
@@ -666,6 +670,8 @@ class NativeLoop:
                 bond_state=hist.bond_state.ctypes.data,
                 trace=hist.trace.ctypes.data,
                 trace_len=hist.trace.shape[1],
+                bond_start=tables["bond_start"].ctypes.data,
+                bond_list=tables["bond_list"].ctypes.data,
             )
         )
 

@@ -252,10 +252,10 @@ static void exchange_power(const CosimLoop *L, int32_t i, int64_t tick) {
     for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++)
         if (L->sets[g].kind == COSIM_REAL) inputs = (const double *)L->sets[g].values, reals = L->sets[g].source;
     if (!inputs) return;
-    for (int64_t n = 0; n < H->n_bonds; n++) {
+    for (int64_t k = H->bond_start[i]; k < H->bond_start[i + 1]; k++) { /* its own: a large system has many */
+        const int64_t n = H->bond_list[k];
         const int64_t *x = H->bond_index + 6 * n;
         double *state = H->bond_state + 4 * n, residual;
-        if (x[0] != i && x[1] != i) continue;
         if (x[0] == i && tick > 0) state[0] += (reals[x[2]] * inputs[x[3]]) * H->bond_step[2 * n];
         if (x[1] == i) {
             if (tick > 0) state[1] += (inputs[x[4]] * (0.5 * (state[2] + reals[x[5]]))) * H->bond_step[2 * n + 1];
@@ -462,6 +462,8 @@ static const CosimFieldLayout LAYOUT[] = {
     HISTORY(bond_state),
     HISTORY(trace),
     HISTORY(trace_len),
+    HISTORY(bond_start),
+    HISTORY(bond_list),
     LAYOUT_STRUCT(CosimSampler),
     SAMPLER(interval_ticks),
     SAMPLER(next_tick),

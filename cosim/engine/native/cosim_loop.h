@@ -132,6 +132,8 @@ typedef struct {
     const double *bond_step;
     double *bond_state, *trace;
     int64_t trace_len;
+    /* the bonds of instance i: bond_list[bond_start[i] .. bond_start[i+1]), in index order */
+    const int64_t *bond_start, *bond_list;
 } CosimHistory;
 
 /* The samples of one interval (for every observer of that interval), into a chunk buffer of typed
