@@ -370,18 +370,17 @@ typedef struct {
     double t;
 } TickJob;
 
-/* Worker w's tasks at the tick, each to its end or its first failure (tasks are independent). */
+/* Worker w's tasks at the tick, each to its end or its first failure (tasks are independent). A
+ * task writes its state and failed_op only when it fails (the first failure ends the compiled run),
+ * so that workers share no cache line on the way. */
 static void run_worker_tasks(void *arg, int32_t w) {
     const TickJob *job = arg;
     const CosimLoop *L = job->L;
     const CosimParallel *P = L->parallel;
     for (int64_t k = P->task_start[job->j]; k < P->task_start[job->j + 1]; k++) {
-        CosimState *s = &P->task_state[k];
         if (P->task_worker[k] != w) continue;
-        *s = (CosimState){.status = 0, .op = -1, .instance = -1, .group = -1, .sampler = -1};
-        P->failed_op[k] = -1;
         for (int64_t x = P->task_op_start[k]; x < P->task_op_start[k + 1]; x++)
-            if (run_op(L, s, P->task_ops[x], job->tick, job->t, job->level)) {
+            if (run_op(L, &P->task_state[k], P->task_ops[x], job->tick, job->t, job->level)) {
                 P->failed_op[k] = P->task_ops[x];
                 break;
             }
@@ -396,6 +395,7 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
     if (P && P->parallel_offset[j]) {
         const TickJob job = {L, j, tick, level, t};
         int64_t first = -1;
+        for (int64_t k = P->task_start[j]; k < P->task_start[j + 1]; k++) P->failed_op[k] = -1;
         cosim_pool_run(P->pool, run_worker_tasks, (void *)&job);
         for (int64_t k = P->task_start[j]; k < P->task_start[j + 1]; k++)
             if (P->failed_op[k] >= 0 && (first < 0 || P->failed_op[k] < P->failed_op[first])) first = k;

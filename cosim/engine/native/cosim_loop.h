@@ -181,10 +181,10 @@ void cosim_pool_free(CosimPool *pool);
  * parallel are the tasks task_start[j] .. task_start[j+1], task k the ops task_ops[task_op_start[k]
  * .. task_op_start[k+1]) (op indices, in table order: the instances of one task exchange values at
  * that tick; instances of different tasks do not), run by worker task_worker[k]. An offset with
- * parallel_offset[j] == 0 runs serially. Each task's outcome goes to its task_state[k] (status 0 or
- * the failure, as CosimState) and failed_op[k] (the failing op's index): the run reports the failure
- * with the lowest op index, the one the serial loop would have met first, and the master reads the
- * others (ops of other tasks ran to their end or their own failure). */
+ * parallel_offset[j] == 0 runs serially. A task that fails leaves its failure in task_state[k] (as
+ * CosimState) and the failing op's index in failed_op[k] (-1: none, set before each tick): the run
+ * reports the failure with the lowest op index, the one the serial loop would have met first, and
+ * the master reads the others (the ops of other tasks ran to their end or their own failure). */
 typedef struct {
     CosimPool *pool;
     const int64_t *task_start, *task_op_start, *task_ops;
