@@ -37,6 +37,7 @@ SANITIZED_TESTS = [
     "tests/fmu/test_supervisor.py",
     "tests/fmu/test_fmi3.py",
     "tests/engine/test_native.py",  # the master's compiled loop, against the sanitized library below
+    "tests/engine/test_parallel.py",  # and its thread pool
     "tests/engine/test_csv_text.py",
 ]
 # The compiled loop and the CSV formatter (cosim/engine/native/) of the sanitizer build.
