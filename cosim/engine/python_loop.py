@@ -281,16 +281,18 @@ class PythonLoop:
         that step as the loop runs them but the steps and sets of an instance that ended (an FMU
         that ended takes neither; its outputs stay readable), then the samples due up to that tick.
         Both engines end here, so that they stay one run. Returns who ended it and when (the
-        earliest end, when another instance ends on the way)."""
+        earliest end, when another instance ends on the way). An op the compiled loop's pool ran
+        beside the ending step (``end.ran``) is not run again: what it did is repeated instead."""
         st = self.state
         done, first = {end.instance}, end
         end_tick = self._last_tick_at(end.time, end.tick)
+        ran = end.ran  # ops of the ending tick only
         # the end tick is asked again at each tick: an end on the way moves it
         for k, code, i, o in self._ops_from(end.tick, end.op + 1, lambda: end_tick):  # noqa: B023
             if i in done and code != GET:
                 continue
             try:
-                self._run_op(code, i, o, k)
+                ran[o]() if k == end.tick and o in ran else self._run_op(code, i, o, k)
             except RunEnded as other:
                 done.add(i)
                 first = other if other.time < first.time else first

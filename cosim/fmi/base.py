@@ -147,6 +147,10 @@ class Instance:
         discard, so ``t``, the step's start: an FMU elsewhere refuses the next step, with its line."""
         return t
 
+    # whether its DoStep is Python code (the master's Model Exchange integration, a clock
+    # scheduler): the compiled loop's pool then steps it on the calling thread
+    steps_in_python: bool = False
+
     def log_text(self) -> list[str]:
         return [str(line) for line in self.log]
 

@@ -38,6 +38,9 @@ everything a run needs and nothing about how a particular tool runs it::
     [checkpoint]              # optional: save the run's state every interval (cosim/engine/checkpoint.py)
     interval = 1.0            # s of simulated time, a whole multiple of base_tick
 
+    [run]                     # optional: how the master runs it (the results are the same)
+    threads = 2               # native threads of the compiled loop (default 1): the instances that
+                              # exchange no values at a tick step at once (cosim/engine/native_loop.py)
     [[input_file]]            # optional: inputs driven from a CSV or .mat time series (cosim/model/input_files.py)
     path = "arm_in.csv"       # first column the time; continuous inputs interpolated, discrete ones held
     instance = "arm"          # its columns name the instance's inputs (without: "instance.input")
@@ -118,6 +121,7 @@ TOP_KEYS = {
     "connection",
     "record",
     "checkpoint",
+    "run",
     "input_file",
 }
 INSTANCE_KEYS = {
@@ -266,6 +270,7 @@ class System:
     # connections had their units checked
     unit_notes: list[UnitNote] = field(default_factory=list)
     units_checked: int = 0
+    threads: int = 1  # [run] threads: workers of the compiled loop's pool (1: serial)
     input_files: list[InputFile] = field(default_factory=list)  # inputs driven from time series files
 
     @property
@@ -849,6 +854,29 @@ def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
     return chk.ticks("checkpoint field 'interval'", spec["interval"], base_tick)
 
 
+MAX_THREADS = 64  # the compiled loop's pool at most (cosim_loop.h's COSIM_MAX_WORKERS)
+THREADS_RULE = f"is not a whole number of threads from 1 to {MAX_THREADS}"
+
+
+def _whole_threads(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and 1 <= value <= MAX_THREADS
+
+
+def _load_run(raw: dict, chk: _Checker) -> int:
+    """[run] threads: a whole number 1 .. MAX_THREADS (1 when not given)."""
+    spec = raw.get("run", {})
+    if not isinstance(spec, dict):
+        chk.error("field 'run'", f"{spec!r} is not a table [run] (allowed: threads)")
+        return 1
+    for key in sorted(set(spec) - {"threads"}):
+        chk.error(f"run field {key!r}", "unknown field (allowed: threads)")
+    threads = spec.get("threads", 1)
+    if not _whole_threads(threads):
+        chk.error("run field 'threads'", f"{threads!r} {THREADS_RULE}")
+        return 1
+    return threads
+
+
 def _check_order(raw: dict, instances: dict, chk: _Checker):
     order = raw.get("order")
     if order is None:
@@ -862,8 +890,8 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
-    (values),
+    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval,
+    threads (values),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
     isolate [instance or "*"],
@@ -878,6 +906,11 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
         raw.setdefault("record", {})["interval"] = overrides["record_interval"]
     if overrides.get("checkpoint_interval") is not None:
         raw.setdefault("checkpoint", {})["interval"] = overrides["checkpoint_interval"]
+    threads = overrides.get("threads")
+    if threads is not None and not _whole_threads(threads):
+        raw.setdefault("_override_problems", []).append(f"--threads: {threads!r} {THREADS_RULE}")
+    elif threads is not None and isinstance(raw.setdefault("run", {}), dict):  # else refused as the file's [run] is
+        raw["run"]["threads"] = threads
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -1033,6 +1066,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
     checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
+    threads = _load_run(raw, chk)
 
     start_time = _start_time(raw, instances, chk)
     stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
@@ -1065,6 +1099,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         start_time=start_time,
         unit_notes=unit_notes,
         units_checked=units_checked,
+        threads=threads,
         input_files=input_files,
     )
 

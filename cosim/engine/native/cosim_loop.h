@@ -108,7 +108,7 @@ typedef struct {
     int64_t n_vr;         /* variables named by vr */
     int64_t n_elements;   /* their elements */
     void *elements;       /* [n_elements] of element_kind, kept by the caller between calls; NULL: none */
-    const int64_t *pick;  /* [n]: the element of each scalar */
+    const int64_t *pick;  /* [n]: the element of each scalar; NULL: scalar j is element j, n_elements == n */
     /* SET of Real or Float32 values: the n_convert inputs whose units convert (cosim/model/units.py),
      * values[convert_at[k]] = values[convert_at[k]] * scale[k] + shift[k] before the call; 0: none */
     int64_t n_convert;
@@ -139,6 +139,8 @@ typedef struct {
     const double *bond_step;
     double *bond_state, *trace;
     int64_t trace_len;
+    /* the bonds of instance i: bond_list[bond_start[i] .. bond_start[i+1]), in index order */
+    const int64_t *bond_start, *bond_list;
 } CosimHistory;
 
 /* The samples of one interval (for every observer of that interval), into a chunk buffer of typed
@@ -168,6 +170,48 @@ typedef struct {
     const int32_t *interpolate; /* [set.n]: 1 linear, 0 held */
 } CosimInputTable;
 
+/* Where a run stopped. */
+typedef struct {
+    int64_t tick;     /* next tick to run (== stop when done), or the failing tick */
+    int32_t status;   /* 0 running/done; else the failing fmi2Status / fmi3Status */
+    int32_t op;       /* the failing opcode, or COSIM_SAMPLE */
+    int32_t instance; /* the failing instance (-1 for none) */
+    int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
+    int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
+    int32_t ended;    /* 1: the failing STEP is an FMI 3.0 FMU ending the simulation (terminateSimulation),
+                         reported as FMI 2.0 reports it, status fmi2Discard */
+    double end_time;  /* ended: the FMU's lastSuccessfulTime */
+} CosimState;
+
+/* A small persistent pool of native threads (cosim_pool.c) for stepping independent instances at
+ * once: cosim_pool_run wakes every worker for one job and returns when each has done its share. */
+typedef struct CosimPool CosimPool;
+typedef void (*cosim_pool_job_fn)(void *job, int32_t worker);
+enum { COSIM_MAX_WORKERS = 64 };
+/* A pool of `workers` workers: the calling thread (worker 0) and workers - 1 threads; NULL when a
+ * thread could not be started. */
+CosimPool *cosim_pool_create(int32_t workers);
+/* fn(job, w) on every worker w, 0 on the calling thread, the others on their threads; returns when
+ * every call has returned (their writes then visible to the caller). */
+void cosim_pool_run(CosimPool *pool, cosim_pool_job_fn fn, void *job);
+void cosim_pool_free(CosimPool *pool);
+
+/* Parallel stepping (cosim/model/schedule.py's independent_tasks): the ops at offset j that go in
+ * parallel are the tasks task_start[j] .. task_start[j+1], task k the ops task_ops[task_op_start[k]
+ * .. task_op_start[k+1]) (op indices, in table order: the instances of one task exchange values at
+ * that tick; instances of different tasks do not), run by worker task_worker[k]. An offset with
+ * parallel_offset[j] == 0 runs serially. A task that fails leaves its failure in task_state[k] (as
+ * CosimState) and the failing op's index in failed_op[k] (-1: none, set before each tick): the run
+ * reports the failure with the lowest op index, the one the serial loop would have met first, and
+ * the master reads the others (the ops of other tasks ran to their end or their own failure). */
+typedef struct {
+    CosimPool *pool;
+    const int64_t *task_start, *task_op_start, *task_ops;
+    const int32_t *task_worker, *parallel_offset;
+    CosimState *task_state;
+    int64_t *failed_op;
+} CosimParallel;
+
 typedef struct {
     /* schedule */
     double dt; /* base tick [s] */
@@ -193,20 +237,9 @@ typedef struct {
      * input_tables[input_start[i] .. input_start[i+1]); NULL: none */
     const CosimInputTable *input_tables;
     const int64_t *input_start;
+    /* NULL: every tick serially */
+    const CosimParallel *parallel;
 } CosimLoop;
-
-/* Where a run stopped. */
-typedef struct {
-    int64_t tick;     /* next tick to run (== stop when done), or the failing tick */
-    int32_t status;   /* 0 running/done; else the failing fmi2Status / fmi3Status */
-    int32_t op;       /* the failing opcode, or COSIM_SAMPLE */
-    int32_t instance; /* the failing instance (-1 for none) */
-    int32_t group;    /* index of the failing call in gets / sets / the sampler's groups */
-    int32_t sampler;  /* COSIM_SAMPLE: the failing sampler */
-    int32_t ended;    /* 1: the failing STEP is an FMI 3.0 FMU ending the simulation (terminateSimulation),
-                         reported as FMI 2.0 reports it, status fmi2Discard */
-    double end_time;  /* ended: the FMU's lastSuccessfulTime */
-} CosimState;
 
 /* Run the periods [c0, c1) (period = ticks of one repetition of the op table), stopping early at
  * stop_ticks, at the first failure, or at a period boundary once max_wall seconds of wall time
@@ -222,7 +255,8 @@ typedef struct {
     int64_t offset, size;
 } CosimFieldLayout;
 
-/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimInputTable, CosimLoop and CosimState
+/* The layout of every field of CosimTransfer, CosimHistory, CosimSampler, CosimInputTable, CosimState,
+ * CosimParallel and CosimLoop
  * as this library was compiled, *count rows: the Python binding compares its ctypes mirror with it
  * field by field when it loads the library. A field added to one of those structs gets its row in
  * cosim_loop.c's table (tests/engine/test_native_layout.py checks that every field above has one). */
