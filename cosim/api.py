@@ -4,6 +4,7 @@ Master of such a run before it runs (to add observers, or to look at it afterwar
 
     from cosim import load_system, run_system
     result = run_system(load_system("cosim/mrobot/systems/energy.toml"), out_dir="results/energy")
+    result = run_system("exported.ssp", out_dir="results/exported", overrides={"stop_time": 1.0})
 
 The Master (cosim/engine/master.py) writes no results of its own: they are observers of the run
 (cosim/results/folder.py), attached here.
@@ -37,18 +38,25 @@ def master_for(
 
 
 def run_system(
-    system: System,
+    system: System | PathLike,
     out_dir: PathLike | None = None,
     progress: bool | None = None,
     engine: str | None = None,
     coupling_estimate: bool | None = None,
     resume: Checkpoint | None = None,
     observers: tuple[Observer, ...] = (),
+    overrides: dict | None = None,
 ) -> RunResult:
-    """Run a validated System; write signals.npy, signals.csv and summary.json to out_dir if given.
+    """Run a validated System, or the system of a file (a system .toml, an SSP package .ssp, an
+    .fmu) loaded with ``overrides`` (cosim/model/system.py's apply_overrides; SystemFileError
+    before anything runs); write signals.npy, signals.csv and summary.json to out_dir if given.
     ``engine`` (see Master) defaults to the MROBOT_ENGINE environment variable, else "auto";
     ``resume``: continue from this checkpoint of a run of the same system into out_dir;
     ``observers``: more observers of the run, after its recording (cosim/engine/observers.py)."""
+    if not isinstance(system, System):
+        from .interop.load import load_description
+
+        system = load_description(system, overrides)
     master = master_for(
         system,
         out_dir,

@@ -185,9 +185,9 @@ def _export_ssp(scenario, overrides: dict, path: Path) -> int:
         print(f"error: {reason}", file=sys.stderr)
         return 2
     from .interop import ssp  # the SSP exporter (lxml); imported only when asked for
-    from .model.system import load_system
+    from .interop.load import load_description
 
-    system = load_system(scenario.path, overrides)
+    system = load_description(scenario.path, overrides)
     print(f"wrote {ssp.export_ssp(system, path)}")
     return 0
 

@@ -231,8 +231,20 @@ def _units(root, units: dict) -> None:
         _sub(u, "ssc", "BaseUnit", **attrs)
 
 
-def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
+# What the export writes each instance's step in. "osp": the Open Simulation Platform annotation
+# inside each ssd:Component, the one place libcosim and Ecos read a component's step from (their
+# ssp_parser: ssd:Component/ssd:Annotations/ssc:Annotation/osp:StepSizeHint). "omsimulator": no
+# annotation inside a component, which OMSimulator 3.0 refuses there (ComponentFMUCS.cpp accepts
+# only ssd:Connectors, ssd:ElementGeometry and ssd:ParameterBindings in an ssd:Component); its
+# fixed-step master then steps every component at the system's oms:FixedStepMaster stepSize, the
+# base step, which both files carry. SSP 1.0 has no other place both tools read, hence two flavours.
+FLAVOURS = ("osp", "omsimulator")
+
+
+def build_ssd(system, flavour: str = "osp") -> tuple[bytes, dict[str, Path]]:
     """The SystemStructure.ssd text and {resource path in the archive: FMU file}."""
+    if flavour not in FLAVOURS:
+        raise SspError(f"SSP flavour {flavour!r} is not one of {', '.join(FLAVOURS)}")
     base, steps = step_plan(system)
     root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=system.name)
     if system.description:
@@ -251,7 +263,8 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
         _connectors(comp, inst.fmu, _used_variables(system, name), units)
         if inst.parameters:
             _parameter_set(comp, _instance_values(inst))
-        _step_annotation(comp, steps[name])
+        if flavour == "osp":
+            _step_annotation(comp, steps[name])
     if system.connections:
         conns = _sub(sys_el, "ssd", "Connections")
         for c in system.connections:
@@ -274,7 +287,7 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
     # Tools ignore annotation types they do not know; this one tells a reader that libcosim's
     # Jacobi scheme equals the project master only when the master also ran Jacobi with ZOH.
     ann = _sub(annotations, "ssc", "Annotation", type=MROBOT_TYPE)
-    _sub(
+    master = _sub(
         ann,
         "mrobot",
         "Master",
@@ -282,15 +295,18 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
         extrapolation=system.extrapolation,
         baseTick=_num(system.base_tick),
     )
+    if system.order:  # an explicit Gauss-Seidel order, so the importer (ssp_read.py) runs the same
+        master.set("order", " ".join(system.order))
     text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     return text, resources
 
 
-def export_ssp(system, path) -> Path:
+def export_ssp(system, path, flavour: str = "osp") -> Path:
     """Write ``system`` (a cosim.model.system.System) as an .ssp archive at ``path``; returns the path.
-    Written to a temporary name first, so a reader never sees a half-written archive."""
+    ``flavour``: where each instance's step goes (FLAVOURS). Written to a temporary name first, so
+    a reader never sees a half-written archive."""
     path = Path(path)
-    ssd, resources = build_ssd(system)
+    ssd, resources = build_ssd(system, flavour)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -426,12 +442,20 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("system", help="system name in cosim/mrobot/systems/ or path to a system .toml")
     ap.add_argument("out", type=Path, help="the .ssp file to write")
+    ap.add_argument(
+        "--flavour",
+        choices=FLAVOURS,
+        default="osp",
+        help="osp (default): each component's step as the OSP annotation libcosim and Ecos read; "
+        "omsimulator: no annotation inside components (OMSimulator's command line refuses them), every "
+        "component at the base step of oms:FixedStepMaster",
+    )
     args = ap.parse_args(argv)
     from cosim.model.system import SystemFileError, load_named_system
 
     try:
         system = load_named_system(args.system)
-        path = export_ssp(system, args.out)
+        path = export_ssp(system, args.out, args.flavour)
     except (SystemFileError, SspError) as exc:
         print(f"ssp: {exc}", file=sys.stderr)
         return 2
@@ -439,6 +463,13 @@ def main(argv=None) -> int:
     for p in problems:
         print(f"ssp: invalid: {p}", file=sys.stderr)
     print(f"wrote {path} ({len(system.instances)} components, {len(system.connections)} connections)")
+    base, steps = step_plan(system)
+    if args.flavour == "omsimulator" and any(step != base for step in steps.values()):
+        print(
+            f"note: OMSimulator steps every component at the base step {base!r} s; "
+            + ", ".join(f"{n} ({s!r} s)" for n, s in steps.items() if s != base)
+            + " step more often there than in the system"
+        )
     if (system.algorithm, system.extrapolation) != ("jacobi", "zoh"):
         print(
             f"note: the system runs {system.algorithm} with {system.extrapolation} in the project master; "

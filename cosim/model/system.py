@@ -216,6 +216,12 @@ class System:
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
+    # what the reader of the description read leniently (a known tool's deviation), for the summary
+    notes: list[str] = field(default_factory=list)
+    # the units each connection's ends declare in the file, where it declares any (an SSP's
+    # connectors): (src, src_var, dst, dst_var) -> {"from": unit, "to": unit}, a unit being
+    # {"name", "exponents" {SI base unit: power}, "factor", "offset"} (value in SI = factor * x + offset)
+    connection_units: dict = field(default_factory=dict)
 
     @property
     def stop_time(self) -> float:
@@ -857,7 +863,6 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     alone over its default experiment: ``lone_fmu_system``); raise SystemFileError listing every
     problem."""
     path = Path(path)
-    chk = _Checker(path)
     if path.suffix.lower() == ".fmu":
         if not path.is_file():
             raise SystemFileError(path, [f"{path}: no such FMU"])
@@ -870,6 +875,19 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
             raise SystemFileError(path, [f"{path}: no such system file"]) from None
         except tomllib.TOMLDecodeError as exc:
             raise SystemFileError(path, [f"{path.name}: not valid TOML: {exc}"]) from None
+    return system_from_description(raw, path, overrides)
+
+
+def system_from_description(
+    raw: dict, path: PathLike, overrides: dict | None = None, problems: tuple[str, ...] = (), notes: tuple[str, ...] = ()
+) -> System:
+    """The System of a description in the form of a system file's TOML (a plain dict), read from
+    ``path`` or made from another format (an SSP package: cosim/interop/ssp_read.py), with the
+    command line's overrides applied and validated alike. ``problems`` found by the reader of the
+    other format join the list; ``notes`` (what a reader read leniently) go to the run's summary."""
+    path = Path(path)
+    chk = _Checker(path)
+    chk.problems.extend(problems)
     raw = apply_overrides(raw, overrides)
     for p in raw.pop("_override_problems", []):
         chk.error("command line", p)
@@ -925,6 +943,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         order=order,
         checkpoint_ticks=checkpoint_ticks,
         start_time=start_time,
+        notes=list(notes),
     )
 
 

@@ -264,26 +264,28 @@ def post_none(table, system, out: Path, opt: dict):
 
 
 def scenario_for(name_or_path: str) -> Scenario:
-    """A named scenario, or any system file (a path ending in .toml), or an FMU alone over its
-    default experiment (a path ending in .fmu), run without post-processing."""
+    """A named scenario, or any system file (a path ending in .toml), an SSP package (.ssp, or its
+    .ssd), or an FMU alone over its default experiment (a path ending in .fmu), run without
+    post-processing."""
     if name_or_path in SCENARIOS:
         return SCENARIOS[name_or_path]
     path = Path(name_or_path)
-    if path.suffix.lower() not in (".toml", ".fmu"):
+    if path.suffix.lower() not in (".toml", ".fmu", ".ssp", ".ssd"):
         raise KeyError(
-            f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, a system .toml file or an .fmu"
+            f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, a system .toml file, an SSP "
+            "package (.ssp) or an .fmu"
         )
-    what = "the system file" if path.suffix == ".toml" else "the FMU alone"
+    what = {".toml": "the system file", ".fmu": "the FMU alone"}.get(path.suffix.lower(), "the SSP package")
     return Scenario(path.stem, str(path.resolve()), f"{what} {path}", post_none, renders=False)
 
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
     """Run a scenario in memory, no files: (RunResult, metrics). For tests and sweeps."""
     from ..api import run_system
-    from ..model.system import load_system
+    from ..interop.load import load_description
 
     scenario = scenario_for(name)
-    system = load_system(scenario.path, overrides)
+    system = load_description(scenario.path, overrides)
     result = run_system(system, None, progress)
     metrics, _ = scenario.post(result.table, system, Path("."), {"figures": False, "video": False})
     return result, metrics
@@ -306,9 +308,9 @@ def run_scenario(
     ``mat``: also write signals.mat (MATLAB) from the recording."""
     scenario = scenario_for(name)
     with _renderer(scenario, figures) as render:
-        from ..model.system import load_system
+        from ..interop.load import load_description
 
-        system = load_system(scenario.path, overrides)
+        system = load_description(scenario.path, overrides)
         out = (
             results_dir() / (scenario.name if name in SCENARIOS else system.name) if out_dir is None else Path(out_dir)
         )
@@ -337,9 +339,9 @@ def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[Ru
         raise ResumeError(f"the run in {out} is complete: there is nothing to resume")
     scenario = scenario_for(started["scenario"])
     with _renderer(scenario, started["figures"]) as render:
-        from ..model.system import load_system
+        from ..interop.load import load_description
 
-        system = load_system(scenario.path, started["overrides"])
+        system = load_description(scenario.path, started["overrides"])
         return _run_and_post(scenario, system, out, started, progress, render, Checkpoint.load(out))
 
 

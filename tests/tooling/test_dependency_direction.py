@@ -115,7 +115,8 @@ MAY_IMPORT = {
         *BASE,
     ),
     "cosim.interop": ("cosim.model", "cosim.fmi.description", *BASE),
-    "cosim.api": ("cosim.results", "cosim.engine", "cosim.model", "cosim.fmi", *BASE),
+    # the API runs a system file or an SSP package by path (cosim/interop/load.py)
+    "cosim.api": ("cosim.results", "cosim.engine", "cosim.interop", "cosim.model", "cosim.fmi", *BASE),
     "cosim.mrobot": ("cosim.api", "cosim.interop", "cosim.results", "cosim.engine", "cosim.model", "cosim.fmi", *BASE),
     **{m: ("cosim",) for m in COMMAND},
 }

@@ -1,0 +1,590 @@
+"""Run an SSP package: read it into the description a system file gives (a plain dict in the form
+of the TOML, cosim/model/system.py) and build the System from that, so ``--set``, ``--step`` and
+every other override work on an SSP as on a TOML file and the same validation runs.
+
+    system = load_ssp("draw_m.ssp", overrides)       # python cosim/run.py draw_m.ssp
+
+What is read (SSP 1.0, and SSP 2.0 where its FMI 3.0 components are concerned):
+
+- ``ssd:Component`` of type application/x-fmu-sharedlibrary: one instance each, its FMU unpacked
+  from the package (cosim/interop/ssp_archive.py checks every entry first); its connectors;
+- ``ssd:Connection`` between components: a connection; from a system input or parameter
+  connector into a component's: that input's value, from the system's parameter values (inside
+  the system its input is a source); from a component into a system output connector: recorded;
+- parameter values, inline (``ssv:ParameterSet``) and in ``.ssv`` files, on the system
+  ("component.connector", or a system connector's name) and on components, with a binding's
+  ``prefix`` and parameter mappings (``ssm:ParameterMapping``, inline or ``.ssm``, plain or with
+  a linear transformation); a Real value in another unit than its connector is converted;
+- units (``ssc:Unit`` with factor and offset): a connection's two ends are compared and the pair
+  is kept as data on the System (``connection_units``); ends of different dimensions are refused;
+- ``ssd:DefaultExperiment`` start and stop; steps from the Open Simulation Platform annotations
+  (``osp:StepSizeHint`` per component, ``osp:FixedStepAlgorithm baseStepSize``) and OMSimulator's
+  (``oms:SimulationInformation`` / ``oms:FixedStepMaster stepSize``), and our own export's
+  ``mrobot:Master`` (algorithm, extrapolation, base tick), so our SSP runs as its TOML file does.
+
+Leniency where a known tool deviates, each applied one noted in the run's summary: OMSimulator 3.0
+writes ``version="2.0"`` on SSP 1.0 content, ``<ssc:BaseUnit/>`` with no exponent for ``m``
+(the FMU's own definition of that unit is used), and binds ``.ssv`` files on the system through
+system connectors. Everything else that is not understood is a problem in the one-pass list
+(file, element, why); nothing is skipped without a word.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import tempfile
+from functools import reduce
+from pathlib import Path
+
+from ..model.system import SystemFileError, system_from_description
+from . import ssp_units
+from .ssp_archive import SspPackage, SspPackageError, remove_tree
+
+SSP1 = "http://ssp-standard.org/SSP1/"
+NAMESPACES = {
+    "ssd": SSP1 + "SystemStructureDescription",
+    "ssc": SSP1 + "SystemStructureCommon",
+    "ssv": SSP1 + "SystemStructureParameterValues",
+    "ssm": SSP1 + "SystemStructureParameterMapping",
+}
+OSP_TYPE = "com.opensimulationplatform"
+OMS_TYPE = "org.openmodelica"
+MROBOT_TYPE = "org.mrobot.cosim"
+FMU_TYPE = "application/x-fmu-sharedlibrary"
+# SSP 1.0 and 2.0 value type names -> the FMI type a parameter value is read as
+REAL_TYPES = {"Real", "Float64", "Float32"}
+INTEGER_TYPES = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
+NANO = 1_000_000_000
+PRESENTATION = {"ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "GraphicalElements"}
+
+
+def local(el) -> str:
+    return el.tag.rsplit("}", 1)[-1] if isinstance(el.tag, str) else ""
+
+
+def children(el, name: str | None = None) -> list:
+    return [c for c in el if isinstance(c.tag, str) and (name is None or local(c) == name)]
+
+
+def child(el, name: str):
+    return next(iter(children(el, name)), None)
+
+
+def grandchildren(el, name: str, inner: str) -> list:
+    """The ``inner`` children of ``el``'s child ``name`` (none when it has no such child)."""
+    middle = child(el, name)
+    return [] if middle is None else children(middle, inner)
+
+
+class _Reading:
+    """What one package gives: the description under construction, the problems and the notes."""
+
+    def __init__(self, package: SspPackage, unpack_dir: Path):
+        self.package, self.unpack_dir = package, unpack_dir
+        self.problems: list[str] = []
+        self.notes: list[str] = []
+        self.units: dict[str, dict] = {}
+        # component -> {connector: {"kind", "type", "unit", "dimensions"}}; "" is the system
+        self.connectors: dict[str, dict[str, dict]] = {}
+        self.values: dict[str, dict[str, object]] = {}  # component -> {connector: value}
+        self.system_values: dict[str, object] = {}  # system connector -> value
+
+    def problem(self, file: str, element: str, why: str) -> None:
+        self.problems.append(f"{Path(self.package.origin).name}:{file}: {element}: {why}")
+
+    def note(self, text: str) -> None:
+        if text not in self.notes:
+            self.notes.append(text)
+
+
+# ------------------------------------------------------------------------------------- the entry
+def load_ssp(path, overrides: dict | None = None, unpack_dir=None):
+    """The System of an SSP package (a .ssp, a folder with SystemStructure.ssd, or an .ssd), its
+    FMUs unpacked into ``unpack_dir`` (default: a temporary folder removed when the process ends);
+    SystemFileError listing every problem, the package's among them."""
+    path = Path(path)
+    if unpack_dir is None:
+        unpack_dir = Path(tempfile.mkdtemp(prefix="ssp-"))
+        atexit.register(remove_tree, unpack_dir)
+    try:
+        package = SspPackage.open(path)
+    except SspPackageError as exc:
+        raise SystemFileError(path, [str(exc)]) from None
+    try:
+        reading = _Reading(package, Path(unpack_dir))
+        try:
+            raw = _description(reading, overrides or {})
+        except SspPackageError as exc:
+            raise SystemFileError(path, [*reading.problems, str(exc)]) from None
+    finally:
+        package.close()
+    if raw is None:
+        raise SystemFileError(path, reading.problems)
+    connection_units = raw.pop("_connection_units")
+    system = system_from_description(raw, path, overrides, tuple(reading.problems), tuple(reading.notes))
+    system.connection_units = connection_units
+    return system
+
+
+def _description(r: _Reading, overrides: dict) -> dict | None:
+    ssd = r.package.ssd_name
+    root = r.package.xml(ssd)
+    if root.tag != f"{{{NAMESPACES['ssd']}}}SystemStructureDescription":
+        r.problem(ssd, f"<{root.tag}>", f"not an SSP system structure description (namespace {NAMESPACES['ssd']})")
+        return None
+    _check_version(r, root)
+    for el in children(root):
+        if local(el) not in {"System", "Units", "DefaultExperiment", "Annotations", "Enumerations"}:
+            r.problem(ssd, f"ssd:{local(el)}", "not supported by this importer")
+        if local(el) == "Enumerations":
+            r.problem(ssd, "ssd:Enumerations", "enumeration definitions in the SSD are not supported")
+    for unit in grandchildren(root, "Units", "Unit"):
+        r.units[unit.get("name")] = ssp_units.read_unit(unit)
+    system = child(root, "System")
+    if system is None:
+        r.problem(ssd, "ssd:SystemStructureDescription", "has no ssd:System")
+        return None
+    raw: dict = {"name": root.get("name") or system.get("name") or Path(r.package.origin).stem}
+    if root.get("description"):
+        raw["description"] = root.get("description")
+    master = _annotations(r, ssd, system, root)
+    instances = _components(r, ssd, system, master)
+    _system_connectors(r, ssd, system)
+    for binding in grandchildren(system, "ParameterBindings", "ParameterBinding"):
+        for name, value in _binding_values(r, ssd, "ssd:System", binding):
+            _assign_system_value(r, ssd, name, value)
+    connections, record, units = _connections(r, ssd, system)
+    for inst in instances:
+        values = r.values.get(inst["name"], {})
+        if values:
+            inst["parameters"] = values
+    raw["instance"] = instances
+    raw["connection"] = connections
+    if record:
+        raw["record"] = {"variables": record}
+    _experiment(r, ssd, root, raw)
+    raw.update({k: master[k] for k in ("algorithm", "extrapolation", "order") if k in master})
+    raw["base_tick"] = master.get("base_tick") or _base_tick(instances, overrides)
+    raw["_connection_units"] = units
+    return raw
+
+
+def _check_version(r: _Reading, root) -> None:
+    version = root.get("version")
+    if version == "1.0":
+        return
+    if version == "2.0":
+        if root.get("generationTool", "").startswith("OMSimulator") or _uses_only_ssp1_types(root):
+            r.note(
+                'SSD version="2.0" with SSP 1.0 content (as OMSimulator 3.0 writes): read as SSP 1.0, '
+                "which SSP 2.0 keeps"
+            )
+        return
+    r.problem(r.package.ssd_name, "ssd:SystemStructureDescription", f"version={version!r}: only 1.0 and 2.0 are read")
+
+
+def _uses_only_ssp1_types(root) -> bool:
+    ssp2_only = REAL_TYPES - {"Real"} | INTEGER_TYPES - {"Integer"} | {"Binary", "Dimension"}
+    return not any(local(el) in ssp2_only for el in root.iter() if isinstance(el.tag, str))
+
+
+# ----------------------------------------------------------------------------- steps, experiment
+def _annotations(r: _Reading, ssd: str, system, root) -> dict:
+    """What the system's and the default experiment's annotations say about the run: "step" (a
+    whole system's), "base_tick", "algorithm", "extrapolation", "order"."""
+    out: dict = {}
+    places = [("ssd:System", child(system, "Annotations"))]
+    experiment = child(root, "DefaultExperiment")
+    if experiment is not None:
+        places.append(("ssd:DefaultExperiment", child(experiment, "Annotations")))
+    for where, annotations in places:
+        for ann in children(annotations) if annotations is not None else []:
+            kind = ann.get("type")
+            if kind == OMS_TYPE:
+                _oms_annotation(r, ssd, where, ann, out)
+            elif kind == OSP_TYPE:
+                algorithm = next((e for e in ann.iter() if local(e) == "FixedStepAlgorithm"), None)
+                if algorithm is not None and algorithm.get("baseStepSize") and "step" not in out:
+                    out["step"] = float(algorithm.get("baseStepSize"))
+                    out["step_from"] = f"osp:FixedStepAlgorithm baseStepSize on {where}"
+            elif kind == MROBOT_TYPE:
+                master = next((e for e in ann.iter() if local(e) == "Master"), None)
+                if master is not None:
+                    out["algorithm"] = master.get("algorithm")
+                    out["extrapolation"] = master.get("extrapolation")
+                    out["base_tick"] = float(master.get("baseTick"))
+                    if master.get("order"):
+                        out["order"] = master.get("order").split()
+            else:
+                r.note(f"{where} annotation of type {kind!r} ignored (not one this importer knows)")
+    if "algorithm" not in out:
+        out["algorithm"], out["extrapolation"] = "jacobi", "zoh"
+        r.note(
+            "SSP fixes no master algorithm: run with Jacobi and zero-order hold, as the fixed-step masters of "
+            "libcosim and OMSimulator do (--algorithm to change)"
+        )
+    return out
+
+
+def _oms_annotation(r: _Reading, ssd: str, where: str, ann, out: dict) -> None:
+    for info in (e for e in ann.iter() if local(e) == "SimulationInformation"):
+        for solver in children(info):
+            if local(solver) == "FixedStepMaster" and solver.get("stepSize"):
+                out["step"] = float(solver.get("stepSize"))
+                out["step_from"] = f"OMSimulator's oms:FixedStepMaster on {where}"
+            elif local(solver) == "VariableStepMaster":
+                r.problem(
+                    ssd,
+                    f"{where} oms:VariableStepMaster",
+                    "a variable-step master is not supported: give a fixed step with --step '*=SECONDS'",
+                )
+
+
+def _experiment(r: _Reading, ssd: str, root, raw: dict) -> None:
+    experiment = child(root, "DefaultExperiment")
+    if experiment is None:
+        return
+    for attr, key in (("startTime", "start_time"), ("stopTime", "stop_time")):
+        if experiment.get(attr) is not None:
+            try:
+                raw[key] = float(experiment.get(attr))
+            except ValueError:
+                r.problem(ssd, f"ssd:DefaultExperiment {attr}", f"{experiment.get(attr)!r} is not a number")
+
+
+def _ns(seconds: float) -> int | None:
+    ns = round(seconds * NANO)
+    return ns if ns >= 1 and abs(seconds * NANO - ns) <= 1e-3 else None
+
+
+def _base_tick(instances: list[dict], overrides: dict) -> float | None:
+    """The greatest common divisor of every instance's step (those the command line gives
+    included), in whole nanoseconds, as the project's systems are built."""
+    steps = [i["step"] for i in instances if isinstance(i.get("step"), float)]
+    steps += [s for s in (overrides.get("steps") or {}).values() if isinstance(s, (int, float))]
+    ticks = [_ns(s) for s in steps]
+    if not ticks or None in ticks:
+        return None
+    return reduce(math.gcd, ticks) / NANO
+
+
+# --------------------------------------------------------------------------------- the elements
+def _components(r: _Reading, ssd: str, system, master: dict) -> list[dict]:
+    instances = []
+    elements = child(system, "Elements")
+    for el in children(elements) if elements is not None else []:
+        name = el.get("name")
+        where = f"ssd:{local(el)} {name!r}"
+        if local(el) != "Component":
+            r.problem(ssd, where, "nested systems and signal dictionaries are not supported: one flat system")
+            continue
+        if el.get("type") not in (None, FMU_TYPE):
+            r.problem(ssd, where, f"type={el.get('type')!r}: only FMUs ({FMU_TYPE}) are run")
+            continue
+        if el.get("implementation") == "ModelExchange":
+            r.problem(ssd, where, 'implementation="ModelExchange" is not supported from an SSP (Co-Simulation)')
+        spec = {"name": name}
+        fmu = _unpack_fmu(r, ssd, where, el.get("source"))
+        if fmu is not None:
+            spec["fmu"] = str(fmu)
+        r.connectors[name] = {}
+        for part in children(el):
+            kind = local(part)
+            if kind == "Connectors":
+                for conn in children(part, "Connector"):
+                    r.connectors[name][conn.get("name")] = _connector(r, ssd, where, conn)
+            elif kind == "ParameterBindings":
+                for binding in children(part, "ParameterBinding"):
+                    for pname, value in _binding_values(r, ssd, where, binding):
+                        _assign(r, ssd, where, name, pname, value)
+            elif kind == "Annotations":
+                _component_annotations(r, where, part, spec)
+            elif kind in PRESENTATION:
+                r.note(f"ssd:{kind} ignored (presentation only)")
+            else:
+                r.problem(ssd, f"{where} ssd:{kind}", "not supported by this importer")
+        if "step" not in spec and "step" in master:
+            spec["step"] = master["step"]
+            r.note(f"{name}: step {master['step']!r} s from {master['step_from']} (no osp:StepSizeHint of its own)")
+        if "step" not in spec:
+            r.problem(
+                ssd,
+                where,
+                "no step: neither an osp:StepSizeHint, an oms:FixedStepMaster nor an osp:FixedStepAlgorithm "
+                f"gives one; give it with --step {name}=SECONDS",
+            )
+        instances.append(spec)
+    return instances
+
+
+def _unpack_fmu(r: _Reading, ssd: str, where: str, source: str | None) -> Path | None:
+    if not source:
+        r.problem(ssd, where, "has no source")
+        return None
+    name = source.removeprefix("./")
+    if not name.lower().endswith(".fmu"):
+        r.problem(ssd, where, f"source {source!r} is not an .fmu in the package")
+        return None
+    try:
+        return r.package.extract(name, r.unpack_dir)
+    except SspPackageError as exc:
+        r.problem(ssd, f"{where} source", str(exc))
+        return None
+
+
+def _component_annotations(r: _Reading, where: str, annotations, spec: dict) -> None:
+    for ann in children(annotations):
+        hint = next((e for e in ann.iter() if local(e) == "StepSizeHint"), None)
+        if ann.get("type") == OSP_TYPE and hint is not None:
+            spec["step"] = float(hint.get("value"))
+        else:
+            r.note(f"{where}: annotation of type {ann.get('type')!r} ignored")
+
+
+def _connector(r: _Reading, ssd: str, where: str, conn) -> dict:
+    out = {"kind": conn.get("kind"), "type": None, "unit": None, "dimensions": []}
+    for part in children(conn):
+        kind = local(part)
+        if kind in REAL_TYPES | INTEGER_TYPES | {"Boolean", "String", "Enumeration", "Binary"}:
+            out["type"], out["unit"] = kind, part.get("unit")
+        elif kind == "Dimension":
+            out["dimensions"].append(part.get("size"))
+        elif kind not in PRESENTATION | {"Annotations"}:
+            r.problem(ssd, f"{where} connector {conn.get('name')!r} ssc:{kind}", "not supported by this importer")
+    return out
+
+
+def _system_connectors(r: _Reading, ssd: str, system) -> None:
+    r.connectors[""] = {}
+    for conn in grandchildren(system, "Connectors", "Connector"):
+        r.connectors[""][conn.get("name")] = _connector(r, ssd, "ssd:System", conn)
+
+
+# ---------------------------------------------------------------------------------- parameters
+def _binding_values(r: _Reading, ssd: str, where: str, binding) -> list[tuple[str, object]]:
+    """[(name the value applies to, value)] of one ParameterBinding: its set (inline or a .ssv),
+    the binding's prefix prepended, renamed and transformed by its mapping when it has one."""
+    source = binding.get("source")
+    kind = binding.get("type", "application/x-ssp-parameter-set")
+    if kind != "application/x-ssp-parameter-set":
+        r.problem(ssd, f"{where} ssd:ParameterBinding", f"type={kind!r}: only SSV parameter sets are read")
+        return []
+    if source:
+        file = source.removeprefix("./")
+        pset = r.package.xml(file)
+    else:
+        file = ssd
+        values = child(binding, "ParameterValues")
+        pset = child(values, "ParameterSet") if values is not None else None
+        if pset is None:
+            r.problem(ssd, f"{where} ssd:ParameterBinding", "has neither a source nor inline ssv:ParameterSet")
+            return []
+    if local(pset) != "ParameterSet":
+        r.problem(file, f"<{local(pset)}>", "not an ssv:ParameterSet")
+        return []
+    prefix = binding.get("prefix", "")
+    values = [(prefix + n, v) for n, v in _parameter_set(r, file, pset)]
+    mapping = child(binding, "ParameterMapping")
+    return _mapped(r, ssd, where, mapping, values) if mapping is not None else values
+
+
+def _parameter_set(r: _Reading, file: str, pset) -> list[tuple[str, object]]:
+    out = []
+    for param in grandchildren(pset, "Parameters", "Parameter"):
+        name = param.get("name")
+        typed = next(iter(children(param)), None)
+        if typed is None:
+            r.problem(file, f"ssv:Parameter {name!r}", "has no value")
+            continue
+        value = _value(r, file, name, typed)
+        if value is not None:
+            out.append((name, value))
+    return out
+
+
+def _value(r: _Reading, file: str, name: str, typed):
+    """A parameter's value as the system file gives it: a Real as (float, unit or None)."""
+    kind, text = local(typed), typed.get("value")
+    where = f"ssv:Parameter {name!r} ssv:{kind}"
+    try:
+        if kind in REAL_TYPES:
+            return (float(text), typed.get("unit"))
+        if kind in INTEGER_TYPES:
+            return int(text)
+        if kind == "Boolean":
+            if text not in ("true", "false", "1", "0"):
+                raise ValueError(text)
+            return text in ("true", "1")
+        if kind in ("String", "Enumeration"):
+            if text is None:
+                raise ValueError(text)
+            return text
+    except (TypeError, ValueError):
+        r.problem(file, where, f"value {text!r} is not a {kind}")
+        return None
+    r.problem(file, where, "this value type is not supported by this importer")
+    return None
+
+
+def _mapped(r: _Reading, ssd: str, where: str, mapping, values) -> list[tuple[str, object]]:
+    """Only the mapped parameters apply, under their target names (SSP 1.0 section 7)."""
+    if mapping.get("source"):
+        file = mapping.get("source").removeprefix("./")
+        root = r.package.xml(file)
+    else:
+        file, root = ssd, child(mapping, "ParameterMapping")
+    if root is None or local(root) != "ParameterMapping":
+        r.problem(file, f"{where} ssd:ParameterMapping", "has neither a source nor an inline ssm:ParameterMapping")
+        return []
+    given = dict(values)
+    out = []
+    for entry in children(root, "MappingEntry"):
+        source, target = entry.get("source"), entry.get("target")
+        if source not in given:
+            r.problem(file, f"ssm:MappingEntry {source!r} -> {target!r}", "maps no parameter of the set")
+            continue
+        value = given[source]
+        for transform in children(entry):
+            if local(transform) == "LinearTransformation" and isinstance(value, tuple):
+                factor = float(transform.get("factor", 1.0))
+                offset = float(transform.get("offset", 0.0))
+                value = (factor * value[0] + offset, value[1])
+            elif local(transform) != "Annotations":
+                r.problem(
+                    file,
+                    f"ssm:MappingEntry {source!r} -> {target!r} ssc:{local(transform)}",
+                    "this transformation is not supported (only ssc:LinearTransformation of a Real)",
+                )
+        out.append((target, value))
+    return out
+
+
+def _assign_system_value(r: _Reading, ssd: str, name: str, value) -> None:
+    """A value bound on the system: "component.connector" or a system connector's name."""
+    if name in r.connectors[""]:
+        r.system_values[name] = value
+        return
+    comp, dot, conn = name.partition(".")
+    if not dot or comp not in r.connectors:
+        r.problem(ssd, f"ssd:System parameter {name!r}", "names neither a system connector nor component.connector")
+        return
+    _assign(r, ssd, "ssd:System", comp, conn, value)
+
+
+def _assign(r: _Reading, ssd: str, where: str, comp: str, conn: str, value) -> None:
+    info = r.connectors.get(comp, {}).get(conn)
+    if info is not None and info["kind"] not in ("parameter", "input", "calculatedParameter", None):
+        r.problem(ssd, f"{where} parameter {conn!r}", f"{comp}.{conn} is a connector of kind {info['kind']!r}")
+        return
+    r.values.setdefault(comp, {})[conn] = _in_connector_unit(r, ssd, f"{comp}.{conn}", value, info)
+
+
+def _in_connector_unit(r: _Reading, ssd: str, name: str, value, info):
+    """A Real's number in its connector's unit (converted when the value names another unit)."""
+    if not isinstance(value, tuple):
+        return value
+    number, unit = value
+    target = info.get("unit") if info else None
+    if not unit or not target or unit == target:
+        return number
+    src, dst = r.units.get(unit), r.units.get(target)
+    if src is None or dst is None:
+        r.problem(ssd, f"parameter {name!r}", f"unit {unit if src is None else target!r} has no ssc:Unit definition")
+        return number
+    if not ssp_units.same_dimension(src, dst):
+        r.problem(
+            ssd,
+            f"parameter {name!r}",
+            f"value in {ssp_units.describe(src)} for a connector in {ssp_units.describe(dst)}: different dimensions",
+        )
+        return number
+    k, d = ssp_units.conversion(src, dst)
+    return k * number + d
+
+
+# ------------------------------------------------------------------------------------ the wiring
+def _connections(r: _Reading, ssd: str, system):
+    """(TOML connections, recorded "component.connector", {connection: units}); values of system
+    input connectors are given to the component inputs they feed."""
+    connections, record, units = [], [], {}
+    for conn in grandchildren(system, "Connections", "Connection"):
+        se, sc = conn.get("startElement") or "", conn.get("startConnector")
+        ee, ec = conn.get("endElement") or "", conn.get("endConnector")
+        where = f"ssd:Connection {se or '(system)'}.{sc} -> {ee or '(system)'}.{ec}"
+        start, end = r.connectors.get(se, {}).get(sc), r.connectors.get(ee, {}).get(ec)
+        if se not in r.connectors or ee not in r.connectors:
+            r.problem(ssd, where, "names an element that is not a component of this system")
+            continue
+        if not se and ee:  # a system connector as a source inside the system
+            _system_source(r, ssd, where, sc, ee, ec, start)
+            continue
+        if se and not ee:  # a component output leaving the system: what the system gives, recorded
+            record.append(f"{se}.{sc}")
+            continue
+        if not se and not ee:
+            r.problem(ssd, where, "connects two system connectors: nothing runs between them")
+            continue
+        spec = {"from": f"{se}.{sc}", "to": f"{ee}.{ec}"}
+        if _transformation(r, ssd, where, conn, start, end, units, (se, sc, ee, ec)):
+            connections.append(spec)
+    return connections, record, units
+
+
+def _system_source(r: _Reading, ssd: str, where: str, sc: str, ee: str, ec: str, start) -> None:
+    if start is None or start["kind"] not in ("input", "parameter"):
+        r.problem(ssd, where, f"the system connector {sc!r} is no input or parameter connector")
+        return
+    r.note(
+        f"system {start['kind']} connector {sc!r} feeds {ee}.{ec}: taken as a source inside the system "
+        "(as OMSimulator binds .ssv values on the system)"
+    )
+    if sc in r.system_values:
+        r.values.setdefault(ee, {})[ec] = _in_connector_unit(
+            r, ssd, f"{ee}.{ec}", r.system_values[sc], r.connectors[ee].get(ec)
+        )
+
+
+def _transformation(r: _Reading, ssd: str, where: str, conn, start, end, units: dict, key) -> bool:
+    """Check a connection's units and transformation; keep its units as data. False: refused."""
+    factor, offset = 1.0, 0.0
+    for part in children(conn):
+        if local(part) == "LinearTransformation":
+            factor, offset = float(part.get("factor", 1.0)), float(part.get("offset", 0.0))
+        elif local(part) not in PRESENTATION | {"Annotations"}:
+            r.problem(ssd, f"{where} ssc:{local(part)}", "this transformation is not supported")
+            return False
+    if start is None or end is None:
+        return True  # undeclared connectors: the FMUs' variables are checked when the System is built
+    su, eu = start.get("unit"), end.get("unit")
+    if su and eu and conn.get("suppressUnitConversion") != "true":
+        a, b = r.units.get(su), r.units.get(eu)
+        if a is None or b is None:
+            r.problem(ssd, where, f"unit {su if a is None else eu!r} has no ssc:Unit definition in ssd:Units")
+            return False
+        if a["empty"] or b["empty"]:
+            r.note(
+                "ssc:BaseUnit with no exponents (as OMSimulator 3.0 writes for m): units compared by name only"
+            )
+            same = su == eu
+        else:
+            same = ssp_units.same_dimension(a, b)
+        if not same:
+            r.problem(
+                ssd,
+                where,
+                f"units of different dimensions: {ssp_units.describe(a)} into {ssp_units.describe(b)}",
+            )
+            return False
+        k, d = (1.0, 0.0) if a["empty"] or b["empty"] else ssp_units.conversion(a, b)
+        units[key] = {"from": a, "to": b}
+        factor, offset = factor * k, offset * k + d
+    if (factor, offset) != (1.0, 0.0):
+        r.problem(
+            ssd,
+            where,
+            f"converts its value (x -> {factor!r} * x + {offset!r}): unit conversion on connections is done by "
+            "the master's connection units, which this build does not have",
+        )
+        return False
+    return True
