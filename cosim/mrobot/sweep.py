@@ -244,11 +244,18 @@ def run_point(system_name: str, point: dict, base: dict, index: int, reuse: bool
 
 
 # ---------------------------------------------------------------------------- client side
+# Where a fresh LocalCluster serves its dashboard: this machine only, on a free port. Dask's own
+# default (":0") binds every interface, showing the sweep's tasks and logs to the whole network.
+LOOPBACK_DASHBOARD = "127.0.0.1:0"
+
+
 @contextlib.contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None):
+def dask_client(workers: int | None = None, scheduler: str | None = None, dashboard: str = LOOPBACK_DASHBOARD):
     """A Dask client: on ``scheduler`` if given, else on a fresh LocalCluster of ``workers``
     single-threaded worker processes (FMU calls hold no Python state to share; processes keep
-    every worker's FMU instances apart)."""
+    every worker's FMU instances apart), scheduler and workers on the loopback address and the
+    dashboard at ``dashboard`` (host:port; Dask has no way to run a LocalCluster without one here:
+    given no address it serves one on 127.0.0.1:8787)."""
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
@@ -258,7 +265,12 @@ def dask_client(workers: int | None = None, scheduler: str | None = None):
     n = workers or os.cpu_count() or 1
     with (
         LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", silence_logs=40
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=dashboard,
+            silence_logs=40,
         ) as cluster,
         Client(cluster) as client,
     ):
@@ -272,12 +284,14 @@ def run_sweep(
     progress: bool = True,
     reuse: bool = True,
     client=None,
+    dashboard: str = LOOPBACK_DASHBOARD,
 ) -> list[dict]:
-    """Run every point of ``spec``; rows in run order (failed runs included)."""
+    """Run every point of ``spec``; rows in run order (failed runs included). ``dashboard``: see
+    dask_client."""
     from dask.distributed import as_completed
 
     rows: dict[int, dict] = {}
-    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler) as c:
+    with contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler, dashboard) as c:
         futures = {
             c.submit(run_point, spec.system, p, spec.base, k, reuse, pure=False): k for k, p in enumerate(spec.points)
         }
@@ -410,6 +424,13 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-time", type=float, help="simulated time of every run [s]")
     ap.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per CPU)")
     ap.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, e.g. tcp://host:8786")
+    ap.add_argument(
+        "--dashboard",
+        default=LOOPBACK_DASHBOARD,
+        metavar="HOST:PORT",
+        help=f"where a fresh LocalCluster serves its Dask dashboard (default {LOOPBACK_DASHBOARD}: this machine "
+        "only, a free port; ':0' every interface)",
+    )
     ap.add_argument("--fresh", action="store_true", help="load fresh FMU instances for every run (no reuse)")
     ap.add_argument("--metric", help="metric to plot (default: joint_error.max when present)")
     ap.add_argument("--out", type=Path, help="output folder (default: results/sweep/<system>/)")
@@ -432,7 +453,9 @@ def main(argv=None) -> int:
         f"{args.scheduler or f'a LocalCluster of {args.workers or os.cpu_count()} workers'}"
     )
     t0 = time.perf_counter()
-    rows = run_sweep(spec, args.workers, args.scheduler, progress=not args.no_progress, reuse=not args.fresh)
+    rows = run_sweep(
+        spec, args.workers, args.scheduler, progress=not args.no_progress, reuse=not args.fresh, dashboard=args.dashboard
+    )
     wall = time.perf_counter() - t0
     table = write_table(rows, out / "sweep.csv", spec.keys)
     metrics = sorted({k for r in rows for k in r} - set(FIXED_COLUMNS) - set(spec.keys))

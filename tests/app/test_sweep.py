@@ -3,6 +3,7 @@ reused FMU set (fmi2Reset between runs) giving exactly what fresh instances give
 
 from __future__ import annotations
 
+import contextlib
 import csv
 
 import numpy as np
@@ -116,3 +117,30 @@ def test_runs_on_an_existing_scheduler(tmp_path):
     with open(tmp_path / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["status"] for r in rows] == ["complete", "complete"]
+
+
+def _listening(process) -> list[tuple[str, int]]:
+    """(address, port) of every listening TCP socket of a process and its children."""
+    import psutil
+
+    sockets = []
+    for p in [process, *process.children(recursive=True)]:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            sockets += [c.laddr for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN]
+    return [(a.ip, a.port) for a in sockets]
+
+
+def test_a_local_sweep_listens_on_the_loopback_address_only():
+    """Scheduler, workers and the dashboard of a sweep's LocalCluster: every listening socket is on
+    127.0.0.0/8 (Dask's default dashboard address ":0" is every interface), the dashboard among them."""
+    import ipaddress
+
+    import psutil
+
+    with sweep.dask_client(workers=1) as client:
+        sockets = _listening(psutil.Process())
+        dashboard_port = client.scheduler_info()["services"].get("dashboard")
+    assert sockets and dashboard_port in {port for _, port in sockets}
+    outside = [(ip, port) for ip, port in sockets if not ipaddress.ip_address(ip).is_loopback]
+    assert not outside, f"listening beyond this machine: {outside}"
+
