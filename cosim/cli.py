@@ -6,6 +6,7 @@
     mrobot-cosim draw_m --set drive1.Kp_q=120 --step arm=1e-4 --algorithm jacobi
     mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
     mrobot-cosim my_system.toml                            (any system file)
+    mrobot-cosim package.ssp --step '*=1e-3'               (an SSP package, from this or another tool)
     mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
     mrobot-cosim draw_m --stop-time 600 --checkpoint-interval 10
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
@@ -98,9 +99,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         nargs="?",
         default=None,
         metavar="scenario",
-        help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file "
-        "(run with its signals and summary, no scenario metrics), or an .fmu (run alone over its "
-        "default experiment, every output recorded)",
+        help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file or SSP "
+        "package .ssp (run with its signals and summary, no scenario metrics), or an .fmu (run alone "
+        "over its default experiment, every output recorded)",
     )
     p.add_argument(
         "--start-time",
@@ -272,6 +273,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         f"{summary['scenario']}: {summary['time_reached']:g} s simulated in {summary['wall_time']:.2f} s "
         f"(real-time factor {summary['real_time_factor']:.1f}); results in {out}"
     )
+    for note in summary.get("notes", []):
+        print(f"note: {note}")
     print(json.dumps(summary["metrics"], indent=2))
     return 0
 

@@ -41,14 +41,25 @@ class SspPackageError(ValueError):
     """A package refused before anything in it is used."""
 
 
+class SspMissingEntry(SspPackageError):
+    """A file the package refers to and does not hold: a problem of the package, no danger."""
+
+
 def _parser() -> etree.XMLParser:
     """No entity is resolved, no DTD loaded, nothing fetched from the network; huge_tree off keeps
     lxml's own limits on depth and text size."""
-    return etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False, huge_tree=False)
+    return etree.XMLParser(
+        resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False, huge_tree=False
+    )
 
 
 def parse_xml(data: bytes, where: str):
     """The root element of an XML document from a package, or SspPackageError (a DOCTYPE, bad XML)."""
+    if b"<!DOCTYPE" in data or b"<!ENTITY" in data:  # refused before the parser sees it
+        raise SspPackageError(
+            f"{where}: has a document type declaration; SSP files have none, and entities declared there "
+            "(external files, expansion bombs) are refused unread"
+        )
     try:
         tree = etree.fromstring(data, _parser()).getroottree()
     except etree.XMLSyntaxError as exc:
@@ -116,10 +127,11 @@ class SspPackage:
                     f"{self.origin}: entry {info.filename!r} unpacks to {info.file_size} bytes "
                     f"(at most {MAX_ENTRY_BYTES})"
                 )
-            if info.file_size > MAX_RATIO * max(info.compress_size, 1) and info.file_size > CHUNK:
+            ratio = info.file_size / max(info.compress_size, 1)
+            if ratio > MAX_RATIO and info.file_size > CHUNK:
                 raise SspPackageError(
-                    f"{self.origin}: entry {info.filename!r} is compressed {info.file_size / max(info.compress_size, 1):.0f} "
-                    f"to 1 (at most {MAX_RATIO} to 1): refused as a zip bomb"
+                    f"{self.origin}: entry {info.filename!r} is compressed {ratio:.0f} to 1 "
+                    f"(at most {MAX_RATIO} to 1): refused as a zip bomb"
                 )
             total += info.file_size
         if total > MAX_TOTAL_BYTES:
@@ -135,7 +147,8 @@ class SspPackage:
             return name in self.archive.NameToInfo
         return (self.folder / name).is_file()
 
-    def _check_name(self, name: str) -> None:
+    def check_name(self, name: str) -> None:
+        """SspPackageError for a name that leaves the package, SspMissingEntry for one it lacks."""
         if problem := _entry_problem(name):
             raise SspPackageError(f"{self.origin}: the reference {name!r} {problem}")
         if self.folder is not None:
@@ -143,11 +156,11 @@ class SspPackage:
             if not inside.is_relative_to(self.folder.resolve()):
                 raise SspPackageError(f"{self.origin}: the reference {name!r} points outside the package folder")
         if not self.has(name):
-            raise SspPackageError(f"{self.origin}: {name!r} is not in the package")
+            raise SspMissingEntry(f"{self.origin}: {name!r} is not in the package")
 
     def _chunks(self, name: str, limit: int):
         """The entry's bytes in chunks, stopped with an error past ``limit`` or what it declared."""
-        self._check_name(name)
+        self.check_name(name)
         if self.archive is None:
             path = self.folder / name
             if path.stat().st_size > limit:
@@ -182,7 +195,7 @@ class SspPackage:
         """Write one entry under ``into`` (created) by its checked name; returns the file."""
         target = Path(into) / name
         if self.archive is None:  # a folder: the file is used where it is
-            self._check_name(name)
+            self.check_name(name)
             return (self.folder / name).resolve()
         target.parent.mkdir(parents=True, exist_ok=True)
         part = target.with_name(target.name + ".part")

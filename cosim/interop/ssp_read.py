@@ -39,7 +39,7 @@ from pathlib import Path
 
 from ..model.system import SystemFileError, system_from_description
 from . import ssp_units
-from .ssp_archive import SspPackage, SspPackageError, remove_tree
+from .ssp_archive import SspMissingEntry, SspPackage, SspPackageError, remove_tree
 
 SSP1 = "http://ssp-standard.org/SSP1/"
 NAMESPACES = {
@@ -80,8 +80,8 @@ def grandchildren(el, name: str, inner: str) -> list:
 class _Reading:
     """What one package gives: the description under construction, the problems and the notes."""
 
-    def __init__(self, package: SspPackage, unpack_dir: Path):
-        self.package, self.unpack_dir = package, unpack_dir
+    def __init__(self, package: SspPackage, unpack_dir: Path | None):
+        self.package, self._unpack_dir = package, unpack_dir
         self.problems: list[str] = []
         self.notes: list[str] = []
         self.units: dict[str, dict] = {}
@@ -89,6 +89,15 @@ class _Reading:
         self.connectors: dict[str, dict[str, dict]] = {}
         self.values: dict[str, dict[str, object]] = {}  # component -> {connector: value}
         self.system_values: dict[str, object] = {}  # system connector -> value
+
+    @property
+    def unpack_dir(self) -> Path:
+        """Where the FMUs go: the folder given, else a temporary one made when the first FMU is
+        unpacked (never for a refused package) and removed when the process ends."""
+        if self._unpack_dir is None:
+            self._unpack_dir = Path(tempfile.mkdtemp(prefix="ssp-"))
+            atexit.register(remove_tree, self._unpack_dir)
+        return self._unpack_dir
 
     def problem(self, file: str, element: str, why: str) -> None:
         self.problems.append(f"{Path(self.package.origin).name}:{file}: {element}: {why}")
@@ -104,15 +113,12 @@ def load_ssp(path, overrides: dict | None = None, unpack_dir=None):
     FMUs unpacked into ``unpack_dir`` (default: a temporary folder removed when the process ends);
     SystemFileError listing every problem, the package's among them."""
     path = Path(path)
-    if unpack_dir is None:
-        unpack_dir = Path(tempfile.mkdtemp(prefix="ssp-"))
-        atexit.register(remove_tree, unpack_dir)
     try:
         package = SspPackage.open(path)
     except SspPackageError as exc:
         raise SystemFileError(path, [str(exc)]) from None
     try:
-        reading = _Reading(package, Path(unpack_dir))
+        reading = _Reading(package, Path(unpack_dir) if unpack_dir is not None else None)
         try:
             raw = _description(reading, overrides or {})
         except SspPackageError as exc:
@@ -149,16 +155,21 @@ def _description(r: _Reading, overrides: dict) -> dict | None:
     if root.get("description"):
         raw["description"] = root.get("description")
     master = _annotations(r, ssd, system, root)
-    instances = _components(r, ssd, system, master)
+    instances = _components(r, ssd, system, master, overrides)
     _system_connectors(r, ssd, system)
     for binding in grandchildren(system, "ParameterBindings", "ParameterBinding"):
         for name, value in _binding_values(r, ssd, "ssd:System", binding):
             _assign_system_value(r, ssd, name, value)
     connections, record, units = _connections(r, ssd, system)
+    _unpack_fmus(r, instances)
+    _complete_units(r, [Path(i["fmu"]) for i in instances if "fmu" in i])
     for inst in instances:
         values = r.values.get(inst["name"], {})
         if values:
-            inst["parameters"] = values
+            inst["parameters"] = {
+                conn: _in_connector_unit(r, ssd, f"{inst['name']}.{conn}", value, r.connectors[inst["name"]].get(conn))
+                for conn, value in values.items()
+            }
     raw["instance"] = instances
     raw["connection"] = connections
     if record:
@@ -168,6 +179,34 @@ def _description(r: _Reading, overrides: dict) -> dict | None:
     raw["base_tick"] = master.get("base_tick") or _base_tick(instances, overrides)
     raw["_connection_units"] = units
     return raw
+
+
+def _complete_units(r: _Reading, fmus: list[Path]) -> None:
+    """An ssc:Unit with an empty BaseUnit (OMSimulator 3.0 writes ``<ssc:BaseUnit/>`` for m): the
+    definition of that name in the package's FMUs, else an SI base unit of that name; noted."""
+    from fmpy import read_model_description
+
+    empty = [name for name, unit in r.units.items() if unit["empty"] and name not in ("", "1")]
+    if not empty:
+        return
+    known = {}
+    for fmu in fmus:
+        try:
+            md = read_model_description(str(fmu))
+        except Exception:  # noqa: BLE001 - an unreadable FMU is reported when the System is built
+            continue
+        for unit in md.unitDefinitions:
+            known.setdefault(unit.name, ssp_units.from_model_description(unit))
+    for name in empty:
+        if name in known and not known[name]["empty"]:
+            r.units[name] = known[name]
+            source = "the FMU's own definition"
+        elif name in ssp_units.BASE_UNITS:
+            r.units[name] = {**r.units[name], "exponents": {name: 1}, "empty": False}
+            source = "the SI base unit of that name"
+        else:
+            continue
+        r.note(f"ssc:Unit {name!r} has an empty ssc:BaseUnit (as OMSimulator 3.0 writes): {source} is used")
 
 
 def _check_version(r: _Reading, root) -> None:
@@ -198,8 +237,8 @@ def _annotations(r: _Reading, ssd: str, system, root) -> dict:
     experiment = child(root, "DefaultExperiment")
     if experiment is not None:
         places.append(("ssd:DefaultExperiment", child(experiment, "Annotations")))
-    for where, annotations in places:
-        for ann in children(annotations) if annotations is not None else []:
+    for where, found in places:
+        for ann in children(found) if found is not None else []:
             kind = ann.get("type")
             if kind == OMS_TYPE:
                 _oms_annotation(r, ssd, where, ann, out)
@@ -270,7 +309,7 @@ def _base_tick(instances: list[dict], overrides: dict) -> float | None:
 
 
 # --------------------------------------------------------------------------------- the elements
-def _components(r: _Reading, ssd: str, system, master: dict) -> list[dict]:
+def _components(r: _Reading, ssd: str, system, master: dict, overrides: dict) -> list[dict]:
     instances = []
     elements = child(system, "Elements")
     for el in children(elements) if elements is not None else []:
@@ -285,9 +324,8 @@ def _components(r: _Reading, ssd: str, system, master: dict) -> list[dict]:
         if el.get("implementation") == "ModelExchange":
             r.problem(ssd, where, 'implementation="ModelExchange" is not supported from an SSP (Co-Simulation)')
         spec = {"name": name}
-        fmu = _unpack_fmu(r, ssd, where, el.get("source"))
-        if fmu is not None:
-            spec["fmu"] = str(fmu)
+        if (source := _fmu_source(r, ssd, where, el.get("source"))) is not None:
+            spec["fmu"] = source  # unpacked once the whole package is read (_unpack_fmus)
         r.connectors[name] = {}
         for part in children(el):
             kind = local(part)
@@ -307,7 +345,7 @@ def _components(r: _Reading, ssd: str, system, master: dict) -> list[dict]:
         if "step" not in spec and "step" in master:
             spec["step"] = master["step"]
             r.note(f"{name}: step {master['step']!r} s from {master['step_from']} (no osp:StepSizeHint of its own)")
-        if "step" not in spec:
+        if "step" not in spec and not {name, "*"} & set(overrides.get("steps") or {}):
             r.problem(
                 ssd,
                 where,
@@ -318,7 +356,8 @@ def _components(r: _Reading, ssd: str, system, master: dict) -> list[dict]:
     return instances
 
 
-def _unpack_fmu(r: _Reading, ssd: str, where: str, source: str | None) -> Path | None:
+def _fmu_source(r: _Reading, ssd: str, where: str, source: str | None) -> str | None:
+    """The archive name of a component's FMU, checked (a name leaving the package is refused)."""
     if not source:
         r.problem(ssd, where, "has no source")
         return None
@@ -327,10 +366,21 @@ def _unpack_fmu(r: _Reading, ssd: str, where: str, source: str | None) -> Path |
         r.problem(ssd, where, f"source {source!r} is not an .fmu in the package")
         return None
     try:
-        return r.package.extract(name, r.unpack_dir)
-    except SspPackageError as exc:
+        r.package.check_name(name)
+    except SspMissingEntry as exc:
         r.problem(ssd, f"{where} source", str(exc))
         return None
+    return name
+
+
+def _unpack_fmus(r: _Reading, instances: list[dict]) -> None:
+    """Each component's FMU unpacked, after every file of the package was read and none refused."""
+    unpacked: dict[str, str] = {}
+    for spec in instances:
+        if "fmu" in spec:
+            if spec["fmu"] not in unpacked:
+                unpacked[spec["fmu"]] = str(r.package.extract(spec["fmu"], r.unpack_dir))
+            spec["fmu"] = unpacked[spec["fmu"]]
 
 
 def _component_annotations(r: _Reading, where: str, annotations, spec: dict) -> None:
@@ -372,7 +422,8 @@ def _binding_values(r: _Reading, ssd: str, where: str, binding) -> list[tuple[st
         return []
     if source:
         file = source.removeprefix("./")
-        pset = r.package.xml(file)
+        if (pset := _xml_file(r, ssd, where, file)) is None:
+            return []
     else:
         file = ssd
         values = child(binding, "ParameterValues")
@@ -387,6 +438,16 @@ def _binding_values(r: _Reading, ssd: str, where: str, binding) -> list[tuple[st
     values = [(prefix + n, v) for n, v in _parameter_set(r, file, pset)]
     mapping = child(binding, "ParameterMapping")
     return _mapped(r, ssd, where, mapping, values) if mapping is not None else values
+
+
+def _xml_file(r: _Reading, ssd: str, where: str, file: str):
+    """The root of a file the SSD refers to, or None after a problem when the package lacks it
+    (anything dangerous in it stops the reading: SspPackageError)."""
+    try:
+        return r.package.xml(file)
+    except SspMissingEntry as exc:
+        r.problem(ssd, f"{where} ssd:ParameterBinding", str(exc))
+        return None
 
 
 def _parameter_set(r: _Reading, file: str, pset) -> list[tuple[str, object]]:
@@ -431,7 +492,8 @@ def _mapped(r: _Reading, ssd: str, where: str, mapping, values) -> list[tuple[st
     """Only the mapped parameters apply, under their target names (SSP 1.0 section 7)."""
     if mapping.get("source"):
         file = mapping.get("source").removeprefix("./")
-        root = r.package.xml(file)
+        if (root := _xml_file(r, ssd, where, file)) is None:
+            return []
     else:
         file, root = ssd, child(mapping, "ParameterMapping")
     if root is None or local(root) != "ParameterMapping":
@@ -477,7 +539,7 @@ def _assign(r: _Reading, ssd: str, where: str, comp: str, conn: str, value) -> N
     if info is not None and info["kind"] not in ("parameter", "input", "calculatedParameter", None):
         r.problem(ssd, f"{where} parameter {conn!r}", f"{comp}.{conn} is a connector of kind {info['kind']!r}")
         return
-    r.values.setdefault(comp, {})[conn] = _in_connector_unit(r, ssd, f"{comp}.{conn}", value, info)
+    r.values.setdefault(comp, {})[conn] = value  # a Real's unit converted once every unit is known
 
 
 def _in_connector_unit(r: _Reading, ssd: str, name: str, value, info):
@@ -540,9 +602,7 @@ def _system_source(r: _Reading, ssd: str, where: str, sc: str, ee: str, ec: str,
         "(as OMSimulator binds .ssv values on the system)"
     )
     if sc in r.system_values:
-        r.values.setdefault(ee, {})[ec] = _in_connector_unit(
-            r, ssd, f"{ee}.{ec}", r.system_values[sc], r.connectors[ee].get(ec)
-        )
+        r.values.setdefault(ee, {})[ec] = r.system_values[sc]
 
 
 def _transformation(r: _Reading, ssd: str, where: str, conn, start, end, units: dict, key) -> bool:
@@ -563,9 +623,7 @@ def _transformation(r: _Reading, ssd: str, where: str, conn, start, end, units: 
             r.problem(ssd, where, f"unit {su if a is None else eu!r} has no ssc:Unit definition in ssd:Units")
             return False
         if a["empty"] or b["empty"]:
-            r.note(
-                "ssc:BaseUnit with no exponents (as OMSimulator 3.0 writes for m): units compared by name only"
-            )
+            r.note("ssc:BaseUnit with no exponents (as OMSimulator 3.0 writes for m): units compared by name only")
             same = su == eu
         else:
             same = ssp_units.same_dimension(a, b)

@@ -879,7 +879,11 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
 
 
 def system_from_description(
-    raw: dict, path: PathLike, overrides: dict | None = None, problems: tuple[str, ...] = (), notes: tuple[str, ...] = ()
+    raw: dict,
+    path: PathLike,
+    overrides: dict | None = None,
+    problems: tuple[str, ...] = (),
+    notes: tuple[str, ...] = (),
 ) -> System:
     """The System of a description in the form of a system file's TOML (a plain dict), read from
     ``path`` or made from another format (an SSP package: cosim/interop/ssp_read.py), with the

@@ -430,6 +430,8 @@ def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
     }
     if isinstance(post.render, RenderPool):
         summary["rendering"] = post.render.report()
+    if result.system.notes:  # what the system's reader read leniently (an SSP from another tool)
+        summary["notes"] = list(result.system.notes)
     atomic_write_json(out / "summary.json", summary)
     result.summary = summary
     return result, summary

@@ -454,7 +454,12 @@ def main(argv=None) -> int:
     )
     t0 = time.perf_counter()
     rows = run_sweep(
-        spec, args.workers, args.scheduler, progress=not args.no_progress, reuse=not args.fresh, dashboard=args.dashboard
+        spec,
+        args.workers,
+        args.scheduler,
+        progress=not args.no_progress,
+        reuse=not args.fresh,
+        dashboard=args.dashboard,
     )
     wall = time.perf_counter() - t0
     table = write_table(rows, out / "sweep.csv", spec.keys)

@@ -122,6 +122,8 @@ class ResultsFolder(MemoryResults):
         self.csv_written = True
 
     def write_summary(self, summary: dict, attempt: Attempt) -> None:
+        if self.system.notes:  # what the system's reader read leniently (an SSP from another tool)
+            summary = {**summary, "notes": list(self.system.notes)}
         attempt(f"{SUMMARY} not written", atomic_write_json, self.folder / SUMMARY, summary)
 
     def kept_rows(self) -> Path:

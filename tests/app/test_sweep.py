@@ -143,4 +143,3 @@ def test_a_local_sweep_listens_on_the_loopback_address_only():
     assert sockets and dashboard_port in {port for _, port in sockets}
     outside = [(ip, port) for ip, port in sockets if not ipaddress.ip_address(ip).is_loopback]
     assert not outside, f"listening beyond this machine: {outside}"
-
