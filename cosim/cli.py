@@ -163,6 +163,13 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         metavar="PATH",
         help="write the scenario's system (with the overrides) as an SSP 1.0 package and exit",
     )
+    p.add_argument(
+        "--ssp-flavour",
+        choices=["osp", "omsimulator"],
+        default="osp",
+        help="with --export-ssp: osp (default) each component's step as the OSP annotation libcosim and "
+        "Ecos read; omsimulator a file OMSimulator's command line opens (every component at the base step)",
+    )
     return p
 
 
@@ -181,7 +188,7 @@ def overrides_from(args) -> dict:
     }
 
 
-def _export_ssp(scenario, overrides: dict, path: Path) -> int:
+def _export_ssp(scenario, overrides: dict, path: Path, flavour: str = "osp") -> int:
     if reason := missing_extra("--export-ssp"):
         print(f"error: {reason}", file=sys.stderr)
         return 2
@@ -189,7 +196,7 @@ def _export_ssp(scenario, overrides: dict, path: Path) -> int:
     from .interop.load import load_description
 
     system = load_description(scenario.path, overrides)
-    print(f"wrote {ssp.export_ssp(system, path)}")
+    print(f"wrote {ssp.export_ssp(system, path, flavour)}")
     return 0
 
 
@@ -246,7 +253,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         p.error(str(exc))
     try:
         if args.export_ssp:
-            return _export_ssp(scenario, overrides, args.export_ssp)
+            return _export_ssp(scenario, overrides, args.export_ssp, args.ssp_flavour)
         if args.resume is not None:
             result, summary = resume_scenario(args.resume, args.progress)
         else:
