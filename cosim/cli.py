@@ -4,7 +4,8 @@
     mrobot-cosim                        the main job, draw_m (the arm draws the letter M)
     mrobot-cosim energy --stop-time 2 --out /tmp/energy
     mrobot-cosim draw_m --set drive1.Kp_q=120 --step arm=1e-4 --algorithm jacobi
-    mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
+    mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0; --ssp-version 2.0,
+                                                            --ssp-flavour omsimulator for OMSimulator)
     mrobot-cosim my_system.toml                            (any system file)
     mrobot-cosim package.ssp --step '*=1e-3'               (an SSP package, from this or another tool)
     mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
@@ -170,6 +171,12 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         help="with --export-ssp: osp (default) each component's step as the OSP annotation libcosim and "
         "Ecos read; omsimulator a file OMSimulator's command line opens (every component at the base step)",
     )
+    p.add_argument(
+        "--ssp-version",
+        choices=["1.0", "2.0"],
+        default="1.0",
+        help="with --export-ssp: SSP 1.0 (default) or 2.0 (FMI 3.0 FMUs only, arrays as array connectors)",
+    )
     return p
 
 
@@ -188,7 +195,7 @@ def overrides_from(args) -> dict:
     }
 
 
-def _export_ssp(scenario, overrides: dict, path: Path, flavour: str = "osp") -> int:
+def _export_ssp(scenario, overrides: dict, path: Path, flavour: str = "osp", version: str = "1.0") -> int:
     if reason := missing_extra("--export-ssp"):
         print(f"error: {reason}", file=sys.stderr)
         return 2
@@ -196,7 +203,12 @@ def _export_ssp(scenario, overrides: dict, path: Path, flavour: str = "osp") -> 
     from .interop.load import load_description
 
     system = load_description(scenario.path, overrides)
-    print(f"wrote {ssp.export_ssp(system, path, flavour)}")
+    try:
+        written = ssp.export_ssp(system, path, flavour, ssp.writer_for(version))
+    except ssp.SspError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {written}")
     return 0
 
 
@@ -253,7 +265,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         p.error(str(exc))
     try:
         if args.export_ssp:
-            return _export_ssp(scenario, overrides, args.export_ssp, args.ssp_flavour)
+            return _export_ssp(scenario, overrides, args.export_ssp, args.ssp_flavour, args.ssp_version)
         if args.resume is not None:
             result, summary = resume_scenario(args.resume, args.progress)
         else:

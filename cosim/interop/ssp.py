@@ -52,6 +52,8 @@ import argparse
 import math
 import sys
 import zipfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from functools import reduce
 from pathlib import Path
 
@@ -123,20 +125,29 @@ def step_plan(system) -> tuple[float, dict[str, float]]:
     return base, steps
 
 
-def _type_element(parent, prefix: str, var, value=None):
-    """<ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/> (parameter) for an FMU variable."""
-    attrs = {}
-    if value is not None:
-        attrs["value"] = (
-            _num(value)
-            if var.type == "Real"
-            else (("true" if value else "false") if var.type == "Boolean" else str(value))
-        )
-    if var.type == "Real" and var.unit:
-        attrs["unit"] = var.unit
+def value_text(value) -> str:
+    """A value as SSV writes it: a float exactly (repr), a bool as true/false."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return _num(value) if isinstance(value, float) else str(value)
+
+
+def _type_attrs(var, value=None) -> tuple[str, dict]:
+    """(type element name, attributes) of <ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/>
+    (parameter) for an FMU variable of the master's scalar view."""
     if var.type not in ("Real", "Integer", "Boolean", "String"):
         raise SspError(f"{var.name}: type {var.type} has no SSP mapping here")
-    return _sub(parent, prefix, var.type, **attrs)
+    attrs = {}
+    if value is not None:
+        attrs["value"] = value_text(float(value) if var.type == "Real" else value)
+    if var.type == "Real" and var.unit:
+        attrs["unit"] = var.unit
+    return var.type, attrs
+
+
+def _type_element(parent, prefix: str, var, value=None):
+    tag, attrs = _type_attrs(var, value)
+    return _sub(parent, prefix, tag, **attrs)
 
 
 def _used_variables(system, name: str) -> set[str]:
@@ -171,29 +182,60 @@ def _connectors(comp, fmu, used: set[str], units: dict) -> None:
             units.setdefault(var.unit, fmu)
 
 
-def _parameter_set(parent, values: list[tuple[str, object, object]]) -> None:
+def _parameter_set(parent, values: list[tuple[str, str, dict]], version: str = "1.0") -> None:
     """An inline ParameterBindings/ParameterBinding/ParameterValues/ssv:ParameterSet named
-    PARAMETER_SET holding ``values`` [(parameter name, FMU variable, value)]."""
+    PARAMETER_SET holding ``values`` [(parameter name, type element name, its attributes)]."""
     bindings = _sub(parent, "ssd", "ParameterBindings")
     binding = _sub(bindings, "ssd", "ParameterBinding")
-    pset = _sub(_sub(binding, "ssd", "ParameterValues"), "ssv", "ParameterSet", version="1.0", name=PARAMETER_SET)
+    pset = _sub(_sub(binding, "ssd", "ParameterValues"), "ssv", "ParameterSet", version=version, name=PARAMETER_SET)
     params = _sub(pset, "ssv", "Parameters")
-    for name, var, value in values:
-        _type_element(_sub(params, "ssv", "Parameter", name=name), "ssv", var, value=value)
+    for name, tag, attrs in values:
+        _sub(_sub(params, "ssv", "Parameter", name=name), "ssv", tag, **attrs)
 
 
-def _instance_values(inst, prefix: str = "") -> list[tuple[str, object, object]]:
-    return [(prefix + name, inst.fmu.variables[name], value) for name, value in inst.parameters.items()]
+def _instance_values(inst, prefix: str = "") -> list[tuple[str, str, dict]]:
+    return [(prefix + name, *_type_attrs(inst.fmu.variables[name], value)) for name, value in inst.parameters.items()]
 
 
-def _system_parameter_set(sys_el, system) -> None:
+@dataclass(frozen=True)
+class Writer:
+    """What differs between the SSP versions the export writes: the root's version, the connectors
+    of an instance, its parameter values and the connections (ssp2.py has SSP 2.0's)."""
+
+    version: str
+    connectors: Callable  # (component element, instance, used scalar names, units {name: Fmu})
+    instance_values: Callable  # (instance, name prefix) -> [(name, type element, attributes)]
+    connections: Callable  # (ssd:Connections element, system)
+
+
+def _scalar_connections(conns, system) -> None:
+    for c in system.connections:
+        _sub(
+            conns,
+            "ssd",
+            "Connection",
+            startElement=c.src,
+            startConnector=c.src_var,
+            endElement=c.dst,
+            endConnector=c.dst_var,
+        )
+
+
+def _scalar_connectors(comp, inst, used: set[str], units: dict) -> None:
+    _connectors(comp, inst.fmu, used, units)
+
+
+SSP1 = Writer("1.0", _scalar_connectors, _instance_values, _scalar_connections)
+
+
+def _system_parameter_set(sys_el, system, writer: Writer = SSP1) -> None:
     """Every instance's values in one set on the system, named "instance.variable" (SSP's dotted
     names for the connectors of a system's elements): what fmpy's simulate_ssp and OMSimulator
     apply. The same values, under the same set name, are bound on each component too, which is
     where libcosim and Ecos read them; a tool that reads both sets the same value twice."""
-    values = [v for inst in system.instances.values() for v in _instance_values(inst, f"{inst.name}.")]
+    values = [v for inst in system.instances.values() for v in writer.instance_values(inst, f"{inst.name}.")]
     if values:
-        _parameter_set(sys_el, values)
+        _parameter_set(sys_el, values, writer.version)
 
 
 def _oms_master_annotation(sys_el, base: float) -> None:
@@ -241,17 +283,17 @@ def _units(root, units: dict) -> None:
 FLAVOURS = ("osp", "omsimulator")
 
 
-def build_ssd(system, flavour: str = "osp") -> tuple[bytes, dict[str, Path]]:
+def build_ssd(system, flavour: str = "osp", writer: Writer = SSP1) -> tuple[bytes, dict[str, Path]]:
     """The SystemStructure.ssd text and {resource path in the archive: FMU file}."""
     if flavour not in FLAVOURS:
         raise SspError(f"SSP flavour {flavour!r} is not one of {', '.join(FLAVOURS)}")
     base, steps = step_plan(system)
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=system.name)
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version=writer.version, name=system.name)
     if system.description:
         root.set("description", system.description)
     root.set("generationTool", "MRobot cosim/interop/ssp.py")
     sys_el = _sub(root, "ssd", "System", name=system.name)
-    _system_parameter_set(sys_el, system)
+    _system_parameter_set(sys_el, system, writer)
     elements = _sub(sys_el, "ssd", "Elements")
     resources: dict[str, Path] = {}
     units: dict = {}
@@ -260,23 +302,13 @@ def build_ssd(system, flavour: str = "osp") -> tuple[bytes, dict[str, Path]]:
         if resources.setdefault(source, inst.fmu.path) != inst.fmu.path:
             raise SspError(f"two different FMUs are named {inst.fmu.path.name}")
         comp = _sub(elements, "ssd", "Component", name=name, type="application/x-fmu-sharedlibrary", source=source)
-        _connectors(comp, inst.fmu, _used_variables(system, name), units)
+        writer.connectors(comp, inst, _used_variables(system, name), units)
         if inst.parameters:
-            _parameter_set(comp, _instance_values(inst))
+            _parameter_set(comp, writer.instance_values(inst), writer.version)
         if flavour == "osp":
             _step_annotation(comp, steps[name])
     if system.connections:
-        conns = _sub(sys_el, "ssd", "Connections")
-        for c in system.connections:
-            _sub(
-                conns,
-                "ssd",
-                "Connection",
-                startElement=c.src,
-                startConnector=c.src_var,
-                endElement=c.dst,
-                endConnector=c.dst_var,
-            )
+        writer.connections(_sub(sys_el, "ssd", "Connections"), system)
     _oms_master_annotation(sys_el, base)
     _units(root, units)
     stop, _ = libcosim_seconds(system.stop_time, "stop_time")
@@ -301,12 +333,24 @@ def build_ssd(system, flavour: str = "osp") -> tuple[bytes, dict[str, Path]]:
     return text, resources
 
 
-def export_ssp(system, path, flavour: str = "osp") -> Path:
+def writer_for(version: str) -> Writer:
+    """The Writer of SSP ``version`` ("1.0" or "2.0")."""
+    if version == "2.0":
+        from .ssp2 import SSP2
+
+        return SSP2
+    if version != "1.0":
+        raise SspError(f"SSP version {version!r} is not 1.0 or 2.0")
+    return SSP1
+
+
+def export_ssp(system, path, flavour: str = "osp", writer: Writer = SSP1) -> Path:
     """Write ``system`` (a cosim.model.system.System) as an .ssp archive at ``path``; returns the path.
-    ``flavour``: where each instance's step goes (FLAVOURS). Written to a temporary name first, so
-    a reader never sees a half-written archive."""
+    ``flavour``: where each instance's step goes (FLAVOURS); ``writer``: the SSP version (SSP1, or
+    ssp2.SSP2 for FMI 3.0 systems). Written to a temporary name first, so a reader never sees a
+    half-written archive."""
     path = Path(path)
-    ssd, resources = build_ssd(system, flavour)
+    ssd, resources = build_ssd(system, flavour, writer)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -403,13 +447,14 @@ def validate(path) -> list[str]:
     "component.variable"), every parameter set under one name."""
     problems = []
     root = etree.fromstring(_read_ssd(path))
-    ssd_schema = _schema("SystemStructureDescription.xsd")
-    if not ssd_schema.validate(root):
-        problems += [f"{SSD_NAME} line {e.line}: {e.message}" for e in ssd_schema.error_log]
-    ssv_schema = _schema("SystemStructureParameterValues.xsd")
-    for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NS):
-        if not ssv_schema.validate(etree.ElementTree(pset)):
-            problems += [f"ParameterSet {pset.get('name')}: {e.message}" for e in ssv_schema.error_log]
+    if root.get("version") == "1.0":  # fmpy ships the SSP 1.0 schemas only: a 2.0 file gets the checks below
+        ssd_schema = _schema("SystemStructureDescription.xsd")
+        if not ssd_schema.validate(root):
+            problems += [f"{SSD_NAME} line {e.line}: {e.message}" for e in ssd_schema.error_log]
+        ssv_schema = _schema("SystemStructureParameterValues.xsd")
+        for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NS):
+            if not ssv_schema.validate(etree.ElementTree(pset)):
+                problems += [f"ParameterSet {pset.get('name')}: {e.message}" for e in ssv_schema.error_log]
     names = set()
     if Path(path).suffix == ".ssp":
         with zipfile.ZipFile(path) as z:
@@ -450,12 +495,19 @@ def main(argv=None) -> int:
         "omsimulator: no annotation inside components (OMSimulator's command line refuses them), every "
         "component at the base step of oms:FixedStepMaster",
     )
+    ap.add_argument(
+        "--ssp",
+        choices=["1.0", "2.0"],
+        default="1.0",
+        help="SSP version: 1.0 (default; FMI 2.0 and 3.0 FMUs, arrays element by element) or 2.0 "
+        "(FMI 3.0 FMUs, arrays as SSP 2.0 array connectors; cosim/interop/ssp2.py)",
+    )
     args = ap.parse_args(argv)
     from cosim.model.system import SystemFileError, load_named_system
 
     try:
         system = load_named_system(args.system)
-        path = export_ssp(system, args.out, args.flavour)
+        path = export_ssp(system, args.out, args.flavour, writer_for(args.ssp))
     except (SystemFileError, SspError) as exc:
         print(f"ssp: {exc}", file=sys.stderr)
         return 2

@@ -469,14 +469,12 @@ def _value(r: _Reading, file: str, name: str, typed):
     kind, text = local(typed), typed.get("value")
     where = f"ssv:Parameter {name!r} ssv:{kind}"
     try:
-        if kind in REAL_TYPES:
-            return (float(text), typed.get("unit"))
-        if kind in INTEGER_TYPES:
-            return int(text)
-        if kind == "Boolean":
-            if text not in ("true", "false", "1", "0"):
+        if kind in REAL_TYPES | INTEGER_TYPES | {"Boolean"}:
+            items = [_number(kind, t) for t in text.split()]  # SSV 2.0: an array's values as a list
+            if not items:
                 raise ValueError(text)
-            return text in ("true", "1")
+            value = items[0] if len(items) == 1 else items
+            return (value, typed.get("unit")) if kind in REAL_TYPES else value
         if kind in ("String", "Enumeration"):
             if text is None:
                 raise ValueError(text)
@@ -486,6 +484,16 @@ def _value(r: _Reading, file: str, name: str, typed):
         return None
     r.problem(file, where, "this value type is not supported by this importer")
     return None
+
+
+def _number(kind: str, text: str):
+    if kind in REAL_TYPES:
+        return float(text)
+    if kind in INTEGER_TYPES:
+        return int(text)
+    if text not in ("true", "false", "1", "0"):
+        raise ValueError(text)
+    return text in ("true", "1")
 
 
 def _mapped(r: _Reading, ssd: str, where: str, mapping, values) -> list[tuple[str, object]]:
@@ -508,7 +516,11 @@ def _mapped(r: _Reading, ssd: str, where: str, mapping, values) -> list[tuple[st
             continue
         value = given[source]
         for transform in children(entry):
-            if local(transform) == "LinearTransformation" and isinstance(value, tuple):
+            if (
+                local(transform) == "LinearTransformation"
+                and isinstance(value, tuple)
+                and not isinstance(value[0], list)
+            ):
                 factor = float(transform.get("factor", 1.0))
                 offset = float(transform.get("offset", 0.0))
                 value = (factor * value[0] + offset, value[1])
@@ -562,7 +574,7 @@ def _in_connector_unit(r: _Reading, ssd: str, name: str, value, info):
         )
         return number
     k, d = ssp_units.conversion(src, dst)
-    return k * number + d
+    return [k * x + d for x in number] if isinstance(number, list) else k * number + d
 
 
 # ------------------------------------------------------------------------------------ the wiring
@@ -573,8 +585,9 @@ def _connections(r: _Reading, ssd: str, system):
     for conn in grandchildren(system, "Connections", "Connection"):
         se, sc = conn.get("startElement") or "", conn.get("startConnector")
         ee, ec = conn.get("endElement") or "", conn.get("endConnector")
-        where = f"ssd:Connection {se or '(system)'}.{sc} -> {ee or '(system)'}.{ec}"
         start, end = r.connectors.get(se, {}).get(sc), r.connectors.get(ee, {}).get(ec)
+        sc, ec = _element(sc, conn.get("startIndices")), _element(ec, conn.get("endIndices"))
+        where = f"ssd:Connection {se or '(system)'}.{sc} -> {ee or '(system)'}.{ec}"
         if se not in r.connectors or ee not in r.connectors:
             r.problem(ssd, where, "names an element that is not a component of this system")
             continue
@@ -591,6 +604,12 @@ def _connections(r: _Reading, ssd: str, system):
         if _transformation(r, ssd, where, conn, start, end, units, (se, sc, ee, ec)):
             connections.append(spec)
     return connections, record, units
+
+
+def _element(connector: str, indices: str | None) -> str:
+    """An SSP 2.0 array connector's element as the master names it: "q" with indices "2" is
+    "q[2]", with "1 2" "q[1,2]" (1-based, as FMI 3.0's structured names)."""
+    return f"{connector}[{','.join(indices.split())}]" if indices else connector
 
 
 def _system_source(r: _Reading, ssd: str, where: str, sc: str, ee: str, ec: str, start) -> None:

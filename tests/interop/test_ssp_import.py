@@ -20,12 +20,14 @@ import zipfile
 
 import numpy as np
 import pytest
+from lxml import etree
 
 from cosim.api import run_system
 from cosim.interop import ssp
 from cosim.interop.ssp_read import load_ssp
-from cosim.model.system import SystemFileError, load_named_system
+from cosim.model.system import SystemFileError, load_named_system, load_system
 from helpers import ROOT
+from helpers.systems import with_fmi3_fmus
 
 FMUS = ROOT / "fmus"
 
@@ -93,6 +95,31 @@ def test_the_command_line_runs_an_ssp_with_overrides_and_names_its_leniencies(tm
     assert any('version="2.0"' in n for n in summary["notes"]) and 'version="2.0"' in done.stdout
     bad = subprocess.run([*cmd, "--set", "ref.no_such=1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "no_such" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_the_ssp_2_0_export_of_fmi3_draw_m_has_arrays_and_runs_bitwise_as_its_toml(tmp_path):
+    """SSP 2.0 (cosim/interop/ssp2.py): array connectors with their sizes, an array parameter as one
+    list (q0[2] set, the other elements at their starts), element connections by indices; read back,
+    it runs as the TOML system does, bitwise."""
+    toml_file = with_fmi3_fmus(ROOT / "cosim" / "mrobot" / "systems" / "draw_m.toml", tmp_path / "fmi3")
+    toml = load_system(toml_file, {"stop_time": 1.0, "parameters": {"arm": {"q0[2]": 0.3}}})
+    path = ssp.export_ssp(toml, tmp_path / "draw_m_ssp2.ssp", writer=ssp.writer_for("2.0"))
+    assert ssp.validate(path) == []
+    root, ns = etree.fromstring(zipfile.ZipFile(path).read("SystemStructure.ssd")), ssp.NS
+    assert root.get("version") == "2.0"
+    arm = root.find("ssd:System/ssd:Elements/ssd:Component[@name='arm']", ns)
+    q = arm.find("ssd:Connectors/ssd:Connector[@name='q']", ns)
+    assert q.find("ssc:Float64", ns).get("unit") == "rad"
+    assert [d.get("size") for d in q.iterfind("ssc:Dimension", ns)] == ["3"]
+    assert arm.find("ssd:Connectors/ssd:Connector[@name='q[1]']", ns) is None
+    q0 = arm.find(".//ssv:Parameter[@name='q0']/ssv:Float64", ns).get("value").split()
+    starts = [toml.instances["arm"].fmu.variables[f"q0[{k}]"].start for k in (1, 3)]
+    assert [float(x) for x in q0] == [float(starts[0]), 0.3, float(starts[1])]
+    wire = root.find("ssd:System/ssd:Connections/ssd:Connection[@endElement='drive2'][@endConnector='q_meas']", ns)
+    assert (wire.get("startConnector"), wire.get("startIndices")) == ("q", "2")
+    imported = load_ssp(path, unpack_dir=tmp_path / "unpacked")
+    assert imported.instances["arm"].parameters["q0[2]"] == 0.3
+    _same_run(run_system(toml), run_system(imported))
 
 
 # ------------------------------------------------------------------- an OMSimulator-style package
