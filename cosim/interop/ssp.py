@@ -422,12 +422,18 @@ def _schema(name: str) -> etree.XMLSchema:
     return etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" / name))
 
 
+def _system_connector_kinds(root) -> dict[str, str]:
+    return {c.get("name"): c.get("kind") for c in root.iterfind("ssd:System/ssd:Connectors/ssd:Connector", NS)}
+
+
 def _system_parameter_problems(root, connectors: dict) -> list[str]:
     """The system's "component.variable" values must name a parameter or input connector, and all
     parameter sets one name: a tool applying a set by name would otherwise miss the others."""
     problems = []
     sys_el = root.find("ssd:System", NS)
     for p in sys_el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues//ssv:Parameter", NS):
+        if _system_connector_kinds(root).get(p.get("name")) in ("parameter", "input"):  # a system connector's
+            continue
         comp, _, var = p.get("name").partition(".")
         if connectors.get(comp, {}).get(var) not in ("parameter", "input"):
             problems.append(
@@ -459,7 +465,10 @@ def validate(path) -> list[str]:
     if Path(path).suffix == ".ssp":
         with zipfile.ZipFile(path) as z:
             names = set(z.namelist())
-    connectors = {}
+    # "" is the system itself: inside it, its input and parameter connectors are sources and its
+    # output connectors sinks (OMSimulator binds .ssv values on the system through them)
+    inside = {"input": "output", "parameter": "output", "output": "input"}
+    connectors = {"": {name: inside.get(kind, kind) for name, kind in _system_connector_kinds(root).items()}}
     for comp in root.iterfind(".//ssd:Component", NS):
         if names and comp.get("source") not in names:
             problems.append(f"component {comp.get('name')}: source {comp.get('source')} is not in the archive")
@@ -473,12 +482,16 @@ def validate(path) -> list[str]:
                 )
     problems += _system_parameter_problems(root, connectors)
     for c in root.iterfind(".//ssd:Connection", NS):
-        for end, kind in (("start", "output"), ("end", "input")):
-            el, conn = c.get(f"{end}Element"), c.get(f"{end}Connector")
-            if connectors.get(el, {}).get(conn) != kind:
+        ends = {end: (c.get(f"{end}Element") or "", c.get(f"{end}Connector")) for end in ("start", "end")}
+        # a system parameter connector may set a component's parameter: a value, not a signal
+        from_system = _system_connector_kinds(root).get(ends["start"][1]) if not ends["start"][0] else None
+        allowed = {"start": ("output",), "end": ("input", "parameter") if from_system == "parameter" else ("input",)}
+        for end, (el, conn) in ends.items():
+            if connectors.get(el, {}).get(conn) not in allowed[end]:
+                names = {e: f"{el_ or '(system)'}.{conn_}" for e, (el_, conn_) in ends.items()}
                 problems.append(
-                    f"connection {c.get('startElement')}.{c.get('startConnector')} -> "
-                    f"{c.get('endElement')}.{c.get('endConnector')}: {el}.{conn} is not an {kind} connector"
+                    f"connection {names['start']} -> {names['end']}: {names[end]} is not an "
+                    f"{' or '.join(allowed[end])} connector"
                 )
     return problems
 

@@ -167,6 +167,7 @@ def oms_style_ssd(extra_system: str = "", extra_root: str = "", units: str = "")
         <ssd:Connectors>
           {_connector("q_ref", "input", "rad")}{_connector("dq_ref", "input")}
           {_connector("q_meas", "input", "rad")}{_connector("dq_meas", "input")}{_connector("tau", "output")}
+          <ssd:Connector name="mode" kind="parameter"><ssc:Integer/></ssd:Connector>
         </ssd:Connectors>
       </ssd:Component>
       <ssd:Component name="pendulum" type="application/x-fmu-sharedlibrary" source="resources/Pendulum.fmu">
@@ -274,6 +275,22 @@ def test_an_omsimulator_style_ssp_runs_as_the_same_system_in_toml(tmp_path):
     rows = _rows(theirs.time, ours.time)  # the TOML records at 1 ms, the SSP every step
     assert np.array_equal(theirs["pendulum.q"][rows], ours["pendulum.q"])
     assert np.ptp(theirs["pendulum.q"]) > 1.0  # the swing of 1.2 rad happened
+
+
+def test_validation_takes_system_connectors_as_sources_and_sinks_inside_the_system(tmp_path):
+    """OMSimulator's layout: a system parameter (or input) connector feeding a component and a
+    component output leaving through a system output connector are valid wiring, and a system
+    value bound by its connector's name is no "component.variable" problem."""
+    ssd = oms_style_ssd().replace(
+        '<ssd:ParameterBinding source="resources/root.ssv"/>',
+        "<ssd:ParameterBinding><ssd:ParameterValues>"
+        + ROOT_SSV.split("?>", 1)[1]
+        + "</ssd:ParameterValues></ssd:ParameterBinding>",
+    )
+    path = write_package(tmp_path / "oms.ssp", ssd)
+    assert ssp.validate(path) == []
+    wrong = write_package(tmp_path / "wrong.ssp", ssd.replace('endConnector="q_out"', 'endConnector="amp"'))
+    assert ssp.validate(wrong) == ["connection pendulum.q -> (system).amp: (system).amp is not an input connector"]
 
 
 def test_what_the_importer_does_not_support_is_listed_in_one_pass(tmp_path):
