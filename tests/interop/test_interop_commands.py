@@ -30,6 +30,8 @@ COMMANDS = [
     "python -m fmpy compile results/MRobotArm_src.fmu",
     "python cosim/run.py draw_m --export-ssp results/draw_m.ssp",
     "python -m cosim.interop.ssp pendulum results/pendulum.ssp",
+    "python -m cosim.interop.ssp draw_m results/draw_m_oms.ssp --flavour omsimulator",
+    "python cosim/run.py results/pendulum.ssp --stop-time 1 --no-figures --out results/pendulum_from_ssp",
     "python analysis/interop/libcosim_runner.py results/draw_m.ssp --record arm.q sup.q_ref --out results/draw_m_libcosim.csv",  # noqa: E501 (as in the README)
     "python analysis/interop/libcosim_runner.py draw_m --compare",
     "taskset -c 0 python analysis/interop/libcosim_runner.py results/pendulum.ssp",
