@@ -312,7 +312,7 @@ def build_ssd(system, flavour: str = "osp", writer: Writer = SSP1) -> tuple[byte
     _oms_master_annotation(sys_el, base)
     _units(root, units)
     stop, _ = libcosim_seconds(system.stop_time, "stop_time")
-    exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(stop))
+    exp = _sub(root, "ssd", "DefaultExperiment", startTime=_num(system.start_time), stopTime=_num(stop))
     annotations = _sub(exp, "ssd", "Annotations")
     ann = _sub(annotations, "ssc", "Annotation", type=OSP_TYPE)
     _sub(_sub(ann, "osp", "Algorithm"), "osp", "FixedStepAlgorithm", baseStepSize=_num(base))

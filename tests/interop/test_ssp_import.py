@@ -423,3 +423,26 @@ def test_an_entry_larger_than_it_declares_is_stopped_while_inflating(tmp_path):
     assert "resources/Pendulum.fmu" in str(err.value) and "cannot be read" in str(err.value)
     assert not list(unpacked.rglob("*.part"))
     assert not (unpacked / "resources" / "Pendulum.fmu").exists()
+
+
+def test_a_binding_prefix_and_the_start_time_are_read(tmp_path):
+    """A set of bare names bound on the system with prefix="drive." reaches drive (SSP 1.0: the
+    prefix is prepended to every name of the source); our export's start time comes back."""
+    drive_ssv = ROOT_SSV.replace('name="drive.mode"', 'name="mode"').replace(
+        '<ssv:Parameter name="amp"><ssv:Real value="68.75" unit="deg"/></ssv:Parameter>', ""
+    )
+    root_ssv = ROOT_SSV.replace('<ssv:Parameter name="drive.mode"><ssv:Integer value="2"/></ssv:Parameter>', "")
+    ssd = oms_style_ssd().replace(
+        '<ssd:ParameterBinding source="resources/root.ssv"/>',
+        '<ssd:ParameterBinding source="resources/root.ssv"/>'
+        '<ssd:ParameterBinding source="resources/drive.ssv" prefix="drive."/>',
+    )
+    path = write_package(
+        tmp_path / "prefix.ssp", ssd, {"resources/root.ssv": root_ssv, "resources/drive.ssv": drive_ssv}
+    )
+    imported = load_ssp(path, unpack_dir=tmp_path / "unpacked")
+    assert imported.instances["drive"].parameters == {"mode": 2}
+    assert "amplitude" in imported.instances["ref"].parameters
+    later = load_named_system("pendulum", {"start_time": 0.5, "stop_time": 2.5})
+    back = load_ssp(ssp.export_ssp(later, tmp_path / "later.ssp"), unpack_dir=tmp_path / "unpacked2")
+    assert (back.start_time, back.stop_ticks) == (0.5, later.stop_ticks)
