@@ -52,46 +52,18 @@ import argparse
 import math
 import sys
 import zipfile
-from collections.abc import Callable
-from dataclasses import dataclass
 from functools import reduce
 from pathlib import Path
 
 from lxml import etree
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
-    "mrobot": "urn:mrobot:cosim",
-}
-OSP_TYPE = "com.opensimulationplatform"
-OMS_TYPE = "org.openmodelica"
+from .ssp2 import SSP2
+from .ssp_archive import SSD_NAME
+from .ssp_common import MROBOT_TYPE, NANO, NS, OMS_TYPE, OSP_TYPE, SspError, Writer, _num, _q, _sub, value_text
+
 # The one name of every parameter set in the file: a tool that applies sets by name (libcosim,
 # Ecos) gets every instance's values by naming this one.
 PARAMETER_SET = "parameters"
-MROBOT_TYPE = "org.mrobot.cosim"  # our own annotation: how the project master ran the system
-NANO = 1_000_000_000
-SSD_NAME = "SystemStructure.ssd"
-
-
-class SspError(ValueError):
-    """A system that cannot be written as an SSP libcosim runs exactly as described."""
-
-
-def _q(prefix: str, tag: str) -> str:
-    return f"{{{NS[prefix]}}}{tag}"
-
-
-def _sub(parent, prefix: str, tag: str, **attrs):
-    return etree.SubElement(parent, _q(prefix, tag), {k: str(v) for k, v in attrs.items()})
-
-
-def _num(x: float) -> str:
-    """Shortest text that reads back as the same double (repr), so no value changes on the way."""
-    return repr(float(x))
 
 
 def libcosim_seconds(seconds: float, what: str) -> tuple[float, int]:
@@ -123,13 +95,6 @@ def step_plan(system) -> tuple[float, dict[str, float]]:
         if ns % base_ns:
             raise SspError(f"{name}: step {step!r} s is not a whole multiple of the base step {base!r} s")
     return base, steps
-
-
-def value_text(value) -> str:
-    """A value as SSV writes it: a float exactly (repr), a bool as true/false."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return _num(value) if isinstance(value, float) else str(value)
 
 
 def _type_attrs(var, value=None) -> tuple[str, dict]:
@@ -195,17 +160,6 @@ def _parameter_set(parent, values: list[tuple[str, str, dict]], version: str = "
 
 def _instance_values(inst, prefix: str = "") -> list[tuple[str, str, dict]]:
     return [(prefix + name, *_type_attrs(inst.fmu.variables[name], value)) for name, value in inst.parameters.items()]
-
-
-@dataclass(frozen=True)
-class Writer:
-    """What differs between the SSP versions the export writes: the root's version, the connectors
-    of an instance, its parameter values and the connections (ssp2.py has SSP 2.0's)."""
-
-    version: str
-    connectors: Callable  # (component element, instance, used scalar names, units {name: Fmu})
-    instance_values: Callable  # (instance, name prefix) -> [(name, type element, attributes)]
-    connections: Callable  # (ssd:Connections element, system)
 
 
 def _scalar_connections(conns, system) -> None:
@@ -336,8 +290,6 @@ def build_ssd(system, flavour: str = "osp", writer: Writer = SSP1) -> tuple[byte
 def writer_for(version: str) -> Writer:
     """The Writer of SSP ``version`` ("1.0" or "2.0")."""
     if version == "2.0":
-        from .ssp2 import SSP2
-
         return SSP2
     if version != "1.0":
         raise SspError(f"SSP version {version!r} is not 1.0 or 2.0")

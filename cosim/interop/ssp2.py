@@ -20,7 +20,7 @@ those of the SSP 1.0 export.
 from __future__ import annotations
 
 from ..fmi.description import dimensions, is_fmi3
-from .ssp import SspError, Writer, _sub, value_text
+from .ssp_common import SspError, Writer, _sub, value_text
 
 TYPES = {"Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
 TYPES |= {"Boolean", "String"}

@@ -40,22 +40,12 @@ from pathlib import Path
 from ..model.system import SystemFileError, system_from_description
 from . import ssp_units
 from .ssp_archive import SspMissingEntry, SspPackage, SspPackageError, remove_tree
+from .ssp_common import MROBOT_TYPE, NANO, NS, OMS_TYPE, OSP_TYPE
 
-SSP1 = "http://ssp-standard.org/SSP1/"
-NAMESPACES = {
-    "ssd": SSP1 + "SystemStructureDescription",
-    "ssc": SSP1 + "SystemStructureCommon",
-    "ssv": SSP1 + "SystemStructureParameterValues",
-    "ssm": SSP1 + "SystemStructureParameterMapping",
-}
-OSP_TYPE = "com.opensimulationplatform"
-OMS_TYPE = "org.openmodelica"
-MROBOT_TYPE = "org.mrobot.cosim"
 FMU_TYPE = "application/x-fmu-sharedlibrary"
 # SSP 1.0 and 2.0 value type names -> the FMI type a parameter value is read as
 REAL_TYPES = {"Real", "Float64", "Float32"}
 INTEGER_TYPES = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
-NANO = 1_000_000_000
 PRESENTATION = {"ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "GraphicalElements"}
 
 
@@ -136,8 +126,8 @@ def load_ssp(path, overrides: dict | None = None, unpack_dir=None):
 def _description(r: _Reading, overrides: dict) -> dict | None:
     ssd = r.package.ssd_name
     root = r.package.xml(ssd)
-    if root.tag != f"{{{NAMESPACES['ssd']}}}SystemStructureDescription":
-        r.problem(ssd, f"<{root.tag}>", f"not an SSP system structure description (namespace {NAMESPACES['ssd']})")
+    if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
+        r.problem(ssd, f"<{root.tag}>", f"not an SSP system structure description (namespace {NS['ssd']})")
         return None
     _check_version(r, root)
     for el in children(root):
