@@ -31,70 +31,26 @@ system connectors. Everything else that is not understood is a problem in the on
 
 from __future__ import annotations
 
-import atexit
 import math
-import tempfile
 from functools import reduce
 from pathlib import Path
 
 from ..model.system import SystemFileError, system_from_description
 from . import ssp_units
-from .ssp_archive import SspMissingEntry, SspPackage, SspPackageError, remove_tree
+from .ssp_archive import SspMissingEntry, SspPackage, SspPackageError
 from .ssp_common import MROBOT_TYPE, NANO, NS, OMS_TYPE, OSP_TYPE
-
-FMU_TYPE = "application/x-fmu-sharedlibrary"
-# SSP 1.0 and 2.0 value type names -> the FMI type a parameter value is read as
-REAL_TYPES = {"Real", "Float64", "Float32"}
-INTEGER_TYPES = {"Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"}
-PRESENTATION = {"ElementGeometry", "ConnectorGeometry", "ConnectionGeometry", "GraphicalElements"}
-
-
-def local(el) -> str:
-    return el.tag.rsplit("}", 1)[-1] if isinstance(el.tag, str) else ""
-
-
-def children(el, name: str | None = None) -> list:
-    return [c for c in el if isinstance(c.tag, str) and (name is None or local(c) == name)]
-
-
-def child(el, name: str):
-    return next(iter(children(el, name)), None)
-
-
-def grandchildren(el, name: str, inner: str) -> list:
-    """The ``inner`` children of ``el``'s child ``name`` (none when it has no such child)."""
-    middle = child(el, name)
-    return [] if middle is None else children(middle, inner)
-
-
-class _Reading:
-    """What one package gives: the description under construction, the problems and the notes."""
-
-    def __init__(self, package: SspPackage, unpack_dir: Path | None):
-        self.package, self._unpack_dir = package, unpack_dir
-        self.problems: list[str] = []
-        self.notes: list[str] = []
-        self.units: dict[str, dict] = {}
-        # component -> {connector: {"kind", "type", "unit", "dimensions"}}; "" is the system
-        self.connectors: dict[str, dict[str, dict]] = {}
-        self.values: dict[str, dict[str, object]] = {}  # component -> {connector: value}
-        self.system_values: dict[str, object] = {}  # system connector -> value
-
-    @property
-    def unpack_dir(self) -> Path:
-        """Where the FMUs go: the folder given, else a temporary one made when the first FMU is
-        unpacked (never for a refused package) and removed when the process ends."""
-        if self._unpack_dir is None:
-            self._unpack_dir = Path(tempfile.mkdtemp(prefix="ssp-"))
-            atexit.register(remove_tree, self._unpack_dir)
-        return self._unpack_dir
-
-    def problem(self, file: str, element: str, why: str) -> None:
-        self.problems.append(f"{Path(self.package.origin).name}:{file}: {element}: {why}")
-
-    def note(self, text: str) -> None:
-        if text not in self.notes:
-            self.notes.append(text)
+from .ssp_parameters import assign, assign_system_value, binding_values, in_connector_unit
+from .ssp_reading import (
+    FMU_TYPE,
+    INTEGER_TYPES,
+    PRESENTATION,
+    REAL_TYPES,
+    Reading,
+    child,
+    children,
+    grandchildren,
+    local,
+)
 
 
 # ------------------------------------------------------------------------------------- the entry
@@ -108,7 +64,7 @@ def load_ssp(path, overrides: dict | None = None, unpack_dir=None):
     except SspPackageError as exc:
         raise SystemFileError(path, [str(exc)]) from None
     try:
-        reading = _Reading(package, Path(unpack_dir) if unpack_dir is not None else None)
+        reading = Reading(package, Path(unpack_dir) if unpack_dir is not None else None)
         try:
             raw = _description(reading, overrides or {})
         except SspPackageError as exc:
@@ -123,7 +79,7 @@ def load_ssp(path, overrides: dict | None = None, unpack_dir=None):
     return system
 
 
-def _description(r: _Reading, overrides: dict) -> dict | None:
+def _description(r: Reading, overrides: dict) -> dict | None:
     ssd = r.package.ssd_name
     root = r.package.xml(ssd)
     if root.tag != f"{{{NS['ssd']}}}SystemStructureDescription":
@@ -148,8 +104,8 @@ def _description(r: _Reading, overrides: dict) -> dict | None:
     instances = _components(r, ssd, system, master, overrides)
     _system_connectors(r, ssd, system)
     for binding in grandchildren(system, "ParameterBindings", "ParameterBinding"):
-        for name, value in _binding_values(r, ssd, "ssd:System", binding):
-            _assign_system_value(r, ssd, name, value)
+        for name, value in binding_values(r, ssd, "ssd:System", binding):
+            assign_system_value(r, ssd, name, value)
     connections, record, units = _connections(r, ssd, system)
     _unpack_fmus(r, instances)
     _complete_units(r, [Path(i["fmu"]) for i in instances if "fmu" in i])
@@ -157,7 +113,7 @@ def _description(r: _Reading, overrides: dict) -> dict | None:
         values = r.values.get(inst["name"], {})
         if values:
             inst["parameters"] = {
-                conn: _in_connector_unit(r, ssd, f"{inst['name']}.{conn}", value, r.connectors[inst["name"]].get(conn))
+                conn: in_connector_unit(r, ssd, f"{inst['name']}.{conn}", value, r.connectors[inst["name"]].get(conn))
                 for conn, value in values.items()
             }
     raw["instance"] = instances
@@ -171,7 +127,7 @@ def _description(r: _Reading, overrides: dict) -> dict | None:
     return raw
 
 
-def _complete_units(r: _Reading, fmus: list[Path]) -> None:
+def _complete_units(r: Reading, fmus: list[Path]) -> None:
     """An ssc:Unit with an empty BaseUnit (OMSimulator 3.0 writes ``<ssc:BaseUnit/>`` for m): the
     definition of that name in the package's FMUs, else an SI base unit of that name; noted."""
     from fmpy import read_model_description
@@ -199,7 +155,7 @@ def _complete_units(r: _Reading, fmus: list[Path]) -> None:
         r.note(f"ssc:Unit {name!r} has an empty ssc:BaseUnit (as OMSimulator 3.0 writes): {source} is used")
 
 
-def _check_version(r: _Reading, root) -> None:
+def _check_version(r: Reading, root) -> None:
     version = root.get("version")
     if version == "1.0":
         return
@@ -219,7 +175,7 @@ def _uses_only_ssp1_types(root) -> bool:
 
 
 # ----------------------------------------------------------------------------- steps, experiment
-def _annotations(r: _Reading, ssd: str, system, root) -> dict:
+def _annotations(r: Reading, ssd: str, system, root) -> dict:
     """What the system's and the default experiment's annotations say about the run: "step" (a
     whole system's), "base_tick", "algorithm", "extrapolation", "order"."""
     out: dict = {}
@@ -256,7 +212,7 @@ def _annotations(r: _Reading, ssd: str, system, root) -> dict:
     return out
 
 
-def _oms_annotation(r: _Reading, ssd: str, where: str, ann, out: dict) -> None:
+def _oms_annotation(r: Reading, ssd: str, where: str, ann, out: dict) -> None:
     for info in (e for e in ann.iter() if local(e) == "SimulationInformation"):
         for solver in children(info):
             if local(solver) == "FixedStepMaster" and solver.get("stepSize"):
@@ -270,7 +226,7 @@ def _oms_annotation(r: _Reading, ssd: str, where: str, ann, out: dict) -> None:
                 )
 
 
-def _experiment(r: _Reading, ssd: str, root, raw: dict) -> None:
+def _experiment(r: Reading, ssd: str, root, raw: dict) -> None:
     experiment = child(root, "DefaultExperiment")
     if experiment is None:
         return
@@ -299,7 +255,7 @@ def _base_tick(instances: list[dict], overrides: dict) -> float | None:
 
 
 # --------------------------------------------------------------------------------- the elements
-def _components(r: _Reading, ssd: str, system, master: dict, overrides: dict) -> list[dict]:
+def _components(r: Reading, ssd: str, system, master: dict, overrides: dict) -> list[dict]:
     instances = []
     elements = child(system, "Elements")
     for el in children(elements) if elements is not None else []:
@@ -324,8 +280,8 @@ def _components(r: _Reading, ssd: str, system, master: dict, overrides: dict) ->
                     r.connectors[name][conn.get("name")] = _connector(r, ssd, where, conn)
             elif kind == "ParameterBindings":
                 for binding in children(part, "ParameterBinding"):
-                    for pname, value in _binding_values(r, ssd, where, binding):
-                        _assign(r, ssd, where, name, pname, value)
+                    for pname, value in binding_values(r, ssd, where, binding):
+                        assign(r, ssd, where, name, pname, value)
             elif kind == "Annotations":
                 _component_annotations(r, where, part, spec)
             elif kind in PRESENTATION:
@@ -346,7 +302,7 @@ def _components(r: _Reading, ssd: str, system, master: dict, overrides: dict) ->
     return instances
 
 
-def _fmu_source(r: _Reading, ssd: str, where: str, source: str | None) -> str | None:
+def _fmu_source(r: Reading, ssd: str, where: str, source: str | None) -> str | None:
     """The archive name of a component's FMU, checked (a name leaving the package is refused)."""
     if not source:
         r.problem(ssd, where, "has no source")
@@ -363,7 +319,7 @@ def _fmu_source(r: _Reading, ssd: str, where: str, source: str | None) -> str | 
     return name
 
 
-def _unpack_fmus(r: _Reading, instances: list[dict]) -> None:
+def _unpack_fmus(r: Reading, instances: list[dict]) -> None:
     """Each component's FMU unpacked, after every file of the package was read and none refused."""
     unpacked: dict[str, str] = {}
     for spec in instances:
@@ -373,7 +329,7 @@ def _unpack_fmus(r: _Reading, instances: list[dict]) -> None:
             spec["fmu"] = unpacked[spec["fmu"]]
 
 
-def _component_annotations(r: _Reading, where: str, annotations, spec: dict) -> None:
+def _component_annotations(r: Reading, where: str, annotations, spec: dict) -> None:
     for ann in children(annotations):
         hint = next((e for e in ann.iter() if local(e) == "StepSizeHint"), None)
         if ann.get("type") == OSP_TYPE and hint is not None:
@@ -382,7 +338,7 @@ def _component_annotations(r: _Reading, where: str, annotations, spec: dict) -> 
             r.note(f"{where}: annotation of type {ann.get('type')!r} ignored")
 
 
-def _connector(r: _Reading, ssd: str, where: str, conn) -> dict:
+def _connector(r: Reading, ssd: str, where: str, conn) -> dict:
     out = {"kind": conn.get("kind"), "type": None, "unit": None, "dimensions": []}
     for part in children(conn):
         kind = local(part)
@@ -395,180 +351,14 @@ def _connector(r: _Reading, ssd: str, where: str, conn) -> dict:
     return out
 
 
-def _system_connectors(r: _Reading, ssd: str, system) -> None:
+def _system_connectors(r: Reading, ssd: str, system) -> None:
     r.connectors[""] = {}
     for conn in grandchildren(system, "Connectors", "Connector"):
         r.connectors[""][conn.get("name")] = _connector(r, ssd, "ssd:System", conn)
 
 
-# ---------------------------------------------------------------------------------- parameters
-def _binding_values(r: _Reading, ssd: str, where: str, binding) -> list[tuple[str, object]]:
-    """[(name the value applies to, value)] of one ParameterBinding: its set (inline or a .ssv),
-    the binding's prefix prepended, renamed and transformed by its mapping when it has one."""
-    source = binding.get("source")
-    kind = binding.get("type", "application/x-ssp-parameter-set")
-    if kind != "application/x-ssp-parameter-set":
-        r.problem(ssd, f"{where} ssd:ParameterBinding", f"type={kind!r}: only SSV parameter sets are read")
-        return []
-    if source:
-        file = source.removeprefix("./")
-        if (pset := _xml_file(r, ssd, where, file)) is None:
-            return []
-    else:
-        file = ssd
-        values = child(binding, "ParameterValues")
-        pset = child(values, "ParameterSet") if values is not None else None
-        if pset is None:
-            r.problem(ssd, f"{where} ssd:ParameterBinding", "has neither a source nor inline ssv:ParameterSet")
-            return []
-    if local(pset) != "ParameterSet":
-        r.problem(file, f"<{local(pset)}>", "not an ssv:ParameterSet")
-        return []
-    prefix = binding.get("prefix", "")
-    values = [(prefix + n, v) for n, v in _parameter_set(r, file, pset)]
-    mapping = child(binding, "ParameterMapping")
-    return _mapped(r, ssd, where, mapping, values) if mapping is not None else values
-
-
-def _xml_file(r: _Reading, ssd: str, where: str, file: str):
-    """The root of a file the SSD refers to, or None after a problem when the package lacks it
-    (anything dangerous in it stops the reading: SspPackageError)."""
-    try:
-        return r.package.xml(file)
-    except SspMissingEntry as exc:
-        r.problem(ssd, f"{where} ssd:ParameterBinding", str(exc))
-        return None
-
-
-def _parameter_set(r: _Reading, file: str, pset) -> list[tuple[str, object]]:
-    out = []
-    for param in grandchildren(pset, "Parameters", "Parameter"):
-        name = param.get("name")
-        typed = next(iter(children(param)), None)
-        if typed is None:
-            r.problem(file, f"ssv:Parameter {name!r}", "has no value")
-            continue
-        value = _value(r, file, name, typed)
-        if value is not None:
-            out.append((name, value))
-    return out
-
-
-def _value(r: _Reading, file: str, name: str, typed):
-    """A parameter's value as the system file gives it: a Real as (float, unit or None)."""
-    kind, text = local(typed), typed.get("value")
-    where = f"ssv:Parameter {name!r} ssv:{kind}"
-    try:
-        if kind in REAL_TYPES | INTEGER_TYPES | {"Boolean"}:
-            items = [_number(kind, t) for t in text.split()]  # SSV 2.0: an array's values as a list
-            if not items:
-                raise ValueError(text)
-            value = items[0] if len(items) == 1 else items
-            return (value, typed.get("unit")) if kind in REAL_TYPES else value
-        if kind in ("String", "Enumeration"):
-            if text is None:
-                raise ValueError(text)
-            return text
-    except (TypeError, ValueError):
-        r.problem(file, where, f"value {text!r} is not a {kind}")
-        return None
-    r.problem(file, where, "this value type is not supported by this importer")
-    return None
-
-
-def _number(kind: str, text: str):
-    if kind in REAL_TYPES:
-        return float(text)
-    if kind in INTEGER_TYPES:
-        return int(text)
-    if text not in ("true", "false", "1", "0"):
-        raise ValueError(text)
-    return text in ("true", "1")
-
-
-def _mapped(r: _Reading, ssd: str, where: str, mapping, values) -> list[tuple[str, object]]:
-    """Only the mapped parameters apply, under their target names (SSP 1.0 section 7)."""
-    if mapping.get("source"):
-        file = mapping.get("source").removeprefix("./")
-        if (root := _xml_file(r, ssd, where, file)) is None:
-            return []
-    else:
-        file, root = ssd, child(mapping, "ParameterMapping")
-    if root is None or local(root) != "ParameterMapping":
-        r.problem(file, f"{where} ssd:ParameterMapping", "has neither a source nor an inline ssm:ParameterMapping")
-        return []
-    given = dict(values)
-    out = []
-    for entry in children(root, "MappingEntry"):
-        source, target = entry.get("source"), entry.get("target")
-        if source not in given:
-            r.problem(file, f"ssm:MappingEntry {source!r} -> {target!r}", "maps no parameter of the set")
-            continue
-        value = given[source]
-        for transform in children(entry):
-            if (
-                local(transform) == "LinearTransformation"
-                and isinstance(value, tuple)
-                and not isinstance(value[0], list)
-            ):
-                factor = float(transform.get("factor", 1.0))
-                offset = float(transform.get("offset", 0.0))
-                value = (factor * value[0] + offset, value[1])
-            elif local(transform) != "Annotations":
-                r.problem(
-                    file,
-                    f"ssm:MappingEntry {source!r} -> {target!r} ssc:{local(transform)}",
-                    "this transformation is not supported (only ssc:LinearTransformation of a Real)",
-                )
-        out.append((target, value))
-    return out
-
-
-def _assign_system_value(r: _Reading, ssd: str, name: str, value) -> None:
-    """A value bound on the system: "component.connector" or a system connector's name."""
-    if name in r.connectors[""]:
-        r.system_values[name] = value
-        return
-    comp, dot, conn = name.partition(".")
-    if not dot or comp not in r.connectors:
-        r.problem(ssd, f"ssd:System parameter {name!r}", "names neither a system connector nor component.connector")
-        return
-    _assign(r, ssd, "ssd:System", comp, conn, value)
-
-
-def _assign(r: _Reading, ssd: str, where: str, comp: str, conn: str, value) -> None:
-    info = r.connectors.get(comp, {}).get(conn)
-    if info is not None and info["kind"] not in ("parameter", "input", "calculatedParameter", None):
-        r.problem(ssd, f"{where} parameter {conn!r}", f"{comp}.{conn} is a connector of kind {info['kind']!r}")
-        return
-    r.values.setdefault(comp, {})[conn] = value  # a Real's unit converted once every unit is known
-
-
-def _in_connector_unit(r: _Reading, ssd: str, name: str, value, info):
-    """A Real's number in its connector's unit (converted when the value names another unit)."""
-    if not isinstance(value, tuple):
-        return value
-    number, unit = value
-    target = info.get("unit") if info else None
-    if not unit or not target or unit == target:
-        return number
-    src, dst = r.units.get(unit), r.units.get(target)
-    if src is None or dst is None:
-        r.problem(ssd, f"parameter {name!r}", f"unit {unit if src is None else target!r} has no ssc:Unit definition")
-        return number
-    if not ssp_units.same_dimension(src, dst):
-        r.problem(
-            ssd,
-            f"parameter {name!r}",
-            f"value in {ssp_units.describe(src)} for a connector in {ssp_units.describe(dst)}: different dimensions",
-        )
-        return number
-    k, d = ssp_units.conversion(src, dst)
-    return [k * x + d for x in number] if isinstance(number, list) else k * number + d
-
-
 # ------------------------------------------------------------------------------------ the wiring
-def _connections(r: _Reading, ssd: str, system):
+def _connections(r: Reading, ssd: str, system):
     """(TOML connections, recorded "component.connector", {connection: units}); values of system
     input connectors are given to the component inputs they feed."""
     connections, record, units = [], [], {}
@@ -602,7 +392,7 @@ def _element(connector: str, indices: str | None) -> str:
     return f"{connector}[{','.join(indices.split())}]" if indices else connector
 
 
-def _system_source(r: _Reading, ssd: str, where: str, sc: str, ee: str, ec: str, start) -> None:
+def _system_source(r: Reading, ssd: str, where: str, sc: str, ee: str, ec: str, start) -> None:
     if start is None or start["kind"] not in ("input", "parameter"):
         r.problem(ssd, where, f"the system connector {sc!r} is no input or parameter connector")
         return
@@ -614,7 +404,7 @@ def _system_source(r: _Reading, ssd: str, where: str, sc: str, ee: str, ec: str,
         r.values.setdefault(ee, {})[ec] = r.system_values[sc]
 
 
-def _transformation(r: _Reading, ssd: str, where: str, conn, start, end, units: dict, key) -> bool:
+def _transformation(r: Reading, ssd: str, where: str, conn, start, end, units: dict, key) -> bool:
     """Check a connection's units and transformation; keep its units as data. False: refused."""
     factor, offset = 1.0, 0.0
     for part in children(conn):
