@@ -4,8 +4,10 @@
     mrobot-cosim                        the main job, draw_m (the arm draws the letter M)
     mrobot-cosim energy --stop-time 2 --out /tmp/energy
     mrobot-cosim draw_m --set drive1.Kp_q=120 --step arm=1e-4 --algorithm jacobi
-    mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
+    mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0; --ssp-version 2.0,
+                                                            --ssp-flavour omsimulator for OMSimulator)
     mrobot-cosim my_system.toml                            (any system file)
+    mrobot-cosim package.ssp --step '*=1e-3'               (an SSP package, from this or another tool)
     mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
     mrobot-cosim Model.fmu --input Model_in.csv            (... its inputs from a file)
     mrobot-cosim draw_m --stop-time 600 --checkpoint-interval 10
@@ -102,9 +104,9 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         nargs="?",
         default=None,
         metavar="scenario",
-        help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file "
-        "(run with its signals and summary, no scenario metrics), or an .fmu (run alone over its "
-        "default experiment, every output recorded)",
+        help="one of: " + ", ".join(SCENARIOS) + " (default: draw_m), or any system .toml file or SSP "
+        "package .ssp (run with its signals and summary, no scenario metrics), or an .fmu (run alone "
+        "over its default experiment, every output recorded)",
     )
     p.add_argument(
         "--start-time",
@@ -186,6 +188,19 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         metavar="PATH",
         help="write the scenario's system (with the overrides) as an SSP 1.0 package and exit",
     )
+    p.add_argument(
+        "--ssp-flavour",
+        choices=["osp", "omsimulator"],
+        default="osp",
+        help="with --export-ssp: osp (default) each component's step as the OSP annotation libcosim and "
+        "Ecos read; omsimulator a file OMSimulator's command line opens (every component at the base step)",
+    )
+    p.add_argument(
+        "--ssp-version",
+        choices=["1.0", "2.0"],
+        default="1.0",
+        help="with --export-ssp: SSP 1.0 (default) or 2.0 (FMI 3.0 FMUs only, arrays as array connectors)",
+    )
     return p
 
 
@@ -216,15 +231,20 @@ def _input_file(item: str) -> tuple[str | None, str]:
     return None, str(Path(item).absolute())
 
 
-def _export_ssp(scenario, overrides: dict, path: Path) -> int:
+def _export_ssp(scenario, overrides: dict, path: Path, flavour: str = "osp", version: str = "1.0") -> int:
     if reason := missing_extra("--export-ssp"):
         print(f"error: {reason}", file=sys.stderr)
         return 2
     from .interop import ssp  # the SSP exporter (lxml); imported only when asked for
-    from .model.system import load_system
+    from .interop.load import load_description
 
-    system = load_system(scenario.path, overrides)
-    print(f"wrote {ssp.export_ssp(system, path)}")
+    system = load_description(scenario.path, overrides)
+    try:
+        written = ssp.export_ssp(system, path, flavour, ssp.writer_for(version))
+    except ssp.SspError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {written}")
     return 0
 
 
@@ -281,7 +301,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         p.error(str(exc))
     try:
         if args.export_ssp:
-            return _export_ssp(scenario, overrides, args.export_ssp)
+            return _export_ssp(scenario, overrides, args.export_ssp, args.ssp_flavour, args.ssp_version)
         if args.resume is not None:
             result, summary = resume_scenario(args.resume, args.progress)
         else:

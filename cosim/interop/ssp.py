@@ -57,39 +57,13 @@ from pathlib import Path
 
 from lxml import etree
 
-NS = {
-    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
-    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
-    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
-    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
-    "oms": "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd",
-    "mrobot": "urn:mrobot:cosim",
-}
-OSP_TYPE = "com.opensimulationplatform"
-OMS_TYPE = "org.openmodelica"
+from .ssp2 import SSP2
+from .ssp_archive import SSD_NAME
+from .ssp_common import MROBOT_TYPE, NANO, NS, OMS_TYPE, OSP_TYPE, SspError, Writer, _num, _q, _sub, value_text
+
 # The one name of every parameter set in the file: a tool that applies sets by name (libcosim,
 # Ecos) gets every instance's values by naming this one.
 PARAMETER_SET = "parameters"
-MROBOT_TYPE = "org.mrobot.cosim"  # our own annotation: how the project master ran the system
-NANO = 1_000_000_000
-SSD_NAME = "SystemStructure.ssd"
-
-
-class SspError(ValueError):
-    """A system that cannot be written as an SSP libcosim runs exactly as described."""
-
-
-def _q(prefix: str, tag: str) -> str:
-    return f"{{{NS[prefix]}}}{tag}"
-
-
-def _sub(parent, prefix: str, tag: str, **attrs):
-    return etree.SubElement(parent, _q(prefix, tag), {k: str(v) for k, v in attrs.items()})
-
-
-def _num(x: float) -> str:
-    """Shortest text that reads back as the same double (repr), so no value changes on the way."""
-    return repr(float(x))
 
 
 def libcosim_seconds(seconds: float, what: str) -> tuple[float, int]:
@@ -123,20 +97,22 @@ def step_plan(system) -> tuple[float, dict[str, float]]:
     return base, steps
 
 
-def _type_element(parent, prefix: str, var, value=None):
-    """<ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/> (parameter) for an FMU variable."""
-    attrs = {}
-    if value is not None:
-        attrs["value"] = (
-            _num(value)
-            if var.type == "Real"
-            else (("true" if value else "false") if var.type == "Boolean" else str(value))
-        )
-    if var.type == "Real" and var.unit:
-        attrs["unit"] = var.unit
+def _type_attrs(var, value=None) -> tuple[str, dict]:
+    """(type element name, attributes) of <ssc:Real unit=".."/> (connector) or <ssv:Real value=".."/>
+    (parameter) for an FMU variable of the master's scalar view."""
     if var.type not in ("Real", "Integer", "Boolean", "String"):
         raise SspError(f"{var.name}: type {var.type} has no SSP mapping here")
-    return _sub(parent, prefix, var.type, **attrs)
+    attrs = {}
+    if value is not None:
+        attrs["value"] = value_text(float(value) if var.type == "Real" else value)
+    if var.type == "Real" and var.unit:
+        attrs["unit"] = var.unit
+    return var.type, attrs
+
+
+def _type_element(parent, prefix: str, var, value=None):
+    tag, attrs = _type_attrs(var, value)
+    return _sub(parent, prefix, tag, **attrs)
 
 
 def _used_variables(system, name: str) -> set[str]:
@@ -171,29 +147,49 @@ def _connectors(comp, fmu, used: set[str], units: dict) -> None:
             units.setdefault(var.unit, fmu)
 
 
-def _parameter_set(parent, values: list[tuple[str, object, object]]) -> None:
+def _parameter_set(parent, values: list[tuple[str, str, dict]], version: str = "1.0") -> None:
     """An inline ParameterBindings/ParameterBinding/ParameterValues/ssv:ParameterSet named
-    PARAMETER_SET holding ``values`` [(parameter name, FMU variable, value)]."""
+    PARAMETER_SET holding ``values`` [(parameter name, type element name, its attributes)]."""
     bindings = _sub(parent, "ssd", "ParameterBindings")
     binding = _sub(bindings, "ssd", "ParameterBinding")
-    pset = _sub(_sub(binding, "ssd", "ParameterValues"), "ssv", "ParameterSet", version="1.0", name=PARAMETER_SET)
+    pset = _sub(_sub(binding, "ssd", "ParameterValues"), "ssv", "ParameterSet", version=version, name=PARAMETER_SET)
     params = _sub(pset, "ssv", "Parameters")
-    for name, var, value in values:
-        _type_element(_sub(params, "ssv", "Parameter", name=name), "ssv", var, value=value)
+    for name, tag, attrs in values:
+        _sub(_sub(params, "ssv", "Parameter", name=name), "ssv", tag, **attrs)
 
 
-def _instance_values(inst, prefix: str = "") -> list[tuple[str, object, object]]:
-    return [(prefix + name, inst.fmu.variables[name], value) for name, value in inst.parameters.items()]
+def _instance_values(inst, prefix: str = "") -> list[tuple[str, str, dict]]:
+    return [(prefix + name, *_type_attrs(inst.fmu.variables[name], value)) for name, value in inst.parameters.items()]
 
 
-def _system_parameter_set(sys_el, system) -> None:
+def _scalar_connections(conns, system) -> None:
+    for c in system.connections:
+        _sub(
+            conns,
+            "ssd",
+            "Connection",
+            startElement=c.src,
+            startConnector=c.src_var,
+            endElement=c.dst,
+            endConnector=c.dst_var,
+        )
+
+
+def _scalar_connectors(comp, inst, used: set[str], units: dict) -> None:
+    _connectors(comp, inst.fmu, used, units)
+
+
+SSP1 = Writer("1.0", _scalar_connectors, _instance_values, _scalar_connections)
+
+
+def _system_parameter_set(sys_el, system, writer: Writer = SSP1) -> None:
     """Every instance's values in one set on the system, named "instance.variable" (SSP's dotted
     names for the connectors of a system's elements): what fmpy's simulate_ssp and OMSimulator
     apply. The same values, under the same set name, are bound on each component too, which is
     where libcosim and Ecos read them; a tool that reads both sets the same value twice."""
-    values = [v for inst in system.instances.values() for v in _instance_values(inst, f"{inst.name}.")]
+    values = [v for inst in system.instances.values() for v in writer.instance_values(inst, f"{inst.name}.")]
     if values:
-        _parameter_set(sys_el, values)
+        _parameter_set(sys_el, values, writer.version)
 
 
 def _oms_master_annotation(sys_el, base: float) -> None:
@@ -231,15 +227,27 @@ def _units(root, units: dict) -> None:
         _sub(u, "ssc", "BaseUnit", **attrs)
 
 
-def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
+# What the export writes each instance's step in. "osp": the Open Simulation Platform annotation
+# inside each ssd:Component, the one place libcosim and Ecos read a component's step from (their
+# ssp_parser: ssd:Component/ssd:Annotations/ssc:Annotation/osp:StepSizeHint). "omsimulator": no
+# annotation inside a component, which OMSimulator 3.0 refuses there (ComponentFMUCS.cpp accepts
+# only ssd:Connectors, ssd:ElementGeometry and ssd:ParameterBindings in an ssd:Component); its
+# fixed-step master then steps every component at the system's oms:FixedStepMaster stepSize, the
+# base step, which both files carry. SSP 1.0 has no other place both tools read, hence two flavours.
+FLAVOURS = ("osp", "omsimulator")
+
+
+def build_ssd(system, flavour: str = "osp", writer: Writer = SSP1) -> tuple[bytes, dict[str, Path]]:
     """The SystemStructure.ssd text and {resource path in the archive: FMU file}."""
+    if flavour not in FLAVOURS:
+        raise SspError(f"SSP flavour {flavour!r} is not one of {', '.join(FLAVOURS)}")
     base, steps = step_plan(system)
-    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=system.name)
+    root = etree.Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version=writer.version, name=system.name)
     if system.description:
         root.set("description", system.description)
     root.set("generationTool", "MRobot cosim/interop/ssp.py")
     sys_el = _sub(root, "ssd", "System", name=system.name)
-    _system_parameter_set(sys_el, system)
+    _system_parameter_set(sys_el, system, writer)
     elements = _sub(sys_el, "ssd", "Elements")
     resources: dict[str, Path] = {}
     units: dict = {}
@@ -248,33 +256,24 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
         if resources.setdefault(source, inst.fmu.path) != inst.fmu.path:
             raise SspError(f"two different FMUs are named {inst.fmu.path.name}")
         comp = _sub(elements, "ssd", "Component", name=name, type="application/x-fmu-sharedlibrary", source=source)
-        _connectors(comp, inst.fmu, _used_variables(system, name), units)
+        writer.connectors(comp, inst, _used_variables(system, name), units)
         if inst.parameters:
-            _parameter_set(comp, _instance_values(inst))
-        _step_annotation(comp, steps[name])
+            _parameter_set(comp, writer.instance_values(inst), writer.version)
+        if flavour == "osp":
+            _step_annotation(comp, steps[name])
     if system.connections:
-        conns = _sub(sys_el, "ssd", "Connections")
-        for c in system.connections:
-            _sub(
-                conns,
-                "ssd",
-                "Connection",
-                startElement=c.src,
-                startConnector=c.src_var,
-                endElement=c.dst,
-                endConnector=c.dst_var,
-            )
+        writer.connections(_sub(sys_el, "ssd", "Connections"), system)
     _oms_master_annotation(sys_el, base)
     _units(root, units)
     stop, _ = libcosim_seconds(system.stop_time, "stop_time")
-    exp = _sub(root, "ssd", "DefaultExperiment", startTime="0.0", stopTime=_num(stop))
+    exp = _sub(root, "ssd", "DefaultExperiment", startTime=_num(system.start_time), stopTime=_num(stop))
     annotations = _sub(exp, "ssd", "Annotations")
     ann = _sub(annotations, "ssc", "Annotation", type=OSP_TYPE)
     _sub(_sub(ann, "osp", "Algorithm"), "osp", "FixedStepAlgorithm", baseStepSize=_num(base))
     # Tools ignore annotation types they do not know; this one tells a reader that libcosim's
     # Jacobi scheme equals the project master only when the master also ran Jacobi with ZOH.
     ann = _sub(annotations, "ssc", "Annotation", type=MROBOT_TYPE)
-    _sub(
+    master = _sub(
         ann,
         "mrobot",
         "Master",
@@ -282,15 +281,28 @@ def build_ssd(system) -> tuple[bytes, dict[str, Path]]:
         extrapolation=system.extrapolation,
         baseTick=_num(system.base_tick),
     )
+    if system.order:  # an explicit Gauss-Seidel order, so the importer (ssp_read.py) runs the same
+        master.set("order", " ".join(system.order))
     text = etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
     return text, resources
 
 
-def export_ssp(system, path) -> Path:
+def writer_for(version: str) -> Writer:
+    """The Writer of SSP ``version`` ("1.0" or "2.0")."""
+    if version == "2.0":
+        return SSP2
+    if version != "1.0":
+        raise SspError(f"SSP version {version!r} is not 1.0 or 2.0")
+    return SSP1
+
+
+def export_ssp(system, path, flavour: str = "osp", writer: Writer = SSP1) -> Path:
     """Write ``system`` (a cosim.model.system.System) as an .ssp archive at ``path``; returns the path.
-    Written to a temporary name first, so a reader never sees a half-written archive."""
+    ``flavour``: where each instance's step goes (FLAVOURS); ``writer``: the SSP version (SSP1, or
+    ssp2.SSP2 for FMI 3.0 systems). Written to a temporary name first, so a reader never sees a
+    half-written archive."""
     path = Path(path)
-    ssd, resources = build_ssd(system)
+    ssd, resources = build_ssd(system, flavour, writer)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
@@ -362,12 +374,18 @@ def _schema(name: str) -> etree.XMLSchema:
     return etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" / name))
 
 
+def _system_connector_kinds(root) -> dict[str, str]:
+    return {c.get("name"): c.get("kind") for c in root.iterfind("ssd:System/ssd:Connectors/ssd:Connector", NS)}
+
+
 def _system_parameter_problems(root, connectors: dict) -> list[str]:
     """The system's "component.variable" values must name a parameter or input connector, and all
     parameter sets one name: a tool applying a set by name would otherwise miss the others."""
     problems = []
     sys_el = root.find("ssd:System", NS)
     for p in sys_el.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues//ssv:Parameter", NS):
+        if _system_connector_kinds(root).get(p.get("name")) in ("parameter", "input"):  # a system connector's
+            continue
         comp, _, var = p.get("name").partition(".")
         if connectors.get(comp, {}).get(var) not in ("parameter", "input"):
             problems.append(
@@ -387,18 +405,22 @@ def validate(path) -> list[str]:
     "component.variable"), every parameter set under one name."""
     problems = []
     root = etree.fromstring(_read_ssd(path))
-    ssd_schema = _schema("SystemStructureDescription.xsd")
-    if not ssd_schema.validate(root):
-        problems += [f"{SSD_NAME} line {e.line}: {e.message}" for e in ssd_schema.error_log]
-    ssv_schema = _schema("SystemStructureParameterValues.xsd")
-    for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NS):
-        if not ssv_schema.validate(etree.ElementTree(pset)):
-            problems += [f"ParameterSet {pset.get('name')}: {e.message}" for e in ssv_schema.error_log]
+    if root.get("version") == "1.0":  # fmpy ships the SSP 1.0 schemas only: a 2.0 file gets the checks below
+        ssd_schema = _schema("SystemStructureDescription.xsd")
+        if not ssd_schema.validate(root):
+            problems += [f"{SSD_NAME} line {e.line}: {e.message}" for e in ssd_schema.error_log]
+        ssv_schema = _schema("SystemStructureParameterValues.xsd")
+        for pset in root.iterfind(".//ssd:ParameterValues/ssv:ParameterSet", NS):
+            if not ssv_schema.validate(etree.ElementTree(pset)):
+                problems += [f"ParameterSet {pset.get('name')}: {e.message}" for e in ssv_schema.error_log]
     names = set()
     if Path(path).suffix == ".ssp":
         with zipfile.ZipFile(path) as z:
             names = set(z.namelist())
-    connectors = {}
+    # "" is the system itself: inside it, its input and parameter connectors are sources and its
+    # output connectors sinks (OMSimulator binds .ssv values on the system through them)
+    inside = {"input": "output", "parameter": "output", "output": "input"}
+    connectors = {"": {name: inside.get(kind, kind) for name, kind in _system_connector_kinds(root).items()}}
     for comp in root.iterfind(".//ssd:Component", NS):
         if names and comp.get("source") not in names:
             problems.append(f"component {comp.get('name')}: source {comp.get('source')} is not in the archive")
@@ -412,12 +434,16 @@ def validate(path) -> list[str]:
                 )
     problems += _system_parameter_problems(root, connectors)
     for c in root.iterfind(".//ssd:Connection", NS):
-        for end, kind in (("start", "output"), ("end", "input")):
-            el, conn = c.get(f"{end}Element"), c.get(f"{end}Connector")
-            if connectors.get(el, {}).get(conn) != kind:
+        ends = {end: (c.get(f"{end}Element") or "", c.get(f"{end}Connector")) for end in ("start", "end")}
+        # a system parameter connector may set a component's parameter: a value, not a signal
+        from_system = _system_connector_kinds(root).get(ends["start"][1]) if not ends["start"][0] else None
+        allowed = {"start": ("output",), "end": ("input", "parameter") if from_system == "parameter" else ("input",)}
+        for end, (el, conn) in ends.items():
+            if connectors.get(el, {}).get(conn) not in allowed[end]:
+                names = {e: f"{el_ or '(system)'}.{conn_}" for e, (el_, conn_) in ends.items()}
                 problems.append(
-                    f"connection {c.get('startElement')}.{c.get('startConnector')} -> "
-                    f"{c.get('endElement')}.{c.get('endConnector')}: {el}.{conn} is not an {kind} connector"
+                    f"connection {names['start']} -> {names['end']}: {names[end]} is not an "
+                    f"{' or '.join(allowed[end])} connector"
                 )
     return problems
 
@@ -426,12 +452,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("system", help="system name in cosim/mrobot/systems/ or path to a system .toml")
     ap.add_argument("out", type=Path, help="the .ssp file to write")
+    ap.add_argument(
+        "--flavour",
+        choices=FLAVOURS,
+        default="osp",
+        help="osp (default): each component's step as the OSP annotation libcosim and Ecos read; "
+        "omsimulator: no annotation inside components (OMSimulator's command line refuses them), every "
+        "component at the base step of oms:FixedStepMaster",
+    )
+    ap.add_argument(
+        "--ssp",
+        choices=["1.0", "2.0"],
+        default="1.0",
+        help="SSP version: 1.0 (default; FMI 2.0 and 3.0 FMUs, arrays element by element) or 2.0 "
+        "(FMI 3.0 FMUs, arrays as SSP 2.0 array connectors; cosim/interop/ssp2.py)",
+    )
     args = ap.parse_args(argv)
     from cosim.model.system import SystemFileError, load_named_system
 
     try:
         system = load_named_system(args.system)
-        path = export_ssp(system, args.out)
+        path = export_ssp(system, args.out, args.flavour, writer_for(args.ssp))
     except (SystemFileError, SspError) as exc:
         print(f"ssp: {exc}", file=sys.stderr)
         return 2
@@ -439,6 +480,13 @@ def main(argv=None) -> int:
     for p in problems:
         print(f"ssp: invalid: {p}", file=sys.stderr)
     print(f"wrote {path} ({len(system.instances)} components, {len(system.connections)} connections)")
+    base, steps = step_plan(system)
+    if args.flavour == "omsimulator" and any(step != base for step in steps.values()):
+        print(
+            f"note: OMSimulator steps every component at the base step {base!r} s; "
+            + ", ".join(f"{n} ({s!r} s)" for n, s in steps.items() if s != base)
+            + " step more often there than in the system"
+        )
     if (system.algorithm, system.extrapolation) != ("jacobi", "zoh"):
         print(
             f"note: the system runs {system.algorithm} with {system.extrapolation} in the project master; "

@@ -116,6 +116,7 @@ def summary_lines(summary: dict, folder: Path | str | None) -> list[str]:
         rows.append((m.name, f"{number(m.value):<11} {target}".rstrip()))
     if notes := unit_notes(summary.get("units", {})):
         rows.append(("units", f'{notes} (summary.json "units")'))
+    rows += [("note", note) for note in summary.get("notes", [])]  # what a reader took leniently
     if folder is not None:
         report = Path(folder) / REPORT
         shown = f" ({REPORT}: mrobot-cosim results show {folder})" if report.is_file() else ""
