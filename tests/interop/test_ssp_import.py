@@ -446,3 +446,27 @@ def test_a_binding_prefix_and_the_start_time_are_read(tmp_path):
     later = load_named_system("pendulum", {"start_time": 0.5, "stop_time": 2.5})
     back = load_ssp(ssp.export_ssp(later, tmp_path / "later.ssp"), unpack_dir=tmp_path / "unpacked2")
     assert (back.start_time, back.stop_ticks) == (0.5, later.stop_ticks)
+
+
+def test_a_connections_linear_transformation_is_the_masters_conversion(tmp_path):
+    """An ssc:LinearTransformation on a connection (here the reference into the drive, halved and
+    shifted) becomes the System connection's factor and offset, which the master applies to the
+    value in both engines; a connection whose units only differ is left to the master's own unit
+    conversion (the FMUs' units), nothing explicit."""
+    ssd = oms_style_ssd().replace(
+        '<ssd:Connection startElement="ref" startConnector="y" endElement="drive" endConnector="q_ref"/>',
+        '<ssd:Connection startElement="ref" startConnector="y" endElement="drive" endConnector="q_ref">'
+        '<ssc:LinearTransformation factor="0.5" offset="0.25"/></ssd:Connection>',
+    )
+    imported = load_ssp(write_package(tmp_path / "scaled.ssp", ssd), unpack_dir=tmp_path / "unpacked")
+    by_end = {(c.src, c.src_var, c.dst, c.dst_var): c for c in imported.connections}
+    scaled = by_end["ref", "y", "drive", "q_ref"]
+    assert (scaled.factor, scaled.offset) == (0.5, 0.25)
+    assert all((c.factor, c.offset) == (1.0, 0.0) for c in imported.connections if c is not scaled)
+    plain = load_ssp(write_package(tmp_path / "plain.ssp", oms_style_ssd()), unpack_dir=tmp_path / "plain")
+    runs = {engine: run_system(imported, engine=engine) for engine in ("python", "native")}
+    assert np.array_equal(runs["python"]["pendulum.q"], runs["native"]["pendulum.q"])
+    # the drive follows the transformed reference: where the plain run comes to rest at q, this one
+    # rests at 0.5 q + 0.25 rad (to the drive's tracking error, ~1e-6 rad at rest)
+    ours, theirs = runs["native"]["pendulum.q"][-1], run_system(plain)["pendulum.q"][-1]
+    assert theirs > 1.0 and abs(ours - (0.5 * theirs + 0.25)) < 1e-4
