@@ -266,7 +266,7 @@ class Master:
         n_periods = -(-sys_.stop_ticks // period)
         c = self.resume.period if self.resume is not None else 0
         checkpoints = self._checkpoints = Checkpointing(st, self.folder, self.results, c)
-        with _progress_bar(sys_, self._show_progress()) as progress:
+        with _progress_bar(sys_, self._show_progress()) as progress, self._saving_rows_on_crash():
             try:
                 while c < n_periods:
                     c = self._loop.run_periods(c, checkpoints.limit(n_periods), CHUNK_WALL)
@@ -278,6 +278,13 @@ class Master:
                 progress(st.tick)
             finally:
                 st.sampling.deliver()
+
+    def _saving_rows_on_crash(self):
+        """A fatal signal during the loop (an FMU crashing in process) saves the streamed rows first
+        (native_loop.saving_rows_on_crash); without the compiled library, nothing."""
+        from . import native_loop
+
+        return native_loop.saving_rows_on_crash(self.state, self._loop if self.engine_used == "native" else None)
 
     def _show_progress(self) -> bool:
         return self.progress if self.progress is not None else self.system.stop_ticks > 200_000

@@ -29,6 +29,7 @@ say what to compute, and both loops compute it with the same operations in the s
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 from ctypes import POINTER, Structure, c_char_p, c_double, c_int32, c_int64, c_void_p
 
@@ -614,3 +615,100 @@ class NativeLoop:
             li.fail(self.gets[st.group].function_name, t, status)
         group = self.samplers[st.sampler].groups[st.group]
         li.fail(f"fmi2Get{group.type} (sampling)", t, status)
+
+
+# ------------------------------------------------------------------------ rows saved on a crash
+class CosimCrashRows(Structure):
+    """crash_rows.h's CosimCrashRows (every field 8 bytes: no padding to mirror)."""
+
+    _fields_ = [
+        ("fd", c_int64),
+        ("marker", c_char_p),
+        ("header", c_void_p),
+        ("header_bytes", c_int64),
+        ("count_at", c_int64),
+        ("rows_in_file", c_void_p),
+        ("sampler", c_void_p),
+        ("n_fields", c_int64),
+        ("chunk_offset", c_void_p),
+        ("file_offset", c_void_p),
+        ("field_bytes", c_void_p),
+        ("file_row_bytes", c_int64),
+        ("start_time", c_double),
+        ("row_time", c_double),
+        ("scratch", c_void_p),
+        ("scratch_rows", c_int64),
+        ("state", c_void_p),
+        ("dt", c_double),
+    ]
+
+
+CRASH_SCRATCH_ROWS = 256  # rows the handler builds before each pwrite
+
+
+def _streamed(state: RunState):
+    """(sampler index, its sampler, the CrashRows of its first observer that streams to a file) or None."""
+    for k, sampler in enumerate(state.sampling.samplers):
+        for observer, _, _ in sampler.clients:
+            target = getattr(observer, "crash_rows", lambda: None)()
+            if target is not None:
+                return k, sampler, target
+    return None
+
+
+@contextlib.contextmanager
+def saving_rows_on_crash(state: RunState, loop: NativeLoop | None):
+    """While the body runs, a fatal signal (an FMU's SIGSEGV in this process) first saves the rows
+    of the run's streamed recording (crash_rows.h) and writes crash.json beside it; then the
+    process dies of the signal as before. ``loop``: the compiled loop running the run, whose chunk
+    and tick the handler reads; None (the Python loop): the rows the stream holds are synced and
+    counted, the chunk the Python loop holds (at most CHUNK_WALL of wall time) is lost, the tick
+    not known. Nothing is armed without the library, a streamed recording, or when another run of
+    this process has armed it."""
+    lib, found = library(), _streamed(state)
+    if lib is None or found is None or not hasattr(lib, "cosim_crash_arm"):
+        yield
+        return
+    k, sampler, target = found
+    with_chunk = loop is not None and not target.text
+    fields = [sampler.dtype.fields[c] for c in target.columns]
+    keep = {
+        "header": ctypes.create_string_buffer(target.header, len(target.header)),
+        "chunk_offset": _i64([offset for _, offset in fields]),
+        "file_offset": _i64([target.dtype.fields[c][1] for c in target.columns]),
+        "field_bytes": _i64([dtype.itemsize for dtype, _ in fields]),
+        "scratch": np.zeros(CRASH_SCRATCH_ROWS * target.dtype.itemsize, np.uint8),
+        "marker": str(target.marker).encode(),
+    }
+    rows = CosimCrashRows(
+        fd=target.fd,
+        marker=keep["marker"],
+        header=ctypes.addressof(keep["header"]),
+        header_bytes=len(target.header),
+        count_at=target.count_at,
+        rows_in_file=target.rows_in_file.ctypes.data,
+        sampler=ctypes.addressof(loop._samplers[k]) if with_chunk else None,
+        n_fields=len(fields),
+        chunk_offset=keep["chunk_offset"].ctypes.data,
+        file_offset=keep["file_offset"].ctypes.data,
+        field_bytes=keep["field_bytes"].ctypes.data,
+        file_row_bytes=target.dtype.itemsize,
+        start_time=sampler.start_time,
+        row_time=sampler.row_time,
+        scratch=keep["scratch"].ctypes.data,
+        scratch_rows=CRASH_SCRATCH_ROWS,
+        state=ctypes.addressof(loop.state) if loop is not None else None,
+        dt=state.system.base_tick,
+    )
+    lib.cosim_crash_arm.argtypes = [POINTER(CosimCrashRows)]
+    lib.cosim_crash_arm.restype = ctypes.c_int
+    lib.cosim_crash_disarm.argtypes = []
+    lib.cosim_crash_disarm.restype = None
+    if lib.cosim_crash_arm(ctypes.byref(rows)) != 0:  # another run of this process has it
+        yield
+        return
+    try:
+        yield
+    finally:
+        lib.cosim_crash_disarm()
+        del keep, rows  # the handler no longer sees them

@@ -129,6 +129,25 @@ class Observer(Protocol):
     def stop(self, status: str) -> None: ...
 
 
+@dataclass(frozen=True, eq=False)
+class CrashRows:
+    """What an observer streaming to a file gives (its ``crash_rows()``, optional) so that the rows
+    of a process dying of a fatal signal reach the file (cosim/engine/native/crash_rows.h): the
+    file's descriptor, its header for 0 rows and where its count is, the rows it holds (a one-int64
+    array the observer keeps up to date), its record (``dtype``: "time", then ``columns``, each
+    with the bytes of the chunk's field, unless ``text``: a String or Binary column, whose values
+    only Python has), and the marker file written then."""
+
+    fd: int
+    header: bytes
+    count_at: int
+    rows_in_file: np.ndarray
+    dtype: np.dtype
+    columns: tuple[str, ...]
+    text: bool
+    marker: Path
+
+
 # What a failed write of the results is wrapped in: ``attempt(what, function, *args)`` calls it and,
 # when the run did not complete, keeps an OSError as "<what>: <error>" for the run's error instead
 # of raising it (the master's; a complete run's failed write raises)

@@ -4,6 +4,9 @@
     python -m cosim.results export results/draw_m --mat     signals.mat (MATLAB)
     python -m cosim.results export results/draw_m --csv     signals.csv again, from signals.npy
 
+A run that died of a fatal signal (an FMU's SIGSEGV in process) is "died at t = ... (signal 11,
+SIGSEGV)" there, not "running": its crash handler saved the rows and wrote crash.json.
+
 Both read ``signals.npy`` (cosim/results/stream.py), which a run writes as it goes: they work on the folder
 of a run that died as well (every row up to its last flush).
 """
@@ -16,7 +19,7 @@ import sys
 from pathlib import Path
 
 from ..engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
-from .stream import SIGNALS, read_signals, write_csv, write_mat
+from .stream import SIGNALS, crash_report, read_signals, write_csv, write_mat
 
 
 def status(folder: Path) -> dict:
@@ -25,6 +28,9 @@ def status(folder: Path) -> dict:
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     out = {"folder": str(folder), "status": summary.get("status", "unknown (no summary.json)")}
+    crash = crash_report(folder) if out["status"] == "running" else None
+    if crash is not None:  # the process died of a signal: its handler said so (cosim/engine/native/crash_rows.h)
+        out.update(status=crash["message"], died=crash)
     signals = folder / SIGNALS
     if signals.is_file():
         rec = read_signals(signals)

@@ -25,7 +25,7 @@ from ..engine.observers import Attempt, Observer
 from ..model.system import System, check_recording_fits_in_memory
 from .atomic import atomic_write_json
 from .recorder import Recorder
-from .stream import SIGNALS, StreamRecorder, check_results_folder, results_bytes
+from .stream import CRASH, SIGNALS, StreamRecorder, check_results_folder, results_bytes
 
 SUMMARY, CSV = "summary.json", "signals.csv"
 
@@ -91,6 +91,7 @@ class ResultsFolder(MemoryResults):
         """Room for the results, and summary.json saying "running" (replaced when the run ends)."""
         sys_ = self.system
         check_results_folder(self.folder, results_bytes(sys_, bool(self.observers)))
+        (self.folder / CRASH).unlink(missing_ok=True)  # an earlier run's death is not this run's
         atomic_write_json(
             self.folder / SUMMARY,
             {

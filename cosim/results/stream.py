@@ -29,18 +29,20 @@ import io
 import json
 import os
 import shutil
+import signal
 import time as _time
 from pathlib import Path
 
 import numpy as np
 from numpy.lib import format as npy
 
-from ..engine.observers import as_floats
+from ..engine.observers import CrashRows, as_floats
 from ..fmi.description import VALUE_TYPES
 from .recorder import CSV_BLOCK_ROWS, Recorder, recorded_types, write_csv_blocks
 from .atomic import atomic_open
 
 SIGNALS = "signals.npy"
+CRASH = "crash.json"  # beside it: written by the crash handler of a process dying of a signal (crash_rows.h)
 TIME_SLACK = 1e-9  # of the record interval: a row's time this close to its own is the row's
 SYNC_WALL = 0.1  # s of wall time between fdatasyncs (and header updates) at least: ~1 ms each
 MAX_HEADER_BYTES = 2**24  # the header of a file with very many columns is larger than numpy's default limit
@@ -228,6 +230,31 @@ def _mat_column(values: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------ the folder
+def crash_report(folder: Path | str) -> dict | None:
+    """What the crash handler wrote (``CRASH``) of a run that died of a signal, or None:
+    {"signal": 11, "signal_name": "SIGSEGV", "time": s or None (the Python loop's tick is not
+    known), "rows": the rows saved, "message": "died at t = 0.29 s (signal 11, SIGSEGV)"}."""
+    path = Path(folder) / CRASH
+    try:
+        marker = json.loads(path.read_text())
+    except (OSError, ValueError):  # none, or torn by a second death while it was written
+        return None
+    sig, bits = int(marker["signal"]), marker.get("time_bits")
+    time = float(np.int64(bits).view(np.float64)) if bits is not None else None
+    try:
+        name = signal.Signals(sig).name
+    except ValueError:
+        name = "unknown"
+    when = f"at t = {time:.9g} s" if time is not None else "during the run"
+    return {
+        "signal": sig,
+        "signal_name": name,
+        "time": time,
+        "rows": int(marker["rows"]),
+        "message": f"died {when} (signal {sig}, {name})",
+    }
+
+
 def results_bytes(system, recorded: bool = True) -> int:
     """Disk space a run's results take: the signals file plus its CSV (about 24 characters a value)."""
     rows = system.stop_ticks // system.record_ticks + 1 if recorded else 0
@@ -285,6 +312,7 @@ class StreamRecorder(Recorder):
         self._text_lines = 0
         self._synced_at = 0.0
         self._synced_rows = 0
+        self._rows_in_file = np.zeros(1, np.int64)  # self.rows, where a crash handler reads it
 
     @classmethod
     def for_system(cls, system, path: Path, resume_rows: int | None = None) -> StreamRecorder:
@@ -311,6 +339,7 @@ class StreamRecorder(Recorder):
             self._texts_fd = os.open(texts_path(self.path), os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         self._data_offset = len(header_bytes(self.file_dtype, 0))
         self._synced_rows, self._synced_at = self.rows, _time.monotonic()
+        self._rows_in_file[0] = self.rows
 
     def observe(self, chunk) -> None:
         """The chunk's rows written at their place in the file, so a chunk handed again (after a
@@ -336,11 +365,31 @@ class StreamRecorder(Recorder):
             written = os.pwrite(self._fd, data, at)
             data, at = data[written:], at + written
         self.rows = chunk.first_row + chunk.rows
+        self._rows_in_file[0] = self.rows
         if _time.monotonic() - self._synced_at >= SYNC_WALL:
             self.sync()
 
     def stop(self, status: str) -> None:
         self.close()
+
+    def crash_rows(self) -> CrashRows | None:
+        """What saves this file's rows when the process dies of a fatal signal (see CrashRows);
+        None before ``start`` or after ``stop``. Every chunk handed to ``observe`` is in the file
+        already (written straight to the operating system): the handler adds the chunk the loop
+        holds, syncs and counts them."""
+        if self._fd is None:
+            return None
+        header = header_bytes(self.file_dtype, 0)
+        return CrashRows(
+            fd=self._fd,
+            header=header,
+            count_at=header.index(b"'shape': (0,") + len(b"'shape': ("),
+            rows_in_file=self._rows_in_file,
+            dtype=self.file_dtype,
+            columns=tuple(self.columns),
+            text=bool(self.text_columns),
+            marker=self.path.with_name(CRASH),
+        )
 
     def _text_indices(self, t: str, values) -> np.ndarray:
         """Each value's line in the text file (``texts_path``), new values appended to it first."""

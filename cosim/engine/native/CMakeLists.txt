@@ -1,6 +1,7 @@
-# The master's compiled inner loop and signals.csv's text: build/lib/libcosimloop.so, loaded by
+# The master's compiled inner loop, signals.csv's text and the rows saved on a crash: build/lib/libcosimloop.so, loaded by
 # cosim/engine/native_loop.py with ctypes.
-add_library(cosimloop SHARED ${CMAKE_CURRENT_SOURCE_DIR}/cosim_loop.c ${CMAKE_CURRENT_SOURCE_DIR}/csv_text.c)
+add_library(cosimloop SHARED ${CMAKE_CURRENT_SOURCE_DIR}/cosim_loop.c ${CMAKE_CURRENT_SOURCE_DIR}/csv_text.c
+            ${CMAKE_CURRENT_SOURCE_DIR}/crash_rows.c)
 # no fused multiply-add: the extrapolation must round as numpy does in the Python loop
 target_compile_options(cosimloop PRIVATE -fvisibility=default -ffp-contract=off)
 target_link_libraries(cosimloop PRIVATE m)

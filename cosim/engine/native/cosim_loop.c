@@ -486,6 +486,7 @@ int64_t cosim_run_periods(const CosimLoop *L, int64_t c0, int64_t c1, double max
         for (int64_t j = 0; j < L->n_offsets; j++) {
             const int64_t tick = base + L->offsets[j];
             if (tick >= L->stop_ticks) return finish_run(L, s, c, c1);
+            s->tick = tick; /* the tick being run, for crash_rows.c's handler */
             if (sample_until(L, s, tick) || run_tick(L, s, j, tick, level)) return c;
         }
     }

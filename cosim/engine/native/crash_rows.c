@@ -1,0 +1,143 @@
+/* The rows of a run saved when its process dies of a fatal signal; see crash_rows.h. */
+#define _XOPEN_SOURCE 700 /* SA_ONSTACK */
+#include "crash_rows.h"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <string.h>
+#include <unistd.h>
+
+static const int FATAL[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
+#define N_FATAL (sizeof FATAL / sizeof FATAL[0])
+
+static const CosimCrashRows *volatile armed;
+static struct sigaction previous[N_FATAL];
+static volatile sig_atomic_t handling;
+
+/* All of `n` bytes at `at` (a write to a regular file may be short); 0, or -1 on an error. */
+static int pwrite_all(int fd, const unsigned char *data, int64_t n, int64_t at) {
+    while (n > 0) {
+        const ssize_t done = pwrite(fd, data, (size_t)n, (off_t)at);
+        if (done <= 0) return -1;
+        data += done, n -= done, at += done;
+    }
+    return 0;
+}
+
+/* `value` in decimal into `out` (room for 21 characters); returns its length. No printf: not
+ * async-signal-safe. */
+static int decimal(char *out, int64_t value) {
+    char digits[21];
+    int n = 0, len = 0;
+    uint64_t u = value < 0 ? (uint64_t)0 - (uint64_t)value : (uint64_t)value;
+    do digits[n++] = (char)('0' + (int)(u % 10));
+    while (u /= 10);
+    if (value < 0) out[len++] = '-';
+    while (n) out[len++] = digits[--n];
+    return len;
+}
+
+/* The chunk's rows at their place in the file; returns the rows the file then holds. */
+static int64_t write_chunk(const CosimCrashRows *c) {
+    const CosimSampler *S = c->sampler;
+    const int64_t first = S->next_tick / S->interval_ticks - S->filled;
+    for (int64_t done = 0; done < S->filled;) {
+        const int64_t n = S->filled - done < c->scratch_rows ? S->filled - done : c->scratch_rows;
+        for (int64_t r = 0; r < n; r++) {
+            unsigned char *row = c->scratch + r * c->file_row_bytes;
+            const unsigned char *taken = S->rows + (done + r) * S->row_bytes;
+            const double t = c->start_time + (double)(first + done + r) * c->row_time; /* as numpy computes it */
+            memcpy(row, &t, sizeof t);
+            for (int64_t f = 0; f < c->n_fields; f++)
+                memcpy(row + c->file_offset[f], taken + c->chunk_offset[f], (size_t)c->field_bytes[f]);
+        }
+        if (pwrite_all((int)c->fd, c->scratch, n * c->file_row_bytes,
+                       c->header_bytes + (first + done) * c->file_row_bytes))
+            return first + done;
+        done += n;
+    }
+    return first + S->filled;
+}
+
+/* The header counting `rows`: the 0-row text with the count's digits in place of its "0", the
+ * padding after it shorter by as many characters (numpy leaves room for any count). */
+static void write_header(const CosimCrashRows *c, int64_t rows) {
+    char digits[21];
+    const int n = decimal(digits, rows);
+    unsigned char *h = c->header;
+    const int64_t tail = c->header_bytes - c->count_at - n; /* the text after the count, padding shortened */
+    if (tail < 1) return;
+    memmove(h + c->count_at + n, h + c->count_at + 1, (size_t)tail);
+    memcpy(h + c->count_at, digits, (size_t)n);
+    h[c->header_bytes - 1] = '\n';
+    pwrite_all((int)c->fd, h, c->header_bytes, 0);
+}
+
+static void append(char *out, int *len, const char *text) {
+    const size_t n = strlen(text);
+    memcpy(out + *len, text, n);
+    *len += (int)n;
+}
+
+/* crash.json: {"signal": 11, "tick": 2900, "time_bits": <the float64's bits>, "rows": 2901}. */
+static void write_marker(const CosimCrashRows *c, int sig, int64_t rows) {
+    char text[160];
+    int len = 0, fd;
+    const int64_t tick = c->state ? c->state->tick : -1;
+    const double t = c->start_time + (double)tick * c->dt;
+    int64_t bits;
+    memcpy(&bits, &t, sizeof bits);
+    append(text, &len, "{\"signal\": ");
+    len += decimal(text + len, sig);
+    append(text, &len, ", \"tick\": ");
+    len += decimal(text + len, tick);
+    if (c->state) {
+        append(text, &len, ", \"time_bits\": ");
+        len += decimal(text + len, bits);
+    }
+    append(text, &len, ", \"rows\": ");
+    len += decimal(text + len, rows);
+    append(text, &len, "}\n");
+    fd = open(c->marker, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    if (fd < 0) return;
+    pwrite_all(fd, (const unsigned char *)text, len, 0);
+    fsync(fd);
+    close(fd);
+}
+
+static void on_fatal_signal(int sig) {
+    const CosimCrashRows *c = armed;
+    if (c && !handling) {
+        int64_t rows = *c->rows_in_file;
+        handling = 1; /* a fault while saving: straight on to the signal's own action */
+        if (c->sampler && c->sampler->filled > 0) rows = write_chunk(c);
+        if (fdatasync((int)c->fd) == 0) write_header(c, rows);
+        write_marker(c, sig, rows);
+    }
+    cosim_crash_disarm();
+    raise(sig); /* blocked until this handler returns, then the previous action's (default: death) */
+}
+
+int cosim_crash_arm(const CosimCrashRows *target) {
+    struct sigaction action;
+    if (armed) return -1;
+    memset(&action, 0, sizeof action);
+    action.sa_handler = on_fatal_signal;
+    action.sa_flags = SA_ONSTACK; /* Python's faulthandler gives threads an alternate stack: a stack overflow's too */
+    sigemptyset(&action.sa_mask);
+    handling = 0;
+    armed = target;
+    for (size_t k = 0; k < N_FATAL; k++)
+        if (sigaction(FATAL[k], &action, &previous[k])) {
+            while (k--) sigaction(FATAL[k], &previous[k], NULL);
+            armed = NULL;
+            return -1;
+        }
+    return 0;
+}
+
+void cosim_crash_disarm(void) {
+    if (!armed) return;
+    for (size_t k = 0; k < N_FATAL; k++) sigaction(FATAL[k], &previous[k], NULL);
+    armed = NULL;
+}
