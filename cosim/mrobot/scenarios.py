@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import sys
 import time
 import tomllib
 from collections.abc import Callable
@@ -336,11 +337,32 @@ def resume_scenario(out_dir: PathLike, progress: bool | None = None) -> tuple[Ru
     if status == "complete":
         raise ResumeError(f"the run in {out} is complete: there is nothing to resume")
     scenario = scenario_for(started["scenario"])
+    checkpoint = _checkpoint_of(out)
     with _renderer(scenario, started["figures"]) as render:
         from ..model.system import load_system
 
         system = load_system(scenario.path, started["overrides"])
-        return _run_and_post(scenario, system, out, started, progress, render, Checkpoint.load(out))
+        return _run_and_post(scenario, system, out, started, progress, render, checkpoint)
+
+
+def _checkpoint_of(out: Path) -> Checkpoint:
+    """The folder's checkpoint; a run that died of a signal (its crash handler's crash.json) is said
+    to have died, when and of what, on stderr or in the error."""
+    from ..results.stream import crash_report
+
+    died = crash_report(out)
+    try:
+        checkpoint = Checkpoint.load(out)
+    except ResumeError as exc:
+        if died is None:
+            raise
+        raise ResumeError(f"the run in {out} {died['message']}; {exc}") from None
+    if died is not None:
+        print(
+            f"resuming {out}: the run {died['message']}; from its checkpoint at {checkpoint.time:.9g} s",
+            file=sys.stderr,
+        )
+    return checkpoint
 
 
 def _run_and_post(

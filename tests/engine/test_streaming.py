@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from cosim.api import run_system
-from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
+from cosim.model.system import load_named_system, load_system
 from cosim.results.cli import status as folder_status
 from cosim.results.recorder import read_csv
 from cosim.results.stream import (
@@ -30,6 +30,7 @@ from cosim.results.stream import (
     write_mat,
 )
 from helpers import ROOT, runs
+from helpers.systems import draw_m_with_crash
 
 DRAW_M_30 = ("draw_m", "--stop-time", "30", "--no-video", "--no-figures", "--no-progress")
 KILLS = 6
@@ -141,21 +142,9 @@ def test_csv_and_matlab_files_are_written_from_the_stream_on_demand(reference, t
     assert write_mat(reference / "signals.npy", tmp_path / "again.mat") == len(table["time"])
 
 
-def _crash_system(tmp_path):
-    """draw_m with a TestCrash instance beside it (stepping every 1 ms, recorded)."""
-    text = (SYSTEMS_DIR / "draw_m.toml").read_text().replace("variables = [", 'variables = ["crash.x", ')
-    text += (
-        '\n[[fmu]]\nname = "TestCrash"\npath = "TestCrash.fmu"\n\n'
-        '[[instance]]\nname = "crash"\nfmu = "TestCrash"\nstep = 1e-3\n'
-    )
-    path = tmp_path / "draw_m_crash.toml"
-    path.write_text(text)
-    return path
-
-
 @pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 def test_an_fmu_crashing_in_process_keeps_the_rows_written_before(tmp_path, monkeypatch):
-    path = _crash_system(tmp_path)
+    path = draw_m_with_crash(tmp_path)
     monkeypatch.delenv("MROBOT_TEST_CRASH_AT", raising=False)
     reference = run_system(load_system(path, {"stop_time": 30.0}))  # the same system, no crash
     out = tmp_path / "out"
@@ -163,11 +152,13 @@ def test_an_fmu_crashing_in_process_keeps_the_rows_written_before(tmp_path, monk
         str(path), "--stop-time", "30", "--out", str(out), "--no-progress", env={"MROBOT_TEST_CRASH_AT": "20"}
     )
     assert done.returncode == -signal.SIGSEGV, (done.returncode, done.stderr[-2000:])
-    assert runs.status(out) == "running"
+    assert runs.status(out) == "running"  # summary.json: what the results command reads as died
+    died = folder_status(out)["died"]  # the step that passes 20 s, from 20 s less a hair or a step
+    assert died["signal"] == signal.SIGSEGV and 20 - 1e-3 - 1e-9 <= died["time"] <= 20, died
     table = signals_table(out / "signals.npy")
     n = len(table["time"])
     print(f"\nthe process died of SIGSEGV at t = 20 s; {n} rows kept (up to t = {table['time'][-1]:.3f} s)")
-    assert 0 < n <= 20001  # nothing after the step that crashed
+    assert n == round(died["time"] / 1e-3) + 1  # every row up to the step that crashed (its crash handler's)
     runs.assert_rows_equal(table, reference.table, n)
 
 

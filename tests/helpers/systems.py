@@ -93,3 +93,16 @@ def with_fmi3_fmus(path: Path, into: Path) -> Path:
     out = Path(into) / Path(path).name
     out.write_text(text)
     return out
+
+
+def draw_m_with_crash(folder: Path) -> Path:
+    """draw_m with a TestCrash instance beside it (stepping every 1 ms, its state recorded), which
+    raises SIGSEGV in the step that passes MROBOT_TEST_CRASH_AT (none when it is unset)."""
+    from cosim.model.system import SYSTEMS_DIR
+
+    text = (SYSTEMS_DIR / "draw_m.toml").read_text().replace("variables = [", 'variables = ["crash.x", ')
+    text += '\n[[fmu]]\nname = "TestCrash"\npath = "TestCrash.fmu"\n\n'
+    text += '[[instance]]\nname = "crash"\nfmu = "TestCrash"\nstep = 1e-3\n'
+    path = Path(folder) / "draw_m_crash.toml"
+    path.write_text(text)
+    return path

@@ -1,0 +1,106 @@
+"""Rows saved when an FMU crashes in process (cosim/engine/native/crash_rows.h): TestCrash raises
+SIGSEGV in its step past MROBOT_TEST_CRASH_AT; the run is a process of its own (``python
+cosim/run.py``), which still dies of the signal, and what the test reads back is what it left on
+the disk: every row up to the crash, bitwise those of a run that did not crash, counted by the
+header (numpy.load reads them), and a status saying when it died and of what."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import cosim.engine.native_loop as native
+from cosim.api import run_system
+from cosim.model.system import load_system
+from cosim.results.cli import status as folder_status
+from cosim.results.stream import CRASH, header_bytes, read_signals, signals_table
+from helpers import ROOT, runs
+from helpers.systems import draw_m_with_crash
+
+pytestmark = [
+    pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals"),
+    pytest.mark.skipif(native.library() is None, reason="the compiled loop is not built"),
+]
+CRASH_AT = 0.3  # s
+RECORD = 1e-3  # s: draw_m's record interval
+STOP = 2.0  # s
+
+
+@pytest.fixture(scope="module")
+def crash_system(tmp_path_factory):
+    return draw_m_with_crash(tmp_path_factory.mktemp("crash"))
+
+
+@pytest.fixture(scope="module")
+def reference(crash_system):
+    return run_system(load_system(crash_system, {"stop_time": STOP}), engine="native").table
+
+
+def _crashed_run(crash_system, out, engine: str):
+    done = runs.run(
+        str(crash_system),
+        *("--stop-time", str(STOP), "--out", str(out), "--no-progress", "--no-video", "--no-figures"),
+        env={"MROBOT_TEST_CRASH_AT": str(CRASH_AT), "MROBOT_ENGINE": engine},
+    )
+    assert done.returncode == -signal.SIGSEGV, (done.returncode, done.stderr[-2000:])
+    return done
+
+
+def test_a_segfault_in_process_keeps_every_row_up_to_it(crash_system, reference, tmp_path):
+    out = tmp_path / "out"
+    _crashed_run(crash_system, out, "native")
+    rows = round(CRASH_AT / RECORD) + 1  # the sample at the crash's step is taken before the step
+    table = signals_table(out / "signals.npy")
+    assert len(table["time"]) == rows and table["time"][-1] == pytest.approx(CRASH_AT, abs=1e-12)
+    runs.assert_rows_equal(table, reference, rows)
+    # the header counts them (numpy itself reads every row), as the stream writes it for that count
+    rec = read_signals(out / "signals.npy")
+    with open(out / "signals.npy", "rb") as f:
+        assert f.read(len(header_bytes(rec.dtype, rows))) == header_bytes(rec.dtype, rows)
+    assert len(np.load(out / "signals.npy")) == rows
+    # the step that crashed is the one from 0.3 s (TestCrash: t + h passes MROBOT_TEST_CRASH_AT)
+    assert runs.status(out) == "running"  # summary.json itself: nothing but the handler ran
+    st = folder_status(out)
+    assert st["status"] == "died at t = 0.3 s (signal 11, SIGSEGV)", st
+    assert st["died"]["time"] == pytest.approx(CRASH_AT, abs=1e-12) and st["died"]["rows"] == rows
+    assert st["recorded_until"] == pytest.approx(CRASH_AT, abs=1e-12)
+
+
+def test_the_status_command_and_resume_say_when_the_run_died(crash_system, tmp_path):
+    out = tmp_path / "out"
+    _crashed_run(crash_system, out, "native")
+    shown = subprocess.run(
+        [sys.executable, "-m", "cosim.results", "status", str(out)], cwd=ROOT, capture_output=True, text=True
+    )
+    assert shown.returncode == 0, shown.stderr
+    assert json.loads(shown.stdout)["status"] == "died at t = 0.3 s (signal 11, SIGSEGV)"
+    resumed = runs.run("--resume", str(out))  # no checkpoint this early: refused, saying why
+    assert resumed.returncode == 2 and "Traceback" not in resumed.stderr, resumed.stderr
+    assert f"the run in {out} died at t = 0.3 s (signal 11, SIGSEGV); " in resumed.stderr, resumed.stderr
+
+
+def test_the_python_loop_keeps_the_rows_it_delivered_and_says_it_died(crash_system, reference, tmp_path):
+    """The Python loop's chunk is in Python objects the handler cannot read: the rows delivered to
+    the stream are synced and counted, the marker written with no tick (the loop's is Python's)."""
+    out = tmp_path / "out"
+    _crashed_run(crash_system, out, "python")
+    table = signals_table(out / "signals.npy")
+    n = len(table["time"])
+    assert n <= round(CRASH_AT / RECORD) + 1
+    runs.assert_rows_equal(table, reference, n)
+    assert len(np.load(out / "signals.npy")) == n
+    assert folder_status(out)["status"] == "died during the run (signal 11, SIGSEGV)"
+
+
+def test_a_new_run_in_the_folder_removes_the_marker_of_the_death_before(crash_system, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    _crashed_run(crash_system, out, "native")
+    assert (out / CRASH).is_file()
+    monkeypatch.delenv("MROBOT_TEST_CRASH_AT", raising=False)
+    run_system(load_system(crash_system, {"stop_time": 0.1}), out_dir=out)
+    assert not (out / CRASH).is_file() and folder_status(out)["status"] == "complete"
