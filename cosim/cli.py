@@ -142,6 +142,14 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         "tick), so that --resume can continue the run after it died",
     )
     p.add_argument(
+        "--no-checkpoint",
+        dest="checkpoint_wall_clock",
+        action="store_false",
+        default=None,
+        help="take no checkpoint by the wall clock (without --checkpoint-interval a run saves one "
+        "after 5 s of wall time and every 30 s after, so that --resume works after any crash)",
+    )
+    p.add_argument(
         "--resume",
         type=Path,
         metavar="FOLDER",
@@ -172,6 +180,7 @@ def overrides_from(args) -> dict:
         "base_tick": args.base_tick,
         "record_interval": args.record_interval,
         "checkpoint_interval": args.checkpoint_interval,
+        "checkpoint_wall_clock": args.checkpoint_wall_clock,
         "algorithm": args.algorithm,
         "extrapolation": args.extrapolation,
         "steps": _pairs(args.step, "--step", False),

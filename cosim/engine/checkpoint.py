@@ -15,6 +15,13 @@ the run depends on:
 - the period of the schedule reached, each sampler's next sample tick, and the rows of the
   streamed recording (cosim/results/stream.py) that the checkpoint vouches for.
 
+By default (no interval given) a run with a results folder saves them by the wall clock instead, so that ``--resume``
+works after any death of a long run: the first at the first return of the loop (at most the
+master's CHUNK_WALL later, at a period boundary) after WALL_FIRST seconds of wall time, then every
+WALL_EVERY seconds after the last checkpoint. A run shorter than WALL_FIRST takes none; a long
+one pays a few milliseconds every WALL_EVERY (analysis/benchmarks/bench.py measures it).
+``[checkpoint] wall_clock = false`` (``--no-checkpoint``) turns them off.
+
 What is not saved is rebuilt identically from the system: the schedule and its Gauss-Seidel order,
 the get/set groups, the initialization (run again, then overwritten by the saved states).
 
@@ -29,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import time as _time
 from pathlib import Path
 
@@ -41,6 +49,10 @@ from .transfers import pack_objects, unpack_objects
 
 CHECKPOINT = "checkpoint.npz"
 FORMAT = 1
+WALL_FIRST = 5.0  # s of wall time before a run's first checkpoint by the wall clock
+WALL_EVERY = 30.0  # s of wall time from one checkpoint to the next by the wall clock
+# the tests' way to reach the first one sooner than WALL_FIRST (s of wall time, >= 0)
+WALL_FIRST_VARIABLE = "MROBOT_CHECKPOINT_WALL_FIRST"
 
 
 class ResumeError(RuntimeError):
@@ -104,7 +116,8 @@ class Checkpoint:
         if not path.is_file():
             raise ResumeError(
                 f"{folder} holds no {CHECKPOINT}: the run saved no checkpoint (checkpoints are "
-                "taken with [checkpoint] interval in the system file or --checkpoint-interval)"
+                f"taken after {WALL_FIRST:g} s of wall time unless turned off with --no-checkpoint, "
+                "and with [checkpoint] interval in the system file or --checkpoint-interval)"
             )
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -134,9 +147,12 @@ class Checkpointing:
         sys_ = state.system
         self.state, self.results, self.period = state, results, state.schedule.period
         self.interval = sys_.checkpoint_ticks if folder is not None else None
+        # by the wall clock unless off, or the system says when (by simulated time)
+        self.wall_clock = folder is not None and sys_.checkpoint_wall_clock and not self.interval
         self.path = folder / CHECKPOINT if folder is not None else None
         self.saved, self.last_time = 0, None
         self.next = self._after(start_period)
+        self.wall_due = _time.monotonic() + wall_first() if self.wall_clock else None
 
     def _after(self, c: int) -> int | None:
         """The first checkpoint period after period c."""
@@ -150,12 +166,14 @@ class Checkpointing:
         return c1 if self.next is None else min(c1, self.next)
 
     def reached(self, c: int, n_periods: int) -> None:
-        """After the loop stopped at period c: save a checkpoint if one is due there (not at the end)."""
-        if self.next is None or c != self.next:
-            return
-        if c < n_periods:
+        """After the loop stopped at period c: save a checkpoint if one is due there, by simulated
+        time or by the wall clock (not at the end)."""
+        if self.next is not None and c == self.next:
+            if c < n_periods:
+                self.save(c)
+            self.next = self._after(c)
+        elif self.wall_due is not None and c < n_periods and _time.monotonic() >= self.wall_due:
             self.save(c)
-        self.next = self._after(c)
 
     def save(self, c: int) -> None:
         st = self.state
@@ -181,16 +199,33 @@ class Checkpointing:
         with atomic_open(self.path, "wb") as f:
             np.savez(f, **content)
         self.saved, self.last_time = self.saved + 1, t
+        if self.wall_clock:  # any checkpoint starts the wall clock's count again
+            self.wall_due = _time.monotonic() + WALL_EVERY
 
     def summary(self) -> dict | None:
-        if not self.interval:
+        if not self.interval and not self.wall_clock:
             return None
         return {
-            "interval": self.interval * self.state.system.base_tick,
+            "interval": self.interval * self.state.system.base_tick if self.interval else None,
+            "wall_clock": {"first": WALL_FIRST, "every": WALL_EVERY} if self.wall_clock else None,
             "saved": self.saved,
             "last_time": self.last_time,
             "file": str(self.path),
         }
+
+
+def wall_first() -> float:
+    """WALL_FIRST, or the environment's MROBOT_CHECKPOINT_WALL_FIRST."""
+    text = os.environ.get(WALL_FIRST_VARIABLE)
+    if text is None:
+        return WALL_FIRST
+    try:
+        first = float(text)
+    except ValueError:
+        first = -1.0
+    if not first >= 0.0:  # NaN too
+        raise ValueError(f"environment variable {WALL_FIRST_VARIABLE}={text!r} is not seconds of wall time >= 0")
+    return first
 
 
 def _storable(array: np.ndarray) -> np.ndarray:

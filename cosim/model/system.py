@@ -33,6 +33,8 @@ everything a run needs and nothing about how a particular tool runs it::
 
     [checkpoint]              # optional: save the run's state every interval (cosim/engine/checkpoint.py)
     interval = 1.0            # s of simulated time, a whole multiple of base_tick
+    wall_clock = true         # without an interval (the default): one after 5 s of wall time and
+                              # every 30 s after (a run with a results folder); false: none
 
 Every problem found is collected into one SystemFileError that lists them all, each naming the file,
 the field and the offending value, so a user fixes a file in one pass.
@@ -215,6 +217,7 @@ class System:
     record: list[tuple[str, str]]  # [(instance, scalar variable)]
     order: list[str] | None  # explicit Gauss-Seidel order, or None
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
+    checkpoint_wall_clock: bool = True  # checkpoints by wall time too (cosim/engine/checkpoint.py's WALL_*)
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
 
     @property
@@ -705,19 +708,25 @@ def _record_ticks(spec: dict, record: list, instances: dict, base_tick, chk: _Ch
     return ticks
 
 
-def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> int | None:
+def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> tuple[int | None, bool]:
+    """(base ticks between checkpoints or None, whether checkpoints are taken by wall time too)."""
     spec = raw.get("checkpoint")
     if spec is None:
-        return None
+        return None, True
     if not isinstance(spec, dict):
         chk.error("field 'checkpoint'", f"{spec!r} is not a table [checkpoint] with an interval")
-        return None
-    for key in sorted(set(spec) - {"interval"}):
-        chk.error(f"checkpoint field {key!r}", "unknown field (allowed: interval)")
+        return None, True
+    for key in sorted(set(spec) - {"interval", "wall_clock"}):
+        chk.error(f"checkpoint field {key!r}", "unknown field (allowed: interval, wall_clock)")
+    wall_clock = spec.get("wall_clock", True)
+    if not isinstance(wall_clock, bool):
+        chk.error("checkpoint field 'wall_clock'", f"{wall_clock!r} is not true or false")
+        wall_clock = True
     if "interval" not in spec:
-        chk.error("checkpoint", "needs 'interval' (s of simulated time between checkpoints)")
-        return None
-    return chk.ticks("checkpoint field 'interval'", spec["interval"], base_tick)
+        if "wall_clock" not in spec:
+            chk.error("checkpoint", "needs 'interval' (s of simulated time between checkpoints) or 'wall_clock'")
+        return None, wall_clock
+    return chk.ticks("checkpoint field 'interval'", spec["interval"], base_tick), wall_clock
 
 
 def _check_order(raw: dict, instances: dict, chk: _Checker):
@@ -734,7 +743,7 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
     overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
-    (values),
+    (values), checkpoint_wall_clock (False: none by wall time),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
     isolate [instance or "*"]."""
@@ -747,6 +756,8 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
         raw.setdefault("record", {})["interval"] = overrides["record_interval"]
     if overrides.get("checkpoint_interval") is not None:
         raw.setdefault("checkpoint", {})["interval"] = overrides["checkpoint_interval"]
+    if overrides.get("checkpoint_wall_clock") is False:
+        raw.setdefault("checkpoint", {})["wall_clock"] = False
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -894,7 +905,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     connections = _load_connections(raw, instances, chk)
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
-    checkpoint_ticks = _load_checkpoint(raw, base_tick, chk)
+    checkpoint_ticks, checkpoint_wall_clock = _load_checkpoint(raw, base_tick, chk)
 
     start_time = _start_time(raw, instances, chk)
     stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
@@ -924,6 +935,7 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         record=record,
         order=order,
         checkpoint_ticks=checkpoint_ticks,
+        checkpoint_wall_clock=checkpoint_wall_clock,
         start_time=start_time,
     )
 

@@ -16,7 +16,7 @@ from cosim.api import master_for
 from cosim.engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from cosim.model.system import SYSTEMS_DIR, load_named_system, load_system
 from helpers import runs
-from helpers.resume import interrupted, same_tables
+from helpers.resume import interrupted, same_results, same_tables
 from helpers.systems import with_fmi3_fmus
 
 ENGINES = ["python"] + (["native"] if native.library() is not None else [])
@@ -37,14 +37,6 @@ def _args(scenario: str, stop: float, out) -> tuple[str, ...]:
         "--out",
         str(out),
     )
-
-
-def _same_results(folder, reference) -> None:
-    assert (folder / "signals.npy").read_bytes() == (reference / "signals.npy").read_bytes()
-    assert (folder / "signals.csv").read_text() == (reference / "signals.csv").read_text()
-    got, want = (json.loads((f / "summary.json").read_text()) for f in (folder, reference))
-    assert got["status"] == want["status"] == "complete"
-    assert got["metrics"] == want["metrics"] and got["rows"] == want["rows"]
 
 
 def _kill_after_a_checkpoint(args, env, out, rng, wall: float) -> float:
@@ -76,7 +68,7 @@ def test_a_run_resumed_after_kill_9_is_bitwise_the_uninterrupted_run(scenario, e
     assert resumed.returncode == 0, resumed.stderr
     print(f"\n{scenario} ({engine}): killed, resumed from the checkpoint at {at:g} s of {stop} s")
     assert json.loads((out / "summary.json").read_text())["resumed_from"] == at
-    _same_results(out, reference)
+    same_results(out, reference)
 
 
 @pytest.mark.parametrize("engine", ENGINES)

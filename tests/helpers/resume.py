@@ -3,6 +3,8 @@ checkpoint read back, and the bitwise comparison of a resumed run's table with a
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -45,3 +47,13 @@ def same_tables(a: dict, b: dict) -> None:
     assert list(a) == list(b)
     for name in a:
         np.testing.assert_array_equal(bits(a[name]), bits(b[name]), err_msg=name)
+
+
+def same_results(folder, reference) -> None:
+    """Two complete runs' folders: signals.npy byte for byte, signals.csv character for character,
+    the scenario's metrics and the rows equal."""
+    assert (folder / "signals.npy").read_bytes() == (reference / "signals.npy").read_bytes()
+    assert (folder / "signals.csv").read_text() == (reference / "signals.csv").read_text()
+    got, want = (json.loads((f / "summary.json").read_text()) for f in (folder, reference))
+    assert got["status"] == want["status"] == "complete"
+    assert got["metrics"] == want["metrics"] and got["rows"] == want["rows"]
