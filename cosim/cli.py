@@ -11,7 +11,8 @@
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
 
 Each run writes results/<scenario>/ (or --out): signals.npy (streamed during the run), signals.csv,
-the figures, summary.json ("running" until the run ends), run.json, and checkpoint.npz if asked.
+the figures, summary.json ("running" until the run ends), run.json, and checkpoint.npz (by the wall
+clock unless --no-checkpoint: after 5 s and every 30 s; by simulated time with --checkpoint-interval).
 Exit status: 0 done, 1 the co-simulation failed (results so far are written), 2 the system, the
 command line or the results folder is invalid (nothing ran), 130 interrupted (results so far are
 written).

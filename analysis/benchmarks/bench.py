@@ -28,7 +28,9 @@ end to end, ``python cosim/run.py draw_m`` with every artefact, beside its co-si
 and side by side
 the cost of recording to disk as the run goes (cosim/results/stream.py) over keeping the samples in memory
 (both writing signals.csv at the end) and of crash isolation (every instance in a worker process
-of its own, ``--isolate '*'``) over in-process FMUs.
+of its own, ``--isolate '*'``) over in-process FMUs, and the cost of the default checkpoints (one
+after 5 s of wall time, then every 30 s: cosim/engine/checkpoint.py) over ``--no-checkpoint``, on a
+run long enough to take them (draw_m, 300 s simulated, streamed to a results folder).
 Results go to results/bench/bench.json. Targets are checked and printed, not asserted.
 """
 
@@ -66,6 +68,7 @@ TARGETS = {
     "joint_error_max_rad": 1e-5,
     "stream_over_memory_max": 1.10,
     "isolated_over_in_process_max": 1.5,
+    "checkpointed_over_not_max": 1.03,
 }
 # how a master child records: nothing written (the default), in memory then signals.csv, or streamed
 RECORDINGS = ("none", "memory", "stream")
@@ -117,6 +120,7 @@ def child_master(system, engine: str, recording: str = "none", workdir: Path | N
         "rows": len(result.time),
         "digest": digest(result.table),
         "engine": m.engine_used,
+        "checkpoints_saved": (result.summary.get("checkpoints") or {}).get("saved", 0),
     }
 
 
@@ -136,7 +140,8 @@ def child_libcosim(system, workdir: Path) -> dict:
 
 
 def _child_main(args) -> int:
-    system = load_named_system(args.system, {"stop_time": args.stop_time, "isolate": ["*"] if args.isolate else []})
+    overrides = {"stop_time": args.stop_time, "isolate": ["*"] if args.isolate else []}
+    system = load_named_system(args.system, overrides | {"checkpoint_wall_clock": not args.no_checkpoint})
     with tempfile.TemporaryDirectory() as tmp:
         out = (
             child_master(system, args.engine, args.recording, Path(tmp))
@@ -155,22 +160,27 @@ def _spawn(
     engine: str = "auto",
     recording: str = "none",
     isolate: bool = False,
+    no_checkpoint: bool = False,
 ) -> dict:
-    cmd = [
-        sys.executable,
-        "-m",
-        "analysis.benchmarks.bench",
-        "--child",
-        kind,
-        "--system",
-        system_name,
-        "--stop-time",
-        repr(stop_time),
-        "--engine",
-        engine,
-        "--recording",
-        recording,
-    ] + (["--isolate"] * isolate)
+    cmd = (
+        [
+            sys.executable,
+            "-m",
+            "analysis.benchmarks.bench",
+            "--child",
+            kind,
+            "--system",
+            system_name,
+            "--stop-time",
+            repr(stop_time),
+            "--engine",
+            engine,
+            "--recording",
+            recording,
+        ]
+        + (["--isolate"] * isolate)
+        + (["--no-checkpoint"] * no_checkpoint)
+    )
     if cpu is not None:
         cmd = ["taskset", "-c", str(cpu)] + cmd
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -285,6 +295,29 @@ def recording_and_isolation(system_name: str, stop_time: float, cpu: int | None,
         res["isolated_over_in_process_unpinned"] = {
             key: low["isolated_unpinned"][key] / low["in_process_unpinned"][key] for key in keys
         }
+    res["same_results"] = len(set(digests.values())) == 1
+    res["simulated_s"] = stop_time
+    return res
+
+
+def checkpointing(system_name: str, stop_time: float, cpu: int | None, repeat: int, log=print) -> dict:
+    """Side by side, interleaved: a run streamed to a results folder with its default checkpoints
+    (by the wall clock) against the same with --no-checkpoint; loop wall (where they are saved) and
+    the whole run."""
+    variants = {"checkpointed": {}, "not": {"no_checkpoint": True}}
+    keys = ("loop_wall_s", "with_writing_wall_s")
+    samples: dict = {k: {key: [] for key in keys} for k in variants}
+    saved, digests = {}, {}
+    for r in range(repeat):
+        for kind, options in variants.items():
+            out = _spawn("master", system_name, stop_time, cpu, recording="stream", **options)
+            for key in keys:
+                samples[kind][key].append(out[key])
+            saved[kind], digests[kind] = out["checkpoints_saved"], out["digest"]
+        log(f"  round {r + 1}/{repeat}: " + ", ".join(f"{k} {samples[k]['loop_wall_s'][-1]:.3f} s" for k in variants))
+    res = {k: {key: _stats(v) for key, v in s.items()} for k, s in samples.items()}
+    res["checkpointed_over_not"] = {key: res["checkpointed"][key]["min"] / res["not"][key]["min"] for key in keys}
+    res["checkpoints_saved"] = saved
     res["same_results"] = len(set(digests.values())) == 1
     res["simulated_s"] = stop_time
     return res
@@ -434,6 +467,10 @@ def verdicts(res: dict) -> dict:
             x,
             x <= TARGETS["isolated_over_in_process_max"] and same,
         )
+    if "checkpointing" in res:
+        x = res["checkpointing"]["checkpointed_over_not"]["with_writing_wall_s"]
+        ok = x <= TARGETS["checkpointed_over_not_max"] and res["checkpointing"]["same_results"]
+        v["default checkpoints <= 1.03 x none (whole run), results equal bit for bit"] = (x, ok)
     t = res.get("accuracy", {}).get("tracking") or {}
     if t:
         v[f"draw_m joint error <= {t['targets']['joint_error_max']:g} rad at every instant"] = (
@@ -501,6 +538,14 @@ def print_report(res: dict) -> None:
             if key in rec:
                 print(f"  {label}: loop {rec[key]['loop_wall_s']:.3f}, whole run {rec[key]['with_writing_wall_s']:.3f}")
         print(f"  (the variants' results equal bit for bit: {rec['same_results']})")
+    if "checkpointing" in res:
+        c = res["checkpointing"]
+        r = c["checkpointed_over_not"]
+        print(
+            f"default checkpoints over --no-checkpoint, {c['simulated_s']:g} s simulated ({c['checkpoints_saved']} "
+            f"saved): loop {r['loop_wall_s']:.3f}, whole run {r['with_writing_wall_s']:.3f} (results equal bit for "
+            f"bit: {c['same_results']})"
+        )
     print("targets:")
     for k, v in res["verdicts"].items():
         print(f"  {'met   ' if v['met'] else 'MISSED'} {k}: {v['value']:.4g}")
@@ -536,11 +581,20 @@ def main(argv=None) -> int:
         help="simulated time of the recording and isolation comparison (default 30 s: a loop long "
         "enough to time the streaming's share)",
     )
+    ap.add_argument(
+        "--checkpoint-stop-time",
+        type=float,
+        default=300.0,
+        metavar="T",
+        help="simulated time of the default checkpoints' cost (0: skip; default 300 s: a run that "
+        "lasts long enough to take them)",
+    )
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "bench.json")
     ap.add_argument("--child", choices=["master", "libcosim"], help=argparse.SUPPRESS)
     ap.add_argument("--engine", default="auto", help=argparse.SUPPRESS)
     ap.add_argument("--recording", choices=RECORDINGS, default="none", help=argparse.SUPPRESS)
     ap.add_argument("--isolate", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--no-checkpoint", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         return _child_main(args)
@@ -561,6 +615,9 @@ def main(argv=None) -> int:
     if not args.no_recording:
         print("recording: streamed to disk vs in memory; isolation: every instance isolated vs in process")
         res["recording"] = recording_and_isolation(args.system, args.recording_stop_time, cpu, args.repeat)
+    if args.checkpoint_stop_time:
+        print("checkpoints: the default ones (by the wall clock) vs --no-checkpoint")
+        res["checkpointing"] = checkpointing(args.system, args.checkpoint_stop_time, cpu, args.repeat)
     if args.sweep_runs:
         print("sweep scaling (Dask LocalCluster, unpinned)")
         res["sweep"] = sweep_scaling(args.sweep_runs, max(1, min(args.repeat, 3)))

@@ -32,8 +32,10 @@ error.
 
 Death: with a results folder (cosim/results/folder.py) the recording streams to signals.npy as the
 run goes (cosim/results/stream.py) and summary.json says "running" until the run ends, so a killed
-process leaves every row written and a status that says it did not finish. Checkpoints
-(cosim/engine/checkpoint.py, saved into the results folder) let a run resume.
+process leaves every row written and a status that says it did not finish. A fatal signal in the
+process (an FMU's SIGSEGV) first saves the rows the loop holds and says so in crash.json
+(native_loop.saving_rows_on_crash). Checkpoints (cosim/engine/checkpoint.py, saved into the results
+folder, by default by the wall clock) let a run resume.
 """
 
 from __future__ import annotations
