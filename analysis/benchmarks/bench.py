@@ -121,6 +121,7 @@ def child_master(system, engine: str, recording: str = "none", workdir: Path | N
         "digest": digest(result.table),
         "engine": m.engine_used,
         "checkpoints_saved": (result.summary.get("checkpoints") or {}).get("saved", 0),
+        "checkpoints_wall_s": (result.summary.get("checkpoints") or {}).get("save_wall_s", 0.0),
     }
 
 
@@ -307,17 +308,22 @@ def checkpointing(system_name: str, stop_time: float, cpu: int | None, repeat: i
     variants = {"checkpointed": {}, "not": {"no_checkpoint": True}}
     keys = ("loop_wall_s", "with_writing_wall_s")
     samples: dict = {k: {key: [] for key in keys} for k in variants}
-    saved, digests = {}, {}
+    saved, digests, saving = {}, {}, []
     for r in range(repeat):
         for kind, options in variants.items():
             out = _spawn("master", system_name, stop_time, cpu, recording="stream", **options)
             for key in keys:
                 samples[kind][key].append(out[key])
             saved[kind], digests[kind] = out["checkpoints_saved"], out["digest"]
+            if kind == "checkpointed":
+                saving.append(out["checkpoints_wall_s"] / out["loop_wall_s"])
         log(f"  round {r + 1}/{repeat}: " + ", ".join(f"{k} {samples[k]['loop_wall_s'][-1]:.3f} s" for k in variants))
     res = {k: {key: _stats(v) for key, v in s.items()} for k, s in samples.items()}
     res["checkpointed_over_not"] = {key: res["checkpointed"][key]["min"] / res["not"][key]["min"] for key in keys}
     res["checkpoints_saved"] = saved
+    # the saving's own share of the loop, timed inside the run: what the side-by-side ratio shows
+    # when the machine is quiet, measurable when it is not
+    res["saving_share_of_loop"] = _stats(saving)
     res["same_results"] = len(set(digests.values())) == 1
     res["simulated_s"] = stop_time
     return res
@@ -544,7 +550,8 @@ def print_report(res: dict) -> None:
         print(
             f"default checkpoints over --no-checkpoint, {c['simulated_s']:g} s simulated ({c['checkpoints_saved']} "
             f"saved): loop {r['loop_wall_s']:.3f}, whole run {r['with_writing_wall_s']:.3f} (results equal bit for "
-            f"bit: {c['same_results']})"
+            f"bit: {c['same_results']}); saving them took {100 * c['saving_share_of_loop']['median']:.2f} % "
+            "of the loop (timed inside the runs)"
         )
     print("targets:")
     for k, v in res["verdicts"].items():

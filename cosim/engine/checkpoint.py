@@ -15,11 +15,14 @@ the run depends on:
 - the period of the schedule reached, each sampler's next sample tick, and the rows of the
   streamed recording (cosim/results/stream.py) that the checkpoint vouches for.
 
-By default (no interval given) a run with a results folder saves them by the wall clock instead, so that ``--resume``
-works after any death of a long run: the first at the first return of the loop (at most the
-master's CHUNK_WALL later, at a period boundary) after WALL_FIRST seconds of wall time, then every
-WALL_EVERY seconds after the last checkpoint. A run shorter than WALL_FIRST takes none; a long
-one pays a few milliseconds every WALL_EVERY (analysis/benchmarks/bench.py measures it).
+By default (no interval given) a run with a results folder saves them by the wall clock instead,
+so that ``--resume`` works after any death of a long run: the first at the first return of the
+loop (at most the master's CHUNK_WALL later, at a period boundary) after WALL_FIRST seconds of
+wall time, then every WALL_EVERY seconds after the last checkpoint. A run shorter than WALL_FIRST takes none; a long
+one pays a few milliseconds every WALL_EVERY (analysis/benchmarks/bench.py measures it). Not for a
+system with a Model Exchange instance (a checkpoint restarts its solver: the results would
+depend on when the wall clock took it) or an FMU that cannot serialize its state (summary.json's
+checkpoints say so).
 ``[checkpoint] wall_clock = false`` (``--no-checkpoint``) turns them off.
 
 What is not saved is rebuilt identically from the system: the schedule and its Gauss-Seidel order,
@@ -147,10 +150,13 @@ class Checkpointing:
         sys_ = state.system
         self.state, self.results, self.period = state, results, state.schedule.period
         self.interval = sys_.checkpoint_ticks if folder is not None else None
-        # by the wall clock unless off, or the system says when (by simulated time)
-        self.wall_clock = folder is not None and sys_.checkpoint_wall_clock and not self.interval
+        # by the wall clock unless off, or the system says when (by simulated time), or it cannot
+        wanted = folder is not None and sys_.checkpoint_wall_clock and not self.interval
+        self.wall_clock_obstacle = wall_clock_obstacle(sys_) if wanted else None
+        self.wall_clock = wanted and self.wall_clock_obstacle is None
         self.path = folder / CHECKPOINT if folder is not None else None
         self.saved, self.last_time = 0, None
+        self.save_wall = 0.0  # s of wall time spent saving checkpoints
         self.next = self._after(start_period)
         self.wall_due = _time.monotonic() + wall_first() if self.wall_clock else None
 
@@ -176,6 +182,11 @@ class Checkpointing:
             self.save(c)
 
     def save(self, c: int) -> None:
+        started = _time.perf_counter()
+        self._save(c)
+        self.save_wall += _time.perf_counter() - started
+
+    def _save(self, c: int) -> None:
         st = self.state
         tick = c * self.period
         t = st.system.time_at(tick)
@@ -203,15 +214,30 @@ class Checkpointing:
             self.wall_due = _time.monotonic() + WALL_EVERY
 
     def summary(self) -> dict | None:
+        if self.wall_clock_obstacle is not None:
+            return {"wall_clock": None, "saved": 0, "not_taken": self.wall_clock_obstacle}
         if not self.interval and not self.wall_clock:
             return None
         return {
             "interval": self.interval * self.state.system.base_tick if self.interval else None,
             "wall_clock": {"first": WALL_FIRST, "every": WALL_EVERY} if self.wall_clock else None,
             "saved": self.saved,
+            "save_wall_s": self.save_wall,
             "last_time": self.last_time,
             "file": str(self.path),
         }
+
+
+def wall_clock_obstacle(system) -> str | None:
+    """Why a run of ``system`` takes no checkpoint by the wall clock, or None: one taken would make
+    its results depend on when it was taken, or would fail."""
+    for name, inst in system.instances.items():
+        if inst.model_exchange is not None:  # cosim/fmi/model_exchange.py: a checkpoint restarts the solver
+            return f"instance {name} is Model Exchange (a checkpoint restarts its solver)"
+        cs = inst.fmu.md.coSimulation
+        if cs is None or not (cs.canGetAndSetFMUstate and cs.canSerializeFMUstate):
+            return f"the FMU of instance {name} cannot serialize its state"
+    return None
 
 
 def wall_first() -> float:

@@ -91,3 +91,20 @@ def test_a_bad_first_wall_time_in_the_environment_is_named(tmp_path, monkeypatch
     monkeypatch.setenv(WALL_FIRST_VARIABLE, "soon")
     with pytest.raises(ValueError, match=f"{WALL_FIRST_VARIABLE}='soon' is not seconds"):
         run_system(load_named_system("pendulum", {"stop_time": 1.0}), out_dir=tmp_path, progress=False)
+
+
+def test_a_system_with_a_model_exchange_instance_takes_none_and_says_why(tmp_path, monkeypatch):
+    """A checkpoint restarts a Model Exchange instance's solver: taken when the wall clock says, it
+    would make the results depend on the machine's speed."""
+    monkeypatch.setenv(WALL_FIRST_VARIABLE, "0")
+    text = load_named_system("pendulum").path.read_text()
+    marker = '[[instance]]\nname = "pendulum"\n'
+    assert marker in text
+    path = tmp_path / "pendulum_me.toml"
+    path.write_text(text.replace(marker, marker + 'interface = "ModelExchange"\n'))
+    result = run_system(load_system(path, {"stop_time": 30.0}), out_dir=tmp_path / "out", progress=False)
+    assert not (tmp_path / "out" / CHECKPOINT).is_file()
+    assert (
+        result.summary["checkpoints"]["not_taken"]
+        == "instance pendulum is Model Exchange (a checkpoint restarts its solver)"
+    )
