@@ -183,10 +183,13 @@ class CosimFieldLayout(Structure):
 Layout = dict[str, dict[str | None, tuple[int, int]]]  # struct -> field (None: the struct) -> (offset, size)
 
 
-def library_layout(lib) -> Layout:
-    """The layout the library was compiled with (cosim_struct_layout)."""
+def library_layout(lib, table: str = "cosim_struct_layout") -> Layout:
+    """The layout the library was compiled with (the table its function ``table`` gives)."""
     count = c_int64()
-    rows = lib.cosim_struct_layout(ctypes.byref(count))
+    function = getattr(lib, table)
+    function.argtypes = [POINTER(c_int64)]
+    function.restype = POINTER(CosimFieldLayout)
+    rows = function(ctypes.byref(count))
     layout: Layout = {}
     for row in rows[: count.value]:
         field = row.field.decode() if row.field is not None else None
@@ -222,8 +225,6 @@ def check_layout(lib, mirrors=MIRRORS) -> None:
     """Refuse a library whose structs are not laid out as this module's mirrors of them."""
     if not hasattr(lib, "cosim_struct_layout"):  # built before the layout table was part of it
         raise RuntimeError(f"{LIBRARY} has no cosim_struct_layout: rebuild it (make build)")
-    lib.cosim_struct_layout.argtypes = [POINTER(c_int64)]
-    lib.cosim_struct_layout.restype = POINTER(CosimFieldLayout)
     found = layout_mismatches(library_layout(lib), mirrors)
     if found:
         raise RuntimeError(
@@ -644,6 +645,7 @@ class CosimCrashRows(Structure):
 
 
 CRASH_SCRATCH_ROWS = 256  # rows the handler builds before each pwrite
+_crash_layout_checked: list = []  # once per process
 
 
 def _streamed(state: RunState):
@@ -666,9 +668,16 @@ def saving_rows_on_crash(state: RunState, loop: NativeLoop | None):
     not known. Nothing is armed without the library, a streamed recording, or when another run of
     this process has armed it."""
     lib, found = library(), _streamed(state)
-    if lib is None or found is None or not hasattr(lib, "cosim_crash_arm"):
+    if lib is None or found is None or not hasattr(lib, "cosim_crash_layout"):  # built before crash_rows.c
         yield
         return
+    if not _crash_layout_checked:
+        found_wrong = layout_mismatches(library_layout(lib, "cosim_crash_layout"), [CosimCrashRows])
+        if found_wrong:
+            raise RuntimeError(
+                f"{LIBRARY} was compiled with another CosimCrashRows ({'; '.join(found_wrong)}): rebuild it"
+            )
+        _crash_layout_checked.append(True)
     k, sampler, target = found
     with_chunk = loop is not None and not target.text
     fields = [sampler.dtype.fields[c] for c in target.columns]

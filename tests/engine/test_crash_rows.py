@@ -104,3 +104,9 @@ def test_a_new_run_in_the_folder_removes_the_marker_of_the_death_before(crash_sy
     monkeypatch.delenv("MROBOT_TEST_CRASH_AT", raising=False)
     run_system(load_system(crash_system, {"stop_time": 0.1}), out_dir=out)
     assert not (out / CRASH).is_file() and folder_status(out)["status"] == "complete"
+
+
+def test_the_handlers_struct_is_laid_out_as_its_ctypes_mirror():
+    layout = native.library_layout(native.library(), "cosim_crash_layout")
+    assert set(layout["CosimCrashRows"]) - {None} == {name for name, _ in native.CosimCrashRows._fields_}
+    assert native.layout_mismatches(layout, [native.CosimCrashRows]) == []

@@ -4,6 +4,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
+#include <stddef.h>
 #include <string.h>
 #include <unistd.h>
 
@@ -140,4 +141,34 @@ void cosim_crash_disarm(void) {
     if (!armed) return;
     for (size_t k = 0; k < N_FATAL; k++) sigaction(FATAL[k], &previous[k], NULL);
     armed = NULL;
+}
+
+/* cosim_crash_layout's table (crash_rows.h), as cosim_struct_layout's. */
+#define CRASH_FIELD(f) \
+    { "CosimCrashRows", #f, (int64_t)offsetof(CosimCrashRows, f), (int64_t)sizeof(((CosimCrashRows *)0)->f) }
+static const CosimFieldLayout CRASH_LAYOUT[] = {
+    {"CosimCrashRows", NULL, 0, (int64_t)sizeof(CosimCrashRows)},
+    CRASH_FIELD(fd),
+    CRASH_FIELD(marker),
+    CRASH_FIELD(header),
+    CRASH_FIELD(header_bytes),
+    CRASH_FIELD(count_at),
+    CRASH_FIELD(rows_in_file),
+    CRASH_FIELD(sampler),
+    CRASH_FIELD(n_fields),
+    CRASH_FIELD(chunk_offset),
+    CRASH_FIELD(file_offset),
+    CRASH_FIELD(field_bytes),
+    CRASH_FIELD(file_row_bytes),
+    CRASH_FIELD(start_time),
+    CRASH_FIELD(row_time),
+    CRASH_FIELD(scratch),
+    CRASH_FIELD(scratch_rows),
+    CRASH_FIELD(state),
+    CRASH_FIELD(dt),
+};
+
+const CosimFieldLayout *cosim_crash_layout(int64_t *count) {
+    *count = (int64_t)(sizeof CRASH_LAYOUT / sizeof CRASH_LAYOUT[0]);
+    return CRASH_LAYOUT;
 }

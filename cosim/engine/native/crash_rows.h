@@ -46,4 +46,7 @@ int cosim_crash_arm(const CosimCrashRows *target);
 /* Put back the actions that were there before cosim_crash_arm. */
 void cosim_crash_disarm(void);
 
+/* The layout of CosimCrashRows as compiled (cosim_struct_layout's rows), checked by native_loop.py. */
+const CosimFieldLayout *cosim_crash_layout(int64_t *count);
+
 #endif
