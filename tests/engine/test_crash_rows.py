@@ -16,6 +16,7 @@ import pytest
 
 import cosim.engine.native_loop as native
 from cosim.api import run_system
+from cosim.engine.checkpoint import Checkpoint
 from cosim.model.system import load_system
 from cosim.results.cli import status as folder_status
 from cosim.results.stream import CRASH, header_bytes, read_signals, signals_table
@@ -110,3 +111,21 @@ def test_the_handlers_struct_is_laid_out_as_its_ctypes_mirror():
     layout = native.library_layout(native.library(), "cosim_crash_layout")
     assert set(layout["CosimCrashRows"]) - {None} == {name for name, _ in native.CosimCrashRows._fields_}
     assert native.layout_mismatches(layout, [native.CosimCrashRows]) == []
+
+
+def test_resume_after_a_crash_says_when_the_run_died_and_from_where_it_continues(crash_system, tmp_path):
+    """A default checkpoint (brought to the loop's first return, at the latest when its chunk of
+    8192 rows is full, 8.192 s) before the crash at 9 s; --resume names both. (TestCrash's crash
+    time is part of its saved state: the resumed run dies there again.)"""
+    out = tmp_path / "out"
+    done = runs.run(
+        str(crash_system),
+        *("--stop-time", "10", "--out", str(out), "--no-progress", "--no-video", "--no-figures"),
+        env={"MROBOT_TEST_CRASH_AT": "9", "MROBOT_CHECKPOINT_WALL_FIRST": "0"},
+    )
+    assert done.returncode == -signal.SIGSEGV, done.stderr[-2000:]
+    at = Checkpoint.load(out).time
+    resumed = runs.run("--resume", str(out), "--no-progress")
+    assert f"resuming {out}: the run died at t = 9 s (signal 11, SIGSEGV); from its checkpoint at {at:.9g} s" in (
+        resumed.stderr
+    ), resumed.stderr[-2000:]
