@@ -7,12 +7,16 @@
     mrobot-cosim draw_m --export-ssp results/draw_m.ssp    (the same system as SSP 1.0)
     mrobot-cosim my_system.toml                            (any system file)
     mrobot-cosim Model.fmu                                 (one FMU over its default experiment)
+    mrobot-cosim Model.fmu --input Model_in.csv            (... its inputs from a file)
     mrobot-cosim draw_m --stop-time 600 --checkpoint-interval 10
     mrobot-cosim --resume results/draw_m                   (continue from the last checkpoint)
 
 Each run writes results/<scenario>/ (or --out): signals.npy (streamed during the run), signals.csv,
-the figures, summary.json ("running" until the run ends), run.json, and checkpoint.npz (by the wall
-clock unless --no-checkpoint: after 5 s and every 30 s; by simulated time with --checkpoint-interval).
+the figures, summary.json ("running" until the run ends), run.json, report.html (every signal to
+plot, the figures, the summary and the system in one page: ``mrobot-cosim results show FOLDER``;
+--no-report: none), and checkpoint.npz (by the wall clock unless --no-checkpoint: after 5 s and
+every 30 s; by simulated time with --checkpoint-interval). It prints a few lines: status, time, real-time
+factor, each metric against its target, where the results are (--json: summary.json's content).
 Exit status: 0 done, 1 the co-simulation failed (results so far are written), 2 the system, the
 command line or the results folder is invalid (nothing ran), 130 interrupted (results so far are
 written).
@@ -136,6 +140,15 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         "becomes an error naming it and the results so far are kept; repeatable",
     )
     p.add_argument(
+        "--input",
+        action="append",
+        metavar="[INST=]FILE",
+        help="drive inputs from a CSV or .mat time series (the FMI cross-check's _in.csv: first column "
+        "the time, a column per input; continuous inputs interpolated, discrete ones held); its "
+        "columns name inputs of INST (without INST: of the system's only instance, or 'inst.input'); "
+        "repeatable",
+    )
+    p.add_argument(
         "--checkpoint-interval",
         type=float,
         metavar="SECONDS",
@@ -157,12 +170,23 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         help="continue the run whose results are in FOLDER from its last checkpoint, as it was "
         "started (no scenario or other run options); bitwise the results of an uninterrupted run",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        metavar="N",
+        help="native threads of the compiled loop (default: the system file's [run] threads, else 1): "
+        "instances that exchange no values at a communication point step at once, with the same results",
+    )
     p.add_argument("--mat", action="store_true", help="also write signals.mat (MATLAB) from the recording")
     p.add_argument("--algorithm", choices=["gauss-seidel", "jacobi"], help="master algorithm")
     p.add_argument("--extrapolation", choices=["zoh", "linear", "quadratic"], help="input extrapolation")
     p.add_argument("--out", type=Path, help="output folder (default: results/<scenario>/)")
     p.add_argument("--no-figures", action="store_true", help="write signals and summary only")
     p.add_argument("--no-video", action="store_true", help="skip the drawing animation")
+    p.add_argument("--no-report", action="store_true", help="write no report.html (the run's page of plots)")
+    p.add_argument(
+        "--json", action="store_true", help="print the run's summary as JSON (summary.json's content) instead of lines"
+    )
     p.add_argument("--progress", dest="progress", action="store_true", default=None, help="force the progress bar")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="never show the progress bar")
     p.add_argument(
@@ -187,7 +211,19 @@ def overrides_from(args) -> dict:
         "steps": _pairs(args.step, "--step", False),
         "parameters": _pairs(args.set, "--set", True),
         "isolate": args.isolate or [],
+        "threads": args.threads,
+        "input_files": [_input_file(item) for item in args.input or []],
     }
+
+
+def _input_file(item: str) -> tuple[str | None, str]:
+    """--input's (instance or None, path): INST=FILE when the text before '=' is an instance name
+    (no path separator, no dot), else the whole text is the file; the path made absolute from the
+    working folder, so that run.json resumes the run from anywhere."""
+    name, sep, path = item.partition("=")
+    if sep and name and path and not any(ch in name for ch in "/\\."):
+        return name, str(Path(path).absolute())
+    return None, str(Path(item).absolute())
 
 
 def _export_ssp(scenario, overrides: dict, path: Path) -> int:
@@ -204,7 +240,7 @@ def _export_ssp(scenario, overrides: dict, path: Path) -> int:
 
 def _check_resume_alone(p: argparse.ArgumentParser, args, argv: list[str]) -> None:
     """--resume continues a run as it was started: a scenario or a run option beside it is refused."""
-    allowed = {"--resume", "--progress", "--no-progress"}
+    allowed = {"--resume", "--progress", "--no-progress", "--json"}
     others = [a.split("=")[0] for a in argv if a.startswith("-") and a.split("=")[0] not in allowed]
     if args.scenario is not None or others:
         p.error(
@@ -267,23 +303,43 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
                 figures=not args.no_figures,
                 video=not args.no_video,
                 mat=args.mat,
+                report=not args.no_report,
             )
     except Exception as exc:
         status = _failure_status(exc)
         if status is None:
             raise
         print(f"error: {exc}", file=sys.stderr)
+        result = getattr(exc, "result", None)
+        if result is not None and result.out_dir is not None:
+            print_summary(_folder_summary(result.out_dir, result.summary), result.out_dir, args.json)
         return status
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("\ninterrupted: the results recorded so far are written", file=sys.stderr)
+        folder = getattr(exc, "results_folder", None)  # set by the scenario's run (scenarios.py)
+        if folder is not None:
+            print_summary(_folder_summary(folder, {}), folder, args.json)
         return 130
-    out = result.out_dir
-    print(
-        f"{summary['scenario']}: {summary['time_reached']:g} s simulated in {summary['wall_time']:.2f} s "
-        f"(real-time factor {summary['real_time_factor']:.1f}); results in {out}"
-    )
-    print(json.dumps(summary["metrics"], indent=2))
+    print_summary(summary, result.out_dir, args.json)
     return 0
+
+
+def _folder_summary(folder: Path, fallback: dict) -> dict:
+    """The summary.json a run left in ``folder`` (the one it wrote last), else ``fallback``."""
+    try:
+        return json.loads((Path(folder) / "summary.json").read_text())
+    except (OSError, ValueError):
+        return fallback
+
+
+def print_summary(summary: dict, folder: Path | None, as_json: bool) -> None:
+    """The run's few lines for people (cosim/results/summary.py), or its summary as JSON."""
+    from .results.summary import summary_lines
+
+    if as_json:
+        print(json.dumps({**summary, "folder": None if folder is None else str(folder)}, indent=2))
+    else:
+        print("\n".join(summary_lines(summary, folder)))
 
 
 def run_from_command_line(prog: str = PROG) -> int:

@@ -52,8 +52,10 @@ from ..fmi.base import FmuError
 from ..fmi.loading import LoadedSystem
 from ..model.schedule import schedule_for
 from ..model.system import System
+from ..model.units import units_summary
 from .checkpoint import Checkpoint, Checkpointing, restore
 from .coupling import History, power_bonds
+from .file_inputs import file_input_groups
 from .observers import Observer, RunResults, SamplingPlan, check_observer
 from .python_loop import PythonLoop
 from .run_state import RunEnded, RunState
@@ -115,6 +117,9 @@ class Master:
     to choose.
     resume: a Checkpoint (cosim/engine/checkpoint.py) of a run of this system into the results'
     folder to continue.
+    The system's ``threads`` ([run] threads, --threads): the compiled loop steps the instances that
+    exchange no values at a tick on that many native threads (cosim/engine/native_loop.py), with
+    the serial loop's results bit for bit; the Python loop runs serially.
 
     A run's state (schedule, instances, transfers, samplers, history, tick, initialization) is one
     RunState (run_state.py), made by ``run`` and handed to the loop and the checkpoints; ``state``
@@ -189,6 +194,8 @@ class Master:
             ended = self.state.ended
             return self._finish("complete", t0, None, ended.time if ended is not None else self.system.stop_time)
         finally:
+            if self._loop is not self._python and self._loop is not None:
+                self._loop.close()  # the compiled loop's threads
             if loaded is not None:
                 loaded.close()
 
@@ -224,9 +231,10 @@ class Master:
             sampling=SamplingPlan(self.observers, instances, names, sys_, self.schedule.period),
             history=history,
             coupling_estimate=estimate,
+            file_inputs=file_input_groups(sys_, loaded.instances, names),
         )
         self._python = PythonLoop(self.state)
-        self._loop = native.NativeLoop(self.state) if native is not None else self._python
+        self._loop = native.NativeLoop(self.state, sys_.threads) if native is not None else self._python
         self.engine_used = "native" if native is not None else "python"
 
     def _time_reached(self) -> float:
@@ -237,6 +245,8 @@ class Master:
         start, stop, loop, st = self.system.start_time, self.system.stop_time, self._python, self.state
         for li in st.instances:
             li.setup_and_enter_initialization(stop, start)
+        for k in range(len(st.instances)):  # the files' values at the start, for the whole initialization
+            loop.set_from_files(k, 0, start, "initialization mode")
         self._get_all("initialization mode")
         for _ in range(INIT_PASSES):
             snap = st.transfers.snapshot()
@@ -345,12 +355,25 @@ class Master:
             "steps": {n: sys_.step_size(n) for n in self.schedule.names},
             "order": list(self.schedule.names),
             "engine": self.engine_used,  # "native" (the compiled loop) or "python"
+            # the compiled loop's pool: threads asked for, and the periods it stepped on them
+            "threads": {"requested": sys_.threads, **(getattr(self._loop, "threads_summary", lambda: None)() or {})},
             "model_exchange": {
                 li.name: li.integration_summary()
                 for li in (st.instances if st is not None else [])
                 if hasattr(li, "integration_summary")
             },
+            # FMI 3.0 Co-Simulation instances in event mode: their events, early returns, intermediate updates
+            "co_simulation_events": {
+                li.name: li.events_summary()
+                for li in (st.instances if st is not None else [])
+                if hasattr(li, "events_summary")
+            },
+            # the shorter steps taken after an instance discarded a step (python_loop.step_failed)
+            "discard_retries": {
+                li.name: li.discard_retries for li in (st.instances if st is not None else []) if li.discard_retries
+            },
             "late_publishers": list(self.schedule.late_get),
+            "input_files": [f.summary() for f in sys_.input_files],  # inputs driven from time series files
             "fmus": {f.name: {"path": str(f.path), "guid": f.md.guid} for f in sys_.fmus.values()},
             "start_time": sys_.start_time,
             "stop_time": sys_.stop_time,
@@ -366,6 +389,8 @@ class Master:
                 "converged": st.init_converged if st is not None else False,
             },
             "coupling": self._coupling_summary(),
+            # the Real connections whose units were checked; those converted, unitless, ignored, explicit
+            "units": units_summary(sys_.unit_notes, sys_.units_checked),
             "resumed_from": self.resume.time if self.resume is not None else None,
             "checkpoints": self._checkpoints.summary() if self._checkpoints is not None else None,
         }

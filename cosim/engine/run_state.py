@@ -10,7 +10,7 @@ and the initialization's outcome.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -24,11 +24,14 @@ from .transfers import Transfers
 
 class RunEnded(Exception):  # noqa: N818 - not an error: the FMU's own end of the run
     """An instance ended the simulation (FMI 2.0 fmi2Discard with fmi2Terminated, FMI 3.0
-    terminateSimulation) at ``time``, in its step at ``tick``, op ``op`` of the op table."""
+    terminateSimulation) at ``time``, in its step at ``tick``, op ``op`` of the op table. ``ran``:
+    the other ops of that tick the compiled loop's pool already ran (independent tasks), each mapped
+    to a call that does again what it did (nothing, or raise its own failure); empty serially."""
 
     def __init__(self, instance: int, tick: int, op: int, time: float):
         super().__init__(f"instance {instance} ended the simulation at t = {time:.9g} s")
         self.instance, self.tick, self.op, self.time = instance, tick, op, time
+        self.ran: dict = {}
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,8 @@ class RunState:
     init_passes: int = 0  # output -> input propagation passes made in initialization mode
     init_converged: bool = False  # whether the connected values settled within them
     ended: Ending | None = None  # an instance ended the run itself (FMI termination)
+    # per instance, the Set calls of its inputs from files (file_inputs.py), made at its SET
+    file_inputs: list = field(default_factory=list)
 
     @property
     def names(self) -> list[str]:

@@ -26,6 +26,10 @@ everything a run needs and nothing about how a particular tool runs it::
     [[connection]]
     from = "drive1.tau"       # "instance.variable"; a whole array connects element by element
     to = "arm.tau[1]"
+    units = "check"           # optional (default): the ends' units checked and converted
+                              # (cosim/model/units.py); "ignore": the value passed as it is
+    factor = 1.0              # optional, with offset: y = factor * x + offset as given (Real values;
+    offset = 0.0              # the units not checked)
 
     [record]                  # optional: without it (or its variables) every output of every instance
     interval = 1e-3           # s, a whole multiple of the step of every recorded instance
@@ -36,12 +40,20 @@ everything a run needs and nothing about how a particular tool runs it::
     wall_clock = true         # without an interval (the default): one after 5 s of wall time and
                               # every 30 s after (a run with a results folder); false: none
 
+    [run]                     # optional: how the master runs it (the results are the same)
+    threads = 2               # native threads of the compiled loop (default 1): the instances that
+                              # exchange no values at a tick step at once (cosim/engine/native_loop.py)
+    [[input_file]]            # optional: inputs driven from a CSV or .mat time series (cosim/model/input_files.py)
+    path = "arm_in.csv"       # first column the time; continuous inputs interpolated, discrete ones held
+    instance = "arm"          # its columns name the instance's inputs (without: "instance.input")
+
 Every problem found is collected into one SystemFileError that lists them all, each naming the file,
 the field and the offending value, so a user fixes a file in one pass.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -68,11 +80,30 @@ from ..fmi.description import (
     read_integer_limits,
     scalar_variables,
     structural_parameters,
+    unit_definitions,
+    variable_unit,
     version_problem,
 )
 from ..locations import FMU_DIR, PACKAGE_PARENT, SYSTEMS_DIR
+from .input_files import InputFile, load_input_files
 from .integration import INSTANCE_KEYS as INTEGRATION_KEYS
 from .integration import SolverSettings, interfaces_of, read_interface
+from .units import (
+    CHECK,
+    CONVERTED,
+    EXPLICIT,
+    IGNORE,
+    IGNORED,
+    MISMATCH,
+    SAME,
+    UNIT_CHOICES,
+    UNIT_TYPES,
+    UNITLESS,
+    UnitCheck,
+    UnitNote,
+    check_units,
+    unit_text,
+)
 
 PathLike = str | os.PathLike
 Value = float | int | bool | str | bytes  # a parameter value, typed as its variable
@@ -92,6 +123,8 @@ TOP_KEYS = {
     "connection",
     "record",
     "checkpoint",
+    "run",
+    "input_file",
 }
 INSTANCE_KEYS = {
     "name",
@@ -104,6 +137,7 @@ INSTANCE_KEYS = {
     "clock_triggers",
     *INTEGRATION_KEYS,
 }
+CONNECTION_KEYS = {"from", "to", "units", "factor", "offset"}
 # What a system file gives a parameter of each type: a number (a float is rounded to a Float32's
 # nearest value, as an FMU's start is), an integer in the type's range, true or false, a text, a
 # Binary's bytes in hexadecimal ("0102a0" or "0x0102a0"), an Enumeration's item name or value.
@@ -173,6 +207,15 @@ class Fmu:
         variables = scalar_variables(self.md, structural)
         return Fmu(self.name, self.path, self.md, variables, _split_fmu_arrays(variables), dict(structural))
 
+    @functools.cached_property
+    def units(self) -> dict:
+        """Its <UnitDefinitions> by name (cosim/fmi/description.py's Unit)."""
+        return unit_definitions(self.md)
+
+    def unit_of(self, name: str):
+        """The unit of scalar ``name`` (a Unit), None when it has none."""
+        return variable_unit(self.variables[name], self.units)
+
 
 @dataclass
 class Instance:
@@ -195,10 +238,17 @@ class Connection:
     dst_var: str
     type: str  # the input's type (cosim/fmi/description.py's VALUE_TYPES): what the master's buffer holds
     from_type: str | None = None  # the output's type when it differs (converted without loss at its GET)
+    # the input is given factor * output + offset (its units: cosim/model/units.py; Real values only)
+    factor: float = 1.0
+    offset: float = 0.0
 
     @property
     def source_type(self) -> str:
         return self.from_type or self.type
+
+    @property
+    def converts(self) -> bool:
+        return self.factor != 1.0 or self.offset != 0.0
 
 
 @dataclass
@@ -219,6 +269,12 @@ class System:
     checkpoint_ticks: int | None = None  # base ticks between checkpoints, or None for none
     checkpoint_wall_clock: bool = True  # checkpoints by wall time too (cosim/engine/checkpoint.py's WALL_*)
     start_time: float = 0.0  # s: tick k of the schedule is at start_time + k * base_tick
+    # the connections whose units the summary names (cosim/model/units.py), and how many Real
+    # connections had their units checked
+    unit_notes: list[UnitNote] = field(default_factory=list)
+    units_checked: int = 0
+    threads: int = 1  # [run] threads: workers of the compiled loop's pool (1: serial)
+    input_files: list[InputFile] = field(default_factory=list)  # inputs driven from time series files
 
     @property
     def stop_time(self) -> float:
@@ -425,7 +481,7 @@ def _why_not(fmu: Fmu, name: str) -> str:
         return ""
     if variable.type == "Clock":
         return (
-            ": it is a Clock, which ticks in Event Mode only, and this master runs Co-Simulation without "
+            ": it is a Clock, which ticks in Event Mode only, and this master handles no clock of Co-Simulation's "
             "event mode: clocks are neither connected nor recorded"
         )
     if variable.dimensions and name != base:
@@ -598,13 +654,17 @@ def _endpoint(text, where: str, instances: dict, chk: _Checker):
     return inst, scalars
 
 
-def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
-    connections, driven = [], {}
+def _load_connections(raw: dict, instances: dict, chk: _Checker) -> tuple[list, list[UnitNote], int]:
+    """The connections, the notes on their units and how many Real ones had their units checked."""
+    connections, driven, notes, checked = [], {}, [], 0
     for k, spec in enumerate(raw.get("connection", [])):
         where = f"connection[{k}]"
+        for key in sorted(set(spec) - CONNECTION_KEYS):
+            chk.error(f"{where} field {key!r}", f"unknown field (allowed: {', '.join(sorted(CONNECTION_KEYS))})")
+        choice = _unit_choice(spec, where, chk)
         src = _endpoint(spec.get("from"), f"{where} field 'from'", instances, chk)
         dst = _endpoint(spec.get("to"), f"{where} field 'to'", instances, chk)
-        if not src or not dst:
+        if not src or not dst or choice is None:
             continue
         (si, svars), (di, dvars) = src, dst
         if len(svars) != len(dvars):
@@ -634,8 +694,82 @@ def _load_connections(raw: dict, instances: dict, chk: _Checker) -> list:
                 )
             else:
                 driven[(di, dv)] = f"{si}.{sv}"
-                connections.append(Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type))
-    return connections
+                ends = (f"{si}.{sv}", f"{di}.{dv}", instances[si].fmu, instances[di].fmu)
+                units = _connection_units(choice, ends, (s, d), where, chk)
+                if units is None:  # refused (named)
+                    continue
+                check, note = units
+                checked += s.type in UNIT_TYPES and d.type in UNIT_TYPES and check.kind in (SAME, CONVERTED, UNITLESS)
+                notes += [note] if note else []
+                connections.append(
+                    Connection(si, sv, di, dv, d.type, None if s.type == d.type else s.type, check.factor, check.offset)
+                )
+    return connections, notes, checked
+
+
+def _unit_choice(spec: dict, where: str, chk: _Checker) -> tuple[str, float | None, float | None] | None:
+    """A connection's ``units``, ``factor`` and ``offset`` (None for either number not given), or
+    None after naming what is wrong."""
+    mode, numbers, ok = spec.get("units", CHECK), {}, True
+    if mode not in UNIT_CHOICES:
+        chk.error(f"{where} field 'units'", f"{mode!r} is not one of {', '.join(map(repr, UNIT_CHOICES))}")
+        ok = False
+    for key in ("factor", "offset"):
+        if key not in spec:
+            continue
+        value = spec[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            chk.error(f"{where} field {key!r}", f"{value!r} is not a finite number")
+            ok = False
+        elif key == "factor" and value == 0:
+            chk.error(f"{where} field 'factor'", "0 would give the input 0 whatever the output")
+            ok = False
+        else:
+            numbers[key] = float(value)
+    if mode == IGNORE and numbers:
+        chk.error(
+            f"{where} field 'units'",
+            "'ignore' passes the value as it is, factor and offset convert it: give one or the other",
+        )
+        ok = False
+    return (mode, numbers.get("factor"), numbers.get("offset")) if ok else None
+
+
+def _connection_units(choice: tuple, ends: tuple, variables: tuple, where: str, chk: _Checker):
+    """(UnitCheck, UnitNote or None) of one scalar connection ("src.var", "dst.var", their FMUs;
+    their variables) from its ends' units and the file's choice (cosim/model/units.py), or None
+    after naming a refusal: units of different dimensions, or a conversion of values other than
+    Real ones."""
+    (mode, factor, offset), (s, d), (src_name, dst_name, src_fmu, dst_fmu) = choice, variables, ends
+    name = f"{src_name} -> {dst_name}"
+    floats = s.type in UNIT_TYPES and d.type in UNIT_TYPES
+    source, target = (src_fmu.unit_of(s.name), dst_fmu.unit_of(d.name)) if floats else (None, None)
+    texts = unit_text(source), unit_text(target)
+    if factor is not None or offset is not None:
+        if not floats:
+            chk.error(
+                where,
+                f"factor/offset: {name} connects {s.type} to {d.type}: only Real and Float32 values are "
+                "converted (the others are passed as they are)",
+            )
+            return None
+        factor, offset = 1.0 if factor is None else factor, offset or 0.0
+        return UnitCheck(EXPLICIT, factor, offset), UnitNote(name, EXPLICIT, *texts, factor, offset)
+    if not floats:  # FMI gives units to floats only
+        return UnitCheck(SAME), None
+    check = check_units(source, target)
+    if mode == IGNORE:
+        return UnitCheck(IGNORED), (UnitNote(name, IGNORED, *texts) if check.kind != SAME else None)
+    if check.kind == MISMATCH:
+        chk.error(
+            where,
+            f"units: {src_name} is in {texts[0]} but {dst_name} is in {texts[1]}: {check.why}, "
+            'not connected (units = "ignore" passes the value as it is; factor and offset convert it as given)',
+        )
+        return None
+    if check.kind in (CONVERTED, UNITLESS):
+        return check, UnitNote(name, check.kind, *texts, check.factor, check.offset)
+    return check, None
 
 
 def _type_problem(source, target) -> str | None:
@@ -729,6 +863,29 @@ def _load_checkpoint(raw: dict, base_tick, chk: _Checker) -> tuple[int | None, b
     return chk.ticks("checkpoint field 'interval'", spec["interval"], base_tick), wall_clock
 
 
+MAX_THREADS = 64  # the compiled loop's pool at most (cosim_loop.h's COSIM_MAX_WORKERS)
+THREADS_RULE = f"is not a whole number of threads from 1 to {MAX_THREADS}"
+
+
+def _whole_threads(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and 1 <= value <= MAX_THREADS
+
+
+def _load_run(raw: dict, chk: _Checker) -> int:
+    """[run] threads: a whole number 1 .. MAX_THREADS (1 when not given)."""
+    spec = raw.get("run", {})
+    if not isinstance(spec, dict):
+        chk.error("field 'run'", f"{spec!r} is not a table [run] (allowed: threads)")
+        return 1
+    for key in sorted(set(spec) - {"threads"}):
+        chk.error(f"run field {key!r}", "unknown field (allowed: threads)")
+    threads = spec.get("threads", 1)
+    if not _whole_threads(threads):
+        chk.error("run field 'threads'", f"{threads!r} {THREADS_RULE}")
+        return 1
+    return threads
+
+
 def _check_order(raw: dict, instances: dict, chk: _Checker):
     order = raw.get("order")
     if order is None:
@@ -742,11 +899,13 @@ def _check_order(raw: dict, instances: dict, chk: _Checker):
 def apply_overrides(raw: dict, overrides: dict | None) -> dict:
     """Command-line overrides onto the raw description, so they are validated like the file itself.
 
-    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval
-    (values), checkpoint_wall_clock (False: none by wall time),
+    overrides: start_time, stop_time, base_tick, algorithm, extrapolation, record_interval, checkpoint_interval,
+    threads (values), checkpoint_wall_clock (False: none by wall time),
     steps {instance or "*": s},
     parameters {instance: {name: value}},
-    isolate [instance or "*"]."""
+    isolate [instance or "*"],
+    input_files [(instance or None, path)]: more [[input_file]] tables (an instance of None: the
+    system's only instance when it has one)."""
     if not overrides:
         return raw
     for key in ("start_time", "stop_time", "base_tick", "algorithm", "extrapolation"):
@@ -758,6 +917,11 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
         raw.setdefault("checkpoint", {})["interval"] = overrides["checkpoint_interval"]
     if overrides.get("checkpoint_wall_clock") is False:
         raw.setdefault("checkpoint", {})["wall_clock"] = False
+    threads = overrides.get("threads")
+    if threads is not None and not _whole_threads(threads):
+        raw.setdefault("_override_problems", []).append(f"--threads: {threads!r} {THREADS_RULE}")
+    elif threads is not None and isinstance(raw.setdefault("run", {}), dict):  # else refused as the file's [run] is
+        raw["run"]["threads"] = threads
     for inst_name, step in (overrides.get("steps") or {}).items():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -771,6 +935,10 @@ def apply_overrides(raw: dict, overrides: dict | None) -> dict:
             raw.setdefault("_override_problems", []).append(f"--set: unknown instance {inst_name!r}")
         for spec in targets:
             spec.setdefault("parameters", {}).update(params)
+    for inst_name, path in overrides.get("input_files") or ():
+        if inst_name is None and len(raw.get("instance", [])) == 1:
+            inst_name = raw["instance"][0].get("name")
+        raw.setdefault("input_file", []).append({"path": str(path), **({"instance": inst_name} if inst_name else {})})
     for inst_name in overrides.get("isolate") or ():
         targets = [s for s in raw.get("instance", []) if inst_name in ("*", s.get("name"))]
         if not targets:
@@ -902,10 +1070,14 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
     instances = _load_instances(raw, fmus, base_tick, chk, path.parent)
     if not instances:
         chk.error("field 'instance'", "the system has no [[instance]]")
-    connections = _load_connections(raw, instances, chk)
+    connections, unit_notes, units_checked = _load_connections(raw, instances, chk)
+    given = {(c.dst, c.dst_var): f"the connection from {c.src}.{c.src_var}" for c in connections}
+    given.update({(n, p): "its parameters" for n, i in instances.items() if i for p in i.parameters})
+    input_files = load_input_files(raw, instances, given, chk.error, path.parent)
     record, record_ticks = _load_record(raw, instances, base_tick, chk)
     order = _check_order(raw, instances, chk)
     checkpoint_ticks, checkpoint_wall_clock = _load_checkpoint(raw, base_tick, chk)
+    threads = _load_run(raw, chk)
 
     start_time = _start_time(raw, instances, chk)
     stop_ticks = _stop_ticks(raw, start_time, base_tick, chk)
@@ -937,6 +1109,10 @@ def load_system(path: PathLike, overrides: dict | None = None) -> System:
         checkpoint_ticks=checkpoint_ticks,
         checkpoint_wall_clock=checkpoint_wall_clock,
         start_time=start_time,
+        unit_notes=unit_notes,
+        units_checked=units_checked,
+        threads=threads,
+        input_files=input_files,
     )
 
 

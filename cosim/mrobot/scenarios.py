@@ -301,10 +301,13 @@ def run_scenario(
     figures: bool = True,
     video: bool = True,
     mat: bool = False,
+    report: bool = True,
 ) -> tuple[RunResult, dict]:
     """Run one scenario end to end; returns (RunResult, summary dict). Raises SystemFileError before
     anything runs if the system file (with overrides) is invalid, e.g. an FMU not built yet.
-    ``mat``: also write signals.mat (MATLAB) from the recording."""
+    ``mat``: also write signals.mat (MATLAB) from the recording; ``report``: report.html (after the
+    figures, which it embeds; for a run that failed or was interrupted, of what it recorded). A
+    CosimError or KeyboardInterrupt raised through it carries the folder as ``results_folder``."""
     scenario = scenario_for(name)
     with _renderer(scenario, figures) as render:
         from ..model.system import load_system
@@ -319,6 +322,7 @@ def run_scenario(
             "figures": figures,
             "video": video,
             "mat": mat,
+            "report": report,
         }
         check_results_folder(out, results_bytes(system))
         atomic_write_json(out / RUN_FILE, started)
@@ -375,9 +379,23 @@ def _run_and_post(
     resume: Checkpoint | None = None,
 ) -> tuple[RunResult, dict]:
     from ..api import run_system
+    from ..engine.master import CosimError
+    from ..results.folder import report_or_note
 
     post = _PostWhenRecorded(scenario, system, out, started, render)
-    return _post(post, run_system(system, out, progress, resume=resume, observers=(post,)))
+    report = started.get("report", True)  # a run started before the report existed: with one
+    try:
+        result = run_system(system, out, progress, resume=resume, observers=(post,), report=False)
+    except (CosimError, KeyboardInterrupt) as exc:  # the report of what was recorded, summary.json saying why
+        exc.results_folder = out  # for the command line's summary of an interrupted run
+        if report:
+            with contextlib.suppress(OSError):  # the run's own error is the one to tell
+                report_or_note(out, system)
+        raise
+    result, summary, signals = _post(post, result, report)
+    if report:
+        report_or_note(out, system, summary, signals)
+    return result, summary
 
 
 def _renderer(scenario: Scenario, figures: bool):
@@ -424,9 +442,10 @@ class _PostWhenRecorded:
             self.failure = exc
 
 
-def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
+def _post(post: _PostWhenRecorded, result: RunResult, report: bool) -> tuple[RunResult, dict, dict | None]:
     """The figures drawn (the coupling figure from the run's estimate beside the scenario's), and
-    the scenario's metrics into summary.json."""
+    the scenario's metrics into summary.json; with ``report``, the report's signals prepared while
+    the figures draw (cosim/results/report.py's signal_data)."""
     if post.failure is not None:
         raise post.failure
     out, jobs = post.out, list(post.figures)
@@ -440,6 +459,11 @@ def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
                 out / "coupling_error.png",
             )
         )
+    signals = None
+    if report:
+        from ..results.report import signal_data
+
+        signals = signal_data(out, post.system)
     figs = collect(jobs)
     summary = {
         "scenario": post.scenario.name,
@@ -452,7 +476,7 @@ def _post(post: _PostWhenRecorded, result: RunResult) -> tuple[RunResult, dict]:
         summary["rendering"] = post.render.report()
     atomic_write_json(out / "summary.json", summary)
     result.summary = summary
-    return result, summary
+    return result, summary, signals
 
 
 def parse_value(text: str):

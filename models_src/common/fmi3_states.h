@@ -1,9 +1,9 @@
 /* The FMI 3.0 state machines of Co-Simulation (section 4.2.5) and Model Exchange (sections 2.3 and
  * 3.2.1) as one table: for every fmi3 function that takes an instance and can succeed, the states in
  * which it may be called. A row is the union of the function's rows for the two interfaces: Step
- * Mode belongs to Co-Simulation instances only, Event Mode and Continuous-Time Mode to Model
- * Exchange instances only; the functions of one interface whose rows hold a state both share (the
- * state-vector functions) also check the instance's interface.
+ * Mode belongs to Co-Simulation instances only, Continuous-Time Mode to Model Exchange instances
+ * only, Event Mode to both (Co-Simulation's with event mode); the functions of one interface whose
+ * rows hold a state both share (the state-vector functions) also check the instance's interface.
  *
  * The states are the core's (fmu_core.h; FMI 2.0's in fmi2_states.h), under their FMI 3.0 names: the
  * FMI 3.0 layer runs on that core, and an instance of these FMUs (no event mode in Co-Simulation, no
@@ -39,11 +39,11 @@
 #define FMI3_ANY_STATE                                                                                                \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
      FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
-/* values are computed once initialization has begun; also readable after a failure (for debugging),
- * and in (Re)Configuration Mode, where the structural parameters are set */
-#define FMI3_GET_STATES                                                                           \
-    (FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_TERMINATED | FMI3_ERROR | FMI3_EVENT_MODE | \
-     FMI3_CONTINUOUS_TIME_MODE | FMI3_CONFIGURATION_MODES)
+/* every state: in Instantiated the start values of modelDescription.xml, or what was set since
+ * (section 2.3.2; nothing is computed before initialization), then the values computed from
+ * initialization on, also after a failure (for debugging), and in (Re)Configuration Mode, where the
+ * structural parameters are set */
+#define FMI3_GET_STATES FMI3_ANY_STATE
 /* which variable may be set in which of these states: causality and variability, see fmu_core.c */
 #define FMI3_SET_STATES                                                                                            \
     (FMI3_INSTANTIATED | FMI3_INITIALIZATION_MODE | FMI3_STEP_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | \
@@ -98,8 +98,12 @@
 /* the state vector: from initialization on (its nominals: in the super state Initialized too) */
 #define FMI3_STATE_VECTOR_STATES \
     (FMI3_INITIALIZATION_MODE | FMI3_EVENT_MODE | FMI3_CONTINUOUS_TIME_MODE | FMI3_TERMINATED)
-#define MASK_fmi3GetNumberOfContinuousStates   (FMI3_INSTANTIATED | FMI3_EVENT_MODE)
-#define MASK_fmi3GetNumberOfEventIndicators    (FMI3_INSTANTIATED | FMI3_EVENT_MODE)
+/* the counts: the standard lists them in Instantiated and Event Mode (and requires the call after a
+ * change of structural parameters); they are constants of these FMUs (no state or event indicator
+ * is sized by a structural parameter), so they answer in every state, as the Reference FMUs do and
+ * importers (the Rust fmusim, in Continuous-Time Mode) expect */
+#define MASK_fmi3GetNumberOfContinuousStates   FMI3_ANY_STATE
+#define MASK_fmi3GetNumberOfEventIndicators    FMI3_ANY_STATE
 #define MASK_fmi3GetContinuousStates           FMI3_STATE_VECTOR_STATES
 #define MASK_fmi3GetContinuousStateDerivatives FMI3_STATE_VECTOR_STATES
 #define MASK_fmi3GetNominalsOfContinuousStates FMI3_STATE_VECTOR_STATES
@@ -109,7 +113,12 @@
 #define MASK_fmi3SetTime                       FMI3_CONTINUOUS_TIME_MODE
 #define MASK_fmi3SetContinuousStates           FMI3_CONTINUOUS_TIME_MODE
 #define MASK_fmi3CompletedIntegratorStep       FMI3_CONTINUOUS_TIME_MODE
-#define MASK_fmi3EnterEventMode                FMI3_CONTINUOUS_TIME_MODE
+#define MASK_fmi3EnterEventMode                (FMI3_CONTINUOUS_TIME_MODE | FMI3_STEP_MODE)
+
+/* Co-Simulation with event mode (hasEventMode, a model with co_simulation_events: capabilities.h
+ * refuses these in every state otherwise): fmi3EnterEventMode above from Step Mode, there
+ * fmi3UpdateDiscreteStates, and back (section 4.2.5) */
+#define MASK_fmi3EnterStepMode FMI3_EVENT_MODE
 
 /* Scheduled Execution (section 5.2), the build of a model with clocks (FMI3_SCHEDULED_EXECUTION in
  * its variables.h; fmi3_scheduled.c). An instance is in the same states, except that initialization

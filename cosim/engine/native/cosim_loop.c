@@ -79,6 +79,10 @@ static void store(int32_t kind, void *a, int64_t j, int64_t i, double x) {
     for (int64_t j = 0; j < n; j++) ((T *)to)[to_at ? to_at[j] : j] = ((const T *)from)[from_at ? from_at[j] : j];
 static void move(int32_t to_kind, void *to, const int64_t *to_at, int32_t from_kind, const void *from,
                  const int64_t *from_at, int64_t n) {
+    if (to_kind == from_kind && !to_at && !from_at) { /* an FMI 3.0 call on scalars alone: a plain copy */
+        memcpy(to, from, (size_t)n * kind_size(to_kind));
+        return;
+    }
     if (to_kind == from_kind) {
         switch (kind_size(to_kind)) {
         case 8: MOVE_BITS(uint64_t) break;
@@ -142,9 +146,27 @@ static int get_group(const CosimTransfer *g) {
     return status;
 }
 
-/* The inputs in g->values handed to the FMU: one fmi2Set call, or for FMI 3.0 each into its
- * element and every element handed over (the others hold what was set before). */
+/* The inputs whose units convert (cosim/model/units.py), in place: x * scale + shift in double (two
+ * roundings: no fused multiply-add, see CMakeLists.txt), a Float32 input rounded once when stored,
+ * as numpy computes them in SetGroup.convert_units. */
+static void convert_units(const CosimTransfer *g) {
+    for (int64_t k = 0; k < g->n_convert; k++) {
+        const int64_t j = g->convert_at[k];
+        if (g->kind == COSIM_FLOAT32) {
+            float *v = (float *)g->values;
+            v[j] = (float)((double)v[j] * g->scale[k] + g->shift[k]);
+        } else {
+            double *v = (double *)g->values;
+            v[j] = v[j] * g->scale[k] + g->shift[k];
+        }
+    }
+}
+
+/* The inputs in g->values handed to the FMU (converted first where their units differ): one fmi2Set
+ * call, or for FMI 3.0 each into its element and every element handed over (the others hold what
+ * was set before). */
 static int put_inputs(const CosimTransfer *g) {
+    if (g->n_convert) convert_units(g);
     if (g->convention != COSIM_FMI3) return call_fmi2(g, g->kind, g->values);
     move(g->element_kind, g->elements, g->pick, g->kind, g->values, NULL, g->n);
     return call_elements(g);
@@ -159,6 +181,29 @@ static int set_group(const CosimTransfer *g) {
     } else if (g->kind == COSIM_CALLBACK) return call_python(g, -1);
     else move(g->kind, g->values, NULL, g->kind, g->source, g->index, g->n);
     return put_inputs(g);
+}
+
+/* The inputs of a file at tick k (CosimInputTable: the row by binary search, then each value held
+ * or interpolated, as cosim/engine/file_inputs.py computes it) and their Set call. */
+static int set_from_table(const CosimInputTable *x, int64_t tick) {
+    const double k = (double)tick;
+    const int64_t n = x->set.n;
+    int64_t lo = 0, hi = x->n_rows; /* lo: the first row after k */
+    while (lo < hi) {
+        const int64_t mid = lo + (hi - lo) / 2;
+        if (x->ticks[mid] <= k) lo = mid + 1;
+        else hi = mid;
+    }
+    for (int64_t j = 0; j < n; j++) {
+        const int64_t row = lo > 0 ? lo - 1 : 0;
+        double y = x->table[row * n + j];
+        if (lo > 0 && lo < x->n_rows && x->interpolate[j]) {
+            const double x0 = x->ticks[row], x1 = x->ticks[lo];
+            y = y + (x->table[lo * n + j] - y) * ((k - x0) / (x1 - x0));
+        }
+        store(x->set.kind, x->set.values, j, (int64_t)y, y);
+    }
+    return put_inputs(&x->set);
 }
 
 /* fmi2DoStep, or fmi3DoStep (its event and early-return outputs unread: see cosim_do_step3_fn).
@@ -248,10 +293,10 @@ static void exchange_power(const CosimLoop *L, int32_t i, int64_t tick) {
     for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++)
         if (L->sets[g].kind == COSIM_REAL) inputs = (const double *)L->sets[g].values, reals = L->sets[g].source;
     if (!inputs) return;
-    for (int64_t n = 0; n < H->n_bonds; n++) {
+    for (int64_t k = H->bond_start[i]; k < H->bond_start[i + 1]; k++) { /* its own: a large system has many */
+        const int64_t n = H->bond_list[k];
         const int64_t *x = H->bond_index + 6 * n;
         double *state = H->bond_state + 4 * n, residual;
-        if (x[0] != i && x[1] != i) continue;
         if (x[0] == i && tick > 0) state[0] += (reals[x[2]] * inputs[x[3]]) * H->bond_step[2 * n];
         if (x[1] == i) {
             if (tick > 0) state[1] += (inputs[x[4]] * (0.5 * (state[2] + reals[x[5]]))) * H->bond_step[2 * n + 1];
@@ -332,32 +377,79 @@ static int room_for_period(const CosimLoop *L, int64_t base) {
     return 1;
 }
 
-/* The ops at one tick; returns the failing status or 0. */
+/* Op o of the table at tick `tick` (time t); returns the failing status or 0. The one step of an
+ * instance, whether the tick runs serially or its independent tasks run on the pool. */
+static int run_op(const CosimLoop *L, CosimState *s, int64_t o, int64_t tick, double t, int64_t level) {
+    const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
+    int status = 0;
+    switch (code) {
+    case COSIM_STEP:
+        status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
+        if (status > 1) return fail(s, status, code, i, -1, tick);
+        break;
+    case COSIM_SET:
+        if (L->history && L->history->n_bonds) exchange_power(L, i, tick);
+        for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++) {
+            status = L->history ? set_with_history(L, &L->sets[g], o, level) : set_group(&L->sets[g]);
+            if (status > 1) return fail(s, status, code, i, g, tick);
+        }
+        if (L->input_tables)
+            for (int64_t g = L->input_start[i]; g < L->input_start[i + 1]; g++)
+                if ((status = set_from_table(&L->input_tables[g], tick)) > 1)
+                    return fail(s, status, COSIM_SET_FROM_FILE, i, g, tick);
+        break;
+    case COSIM_GET:
+        if (L->history) shift_history(L, i, tick);
+        for (int64_t g = L->get_start[i]; g < L->get_start[i + 1]; g++)
+            if ((status = get_group(&L->gets[g])) > 1) return fail(s, status, code, i, g, tick);
+        break;
+    default: return fail(s, 3, code, i, -1, tick); /* a corrupt table: refuse rather than guess */
+    }
+    return 0;
+}
+
+/* One tick of the parallel loop: what each worker runs (cosim_pool_job_fn). */
+typedef struct {
+    const CosimLoop *L;
+    int64_t j, tick, level;
+    double t;
+} TickJob;
+
+/* Worker w's tasks at the tick, each to its end or its first failure (tasks are independent). A
+ * task writes its state and failed_op only when it fails (the first failure ends the compiled run),
+ * so that workers share no cache line on the way. */
+static void run_worker_tasks(void *arg, int32_t w) {
+    const TickJob *job = arg;
+    const CosimLoop *L = job->L;
+    const CosimParallel *P = L->parallel;
+    for (int64_t k = P->task_start[job->j]; k < P->task_start[job->j + 1]; k++) {
+        if (P->task_worker[k] != w) continue;
+        for (int64_t x = P->task_op_start[k]; x < P->task_op_start[k + 1]; x++)
+            if (run_op(L, &P->task_state[k], P->task_ops[x], job->tick, job->t, job->level)) {
+                P->failed_op[k] = P->task_ops[x];
+                break;
+            }
+    }
+}
+
+/* The ops at one tick; returns the failing status or 0. An offset of independent tasks runs them on
+ * the pool and reports the failure of the lowest op index, the one the serial loop meets first. */
 static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, int64_t level) {
     const double t = L->start_time + (double)tick * L->dt;
-    for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++) {
-        const int code = L->ops[2 * o], i = L->ops[2 * o + 1];
-        int status = 0;
-        switch (code) {
-        case COSIM_STEP:
-            status = do_step(L, s, i, t, (double)L->step_ticks[i] * L->dt);
-            if (status > 1) return fail(s, status, code, i, -1, tick);
-            break;
-        case COSIM_SET:
-            if (L->history && L->history->n_bonds) exchange_power(L, i, tick);
-            for (int64_t g = L->set_start[i]; g < L->set_start[i + 1]; g++) {
-                status = L->history ? set_with_history(L, &L->sets[g], o, level) : set_group(&L->sets[g]);
-                if (status > 1) return fail(s, status, code, i, g, tick);
-            }
-            break;
-        case COSIM_GET:
-            if (L->history) shift_history(L, i, tick);
-            for (int64_t g = L->get_start[i]; g < L->get_start[i + 1]; g++)
-                if ((status = get_group(&L->gets[g])) > 1) return fail(s, status, code, i, g, tick);
-            break;
-        default: return fail(s, 3, code, i, -1, tick); /* a corrupt table: refuse rather than guess */
-        }
+    const CosimParallel *P = L->parallel;
+    if (P && P->parallel_offset[j]) {
+        const TickJob job = {L, j, tick, level, t};
+        int64_t first = -1;
+        for (int64_t k = P->task_start[j]; k < P->task_start[j + 1]; k++) P->failed_op[k] = -1;
+        cosim_pool_run(P->pool, run_worker_tasks, (void *)&job);
+        for (int64_t k = P->task_start[j]; k < P->task_start[j + 1]; k++)
+            if (P->failed_op[k] >= 0 && (first < 0 || P->failed_op[k] < P->failed_op[first])) first = k;
+        if (first < 0) return 0;
+        *s = P->task_state[first];
+        return s->status;
     }
+    for (int64_t o = L->op_start[j]; o < L->op_start[j + 1]; o++)
+        if (run_op(L, s, o, tick, t, level)) return s->status;
     return 0;
 }
 
@@ -369,8 +461,10 @@ static int run_tick(const CosimLoop *L, CosimState *s, int64_t j, int64_t tick, 
 #define TRANSFER(f) LAYOUT_FIELD(CosimTransfer, f)
 #define HISTORY(f)  LAYOUT_FIELD(CosimHistory, f)
 #define SAMPLER(f)  LAYOUT_FIELD(CosimSampler, f)
+#define INPUTS(f)   LAYOUT_FIELD(CosimInputTable, f)
 #define LOOP(f)     LAYOUT_FIELD(CosimLoop, f)
 #define STATE(f)    LAYOUT_FIELD(CosimState, f)
+#define PARALLEL(f) LAYOUT_FIELD(CosimParallel, f)
 
 static const CosimFieldLayout LAYOUT[] = {
     LAYOUT_STRUCT(CosimTransfer),
@@ -390,6 +484,10 @@ static const CosimFieldLayout LAYOUT[] = {
     TRANSFER(n_elements),
     TRANSFER(elements),
     TRANSFER(pick),
+    TRANSFER(n_convert),
+    TRANSFER(convert_at),
+    TRANSFER(scale),
+    TRANSFER(shift),
     LAYOUT_STRUCT(CosimHistory),
     HISTORY(order),
     HISTORY(defects),
@@ -414,6 +512,8 @@ static const CosimFieldLayout LAYOUT[] = {
     HISTORY(bond_state),
     HISTORY(trace),
     HISTORY(trace_len),
+    HISTORY(bond_start),
+    HISTORY(bond_list),
     LAYOUT_STRUCT(CosimSampler),
     SAMPLER(interval_ticks),
     SAMPLER(next_tick),
@@ -424,6 +524,12 @@ static const CosimFieldLayout LAYOUT[] = {
     SAMPLER(capacity),
     SAMPLER(row_bytes),
     SAMPLER(filled),
+    LAYOUT_STRUCT(CosimInputTable),
+    INPUTS(set),
+    INPUTS(n_rows),
+    INPUTS(ticks),
+    INPUTS(table),
+    INPUTS(interpolate),
     LAYOUT_STRUCT(CosimLoop),
     LOOP(dt),
     LOOP(stop_ticks),
@@ -445,6 +551,18 @@ static const CosimFieldLayout LAYOUT[] = {
     LOOP(n_samplers),
     LOOP(history),
     LOOP(start_time),
+    LOOP(input_tables),
+    LOOP(input_start),
+    LOOP(parallel),
+    LAYOUT_STRUCT(CosimParallel),
+    PARALLEL(pool),
+    PARALLEL(task_start),
+    PARALLEL(task_op_start),
+    PARALLEL(task_ops),
+    PARALLEL(task_worker),
+    PARALLEL(parallel_offset),
+    PARALLEL(task_state),
+    PARALLEL(failed_op),
     LAYOUT_STRUCT(CosimState),
     STATE(tick),
     STATE(status),

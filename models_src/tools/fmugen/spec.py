@@ -51,6 +51,13 @@ local) makes it an event indicator: the importer locates a state event where it 
 (FMI 2.0 numberOfEventIndicators, fmi2GetEventIndicators; FMI 3.0 <EventIndicator>). The model
 computes it in model_evaluate and handles the event (and its time events) in
 model_update_discrete_states (MODEL_HAS_EVENTS in its model.h; common/fmu_instance.h).
+``[model] co_simulation_events = true`` gives such a model's FMI 3.0 Co-Simulation the importer's
+event mode (hasEventMode, mightReturnEarlyFromDoStep, providesIntermediateUpdate): with
+eventModeUsed and earlyReturnAllowed a step ends early at the first event (model_step stops there,
+fmu_return_at_event) and the importer handles it in Event Mode (model_update_discrete_states).
+``[model] step_events = true``: the Model Exchange FMU needs completedIntegratorStep (FMI 2.0
+completedIntegratorStepNotNeeded false, FMI 3.0 needsCompletedIntegratorStep), where the model may
+ask for an event (model_completed_integrator_step, MODEL_HAS_STEP_EVENTS in its model.h).
 
 Clocks (FMI 3.0 Scheduled Execution): a ``[[clock]]`` table per input clock, with ``name``,
 ``priority`` (distinct, smallest first), ``description``, ``variables`` (the inputs and outputs of
@@ -86,7 +93,9 @@ TYPES = FMI2_TYPES
 # The FMI versions a model is built for, unless its [model] fmi_versions says otherwise
 FMI_VERSIONS = (2, 3)
 
-# SI base-unit exponents of every unit a model may name; display units for angles.
+# SI base-unit exponents of every unit a model may name (<BaseUnit>'s attributes), with the factor
+# and offset of the few that are not SI (a value v of them is factor * v + offset in SI: the test
+# model TestUnits has them, for the master's unit conversions); display units for angles.
 UNITS = {
     "1": {},
     "m": {"m": 1},
@@ -117,6 +126,10 @@ UNITS = {
     "1/s": {"s": -1},
     "rad/(rad.s)": {"s": -1},
     "m/rad": {"m": 1, "rad": -1},
+    "K": {"K": 1},
+    "deg": {"rad": 1, "factor": math.pi / 180.0},
+    "mm": {"m": 1, "factor": 1e-3},
+    "degC": {"K": 1, "offset": 273.15},
 }
 DEG = 180.0 / math.pi
 DISPLAY_UNITS = {
@@ -188,9 +201,10 @@ class Clock:
     interval: float  # [s] the period's start value (0: no period)
     priority: int
     description: str
-    variables: list[str]  # base names of the partition's inputs and outputs
+    variables: list[str]  # base names of the inputs and outputs assigned to the partition (clocked)
     kind: str = "constant"  # FMI 3.0 intervalVariability
     shift: float = 0.0  # [s] periodic clocks: first tick after the start time
+    reads: list[str] = field(default_factory=list)  # unclocked inputs its activation reads (its outputs' knowns)
 
     @property
     def periodic(self) -> bool:
@@ -211,6 +225,8 @@ class Model:
     fmi_versions: tuple[int, ...] = FMI_VERSIONS
     types: dict = field(default_factory=dict)  # name -> value_types.EnumerationType
     dimensions: dict = field(default_factory=dict)  # array base name -> its dimensions (FMI 3.0 <Dimension>s)
+    co_simulation_events: bool = False  # FMI 3.0 Co-Simulation: event mode, early return (see the module doc)
+    step_events: bool = False  # Model Exchange: completedIntegratorStep may ask for an event (module doc)
 
     @property
     def derivatives(self) -> list[Scalar]:
@@ -411,6 +427,8 @@ def load_model(model_dir: Path) -> Model:
         arrays={},
         interfaces=_interfaces(head, toml_path),
         types=load_types(spec.get("type", []), str(toml_path)),
+        co_simulation_events=_flag(head, "co_simulation_events", toml_path),
+        step_events=_flag(head, "step_events", toml_path),
     )
     params, names, declared = load_params(), set(), []
     next_vr = {t: 0 for t in TYPES}
@@ -544,7 +562,7 @@ def _event_indicator(var: dict, is_array: bool, where: str) -> bool:
 
 
 CLOCK_KEYS = {"name", "priority", "description", "variables"}
-CLOCK_OPTIONAL_KEYS = {"period", "interval_variability", "shift"}
+CLOCK_OPTIONAL_KEYS = {"period", "interval_variability", "shift", "reads"}
 PERIODIC_CLOCKS = ("constant", "fixed", "tunable")
 # intervalVariability -> the variability its period parameter has (None: the clock has no period)
 CLOCK_KINDS = {"constant": "fixed", "fixed": "fixed", "tunable": "tunable", "changing": "fixed"}
@@ -598,6 +616,12 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
                 "output",
             ):
                 raise SpecError(f"{where}: variables: {v!r} is not an input or output of the model")
+            other = next((c.name for c in clocks if v in c.variables), None)
+            if other is not None:
+                raise SpecError(
+                    f"{where}: variables: {v!r} is on clock {other} already (FMI 3.0 section 5.2.1 strongly "
+                    "recommends one partition per variable; list an input several partitions read under reads)"
+                )
         clocks.append(
             Clock(
                 name=name,
@@ -608,9 +632,31 @@ def _load_clocks(toml_path: Path, specs: list, by_name: dict, arrays: dict) -> l
                 variables=list(spec["variables"]),
                 kind=kind,
                 shift=shift,
+                reads=list(spec.get("reads", [])),
             )
         )
+    _check_reads(clocks, by_name, arrays, toml_path)
     return clocks
+
+
+def _check_reads(clocks: list[Clock], by_name: dict, arrays: dict, toml_path: Path) -> None:
+    """Each clock's `reads`: inputs of the model on no clock (a clocked input is its partition's)."""
+    clocked = {v for c in clocks for v in c.variables}
+    for k, clock in enumerate(clocks):
+        where = f"{toml_path}: clock #{k + 1} ({clock.name}): reads"
+        for v in clock.reads:
+            if v not in arrays or by_name[_known_scalars(v, arrays, by_name, where)[0]].causality != "input":
+                raise SpecError(f"{where}: {v!r} is not an input of the model")
+            if v in clocked:
+                raise SpecError(f"{where}: {v!r} is on a clock (its partition's input)")
+
+
+def _flag(head: dict, key: str, toml_path: Path) -> bool:
+    """A true-or-false entry of [model] (default false)."""
+    value = head.get(key, False)
+    if not isinstance(value, bool):
+        raise SpecError(f"{toml_path}: [model] {key} = {value!r} is not true or false")
+    return value
 
 
 def _interfaces(head: dict, toml_path: Path) -> tuple[str, ...]:
