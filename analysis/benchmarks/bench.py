@@ -37,7 +37,7 @@ the cost of recording to disk as the run goes (cosim/results/stream.py) over kee
 (both writing signals.csv at the end) and of crash isolation (every instance in a worker process
 of its own, ``--isolate '*'``) over in-process FMUs, and the cost of the default checkpoints (one
 after 5 s of wall time, then every 30 s: cosim/engine/checkpoint.py) over ``--no-checkpoint``, on a
-run long enough to take them (draw_m, 300 s simulated, streamed to a results folder).
+run long enough to take them (draw_m, 600 s simulated, streamed to a results folder).
 Results go to results/bench/bench.json. Targets are checked and printed, not asserted.
 """
 
@@ -323,13 +323,14 @@ def checkpointing(system_name: str, stop_time: float, cpu: int | None, repeat: i
     variants = {"checkpointed": {}, "not": {"no_checkpoint": True}}
     keys = ("loop_wall_s", "with_writing_wall_s")
     samples: dict = {k: {key: [] for key in keys} for k in variants}
-    saved, digests, saving = {}, {}, []
+    saved, digests, saving = {k: [] for k in variants}, {}, []
     for r in range(repeat):
         for kind, options in variants.items():
             out = _spawn("master", system_name, stop_time, cpu, recording="stream", **options)
             for key in keys:
                 samples[kind][key].append(out[key])
-            saved[kind], digests[kind] = out["checkpoints_saved"], out["digest"]
+            saved[kind].append(out["checkpoints_saved"])
+            digests[kind] = out["digest"]
             if kind == "checkpointed":
                 saving.append(out["checkpoints_wall_s"] / out["loop_wall_s"])
         log(f"  round {r + 1}/{repeat}: " + ", ".join(f"{k} {samples[k]['loop_wall_s'][-1]:.3f} s" for k in variants))
@@ -718,10 +719,10 @@ def print_report(res: dict) -> None:
         c = res["checkpointing"]
         r = c["checkpointed_over_not"]
         print(
-            f"default checkpoints over --no-checkpoint, {c['simulated_s']:g} s simulated ({c['checkpoints_saved']} "
-            f"saved): loop {r['loop_wall_s']:.3f}, whole run {r['with_writing_wall_s']:.3f} (results equal bit for "
-            f"bit: {c['same_results']}); saving them took {100 * c['saving_share_of_loop']['median']:.2f} % "
-            "of the loop (timed inside the runs)"
+            f"default checkpoints over --no-checkpoint, {c['simulated_s']:g} s simulated "
+            f"({c['checkpoints_saved']['checkpointed']} saved per run): loop {r['loop_wall_s']:.3f}, whole run "
+            f"{r['with_writing_wall_s']:.3f} (results equal bit for bit: {c['same_results']}); saving them "
+            f"took {100 * c['saving_share_of_loop']['median']:.2f} % of the loop (timed inside the runs)"
         )
     if "fmi3" in res:
         f = res["fmi3"]
@@ -787,10 +788,10 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--checkpoint-stop-time",
         type=float,
-        default=300.0,
+        default=600.0,
         metavar="T",
-        help="simulated time of the default checkpoints' cost (0: skip; default 300 s: a run that "
-        "lasts long enough to take them)",
+        help="simulated time of the default checkpoints' cost (0: skip; default 600 s: a run that "
+        "lasts long enough to take them, about 10 s on an idle machine)",
     )
     ap.add_argument("--no-fmi3", action="store_true", help="skip FMI 3.0 against FMI 2.0 on the system")
     ap.add_argument("--no-model-exchange", action="store_true", help="skip the master's Model Exchange against fmpy's")
