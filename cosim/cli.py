@@ -16,7 +16,8 @@
 Each run writes results/<scenario>/ (or --out): signals.npy (streamed during the run), signals.csv,
 the figures, summary.json ("running" until the run ends), run.json, report.html (every signal to
 plot, the figures, the summary and the system in one page: ``mrobot-cosim results show FOLDER``;
---no-report: none), and checkpoint.npz if asked. It prints a few lines: status, time, real-time
+--no-report: none), and checkpoint.npz (by the wall clock unless --no-checkpoint: after 5 s and
+every 30 s; by simulated time with --checkpoint-interval). It prints a few lines: status, time, real-time
 factor, each metric against its target, where the results are (--json: summary.json's content).
 Exit status: 0 done, 1 the co-simulation failed (results so far are written), 2 the system, the
 command line or the results folder is invalid (nothing ran), 130 interrupted (results so far are
@@ -157,6 +158,14 @@ def parser(prog: str = PROG) -> argparse.ArgumentParser:
         "tick), so that --resume can continue the run after it died",
     )
     p.add_argument(
+        "--no-checkpoint",
+        dest="checkpoint_wall_clock",
+        action="store_false",
+        default=None,
+        help="take no checkpoint by the wall clock (without --checkpoint-interval a run saves one "
+        "after 5 s of wall time and every 30 s after, so that --resume works after any crash)",
+    )
+    p.add_argument(
         "--resume",
         type=Path,
         metavar="FOLDER",
@@ -211,6 +220,7 @@ def overrides_from(args) -> dict:
         "base_tick": args.base_tick,
         "record_interval": args.record_interval,
         "checkpoint_interval": args.checkpoint_interval,
+        "checkpoint_wall_clock": args.checkpoint_wall_clock,
         "algorithm": args.algorithm,
         "extrapolation": args.extrapolation,
         "steps": _pairs(args.step, "--step", False),

@@ -35,7 +35,9 @@ end to end, ``python cosim/run.py draw_m`` with every artefact, beside its co-si
 and side by side
 the cost of recording to disk as the run goes (cosim/results/stream.py) over keeping the samples in memory
 (both writing signals.csv at the end) and of crash isolation (every instance in a worker process
-of its own, ``--isolate '*'``) over in-process FMUs.
+of its own, ``--isolate '*'``) over in-process FMUs, and the cost of the default checkpoints (one
+after 5 s of wall time, then every 30 s: cosim/engine/checkpoint.py) over ``--no-checkpoint``, on a
+run long enough to take them (draw_m, 600 s simulated, streamed to a results folder).
 Results go to results/bench/bench.json. Targets are checked and printed, not asserted.
 """
 
@@ -77,6 +79,7 @@ TARGETS = {
     "threads_speedup_min": 1.7,
     "model_exchange_over_fmpy_max": 1.0,
     "isolated_over_in_process_max": 1.5,
+    "checkpointed_over_not_max": 1.03,
 }
 # how a master child records: nothing written (the default), in memory then signals.csv, or streamed
 RECORDINGS = ("none", "memory", "stream")
@@ -128,6 +131,8 @@ def child_master(system, engine: str, recording: str = "none", workdir: Path | N
         "rows": len(result.time),
         "digest": digest(result.table),
         "engine": m.engine_used,
+        "checkpoints_saved": (result.summary.get("checkpoints") or {}).get("saved", 0),
+        "checkpoints_wall_s": (result.summary.get("checkpoints") or {}).get("save_wall_s", 0.0),
         "threads": result.summary["threads"],
     }
 
@@ -149,7 +154,7 @@ def child_libcosim(system, workdir: Path) -> dict:
 
 def _child_main(args) -> int:
     overrides = {"stop_time": args.stop_time, "isolate": ["*"] if args.isolate else [], "threads": args.threads}
-    system = load_named_system(args.system, overrides)
+    system = load_named_system(args.system, overrides | {"checkpoint_wall_clock": not args.no_checkpoint})
     with tempfile.TemporaryDirectory() as tmp:
         out = (
             child_master(system, args.engine, args.recording, Path(tmp))
@@ -169,24 +174,29 @@ def _spawn(
     recording: str = "none",
     isolate: bool = False,
     threads: int = 1,
+    no_checkpoint: bool = False,
 ) -> dict:
-    cmd = [
-        sys.executable,
-        "-m",
-        "analysis.benchmarks.bench",
-        "--child",
-        kind,
-        "--system",
-        system_name,
-        "--stop-time",
-        repr(stop_time),
-        "--engine",
-        engine,
-        "--recording",
-        recording,
-        "--threads",
-        str(threads),
-    ] + (["--isolate"] * isolate)
+    cmd = (
+        [
+            sys.executable,
+            "-m",
+            "analysis.benchmarks.bench",
+            "--child",
+            kind,
+            "--system",
+            system_name,
+            "--stop-time",
+            repr(stop_time),
+            "--engine",
+            engine,
+            "--recording",
+            recording,
+            "--threads",
+            str(threads),
+        ]
+        + (["--isolate"] * isolate)
+        + (["--no-checkpoint"] * no_checkpoint)
+    )
     if cpu is not None:
         cmd = ["taskset", "-c", str(cpu)] + cmd
     env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -301,6 +311,35 @@ def recording_and_isolation(system_name: str, stop_time: float, cpu: int | None,
         res["isolated_over_in_process_unpinned"] = {
             key: low["isolated_unpinned"][key] / low["in_process_unpinned"][key] for key in keys
         }
+    res["same_results"] = len(set(digests.values())) == 1
+    res["simulated_s"] = stop_time
+    return res
+
+
+def checkpointing(system_name: str, stop_time: float, cpu: int | None, repeat: int, log=print) -> dict:
+    """Side by side, interleaved: a run streamed to a results folder with its default checkpoints
+    (by the wall clock) against the same with --no-checkpoint; loop wall (where they are saved) and
+    the whole run."""
+    variants = {"checkpointed": {}, "not": {"no_checkpoint": True}}
+    keys = ("loop_wall_s", "with_writing_wall_s")
+    samples: dict = {k: {key: [] for key in keys} for k in variants}
+    saved, digests, saving = {k: [] for k in variants}, {}, []
+    for r in range(repeat):
+        for kind, options in variants.items():
+            out = _spawn("master", system_name, stop_time, cpu, recording="stream", **options)
+            for key in keys:
+                samples[kind][key].append(out[key])
+            saved[kind].append(out["checkpoints_saved"])
+            digests[kind] = out["digest"]
+            if kind == "checkpointed":
+                saving.append(out["checkpoints_wall_s"] / out["loop_wall_s"])
+        log(f"  round {r + 1}/{repeat}: " + ", ".join(f"{k} {samples[k]['loop_wall_s'][-1]:.3f} s" for k in variants))
+    res = {k: {key: _stats(v) for key, v in s.items()} for k, s in samples.items()}
+    res["checkpointed_over_not"] = {key: res["checkpointed"][key]["min"] / res["not"][key]["min"] for key in keys}
+    res["checkpoints_saved"] = saved
+    # the saving's own share of the loop, timed inside the run: what the side-by-side ratio shows
+    # when the machine is quiet, measurable when it is not
+    res["saving_share_of_loop"] = _stats(saving)
     res["same_results"] = len(set(digests.values())) == 1
     res["simulated_s"] = stop_time
     return res
@@ -605,6 +644,10 @@ def verdicts(res: dict) -> dict:
             x,
             x <= TARGETS["isolated_over_in_process_max"] and same,
         )
+    if "checkpointing" in res:
+        x = res["checkpointing"]["checkpointed_over_not"]["with_writing_wall_s"]
+        ok = x <= TARGETS["checkpointed_over_not_max"] and res["checkpointing"]["same_results"]
+        v["default checkpoints <= 1.03 x none (whole run), results equal bit for bit"] = (x, ok)
     t = res.get("accuracy", {}).get("tracking") or {}
     if t:
         v[f"draw_m joint error <= {t['targets']['joint_error_max']:g} rad at every instant"] = (
@@ -672,6 +715,15 @@ def print_report(res: dict) -> None:
             if key in rec:
                 print(f"  {label}: loop {rec[key]['loop_wall_s']:.3f}, whole run {rec[key]['with_writing_wall_s']:.3f}")
         print(f"  (the variants' results equal bit for bit: {rec['same_results']})")
+    if "checkpointing" in res:
+        c = res["checkpointing"]
+        r = c["checkpointed_over_not"]
+        print(
+            f"default checkpoints over --no-checkpoint, {c['simulated_s']:g} s simulated "
+            f"({c['checkpoints_saved']['checkpointed']} saved per run): loop {r['loop_wall_s']:.3f}, whole run "
+            f"{r['with_writing_wall_s']:.3f} (results equal bit for bit: {c['same_results']}); saving them "
+            f"took {100 * c['saving_share_of_loop']['median']:.2f} % of the loop (timed inside the runs)"
+        )
     if "fmi3" in res:
         f = res["fmi3"]
         print(
@@ -733,6 +785,14 @@ def main(argv=None) -> int:
         help="simulated time of the recording and isolation comparison (default 30 s: a loop long "
         "enough to time the streaming's share)",
     )
+    ap.add_argument(
+        "--checkpoint-stop-time",
+        type=float,
+        default=600.0,
+        metavar="T",
+        help="simulated time of the default checkpoints' cost (0: skip; default 600 s: a run that "
+        "lasts long enough to take them, about 10 s on an idle machine)",
+    )
     ap.add_argument("--no-fmi3", action="store_true", help="skip FMI 3.0 against FMI 2.0 on the system")
     ap.add_argument("--no-model-exchange", action="store_true", help="skip the master's Model Exchange against fmpy's")
     ap.add_argument(
@@ -749,6 +809,7 @@ def main(argv=None) -> int:
     ap.add_argument("--engine", default="auto", help=argparse.SUPPRESS)
     ap.add_argument("--recording", choices=RECORDINGS, default="none", help=argparse.SUPPRESS)
     ap.add_argument("--isolate", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--no-checkpoint", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--threads", type=int, default=1, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -780,6 +841,9 @@ def main(argv=None) -> int:
     if not args.no_recording:
         print("recording: streamed to disk vs in memory; isolation: every instance isolated vs in process")
         res["recording"] = recording_and_isolation(args.system, args.recording_stop_time, cpu, args.repeat)
+    if args.checkpoint_stop_time:
+        print("checkpoints: the default ones (by the wall clock) vs --no-checkpoint")
+        res["checkpointing"] = checkpointing(args.system, args.checkpoint_stop_time, cpu, args.repeat)
     if args.sweep_runs:
         print("sweep scaling (Dask LocalCluster, unpinned)")
         res["sweep"] = sweep_scaling(args.sweep_runs, max(1, min(args.repeat, 3)))

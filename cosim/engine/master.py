@@ -32,8 +32,10 @@ error.
 
 Death: with a results folder (cosim/results/folder.py) the recording streams to signals.npy as the
 run goes (cosim/results/stream.py) and summary.json says "running" until the run ends, so a killed
-process leaves every row written and a status that says it did not finish. Checkpoints
-(cosim/engine/checkpoint.py, saved into the results folder) let a run resume.
+process leaves every row written and a status that says it did not finish. A fatal signal in the
+process (an FMU's SIGSEGV) first saves the rows the loop holds and says so in crash.json
+(native_loop.saving_rows_on_crash). Checkpoints (cosim/engine/checkpoint.py, saved into the results
+folder, by default by the wall clock) let a run resume.
 """
 
 from __future__ import annotations
@@ -276,7 +278,7 @@ class Master:
         n_periods = -(-sys_.stop_ticks // period)
         c = self.resume.period if self.resume is not None else 0
         checkpoints = self._checkpoints = Checkpointing(st, self.folder, self.results, c)
-        with _progress_bar(sys_, self._show_progress()) as progress:
+        with _progress_bar(sys_, self._show_progress()) as progress, self._saving_rows_on_crash():
             try:
                 while c < n_periods:
                     c = self._loop.run_periods(c, checkpoints.limit(n_periods), CHUNK_WALL)
@@ -288,6 +290,13 @@ class Master:
                 progress(st.tick)
             finally:
                 st.sampling.deliver()
+
+    def _saving_rows_on_crash(self):
+        """A fatal signal during the loop (an FMU crashing in process) saves the streamed rows first
+        (native_loop.saving_rows_on_crash); without the compiled library, nothing."""
+        from . import native_loop
+
+        return native_loop.saving_rows_on_crash(self.state, self._loop if self.engine_used == "native" else None)
 
     def _show_progress(self) -> bool:
         return self.progress if self.progress is not None else self.system.stop_ticks > 200_000

@@ -13,6 +13,9 @@ its recording.
     python -m cosim.results overlay results/a results/b     a page of both runs' signals overlaid,
                                                             with their difference a - b
 
+A run that died of a fatal signal (an FMU's SIGSEGV in process) is "died at t = ... (signal 11,
+SIGSEGV)" in status, not "running": its crash handler saved the rows and wrote crash.json.
+
 All read ``signals.npy`` (cosim/results/stream.py), which a run writes as it goes: they work on the
 folder of a run that died as well (every row up to its last flush).
 """
@@ -27,7 +30,7 @@ from pathlib import Path
 
 from ..engine.checkpoint import CHECKPOINT, Checkpoint, ResumeError
 from .compare import CompareInputError, compare_files
-from .stream import SIGNALS, read_signals, write_csv, write_mat
+from .stream import SIGNALS, crash_report, read_signals, write_csv, write_mat
 from .summary import REPORT
 
 
@@ -37,6 +40,9 @@ def status(folder: Path) -> dict:
     summary_path = folder / "summary.json"
     summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
     out = {"folder": str(folder), "status": summary.get("status", "unknown (no summary.json)")}
+    crash = crash_report(folder) if out["status"] == "running" else None
+    if crash is not None:  # the process died of a signal: its handler said so (cosim/engine/native/crash_rows.h)
+        out.update(status=crash["message"], died=crash)
     signals = folder / SIGNALS
     if signals.is_file():
         rec = read_signals(signals)
