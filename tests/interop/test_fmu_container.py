@@ -1,0 +1,226 @@
+"""The FMU container of fmu-manipulation-toolbox (`fmucontainer`): our FMUs and their connections
+wrapped into one FMI 2.0 Co-Simulation FMU, run by fmpy's simulate_fmu, against the project master.
+
+The container is written in the toolbox's own JSON description (its docs/user-guide/fmucontainer/
+container.md): every embedded FMU under the instance's name ("path" maps the name to its file, so
+one FMU embeds several times), the system's connections as "link", its parameters as "start", its
+recorded variables exposed as outputs. What the container does, read from its runtime
+(container/container.c) and held here:
+
+- It is a fixed-step master with ONE internal step for every embedded FMU: each doStep of the
+  container runs whole internal steps, each one a doStep of every FMU over that step, at time
+  start + n * step. An FMU of a slower step (the supervisor's and TestSignal's 1 ms) is stepped at
+  the container's step. So the master is run with every instance at the base tick (steps "*"),
+  and without a step_size the toolbox takes the largest default step of the FMUs (all of ours can
+  handle variable steps), which would step the 0.2 ms drives at 1 ms.
+- "sequential" steps the FMUs one after the other in the order of the description, each one
+  reading the outputs the previous ones just computed: the master's Gauss-Seidel. The master reads
+  a source without inputs (the supervisor, TestSignal) at the start of its step, before it steps
+  (cosim/model/schedule.py, late_publishers): in the container that is the source stepped last,
+  so the others read its value of the previous internal step, its value at their own time.
+  Without "sequential" every FMU reads the outputs of the previous internal step: the master's
+  Jacobi.
+- Units: none. The container's variables carry no unit (its modelDescription has no
+  UnitDefinitions, every exposed Real is a bare <Real/>), and a link passes the value as it is
+  whatever the units of its ends, where the master checks and converts them (cosim/model/units.py).
+
+With those schedules matched, the container reproduces the master bitwise (both compute time as
+start + n * step and hand every FMU the same step, the same inputs in the same order). Against the
+systems as they are (supervisor / reference at 1 ms) the container cannot run the same schedule;
+how far it lands is measured below, with the reason.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmu_manipulation_toolbox.assembly import Assembly
+
+from cosim.api import run_system
+from cosim.model.schedule import schedule_for
+from cosim.model.system import SystemFileError, load_named_system
+
+pytestmark = pytest.mark.external
+
+
+def load(name: str, **overrides):
+    try:
+        return load_named_system(name, overrides or None)
+    except SystemFileError as exc:
+        missing = [p for p in exc.problems if "not found" in p]
+        if missing:  # an FMU another part of the project has not delivered yet: say so, do not hide it
+            pytest.skip(f"{name}: {missing[0]}")
+        raise
+
+
+def exposed(inst: str, var: str) -> str:
+    """The container output of a recorded variable (its inside names inst.var are taken by its links)."""
+    return f"{inst}_{var}"
+
+
+def exposed_port(system, inst: str, var: str) -> tuple[str, str]:
+    """The port the container exposes for a recorded variable: an output as it is; a connected input
+    (which the container cannot expose) by its source, whose value it is, passed on as it is."""
+    for c in system.connections:
+        if (c.dst, c.dst_var) == (inst, var):
+            assert (c.factor, c.offset) == (1.0, 0.0), f"{inst}.{var}: a converted connection"
+            return c.src, c.src_var
+    return inst, var
+
+
+def container_order(system) -> list[str]:
+    """The master's Gauss-Seidel order, with the sources read at the start of their step moved last."""
+    schedule = schedule_for(system)
+    fed = {c.dst for c in system.connections}
+    late = [n for n in schedule.names if n in schedule.late_get]
+    assert not fed & set(late), f"{late}: a late source with inputs is not a container's last FMU"
+    return [n for n in schedule.names if n not in late] + late
+
+
+def start_value(value) -> str:
+    return repr(float(value)) if isinstance(value, float) else str(int(value))
+
+
+def description(system, order: list[str], sequential: bool, step_size: float | None) -> dict:
+    """The toolbox's JSON container description of ``system``, its FMUs stepped in ``order``."""
+    desc = {
+        "name": f"{system.name}_container.fmu",
+        "sequential": sequential,
+        "auto_link": False,
+        "auto_input": False,
+        "auto_output": False,
+        "fmu": order,
+        "path": {n: system.instances[n].fmu.path.name for n in order},
+        "link": [[c.src, c.src_var, c.dst, c.dst_var] for c in system.connections],
+        "start": [
+            [n, name, start_value(value)] for n in order for name, value in system.instances[n].parameters.items()
+        ],
+        "output": [[*exposed_port(system, inst, var), exposed(inst, var)] for inst, var in system.record],
+    }
+    if step_size is not None:
+        desc["step_size"] = step_size
+    return desc
+
+
+def build_container(system, folder, order=None, sequential=True, step_size="base"):
+    """The container FMU of ``system`` built in ``folder`` (by default: the master's order, at its base tick)."""
+    for inst in system.instances.values():
+        shutil.copy(inst.fmu.path, folder / inst.fmu.path.name)
+    step = system.base_tick if step_size == "base" else step_size
+    desc = description(system, order or container_order(system), sequential, step)
+    (folder / "container.json").write_text(json.dumps(desc, indent=1))
+    Assembly("container.json", fmu_directory=folder).make_fmu()
+    return folder / desc["name"]
+
+
+def run_container(system, fmu) -> dict[str, np.ndarray]:
+    """The container run by fmpy over the system's run, sampled at its record interval."""
+    interval = system.record_ticks * system.base_tick
+    names = [exposed(inst, var) for inst, var in system.record]
+    rows = simulate_fmu(
+        str(fmu), stop_time=system.stop_ticks * system.base_tick, output_interval=interval, output=names
+    )
+    table = {"time": rows["time"]}
+    table.update({f"{inst}.{var}": rows[exposed(inst, var)].astype(float) for inst, var in system.record})
+    return table
+
+
+def largest_differences(ours: dict, theirs: dict) -> dict[str, float]:
+    assert len(ours["time"]) == len(theirs["time"])
+    np.testing.assert_allclose(theirs["time"], ours["time"], rtol=0, atol=1e-12)
+    return {k: float(np.max(np.abs(theirs[k] - ours[k].astype(float)))) for k in ours if k != "time"}
+
+
+@pytest.mark.parametrize(("name", "moving"), [("pendulum", "drive.tau"), ("draw_m", "arm.tau[1]")])
+def test_sequential_container_is_the_gauss_seidel_master_bitwise(name, moving, tmp_path):
+    system = load(name, steps={"*": load(name).base_tick})
+    assert system.algorithm == "gauss-seidel"
+    ours = run_system(system, report=False).table
+    theirs = run_container(system, build_container(system, tmp_path))
+    assert len(ours["time"]) > 1000
+    diffs = largest_differences(ours, theirs)
+    assert diffs == {k: 0.0 for k in diffs}, diffs
+    assert np.ptp(ours[moving]) > 0.1  # a run that moved (N.m)
+
+
+def test_parallel_container_is_the_jacobi_master_bitwise(tmp_path):
+    system = load("pendulum", steps={"*": 2e-4}, algorithm="jacobi")
+    ours = run_system(system, report=False).table
+    theirs = run_container(system, build_container(system, tmp_path, sequential=False))
+    diffs = largest_differences(ours, theirs)
+    assert diffs == {k: 0.0 for k in diffs}, diffs
+
+
+def test_the_container_order_is_the_schedule(tmp_path):
+    """The toolbox's own advice (its warning: "Topological order ... ref, drive, pendulum") steps the
+    reference first, so the drive reads the reference one 0.2 ms step ahead of its own time: not the
+    master's schedule (measured: pendulum.q 4.5e-4 rad, drive.tau 1.0e-3 N.m off). So the bitwise
+    test above tells the two orders apart."""
+    system = load("pendulum", steps={"*": 2e-4})
+    ours = run_system(system, report=False).table
+    theirs = run_container(system, build_container(system, tmp_path, order=["ref", "drive", "pendulum"]))
+    diffs = largest_differences(ours, theirs)
+    assert diffs["ref.y"] == 0.0
+    assert diffs["pendulum.q"] > 1e-4 and diffs["drive.tau"] > 1e-4, diffs
+
+
+# name, its angles [rad] and torques [N.m], and the largest difference of each measured (x 2.5)
+AS_THEY_ARE = [
+    ("pendulum", ["pendulum.q"], ["drive.tau"], 2.0e-5, 8.4e-3),
+    ("draw_m", ["arm.q[1]", "arm.q[2]", "arm.q[3]"], ["arm.tau[1]", "arm.tau[2]", "arm.tau[3]"], 4.8e-8, 1.7e-3),
+]
+
+
+@pytest.mark.parametrize(("name", "angles", "torques", "angle_off", "torque_off"), AS_THEY_ARE)
+def test_the_systems_as_they_are_run_close_but_not_equal(name, angles, torques, angle_off, torque_off, tmp_path):
+    """The systems as their files have them step the reference (TestSignal, the supervisor) at 1 ms,
+    which the master passes on held for five 0.2 ms steps; the container steps it at 0.2 ms, so the
+    drives see a reference that moves every 0.2 ms: the difference is the hold of a smooth reference
+    over 1 ms (and, for the supervisor, its inverse kinematics iterated from other warm starts:
+    q_ref 3.9e-10 rad apart). The references themselves, sampled at 1 ms, their own times, agree but
+    for the last bits of the time they reach in 0.2 ms steps instead of 1 ms ones (< 1e-9 rad)."""
+    system = load(name)
+    ours = run_system(system, report=False).table
+    theirs = run_container(system, build_container(system, tmp_path))
+    diffs = largest_differences(ours, theirs)
+    assert 0 < max(diffs[k] for k in angles) < 2.5 * angle_off, diffs
+    assert 0 < max(diffs[k] for k in torques) < 2.5 * torque_off, diffs
+    references = [k for k in diffs if k.startswith(("ref.", "sup.q_ref", "sup.dq_ref"))]
+    assert references and max(diffs[k] for k in references) < 1e-9, diffs
+
+
+def test_the_container_steps_and_units(tmp_path):
+    """Without a step_size the toolbox takes the largest default step of its FMUs (all of ours can
+    vary their step): 1 ms, the drive's 0.2 ms loops stepped five times too long. Its variables carry
+    no unit where ours do, and its default experiment is its own (stop 1 s), not the system's."""
+    system = load("pendulum")
+    md = read_model_description(str(build_container(system, tmp_path, step_size=None)))
+    assert float(md.defaultExperiment.stepSize) == 1e-3
+    assert float(md.defaultExperiment.stopTime) == 1.0
+    assert not md.unitDefinitions
+    ours = {v.name: v for v in read_model_description(str(system.instances["drive"].fmu.path)).modelVariables}
+    theirs = {v.name: v for v in md.modelVariables}
+    assert ours["tau"].unit == "N.m" and theirs[exposed("drive", "tau")].unit is None
+
+
+def test_the_container_links_any_units(tmp_path):
+    """A link from an angle (rad) to a torque input (N.m) builds without a word from the toolbox;
+    the master refuses the same connection before anything runs."""
+    system_file = tmp_path / "pendulum.toml"
+    text = (load("pendulum").path).read_text()
+    system_file.write_text(text + '\n[[connection]]\nfrom = "pendulum.q"\nto = "drive.tau_ff"\n')
+    with pytest.raises(SystemFileError, match=r"(?s)tau_ff.*unit|unit.*tau_ff"):
+        load_named_system(str(system_file))
+    system = load("pendulum")
+    folder = tmp_path / "container"
+    folder.mkdir()
+    system.connections.append(
+        replace(system.connections[-1], src="pendulum", src_var="q", dst="drive", dst_var="tau_ff")
+    )
+    md = read_model_description(str(build_container(system, folder)))
+    assert md.coSimulation is not None
