@@ -24,6 +24,10 @@ recorded variables exposed as outputs. What the container does, read from its ru
   UnitDefinitions, every exposed Real is a bare <Real/>), and a link passes the value as it is
   whatever the units of its ends, where the master checks and converts them (cosim/model/units.py).
 
+- FMI 3.0: an FMI 3.0 container (``fmi_version=3``) and our FMI 3.0 FMUs embedded in an FMI 2.0
+  one run the pendulum like the FMI 2.0 ones; FMI 3.0 arrays (the supervisor's and the arm's
+  q_ref, q, tau) it does not resolve into elements, so draw_m in FMI 3.0 does not build.
+
 With those schedules matched, the container reproduces the master bitwise (both compute time as
 start + n * step and hand every FMU the same step, the same inputs in the same order). Against the
 systems as they are (supervisor / reference at 1 ms) the container cannot run the same schedule;
@@ -40,10 +44,12 @@ import numpy as np
 import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmu_manipulation_toolbox.assembly import Assembly
+from fmu_manipulation_toolbox.container.errors import FMUContainerError
 
 from cosim.api import run_system
 from cosim.model.schedule import schedule_for
-from cosim.model.system import SystemFileError, load_named_system
+from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_named_system
+from helpers.systems import with_fmi3_fmus
 
 pytestmark = pytest.mark.external
 
@@ -107,14 +113,15 @@ def description(system, order: list[str], sequential: bool, step_size: float | N
     return desc
 
 
-def build_container(system, folder, order=None, sequential=True, step_size="base"):
-    """The container FMU of ``system`` built in ``folder`` (by default: the master's order, at its base tick)."""
+def build_container(system, folder, order=None, sequential=True, step_size="base", fmi_version=2):
+    """The FMI ``fmi_version`` container FMU of ``system`` built in ``folder`` (by default: the master's
+    order, at its base tick)."""
     for inst in system.instances.values():
         shutil.copy(inst.fmu.path, folder / inst.fmu.path.name)
     step = system.base_tick if step_size == "base" else step_size
     desc = description(system, order or container_order(system), sequential, step)
     (folder / "container.json").write_text(json.dumps(desc, indent=1))
-    Assembly("container.json", fmu_directory=folder).make_fmu()
+    Assembly("container.json", fmu_directory=folder).make_fmu(fmi_version=fmi_version)
     return folder / desc["name"]
 
 
@@ -167,6 +174,31 @@ def test_the_container_order_is_the_schedule(tmp_path):
     diffs = largest_differences(ours, theirs)
     assert diffs["ref.y"] == 0.0
     assert diffs["pendulum.q"] > 1e-4 and diffs["drive.tau"] > 1e-4, diffs
+
+
+def test_an_fmi3_container_is_the_master_bitwise(tmp_path):
+    system = load("pendulum", steps={"*": 2e-4})
+    fmu = build_container(system, tmp_path, fmi_version=3)
+    assert read_model_description(str(fmu)).fmiVersion == "3.0"
+    diffs = largest_differences(run_system(system, report=False).table, run_container(system, fmu))
+    assert diffs == {k: 0.0 for k in diffs}, diffs
+
+
+def test_our_fmi3_fmus_in_the_container_are_the_master_bitwise(tmp_path):
+    system = load(str(with_fmi3_fmus(SYSTEMS_DIR / "pendulum.toml", tmp_path / "system")), steps={"*": 2e-4})
+    assert {inst.fmu.md.fmiVersion for inst in system.instances.values()} == {"3.0"}
+    diffs = largest_differences(
+        run_system(system, report=False).table, run_container(system, build_container(system, tmp_path))
+    )
+    assert diffs == {k: 0.0 for k in diffs}, diffs
+
+
+def test_the_container_refuses_fmi3_arrays(tmp_path):
+    """The FMI 3.0 supervisor and arm have arrays (q_ref, q, tau), which the container does not
+    resolve into elements (its docs: "Arrays are not supported"): draw_m in FMI 3.0 does not build."""
+    system = load(str(with_fmi3_fmus(SYSTEMS_DIR / "draw_m.toml", tmp_path / "system")), steps={"*": 2e-4})
+    with pytest.raises(FMUContainerError, match=r"q_ref\[1\]"):
+        build_container(system, tmp_path)
 
 
 # name, its angles [rad] and torques [N.m], and the largest difference of each measured (x 2.5)
