@@ -256,3 +256,19 @@ def test_the_container_links_any_units(tmp_path):
     )
     md = read_model_description(str(build_container(system, folder)))
     assert md.coSimulation is not None
+
+
+def test_a_communication_step_off_its_grid_is_answered_from_the_last_whole_step(tmp_path):
+    """An importer stepping the 0.2 ms container by 0.3 ms: the container runs the whole internal
+    steps that end by the requested time (one, then two, ...), warns, and answers with the values
+    there, up to one step old, while its own time stays start + n * step: no drift, the same
+    trajectory as the master's at 0.2 ms, bitwise."""
+    system = load("pendulum", steps={"*": 2e-4}, stop_time=0.6, record_interval=2e-4)
+    ours = run_system(system, report=False).table
+    fmu = build_container(system, tmp_path)
+    names = [exposed("ref", "y"), exposed("pendulum", "q")]
+    theirs = simulate_fmu(str(fmu), stop_time=0.6, output_interval=3e-4, output=names)
+    whole_steps = np.floor(theirs["time"] / 2e-4 + 1e-6).astype(int)  # the steps that end by each time
+    assert len(theirs) == 2001 and np.ptp(ours["ref.y"][whole_steps]) > 5e-3  # the swing began (rad)
+    np.testing.assert_array_equal(theirs[names[0]], ours["ref.y"][whole_steps])
+    np.testing.assert_array_equal(theirs[names[1]], ours["pendulum.q"][whole_steps])
