@@ -11,6 +11,8 @@ import math
 import re
 from pathlib import Path
 
+import pytest
+
 from . import fmu_path
 
 
@@ -110,3 +112,17 @@ def draw_m_with_crash(folder: Path) -> Path:
     path = Path(folder) / "draw_m_crash.toml"
     path.write_text(text)
     return path
+
+
+def load_or_skip(name: str, **overrides):
+    """The system ``name`` (cosim/mrobot/systems/<name>.toml, or a path) loaded with ``overrides``;
+    skipped, saying which, when one of its FMUs is not built."""
+    from cosim.model.system import SystemFileError, load_named_system
+
+    try:
+        return load_named_system(name, overrides or None)
+    except SystemFileError as exc:
+        missing = [p for p in exc.problems if "not found" in p]
+        if missing:  # an FMU another part of the project has not delivered yet: say so, do not hide it
+            pytest.skip(f"{name}: {missing[0]}")
+        raise

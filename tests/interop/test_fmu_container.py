@@ -23,7 +23,6 @@ recorded variables exposed as outputs. What the container does, read from its ru
 - Units: none. The container's variables carry no unit (its modelDescription has no
   UnitDefinitions, every exposed Real is a bare <Real/>), and a link passes the value as it is
   whatever the units of its ends, where the master checks and converts them (cosim/model/units.py).
-
 - FMI 3.0: an FMI 3.0 container (``fmi_version=3``) and our FMI 3.0 FMUs embedded in an FMI 2.0
   one run the pendulum like the FMI 2.0 ones; FMI 3.0 arrays (the supervisor's and the arm's
   q_ref, q, tau) it does not resolve into elements, so draw_m in FMI 3.0 does not build.
@@ -49,19 +48,9 @@ from fmu_manipulation_toolbox.container.errors import FMUContainerError
 from cosim.api import run_system
 from cosim.model.schedule import schedule_for
 from cosim.model.system import SYSTEMS_DIR, SystemFileError, load_named_system
-from helpers.systems import with_fmi3_fmus
+from helpers.systems import load_or_skip, with_fmi3_fmus
 
 pytestmark = pytest.mark.external
-
-
-def load(name: str, **overrides):
-    try:
-        return load_named_system(name, overrides or None)
-    except SystemFileError as exc:
-        missing = [p for p in exc.problems if "not found" in p]
-        if missing:  # an FMU another part of the project has not delivered yet: say so, do not hide it
-            pytest.skip(f"{name}: {missing[0]}")
-        raise
 
 
 def exposed(inst: str, var: str) -> str:
@@ -145,7 +134,7 @@ def largest_differences(ours: dict, theirs: dict) -> dict[str, float]:
 
 @pytest.mark.parametrize(("name", "moving"), [("pendulum", "drive.tau"), ("draw_m", "arm.tau[1]")])
 def test_sequential_container_is_the_gauss_seidel_master_bitwise(name, moving, tmp_path):
-    system = load(name, steps={"*": load(name).base_tick})
+    system = load_or_skip(name, steps={"*": load_or_skip(name).base_tick})
     assert system.algorithm == "gauss-seidel"
     ours = run_system(system, report=False).table
     theirs = run_container(system, build_container(system, tmp_path))
@@ -156,7 +145,7 @@ def test_sequential_container_is_the_gauss_seidel_master_bitwise(name, moving, t
 
 
 def test_parallel_container_is_the_jacobi_master_bitwise(tmp_path):
-    system = load("pendulum", steps={"*": 2e-4}, algorithm="jacobi")
+    system = load_or_skip("pendulum", steps={"*": 2e-4}, algorithm="jacobi")
     ours = run_system(system, report=False).table
     theirs = run_container(system, build_container(system, tmp_path, sequential=False))
     diffs = largest_differences(ours, theirs)
@@ -168,7 +157,7 @@ def test_the_container_order_is_the_schedule(tmp_path):
     reference first, so the drive reads the reference one 0.2 ms step ahead of its own time: not the
     master's schedule (measured: pendulum.q 4.5e-4 rad, drive.tau 1.0e-3 N.m off). So the bitwise
     test above tells the two orders apart."""
-    system = load("pendulum", steps={"*": 2e-4})
+    system = load_or_skip("pendulum", steps={"*": 2e-4})
     ours = run_system(system, report=False).table
     theirs = run_container(system, build_container(system, tmp_path, order=["ref", "drive", "pendulum"]))
     diffs = largest_differences(ours, theirs)
@@ -177,7 +166,7 @@ def test_the_container_order_is_the_schedule(tmp_path):
 
 
 def test_an_fmi3_container_is_the_master_bitwise(tmp_path):
-    system = load("pendulum", steps={"*": 2e-4})
+    system = load_or_skip("pendulum", steps={"*": 2e-4})
     fmu = build_container(system, tmp_path, fmi_version=3)
     assert read_model_description(str(fmu)).fmiVersion == "3.0"
     diffs = largest_differences(run_system(system, report=False).table, run_container(system, fmu))
@@ -185,7 +174,7 @@ def test_an_fmi3_container_is_the_master_bitwise(tmp_path):
 
 
 def test_our_fmi3_fmus_in_the_container_are_the_master_bitwise(tmp_path):
-    system = load(str(with_fmi3_fmus(SYSTEMS_DIR / "pendulum.toml", tmp_path / "system")), steps={"*": 2e-4})
+    system = load_or_skip(str(with_fmi3_fmus(SYSTEMS_DIR / "pendulum.toml", tmp_path / "system")), steps={"*": 2e-4})
     assert {inst.fmu.md.fmiVersion for inst in system.instances.values()} == {"3.0"}
     diffs = largest_differences(
         run_system(system, report=False).table, run_container(system, build_container(system, tmp_path))
@@ -196,7 +185,7 @@ def test_our_fmi3_fmus_in_the_container_are_the_master_bitwise(tmp_path):
 def test_the_container_refuses_fmi3_arrays(tmp_path):
     """The FMI 3.0 supervisor and arm have arrays (q_ref, q, tau), which the container does not
     resolve into elements (its docs: "Arrays are not supported"): draw_m in FMI 3.0 does not build."""
-    system = load(str(with_fmi3_fmus(SYSTEMS_DIR / "draw_m.toml", tmp_path / "system")), steps={"*": 2e-4})
+    system = load_or_skip(str(with_fmi3_fmus(SYSTEMS_DIR / "draw_m.toml", tmp_path / "system")), steps={"*": 2e-4})
     with pytest.raises(FMUContainerError, match=r"q_ref\[1\]"):
         build_container(system, tmp_path)
 
@@ -216,7 +205,7 @@ def test_the_systems_as_they_are_run_close_but_not_equal(name, angles, torques, 
     over 1 ms (and, for the supervisor, its inverse kinematics iterated from other warm starts:
     q_ref 3.9e-10 rad apart). The references themselves, sampled at 1 ms, their own times, agree but
     for the last bits of the time they reach in 0.2 ms steps instead of 1 ms ones (< 1e-9 rad)."""
-    system = load(name)
+    system = load_or_skip(name)
     ours = run_system(system, report=False).table
     theirs = run_container(system, build_container(system, tmp_path))
     diffs = largest_differences(ours, theirs)
@@ -230,7 +219,7 @@ def test_the_container_steps_and_units(tmp_path):
     """Without a step_size the toolbox takes the largest default step of its FMUs (all of ours can
     vary their step): 1 ms, the drive's 0.2 ms loops stepped five times too long. Its variables carry
     no unit where ours do, and its default experiment is its own (stop 1 s), not the system's."""
-    system = load("pendulum")
+    system = load_or_skip("pendulum")
     md = read_model_description(str(build_container(system, tmp_path, step_size=None)))
     assert float(md.defaultExperiment.stepSize) == 1e-3
     assert float(md.defaultExperiment.stopTime) == 1.0
@@ -244,11 +233,11 @@ def test_the_container_links_any_units(tmp_path):
     """A link from an angle (rad) to a torque input (N.m) builds without a word from the toolbox;
     the master refuses the same connection before anything runs."""
     system_file = tmp_path / "pendulum.toml"
-    text = (load("pendulum").path).read_text()
+    text = (load_or_skip("pendulum").path).read_text()
     system_file.write_text(text + '\n[[connection]]\nfrom = "pendulum.q"\nto = "drive.tau_ff"\n')
     with pytest.raises(SystemFileError, match=r"(?s)tau_ff.*unit|unit.*tau_ff"):
         load_named_system(str(system_file))
-    system = load("pendulum")
+    system = load_or_skip("pendulum")
     folder = tmp_path / "container"
     folder.mkdir()
     system.connections.append(
@@ -263,7 +252,7 @@ def test_a_communication_step_off_its_grid_is_answered_from_the_last_whole_step(
     steps that end by the requested time (one, then two, ...), warns, and answers with the values
     there, up to one step old, while its own time stays start + n * step: no drift, the same
     trajectory as the master's at 0.2 ms, bitwise."""
-    system = load("pendulum", steps={"*": 2e-4}, stop_time=0.6, record_interval=2e-4)
+    system = load_or_skip("pendulum", steps={"*": 2e-4}, stop_time=0.6, record_interval=2e-4)
     ours = run_system(system, report=False).table
     fmu = build_container(system, tmp_path)
     names = [exposed("ref", "y"), exposed("pendulum", "q")]

@@ -25,22 +25,13 @@ from lxml import etree
 from analysis.interop import libcosim_runner as lc
 from cosim.api import run_system
 from cosim.interop import ssp
-from cosim.model.system import SystemFileError, load_named_system, load_system
+from cosim.model.system import SystemFileError, load_system
 from helpers import ROOT
+from helpers.systems import load_or_skip
 
 SYSTEMS = sorted(p.stem for p in (ROOT / "cosim" / "mrobot" / "systems").glob("*.toml"))
 COMPARED = ["pendulum", "draw_m"]  # the systems libcosim must reproduce
 TOL = 1e-9
-
-
-def load(name: str, **overrides):
-    try:
-        return load_named_system(name, overrides or None)
-    except SystemFileError as exc:
-        missing = [p for p in exc.problems if "not found" in p]
-        if missing:  # an FMU another part of the project has not delivered yet: say so, do not hide it
-            pytest.skip(f"{name}: {missing[0]}")
-        raise
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +41,7 @@ def exported(tmp_path_factory):
 
     def get(name: str):
         if name not in cache:
-            system = load(name, algorithm="jacobi", extrapolation="zoh")
+            system = load_or_skip(name, algorithm="jacobi", extrapolation="zoh")
             cache[name] = (system, ssp.export_ssp(system, tmp_path_factory.mktemp("ssp") / f"{name}.ssp"))
         return cache[name]
 
@@ -151,8 +142,8 @@ def test_libcosim_runs_the_exported_ssp_like_the_master(name, exported):
 def test_libcosim_fmu_by_fmu_through_its_api_matches_the_master(name):
     """No SSP: the FMUs are added and connected one by one with libcosimpy's API. Its C API has no
     per-instance step size, so both masters run every instance at the base tick here."""
-    tick = load(name).base_tick
-    system = load(name, algorithm="jacobi", extrapolation="zoh", steps={"*": tick})
+    tick = load_or_skip(name).base_tick
+    system = load_or_skip(name, algorithm="jacobi", extrapolation="zoh", steps={"*": tick})
     ours = run_system(system)
     diffs = lc.differences(system, ours.table, lc.run_system_fmus(system))
     worst = max(diffs, key=diffs.get)
@@ -164,7 +155,7 @@ def test_chaotic_free_fall_agrees_until_ulps_grow_and_its_energy_always(tmp_path
     """The free-falling arm (energy) is chaotic: the last-bit differences in libcosim's step sizes
     grow (measured 1e-12 at 2 s, 1e-6 at 10 s), so only its first 2 s are compared to 1e-9, while
     the total energy, an invariant of the motion, agrees to 1e-9 over the whole 10 s."""
-    system = load("energy", algorithm="jacobi")
+    system = load_or_skip("energy", algorithm="jacobi")
     ours = run_system(system)
     path = ssp.export_ssp(system, tmp_path / "energy.ssp")
     theirs = lc.run_system_ssp(system, path)
@@ -218,7 +209,7 @@ variables = ["fast.x", "slow.x", "fast.n_steps", "slow.n_steps", "slow.h_last", 
 def test_initial_states_set_in_the_ssp_reach_the_fmu(tmp_path):
     """Initial states are parameters, so an SSP sets them: the arm starts where the SSP says."""
     q0 = [0.25, 1.1, -0.7]
-    system = load("energy", stop_time=0.01, parameters={"arm": {"q0": q0, "dq0": [0.0, 0.0, 0.0]}})
+    system = load_or_skip("energy", stop_time=0.01, parameters={"arm": {"q0": q0, "dq0": [0.0, 0.0, 0.0]}})
     path = ssp.export_ssp(system, tmp_path / "energy.ssp")
     theirs = lc.run_system_ssp(system, path)
     assert [theirs["arm"][f"q[{k}]"][0] for k in (1, 2, 3)] == q0
