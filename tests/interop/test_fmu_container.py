@@ -202,9 +202,9 @@ def test_the_systems_as_they_are_run_close_but_not_equal(name, angles, torques, 
     """The systems as their files have them step the reference (TestSignal, the supervisor) at 1 ms,
     which the master passes on held for five 0.2 ms steps; the container steps it at 0.2 ms, so the
     drives see a reference that moves every 0.2 ms: the difference is the hold of a smooth reference
-    over 1 ms (and, for the supervisor, its inverse kinematics iterated from other warm starts:
-    q_ref 3.9e-10 rad apart). The references themselves, sampled at 1 ms, their own times, agree but
-    for the last bits of the time they reach in 0.2 ms steps instead of 1 ms ones (< 1e-9 rad)."""
+    over 1 ms. The references themselves, sampled at 1 ms, their own times, agree but for the last
+    bits of the time they reach in 0.2 ms steps instead of 1 ms ones (TestSignal: 3.1e-15 rad) and,
+    for the supervisor, its inverse kinematics iterated from other warm starts (q_ref 3.9e-10 rad)."""
     system = load_or_skip(name)
     ours = run_system(system, report=False).table
     theirs = run_container(system, build_container(system, tmp_path))
@@ -218,13 +218,16 @@ def test_the_systems_as_they_are_run_close_but_not_equal(name, angles, torques, 
 def test_the_container_steps_and_units(tmp_path):
     """Without a step_size the toolbox takes the largest default step of its FMUs (all of ours can
     vary their step): 1 ms, the drive's 0.2 ms loops stepped five times too long. Its variables carry
-    no unit where ours do, and its default experiment is its own (stop 1 s), not the system's."""
+    no unit where ours do. Its default experiment stops where its first FMU's does (the drive's 1 s),
+    not at the system's 4 s: its JSON description has no stop time."""
     system = load_or_skip("pendulum")
     md = read_model_description(str(build_container(system, tmp_path, step_size=None)))
     assert float(md.defaultExperiment.stepSize) == 1e-3
-    assert float(md.defaultExperiment.stopTime) == 1.0
+    drive = read_model_description(str(system.instances["drive"].fmu.path))
+    assert container_order(system)[0] == "drive" and system.stop_ticks * system.base_tick == 4.0
+    assert float(md.defaultExperiment.stopTime) == float(drive.defaultExperiment.stopTime) == 1.0
     assert not md.unitDefinitions
-    ours = {v.name: v for v in read_model_description(str(system.instances["drive"].fmu.path)).modelVariables}
+    ours = {v.name: v for v in drive.modelVariables}
     theirs = {v.name: v for v in md.modelVariables}
     assert ours["tau"].unit == "N.m" and theirs[exposed("drive", "tau")].unit is None
 
