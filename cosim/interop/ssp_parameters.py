@@ -1,6 +1,6 @@
 """Parameter values of an SSP package (ssp_read.py reads the rest): ssv:ParameterSet inline and
-in .ssv files, a binding's prefix, ssm:ParameterMapping inline and in .ssm files (plain or with
-ssc:LinearTransformation), values on the system and on components, and a Real given in another
+in .ssv files (with their own ssv:Units), a binding's prefix, ssm:ParameterMapping inline and in
+.ssm files (plain or with ssc:LinearTransformation), values on the system and on components, and a Real given in another
 unit than its connector converted into the connector's unit."""
 
 from __future__ import annotations
@@ -49,6 +49,7 @@ def _xml_file(r: Reading, ssd: str, where: str, file: str):
 
 
 def _parameter_set(r: Reading, file: str, pset) -> list[tuple[str, object]]:
+    _set_units(r, file, pset)
     out = []
     for param in grandchildren(pset, "Parameters", "Parameter"):
         name = param.get("name")
@@ -60,6 +61,20 @@ def _parameter_set(r: Reading, file: str, pset) -> list[tuple[str, object]]:
         if value is not None:
             out.append((name, value))
     return out
+
+
+def _set_units(r: Reading, file: str, pset) -> None:
+    """A parameter set's own ssv:Units (SSP 1.0 section 6: the units its values use, as
+    pyssp-standard writes them) join the SSD's; one name defined twice differently is refused."""
+    for el in grandchildren(pset, "Units", "Unit"):
+        unit = ssp_units.read_unit(el)
+        known = r.units.setdefault(unit["name"], unit)
+        if {k: v for k, v in known.items() if k != "empty"} != {k: v for k, v in unit.items() if k != "empty"}:
+            r.problem(
+                file,
+                f"ssv:Units ssc:Unit {unit['name']!r}",
+                f"defined as {ssp_units.describe(unit)} here but {ssp_units.describe(known)} in the SSD",
+            )
 
 
 def _value(r: Reading, file: str, name: str, typed):
@@ -119,8 +134,11 @@ def _mapped(r: Reading, ssd: str, where: str, mapping, values) -> list[tuple[str
                 and isinstance(value, tuple)
                 and not isinstance(value[0], list)
             ):
-                factor = float(transform.get("factor", 1.0))
-                offset = float(transform.get("offset", 0.0))
+                here = f"ssm:MappingEntry {source!r} -> {target!r} ssc:LinearTransformation"
+                factor = r.number(file, here, transform, "factor", 1.0)
+                offset = r.number(file, here, transform, "offset", 0.0)
+                if factor is None or offset is None:
+                    break
                 value = (factor * value[0] + offset, value[1])
             elif local(transform) != "Annotations":
                 r.problem(

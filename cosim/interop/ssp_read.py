@@ -414,7 +414,10 @@ def _transformation(r: Reading, ssd: str, where: str, conn, start, end, units: d
     factor, offset, linear = 1.0, 0.0, False
     for part in children(conn):
         if local(part) == "LinearTransformation":
-            factor, offset = float(part.get("factor", 1.0)), float(part.get("offset", 0.0))
+            factor = r.number(ssd, f"{where} ssc:LinearTransformation", part, "factor", 1.0)
+            offset = r.number(ssd, f"{where} ssc:LinearTransformation", part, "offset", 0.0)
+            if factor is None or offset is None:
+                return None
             linear = True
         elif local(part) not in PRESENTATION | {"Annotations"}:
             r.problem(ssd, f"{where} ssc:{local(part)}", "this transformation is not supported")

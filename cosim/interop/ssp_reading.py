@@ -59,6 +59,18 @@ class Reading:
     def problem(self, file: str, element: str, why: str) -> None:
         self.problems.append(f"{Path(self.package.origin).name}:{file}: {element}: {why}")
 
+    def number(self, file: str, where: str, el, attr: str, default: float) -> float | None:
+        """The float attribute ``attr`` of ``el`` (``default`` when absent), or None after a
+        problem naming it when it is no number (pyssp-standard 0.9.1 writes offset="None")."""
+        text = el.get(attr)
+        if text is None:
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            self.problem(file, f"{where} {attr}", f"{text!r} is not a number")
+            return None
+
     def note(self, text: str) -> None:
         if text not in self.notes:
             self.notes.append(text)
