@@ -470,3 +470,47 @@ def test_a_connections_linear_transformation_is_the_masters_conversion(tmp_path)
     # rests at 0.5 q + 0.25 rad (to the drive's tracking error, ~1e-6 rad at rest)
     ours, theirs = runs["native"]["pendulum.q"][-1], run_system(plain)["pendulum.q"][-1]
     assert theirs > 1.0 and abs(ours - (0.5 * theirs + 0.25)) < 1e-4
+
+
+def _root_ssv_in(unit: str, value: float, definition: str) -> str:
+    """ROOT_SSV with the system's amplitude given in ``unit``, defined in the set's own ssv:Units."""
+    return ROOT_SSV.replace(f'value="{AMPLITUDE_DEG!r}" unit="deg"', f'value="{value!r}" unit="{unit}"').replace(
+        "</ssv:Parameters>", f"</ssv:Parameters><ssv:Units>{definition}</ssv:Units>"
+    )
+
+
+def test_a_unit_defined_in_the_ssv_itself_converts_its_values(tmp_path):
+    """SSP 1.0 lets a parameter set carry its own ssv:Units (pyssp-standard writes them there,
+    tests/interop/test_ssp_foreign.py): a value in turns, defined only in the .ssv, reaches
+    ref.amplitude in radians."""
+    turn = f'<ssc:Unit name="turn"><ssc:BaseUnit rad="1" factor="{2 * math.pi!r}"/></ssc:Unit>'
+    path = write_package(
+        tmp_path / "turns.ssp", oms_style_ssd(), {"resources/root.ssv": _root_ssv_in("turn", 0.1875, turn)}
+    )
+    imported = load_ssp(path, unpack_dir=tmp_path / "unpacked")
+    assert imported.instances["ref"].parameters["amplitude"] == 0.1875 * (2 * math.pi)
+
+
+def _refused_by_name(tmp_path, path, *words) -> None:
+    """Loading ``path`` is refused naming the package and ``words`` (a well-formed package with a
+    bad value: its FMUs may be unpacked before the refusal, unlike _refused's dangerous ones)."""
+    with pytest.raises(SystemFileError) as err:
+        load_ssp(path, unpack_dir=tmp_path / "unpacked")
+    assert path.name in str(err.value) and all(word in str(err.value) for word in words), str(err.value)
+
+
+def test_an_ssv_unit_defined_otherwise_than_in_the_ssd_is_refused(tmp_path):
+    wrong = '<ssc:Unit name="deg"><ssc:BaseUnit rad="1" factor="1.0"/></ssc:Unit>'
+    path = write_package(
+        tmp_path / "two_degs.ssp", oms_style_ssd(), {"resources/root.ssv": _root_ssv_in("deg", AMPLITUDE_DEG, wrong)}
+    )
+    _refused_by_name(tmp_path, path, "resources/root.ssv", "ssc:Unit 'deg'", "in the SSD")
+
+
+def test_a_transformation_factor_that_is_no_number_is_refused_by_name(tmp_path):
+    ssd = oms_style_ssd().replace(
+        '<ssd:Connection startElement="ref" startConnector="y" endElement="drive" endConnector="q_ref"/>',
+        '<ssd:Connection startElement="ref" startConnector="y" endElement="drive" endConnector="q_ref">'
+        '<ssc:LinearTransformation factor="half"/></ssd:Connection>',
+    )
+    _refused_by_name(tmp_path, write_package(tmp_path / "half.ssp", ssd), "ref.y -> drive.q_ref", "factor", "'half'")
