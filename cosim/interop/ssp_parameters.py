@@ -64,16 +64,19 @@ def _parameter_set(r: Reading, file: str, pset) -> list[tuple[str, object]]:
 
 
 def _set_units(r: Reading, file: str, pset) -> None:
-    """A parameter set's own ssv:Units (SSP 1.0 section 6: the units its values use, as
-    pyssp-standard writes them) join the SSD's; one name defined twice differently is refused."""
+    """A parameter set's own ssv:Units (the units its values use, where pyssp-standard writes
+    them) join the SSD's; one name defined twice differently is refused (an empty BaseUnit, as
+    OMSimulator writes, says nothing to differ from)."""
     for el in grandchildren(pset, "Units", "Unit"):
-        unit = ssp_units.read_unit(el)
+        if (unit := r.unit(file, el)) is None:
+            continue
         known = r.units.setdefault(unit["name"], unit)
-        if {k: v for k, v in known.items() if k != "empty"} != {k: v for k, v in unit.items() if k != "empty"}:
+        if not (known["empty"] or unit["empty"]) and known != unit:
             r.problem(
                 file,
                 f"ssv:Units ssc:Unit {unit['name']!r}",
-                f"defined as {ssp_units.describe(unit)} here but {ssp_units.describe(known)} in the SSD",
+                f"defined as {ssp_units.describe(unit)} here but as {ssp_units.describe(known)} "
+                "elsewhere in the package (the SSD or another .ssv)",
             )
 
 

@@ -92,7 +92,8 @@ def _description(r: Reading, overrides: dict) -> dict | None:
         if local(el) == "Enumerations":
             r.problem(ssd, "ssd:Enumerations", "enumeration definitions in the SSD are not supported")
     for unit in grandchildren(root, "Units", "Unit"):
-        r.units[unit.get("name")] = ssp_units.read_unit(unit)
+        if (definition := r.unit(ssd, unit)) is not None:
+            r.units[unit.get("name")] = definition
     system = child(root, "System")
     if system is None:
         r.problem(ssd, "ssd:SystemStructureDescription", "has no ssd:System")

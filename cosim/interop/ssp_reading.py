@@ -7,6 +7,7 @@ import atexit
 import tempfile
 from pathlib import Path
 
+from . import ssp_units
 from .ssp_archive import SspPackage, remove_tree
 
 FMU_TYPE = "application/x-fmu-sharedlibrary"
@@ -69,6 +70,14 @@ class Reading:
             return float(text)
         except ValueError:
             self.problem(file, f"{where} {attr}", f"{text!r} is not a number")
+            return None
+
+    def unit(self, file: str, el) -> dict | None:
+        """An ssc:Unit element's definition (ssp_units.read_unit), or None after a problem."""
+        try:
+            return ssp_units.read_unit(el)
+        except ValueError as exc:
+            self.problem(file, f"ssc:Unit {el.get('name')!r}", str(exc))
             return None
 
     def note(self, text: str) -> None:

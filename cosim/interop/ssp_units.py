@@ -10,17 +10,29 @@ BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 def read_unit(el) -> dict:
     """{"name", "exponents", "factor", "offset", "empty"} of an ssc:Unit element; "empty" when its
-    BaseUnit gives no attribute at all (OMSimulator 3.0 writes ``<ssc:BaseUnit/>`` for m)."""
+    BaseUnit gives no attribute at all (OMSimulator 3.0 writes ``<ssc:BaseUnit/>`` for m).
+    ValueError naming the attribute when an exponent is no integer or factor/offset no number."""
     base = next((c for c in el if _local(c) == "BaseUnit"), None)
     attrs = dict(base.attrib) if base is not None else {}
-    exponents = {k: int(attrs[k]) for k in BASE_UNITS if k in attrs and int(attrs[k])}
+    exponents = {k: e for k in BASE_UNITS if k in attrs and (e := _attribute(attrs, k, int))}
     return {
         "name": el.get("name"),
         "exponents": exponents,
-        "factor": float(attrs.get("factor", 1.0)),
-        "offset": float(attrs.get("offset", 0.0)),
+        "factor": _attribute(attrs, "factor", float, 1.0),
+        "offset": _attribute(attrs, "offset", float, 0.0),
         "empty": not attrs,
     }
+
+
+def _attribute(attrs: dict, name: str, kind, default=None):
+    text = attrs.get(name)
+    if text is None:
+        return default
+    try:
+        return kind(text)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise ValueError(f"ssc:BaseUnit {name}={text!r} is not {what}") from None
 
 
 def from_model_description(unit) -> dict:

@@ -504,7 +504,7 @@ def test_an_ssv_unit_defined_otherwise_than_in_the_ssd_is_refused(tmp_path):
     path = write_package(
         tmp_path / "two_degs.ssp", oms_style_ssd(), {"resources/root.ssv": _root_ssv_in("deg", AMPLITUDE_DEG, wrong)}
     )
-    _refused_by_name(tmp_path, path, "resources/root.ssv", "ssc:Unit 'deg'", "in the SSD")
+    _refused_by_name(tmp_path, path, "resources/root.ssv", "ssc:Unit 'deg'", "elsewhere")
 
 
 def test_a_transformation_factor_that_is_no_number_is_refused_by_name(tmp_path):
@@ -514,3 +514,16 @@ def test_a_transformation_factor_that_is_no_number_is_refused_by_name(tmp_path):
         '<ssc:LinearTransformation factor="half"/></ssd:Connection>',
     )
     _refused_by_name(tmp_path, write_package(tmp_path / "half.ssp", ssd), "ref.y -> drive.q_ref", "factor", "'half'")
+
+
+@pytest.mark.parametrize(
+    ("attribute", "why"), [('rad="one"', "rad='one' is not an integer"), ('factor="x"', "factor='x'")]
+)
+def test_a_base_unit_that_is_no_number_is_refused_by_name(tmp_path, attribute, why):
+    bad = f'<ssc:Unit name="turn"><ssc:BaseUnit {attribute}/></ssc:Unit>'
+    path = write_package(tmp_path / "bad_unit.ssp", oms_style_ssd(units=bad))
+    _refused_by_name(tmp_path, path, "SystemStructure.ssd", "ssc:Unit 'turn'", why)
+    in_ssv = write_package(
+        tmp_path / "bad_ssv_unit.ssp", oms_style_ssd(), {"resources/root.ssv": _root_ssv_in("deg", AMPLITUDE_DEG, bad)}
+    )
+    _refused_by_name(tmp_path, in_ssv, "resources/root.ssv", "ssc:Unit 'turn'", why)
