@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 
 from cosim.api import run_system
+from cosim.interop import ssp
 from cosim.interop.ssp_read import load_ssp
 from cosim.model.system import SystemFileError, load_named_system
 from cosim.results.stream import read_signals
@@ -174,7 +175,10 @@ def build_package(path: Path, *, experiment: bool = True, offset: str | float = 
 
 def test_the_library_wrote_the_package_itself(tmp_path):
     """The files come from pyssp-standard's writers (its generationTool stamp), with the units
-    in the .ssv and a scaled mapping: what the importer is tested on below."""
+    in the .ssv and a scaled mapping: what the importer is tested on below. Without the
+    DefaultExperiment (which 0.9.1 puts before ssd:Units) the SSD is valid against the SSP 1.0
+    schema fmpy ships."""
+    assert ssp.validate(build_package(tmp_path / "valid.ssp", experiment=False)) == []
     z = zipfile.ZipFile(build_package(tmp_path / "p.ssp"))
     ssd = z.read("SystemStructure.ssd").decode()
     assert 'generationTool="pyssp_standard"' in ssd
