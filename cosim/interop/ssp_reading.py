@@ -7,6 +7,7 @@ import atexit
 import tempfile
 from pathlib import Path
 
+from . import ssp_units
 from .ssp_archive import SspPackage, remove_tree
 
 FMU_TYPE = "application/x-fmu-sharedlibrary"
@@ -58,6 +59,26 @@ class Reading:
 
     def problem(self, file: str, element: str, why: str) -> None:
         self.problems.append(f"{Path(self.package.origin).name}:{file}: {element}: {why}")
+
+    def number(self, file: str, where: str, el, attr: str, default: float) -> float | None:
+        """The float attribute ``attr`` of ``el`` (``default`` when absent), or None after a
+        problem naming it when it is no number (pyssp-standard 0.9.1 writes offset="None")."""
+        text = el.get(attr)
+        if text is None:
+            return default
+        try:
+            return float(text)
+        except ValueError:
+            self.problem(file, f"{where} {attr}", f"{text!r} is not a number")
+            return None
+
+    def unit(self, file: str, el) -> dict | None:
+        """An ssc:Unit element's definition (ssp_units.read_unit), or None after a problem."""
+        try:
+            return ssp_units.read_unit(el)
+        except ValueError as exc:
+            self.problem(file, f"ssc:Unit {el.get('name')!r}", str(exc))
+            return None
 
     def note(self, text: str) -> None:
         if text not in self.notes:
