@@ -92,7 +92,8 @@ def _description(r: Reading, overrides: dict) -> dict | None:
         if local(el) == "Enumerations":
             r.problem(ssd, "ssd:Enumerations", "enumeration definitions in the SSD are not supported")
     for unit in grandchildren(root, "Units", "Unit"):
-        r.units[unit.get("name")] = ssp_units.read_unit(unit)
+        if (definition := r.unit(ssd, unit)) is not None:
+            r.units[unit.get("name")] = definition
     system = child(root, "System")
     if system is None:
         r.problem(ssd, "ssd:SystemStructureDescription", "has no ssd:System")
@@ -414,7 +415,10 @@ def _transformation(r: Reading, ssd: str, where: str, conn, start, end, units: d
     factor, offset, linear = 1.0, 0.0, False
     for part in children(conn):
         if local(part) == "LinearTransformation":
-            factor, offset = float(part.get("factor", 1.0)), float(part.get("offset", 0.0))
+            factor = r.number(ssd, f"{where} ssc:LinearTransformation", part, "factor", 1.0)
+            offset = r.number(ssd, f"{where} ssc:LinearTransformation", part, "offset", 0.0)
+            if factor is None or offset is None:
+                return None
             linear = True
         elif local(part) not in PRESENTATION | {"Annotations"}:
             r.problem(ssd, f"{where} ssc:{local(part)}", "this transformation is not supported")
