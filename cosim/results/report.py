@@ -25,6 +25,7 @@ import base64
 import html
 import importlib.util
 import json
+import mmap
 import re
 from pathlib import Path
 
@@ -51,16 +52,23 @@ def extremes(values: np.ndarray, columns: int = COLUMNS) -> np.ndarray:
     n = len(values)
     if n <= 2 * columns:
         return np.arange(n, dtype=np.uint32)
-    per = -(-n // columns)  # rows per span, the last span shorter
-    padded = np.empty(per * columns, values.dtype)
+    return span_extremes(values, -(-n // columns))
+
+
+def span_extremes(values: np.ndarray, per: int) -> np.ndarray:
+    """``extremes`` over spans of ``per`` rows from row 0 (the last one shorter): a block of whole
+    spans gives the rows the whole array would give there, so a long run is decimated block by block."""
+    n = len(values)
+    spans = -(-n // per)
+    padded = np.empty(per * spans, values.dtype)
     padded[:n], padded[n:] = values, values[-1]
-    spans = padded.reshape(columns, per)
-    first = np.arange(columns) * per
-    lows, highs = first + np.argmin(spans, axis=1), first + np.argmax(spans, axis=1)
+    by_span = padded.reshape(spans, per)
+    first = np.arange(spans) * per
+    lows, highs = first + np.argmin(by_span, axis=1), first + np.argmax(by_span, axis=1)
     rows = np.column_stack([np.minimum(lows, highs), np.maximum(lows, highs)]).ravel()  # in time order
     rows = np.minimum(rows, n - 1)  # a span's extreme in the padding is the last row's value
     keep = np.ones(len(rows), bool)
-    keep[1:] = rows[1:] != rows[:-1]  # a span whose min and max are one row, or the padding's
+    keep[1:] = rows[1:] != rows[:-1]  # a span whose min and max are one row
     return rows[keep].astype(np.uint32)
 
 
@@ -72,43 +80,78 @@ def _plottable(dtype: np.dtype) -> bool:
     return dtype.names is None and (dtype.kind in "fiub")
 
 
-def uniform_grid(time: np.ndarray) -> tuple[float, float] | None:
-    """(t0, dt) when row k is at t0 + k dt (a streamed recording always is), else None."""
-    if len(time) < 2:
-        return (float(time[0]) if len(time) else 0.0, 0.0)
-    t0, dt = float(time[0]), float(time[1] - time[0])
-    k = np.arange(len(time))
-    return (t0, dt) if np.allclose(time, t0 + k * dt, rtol=0, atol=1e-9 * max(abs(dt), 1e-300)) else None
+BLOCK_ROWS = 1 << 16  # rows decimated at a time: a long recording is never resident whole
 
 
-def run_series(time: np.ndarray, columns: dict[str, np.ndarray]) -> dict:
+def run_series(time: np.ndarray, columns: dict[str, np.ndarray], release=None) -> dict:
     """The page's data for one run: each plottable column decimated (``extremes``), its rows as
-    indices into the run's uniform time grid (else its times), its values as float32."""
-    grid = uniform_grid(time)
+    indices into the run's uniform time grid (else its times), its values as float32. The rows are
+    taken a block of whole spans at a time; ``release(first, end)``, when given, is told after each
+    block (a mapped file's pages are dropped there, so its memory stays that of one block)."""
+    n = len(time)
+    per = -(-n // COLUMNS) if n > 2 * COLUMNS else 1
+    block = max(per, BLOCK_ROWS // per * per)
+    t0, dt = (float(time[0]) if n else 0.0), (float(time[1] - time[0]) if n > 1 else 0.0)
+    uniform, rows, values = True, {c: [] for c in columns}, {c: [] for c in columns}
+    times = {c: [] for c in columns}
+    for first in range(0, n, block):
+        end = min(n, first + block)
+        t = np.asarray(time[first:end], np.float64)
+        k = np.arange(first, end)
+        uniform = uniform and np.allclose(t, t0 + k * dt, rtol=0, atol=1e-9 * max(abs(dt), 1e-300))
+        for name, column in columns.items():
+            v = np.asarray(column[first:end], np.float64)
+            r = span_extremes(v, per) if per > 1 else np.arange(len(v), dtype=np.uint32)
+            rows[name].append(r + np.uint32(first))
+            values[name].append(v[r].astype("<f4"))
+            times[name].append(t[r])
+        if release is not None:
+            release(first, end)
     signals = {}
-    for name, values in columns.items():
-        values = np.asarray(values, dtype=np.float64)
-        rows = extremes(values)
-        signal = {"y": _b64(values[rows].astype("<f4"))}
-        if grid is None:
-            signal["x"] = _b64(time[rows].astype("<f8"))
+    for name in columns:
+        r = np.concatenate(rows[name]) if n else np.zeros(0, np.uint32)
+        signal = {"y": _b64(np.concatenate(values[name]) if n else np.zeros(0, "<f4"))}
+        if uniform or n < 2:
+            signal["i"] = _b64(r.astype("<u4"))
         else:
-            signal["i"] = _b64(rows.astype("<u4"))
+            signal["x"] = _b64(np.concatenate(times[name]).astype("<f8"))
         signals[name] = signal
-    t0, dt = grid if grid is not None else (0.0, 0.0)
-    return {"t0": t0, "dt": dt, "rows": len(time), "signals": signals}
+    if not (uniform or n < 2):
+        t0, dt = 0.0, 0.0
+    return {"t0": t0, "dt": dt, "rows": n, "signals": signals}
 
 
 def folder_columns(folder: Path) -> tuple[np.ndarray, dict[str, np.ndarray], list[str]]:
     """(time, {column: values} of the plottable columns, the columns not plotted: text) of a
-    folder's signals.npy; nothing when it has none."""
+    folder's signals.npy, mapped from the file; nothing when it has none."""
     path = Path(folder) / SIGNALS
     if not path.is_file():
         return np.zeros(0), {}, []
     rec = read_signals(path)
     names = [n for n in rec.dtype.names if n != "time"]
     kept = [n for n in names if _plottable(rec.dtype.fields[n][0])]
-    return np.asarray(rec["time"]), {n: rec[n] for n in kept}, [n for n in names if n not in kept]
+    return rec["time"], {n: rec[n] for n in kept}, [n for n in names if n not in kept]
+
+
+def page_release(array: np.ndarray):
+    """For run_series: a function that drops the pages of a mapped signals file up to a row from
+    this process's memory (they stay in the page cache), so that decimating a long recording keeps
+    one block resident, not the file; None when ``array`` is not a view of a mapping."""
+    base = array
+    while base is not None and not isinstance(base, np.memmap):
+        base = base.base
+    mm = getattr(base, "_mmap", None)
+    if mm is None or not hasattr(mm, "madvise") or not hasattr(mmap, "MADV_DONTNEED"):
+        return None
+    start = base.offset % mmap.ALLOCATIONGRANULARITY  # where row 0 is in the mapping
+    row_bytes = array.strides[0]  # a whole record's, for a column of the record array
+
+    def release(first: int, end: int) -> None:
+        length = (start + end * row_bytes) // mmap.PAGESIZE * mmap.PAGESIZE
+        if length:
+            mm.madvise(mmap.MADV_DONTNEED, 0, length)
+
+    return release
 
 
 # --------------------------------------------------------------------------------- the system
@@ -340,7 +383,7 @@ def signal_data(folder: Path | str, system=None) -> dict:
     time, columns, text_columns = folder_columns(folder)
     label = read_summary(folder).get("system") or folder.name
     return {
-        "runs": [{"label": label, **run_series(time, columns)}],
+        "runs": [{"label": label, **run_series(time, columns, page_release(time))}],
         "signals": signal_list(list(columns), system),
         "not_plotted": text_columns,
         "difference": False,
@@ -400,7 +443,11 @@ def write_overlay(folder_a: Path | str, folder_b: Path | str, path: Path | str) 
     )
     return _write(
         Path(path),
-        page(f"{folder_a.name} vs {folder_b.name}", [("signals", ""), ("summary", facts + metrics_side_by_side(*summaries))], data),
+        page(
+            f"{folder_a.name} vs {folder_b.name}",
+            [("signals", ""), ("summary", facts + metrics_side_by_side(*summaries))],
+            data,
+        ),
     )
 
 
@@ -415,6 +462,8 @@ def metrics_side_by_side(a: dict, b: dict) -> str:
     for n in names:
         ma, mb = rows_a.get(n), rows_b.get(n)
         target = next((m.target for m in (ma, mb) if m is not None and m.target is not None), None)
-        cells = [_e(number(m.value)) + (f" {_verdict_html(m)}" if m.met is not None else "") if m else "-" for m in (ma, mb)]
+        cells = [
+            _e(number(m.value)) + (f" {_verdict_html(m)}" if m.met is not None else "") if m else "-" for m in (ma, mb)
+        ]
         rows.append([_e(n), _e(f"< {number(target)}" if target is not None else ""), *cells])
     return "<h3>Metrics</h3>" + _table(["metric", "target", "A", "B"], rows)

@@ -18,7 +18,7 @@ import pytest
 from PIL import Image
 
 from cosim.results import cli as results_cli
-from cosim.results.report import COLUMNS, extremes, plotly_js
+from cosim.results.report import BLOCK_ROWS, COLUMNS, extremes, plotly_js, run_series
 from cosim.results.stream import read_signals
 from cosim.results.summary import MetricRow, metric_rows
 from helpers import runs
@@ -71,6 +71,19 @@ def test_extremes_keep_every_span_min_and_max_in_time_order():
         assert kept.max() == span.max() and kept.min() == span.min()
     assert 31_337 in rows
     assert np.array_equal(extremes(values[:900], 500), np.arange(900))  # few rows: all of them
+
+
+def test_a_long_run_decimated_block_by_block_keeps_the_whole_arrays_rows():
+    """run_series takes a long recording a block of whole spans at a time (so a mapped file is never
+    resident whole): the rows and values it keeps are those of extremes() over the whole array."""
+    rng = np.random.default_rng(11)
+    n = 3 * BLOCK_ROWS + 12_345
+    values = np.cumsum(rng.normal(size=n))
+    run = run_series(0.5 + np.arange(n) * 1e-3, {"x": values})
+    t, y = decoded_signal(run, "x")
+    rows = extremes(values)
+    assert np.array_equal(np.round((t - 0.5) / 1e-3).astype(np.int64), rows)
+    assert np.array_equal(y, values[rows].astype("<f4"))
 
 
 def test_metric_rows_pair_each_metric_with_its_target():
