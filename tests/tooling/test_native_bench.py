@@ -19,7 +19,11 @@ def test_bench_writes_every_measurement_and_verdict(tmp_path, built_fmus):
     out = tmp_path / "bench.json"
     assert (
         bench.main(
-            ["--stop-time", "0.5", "--repeat", "1", "--linearity", "0.2", "0.4", "--sweep-runs", "0", "--out", str(out)]
+            # every part at a short simulated time: this is the command's smoke test, not its timing
+            [
+                *("--stop-time", "0.5", "--repeat", "1", "--linearity", "0.2", "0.4", "--sweep-runs", "0"),
+                *("--recording-stop-time", "1", "--checkpoint-stop-time", "1", "--out", str(out)),
+            ]
         )
         == 0
     )
