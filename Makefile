@@ -60,14 +60,16 @@ lint: setup
 docs: fmus
 	$(PYTHON) -m sphinx -W --keep-going -q -b html docs $(BUILD)/docs/html
 
-# The whole suite.
+# The whole suite, on two pytest-xdist workers (10.5 min on a 2-core machine against 17.6 serially:
+# many tests wait on subprocesses, builds and files). TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
 test: lint fmus
-	$(PYTHON) -m pytest -q tests
+	$(PYTHON) -m pytest -q -n $(TEST_WORKERS) tests
 
 # The edit loop: every layer's tests without the slow ones, the other importers and platforms
 # (external) and the sanitizer builds (markers: pyproject.toml). No lint: `make lint` apart.
 test-quick: fmus
-	$(PYTHON) -m pytest -q -m "not slow and not external and not sanitizer" tests
+	$(PYTHON) -m pytest -q -n $(TEST_WORKERS) -m "not slow and not external and not sanitizer" tests
 
 clean:
 	rm -rf $(BUILD) results fmus/*.fmu
