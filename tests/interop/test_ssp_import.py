@@ -234,7 +234,11 @@ REF_SSM = f"""<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def write_package(path, ssd: str, files: dict | None = None, fmus=("TestSignal", "Motor8526Drive", "Pendulum")):
+def write_package(
+    path, ssd: str, files: dict | None = None, fmus=("TestSignal", "Motor8526Drive", "Pendulum"), edit=None
+):
+    """The package of ``ssd`` with the .ssv/.ssm files and our FMUs; ``edit(zipfile)``, when given,
+    runs before the archive is closed (its central directory is written then)."""
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr("SystemStructure.ssd", ssd)
         for name, text in {
@@ -246,6 +250,8 @@ def write_package(path, ssd: str, files: dict | None = None, fmus=("TestSignal",
             z.writestr(name, text)
         for fmu in fmus:
             z.write(FMUS / f"{fmu}.fmu", f"resources/{fmu}.fmu")
+        if edit is not None:
+            edit(z)
     return path
 
 
@@ -404,19 +410,11 @@ def test_a_zip_bomb_is_refused_before_it_is_inflated(tmp_path):
 def test_an_entry_larger_than_it_declares_is_stopped_while_inflating(tmp_path):
     """A zip whose directory understates an FMU's size (its local header tells the truth): inflating
     stops at the declared size with an error naming the entry, and no partial file is left."""
-    path = tmp_path / "in.ssp"
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
-        z.writestr("SystemStructure.ssd", oms_style_ssd())
-        for name, text in {
-            "resources/root.ssv": ROOT_SSV,
-            "resources/ref.ssv": REF_SSV,
-            "resources/ref.ssm": REF_SSM,
-        }.items():
-            z.writestr(name, text)
-        for fmu in ("TestSignal", "Motor8526Drive", "Pendulum"):
-            z.write(FMUS / f"{fmu}.fmu", f"resources/{fmu}.fmu")
-        lie = z.getinfo("resources/Pendulum.fmu")
-        lie.file_size //= 2  # what the central directory, written on close, declares
+
+    def understate(z):
+        z.getinfo("resources/Pendulum.fmu").file_size //= 2  # what the central directory declares
+
+    path = write_package(tmp_path / "in.ssp", oms_style_ssd(), edit=understate)
     unpacked = tmp_path / "work" / "unpacked"
     with pytest.raises(SystemFileError) as err:
         load_ssp(path, unpack_dir=unpacked)
