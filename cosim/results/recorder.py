@@ -43,7 +43,7 @@ def write_csv_blocks(csv_path: Path | str, names, blocks) -> None:
         for block in blocks:
             for first in range(0, len(block), CSV_BLOCK_ROWS):
                 rows = block[first : first + CSV_BLOCK_ROWS]
-                if rows.dtype.names is not None and not _all_float64(rows):
+                if rows.dtype.names is not None and not _prints_as_floats(rows):
                     f.write(_typed_text(rows))
                     continue
                 rows = as_floats(rows) if rows.dtype.names is not None else rows
@@ -57,8 +57,19 @@ def _header_field(name: str) -> str:
     return _text_value(name) if "," in name or '"' in name else name
 
 
-def _all_float64(rows: np.ndarray) -> bool:
-    return all(rows.dtype.fields[n][0] == np.float64 for n in rows.dtype.names)
+def _prints_as_floats(rows: np.ndarray) -> bool:
+    """Whether every column's text is that of its value as a float64 in "%.17g" (so the block goes
+    through the compiled formatter): Float64 columns, Booleans (1, 0) and integers whose values a
+    double holds exactly (|x| <= 2**53 prints as the integer); not Float32 (its own shortest text),
+    String or Binary."""
+    for name in rows.dtype.names:
+        kind, column = rows.dtype.fields[name][0], rows[name]
+        if kind == np.float64 or kind.kind == "b":
+            continue
+        if kind.kind in "iu" and (len(column) == 0 or (int(column.max()) <= 2**53 and int(column.min()) >= -(2**53))):
+            continue
+        return False
+    return True
 
 
 def _column_text(values: np.ndarray) -> list[str]:
