@@ -160,7 +160,7 @@ def test_an_algebraic_chain_initializes_consistently_in_any_file_order(tmp_path)
         counter_instance("c", MS, gain=3.0)
         + counter_instance("b", MS, gain=2.0)
         + counter_instance("a", MS, x0=0.25)
-        + connection("b.y", "c.u", units="ignore")  # 1/s into 1
+        + connection("b.y", "c.u", units="ignore")  # a rate (1/s) into a dimensionless input, on purpose
         + connection("a.x", "b.u")
     )
     path = write_system(tmp_path, body, stop_time=0.002, base_tick=MS, interval=MS, record=["c.y", "c.u_used", "b.y"])
