@@ -133,7 +133,7 @@ def _arm_with_springs(tmp_path, h: float, algorithm: str):
         body += (
             counter_instance(f"spring{k}", h, gain=-50.0)
             + connection(f"arm.q[{k}]", f"spring{k}.u", units="ignore")  # rad into 1
-            + connection(f"spring{k}.y", f"arm.tau[{k}]", units="ignore")  # a TestCounter rate (1/s) stands in for a torque (N.m)
+            + connection(f"spring{k}.y", f"arm.tau[{k}]", units="ignore")  # a rate (1/s) as a torque (N.m)
         )
     path = write_system(
         tmp_path,
