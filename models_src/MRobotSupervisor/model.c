@@ -122,14 +122,14 @@ static FmuStatus report(ModelInstance *m, double t, const double p[3], const IkR
 
 /* Carry the IK solution (t_ik, q_ik) along the path to time t in steps of at most TRACK_DT; the
  * end-point reference at t and the result of its solve come back. */
-static void track(ModelData *d, double t, Reference *ref, IkResult *r) {
-    const double from = clamp(d->t_ik, d->tl.t_path, d->tl.t_path_end);
-    const double to = clamp(t, d->tl.t_path, d->tl.t_path_end);
+static void track(ModelData *d, const ModelPlan *plan, double t, Reference *ref, IkResult *r) {
+    const double from = clamp(d->t_ik, plan->tl.t_path, plan->tl.t_path_end);
+    const double to = clamp(t, plan->tl.t_path, plan->tl.t_path_end);
     const double n_sub = ceil(fabs(to - from) / TRACK_DT - 1e-9);
     const int n = n_sub < 1.0 ? 1 : (int)n_sub;
     for (int k = 1; k <= n; k++) {
         const double tk = k == n ? to : from + (to - from) * (double)k / (double)n;
-        path_eval(&d->path, tk - d->tl.t_path, ref->p, ref->v, ref->a);
+        path_eval(&plan->path, tk - plan->tl.t_path, ref->p, ref->v, ref->a);
         ik_solve(&d->arm, &d->ik, ref->p, d->q_ik, r);
     }
     d->t_ik = t;
@@ -137,17 +137,17 @@ static void track(ModelData *d, double t, Reference *ref, IkResult *r) {
 
 /* q_start: IK at the first waypoint, continued from the home pose along the straight line from
  * FK(q_home) (the intermediate points are only seeds). */
-static void solve_start(ModelData *d, const double q_home[3], IkResult *r) {
+static void solve_start(ModelData *d, const Path *path, const double q_home[3], IkResult *r) {
     double from[3], target[3];
     double n_sub;
     int n;
     mrobot_fk(&d->arm, q_home, from);
-    for (int i = 0; i < 3; i++) target[i] = d->path.p[0][i] - from[i];
+    for (int i = 0; i < 3; i++) target[i] = path->p[0][i] - from[i];
     n_sub = ceil(norm3(target) / APPROACH_DS);
     n = n_sub < 1.0 ? 1 : (int)n_sub;
     memcpy(d->q_ik, q_home, sizeof d->q_ik);
     for (int k = 1; k <= n; k++) {
-        for (int i = 0; i < 3; i++) target[i] = from[i] + (d->path.p[0][i] - from[i]) * (double)k / (double)n;
+        for (int i = 0; i < 3; i++) target[i] = from[i] + (path->p[0][i] - from[i]) * (double)k / (double)n;
         ik_solve(&d->arm, &d->ik, target, d->q_ik, r);
     }
 }
@@ -197,23 +197,24 @@ static FmuStatus shape_path(ModelInstance *m, Path *path) {
  * warm start at the first waypoint. */
 static FmuStatus check_plan(ModelInstance *m) {
     ModelData *d = &m->data.model;
+    ModelPlan *plan = &m->data.plan;
     Reference ref;
     IkResult r;
     FmuStatus status;
     int failed;
-    solve_start(d, &m->data.r[VR_q_home], &r);
-    status = report(m, d->tl.t_draw, d->path.p[0], &r);
+    solve_start(d, &plan->path, &m->data.r[VR_q_home], &r);
+    status = report(m, plan->tl.t_draw, plan->path.p[0], &r);
     failed = r.status & IK_FAILED;
-    memcpy(d->q_start, d->q_ik, sizeof d->q_start);
-    d->t_ik = d->tl.t_path;
-    for (double t = d->tl.t_path; status != FMU_ERROR && t < d->tl.t_path_end + TRACK_DT; t += TRACK_DT) {
-        track(d, t, &ref, &r);
+    memcpy(plan->q_start, d->q_ik, sizeof plan->q_start);
+    d->t_ik = plan->tl.t_path;
+    for (double t = plan->tl.t_path; status != FMU_ERROR && t < plan->tl.t_path_end + TRACK_DT; t += TRACK_DT) {
+        track(d, plan, t, &ref, &r);
         if ((r.status & IK_FAILED) && !failed) status = report(m, t, ref.p, &r); /* the first failure */
         failed |= r.status & IK_FAILED;
     }
-    memcpy(d->q_end, d->q_ik, sizeof d->q_end);
-    memcpy(d->q_ik, d->q_start, sizeof d->q_ik);
-    d->t_ik = d->tl.t_path;
+    memcpy(plan->q_end, d->q_ik, sizeof plan->q_end);
+    memcpy(d->q_ik, plan->q_start, sizeof d->q_ik);
+    d->t_ik = plan->tl.t_path;
     d->reported = 0;
     return status;
 }
@@ -237,9 +238,9 @@ static void joint_space(const ModelData *d, Reference *ref, IkResult *r) {
 }
 
 /* Joint reference of the Cartesian path: IK, then dq = J^-1 v and ddq = J^-1 (a - Jdot dq). */
-static void cartesian(ModelData *d, double t, Reference *ref, IkResult *r) {
+static void cartesian(ModelData *d, const ModelPlan *plan, double t, Reference *ref, IkResult *r) {
     double J[9], jd[3], rhs[3], lambda2;
-    track(d, t, ref, r);
+    track(d, plan, t, ref, r);
     memcpy(ref->q, d->q_ik, sizeof ref->q);
     mrobot_jacobian(&d->arm, ref->q, J);
     lambda2 = ik_lambda2(&d->ik, r->sigma_min); /* 0 away from singular poses: the exact inverse */
@@ -277,19 +278,22 @@ static void write_outputs(ModelInstance *m, int phase, const Reference *ref, con
 /* The reference at time t: every output. */
 static FmuStatus reference_at(ModelInstance *m, double t) {
     ModelData *d = &m->data.model;
+    const ModelPlan *plan = &m->data.plan;
     const double *q_home = &m->data.r[VR_q_home];
-    const int phase = timeline_phase(&d->tl, t);
+    const int phase = timeline_phase(&plan->tl, t);
     Reference ref;
     IkResult r;
     FmuStatus status = FMU_OK;
     if (phase == PHASE_DRAW) {
-        cartesian(d, t, &ref, &r);
+        cartesian(d, plan, t, &ref, &r);
         status = report(m, t, ref.p, &r);
     } else {
         if (phase == PHASE_APPROACH)
-            joint_quintic(q_home, d->q_start, d->tl.t_draw - d->tl.t0, t - d->tl.t0, ref.q, ref.dq, ref.ddq);
+            joint_quintic(q_home, plan->q_start, plan->tl.t_draw - plan->tl.t0, t - plan->tl.t0, ref.q, ref.dq,
+                          ref.ddq);
         else if (phase == PHASE_RETURN)
-            joint_quintic(d->q_end, q_home, d->tl.t_done - d->tl.t_return, t - d->tl.t_return, ref.q, ref.dq, ref.ddq);
+            joint_quintic(plan->q_end, q_home, plan->tl.t_done - plan->tl.t_return, t - plan->tl.t_return, ref.q,
+                          ref.dq, ref.ddq);
         else joint_quintic(q_home, q_home, 1.0, 0.0, ref.q, ref.dq, ref.ddq);
         joint_space(d, &ref, &r);
         if (d->reported) status = report(m, t, ref.p, &r);
@@ -302,10 +306,11 @@ static FmuStatus reference_at(ModelInstance *m, double t) {
 
 FmuStatus model_initialize(ModelInstance *m) {
     ModelData *d = &m->data.model;
-    FmuStatus status = build_path(m, &d->path);
-    if (status == FMU_OK) status = shape_path(m, &d->path);
+    ModelPlan *plan = &m->data.plan;
+    FmuStatus status = build_path(m, &plan->path);
+    if (status == FMU_OK) status = shape_path(m, &plan->path);
     if (status != FMU_OK) return status;
-    timeline_make(&d->tl, m->data.time, m->data.r[VR_T_approach], m->data.r[VR_dwell], path_duration(&d->path),
+    timeline_make(&plan->tl, m->data.time, m->data.r[VR_T_approach], m->data.r[VR_dwell], path_duration(&plan->path),
                   m->data.r[VR_T_return]);
     d->reported = 0;
     status = check_plan(m);

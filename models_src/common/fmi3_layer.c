@@ -259,33 +259,39 @@ static int of_type(fmi3ValueReference vr, Fmi3Type type) {
     return FMI3_VARIABLES[vr].type == type || (type == FMI3_INT64 && FMI3_VARIABLES[vr].type == FMI3_ENUMERATION);
 }
 
-/* Inlined into each fmi3Get/Set, where `type` is a constant: one comparison checks a type. */
+/* One copy shared by every fmi3Get/Set rather than one inlined into each: the loop calls four or
+ * five of them per step, and one copy of the translation stays in the instruction cache. */
 #if defined(__GNUC__)
-#define INLINED_IN_EACH_CALL static inline __attribute__((always_inline))
+#define SHARED_BY_EVERY_CALL static __attribute__((noinline, hot))
 #else
-#define INLINED_IN_EACH_CALL static inline
+#define SHARED_BY_EVERY_CALL static
 #endif
 
 /* The co-simulation loop's case of element_references, in one pass: every value reference one of
  * a variable of `type` (not time), nValues <= SMALL_ARRAY elements in all, which go into `stack`.
- * NULL, with nothing logged, for anything else: element_references then finds the fault and names
- * it, or takes the heap. A get or set thus looks at each value reference once. */
-INLINED_IN_EACH_CALL unsigned *elements_in_one_pass(const ModelInstance *m, Fmi3Type type,
+ * A scalar costs a look at its FMI3_SCALARS word; an array of fixed size, its Fmi3Variable.
+ * NULL, with nothing logged, for anything else (time, a structural array, a fault): the caller then
+ * takes the general path, which handles time, finds the fault and names it, or takes the heap. */
+SHARED_BY_EVERY_CALL unsigned *elements_in_one_pass(const ModelInstance *m, Fmi3Type type,
                                                     const fmi3ValueReference vr[], size_t nvr, size_t nValues,
                                                     unsigned stack[SMALL_ARRAY]) {
+    const unsigned element_mask = (1u << FMI3_SCALAR_ELEMENT_BITS) - 1u;
     size_t n = 0;
     if (nValues > SMALL_ARRAY || (nvr > 0 && !vr)) return NULL;
     for (size_t k = 0; k < nvr; k++) {
         const fmi3ValueReference r = vr[k];
-        const Fmi3Variable *v;
-        size_t count;
-        if (r == TIME_VR || !of_type(r, type)) return NULL;
-        v = &FMI3_VARIABLES[r];
-        count = element_count(m, r);
+        unsigned scalar;
+        if (r >= NUM_FMI3_VARIABLES) return NULL;
+        scalar = FMI3_SCALARS[r];
+        if (scalar >> FMI3_SCALAR_ELEMENT_BITS == (unsigned)type) { /* most of them */
+            if (n == nValues) return NULL;
+            stack[n++] = scalar & element_mask;
+            continue;
+        }
+        if (r == TIME_VR || FMI3_VARIABLES[r].type != type) return NULL;
+        const size_t count = element_count(m, r);
         if (count > nValues - n) return NULL;
-        if (count == 1) stack[n++] = v->first; /* a scalar: most of them */
-        else
-            for (size_t j = 0; j < count; j++) stack[n++] = v->first + (unsigned)j;
+        for (size_t j = 0; j < count; j++) stack[n++] = FMI3_VARIABLES[r].first + (unsigned)j;
     }
     return n == nValues ? stack : NULL;
 }
@@ -414,6 +420,9 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
                           size_t nValues) {
     BEGIN_FMI3_FUNCTION(fmi3GetFloat64);
     note_clocked_access(m, "fmi3GetFloat64", vr, nvr);
+    unsigned stack[SMALL_ARRAY];
+    const unsigned *elements = elements_in_one_pass(m, FMI3_FLOAT64, vr, nvr, nValues, stack);
+    if (elements) return (fmi3Status)fmu_get_reals(m, elements, nValues, values); /* the loop's case */
     if (names_time(vr, nvr)) return get_float64_with_time(m, vr, nvr, values, nValues);
     return get_float64s(m, vr, nvr, values, nValues);
 }

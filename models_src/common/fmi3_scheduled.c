@@ -170,7 +170,7 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
                                   fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
     REFUSE_UNLESS_OFFERED(fmi3GetIntervalDecimal);
     BEGIN_CLOCK_FUNCTION(fmi3GetIntervalDecimal);
-    int clocks[ARRAY_LEN(NUM_CLOCKS)];
+    int clocks[ARRAY_LEN(NUM_CLOCKS)] = {0}; /* (set by clock_indices; zeroed for the compiler) */
     if (m->data.state == STATE_INITIALIZATION) follow_initial_periods(m);
     if (!clock_indices(m, vr, nvr, qualifiers ? (void *)intervals : NULL, clocks)) return fmi3Error;
     if (!have_intervals(m, clocks, nvr, 0)) return fmi3Error;
@@ -186,7 +186,7 @@ fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReferenc
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 shifts[]) {
     REFUSE_UNLESS_OFFERED(fmi3GetShiftDecimal);
     BEGIN_CLOCK_FUNCTION(fmi3GetShiftDecimal);
-    int clocks[ARRAY_LEN(NUM_CLOCKS)];
+    int clocks[ARRAY_LEN(NUM_CLOCKS)] = {0}; /* (set by clock_indices; zeroed for the compiler) */
     if (!clock_indices(m, vr, nvr, shifts, clocks)) return fmi3Error;
     if (!have_intervals(m, clocks, nvr, 1)) return fmi3Error;
     for (size_t k = 0; k < nvr; k++) shifts[k] = FMI3_CLOCKS[clocks[k]].shift;

@@ -6,6 +6,7 @@
  */
 #include <math.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -1122,16 +1123,30 @@ static double time_reached(const ModelInstance *m, const Advance *a) {
     return m->data.event_pending ? m->data.event_time : end_time(a);
 }
 
+/* The bytes of m->data a step's rollback point holds: all of them, but a model's plan (MODEL_HAS_PLAN,
+ * last in InstanceData), which only model_apply_parameters and model_initialize write, unless the
+ * step applies changed parameters first. The supervisor's plan is 45 kB against a few hundred bytes
+ * of the rest: copied every step it cost more than the step itself, and it pushed the other
+ * instances' data out of the cache. */
+static size_t rollback_size(const ModelInstance *m) {
+#ifdef MODEL_HAS_PLAN
+    if (!m->data.parameters_dirty) return offsetof(InstanceData, plan);
+#endif
+    (void)m;
+    return sizeof(InstanceData);
+}
+
 /* A tunable parameter set since is applied first (one the model refuses is a refused value); then
  * the model advances. A success (FMU_OK, or FMU_WARNING: done, with a log line) moves the time and
  * the outputs are those it computed; anything else leaves no trace: the values are those of the
  * rollback point, and the instance enters the error state unless the model refused (FMU_DISCARD)
  * before changing anything. */
 static FmuStatus transaction(ModelInstance *m, const Advance *a) {
+    const size_t saved = rollback_size(m);
     FmuStatus status;
-    m->before_step = m->data;
+    memcpy(&m->before_step, &m->data, saved);
     if (apply_parameters_if_dirty(m) != FMU_OK) {
-        m->data = m->before_step;
+        memcpy(&m->data, &m->before_step, saved);
         return FMU_ERROR;
     }
     status =
@@ -1142,7 +1157,7 @@ static FmuStatus transaction(ModelInstance *m, const Advance *a) {
         if (termination_within(m, a) && check_outputs_finite(m) == FMU_OK) return status;
         status = FMU_ERROR;
     }
-    m->data = m->before_step;
+    memcpy(&m->data, &m->before_step, saved);
     if (status == FMU_DISCARD && m->step_discarded) { /* nothing changed: a shorter step may follow */
         m->step_discarded = 0;
         return FMU_DISCARD;

@@ -124,6 +124,10 @@ typedef struct {
     FmuClockState clocks[ARRAY_LEN(NUM_CLOCKS)]; /* Scheduled Execution (fmi3_scheduled.c) */
     int cs_clocks[ARRAY_LEN(NUM_CS_CLOCKS)];     /* Co-Simulation: clock CLOCK_<name> is active (Event Mode) */
     ModelData model;
+#ifdef MODEL_HAS_PLAN
+    /* last: a step's rollback point is the part before it (fmu_core.c, transaction) */
+    ModelPlan plan;
+#endif
 } InstanceData;
 
 /* A Binary value: its bytes (NUL-terminated beyond `size`, like a String) and their number. */
@@ -180,7 +184,16 @@ enum { FMU_LOG_CATEGORIES(FMU_LOG_BIT_INDEX) NUM_LOG_CATEGORIES };
 enum { FMU_LOG_CATEGORIES(FMU_LOG_MASK_BIT) };
 extern const char *const FMU_LOG_CATEGORY_NAMES[NUM_LOG_CATEGORIES];
 
-void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...)
+/* On a function that runs only when something is logged or refused: the compiler moves the code
+ * that leads to its calls out of the hot paths, which keeps the per-step code of the FMUs (a few
+ * hundred bytes each) dense in the instruction cache that the master's loop and every FMU share. */
+#if defined(__GNUC__)
+#define FMU_COLD __attribute__((cold))
+#else
+#define FMU_COLD
+#endif
+
+void fmu_log(const ModelInstance *m, FmuStatus status, unsigned category, const char *fmt, ...) FMU_COLD
 #if defined(__GNUC__)
     __attribute__((format(printf, 4, 5)))
 #endif
@@ -200,7 +213,7 @@ const char *fmu_real_name(unsigned vr);
 void *fmu_calloc(const ModelInstance *m, size_t count, size_t size);
 void fmu_free(const ModelInstance *m, void *p);
 /* FMU_ERROR with the line "<function>: out of memory". */
-FmuStatus fmu_out_of_memory(const ModelInstance *m);
+FmuStatus fmu_out_of_memory(const ModelInstance *m) FMU_COLD;
 
 /* ------------------------------------------------------------------------- the layers' interface */
 
@@ -218,7 +231,7 @@ typedef struct {
 int fmu_begin(ModelInstance *m, unsigned states, const char *function, const FmuStateMachine *machine);
 
 /* FMU_ERROR with the line "<function>: <why>" for a call the build refuses (`instance` may be NULL). */
-FmuStatus fmu_refuse(void *instance, const char *function, const char *why);
+FmuStatus fmu_refuse(void *instance, const char *function, const char *why) FMU_COLD;
 
 /* An entry point refused in every state: it returns the layer's error status (`Status`) with the
  * line "<function>: <FMU_REFUSAL_function>" (capabilities.h). Its first parameter must be named
@@ -235,7 +248,7 @@ FmuStatus fmu_refuse(void *instance, const char *function, const char *why);
     if (!FMU_OFFERS_##function) return (Status)fmu_refuse(instance, #function, FMU_REFUSAL_##function)
 
 /* An instantiation refused before there is an instance: the line goes straight to the importer. */
-void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, const char *why);
+void *fmu_refuse_instantiation(const FmuCallbacks *cb, const char *function, const char *why) FMU_COLD;
 
 /* A new instance in state instantiated with the start values; NULL (logged, `function` naming the
  * call) for a missing name, an interface the model lacks, another build's token, or no memory. */

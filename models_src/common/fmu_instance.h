@@ -29,6 +29,11 @@
  *                           a get between steps after a value was set, so the declared
  *                           feedthrough holds; without it, outputs keep the values of the last step.
  *
+ * A model with a large part of its data that only model_apply_parameters and model_initialize write
+ * (a plan, a table) defines MODEL_HAS_PLAN and the plain-data type `ModelPlan` in its model.h: the
+ * core keeps it in m->data.plan, in FMU states as the rest, but out of a step's rollback point unless
+ * the step applies changed parameters, so model_step must only read it.
+ *
  * A model whose variables.toml lists "ModelExchange" in its interfaces (the generated variables.h
  * then defines MODEL_EXCHANGE and NUM_STATES, and the states' order) also supplies:
  *
