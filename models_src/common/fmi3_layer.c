@@ -268,30 +268,31 @@ static int of_type(fmi3ValueReference vr, Fmi3Type type) {
 #endif
 
 /* The co-simulation loop's case of element_references, in one pass: every value reference one of
- * a variable of `type` (not time), nValues <= SMALL_ARRAY elements in all, which go into `stack`.
- * A scalar costs a look at its FMI3_SCALARS word; an array of fixed size, its Fmi3Variable.
- * NULL, with nothing logged, for anything else (time, a structural array, a fault): the caller then
- * takes the general path, which handles time, finds the fault and names it, or takes the heap. */
-SHARED_BY_EVERY_CALL unsigned *elements_in_one_pass(const ModelInstance *m, Fmi3Type type,
-                                                    const fmi3ValueReference vr[], size_t nvr, size_t nValues,
-                                                    unsigned stack[SMALL_ARRAY]) {
-    const unsigned element_mask = (1u << FMI3_SCALAR_ELEMENT_BITS) - 1u;
+ * a variable of `type` with an FMI3_ELEMENTS word (not time, not sized by a structural parameter),
+ * nValues <= SMALL_ARRAY elements in all, which go into `stack`: one look-up per variable. NULL,
+ * with nothing logged, for anything else: the caller then takes the general path, which handles
+ * time and Enumerations, finds the fault and names it, or takes the heap. */
+SHARED_BY_EVERY_CALL unsigned *elements_in_one_pass(Fmi3Type type, const fmi3ValueReference vr[], size_t nvr,
+                                                    size_t nValues, unsigned stack[SMALL_ARRAY]) {
+    const unsigned type_shift = FMI3_ELEMENT_BITS + FMI3_COUNT_BITS;
+    const unsigned count_mask = (1u << FMI3_COUNT_BITS) - 1u, first_mask = (1u << FMI3_ELEMENT_BITS) - 1u;
+    const unsigned scalar = (unsigned)type << FMI3_COUNT_BITS | 1u; /* a word's top 12 bits for a scalar */
     size_t n = 0;
     if (nValues > SMALL_ARRAY || (nvr > 0 && !vr)) return NULL;
     for (size_t k = 0; k < nvr; k++) {
-        const fmi3ValueReference r = vr[k];
-        unsigned scalar;
-        if (r >= NUM_FMI3_VARIABLES) return NULL;
-        scalar = FMI3_SCALARS[r];
-        if (scalar >> FMI3_SCALAR_ELEMENT_BITS == (unsigned)type) { /* most of them */
+        unsigned word, count, first;
+        if (vr[k] >= NUM_FMI3_VARIABLES) return NULL;
+        word = FMI3_ELEMENTS[vr[k]];
+        if (word >> FMI3_ELEMENT_BITS == scalar) { /* most of them: one comparison */
             if (n == nValues) return NULL;
-            stack[n++] = scalar & element_mask;
+            stack[n++] = word & first_mask;
             continue;
         }
-        if (r == TIME_VR || FMI3_VARIABLES[r].type != type) return NULL;
-        const size_t count = element_count(m, r);
+        if (word >> type_shift != (unsigned)type) return NULL;
+        count = (word >> FMI3_ELEMENT_BITS) & count_mask;
+        first = word & first_mask;
         if (count > nValues - n) return NULL;
-        for (size_t j = 0; j < count; j++) stack[n++] = FMI3_VARIABLES[r].first + (unsigned)j;
+        for (unsigned j = 0; j < count; j++) stack[n++] = first + j;
     }
     return n == nValues ? stack : NULL;
 }
@@ -335,6 +336,41 @@ static unsigned *element_references(const ModelInstance *m, const char *function
     return elements;
 }
 
+/* The kind of a get or set, for the translations the instance remembers: never 0. */
+enum { GET_VALUES = 0, SET_VALUES = 1 };
+#define CALL_KIND(type, direction) ((unsigned)(type) << 1 | (unsigned)(direction))
+
+/* The elements of a call the instance translated before with the same value references, else NULL:
+ * a master's get or set of every step costs this comparison and no translation. */
+SHARED_BY_EVERY_CALL const unsigned *remembered_elements(const ModelInstance *m, unsigned kind,
+                                                         const fmi3ValueReference vr[], size_t nvr, size_t nValues) {
+    if (!vr) return NULL;
+    for (int e = 0; e < FMU_MEMO_ENTRIES; e++) {
+        const FmuTranslation *t = &m->translations[e];
+        size_t k = 0;
+        if (t->kind != kind || t->nvr != nvr || t->nvalues != nValues) continue;
+        while (k < nvr && t->vr[k] == vr[k]) k++;
+        if (k == nvr) return t->elements;
+    }
+    return NULL;
+}
+
+/* The elements of a get or set not remembered, logging nothing: translated in one pass into `stack`
+ * and remembered when they fit an entry; NULL for the general path. */
+static const unsigned *translated_elements(ModelInstance *m, unsigned kind, Fmi3Type type,
+                                           const fmi3ValueReference vr[], size_t nvr, size_t nValues,
+                                           unsigned stack[SMALL_ARRAY]) {
+    const unsigned *elements = elements_in_one_pass(type, vr, nvr, nValues, stack);
+    FmuTranslation *t;
+    if (!elements || nvr == 0 || nvr > FMU_MEMO_VRS || nValues > FMU_MEMO_ELEMENTS) return elements;
+    t = &m->translations[m->next_translation];
+    m->next_translation = (m->next_translation + 1) % FMU_MEMO_ENTRIES;
+    t->kind = kind, t->nvr = (unsigned)nvr, t->nvalues = nValues;
+    memcpy(t->vr, vr, nvr * sizeof *vr);
+    memcpy(t->elements, elements, nValues * sizeof *elements);
+    return t->elements;
+}
+
 #ifdef MODEL_HAS_CS_CLOCKS
 /* A clocked variable is accessed while its clock is active (FMI 3.0 sections 2.2.9 and 4.2.5: in
  * Event Mode; in Step Mode no clock is). These FMUs answer any access with the value they hold, and
@@ -362,23 +398,33 @@ static void note_clocked_access(const ModelInstance *m, const char *function, co
 #define note_clocked_access(m, function, vr, nvr) ((void)0)
 #endif
 
-/* After the state check: the element value references of an fmi3Get/Set for a type the core
- * stores as the FMI 3.0 type itself, and `call` on them with the arguments that follow. */
-#define TRANSLATED_CALL(function, type, call, ...)                                             \
-    unsigned stack[SMALL_ARRAY];                                                               \
-    unsigned *elements = elements_in_one_pass(m, type, vr, nvr, nValues, stack);               \
-    FmuStatus status;                                                                          \
-    if (!elements) elements = element_references(m, #function, type, vr, nvr, nValues, stack); \
-    if (!elements) return fmi3Error;                                                           \
-    status = call(m, elements, nValues, __VA_ARGS__);                                          \
-    free_working_array(m, elements, stack);                                                    \
+/* After the state check and the look for a remembered translation: the element value references
+ * of an fmi3Get/Set (`direction`) for a type the core stores as the FMI 3.0 type itself, and `call`
+ * on them with the arguments that follow. */
+#define TRANSLATED_CALL(function, direction, type, call, ...)                                                     \
+    unsigned stack[SMALL_ARRAY];                                                                                  \
+    const unsigned *elements = translated_elements(m, CALL_KIND(type, direction), type, vr, nvr, nValues, stack); \
+    unsigned *general = NULL;                                                                                     \
+    FmuStatus status;                                                                                             \
+    if (!elements) elements = general = element_references(m, #function, type, vr, nvr, nValues, stack);          \
+    if (!elements) return fmi3Error;                                                                              \
+    status = call(m, elements, nValues, __VA_ARGS__);                                                             \
+    if (general) free_working_array(m, general, stack);                                                           \
     return (fmi3Status)status
 
-/* The body of an fmi3Get/Set: the state check, then TRANSLATED_CALL. */
-#define FORWARD_VALUES(function, type, call, ...) \
-    BEGIN_FMI3_FUNCTION(function);                \
-    note_clocked_access(m, #function, vr, nvr);   \
-    TRANSLATED_CALL(function, type, call, __VA_ARGS__)
+/* `call` on the elements of a remembered translation, if there is one. */
+#define CALL_IF_REMEMBERED(direction, type, call, ...)                                                     \
+    do {                                                                                                   \
+        const unsigned *remembered = remembered_elements(m, CALL_KIND(type, direction), vr, nvr, nValues); \
+        if (remembered) return (fmi3Status)call(m, remembered, nValues, __VA_ARGS__);                      \
+    } while (0)
+
+/* The body of an fmi3Get/Set: the state check, a remembered translation, or TRANSLATED_CALL. */
+#define FORWARD_VALUES(function, direction, type, call, ...) \
+    BEGIN_FMI3_FUNCTION(function);                           \
+    note_clocked_access(m, #function, vr, nvr);              \
+    CALL_IF_REMEMBERED(direction, type, call, __VA_ARGS__);  \
+    TRANSLATED_CALL(function, direction, type, call, __VA_ARGS__)
 
 /* The core's value types are the FMI 3.0 ones but Boolean, so values pass through unconverted. */
 typedef char fmi3_int32_is_int[sizeof(fmi3Int32) == sizeof(int) ? 1 : -1];
@@ -387,7 +433,7 @@ typedef char fmi3_float64_is_double[sizeof(fmi3Float64) == sizeof(double) ? 1 : 
 /* fmi3GetFloat64 after its state check, of variables other than time. */
 static fmi3Status get_float64s(ModelInstance *m, const fmi3ValueReference vr[], size_t nvr, fmi3Float64 values[],
                                size_t nValues) {
-    TRANSLATED_CALL(fmi3GetFloat64, FMI3_FLOAT64, fmu_get_reals, values);
+    TRANSLATED_CALL(fmi3GetFloat64, GET_VALUES, FMI3_FLOAT64, fmu_get_reals, values);
 }
 
 static int names_time(const fmi3ValueReference vr[], size_t nvr) {
@@ -420,16 +466,14 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
                           size_t nValues) {
     BEGIN_FMI3_FUNCTION(fmi3GetFloat64);
     note_clocked_access(m, "fmi3GetFloat64", vr, nvr);
-    unsigned stack[SMALL_ARRAY];
-    const unsigned *elements = elements_in_one_pass(m, FMI3_FLOAT64, vr, nvr, nValues, stack);
-    if (elements) return (fmi3Status)fmu_get_reals(m, elements, nValues, values); /* the loop's case */
+    CALL_IF_REMEMBERED(GET_VALUES, FMI3_FLOAT64, fmu_get_reals, values); /* the loop's case */
     if (names_time(vr, nvr)) return get_float64_with_time(m, vr, nvr, values, nValues);
     return get_float64s(m, vr, nvr, values, nValues);
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3Float64 values[],
                           size_t nValues) {
-    FORWARD_VALUES(fmi3SetFloat64, FMI3_FLOAT64, fmu_set_reals, values);
+    FORWARD_VALUES(fmi3SetFloat64, SET_VALUES, FMI3_FLOAT64, fmu_set_reals, values);
 }
 
 /* The core keeps a Boolean in an int: get and set go through a converted copy. */
@@ -446,7 +490,7 @@ static FmuStatus get_booleans(ModelInstance *m, const unsigned elements[], size_
 }
 
 static FmuStatus set_booleans(ModelInstance *m, const unsigned elements[], size_t n, const fmi3Boolean values[]) {
-    int stack[SMALL_ARRAY];
+    int stack[SMALL_ARRAY] = {0}; /* (written before it is read; zeroed for GCC's -Wmaybe-uninitialized) */
     int *copy;
     FmuStatus status;
     if (n > 0 && !values) return fmu_set_booleans(m, elements, n, NULL); /* refused there, with its log line */
@@ -465,11 +509,11 @@ typedef const char *CoreString;
 #define FORWARDED_TYPE(T, type, get, set, CoreT)                                                                    \
     fmi3Status fmi3Get##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, fmi3##T values[],       \
                           size_t nValues) {                                                                         \
-        FORWARD_VALUES(fmi3Get##T, type, get, (CoreT *)values);                                                     \
+        FORWARD_VALUES(fmi3Get##T, GET_VALUES, type, get, (CoreT *)values);                                         \
     }                                                                                                               \
     fmi3Status fmi3Set##T(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const fmi3##T values[], \
                           size_t nValues) {                                                                         \
-        FORWARD_VALUES(fmi3Set##T, type, set, (const CoreT *)values);                                               \
+        FORWARD_VALUES(fmi3Set##T, SET_VALUES, type, set, (const CoreT *)values);                                   \
     }
 
 FORWARDED_TYPE(Int32, FMI3_INT32, fmu_get_integers, fmu_set_integers, int)
@@ -484,12 +528,14 @@ FMU_FMI3_NUMBERS(FORWARDED_NUMBER)
 /* A Binary is its bytes and their number: the sizes go along. */
 fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, size_t valueSizes[],
                          fmi3Binary values[], size_t nValues) {
-    FORWARD_VALUES(fmi3GetBinary, FMI3_BINARY, fmu_get_binaries, valueSizes, (const unsigned char **)values);
+    FORWARD_VALUES(fmi3GetBinary, GET_VALUES, FMI3_BINARY, fmu_get_binaries, valueSizes,
+                   (const unsigned char **)values);
 }
 
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, const size_t valueSizes[],
                          const fmi3Binary values[], size_t nValues) {
-    FORWARD_VALUES(fmi3SetBinary, FMI3_BINARY, fmu_set_binaries, valueSizes, (const unsigned char *const *)values);
+    FORWARD_VALUES(fmi3SetBinary, SET_VALUES, FMI3_BINARY, fmu_set_binaries, valueSizes,
+                   (const unsigned char *const *)values);
 }
 
 /* ------------------------------------------------------------------------------------- FMU states */

@@ -157,6 +157,18 @@ struct FmuCallbacks {
     void (*intermediate_update)(const FmuCallbacks *cb, double time);
 };
 
+/* One get or set of the FMI 3.0 layer as it translated it (fmi3_layer.c): the kind of call (its type
+ * and direction; 0: none yet), its value references and their elements in the core. A master asks
+ * for the same value references every step, so the layer compares them instead of translating. */
+enum { FMU_MEMO_ENTRIES = 4, FMU_MEMO_VRS = 16, FMU_MEMO_ELEMENTS = 32 };
+typedef struct {
+    unsigned kind;
+    unsigned nvr;
+    size_t nvalues;
+    unsigned vr[FMU_MEMO_VRS];
+    unsigned elements[FMU_MEMO_ELEMENTS];
+} FmuTranslation;
+
 typedef struct ModelInstance {
     InstanceData data;
     char *s[ARRAY_LEN(NUM_STRING)];
@@ -173,6 +185,9 @@ typedef struct ModelInstance {
     int event_mode_used;
     int returns_at_events;
     int step_discarded; /* the model discarded the step it was asked for (fmu_discard_step) */
+    /* the FMI 3.0 layer's recent translations, replaced in turn (no part of an FMU state) */
+    FmuTranslation translations[FMU_MEMO_ENTRIES];
+    unsigned next_translation;
 } ModelInstance;
 
 /* Log categories, as modelDescription.xml lists them (FMU_LOG_CATEGORIES of the generated

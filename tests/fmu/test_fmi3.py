@@ -496,6 +496,43 @@ def test_gets_and_sets_longer_than_the_layers_stack_array_give_what_short_ones_g
     d.fmi3FreeInstance(comp)
 
 
+def test_remembered_translations_follow_the_value_references_asked():
+    """The layer remembers the element lists of its last few gets and sets (fmu_core.h
+    FmuTranslation, FMU_MEMO_ENTRIES = 4): more lists than that, asked in turn through one reused
+    buffer whose contents change, each give the values of one-variable gets; a remembered list
+    asked with another nValues or through another type's function is refused as before."""
+    arm = Binary3("MRobotArm")
+    comp = arm.instantiate()
+    assert arm.dll.fmi3EnterInitializationMode(comp, False, 0.0, 0.0, False, 0.0) == OK
+    assert arm.dll.fmi3ExitInitializationMode(comp) == OK, arm.messages()[-3:]
+    d = arm.dll
+
+    def one(name: str) -> list[float]:
+        v = arm.by_name[name]
+        n = len(v.start.split()) if v.start else 1
+        out = (C.c_double * n)()
+        assert d.fmi3GetFloat64(comp, vrs3([v.valueReference]), 1, out, n) == OK, arm.messages()[-3:]
+        return list(out)
+
+    lists = [["L1", "L2"], ["L1", "L3"], ["m1", "q0"], ["q0", "m1"], ["Jr", "g", "b"], ["L2", "L1"], ["g"]]
+    expected = {tuple(names): [x for name in names for x in one(name)] for names in lists}
+    buffer = (C.c_uint32 * 3)()
+    for _ in range(3):
+        for names in lists:
+            buffer[: len(names)] = [arm.by_name[name].valueReference for name in names]
+            n = len(expected[tuple(names)])
+            out = (C.c_double * n)()
+            assert d.fmi3GetFloat64(comp, buffer, len(names), out, n) == OK, arm.messages()[-3:]
+            assert list(out) == expected[tuple(names)], names
+    buffer[:2] = [arm.by_name["L1"].valueReference, arm.by_name["L2"].valueReference]
+    mark = len(arm.messages())
+    assert d.fmi3GetFloat64(comp, buffer, 2, (C.c_double * 3)(), 3) == ERROR
+    ints = (C.c_int32 * 2)()
+    assert d.fmi3GetInt32(comp, buffer, 2, ints, 2) == ERROR
+    assert len(arm.messages()) >= mark + 2, "each refusal has its log line"
+    d.fmi3FreeInstance(comp)
+
+
 # ------------------------------------------------------------------------------------ state table
 def c_table() -> dict[str, set[str]]:
     """fmi3_states.h's rows: function -> states, the groups of states (FMI3_..._STATES) expanded."""

@@ -201,34 +201,36 @@ def write_fmi3_table(model: Model, out: Path) -> None:
             f"/* {var.vr}: {var.first.base} */"
         )
     lines += ["};", "enum { NUM_FMI3_VARIABLES = sizeof FMI3_VARIABLES / sizeof FMI3_VARIABLES[0] };", ""]
-    lines += _scalar_table(model)
+    lines += _elements_table(model)
     if model.structural_arrays:
         lines += _structural_table(model, {var.first.base: var.vr for var in fmi3_variables(model)})
     (out / "fmi3_variable_table.inc").write_text("\n".join(lines))
 
 
-# a core element's value reference fits below the type in a FMI3_SCALARS word
-SCALAR_ELEMENT_BITS = 24
+# An FMI3_ELEMENTS word: the type in its top 4 bits, the number of elements in the next 8, the core's
+# value reference of the first element in the low 20.
+ELEMENT_BITS, COUNT_BITS = 20, 8
 
 
-def _scalar_table(model: Model) -> list[str]:
-    """FMI3_SCALARS: the fmi3Get/Set fast path's table, one word per FMI 3.0 value reference; for
-    a scalar, its type and its element in the core (type << 24 | element); FMI3_NO_TYPE for time,
-    arrays and what a structural parameter sizes, which take the general path."""
+def _elements_table(model: Model) -> list[str]:
+    """FMI3_ELEMENTS: the fmi3Get/Set fast path's table, one word per FMI 3.0 value reference, its
+    type, element count and first element in the core in one look-up; 0 (FMI3_NO_TYPE) for time,
+    what a structural parameter sizes and what does not fit, which take the general path."""
     rows = [("FMI3_NO_TYPE", "time")]
     for var in fmi3_variables(model):
-        if len(var.elements) != 1 or var.first.base in model.structural_arrays:
+        count, first = len(var.elements), var.first.vr
+        if var.first.base in model.structural_arrays or count >= 1 << COUNT_BITS or first >= 1 << ELEMENT_BITS:
             rows.append(("FMI3_NO_TYPE", var.first.base))
             continue
-        if var.first.vr >= 1 << SCALAR_ELEMENT_BITS:
-            raise ValueError(f"{model.name}: {var.first.base}: more than 2^{SCALAR_ELEMENT_BITS} elements of its type")
         type_name = FMI3_TYPES[var.first.type].upper()
-        rows.append((f"FMI3_{type_name} << {SCALAR_ELEMENT_BITS} | {var.first.vr}u", var.first.base))
+        shift = ELEMENT_BITS + COUNT_BITS
+        rows.append((f"FMI3_{type_name} << {shift} | {count}u << {ELEMENT_BITS} | {first}u", var.first.base))
     body = [f"    {word}, /* {k}: {name} */" for k, (word, name) in enumerate(rows)]
     return [
-        "/* per FMI 3.0 value reference: a scalar's type << 24 | its element in the core; FMI3_NO_TYPE else */",
-        f"enum {{ FMI3_SCALAR_ELEMENT_BITS = {SCALAR_ELEMENT_BITS} }};",
-        "static const unsigned FMI3_SCALARS[NUM_FMI3_VARIABLES] = {",
+        "/* per FMI 3.0 value reference: type << 28 | element count << 20 | first element in the core; 0: the",
+        " * general path */",
+        f"enum {{ FMI3_ELEMENT_BITS = {ELEMENT_BITS}, FMI3_COUNT_BITS = {COUNT_BITS} }};",
+        "static const unsigned FMI3_ELEMENTS[NUM_FMI3_VARIABLES] = {",
         *body,
         "};",
         "",
