@@ -48,12 +48,11 @@ from fmpy.ssp.simulation import (
     set_value,
 )
 
-from cosim.engine.master import INIT_PASSES
-
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from analysis.interop import compare
 from analysis.interop.compare import Importer
+from cosim.engine.master import INIT_PASSES
 
 
 class FmpySspError(RuntimeError):
