@@ -225,6 +225,7 @@ class CosimGroupRun(Structure):
         ("failed_op", c_int64),
         ("state", CosimState),
         ("claimed", c_int32),
+        ("thread", c_int64),
         ("pad", c_int64 * 8),
     ]
 

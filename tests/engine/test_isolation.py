@@ -151,6 +151,24 @@ def test_a_crash_on_the_loops_threads_names_the_instances_stepping_there(tmp_pat
     np.testing.assert_allclose(table["time"], np.arange(31) * 1e-2, atol=1e-12)
 
 
+def test_a_crash_while_groups_run_names_the_crashing_instance_its_call_and_time(tmp_path, monkeypatch):
+    """The two instances share nothing, so they run as groups, each many periods per wake-up of the
+    pool: the crashing thread's handler finds its group, and the report names that instance alone,
+    its fmi2DoStep and the time of its step, not the time the loop's call began at."""
+    from cosim.engine.native_loop import PoolOrSerial
+
+    path = tmp_path / "crash.toml"
+    path.write_text(two_crashing_instances(isolate_first=True))
+    monkeypatch.setenv("MROBOT_TEST_CRASH_AT", "0.3")
+    monkeypatch.setattr(PoolOrSerial, "on_pool", lambda self: True)  # the groups on the threads (the child's too)
+    with pytest.raises(CosimError) as info:
+        run_system(load_system(path), tmp_path / "out")
+    cause, msg = info.value.cause, str(info.value)
+    assert cause.instance in ("c1", "c2") and "on the loop's threads" not in msg, msg
+    assert cause.function == "fmi2DoStep" and "died of signal 11" in msg, msg
+    assert cause.time == pytest.approx(0.3, abs=1.5e-3), msg  # the step that crashes starts at 0.3 s
+
+
 def test_a_resumed_isolated_run_that_crashes_keeps_the_rows_from_where_it_resumed(tmp_path, monkeypatch):
     """Resumed at a checkpoint, the rows the crash handler saves continue the resumed ones: row k at
     k ms, none lost or doubled, none made up before the checkpoint's. (TestCrash keeps its crash
@@ -177,17 +195,7 @@ def test_a_resumed_isolated_run_that_crashes_keeps_the_rows_from_where_it_resume
 
 def _children() -> set[int]:
     """The processes whose parent is this one."""
-    found = set()
-    for proc in os.listdir("/proc"):
-        if proc.isdigit():
-            try:
-                with open(f"/proc/{proc}/stat") as f:
-                    ppid = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, ValueError, IndexError):
-                continue
-            if ppid == os.getpid():
-                found.add(int(proc))
-    return found
+    return {pid for pid, parent in _parents().items() if parent == os.getpid()}
 
 
 TYPED_SYSTEM = """
@@ -288,15 +296,37 @@ def test_the_isolated_process_never_outlives_the_run(engine):
 
 
 def _workers() -> set[int]:
-    pids = set()
+    """The isolation workers descending from this process (another test process's, running beside
+    this one under pytest-xdist, are not this run's)."""
+    parents, pids = _parents(), set()
+    for proc in parents:
+        try:
+            if os.readlink(f"/proc/{proc}/exe") == str(WORKER.resolve()) and _descends_from_this(proc, parents):
+                pids.add(proc)
+        except OSError:
+            pass
+    return pids
+
+
+def _parents() -> dict[int, int]:
+    """Every process's parent, from /proc."""
+    found = {}
     for proc in os.listdir("/proc"):
         if proc.isdigit():
             try:
-                if os.readlink(f"/proc/{proc}/exe") == str(WORKER.resolve()):
-                    pids.add(int(proc))
-            except OSError:
-                pass
-    return pids
+                with open(f"/proc/{proc}/stat") as f:
+                    found[int(proc)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+    return found
+
+
+def _descends_from_this(pid: int, parents: dict[int, int]) -> bool:
+    while pid > 1:
+        pid = parents.get(pid, 0)
+        if pid == os.getpid():
+            return True
+    return False
 
 
 def _status_answers(unzip_dir, model_identifier: str, md) -> list:

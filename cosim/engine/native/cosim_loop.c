@@ -546,6 +546,7 @@ static void group_period(const CosimLoop *L, int64_t g, CosimGroupRun *R, int64_
             return;
         }
         if (!resuming && group_samples(L, g, R, tick)) return;
+        R->state.tick = tick; /* the tick being run, for crash_rows.c's handler */
         for (const int64_t *x = from; x < to; x++) {
             const int32_t code = L->ops[2 * *x], i = L->ops[2 * *x + 1];
             if ((resuming && *x < R->resume_op) || (G->ended && G->ended[i] && code != COSIM_GET)) continue;
@@ -599,6 +600,7 @@ static void run_worker_groups(void *arg, int32_t w) {
     GroupJob *job = arg;
     const CosimLoop *L = job->L;
     CosimGroupRun *runs = L->groups->runs;
+    const int64_t thread = cosim_thread_id();
     for (int64_t ran = 0;; ran++) {
         int64_t g;
         if (ran > 0 && atomic_load_explicit(&job->stop, memory_order_relaxed)) return;
@@ -607,8 +609,10 @@ static void run_worker_groups(void *arg, int32_t w) {
             return;
         }
         if ((g = claim_group(job, w)) < 0) return;
+        runs[g].thread = thread;
         for (int k = 0; k < SLICE_PERIODS && group_active(&runs[g]) && runs[g].period < job->target; k++)
             group_period(L, g, &runs[g], runs[g].period);
+        runs[g].thread = 0;
         __atomic_store_n(&runs[g].claimed, 0, __ATOMIC_RELEASE);
     }
 }
@@ -851,6 +855,7 @@ static const CosimFieldLayout LAYOUT[] = {
     GROUP_RUN(failed_op),
     GROUP_RUN(state),
     GROUP_RUN(claimed),
+    GROUP_RUN(thread),
     GROUP_RUN(pad),
     LAYOUT_STRUCT(CosimGroups),
     GROUPS(pool),

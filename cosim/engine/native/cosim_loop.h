@@ -207,6 +207,9 @@ CosimPool *cosim_pool_create(int32_t workers);
 /* fn(job, w) on every worker w, 0 on the calling thread, the others on their threads; returns when
  * every call has returned (their writes then visible to the caller). */
 void cosim_pool_run(CosimPool *pool, cosim_pool_job_fn fn, void *job);
+/* The calling thread's id (Linux: gettid), async-signal-safe: a worker marks the group it runs with
+ * it, and the crash handler, on the crashing thread, finds that group by it (crash_rows.c). */
+int64_t cosim_thread_id(void);
 void cosim_pool_free(CosimPool *pool);
 
 /* Parallel stepping (cosim/model/schedule.py's independent_tasks): the ops at offset j that go in
@@ -245,6 +248,8 @@ typedef struct {
     int64_t failed_op; /* the failing op's index in the table, or -1: a sample */
     CosimState state;
     int32_t claimed; /* a worker runs it (its claim, atomic) */
+    int64_t thread;  /* the thread id of the worker running it (cosim_thread_id), 0: none; a crash's
+                        handler finds the group it was in by it (crash_rows.c) */
     int64_t pad[8];  /* no cache line shared with another group's fields */
 } CosimGroupRun;
 

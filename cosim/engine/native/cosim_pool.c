@@ -12,6 +12,8 @@
 #include <pthread.h>
 #include <stdatomic.h>
 #include <stdlib.h>
+#include <sys/syscall.h>
+#include <unistd.h>
 
 /* the longest spin of a wait, and a sleeper's slice (threads of one process: it never asks for
  * the other side, which cannot be gone) */
@@ -101,3 +103,5 @@ CosimPool *cosim_pool_create(int32_t workers) {
     }
     return p;
 }
+
+int64_t cosim_thread_id(void) { return (int64_t)syscall(SYS_gettid); }

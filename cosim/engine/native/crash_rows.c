@@ -124,6 +124,24 @@ static void write_marker(const CosimCrashRows *c, int sig, int64_t rows) {
     close(fd);
 }
 
+/* While groups of instances run on the pool, the loop's state says only that (the call's start
+ * tick, COSIM_RUNNING_GROUPS): the crashing thread's group says which op it was in and at which
+ * tick, and becomes the state's, for crash.json and for the parent of an isolated run. */
+static void name_the_crashing_group(const CosimCrashRows *c) {
+    const CosimGroups *G = c->loop ? c->loop->groups : NULL;
+    const int64_t thread = cosim_thread_id();
+    CosimState *s = (CosimState *)c->state; /* the loop's own state: the run ends here */
+    if (!G || !s || s->running_op != COSIM_RUNNING_GROUPS) return;
+    for (int64_t g = 0; g < G->n_groups; g++) {
+        const CosimGroupRun *R = &G->runs[g];
+        if (R->thread != thread) continue;
+        s->tick = R->state.tick;
+        s->running_group = R->state.running_group;
+        s->running_op = R->state.running_op;
+        return;
+    }
+}
+
 static void on_fatal_signal(int sig) {
     const CosimCrashRows *c = armed;
     long saver = 0; /* the thread saving the rows before this signal, if any */
@@ -135,6 +153,7 @@ static void on_fatal_signal(int sig) {
     } else if (c) {
         int64_t rows = *c->rows_in_file;
         const int64_t filled = c->sampler ? rows_complete(c) : 0;
+        name_the_crashing_group(c);
         if (filled > 0) rows = write_chunk(c, filled);
         if (fdatasync((int)c->fd) == 0) write_header(c, rows);
         write_marker(c, sig, rows);
