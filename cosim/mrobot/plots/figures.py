@@ -7,6 +7,7 @@ video_encode.py (their encoding).
 
 from __future__ import annotations
 
+import functools
 import struct
 import zlib
 from pathlib import Path
@@ -19,6 +20,26 @@ from matplotlib.ticker import FuncFormatter
 
 JOINTS = ("q1 (about Z)", "q2 (about Y)", "q3 (about X)")
 SAVE_DPI = 110
+
+
+# The figures' text is drawn unhinted: FreeType runs a glyph's hinting program (the font's
+# bytecode) each time it loads the glyph, and matplotlib loads each character of a text three
+# times (measured, laid out, drawn). Unhinted, a text costs a quarter less, a tenth of the CPU of
+# draw_m's figures and video; the letters look the same, their stems not snapped to whole pixels.
+UNHINTED = {"text.hinting": "no_hinting"}
+
+
+def unhinted(draw):
+    """``draw`` (a figure function) with its text unhinted (``UNHINTED``), from the figure's
+    first text measured to its last drawn: matplotlib keeps a text's size, once measured, for the
+    figure's lifetime, whatever the hinting it is drawn with."""
+
+    @functools.wraps(draw)
+    def with_unhinted_text(*args, **kwargs):
+        with matplotlib.rc_context(UNHINTED):
+            return draw(*args, **kwargs)
+
+    return with_unhinted_text
 
 
 def agg_figure(**kwargs) -> Figure:
@@ -98,6 +119,7 @@ def over_time(fig, t, y):
     return t[keep], y[keep]
 
 
+@unhinted
 def joint_tracking(t, q_ref, q, path, title="Joint angles: supervisor's reference vs the arm"):
     """q_ref, q: (n, 3) arrays [rad]."""
     fig = agg_figure(figsize=(8, 7))
@@ -113,6 +135,7 @@ def joint_tracking(t, q_ref, q, path, title="Joint angles: supervisor's referenc
     return _save(fig, path)
 
 
+@unhinted
 def joint_errors(t, err, path, title="Joint angle errors q_ref - q"):
     fig = agg_figure(figsize=(8, 4))
     ax = fig.subplots()
@@ -126,6 +149,7 @@ def joint_errors(t, err, path, title="Joint angle errors q_ref - q"):
     return _save(fig, path)
 
 
+@unhinted
 def energy(t, e_kin, e_pot, e_total, path, title="Arm in free fall: kinetic, potential and total energy"):
     fig = agg_figure(figsize=(8, 6))
     ax, ax2 = fig.subplots(2, 1, sharex=True)
@@ -143,6 +167,7 @@ def energy(t, e_kin, e_pot, e_total, path, title="Arm in free fall: kinetic, pot
     return _save(fig, path)
 
 
+@unhinted
 def pendulum(t, q_ref, q, current, path, title="Drive in position mode: pendulum angle, error and current"):
     fig = agg_figure(figsize=(8, 7))
     axes = fig.subplots(3, 1, sharex=True)
@@ -161,6 +186,7 @@ def pendulum(t, q_ref, q, current, path, title="Drive in position mode: pendulum
     return _save(fig, path)
 
 
+@unhinted
 def step_responses(curves, path, title="Drive loops: step responses through the FMU"):
     """curves: [(label, t, reference, response, unit, predicted (t, y) or None)]."""
     fig = agg_figure(figsize=(8, 2.6 * len(curves)))
@@ -196,6 +222,7 @@ def letter_plane(points):
     return centre, u, v
 
 
+@unhinted
 def drawn_path(t, p_ref, p, path, drawing=None, title="End point: drawn path over the planned path"):
     """p_ref, p: (n, 3) [m]. Three panels: the 3-D motion; the letter seen square-on in its own
     plane (the best-fit plane of the planned points while ``drawing``, a boolean mask, holds; "up"
@@ -251,6 +278,7 @@ def arm_points(q, L1, L2):
 # Left: per Real connection, the RMS and the maximum of its coupling defect (zero for a connection
 # whose source had published for the target's step before the target took it: nothing was
 # extrapolated). Right: the energy residual of each power bond along the run.
+@unhinted
 def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_names: list[str], path: Path) -> Path:
     """``coupling``: the summary's "coupling" section; ``trace``: History.residual_trace()."""
     fig = agg_figure(figsize=(12, 4.8))

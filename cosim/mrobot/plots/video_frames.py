@@ -11,7 +11,7 @@ from matplotlib.lines import Line2D
 from matplotlib.transforms import Bbox, IdentityTransform
 from mpl_toolkits.mplot3d import proj3d
 
-from .figures import agg_figure, arm_points, letter_plane
+from .figures import agg_figure, arm_points, letter_plane, unhinted
 
 PEN_DOWN = 1  # the supervisor's `phase` while it draws (0 approach, 2 return, 3 done)
 PHASE_NAMES = {0: "approach, pen up", 1: "drawing, pen down", 2: "return, pen up", 3: "done, pen up"}
@@ -95,6 +95,7 @@ class DrawingFrames:
     back from that image the boxes that moved in the frame before, adds the samples since then and
     draws what moves; ``changed`` lists the boxes of pixels that may differ from the frame before."""
 
+    @unhinted  # every text of the video is drawn here, once
     def __init__(self, t, q, p, p_ref, L1, L2, phase=None):
         self.t = np.asarray(t)
         self.phase = np.full(len(t), PEN_DOWN) if phase is None else np.rint(phase).astype(int)
