@@ -3,9 +3,10 @@
 Matplotlib costs a few tenths of a second to import and each figure a few more to draw, all in
 Python. ``RenderPool`` forks one process before the co-simulation, which imports matplotlib
 while the master runs; every job handed to it (a function of ``cosim.mrobot.plots`` by name, and its
-arguments) is then drawn in a child forked from that warm process, so all the jobs of a run draw
-at the same time and none imports anything; the first job handed over (the longest, by the
-callers' convention) at the caller's priority, the others a little lower. The jobs' arguments go
+arguments) is then drawn by a worker forked from that warm process, one worker per CPU, each
+drawing its jobs one after another, so the jobs of a run draw on every core and none imports
+anything; the first job handed over (the longest, by the callers' convention) at the caller's
+priority, the others a little lower. The jobs' arguments go
 to the warm process from a thread of the caller's, so handing over a job never waits for
 matplotlib's import. ``report()`` says where the time went: the import, and each job's CPU (with
 ffmpeg's) and start and end. ``inline`` draws a job in the calling process, for callers without a
@@ -14,6 +15,7 @@ pool. The caller of either never imports matplotlib itself.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import gc
 import multiprocessing
@@ -62,26 +64,128 @@ def _cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
-def _run_job(out, name, args, kwargs) -> None:
-    """In a forked child (its CPU time counted from zero): draw, send (True, value, timing) or
-    (False, the traceback, None), never return. Without the cyclic garbage collector: a job's
-    process ends within a second, its memory freed whole, and draw_m's five jobs spent 82
-    collections, 2 % of their CPU, on garbage that dies with them anyway."""
+def _run_job(out, key: int, name: str, args, kwargs) -> None:
+    """In a worker: draw, send (key, (True, value, timing)) or (key, (False, the traceback,
+    None)); the timing's CPU is the job's own, with that of the processes it waited for (ffmpeg)."""
+    try:
+        start, cpu = time.perf_counter(), _cpu_seconds()
+        value = _draw(name, *args, **kwargs)
+        timing = {"job": name, "start": start, "end": time.perf_counter(), "cpu_s": _cpu_seconds() - cpu}
+        out.send((key, (True, value, timing)))
+    except BaseException as exc:  # noqa: BLE001 - reported to the caller, who raises it
+        out.send((key, (False, "".join(traceback.format_exception(exc)), None)))
+
+
+def _work(jobs, out) -> None:
+    """A worker forked from the warm process: draw the jobs it is sent (ForkingPickler's bytes of
+    (key, name, args, kwargs)) one after another until it is sent b"" (or the warm process has
+    ended), then end at once. Without
+    the cyclic garbage collector: a worker ends within a second, its memory freed whole, and
+    draw_m's jobs spent 82 collections, 2 % of their CPU, on garbage that dies with them anyway."""
     gc.disable()
     try:
-        start = time.perf_counter()
-        value = _draw(name, *args, **kwargs)
-        out.send((True, value, {"job": name, "start": start, "end": time.perf_counter(), "cpu_s": _cpu_seconds()}))
-    except BaseException as exc:  # noqa: BLE001 - reported to the caller, who raises it
-        out.send((False, "".join(traceback.format_exception(exc)), None))
+        while (job := jobs.recv_bytes()) != b"":
+            _run_job(out, *ForkingPickler.loads(job))
+    except EOFError:  # the warm process has ended: so do we
+        pass
     finally:
         os._exit(0)
 
 
-def _serve(jobs, warm_up: tuple[str, ...]) -> None:
+class _Workers:
+    """The warm process's workers, at most ``most``: a job goes to an idle worker, else to a new
+    one, else waits for one to be done. A worker draws jobs one after another, so what the first
+    job in a process costs (the pages it copies from the warm process, the fonts it opens, the
+    interpreter's first runs through matplotlib) is paid once a worker rather than once a job:
+    draw_m's five jobs took a tenth less CPU in two workers than in five processes (the same wall
+    time on two cores, the longest job handed over first). The first worker (the caller's first,
+    longest job) runs at the caller's priority, the others ``LATER_JOBS_NICE`` lower."""
+
+    def __init__(self, most: int, caller):
+        self.most, self.caller = most, caller
+        self.busy: dict = {}  # result connection -> (worker, key of its job)
+        self.idle: list = []  # workers: (pid, job connection, result connection)
+        self.waiting: collections.deque = collections.deque()  # (key, job bytes)
+        self.forked = 0
+
+    def add(self, key: int, job: bytes) -> None:
+        if self.idle:
+            self._give(self.idle.pop(), key, job)
+        elif len(self.busy) < self.most:
+            self._give(self._fork(), key, job)
+        else:
+            self.waiting.append((key, job))
+
+    def _fork(self):
+        job_in, job_out = multiprocessing.Pipe(duplex=False)
+        result_in, result_out = multiprocessing.Pipe(duplex=False)
+        first = self.forked == 0
+        pid = os.fork()
+        if pid == 0:
+            # only its own ends of its own pipes: a worker holding another's would keep it waiting
+            # for jobs after the warm process has ended
+            for connection in [self.caller, job_out, result_in, *self._connections()]:
+                connection.close()
+            if not first:
+                os.nice(LATER_JOBS_NICE)
+            _work(job_in, result_out)
+        self.forked += 1
+        job_in.close()
+        result_out.close()
+        return pid, job_out, result_in
+
+    def _connections(self) -> list:
+        return [c for pid, *ends in [w for w, _ in self.busy.values()] + self.idle for c in ends]
+
+    def _give(self, worker, key: int, job: bytes) -> None:
+        worker[1].send_bytes(job)
+        self.busy[worker[2]] = (worker, key)
+
+    def done(self, ready):
+        """(key, result) of the job whose worker's result connection is ``ready``; the worker
+        takes the next waiting job, or waits itself."""
+        worker, key = self.busy.pop(ready)
+        try:
+            key, result = ready.recv()
+        except EOFError:
+            result = (False, f"the process drawing job {key} died", None)
+            self._end(worker)
+            worker = None
+        if worker is not None and self.waiting:
+            self._give(worker, *self.waiting.popleft())
+        elif worker is not None:
+            self.idle.append(worker)
+        elif self.waiting:
+            self.add(*self.waiting.popleft())
+        return key, result
+
+    def _end(self, worker) -> None:
+        pid, job_out, result_in = worker
+        with contextlib.suppress(OSError):
+            job_out.send_bytes(b"")
+        job_out.close()
+        result_in.close()
+        os.waitpid(pid, 0)
+
+    def close(self) -> None:
+        """Every idle worker told to end, and waited for."""
+        while self.idle:
+            self._end(self.idle.pop())
+
+    def kill(self) -> None:
+        """Every worker stopped at once, and waited for."""
+        for pid, _, _ in [w for w, _ in self.busy.values()] + self.idle:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+
+
+def _serve(jobs, callers_end, warm_up: tuple[str, ...], workers: int) -> None:
     """The warm process: import matplotlib, call the ``warm_up`` functions of cosim.mrobot.plots
-    (what every job would otherwise do again, once for all), then fork a child per job and pass
-    its result back, until the caller sends None and every child has answered."""
+    (what every job would otherwise do again, once for all), then hand each job to a worker
+    (``_Workers``) and pass its result back, until the caller sends b"" and every job is done,
+    or the caller has gone (its end of ``jobs``, inherited as ``callers_end``, closed here so that
+    its going ends the pipe)."""
+    callers_end.close()
     start = time.perf_counter()
     from cosim.mrobot import plots  # the import every job shares
 
@@ -90,43 +194,34 @@ def _serve(jobs, warm_up: tuple[str, ...]) -> None:
         getattr(plots, name)()
     ready = time.perf_counter()
     jobs.send((READY, (True, {"import_s": imported - start, "warm_up_s": ready - imported, "ready": ready}, None)))
-    children: dict = {}  # result connection -> (job key, pid)
+    pool = _Workers(workers, jobs)
 
     def stop(*_):
-        for _, pid in children.values():
-            os.kill(pid, signal.SIGKILL)
-            os.waitpid(pid, 0)
+        pool.kill()
         os._exit(1)
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the caller handles Ctrl-C, then stops us
-    more = True
-    while more or children:
-        for ready in wait(([jobs] if more else []) + list(children)):
-            if ready is jobs:
-                job = jobs.recv()
-                if job is None:
-                    more = False
-                    continue
-                key, name, args, kwargs = job
-                result_in, result_out = multiprocessing.Pipe(duplex=False)
-                pid = os.fork()
-                if pid == 0:
-                    jobs.close()
-                    if key != 0:
-                        os.nice(LATER_JOBS_NICE)
-                    _run_job(result_out, name, args, kwargs)
-                result_out.close()
-                children[result_in] = (key, pid)
-            else:
-                key, pid = children.pop(ready)
-                try:
-                    result = ready.recv()
-                except EOFError:
-                    result = (False, f"the process drawing job {key} died", None)
-                ready.close()
-                os.waitpid(pid, 0)
-                jobs.send((key, result))
+    more, keys = True, iter(range(1 << 62))  # the caller's keys: 0, 1, ... in the order it sends
+    try:
+        while more or pool.busy:
+            for ready in wait(([jobs] if more else []) + list(pool.busy)):
+                if ready is jobs:
+                    job = jobs.recv_bytes()
+                    if job == b"":
+                        more = False
+                        continue
+                    pool.add(next(keys), job)
+                else:
+                    jobs.send(pool.done(ready))
+    except (EOFError, OSError):  # the caller has gone: nobody wants the drawings
+        stop()
+    pool.close()
+
+
+def _cpus() -> int:
+    """The CPUs this process may run on (all of them where the system does not say)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 class _Pending:
@@ -141,12 +236,16 @@ class RenderPool:
     """Call it like ``inline``; the result's ``get()`` waits for the job. Use it as a context
     manager: on leaving, the warm process is told to finish (stopped at once if the block raised).
     ``warm_up``: functions of cosim.mrobot.plots (no arguments) the warm process calls once after
-    its import, before any job (``find_encoder`` for a video)."""
+    its import, before any job (``find_encoder`` for a video); ``workers``: the most processes
+    drawing at once (default: one per CPU this process may run on)."""
 
-    def __init__(self, warm_up: tuple[str, ...] = ()):
+    def __init__(self, warm_up: tuple[str, ...] = (), workers: int | None = None):
         ctx = multiprocessing.get_context("fork")
         self._conn, theirs = ctx.Pipe()
-        self._server = ctx.Process(target=_serve, args=(theirs, warm_up), daemon=True, name="cosim-render")
+        workers = workers or _cpus()
+        self._server = ctx.Process(
+            target=_serve, args=(theirs, self._conn, warm_up, workers), daemon=True, name="cosim-render"
+        )
         # before the fork: the warm process may be ready (matplotlib already imported) before
         # this process runs again after it
         self._started = time.perf_counter()
@@ -174,7 +273,7 @@ class RenderPool:
             except OSError:  # the warm process has stopped: result() says so
                 return
         with contextlib.suppress(OSError):
-            self._conn.send(None)
+            self._conn.send_bytes(b"")  # no more jobs
 
     def result(self, key: int):
         while key not in self._results:

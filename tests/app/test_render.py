@@ -3,8 +3,11 @@ caller gets the paths, a drawing's failure as an error, and never imports matplo
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -33,6 +36,80 @@ def test_a_failing_drawing_is_raised_with_its_traceback(tmp_path):
             bad.get()
         assert good.get().is_file()  # the other jobs are not affected
     assert not (tmp_path / "bad.png").exists()
+
+
+def _drawing_process():  # a job: the process that drew it
+    return os.getpid()
+
+
+def _worker_dies():  # a job that ends the process drawing it
+    os._exit(3)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_jobs_are_drawn_by_at_most_the_workers_asked_for_one_after_another(monkeypatch, workers):
+    """A worker draws jobs one after another (what the first job in a process costs is paid once a
+    worker): five jobs, ``workers`` processes at most, none of them the warm process or this one."""
+    monkeypatch.setattr(plots, "drawing_process", _drawing_process, raising=False)
+    with RenderPool(workers=workers) as draw:
+        pids = collect([draw("drawing_process") for _ in range(5)])
+        warm = draw._server.pid
+    assert 1 <= len(set(pids)) <= workers and not {os.getpid(), warm} & set(pids)
+
+
+def test_a_worker_that_dies_fails_its_job_and_the_next_jobs_are_drawn(monkeypatch, tmp_path):
+    monkeypatch.setattr(plots, "worker_dies", _worker_dies, raising=False)
+    t = np.linspace(0.0, 1.0, 101)
+    with RenderPool(workers=1) as draw:
+        dead = draw("worker_dies")
+        after = draw("joint_errors", t, np.column_stack([t, t, t]), tmp_path / "after.png")
+        with pytest.raises(RuntimeError, match="the process drawing job 0 died"):
+            dead.get()
+        assert after.get() == tmp_path / "after.png"  # drawn by a worker forked after the death
+    assert (tmp_path / "after.png").stat().st_size > 5_000
+
+
+def _running(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, ended but not yet waited for, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_a_caller_that_dies_takes_the_warm_process_and_its_workers_with_it():
+    """A command killed while its figures draw (SIGKILL, no handler runs) leaves no render process
+    behind: the warm process sees its caller's end of their pipe close, stops its workers, ends."""
+    code = (
+        "import os, sys\n"
+        "from cosim.mrobot import plots, render\n"
+        "never, kept = os.pipe()\n"
+        "def stuck():  # a job that never ends by itself: it reads a pipe nobody writes\n"
+        "    print('worker', os.getpid(), flush=True)\n"
+        "    os.read(never, 1)\n"
+        "plots.stuck = stuck\n"
+        "pool = render.RenderPool(workers=1)\n"
+        "pool('stuck')\n"
+        "print('warm', pool._server.pid, flush=True)\n"
+        "sys.stdin.read()\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    pids = dict(proc.stdout.readline().split() for _ in range(2))
+    assert set(pids) == {"worker", "warm"}
+    proc.kill()
+    proc.wait()
+    gone = lambda: not any(_running(int(pid)) for pid in pids.values())  # noqa: E731
+    deadline = time.monotonic() + 60.0
+    while not gone() and time.monotonic() < deadline:
+        time.sleep(0.005)
+    if not gone():
+        for pid in pids.values():
+            os.kill(int(pid), signal.SIGKILL)
+    assert gone(), f"left behind: {pids}"
 
 
 def test_the_main_process_never_imports_matplotlib(tmp_path):
