@@ -108,7 +108,7 @@ class ClockedInstance(EventModeInstance):
         md,
         *args,
         clock_triggers: dict[str, Sequence[float]] | None = None,
-        base_tick: float = 1.0,
+        base_tick: float,
         **kw,
     ):
         """EventModeInstance's arguments; ``clock_triggers``: the times each triggered input clock

@@ -158,13 +158,15 @@ def instance_for(
     log_lines: int | None,
     clock_triggers: dict | None = None,
     structural: dict | None = None,
-    base_tick: float = 1.0,
+    *,
+    base_tick: float,
 ) -> Instance3:
     """The master's instance of an FMI 3.0 FMU: scheduled for a Scheduled Execution FMU (its
     triggered clocks fired at ``clock_triggers``' times), in event mode for a Co-Simulation FMU that
     has one (fmi3_events.py), with its clocks (fmi3_cs_clocks.py: triggered at ``clock_triggers``'
-    times, every clock time on the system's ``base_tick``) when it has some; its arrays sized by the
-    structural parameters ``structural`` (name -> value) it will be given."""
+    times, every clock time on the system's ``base_tick`` [s], which has no default: a grid guessed
+    would move every clock time onto it) when it has some; its arrays sized by the structural
+    parameters ``structural`` (name -> value) it will be given."""
     if is_scheduled(md):
         return ScheduledInstance(name, unzip_dir, md, log_lines, clock_triggers=clock_triggers, structural=structural)
     if has_co_simulation_clocks(md):
