@@ -4,6 +4,7 @@ caller gets the paths, a drawing's failure as an error, and never imports matplo
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -69,16 +70,7 @@ def test_a_worker_that_dies_fails_its_job_and_the_next_jobs_are_drawn(monkeypatc
     assert (tmp_path / "after.png").stat().st_size > 5_000
 
 
-def _running(pid: int) -> bool:
-    """Whether process ``pid`` runs (a zombie, ended but not yet waited for, does not)."""
-    try:
-        with open(f"/proc/{pid}/stat") as stat:
-            return stat.read().rsplit(")", 1)[1].split()[0] not in "ZX"
-    except FileNotFoundError:
-        return False
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="waits on Linux pidfds")
 def test_a_caller_that_dies_takes_the_warm_process_and_its_workers_with_it():
     """A command killed while its figures draw (SIGKILL, no handler runs) leaves no render process
     behind: the warm process sees its caller's end of their pipe close, stops its workers, ends."""
@@ -100,16 +92,25 @@ def test_a_caller_that_dies_takes_the_warm_process_and_its_workers_with_it():
     )
     pids = dict(proc.stdout.readline().split() for _ in range(2))
     assert set(pids) == {"worker", "warm"}
+    ends = {name: os.pidfd_open(int(pid)) for name, pid in pids.items()}  # readable once it has ended
     proc.kill()
     proc.wait()
-    gone = lambda: not any(_running(int(pid)) for pid in pids.values())  # noqa: E731
-    deadline = time.monotonic() + 60.0
-    while not gone() and time.monotonic() < deadline:
-        time.sleep(0.005)
-    if not gone():
-        for pid in pids.values():
-            os.kill(int(pid), signal.SIGKILL)
-    assert gone(), f"left behind: {pids}"
+    left = _left_running(ends, within=60.0)
+    for name in left:
+        os.kill(int(pids[name]), signal.SIGKILL)
+    for fd in ends.values():
+        os.close(fd)
+    assert not left, f"left behind: {', '.join(f'{name} {pids[name]}' for name in left)}"
+
+
+def _left_running(ends: dict[str, int], within: float) -> list[str]:
+    """The processes (name -> pidfd) that have not ended ``within`` seconds: waits on their pidfds,
+    which become readable when each process ends."""
+    deadline, waiting = time.monotonic() + within, dict(ends)
+    while waiting and (remaining := deadline - time.monotonic()) > 0:
+        ended, _, _ = select.select(list(waiting.values()), [], [], remaining)
+        waiting = {name: fd for name, fd in waiting.items() if fd not in ended}
+    return sorted(waiting)
 
 
 def test_the_main_process_never_imports_matplotlib(tmp_path):

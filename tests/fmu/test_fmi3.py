@@ -500,7 +500,7 @@ def test_remembered_translations_follow_the_value_references_asked():
     """The layer remembers the element lists of its last few gets and sets (fmu_core.h
     FmuTranslation, FMU_MEMO_ENTRIES = 4): more lists than that, asked in turn through one reused
     buffer whose contents change, each give the values of one-variable gets; a remembered list
-    asked with another nValues or through another type's function is refused as before."""
+    asked with another nValues or through another type's function is refused with a log line."""
     arm = Binary3("MRobotArm")
     comp = arm.instantiate()
     assert arm.dll.fmi3EnterInitializationMode(comp, False, 0.0, 0.0, False, 0.0) == OK
