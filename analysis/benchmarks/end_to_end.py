@@ -5,7 +5,8 @@ beside the co-simulation's own wall time (the summary's ``wall_time``: loading, 
 stepping, writing the signals).
 
     python analysis/benchmarks/end_to_end.py                          this checkout, 3 rounds
-    python analysis/benchmarks/end_to_end.py --against /work/main     and another checkout, interleaved
+    python analysis/benchmarks/end_to_end.py --against /work/main     and another checkout, interleaved,
+                                                                      with this one's ratios over it
     python analysis/benchmarks/end_to_end.py --without-report         and this one with --no-report
 
 Each round runs every checkout once, one after the other, so that a busy phase of a shared machine
@@ -14,8 +15,10 @@ command and every process it waited for (the rendering workers, ffmpeg): on a lo
 moves less than the wall time. Below them, where the time went: the startup (``run.py --help``:
 the interpreter and the imports), the time after the run (summary.json's ``post_time``), and what
 the render pool reports in summary.json's ``rendering`` (its matplotlib import and warm-up, each figure's CPU,
-with ffmpeg's for the video, and wall time), as far as the checkout records them. The command runs
-with Python's bytecode cache as on a user's machine (``COMMAND_ENV``).
+with ffmpeg's for the video, and wall time), as far as the checkout records them. Last, the floor
+of the run's own parts (``floor``): how soon it could end on this machine's cores however well its
+work were spread over them. The command runs with Python's bytecode cache as on a user's machine
+(``COMMAND_ENV``).
 ``python analysis/benchmarks/bench.py`` reports the same measurement for this checkout beside its
 other benchmarks.
 """
@@ -92,7 +95,27 @@ def breakdown(summary: dict) -> dict:
     for job in rendering.get("jobs", []):
         out[f"{job['job']}: CPU"] = job["cpu_s"]
         out[f"{job['job']}: wall"] = job["end_s"] - job["start_s"]
+    out[f"floor on {_cpus()} cores (its parts)"] = floor(summary, _cpus())
     return {k: v for k, v in out.items() if v is not None}
+
+
+def _cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def floor(summary: dict, cpus: int) -> float | None:
+    """A lower bound of a run's wall time from its parts (summary.json), whatever the scheduling on
+    ``cpus`` cores: the figures start once matplotlib is imported (the warm process, started after
+    the command's startup) and the signals are recorded (the system loaded, the co-simulation), all
+    their CPU (with ffmpeg's) is spread over every core, and report.html is written after them.
+    None for a run that records no such parts (one without figures, or an older checkout)."""
+    phases, rendering = summary.get("phases") or {}, summary.get("rendering") or {}
+    parts = ("startup", "loading", "co-simulation")
+    if not rendering.get("jobs") or rendering.get("matplotlib_import_s") is None or any(p not in phases for p in parts):
+        return None
+    ready = max(rendering["matplotlib_import_s"] + rendering["warm_up_s"], phases["loading"] + phases["co-simulation"])
+    drawing = sum(job["cpu_s"] for job in rendering["jobs"]) / cpus
+    return phases["startup"] + ready + drawing + phases.get("report", 0.0)
 
 
 def _stats(samples: list[float]) -> dict:
@@ -151,6 +174,17 @@ def print_table(res: dict, scenario: str = "draw_m") -> None:
         for what, st in r["breakdown"].items():
             print(f"  {label:10s}   {what:32s}{st['min']:8.3f}{st['median']:11.3f}")
         print(f"  {label:10s} artefacts: {', '.join(r['artefacts'])}")
+    first, *others = res
+    for label in others:
+        print(f"  {first} over {label}: " + "; ".join(_ratios(res[first], res[label])))
+
+
+def _ratios(a: dict, b: dict) -> list[str]:
+    """The end-to-end wall and CPU of run ``a`` over ``b``, min over min and median over median."""
+    return [
+        f"{what} {a[key]['min'] / b[key]['min']:.3f} (median {a[key]['median'] / b[key]['median']:.3f})"
+        for key, what in (("end_to_end_s", "end to end"), ("cpu_s", "CPU"))
+    ]
 
 
 def script_parser(script: str, doc: str | None) -> argparse.ArgumentParser:

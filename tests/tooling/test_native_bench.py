@@ -44,6 +44,10 @@ def test_bench_writes_every_measurement_and_verdict(tmp_path, built_fmus):
     e = res["end_to_end"]  # the main job with every artefact, beside its co-simulation
     assert {"signals.csv", "summary.json", "drawing.mp4", "drawn_path_3d.png"} <= set(e["artefacts"])
     assert e["end_to_end_s"]["min"] > e["cosim_s"]["min"] > 0 and e["cpu_s"]["min"] > 0
+    # the floor of the run's parts is a lower bound of the same run's wall time (one round: the
+    # same run), to the startup's clock tick (/proc's 10 ms)
+    (floor,) = [st for what, st in e["breakdown"].items() if what.startswith("floor on ")]
+    assert 0 < floor["min"] <= e["end_to_end_s"]["min"] + 0.01
 
 
 @pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
