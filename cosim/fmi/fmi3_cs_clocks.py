@@ -20,7 +20,8 @@ Mode. ``ClockedInstance`` is such an instance for the master, an EventModeInstan
   event iteration, in Event Mode); a triggered one at the times
   of the instance's ``clock_triggers`` in the system file, or at the communication point where a
   connected output clock's count has moved. The instance's step from
-  t to t + h stops at each such time inside it (fmi3DoStep to it, Event Mode there, fmi3DoStep on:
+  t to t + h stops at each such time inside it, a tick the FMU tells at an event of its own inside
+  the step (an early return) too (fmi3DoStep to it, Event Mode there, fmi3DoStep on:
   the communication schedule of the FMU stops there, the inputs held over the whole step as for
   every Co-Simulation FMU); one at t itself is handled before the step, after the inputs of t are
   set. cosim/model/system.py refuses a constant clock or trigger whose times are not on the base
@@ -263,20 +264,35 @@ class ClockedInstance(EventModeInstance):
                 self._activate(due, now)
                 if self.functions.ended is not None:  # the FMU ended the simulation in that event
                     return DISCARD
-            stop = min([tk.time for tk in self.ticks if now + window < tk.time < end - window], default=end)
+            stop = self._next_stop(now, end)
             status = super().do_step(component, now, stop - now, no_set_prior)
             if status > WARNING:
                 return status
+            if self.stopped_at is not None:  # an event of the FMU's own made a tick due before stop
+                stop = self.stopped_at
             self._check_none_passed(stop - window)
             worst = max(worst, status)
             if stop == end:
                 return worst
             now = stop
 
+    def _next_stop(self, now: float, end: float) -> float:
+        """Where a stretch of the step from ``now`` to ``end`` ends: the first input clock's tick
+        inside it (those within the time window of either end belong to that end), else ``end``."""
+        window = TIME_WINDOW * self.base_tick
+        return min([tk.time for tk in self.ticks if now + window < tk.time < end - window], default=end)
+
+    def _stops_after_event(self, time: float, end: float) -> bool:
+        """An event of the FMU's own at ``time`` inside a stretch (an early return) may have told a
+        changing or countdown clock's next tick (its interval, asked in that Event Mode): when that
+        tick lies before the stretch's ``end``, the stretch ends here, and the step goes on from
+        ``time`` to the tick, where the clock is activated, as at any tick inside a step."""
+        return self._next_stop(time, end) < end
+
     def _check_none_passed(self, time: float) -> None:
-        """No tick before ``time``, the end of the stretch just stepped: one the FMU announced at an
-        event of its own inside that stretch (an early return), for a time inside it, cannot be
-        activated any more (the FMU has stepped past it)."""
+        """No tick before ``time``, the end of the stretch just stepped: one the FMU announced for a
+        time the step has passed already (inside the time window before the stretch's end at most,
+        or before the event that announced it) cannot be activated any more."""
         passed = next((tk for tk in self.ticks if tk.time < time), None)
         if passed is not None:
             self.fail(

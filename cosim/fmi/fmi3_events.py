@@ -70,6 +70,7 @@ class EventModeInstance(Instance3):
         self.event_times = array("d")  # the time of every event handled
         self.early_returns = 0
         self.intermediate_updates = array("d")  # the time of every intermediate update callback
+        self.stopped_at = None  # where the last do_step ended before its end (_stops_after_event)
 
     def _instantiate(self, resources: bytes, logging_on: bool):
         """eventModeUsed; earlyReturnAllowed when the FMU might return early; no intermediate
@@ -108,6 +109,7 @@ class EventModeInstance(Instance3):
         keeps it for ``fail``)."""
         if self.functions.ended is not None:
             return DISCARD
+        self.stopped_at = None
         event, terminate, early = self._step_flags
         end, now, worst = t + h, t, OK
         for _ in range(MAX_EVENTS_PER_STEP):
@@ -138,7 +140,16 @@ class EventModeInstance(Instance3):
                 self.fail("fmi3DoStep", now, ERROR, f"an early return at {reached!r} s: no progress within the step")
             self.early_returns += 1
             now = reached
+            if event.value and self._stops_after_event(now, end):
+                self.stopped_at = now
+                return worst
         self.fail("fmi3DoStep", t, ERROR, f"more than {MAX_EVENTS_PER_STEP} early returns in one step")
+
+    def _stops_after_event(self, time: float, end: float) -> bool:
+        """After an early return and its event at ``time``, inside a call of do_step to ``end``:
+        does the call end there, ``stopped_at`` saying so, for its caller to step on from
+        ``time`` (a subclass whose event made something due before ``end``)? Here never."""
+        return False
 
     def _event(self, time: float) -> None:
         """eventHandlingNeeded at ``time`` (or the importer's own event, a subclass's): Event Mode,

@@ -15,7 +15,7 @@ FmuStatus model_initialize(ModelInstance *m) {
     int *i = m->data.i;
     r[VR_ramp] = r[VR_rate] * m->data.time;
     i[VR_alarm_count] = i[VR_n_samples] = i[VR_n_triggers] = 0;
-    i[VR_n_fixed] = i[VR_n_tunable] = i[VR_n_changing] = i[VR_n_countdown] = 0;
+    i[VR_n_fixed] = i[VR_n_tunable] = i[VR_n_changing] = i[VR_n_countdown] = i[VR_n_echo] = 0;
     r[VR_alarm_time] = r[VR_sampled] = r[VR_trigger_sum] = 0.0;
     m->data.model = (ModelData){0};
     return FMU_OK;
@@ -35,6 +35,7 @@ FmuStatus model_outputs(ModelInstance *m) {
     i[VR_n_tunable] = c->n_tunable + fmu_clock_active(m, CLOCK_tunable_clock);
     i[VR_n_changing] = c->n_changing + fmu_clock_active(m, CLOCK_changing_clock);
     i[VR_n_countdown] = c->n_countdown + fmu_clock_active(m, CLOCK_countdown_clock);
+    i[VR_n_echo] = c->n_echo + fmu_clock_active(m, CLOCK_echo_clock);
     return FMU_OK;
 }
 
@@ -65,18 +66,20 @@ FmuStatus model_step(ModelInstance *m, double t, double h) {
 }
 
 /* The event's update: the active input clocks' activations committed (the output clock's values
- * were computed by the step); the next interval of changing_clock after its tick, and a countdown
- * at sample_clock's odd activations (the 1st, 3rd, ...). */
+ * were computed by the step); the next interval of changing_clock after its tick, a countdown at
+ * sample_clock's odd activations (the 1st, 3rd, ...), and echo_clock's at an alarm. */
 FmuStatus model_update_discrete_states(ModelInstance *m, FmuEventUpdate *update) {
     const double *r = m->data.r;
     const int *i = m->data.i;
     model_outputs(m);
-    m->data.model = (ModelData){r[VR_sampled], i[VR_n_samples], r[VR_trigger_sum], i[VR_n_triggers],
-                                i[VR_n_fixed], i[VR_n_tunable], i[VR_n_changing],  i[VR_n_countdown]};
+    m->data.model = (ModelData){r[VR_sampled],   i[VR_n_samples],  r[VR_trigger_sum], i[VR_n_triggers], i[VR_n_fixed],
+                                i[VR_n_tunable], i[VR_n_changing], i[VR_n_countdown], i[VR_n_echo]};
     if (fmu_clock_active(m, CLOCK_changing_clock))
         fmu_clock_start(m, CLOCK_changing_clock, (i[VR_n_changing] + 1) * r[VR_T_changing]);
     if (fmu_clock_active(m, CLOCK_sample_clock) && i[VR_n_samples] % 2 == 1)
         fmu_clock_start(m, CLOCK_countdown_clock, r[VR_countdown_delay]);
+    if (fmu_clock_active(m, CLOCK_alarm_clock) && r[VR_echo_delay] > 0.0)
+        fmu_clock_start(m, CLOCK_echo_clock, r[VR_echo_delay]);
     update->next_event_time_defined = 0;
     return FMU_OK;
 }

@@ -13,7 +13,7 @@ typedef struct {
     int n_samples;
     double trigger_sum; /* [s] */
     int n_triggers;
-    int n_fixed, n_tunable, n_changing, n_countdown;
+    int n_fixed, n_tunable, n_changing, n_countdown, n_echo;
 } ModelData;
 
 #endif

@@ -301,6 +301,51 @@ def test_an_output_clock_between_points_ticks_at_its_time_and_drives_the_next_po
     assert list(instances["b"].activations["trigger_clock"]) == [0.5, 0.75, 1.0, 1.25, 1.5]
 
 
+ECHO_T_ALARM, ECHO_DELAY = 0.3125, 0.03125  # s: 5/16 and 1/32, on a base tick of ECHO_DELAY
+
+
+def echo_run(tmp_path, engine: str):
+    """a alone, ticking at k * ECHO_T_ALARM, in steps of STEP, each alarm starting echo_clock's
+    countdown of ECHO_DELAY. The step's stretches end at its input clocks' ticks; three alarms lie
+    inside one (0.3125 s in 0.25-0.375 s, 0.9375 s in 0.875-1 s, 1.5625 s in 1.5-1.625 s: early
+    returns), and their echoes inside the rest of it."""
+    path = tmp_path / f"echo_{engine}.toml"
+    path.write_text(
+        f'name = "echo"\nstop_time = {STOP!r}\nbase_tick = {ECHO_DELAY!r}\n\n[[instance]]\nname = "a"\n'
+        f'fmu = "{FMU}"\nstep = {STEP!r}\n'
+        f"parameters = {{ T_alarm = {ECHO_T_ALARM!r}, echo_delay = {ECHO_DELAY!r} }}\n\n"
+        f'[record]\ninterval = {STEP!r}\nvariables = ["a.echo_clock", "a.n_echo", "a.alarm_count"]\n'
+    )
+    master = master_for(load_system(path), engine=engine)
+    master.loader = Capturing
+    return master.run(), Capturing.last["a"], master
+
+
+@pytest.mark.parametrize("engine", ["python", "native"])
+def test_a_tick_the_fmu_tells_at_an_early_return_is_activated_inside_the_same_step(engine, tmp_path):
+    """FMI 3.0 section 4.1.3: an FMU may tell a countdown clock's next tick in the Event Mode of its
+    own early return. The rest of that stretch then stops at the tick, Event Mode activates the
+    clock there, and the step goes on (before, the master stepped past the tick and stopped the
+    run); every echo at its exact time, the counts at the rows those before them."""
+    if engine == "native" and native.library() is None:
+        pytest.skip("the compiled loop is not built (make build)")
+    result, a, master = echo_run(tmp_path, engine)
+    assert result.status == "complete", result.error
+    alarms = [k * ECHO_T_ALARM for k in range(1, 7)]
+    echoes = [t + ECHO_DELAY for t in alarms]
+    assert list(a.activations["alarm_clock"]) == alarms
+    assert list(a.activations["echo_clock"]) == echoes
+    assert a.events_summary()["early_returns"] == 3  # the three alarms inside a stretch (echo_run)
+    rows = np.arange(round(STOP / STEP) + 1) * STEP
+    counts = np.array([sum(t < row for t in echoes) for row in rows])
+    assert np.array_equal(result["a.echo_clock"], counts) and np.array_equal(result["a.n_echo"], counts)
+    if engine == "native":
+        assert master.engine_used == "native"
+        python = echo_run(tmp_path, "python")[0]
+        for name in python.table:
+            assert np.array_equal(result[name], python[name]), name
+
+
 def test_the_output_clock_equals_fmpys_event_mode_run(tmp_path):
     """fmpy steps on to the next regular point after an early return, as the master does: its last
     row at each communication point is the master's."""
@@ -447,6 +492,7 @@ def test_clocks_without_event_mode_are_refused(tmp_path):
     fmu = edited_fmu(tmp_path, ('hasEventMode="true"', 'hasEventMode="false"'))
     message = refused(tmp_path, system_text(STEP, []).replace(str(FMU), str(fmu)))
     clocks = "alarm_clock, sample_clock, trigger_clock, fixed_clock, tunable_clock, changing_clock, countdown_clock"
+    clocks += ", echo_clock"
     assert f"it has Clocks ({clocks}) but no Co-Simulation event mode" in message
 
 
