@@ -234,7 +234,8 @@ class _Pending:
 
 class RenderPool:
     """Call it like ``inline``; the result's ``get()`` waits for the job. Use it as a context
-    manager: on leaving, the warm process is told to finish (stopped at once if the block raised).
+    manager: on leaving, the warm process is told to finish (stopped at once if the block raised or
+    handed over no job).
     ``warm_up``: functions of cosim.mrobot.plots (no arguments) the warm process calls once after
     its import, before any job (``find_encoder`` for a video); ``workers``: the most processes
     drawing at once (default: one per CPU this process may run on)."""
@@ -254,11 +255,13 @@ class RenderPool:
         self._results: dict = {}
         self._timings: list[dict] = []
         self._keys = iter(range(1 << 62))
+        self._handed = False  # a job was handed over (else leaving stops the warm process at once)
         self._outbox: queue.SimpleQueue = queue.SimpleQueue()
         self._sender = threading.Thread(target=self._send_all, daemon=True, name="cosim-render-send")
         self._sender.start()
 
     def __call__(self, name: str, *args, **kwargs) -> _Pending:
+        self._handed = True
         key = next(self._keys)
         self._outbox.put(bytes(ForkingPickler.dumps((key, name, args, kwargs))))
         return _Pending(self, key)
@@ -313,7 +316,7 @@ class RenderPool:
 
     def __exit__(self, exc_type, exc, tb) -> None:
         self._outbox.put(None)
-        if exc_type is not None:
+        if exc_type is not None or not self._handed:  # nothing (more) to draw: no wait for its import
             self._server.terminate()
         self._sender.join()
         self._server.join()

@@ -49,7 +49,9 @@ class Scenario:
     system: str  # file in cosim/mrobot/systems/
     help: str
     post: Callable  # (table, system, out_dir, options) -> (metrics, [figure jobs, see render.collect])
-    renders: bool = True  # draws figures (a RenderPool is started for them before the run)
+    # may draw figures: a RenderPool is started for them before the run (stopped at once if it
+    # draws none); a system file's run draws its coupling figure when it has connections
+    renders: bool = True
     video: bool = False  # draws a video too (the pool finds its encoder while the master runs)
 
     @property
@@ -279,8 +281,9 @@ def scenario_for(name_or_path: str) -> Scenario:
             f"unknown scenario {name_or_path!r}: one of {', '.join(SCENARIOS)}, a system .toml file, an SSP "
             "package (.ssp) or an .fmu"
         )
+    alone = path.suffix.lower() == ".fmu"  # no connections: no coupling figure
     what = {".toml": "the system file", ".fmu": "the FMU alone"}.get(path.suffix.lower(), "the SSP package")
-    return Scenario(path.stem, str(path.resolve()), f"{what} {path}", post_none, renders=False)
+    return Scenario(path.stem, str(path.resolve()), f"{what} {path}", post_none, renders=not alone)
 
 
 def evaluate(name: str, overrides: dict | None = None, progress: bool | None = False) -> tuple[RunResult, dict]:
@@ -455,7 +458,10 @@ class Phases:
 def _renderer(scenario: Scenario, figures: bool, video: bool):
     """The figures' processes, started before the system is loaded so that they import matplotlib
     (and find the video's encoder) while the master is imported and runs (cosim/mrobot/render.py);
-    drawing in this process when the scenario has no figures to draw."""
+    drawing in this process when the scenario has no figures to draw. A system file's run (no
+    figures of its own) gets one for its coupling figure: drawn here, matplotlib's import would
+    come on top of the co-simulation instead of beside it, and without connections the pool,
+    handed no job, is stopped at once."""
     if not (figures and scenario.renders):
         return contextlib.nullcontext(inline)
     return RenderPool(warm_up=("find_encoder",) if video and scenario.video else ())

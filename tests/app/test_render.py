@@ -113,15 +113,33 @@ def _left_running(ends: dict[str, int], within: float) -> list[str]:
     return sorted(waiting)
 
 
-def test_the_main_process_never_imports_matplotlib(tmp_path):
+@pytest.mark.parametrize(
+    "scenario, figure",
+    [
+        ("energy", "energy.png"),
+        # a system file of the user's: the coupling figure only, drawn in the pool all the same
+        (str(ROOT / "cosim" / "mrobot" / "systems" / "pendulum.toml"), "coupling_error.png"),
+    ],
+)
+def test_the_main_process_never_imports_matplotlib(scenario, figure, tmp_path):
     code = (
         "import sys; from cosim.mrobot.scenarios import run_scenario; "
-        f"run_scenario('energy', {str(tmp_path)!r}, {{'stop_time': 0.5}}, False); "
+        f"run_scenario({scenario!r}, {str(tmp_path)!r}, {{'stop_time': 0.5}}, False); "
         "print('matplotlib' in sys.modules)"
     )
     run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
-    assert run.stdout.strip() == "False" and (tmp_path / "energy.png").stat().st_size > 10_000
+    assert run.stdout.strip() == "False" and (tmp_path / figure).stat().st_size > 10_000
+
+
+def test_a_pool_given_no_job_is_stopped_on_leaving_not_told_to_finish():
+    """A run that turns out to draw nothing (a system file without connections) does not wait for
+    the warm process's import of matplotlib: it is stopped (SIGTERM: during its import,
+    or its handler after it, exit status 1), never told to finish (which ends it with 0)."""
+    pool = RenderPool()
+    with pool:
+        pass
+    assert pool._server.exitcode in (-signal.SIGTERM, 1)
 
 
 def test_the_pool_starts_before_the_master_and_fmpy_are_imported(tmp_path):
