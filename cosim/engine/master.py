@@ -370,6 +370,8 @@ class Master:
             attempt("the last samples not written", self.state.sampling.deliver)
         facts = self._facts()
         for obs in self.observers:
+            if facts["history"] is not None and hasattr(obs, "coupling_estimated"):
+                obs.coupling_estimated(facts["coupling"], facts["history"])
             attempt(f"stopping {type(obs).__name__}", obs.stop, status)
         wall = _time.perf_counter() - t0
         results = self.results

@@ -21,6 +21,10 @@ many base ticks, from tick 0 to the last one at or before the stop), and three m
   buffer is full, so an observer that streams to disk writes at least that often;
 - ``stop(status)``: after the last chunk, with the run's status ("complete", "failed", "interrupted").
 
+One that wants the run's coupling estimate (cosim/engine/coupling.py) as soon as the run has one
+also has ``coupling_estimated(summary, history)``, called just before ``stop`` with the summary's
+"coupling" section and the value history (RunResult.coupling), when the run estimated it.
+
 The master groups the observers by interval into ``Sampler``s: one set of Get calls per
 instance and type for every variable any observer of that interval wants, into a chunk buffer
 of typed rows the Python loop and the compiled loop (cosim/engine/native) both write; a chunk

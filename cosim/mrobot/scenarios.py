@@ -470,7 +470,11 @@ def _renderer(scenario: Scenario, figures: bool, video: bool):
 class _PostWhenRecorded:
     """The scenario's metrics, and its figures handed to the render pool, as soon as the run's
     recording is complete: an observer of no variable, stopped after the recorder has closed
-    signals.npy and before the master writes signals.csv, so the figures draw while it writes."""
+    signals.npy and before the master writes signals.csv, so the figures draw while it writes.
+    The coupling figure (of the run's estimate, which the master hands over just before) goes
+    right after the scenario's first job, the longest by the callers' convention: on two cores
+    the two longest jobs start first (draw_m: a tenth off the command's time, against the coupling
+    figure last)."""
 
     variables = ()
 
@@ -478,6 +482,8 @@ class _PostWhenRecorded:
         self.scenario, self.system, self.out, self.started, self.render = scenario, system, out, started, render
         self.interval_ticks = system.record_ticks
         self.metrics, self.figures = None, []
+        self.coupling: tuple | None = None  # (summary section, value history), from the master
+        self.coupling_figure = None  # its job, once handed over
         self.began = 0.0
         self.failure: BaseException | None = None
 
@@ -486,6 +492,9 @@ class _PostWhenRecorded:
 
     def observe(self, chunk) -> None:
         pass
+
+    def coupling_estimated(self, summary: dict, history) -> None:
+        self.coupling = (summary, history)
 
     def stop(self, status: str) -> None:
         if status != "complete":
@@ -500,10 +509,29 @@ class _PostWhenRecorded:
                 signals_table(self.out / SIGNALS),
                 self.system,
                 self.out,
-                {"figures": self.started["figures"], "video": self.started["video"], "render": self.render},
+                {"figures": self.started["figures"], "video": self.started["video"], "render": self._render},
             )
+            if self.coupling_figure is None:  # the scenario drew nothing
+                self._draw_coupling()
         except Exception as exc:  # noqa: BLE001 - raised by _post, once the master has written the results
             self.failure = exc
+
+    def _render(self, name: str, *args, **kwargs):
+        """The scenario's render: its first job, then the coupling figure, then the others."""
+        job = self.render(name, *args, **kwargs)
+        if self.coupling_figure is None:
+            self._draw_coupling()
+        return job
+
+    def _draw_coupling(self) -> None:
+        """The coupling figure handed over, when there are figures and the run estimated the
+        coupling of some connection (``coupling_figure``: its job, else False)."""
+        summary, history = self.coupling or (None, None)
+        if not (self.started["figures"] and history is not None and history.connections):
+            self.coupling_figure = False
+            return
+        trace, bonds = history.residual_trace(), [b["name"] for b in history.bonds]
+        self.coupling_figure = self.render("coupling_error", summary, trace, bonds, self.out / "coupling_error.png")
 
 
 def _post(
@@ -514,17 +542,7 @@ def _post(
     the figures draw (cosim/results/report.py's signal_data)."""
     if post.failure is not None:
         raise post.failure
-    out, jobs = post.out, list(post.figures)
-    if post.started["figures"] and result.coupling is not None and result.coupling.connections:
-        jobs.append(
-            post.render(
-                "coupling_error",
-                result.summary["coupling"],
-                result.coupling.residual_trace(),
-                [b["name"] for b in result.coupling.bonds],
-                out / "coupling_error.png",
-            )
-        )
+    out, jobs = post.out, list(post.figures) + ([post.coupling_figure] if post.coupling_figure else [])
     signals = None
     if report:
         from ..results.report import signal_data

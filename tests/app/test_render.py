@@ -162,6 +162,20 @@ def test_the_pool_starts_before_the_master_and_fmpy_are_imported(tmp_path):
     assert run.stdout.strip() == "[[]]"
 
 
+def test_the_coupling_figure_is_handed_over_right_after_the_longest_job(monkeypatch, tmp_path):
+    """A scenario hands its longest job first (draw_m: the video); the coupling figure, the run's
+    second longest, goes next, so that on two cores the two start at once. With one worker the
+    jobs draw one after another in the order they were handed over."""
+    from cosim.mrobot import render
+    from cosim.mrobot.scenarios import run_scenario
+
+    monkeypatch.setattr(render, "_cpus", lambda: 1)
+    _, summary = run_scenario("draw_m", tmp_path, {"stop_time": 0.5}, progress=False, report=False)
+    order = [j["job"] for j in sorted(summary["rendering"]["jobs"], key=lambda j: j["start_s"])]
+    assert order == ["animation", "coupling_error", "drawn_path", "joint_tracking", "joint_errors"]
+    assert summary["figures"][-1] == "coupling_error.png" and (tmp_path / "coupling_error.png").stat().st_size > 10_000
+
+
 def test_the_pool_reports_where_its_time_went(tmp_path):
     t = np.linspace(0.0, 1.0, 101)
     with RenderPool() as draw:
