@@ -129,6 +129,28 @@ def test_the_scenario_writes_the_coupling_section_and_figure(tmp_path):
     assert "coupling_error.png" in summary["figures"]
 
 
+def test_a_large_systems_figure_shows_its_largest_defects_and_says_so(tmp_path):
+    """Of 60 connections (every tenth without steps), the figure shows the MOST_BARS of the largest
+    maximum defect, in the system's order, and its axis says how many there are; its PNG is drawn."""
+    from cosim.mrobot import plots
+    from cosim.mrobot.plots.figures import MOST_BARS, shown_connections
+
+    worst = [(k * 37) % 61 * 1e-5 for k in range(60)]  # distinct, not in order
+    connections = {
+        f"src{k}.y -> dst{k}.u": {"steps": 0 if k % 10 == 0 else 100, "defect_rms": d / 3, "defect_max": d}
+        for k, d in enumerate(worst)
+    }
+    shown = shown_connections(connections)
+    stepped = [n for n, c in connections.items() if c["steps"]]
+    want = sorted(stepped, key=lambda n: -connections[n]["defect_max"])[:MOST_BARS]
+    assert len(shown) == MOST_BARS and set(shown) == set(want)
+    assert shown == [n for n in connections if n in shown]  # the system's order
+    assert shown_connections(dict(list(connections.items())[:5])) == stepped[:4]  # few: all that stepped
+    t = np.linspace(0.0, 1.0, 11)
+    path = plots.coupling_error({"connections": connections}, (t, np.zeros((11, 0))), [], tmp_path / "c.png")
+    assert path.stat().st_size > 10_000
+
+
 def test_the_estimate_tracks_the_true_error_within_a_factor_of_three():
     """analysis/coupling_check.py's sweep (see its notes for what is compared), 1.5 s of draw_m."""
     require_built(PROGRAM)

@@ -16,7 +16,7 @@ import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter
+from matplotlib.ticker import FuncFormatter, NullFormatter
 
 JOINTS = ("q1 (about Z)", "q2 (about Y)", "q3 (about X)")
 SAVE_DPI = 110
@@ -277,13 +277,27 @@ def arm_points(q, L1, L2):
 # The figure of a run's coupling estimate (cosim/engine/coupling.py), results/<scenario>/coupling_error.png.
 # Left: per Real connection, the RMS and the maximum of its coupling defect (zero for a connection
 # whose source had published for the target's step before the target took it: nothing was
-# extrapolated). Right: the energy residual of each power bond along the run.
+# extrapolated), for the MOST_BARS connections of the largest maximum at most (in the system's order;
+# a larger system's others are in summary.json and the report's table). Right: the energy residual
+# of each power bond along the run.
+MOST_BARS = 24  # rows of names that stay readable at 7 pt in the figure's height
+
+
+def shown_connections(connections: dict, most: int = MOST_BARS) -> list[str]:
+    """The names of the connections the figure shows: of those that took steps, the ``most`` with
+    the largest maximum defect (the first in the system's order among equal ones), in the system's
+    order."""
+    names = [n for n, c in connections.items() if c["steps"]]
+    largest = sorted(range(len(names)), key=lambda k: -connections[names[k]]["defect_max"])[:most]
+    return [names[k] for k in sorted(largest)]
+
+
 @unhinted
 def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_names: list[str], path: Path) -> Path:
     """``coupling``: the summary's "coupling" section; ``trace``: History.residual_trace()."""
     fig = agg_figure(figsize=(12, 4.8))
     ax, ax_e = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
-    names = [n for n, c in coupling["connections"].items() if c["steps"]]
+    names = shown_connections(coupling["connections"])
     rms = np.array([coupling["connections"][n]["defect_rms"] for n in names])
     worst = np.array([coupling["connections"][n]["defect_max"] for n in names])
     y = np.arange(len(names))
@@ -304,10 +318,13 @@ def coupling_error(coupling: dict, trace: tuple[np.ndarray, np.ndarray], bond_na
     ax.set_xscale("log")
     ax.set_xlim(left=floor)
     ax.xaxis.set_major_formatter(FuncFormatter(_decade))
+    ax.xaxis.set_minor_formatter(NullFormatter())  # under a decade, matplotlib's labels overlap
     ax.set_yticks(y)
     ax.set_yticklabels(names, fontsize=7)
     ax.invert_yaxis()
-    ax.set_xlabel("coupling defect per step (the signal's unit)")
+    stepped = sum(1 for c in coupling["connections"].values() if c["steps"])
+    more = f"; the {len(names)} largest of {stepped}, all in summary.json" if stepped > len(names) else ""
+    ax.set_xlabel(f"coupling defect per step (the signal's unit){more}")
     ax.set_title("extrapolated (or held) value vs the source at the step's end")
     ax.legend(fontsize=8)
     ax.grid(True, axis="x", which="both", alpha=0.3)
