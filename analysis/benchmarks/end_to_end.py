@@ -95,11 +95,14 @@ def breakdown(summary: dict) -> dict:
     for job in rendering.get("jobs", []):
         out[f"{job['job']}: CPU"] = job["cpu_s"]
         out[f"{job['job']}: wall"] = job["end_s"] - job["start_s"]
-    out[f"floor on {_cpus()} cores (its parts)"] = floor(summary, _cpus())
+    cpus = _cpus()
+    out[f"floor on {cpus} cores (its parts)"] = floor(summary, cpus)
     return {k: v for k, v in out.items() if v is not None}
 
 
 def _cpus() -> int:
+    """The CPUs this process may run on, as cosim/mrobot/render.py counts its workers (not imported
+    from it: this script times other checkouts too and imports none of the package it measures)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
